@@ -1,0 +1,5 @@
+//! # gene-host
+//!
+//! GENE on a host with `std`: neural-network and VAE training, the online GENE loop that any RL
+//! code drives, the RL algorithms and baselines, the three environments and the `gene` CLI.
+#![deny(missing_docs)]
