@@ -11,11 +11,16 @@ extern crate alloc;
 
 pub mod buffer;
 pub mod error;
+pub mod generator;
+pub mod kde;
 pub mod nn;
 pub mod rng;
+pub mod sampling;
 pub mod vae;
 
 pub use buffer::{FailedStates, Pushed, StateBuffer, SuccessfulStates};
 pub use error::{Error, Result};
+pub use generator::{GenerationReport, GeneratorConfig, Mode, Output, StartStateGenerator};
+pub use kde::{Bandwidth, Encoded, Kde};
 pub use nn::{Activation, Dense, Mlp};
 pub use vae::{Encoder, Normaliser, Vae};
