@@ -1,0 +1,383 @@
+//! The versioned model format (postcard): what gene-host exports after a refit and what
+//! firmware or a C simulator loads.
+//!
+//! Layout, in order:
+//! 1. header (postcard struct [`Header`]): magic `b"GENE"`, format version, byte length of
+//!    the payload that follows, state dimension `S`, encoding dimension `K`, hidden sizes
+//!    `H1`, `H2`, normaliser kind (0 = min–max), KDE bandwidth;
+//! 2. payload: the normaliser (`lo[S]`, then `scale[S]`), then the network parameters in
+//!    [`Vae`]'s documented order, each an `f32` (postcard: 4 bytes little-endian);
+//! 3. CRC-32 (IEEE) of everything before it, 4 bytes little-endian (counted in the payload
+//!    length).
+//!
+//! Loading checks, in this order, and fails with: not starting with the magic →
+//! [`Error::BadMagic`]; another version → [`Error::UnsupportedVersion`]; shorter than the
+//! header says → [`Error::TruncatedModel`]; checksum → [`Error::ChecksumMismatch`]; other
+//! shapes than the type → [`Error::ModelShapeMismatch`]; invalid values or trailing bytes →
+//! [`Error::MalformedModel`]. No input panics.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::kde::Bandwidth;
+use crate::vae::{Normaliser, Vae};
+
+/// The first four bytes of every model blob.
+pub const MAGIC: [u8; 4] = *b"GENE";
+/// The format version this build writes and reads.
+pub const FORMAT_VERSION: u16 = 1;
+
+/// The postcard header of a model blob.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    /// [`MAGIC`].
+    pub magic: [u8; 4],
+    /// [`FORMAT_VERSION`].
+    pub version: u16,
+    /// Bytes after the header, checksum included.
+    pub payload_len: u32,
+    /// `S`.
+    pub state_dim: u32,
+    /// `K`.
+    pub latent_dim: u32,
+    /// `H1`.
+    pub hidden1: u32,
+    /// `H2`.
+    pub hidden2: u32,
+    /// 0: per-component min–max to `[0, 1]`.
+    pub normaliser: u8,
+    /// KDE bandwidth `h`.
+    pub bandwidth: f32,
+}
+
+/// Largest postcard encoding of a [`Header`] (varints at their widest).
+const MAX_HEADER: usize = 4 + 3 + 5 * 5 + 1 + 4;
+
+/// A trained VAE with the KDE bandwidth it was exported for: what a blob holds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Model<const S: usize, const K: usize, const H1: usize, const H2: usize> {
+    /// Normaliser, encoder and decoder.
+    pub vae: Vae<S, K, H1, H2>,
+    /// The bandwidth to use with these encodings.
+    pub bandwidth: Bandwidth,
+}
+
+impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Model<S, K, H1, H2> {
+    const PAYLOAD: usize = 4 * (2 * S + Vae::<S, K, H1, H2>::PARAMS) + 4;
+
+    fn header(&self) -> Header {
+        Header {
+            magic: MAGIC,
+            version: FORMAT_VERSION,
+            payload_len: Self::PAYLOAD as u32,
+            state_dim: S as u32,
+            latent_dim: K as u32,
+            hidden1: H1 as u32,
+            hidden2: H2 as u32,
+            normaliser: 0,
+            bandwidth: self.bandwidth.get(),
+        }
+    }
+
+    /// Bytes [`to_blob`](Self::to_blob) writes.
+    pub fn blob_len(&self) -> usize {
+        let mut buf = [0u8; MAX_HEADER];
+        postcard::to_slice(&self.header(), &mut buf).map_or(MAX_HEADER, |b| b.len()) + Self::PAYLOAD
+    }
+
+    /// Serialise into `buf`, returning the bytes written. [`Error::BufferTooSmall`] (with the
+    /// size needed) when `buf` is too short; `buf` is then unspecified.
+    pub fn to_blob(&self, buf: &mut [u8]) -> Result<usize> {
+        let required = self.blob_len();
+        if buf.len() < required {
+            return Err(Error::BufferTooSmall { required });
+        }
+        let head = postcard::to_slice(&self.header(), buf)
+            .map_err(|_| Error::BufferTooSmall { required })?
+            .len();
+        let mut at = head;
+        let mut put = |v: f32| {
+            buf[at..at + 4].copy_from_slice(&v.to_le_bytes());
+            at += 4;
+        };
+        self.vae.normaliser.lo.iter().for_each(|&v| put(v));
+        self.vae.normaliser.scale.iter().for_each(|&v| put(v));
+        self.vae.for_each_param(&mut put);
+        let crc = crc32(&buf[..at]);
+        buf[at..at + 4].copy_from_slice(&crc.to_le_bytes());
+        Ok(at + 4)
+    }
+
+    /// Load a blob; see the module docs for the checks and their errors.
+    pub fn from_blob(blob: &[u8]) -> Result<Self> {
+        if blob.len() < MAGIC.len() {
+            return Err(if MAGIC.starts_with(blob) {
+                Error::TruncatedModel
+            } else {
+                Error::BadMagic
+            });
+        }
+        if blob[..4] != MAGIC {
+            return Err(Error::BadMagic);
+        }
+        let (header, rest): (Header, &[u8]) =
+            postcard::take_from_bytes(blob).map_err(|e| match e {
+                postcard::Error::DeserializeUnexpectedEnd => Error::TruncatedModel,
+                _ => Error::MalformedModel,
+            })?;
+        if header.version != FORMAT_VERSION {
+            return Err(Error::UnsupportedVersion {
+                supported: FORMAT_VERSION,
+                found: header.version,
+            });
+        }
+        let payload_len = header.payload_len as usize;
+        if rest.len() < payload_len {
+            return Err(Error::TruncatedModel);
+        }
+        if rest.len() > payload_len || payload_len < 4 {
+            return Err(Error::MalformedModel);
+        }
+        let body = &blob[..blob.len() - 4];
+        let stored = u32::from_le_bytes([
+            blob[blob.len() - 4],
+            blob[blob.len() - 3],
+            blob[blob.len() - 2],
+            blob[blob.len() - 1],
+        ]);
+        if crc32(body) != stored {
+            return Err(Error::ChecksumMismatch);
+        }
+        for (field, expected, found) in [
+            ("state_dim", S, header.state_dim),
+            ("latent_dim", K, header.latent_dim),
+            ("hidden1", H1, header.hidden1),
+            ("hidden2", H2, header.hidden2),
+        ] {
+            if expected as u32 != found || expected > u32::MAX as usize {
+                return Err(Error::ModelShapeMismatch {
+                    field,
+                    expected: expected as u32,
+                    found,
+                });
+            }
+        }
+        if header.normaliser != 0 || payload_len != Self::PAYLOAD {
+            return Err(Error::MalformedModel);
+        }
+        let bandwidth = Bandwidth::new(header.bandwidth).map_err(|_| Error::MalformedModel)?;
+        let mut floats = rest[..payload_len - 4]
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
+        let mut normaliser = Normaliser::<S>::identity();
+        for v in normaliser.lo.iter_mut().chain(normaliser.scale.iter_mut()) {
+            *v = floats.next().ok_or(Error::MalformedModel)?;
+        }
+        if !normaliser.is_valid() {
+            return Err(Error::MalformedModel);
+        }
+        let mut vae = Vae::zeros();
+        vae.normaliser = normaliser;
+        let mut bad = false;
+        let complete = vae.set_params(&mut || {
+            let v = floats.next()?;
+            bad |= !v.is_finite();
+            Some(v)
+        });
+        if !complete || bad {
+            return Err(Error::MalformedModel);
+        }
+        Ok(Self { vae, bandwidth })
+    }
+}
+
+/// Read only the header of a blob, e.g. to choose the type to load it into.
+pub fn peek_header(blob: &[u8]) -> Result<Header> {
+    if blob.len() >= 4 && blob[..4] != MAGIC {
+        return Err(Error::BadMagic);
+    }
+    postcard::take_from_bytes::<Header>(blob)
+        .map(|(h, _)| h)
+        .map_err(|e| match e {
+            postcard::Error::DeserializeUnexpectedEnd => Error::TruncatedModel,
+            _ => Error::MalformedModel,
+        })
+}
+
+const CRC_TABLE: [u32; 256] = {
+    let mut t = [0u32; 256];
+    let mut i = 0;
+    while i < 256 {
+        let mut c = i as u32;
+        let mut k = 0;
+        while k < 8 {
+            c = if c & 1 != 0 {
+                0xEDB8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
+            k += 1;
+        }
+        t[i] = c;
+        i += 1;
+    }
+    t
+};
+
+/// CRC-32 (IEEE 802.3, as zlib's `crc32`).
+pub fn crc32(bytes: &[u8]) -> u32 {
+    let mut c = 0xFFFF_FFFFu32;
+    for &b in bytes {
+        c = CRC_TABLE[((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8);
+    }
+    c ^ 0xFFFF_FFFF
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    type M = Model<2, 1, 4, 3>;
+
+    /// A model whose every value is a fixed function of its position.
+    fn sample_model() -> M {
+        let params: Vec<f32> = (0..Vae::<2, 1, 4, 3>::PARAMS)
+            .map(|i| libm::sinf(i as f32 * 0.37))
+            .collect();
+        let n = Normaliser {
+            lo: [-1.5, 0.25],
+            scale: [3.0, 0.5],
+        };
+        M {
+            vae: Vae::from_params(n, &params).unwrap(),
+            bandwidth: Bandwidth::DEFAULT,
+        }
+    }
+
+    fn blob() -> Vec<u8> {
+        let m = sample_model();
+        let mut buf = vec![0u8; m.blob_len()];
+        assert_eq!(m.to_blob(&mut buf).unwrap(), buf.len());
+        buf
+    }
+
+    fn fnv1a(bytes: &[u8]) -> u64 {
+        bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+            (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+        })
+    }
+
+    #[test]
+    fn crc32_matches_the_standard_check_value() {
+        assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+    }
+
+    #[test]
+    fn round_trip_is_exact() {
+        let b = blob();
+        let m = M::from_blob(&b).unwrap();
+        assert_eq!(m, sample_model());
+        let h = peek_header(&b).unwrap();
+        assert_eq!(
+            (h.state_dim, h.latent_dim, h.hidden1, h.hidden2),
+            (2, 1, 4, 3)
+        );
+    }
+
+    /// Pins the format. If a deliberate format change breaks this, bump FORMAT_VERSION and
+    /// re-mint: print `(b.len(), fnv1a(&b))` from this test and paste the pair here.
+    #[test]
+    fn golden_length_and_hash() {
+        let b = blob();
+        assert_eq!(
+            (b.len(), fnv1a(&b)),
+            (GOLDEN_LEN, GOLDEN_HASH),
+            "re-mint: ({}, {:#x})",
+            b.len(),
+            fnv1a(&b)
+        );
+    }
+    const GOLDEN_LEN: usize = 300;
+    const GOLDEN_HASH: u64 = 0x8103_080c_b773_32cd;
+
+    #[test]
+    fn other_shapes_are_refused() {
+        let b = blob();
+        assert_eq!(
+            Model::<3, 1, 4, 3>::from_blob(&b),
+            Err(Error::ModelShapeMismatch {
+                field: "state_dim",
+                expected: 3,
+                found: 2
+            })
+        );
+        assert_eq!(
+            Model::<2, 2, 4, 3>::from_blob(&b),
+            Err(Error::ModelShapeMismatch {
+                field: "latent_dim",
+                expected: 2,
+                found: 1
+            })
+        );
+        assert_eq!(
+            Model::<2, 1, 4, 4>::from_blob(&b),
+            Err(Error::ModelShapeMismatch {
+                field: "hidden2",
+                expected: 4,
+                found: 3
+            })
+        );
+    }
+
+    #[test]
+    fn every_truncation_is_refused() {
+        let b = blob();
+        for n in 0..b.len() {
+            let r = M::from_blob(&b[..n]);
+            assert_eq!(r, Err(Error::TruncatedModel), "prefix of {n} bytes");
+        }
+        let mut long = b.clone();
+        long.push(0);
+        assert_eq!(M::from_blob(&long), Err(Error::MalformedModel));
+    }
+
+    #[test]
+    fn every_corrupted_byte_is_refused() {
+        let b = blob();
+        for i in 0..b.len() {
+            for flip in [0x01u8, 0x80, 0xFF] {
+                let mut c = b.clone();
+                c[i] ^= flip;
+                assert!(
+                    M::from_blob(&c).is_err(),
+                    "byte {i} ^ {flip:#x} was accepted"
+                );
+            }
+        }
+        let mut c = b.clone();
+        c[0] = b'X';
+        assert_eq!(M::from_blob(&c), Err(Error::BadMagic));
+        let mut v = b.clone();
+        v[4] = 2; // version varint
+        assert_eq!(
+            M::from_blob(&v),
+            Err(Error::UnsupportedVersion {
+                supported: 1,
+                found: 2
+            })
+        );
+        assert_eq!(M::from_blob(b"not a model at all"), Err(Error::BadMagic));
+    }
+
+    #[test]
+    fn small_output_buffer_is_an_error() {
+        let m = sample_model();
+        let mut buf = [0u8; 10];
+        assert_eq!(
+            m.to_blob(&mut buf),
+            Err(Error::BufferTooSmall {
+                required: m.blob_len()
+            })
+        );
+    }
+}
