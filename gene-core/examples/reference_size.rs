@@ -24,20 +24,30 @@ static mut STARTS: [[f32; 2]; T] = [[0.0; 2]; T];
 
 /// Runs the pipeline once; returns a checksum of the generated states (0 on error).
 fn run() -> u32 {
+    let (g, b, o) = (&raw mut GENERATOR, &raw mut BLOB, &raw mut STARTS);
     // SAFETY: `run` is the program's only code touching these statics, called once from one
     // thread (the entry point), so these are the only references to them.
-    let (generator, blob, starts) =
-        unsafe { (&mut *(&raw mut GENERATOR), &mut *(&raw mut BLOB), &mut *(&raw mut STARTS)) };
+    let (generator, blob, starts) = unsafe { (&mut *g, &mut *b, &mut *o) };
     let mut rng = Pcg32::seed_from_u64(0);
     // A model as the host would export it (weights from a fixed formula here).
     let mut params = [0.0f32; RefVae::PARAMS];
     for (i, p) in params.iter_mut().enumerate() {
         *p = libm::sinf(i as f32 * 0.7) * 0.3;
     }
-    let Ok(vae) = RefVae::from_params(Normaliser::identity(), &params) else { return 0 };
-    let Ok(written) = (Model { vae, bandwidth: Bandwidth::DEFAULT }).to_blob(blob) else { return 0 };
+    let Ok(vae) = RefVae::from_params(Normaliser::identity(), &params) else {
+        return 0;
+    };
+    let Ok(written) = (Model {
+        vae,
+        bandwidth: Bandwidth::DEFAULT,
+    })
+    .to_blob(blob) else {
+        return 0;
+    };
     // ...and as firmware receives it.
-    let Ok(mut model) = Model::<2, 1, 32, 32>::from_blob(&blob[..written]) else { return 0 };
+    let Ok(mut model) = Model::<2, 1, 32, 32>::from_blob(&blob[..written]) else {
+        return 0;
+    };
     for episode in 0..100u32 {
         let success = episode % 7 == 0;
         for step in 0..50u32 {
@@ -47,14 +57,25 @@ fn run() -> u32 {
             }
         }
     }
-    let Ok(normaliser) = generator.fit_normaliser() else { return 0 };
+    let Ok(normaliser) = generator.fit_normaliser() else {
+        return 0;
+    };
     model.vae.normaliser = normaliser;
-    let cfg = GeneratorConfig { bandwidth: model.bandwidth, ..Default::default() };
-    if generator.generate(&model.vae, &cfg, T, starts, &mut rng).is_err() {
+    let cfg = GeneratorConfig {
+        bandwidth: model.bandwidth,
+        ..Default::default()
+    };
+    if generator
+        .generate(&model.vae, &cfg, T, starts, &mut rng)
+        .is_err()
+    {
         return 0;
     }
     generator.clear();
-    starts.iter().flatten().fold(0u32, |h, v| h.rotate_left(5) ^ v.to_bits())
+    starts
+        .iter()
+        .flatten()
+        .fold(0u32, |h, v| h.rotate_left(5) ^ v.to_bits())
 }
 
 /// Entry point on bare metal (no runtime: the size report needs only a linked image).
@@ -79,5 +100,8 @@ fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
 
 #[cfg(not(target_os = "none"))]
 fn main() {
-    println!("reference generator: checksum of {T} generated states = {:#010x}", run());
+    println!(
+        "reference generator: checksum of {T} generated states = {:#010x}",
+        run()
+    );
 }

@@ -136,14 +136,26 @@ impl<const S: usize, const N: usize> StateBuffer<S, N> {
             self.len += 1;
             return Pushed::Stored(self.len - 1);
         }
-        let j = rng::up_to(rng, i);
-        if j < N as u64 {
-            self.states[j as usize] = *state;
-            Pushed::Replaced(j as usize)
-        } else {
-            Pushed::Discarded
+        match reservoir_replacement(i, N, rng) {
+            Some(j) => {
+                self.states[j] = *state;
+                Pushed::Replaced(j)
+            }
+            None => Pushed::Discarded,
         }
     }
+}
+
+/// Algorithm R's decision for the `i`-th item offered (0-based, `i ≥ capacity`) to a full
+/// reservoir of `capacity` items: the slot it replaces (probability `capacity / (i + 1)`,
+/// uniform over slots), or `None`. Shared by [`StateBuffer`] and runtime-sized host buffers.
+pub fn reservoir_replacement<R: RngCore + ?Sized>(
+    i: u64,
+    capacity: usize,
+    rng: &mut R,
+) -> Option<usize> {
+    let j = rng::up_to(rng, i);
+    (j < capacity as u64).then_some(j as usize)
 }
 
 #[cfg(test)]

@@ -225,14 +225,8 @@ impl<const S: usize, const K: usize, const N: usize, const Z: usize, const G: us
         )
     }
 
-    /// Generate `t` start states into `out[..t]` from the buffered states and `vae`.
-    ///
-    /// Errors (the buffers are unchanged; `out` may be partly written):
-    /// [`Error::InvalidParameter`] for `t = 0` or a bad setting;
-    /// [`Error::InsufficientStorage`] when `t > out.len()` or `|Z| > Z`;
-    /// [`Error::EmptyBuffers`] when both buffers are empty;
-    /// [`Error::NonFiniteState`] when the VAE maps a state to a non-finite encoding;
-    /// [`Error::TooManyRejections`] when the draw budget runs out.
+    /// Generate `t` start states into `out[..t]` from the buffered states and `vae`: see
+    /// [`generate`] for the errors. The buffers are unchanged.
     pub fn generate<const H1: usize, const H2: usize, R: RngCore + ?Sized>(
         &mut self,
         vae: &Vae<S, K, H1, H2>,
@@ -241,116 +235,201 @@ impl<const S: usize, const K: usize, const N: usize, const Z: usize, const G: us
         out: &mut [[f32; S]],
         rng: &mut R,
     ) -> Result<GenerationReport<K>> {
-        if t == 0 {
-            return Err(Error::InvalidParameter("T must be > 0"));
-        }
-        if t > out.len() {
-            return Err(Error::InsufficientStorage {
-                requested: t,
-                capacity: out.len(),
-            });
-        }
-        let nz = if config.candidates == 0 {
-            t.saturating_mul(10)
-        } else {
-            config.candidates
+        let workspace = Workspace {
+            failed_encodings: &mut self.enc0,
+            successful_encodings: &mut self.enc1,
+            failed_grid: &mut self.grid0,
+            successful_grid: &mut self.grid1,
+            candidates: &mut self.candidates,
+            scores: &mut self.scores,
         };
-        if nz > Z {
+        generate(
+            vae,
+            self.failed.as_slice(),
+            self.successful.as_slice(),
+            workspace,
+            config,
+            t,
+            out,
+            rng,
+        )
+    }
+}
+
+/// Storage one generation works in, borrowed from its owner: [`StartStateGenerator`] lends its
+/// arrays; a host with runtime-sized buffers lends `Vec`s.
+#[derive(Debug)]
+pub struct Workspace<'a, const K: usize> {
+    /// Encodings of `B0`: at least `|B0|` long.
+    pub failed_encodings: &'a mut [Encoded<K>],
+    /// Encodings of `B1`: at least `|B1|` long.
+    pub successful_encodings: &'a mut [Encoded<K>],
+    /// Interpolation grid of `f0` (used when `K = 1`; may be empty).
+    pub failed_grid: &'a mut [f64],
+    /// Interpolation grid of `f1` (used when `K = 1`; may be empty).
+    pub successful_grid: &'a mut [f64],
+    /// Candidates: at least `|Z|` long.
+    pub candidates: &'a mut [[f32; K]],
+    /// Scores of the candidates: at least `|Z|` long.
+    pub scores: &'a mut [f32],
+}
+
+/// DESIGN steps 4–8: encode `failed` (`B0`) and `successful` (`B1`) with `vae`, fit `f0` and
+/// `f1`, draw `|Z|` candidates, keep `t` by rejection sampling and write their decoded (or
+/// nearest buffered) states to `out[..t]`.
+///
+/// Errors (`out` may be partly written; nothing else the caller owns changes):
+/// [`Error::InvalidParameter`] for `t = 0` or a bad setting;
+/// [`Error::InsufficientStorage`] when `t > out.len()` or the workspace is too small
+/// (`|Z|` candidates, one encoding per buffered state);
+/// [`Error::EmptyBuffers`] when both buffers are empty;
+/// [`Error::NonFiniteState`] for a non-finite state, or one the VAE maps to a non-finite
+/// encoding;
+/// [`Error::TooManyRejections`] when the draw budget runs out.
+#[allow(clippy::too_many_arguments)]
+pub fn generate<
+    const S: usize,
+    const K: usize,
+    const H1: usize,
+    const H2: usize,
+    R: RngCore + ?Sized,
+>(
+    vae: &Vae<S, K, H1, H2>,
+    failed: &[[f32; S]],
+    successful: &[[f32; S]],
+    workspace: Workspace<'_, K>,
+    config: &GeneratorConfig,
+    t: usize,
+    out: &mut [[f32; S]],
+    rng: &mut R,
+) -> Result<GenerationReport<K>> {
+    if t == 0 {
+        return Err(Error::InvalidParameter("T must be > 0"));
+    }
+    if t > out.len() {
+        return Err(Error::InsufficientStorage {
+            requested: t,
+            capacity: out.len(),
+        });
+    }
+    let nz = if config.candidates == 0 {
+        t.saturating_mul(10)
+    } else {
+        config.candidates
+    };
+    let room = workspace.candidates.len().min(workspace.scores.len());
+    if nz > room {
+        return Err(Error::InsufficientStorage {
+            requested: nz,
+            capacity: room,
+        });
+    }
+    if !(config.epsilon.is_finite() && config.epsilon >= 0.0) {
+        return Err(Error::InvalidParameter("epsilon must be finite and >= 0"));
+    }
+    let (n0, n1) = (failed.len(), successful.len());
+    if n0 + n1 == 0 {
+        return Err(Error::EmptyBuffers);
+    }
+    for (n, room) in [
+        (n0, workspace.failed_encodings.len()),
+        (n1, workspace.successful_encodings.len()),
+    ] {
+        if n > room {
             return Err(Error::InsufficientStorage {
-                requested: nz,
-                capacity: Z,
+                requested: n,
+                capacity: room,
             });
         }
-        if !(config.epsilon.is_finite() && config.epsilon >= 0.0) {
-            return Err(Error::InvalidParameter("epsilon must be finite and >= 0"));
-        }
-        let (n0, n1) = (self.failed.len(), self.successful.len());
-        if n0 + n1 == 0 {
-            return Err(Error::EmptyBuffers);
-        }
-        let h = config.bandwidth;
-        encode_all(vae, self.failed.as_slice(), &mut self.enc0[..n0])?;
-        encode_all(vae, self.successful.as_slice(), &mut self.enc1[..n1])?;
-        let kde0 = fit_optional(&mut self.enc0[..n0], &mut self.grid0, h)?;
-        let kde1 = fit_optional(&mut self.enc1[..n1], &mut self.grid1, h)?;
-
-        let mut lo = [f32::INFINITY; K];
-        let mut hi = [f32::NEG_INFINITY; K];
-        for kde in kde0.iter().chain(kde1.iter()) {
-            let (l, u) = kde.bounds();
-            for d in 0..K {
-                lo[d] = lo[d].min(l[d]);
-                hi[d] = hi[d].max(u[d]);
-            }
-        }
-        let candidates = &mut self.candidates[..nz];
-        draw_candidates(&lo, &hi, 3.0 * h.get(), candidates, rng);
-        let scores = &mut self.scores[..nz];
-        let mut max_score = 0.0f64;
-        for (z, s) in candidates.iter().zip(scores.iter_mut()) {
-            let f0 = kde0.as_ref().map_or(0.0, |k| k.density(z));
-            let f = match config.mode {
-                Mode::Gene => (f0 - kde1.as_ref().map_or(0.0, |k| k.density(z))).abs(),
-                Mode::GeneE => f0,
-            };
-            max_score = max_score.max(f);
-            *s = f as f32;
-        }
-
-        let mut written = 0;
-        let mut from_successful = 0;
-        let (failed, successful) = (&self.failed, &self.successful);
-        let stats = rejection_sample(
-            scores,
-            config.epsilon,
-            t,
-            t.saturating_mul(config.max_tries_per_state),
-            rng,
-            |i| {
-                let z = &candidates[i];
-                out[written] = match config.output {
-                    Output::Decoded => vae.decode(z),
-                    Output::NearestBuffered => {
-                        let a = kde0.as_ref().map(|k| k.nearest(z));
-                        let b = kde1.as_ref().map(|k| k.nearest(z));
-                        match (a, b) {
-                            (Some((e0, d0)), Some((e1, d1))) => {
-                                if d0 <= d1 {
-                                    failed.as_slice()[e0.source as usize]
-                                } else {
-                                    from_successful += 1;
-                                    successful.as_slice()[e1.source as usize]
-                                }
-                            }
-                            (Some((e0, _)), None) => failed.as_slice()[e0.source as usize],
-                            (None, Some((e1, _))) => {
-                                from_successful += 1;
-                                successful.as_slice()[e1.source as usize]
-                            }
-                            // Both buffers empty was refused above; decode for completeness.
-                            (None, None) => vae.decode(z),
-                        }
-                    }
-                };
-                written += 1;
-            },
-        )?;
-
-        let spread = (0..K)
-            .map(|d| (hi[d] - lo[d]) / h.get())
-            .fold(0.0f32, f32::max);
-        Ok(GenerationReport {
-            failed: n0,
-            successful: n1,
-            candidates: nz,
-            tries: stats.tries,
-            max_score,
-            encoding_lo: lo,
-            encoding_hi: hi,
-            spread_in_bandwidths: spread,
-            from_successful,
-        })
     }
+    let h = config.bandwidth;
+    let Workspace {
+        failed_encodings,
+        successful_encodings,
+        failed_grid,
+        successful_grid,
+        candidates,
+        scores,
+    } = workspace;
+    encode_all(vae, failed, &mut failed_encodings[..n0])?;
+    encode_all(vae, successful, &mut successful_encodings[..n1])?;
+    let kde0 = fit_optional(&mut failed_encodings[..n0], failed_grid, h)?;
+    let kde1 = fit_optional(&mut successful_encodings[..n1], successful_grid, h)?;
+    let mut lo = [f32::INFINITY; K];
+    let mut hi = [f32::NEG_INFINITY; K];
+    for kde in kde0.iter().chain(kde1.iter()) {
+        let (l, u) = kde.bounds();
+        for d in 0..K {
+            lo[d] = lo[d].min(l[d]);
+            hi[d] = hi[d].max(u[d]);
+        }
+    }
+    let candidates = &mut candidates[..nz];
+    draw_candidates(&lo, &hi, 3.0 * h.get(), candidates, rng);
+    let scores = &mut scores[..nz];
+    let mut max_score = 0.0f64;
+    for (z, s) in candidates.iter().zip(scores.iter_mut()) {
+        let f0 = kde0.as_ref().map_or(0.0, |k| k.density(z));
+        let f = match config.mode {
+            Mode::Gene => (f0 - kde1.as_ref().map_or(0.0, |k| k.density(z))).abs(),
+            Mode::GeneE => f0,
+        };
+        max_score = max_score.max(f);
+        *s = f as f32;
+    }
+
+    let mut written = 0;
+    let mut from_successful = 0;
+    let stats = rejection_sample(
+        scores,
+        config.epsilon,
+        t,
+        t.saturating_mul(config.max_tries_per_state),
+        rng,
+        |i| {
+            let z = &candidates[i];
+            out[written] = match config.output {
+                Output::Decoded => vae.decode(z),
+                Output::NearestBuffered => {
+                    let a = kde0.as_ref().map(|k| k.nearest(z));
+                    let b = kde1.as_ref().map(|k| k.nearest(z));
+                    match (a, b) {
+                        (Some((e0, d0)), Some((e1, d1))) => {
+                            if d0 <= d1 {
+                                failed[e0.source as usize]
+                            } else {
+                                from_successful += 1;
+                                successful[e1.source as usize]
+                            }
+                        }
+                        (Some((e0, _)), None) => failed[e0.source as usize],
+                        (None, Some((e1, _))) => {
+                            from_successful += 1;
+                            successful[e1.source as usize]
+                        }
+                        // Both buffers empty was refused above; decode for completeness.
+                        (None, None) => vae.decode(z),
+                    }
+                }
+            };
+            written += 1;
+        },
+    )?;
+
+    let spread = (0..K)
+        .map(|d| (hi[d] - lo[d]) / h.get())
+        .fold(0.0f32, f32::max);
+    Ok(GenerationReport {
+        failed: n0,
+        successful: n1,
+        candidates: nz,
+        tries: stats.tries,
+        max_score,
+        encoding_lo: lo,
+        encoding_hi: hi,
+        spread_in_bandwidths: spread,
+        from_successful,
+    })
 }
 
 fn encode_all<const S: usize, const K: usize, const H1: usize, const H2: usize>(
@@ -558,6 +637,26 @@ mod tests {
             Some(Error::InsufficientStorage {
                 requested: 5000,
                 capacity: 4000
+            })
+        );
+        let neg = GeneratorConfig {
+            epsilon: -0.1,
+            ..cfg
+        };
+        assert!(matches!(
+            g.generate(&vae, &neg, 5, &mut out, &mut rng),
+            Err(Error::InvalidParameter(_))
+        ));
+        let broke = GeneratorConfig {
+            max_tries_per_state: 0,
+            ..cfg
+        };
+        assert_eq!(
+            g.generate(&vae, &broke, 5, &mut out, &mut rng).err(),
+            Some(Error::TooManyRejections {
+                accepted: 0,
+                requested: 5,
+                tries: 0
             })
         );
         // All encodings equal is defined behaviour: the box is 6h wide around the point, and the

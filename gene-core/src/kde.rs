@@ -227,10 +227,11 @@ impl<'a, const K: usize> Kde<'a, K> {
     /// The density at `z` (a non-finite `z` gives NaN).
     pub fn density(&self, z: &[f32; K]) -> f64 {
         let q: [f64; K] = core::array::from_fn(|d| z[d] as f64);
-        if let Some(g) = &self.grid {
-            if q[0] >= g.lo && q[0] <= g.hi {
-                return interpolate(g, q[0]) * self.norm;
-            }
+        if let Some(g) = &self.grid
+            && q[0] >= g.lo
+            && q[0] <= g.hi
+        {
+            return interpolate(g, q[0]) * self.norm;
         }
         if q.iter().any(|v| !v.is_finite()) {
             return f64::NAN;

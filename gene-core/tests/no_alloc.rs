@@ -53,14 +53,28 @@ type Reference = StartStateGenerator<2, 1, 4096, 2000, 4096>;
 #[test]
 fn generator_pipeline_makes_no_heap_allocation() {
     // The counter is live: one Vec is one allocation.
-    assert_eq!(allocations_in(|| drop(std::hint::black_box(vec![1u8; 16]))), 1);
+    assert_eq!(
+        allocations_in(|| drop(std::hint::black_box(vec![1u8; 16]))),
+        1
+    );
     let mut generator = Box::new(Reference::new());
-    let params: Vec<f32> = (0..Vae::<2, 1, 32, 32>::PARAMS).map(|i| libm::sinf(i as f32 * 0.7) * 0.3).collect();
+    let params: Vec<f32> = (0..Vae::<2, 1, 32, 32>::PARAMS)
+        .map(|i| libm::sinf(i as f32 * 0.7) * 0.3)
+        .collect();
     let vae = Vae::<2, 1, 32, 32>::from_params(Normaliser::identity(), &params).unwrap();
-    let model = Model { vae: vae.clone(), bandwidth: Bandwidth::DEFAULT };
+    let model = Model {
+        vae: vae.clone(),
+        bandwidth: Bandwidth::DEFAULT,
+    };
     let mut blob = vec![0u8; model.blob_len()];
     let mut out = vec![[0.0f32; 2]; 200];
-    let mut points = vec![Encoded { z: [0.0f32; 1], source: 0 }; 5000];
+    let mut points = vec![
+        Encoded {
+            z: [0.0f32; 1],
+            source: 0
+        };
+        5000
+    ];
     let mut grid = vec![0.0f64; 4096];
     let mut densities = vec![0.0f64; 100];
     let queries: Vec<[f32; 1]> = (0..100).map(|i| [i as f32 * 0.01]).collect();
@@ -82,9 +96,18 @@ fn generator_pipeline_makes_no_heap_allocation() {
         // sample and decode, both output modes and both scores
         let mut v = vae.clone();
         v.normaliser = generator.fit_normaliser().unwrap();
-        for (mode, output) in [(Mode::Gene, Output::Decoded), (Mode::GeneE, Output::NearestBuffered)] {
-            let cfg = GeneratorConfig { mode, output, ..Default::default() };
-            generator.generate(&v, &cfg, 200, &mut out, &mut rng).unwrap();
+        for (mode, output) in [
+            (Mode::Gene, Output::Decoded),
+            (Mode::GeneE, Output::NearestBuffered),
+        ] {
+            let cfg = GeneratorConfig {
+                mode,
+                output,
+                ..Default::default()
+            };
+            generator
+                .generate(&v, &cfg, 200, &mut out, &mut rng)
+                .unwrap();
         }
         // the model format both ways
         let written = model.to_blob(&mut blob).unwrap();
