@@ -303,6 +303,52 @@ pub fn generate<
     out: &mut [[f32; S]],
     rng: &mut R,
 ) -> Result<GenerationReport<K>> {
+    generate_observed(
+        vae,
+        failed,
+        successful,
+        workspace,
+        config,
+        t,
+        out,
+        rng,
+        &mut |_| {},
+    )
+}
+
+/// A point [`generate_observed`] reports as it passes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// Every buffered state is encoded.
+    Encoded,
+    /// Both KDEs are fitted.
+    KdeFitted,
+    /// Every candidate is drawn and scored.
+    Scored,
+    /// `T` encodings are accepted and decoded.
+    Sampled,
+}
+
+/// [`generate`], calling `on_stage` at each [`Stage`] (a host times stages with it; it cannot
+/// change the result).
+#[allow(clippy::too_many_arguments)]
+pub fn generate_observed<
+    const S: usize,
+    const K: usize,
+    const H1: usize,
+    const H2: usize,
+    R: RngCore + ?Sized,
+>(
+    vae: &Vae<S, K, H1, H2>,
+    failed: &[[f32; S]],
+    successful: &[[f32; S]],
+    workspace: Workspace<'_, K>,
+    config: &GeneratorConfig,
+    t: usize,
+    out: &mut [[f32; S]],
+    rng: &mut R,
+    on_stage: &mut dyn FnMut(Stage),
+) -> Result<GenerationReport<K>> {
     if t == 0 {
         return Err(Error::InvalidParameter("T must be > 0"));
     }
@@ -353,8 +399,10 @@ pub fn generate<
     } = workspace;
     encode_all(vae, failed, &mut failed_encodings[..n0])?;
     encode_all(vae, successful, &mut successful_encodings[..n1])?;
+    on_stage(Stage::Encoded);
     let kde0 = fit_optional(&mut failed_encodings[..n0], failed_grid, h)?;
     let kde1 = fit_optional(&mut successful_encodings[..n1], successful_grid, h)?;
+    on_stage(Stage::KdeFitted);
     let mut lo = [f32::INFINITY; K];
     let mut hi = [f32::NEG_INFINITY; K];
     for kde in kde0.iter().chain(kde1.iter()) {
@@ -377,6 +425,7 @@ pub fn generate<
         max_score = max_score.max(f);
         *s = f as f32;
     }
+    on_stage(Stage::Scored);
 
     let mut written = 0;
     let mut from_successful = 0;
@@ -415,6 +464,7 @@ pub fn generate<
             written += 1;
         },
     )?;
+    on_stage(Stage::Sampled);
 
     let spread = (0..K)
         .map(|d| (hi[d] - lo[d]) / h.get())
