@@ -1,0 +1,284 @@
+//! Adam (Kingma & Ba, 2015) over flat parameter vectors, with PyTorch's update formula, and
+//! gradient-norm clipping.
+
+use super::{NnError, Real};
+
+/// Adam hyperparameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AdamConfig {
+    /// Step size α (default: 1e-3, PyTorch's; the GENE VAE uses 1e-4).
+    pub learning_rate: f64,
+    /// Decay of the first-moment estimate β1 (default: 0.9).
+    pub beta1: f64,
+    /// Decay of the second-moment estimate β2 (default: 0.999).
+    pub beta2: f64,
+    /// Added to `√v̂` in the denominator, ε (default: 1e-8).
+    pub epsilon: f64,
+}
+
+impl Default for AdamConfig {
+    fn default() -> Self {
+        Self {
+            learning_rate: 1e-3,
+            beta1: 0.9,
+            beta2: 0.999,
+            epsilon: 1e-8,
+        }
+    }
+}
+
+impl AdamConfig {
+    fn validate(&self) -> Result<(), NnError> {
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return Err(NnError::InvalidHyperparameter("learning rate must be > 0"));
+        }
+        if !((0.0..1.0).contains(&self.beta1) && (0.0..1.0).contains(&self.beta2)) {
+            return Err(NnError::InvalidHyperparameter("betas must be in [0, 1)"));
+        }
+        if !(self.epsilon.is_finite() && self.epsilon > 0.0) {
+            return Err(NnError::InvalidHyperparameter("epsilon must be > 0"));
+        }
+        Ok(())
+    }
+}
+
+/// Adam state for one flat parameter vector:
+/// `m ← β1 m + (1 − β1) g`, `v ← β2 v + (1 − β2) g²`,
+/// `θ ← θ − (α / (1 − β1ᵗ)) · m / (√v / √(1 − β2ᵗ) + ε)` (PyTorch's form).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Adam<T> {
+    /// Hyperparameters; the learning rate may be changed between steps (schedules).
+    pub config: AdamConfig,
+    m: Vec<T>,
+    v: Vec<T>,
+    steps: u64,
+}
+
+impl<T: Real> Adam<T> {
+    /// Fresh state (zero moments) for `num_params` parameters.
+    /// Errors: [`NnError::InvalidHyperparameter`] for a config out of range.
+    pub fn new(num_params: usize, config: AdamConfig) -> Result<Self, NnError> {
+        config.validate()?;
+        Ok(Self {
+            config,
+            m: vec![T::zero(); num_params],
+            v: vec![T::zero(); num_params],
+            steps: 0,
+        })
+    }
+
+    /// Steps taken so far.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Forget the moments and the step count.
+    pub fn reset(&mut self) {
+        self.m.fill(T::zero());
+        self.v.fill(T::zero());
+        self.steps = 0;
+    }
+
+    /// One update of `params` along `grad` (descent). Errors on length mismatches, a config
+    /// made invalid since construction, or a non-finite gradient (nothing is changed then).
+    pub fn step(&mut self, params: &mut [T], grad: &[T]) -> Result<(), NnError> {
+        for (what, len) in [("parameters", params.len()), ("gradient", grad.len())] {
+            if len != self.m.len() {
+                return Err(NnError::DimensionMismatch {
+                    what,
+                    expected: self.m.len(),
+                    got: len,
+                });
+            }
+        }
+        self.config.validate()?;
+        if let Some(index) = grad.iter().position(|g| !g.is_finite()) {
+            return Err(NnError::NonFinite {
+                what: "gradient",
+                index,
+            });
+        }
+        self.steps += 1;
+        let c = &self.config;
+        let t = self.steps.min(i32::MAX as u64) as i32;
+        let bias1 = 1.0 - c.beta1.powi(t);
+        let bias2 = 1.0 - c.beta2.powi(t);
+        let step_size: T = nalgebra::convert(c.learning_rate / bias1);
+        let inv_sqrt_bias2: T = nalgebra::convert(1.0 / bias2.sqrt());
+        let (b1, b2): (T, T) = (nalgebra::convert(c.beta1), nalgebra::convert(c.beta2));
+        let (one_b1, one_b2): (T, T) = (
+            nalgebra::convert(1.0 - c.beta1),
+            nalgebra::convert(1.0 - c.beta2),
+        );
+        let eps: T = nalgebra::convert(c.epsilon);
+        for (((p, &g), m), v) in params
+            .iter_mut()
+            .zip(grad)
+            .zip(self.m.iter_mut())
+            .zip(self.v.iter_mut())
+        {
+            *m = b1 * *m + one_b1 * g;
+            *v = b2 * *v + one_b2 * g * g;
+            *p -= step_size * *m / (v.sqrt() * inv_sqrt_bias2 + eps);
+        }
+        Ok(())
+    }
+}
+
+/// The Euclidean norm of several gradient slices taken together.
+pub fn grad_norm<T: Real>(grads: &[&[T]]) -> T {
+    grads
+        .iter()
+        .flat_map(|g| g.iter())
+        .fold(T::zero(), |acc, &g| acc + g * g)
+        .sqrt()
+}
+
+/// Scale `grad` so that its norm is at most `max_norm`; returns the norm before clipping.
+/// Errors: [`NnError::InvalidHyperparameter`] unless `max_norm > 0`, [`NnError::NonFinite`]
+/// for a NaN or infinite gradient (left unchanged).
+pub fn clip_grad_norm<T: Real>(grad: &mut [T], max_norm: T) -> Result<T, NnError> {
+    clip_grad_norm_many(&mut [grad], max_norm)
+}
+
+/// [`clip_grad_norm`] over several slices with one joint norm (e.g. an encoder and a decoder
+/// trained by one loss).
+pub fn clip_grad_norm_many<T: Real>(grads: &mut [&mut [T]], max_norm: T) -> Result<T, NnError> {
+    if !(max_norm.is_finite() && max_norm > T::zero()) {
+        return Err(NnError::InvalidHyperparameter("max_norm must be > 0"));
+    }
+    let norm = grads
+        .iter()
+        .flat_map(|g| g.iter())
+        .fold(T::zero(), |acc, &g| acc + g * g)
+        .sqrt();
+    if !norm.is_finite() {
+        let index = grads
+            .iter()
+            .flat_map(|g| g.iter())
+            .position(|g| !g.is_finite())
+            .unwrap_or(0);
+        return Err(NnError::NonFinite {
+            what: "gradient",
+            index,
+        });
+    }
+    if norm > max_norm {
+        let scale = max_norm / norm;
+        grads
+            .iter_mut()
+            .flat_map(|g| g.iter_mut())
+            .for_each(|g| *g *= scale);
+    }
+    Ok(norm)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn first_step_on_a_quadratic_matches_hand_computation() {
+        // L(θ) = ½ Σ a_i θ_i², g = a ⊙ θ. θ0 = [1, −2, 0.5], a = [2, 1, 4] → g = [2, −2, 2].
+        // Step 1: m = 0.1 g, v = 0.001 g², m̂ = g, v̂ = g², θ1 = θ0 − α g / (|g| + ε).
+        let a = [2.0f64, 1.0, 4.0];
+        let mut theta = [1.0f64, -2.0, 0.5];
+        let lr = 0.1;
+        let mut adam = Adam::new(
+            3,
+            AdamConfig {
+                learning_rate: lr,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let grad: Vec<f64> = theta.iter().zip(&a).map(|(t, a)| t * a).collect();
+        adam.step(&mut theta, &grad).unwrap();
+        let expected = [
+            1.0 - lr * 2.0 / (2.0 + 1e-8),
+            -2.0 + lr * 2.0 / (2.0 + 1e-8),
+            0.5 - lr * 2.0 / (2.0 + 1e-8),
+        ];
+        for (t, e) in theta.iter().zip(&expected) {
+            assert!((t - e).abs() < 1e-15, "{t} vs {e}");
+        }
+        // Second step by hand for θ_0: g = 2·0.9 = 1.8, m = 0.09·2... computed explicitly.
+        let g2: Vec<f64> = theta.iter().zip(&a).map(|(t, a)| t * a).collect();
+        let m = 0.9 * (0.1 * 2.0) + 0.1 * g2[0];
+        let v = 0.999 * (0.001 * 4.0) + 0.001 * g2[0] * g2[0];
+        let want =
+            theta[0] - (lr / (1.0 - 0.81)) * m / (v.sqrt() / (1.0f64 - 0.998_001).sqrt() + 1e-8);
+        adam.step(&mut theta, &g2).unwrap();
+        assert!((theta[0] - want).abs() < 1e-14, "{} vs {want}", theta[0]);
+        assert_eq!(adam.steps(), 2);
+        // Many steps converge to the minimum at 0.
+        for _ in 0..2000 {
+            let g: Vec<f64> = theta.iter().zip(&a).map(|(t, a)| t * a).collect();
+            adam.step(&mut theta, &g).unwrap();
+        }
+        assert!(theta.iter().all(|t| t.abs() < 1e-2), "{theta:?}");
+    }
+
+    #[test]
+    fn adam_rejects_bad_input_without_changing_anything() {
+        assert!(matches!(
+            Adam::<f32>::new(
+                2,
+                AdamConfig {
+                    learning_rate: 0.0,
+                    ..Default::default()
+                }
+            ),
+            Err(NnError::InvalidHyperparameter(_))
+        ));
+        assert!(matches!(
+            Adam::<f32>::new(
+                2,
+                AdamConfig {
+                    beta2: 1.0,
+                    ..Default::default()
+                }
+            ),
+            Err(NnError::InvalidHyperparameter(_))
+        ));
+        let mut adam = Adam::<f32>::new(2, AdamConfig::default()).unwrap();
+        let mut p = [1.0f32, 2.0];
+        assert!(matches!(
+            adam.step(&mut p, &[1.0]),
+            Err(NnError::DimensionMismatch {
+                expected: 2,
+                got: 1,
+                ..
+            })
+        ));
+        assert!(matches!(
+            adam.step(&mut p, &[1.0, f32::NAN]),
+            Err(NnError::NonFinite { index: 1, .. })
+        ));
+        assert_eq!((p, adam.steps()), ([1.0, 2.0], 0));
+    }
+
+    #[test]
+    fn clipping_scales_to_the_max_norm_and_only_when_above() {
+        let mut g = [3.0f64, 4.0];
+        assert_eq!(clip_grad_norm(&mut g, 10.0).unwrap(), 5.0);
+        assert_eq!(g, [3.0, 4.0]);
+        assert_eq!(clip_grad_norm(&mut g, 1.0).unwrap(), 5.0);
+        assert!((g[0] - 0.6).abs() < 1e-15 && (g[1] - 0.8).abs() < 1e-15);
+        let (mut a, mut b) = ([3.0f64], [4.0f64]);
+        assert_eq!(
+            clip_grad_norm_many(&mut [&mut a, &mut b], 2.5).unwrap(),
+            5.0
+        );
+        assert_eq!((a, b), ([1.5], [2.0]));
+        assert!((grad_norm(&[&a, &b]) - 2.5).abs() < 1e-15);
+        assert!(matches!(
+            clip_grad_norm(&mut [1.0f64, f64::INFINITY], 1.0),
+            Err(NnError::NonFinite { index: 1, .. })
+        ));
+        assert!(matches!(
+            clip_grad_norm(&mut [1.0f64], 0.0),
+            Err(NnError::InvalidHyperparameter(_))
+        ));
+    }
+}

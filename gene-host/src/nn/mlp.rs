@@ -1,0 +1,1143 @@
+//! Batched multilayer perceptrons trained by backpropagation, written by hand over nalgebra.
+//!
+//! Layout, fixed for every caller: **samples are columns**. A batch of `n` inputs is an
+//! `in × n` matrix and the output an `out × n` matrix, so each sample is contiguous in
+//! nalgebra's column-major storage and a layer is one gemm, `Z = W·X`.
+//!
+//! Parameters live in one flat vector in gene-core's order (`gene_core::nn`): layer by layer,
+//! the weight matrix row-major (`out` rows of `in`) and then the bias. A row-major `out × in`
+//! weight is a column-major `in × out` matrix, so `W`, `Wᵀ` and the gradient `∂L/∂W = Δ·Xᵀ`
+//! are all strided views of flat slices and every product goes to nalgebra's gemm
+//! (matrixmultiply) without a transpose copy. Activations, deltas and tangents live in a
+//! [`Workspace`] that grows to the largest batch seen and is then reused without allocating.
+
+use std::path::Path;
+
+use std::any::Any;
+
+use nalgebra::{DMatrixView, DMatrixViewMut, Dyn, Matrix, MatrixView, Storage};
+use rand_core::RngCore;
+use serde::{Deserialize, Serialize};
+
+pub use gene_core::Activation;
+
+use super::{NnError, Real};
+
+/// A matrix view with run-time row and column strides (used for row-major weights and
+/// transposed activations).
+pub type StridedView<'a, T> = MatrixView<'a, T, Dyn, Dyn, Dyn, Dyn>;
+
+/// The current version of the JSON parameter format written by [`Mlp::to_json`].
+pub const MLP_FORMAT_VERSION: u32 = 1;
+const MLP_FORMAT_NAME: &str = "gene-mlp";
+
+/// Weight initialisation. Biases always start at zero.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Init {
+    /// Glorot/Xavier uniform: `W ~ U(−a, a)`, `a = √(6 / (in + out))`.
+    Xavier,
+    /// He/Kaiming uniform for ReLU: `W ~ U(−a, a)`, `a = √(6 / in)`.
+    He,
+    /// He for layers followed by ReLU, Xavier for tanh and identity layers.
+    Auto,
+}
+
+/// `act(z)` for any scalar; matches `gene_core::Activation::apply` on `f32` (ReLU maps NaN
+/// to 0 in both).
+#[inline(always)]
+pub fn activate<T: Real>(act: Activation, z: T) -> T {
+    match act {
+        Activation::Identity => z,
+        Activation::Relu => z.max(T::zero()),
+        Activation::Tanh => z.tanh(),
+    }
+}
+
+/// `act'(z)` expressed through the output `y = act(z)` (all three activations allow it, so the
+/// backward pass needs only the stored outputs).
+#[inline(always)]
+fn derivative_from_output<T: Real>(act: Activation, y: T) -> T {
+    match act {
+        Activation::Identity => T::one(),
+        Activation::Relu => {
+            if y > T::zero() {
+                T::one()
+            } else {
+                T::zero()
+            }
+        }
+        Activation::Tanh => T::one() - y * y,
+    }
+}
+
+/// Multiply `delta` in place by `act'` evaluated through the outputs `y`.
+#[inline]
+fn scale_by_derivative<T: Real>(act: Activation, delta: &mut [T], y: &[T]) {
+    match act {
+        Activation::Identity => {}
+        Activation::Relu => delta.iter_mut().zip(y).for_each(|(d, &y)| {
+            if y <= T::zero() {
+                *d = T::zero();
+            }
+        }),
+        Activation::Tanh => delta
+            .iter_mut()
+            .zip(y)
+            .for_each(|(d, &y)| *d *= T::one() - y * y),
+    }
+}
+
+/// Reusable buffers for one network's forward, backward and JVP passes: the input copy, every
+/// layer's output, and two ping-pong buffers each for deltas and tangents. Buffers only grow.
+#[derive(Debug, Clone, Default)]
+pub struct Workspace<T> {
+    /// Layer sizes of the network whose forward pass is cached (empty: none yet).
+    sizes: Vec<usize>,
+    /// Batch size of the cached forward pass.
+    batch: usize,
+    input: Vec<T>,
+    outputs: Vec<Vec<T>>,
+    delta: [Vec<T>; 2],
+    tangent: [Vec<T>; 2],
+}
+
+fn grow<T: Real>(v: &mut Vec<T>, len: usize) {
+    if v.len() < len {
+        v.resize(len, T::zero());
+    }
+}
+
+impl<T: Real> Workspace<T> {
+    /// An empty workspace; it sizes itself on first use.
+    pub fn new() -> Self {
+        Self {
+            sizes: Vec::new(),
+            batch: 0,
+            input: Vec::new(),
+            outputs: Vec::new(),
+            delta: [Vec::new(), Vec::new()],
+            tangent: [Vec::new(), Vec::new()],
+        }
+    }
+
+    fn prepare(&mut self, sizes: &[usize], batch: usize) {
+        if self.sizes != sizes {
+            self.sizes.clear();
+            self.sizes.extend_from_slice(sizes);
+        }
+        self.batch = batch;
+        grow(&mut self.input, sizes[0] * batch);
+        self.outputs.resize_with(sizes.len() - 1, Vec::new);
+        for (out, &size) in self.outputs.iter_mut().zip(&sizes[1..]) {
+            grow(out, size * batch);
+        }
+        let widest = sizes.iter().copied().max().unwrap_or(0) * batch;
+        for buf in self.delta.iter_mut().chain(self.tangent.iter_mut()) {
+            grow(buf, widest);
+        }
+    }
+
+    /// The output of the last forward pass, `out × batch`, if there was one.
+    pub fn output(&self) -> Option<DMatrixView<'_, T>> {
+        let out = *self.sizes.last()?;
+        let layers = self.outputs.len();
+        Some(DMatrixView::from_slice(
+            &self.outputs[layers - 1][..out * self.batch],
+            out,
+            self.batch,
+        ))
+    }
+}
+
+/// A read-only strided matrix over a slice: element `(r, c)` is `data[r·rs + c·cs]`.
+#[derive(Clone, Copy)]
+struct Mat<'a, T> {
+    data: &'a [T],
+    rows: usize,
+    cols: usize,
+    rs: usize,
+    cs: usize,
+}
+
+/// The writable counterpart of [`Mat`].
+struct MatMut<'a, T> {
+    data: &'a mut [T],
+    rows: usize,
+    cols: usize,
+    rs: usize,
+    cs: usize,
+}
+
+/// Column-major `rows × cols` (each column, i.e. each sample, contiguous).
+#[inline]
+fn col_major<T>(data: &[T], rows: usize, cols: usize) -> Mat<'_, T> {
+    Mat {
+        data,
+        rows,
+        cols,
+        rs: 1,
+        cs: rows,
+    }
+}
+
+#[inline]
+fn col_major_mut<T>(data: &mut [T], rows: usize, cols: usize) -> MatMut<'_, T> {
+    MatMut {
+        data,
+        rows,
+        cols,
+        rs: 1,
+        cs: rows,
+    }
+}
+
+/// Row-major `rows × cols`; a column-major buffer read row-major is its transpose.
+#[inline]
+fn row_major<T>(data: &[T], rows: usize, cols: usize) -> Mat<'_, T> {
+    Mat {
+        data,
+        rows,
+        cols,
+        rs: cols,
+        cs: 1,
+    }
+}
+
+#[inline]
+fn row_major_mut<T>(data: &mut [T], rows: usize, cols: usize) -> MatMut<'_, T> {
+    MatMut {
+        data,
+        rows,
+        cols,
+        rs: cols,
+        cs: 1,
+    }
+}
+
+/// Whether every element of a `rows × cols` matrix with strides `rs`, `cs` lies in `len`.
+#[inline]
+fn fits(len: usize, rows: usize, cols: usize, rs: usize, cs: usize) -> bool {
+    rows == 0 || cols == 0 || (rows - 1) * rs + (cols - 1) * cs < len
+}
+
+/// `c ← α·a·b + β·c` by matrixmultiply's strided sgemm/dgemm (`c` is not read when `β = 0`).
+/// nalgebra's own `gemm` is not used because for a dimension ≤ 5 it falls back to a gemv
+/// path that mishandles strided views; matrixmultiply takes any strides at full speed.
+#[inline]
+fn gemm<T: Real>(c: &mut MatMut<'_, T>, alpha: T, a: Mat<'_, T>, b: Mat<'_, T>, beta: T) {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    assert!(
+        b.rows == k && c.rows == m && c.cols == n,
+        "gemm: shape mismatch"
+    );
+    assert!(
+        fits(a.data.len(), m, k, a.rs, a.cs)
+            && fits(b.data.len(), k, n, b.rs, b.cs)
+            && fits(c.data.len(), m, n, c.rs, c.cs),
+        "gemm: view out of bounds"
+    );
+    let any_alpha: &dyn Any = &alpha;
+    let any_beta: &dyn Any = &beta;
+    if let (Some(&al), Some(&be)) = (
+        any_alpha.downcast_ref::<f32>(),
+        any_beta.downcast_ref::<f32>(),
+    ) {
+        // SAFETY: `T` is `f32` (checked by the downcast), every index the kernel touches is
+        // inside its slice (asserted above), and `c` is borrowed mutably, so it aliases neither
+        // `a` nor `b`.
+        unsafe {
+            matrixmultiply::sgemm(
+                m,
+                k,
+                n,
+                al,
+                a.data.as_ptr().cast::<f32>(),
+                a.rs as isize,
+                a.cs as isize,
+                b.data.as_ptr().cast::<f32>(),
+                b.rs as isize,
+                b.cs as isize,
+                be,
+                c.data.as_mut_ptr().cast::<f32>(),
+                c.rs as isize,
+                c.cs as isize,
+            );
+        }
+    } else if let (Some(&al), Some(&be)) = (
+        any_alpha.downcast_ref::<f64>(),
+        any_beta.downcast_ref::<f64>(),
+    ) {
+        // SAFETY: as above, with `T` = `f64`.
+        unsafe {
+            matrixmultiply::dgemm(
+                m,
+                k,
+                n,
+                al,
+                a.data.as_ptr().cast::<f64>(),
+                a.rs as isize,
+                a.cs as isize,
+                b.data.as_ptr().cast::<f64>(),
+                b.rs as isize,
+                b.cs as isize,
+                be,
+                c.data.as_mut_ptr().cast::<f64>(),
+                c.rs as isize,
+                c.cs as isize,
+            );
+        }
+    } else {
+        // Any other `RealField` (SIMD lanes, ...): the plain triple loop.
+        for i in 0..m {
+            for j in 0..n {
+                let mut acc = T::zero();
+                for l in 0..k {
+                    acc += a.data[i * a.rs + l * a.cs] * b.data[l * b.rs + j * b.cs];
+                }
+                let ci = &mut c.data[i * c.rs + j * c.cs];
+                *ci = if beta == T::zero() {
+                    alpha * acc
+                } else {
+                    alpha * acc + beta * *ci
+                };
+            }
+        }
+    }
+}
+
+/// A batched MLP: `sizes[0] → sizes[1] → … → sizes[L]` with one activation per layer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mlp<T> {
+    sizes: Vec<usize>,
+    activations: Vec<Activation>,
+    /// Flat parameters in gene-core's order.
+    params: Vec<T>,
+    /// `offsets[l]` is where layer `l`'s weights start; `offsets[L]` is the parameter count.
+    offsets: Vec<usize>,
+}
+
+fn layer_offsets(sizes: &[usize], activations: &[Activation]) -> Result<Vec<usize>, NnError> {
+    if sizes.len() < 2 {
+        return Err(NnError::InvalidShape(
+            "an MLP needs at least an input and an output size",
+        ));
+    }
+    if sizes.contains(&0) {
+        return Err(NnError::InvalidShape("layer sizes must be positive"));
+    }
+    if activations.len() != sizes.len() - 1 {
+        return Err(NnError::DimensionMismatch {
+            what: "activations (one per layer)",
+            expected: sizes.len() - 1,
+            got: activations.len(),
+        });
+    }
+    let mut offsets = Vec::with_capacity(sizes.len());
+    let mut total = 0usize;
+    offsets.push(0);
+    for w in sizes.windows(2) {
+        total = w[1]
+            .checked_mul(w[0])
+            .and_then(|p| p.checked_add(w[1]))
+            .and_then(|p| p.checked_add(total))
+            .ok_or(NnError::InvalidShape("parameter count overflows usize"))?;
+        offsets.push(total);
+    }
+    Ok(offsets)
+}
+
+fn check_batch<T: Real, S: Storage<T, Dyn, Dyn>>(
+    what: &'static str,
+    m: &Matrix<T, Dyn, Dyn, S>,
+    rows: usize,
+) -> Result<(), NnError> {
+    if m.nrows() != rows {
+        return Err(NnError::DimensionMismatch {
+            what,
+            expected: rows,
+            got: m.nrows(),
+        });
+    }
+    if m.ncols() == 0 {
+        return Err(NnError::EmptyBatch);
+    }
+    Ok(())
+}
+
+impl<T: Real> Mlp<T> {
+    /// A freshly initialised network (biases zero, weights by `init` from `rng`).
+    /// Errors: [`NnError::InvalidShape`] for fewer than two sizes or a zero size,
+    /// [`NnError::DimensionMismatch`] unless there is one activation per layer.
+    pub fn new(
+        sizes: &[usize],
+        activations: &[Activation],
+        init: Init,
+        rng: &mut impl RngCore,
+    ) -> Result<Self, NnError> {
+        let offsets = layer_offsets(sizes, activations)?;
+        let mut params = vec![T::zero(); offsets[sizes.len() - 1]];
+        for l in 0..sizes.len() - 1 {
+            let (fan_in, fan_out) = (sizes[l], sizes[l + 1]);
+            let xavier = (6.0 / (fan_in + fan_out) as f64).sqrt();
+            let he = (6.0 / fan_in as f64).sqrt();
+            let a = match (init, activations[l]) {
+                (Init::Xavier, _) => xavier,
+                (Init::He, _) | (Init::Auto, Activation::Relu) => he,
+                (Init::Auto, _) => xavier,
+            };
+            let w = &mut params[offsets[l]..offsets[l] + fan_in * fan_out];
+            for p in w {
+                *p = nalgebra::convert(a * (2.0 * super::uniform01(rng) - 1.0));
+            }
+        }
+        Ok(Self {
+            sizes: sizes.to_vec(),
+            activations: activations.to_vec(),
+            params,
+            offsets,
+        })
+    }
+
+    /// A network with the given flat parameters (gene-core order).
+    /// Errors: as [`Mlp::new`], plus [`NnError::DimensionMismatch`] for a wrong parameter count
+    /// and [`NnError::NonFinite`] for a NaN or infinite parameter.
+    pub fn from_params(
+        sizes: &[usize],
+        activations: &[Activation],
+        params: Vec<T>,
+    ) -> Result<Self, NnError> {
+        let offsets = layer_offsets(sizes, activations)?;
+        let expected = offsets[sizes.len() - 1];
+        if params.len() != expected {
+            return Err(NnError::DimensionMismatch {
+                what: "parameters",
+                expected,
+                got: params.len(),
+            });
+        }
+        if let Some(index) = params.iter().position(|p| !p.is_finite()) {
+            return Err(NnError::NonFinite {
+                what: "parameter",
+                index,
+            });
+        }
+        Ok(Self {
+            sizes: sizes.to_vec(),
+            activations: activations.to_vec(),
+            params,
+            offsets,
+        })
+    }
+
+    /// Layer sizes, input first.
+    pub fn sizes(&self) -> &[usize] {
+        &self.sizes
+    }
+
+    /// One activation per layer.
+    pub fn activations(&self) -> &[Activation] {
+        &self.activations
+    }
+
+    /// Number of layers (weight matrices).
+    pub fn num_layers(&self) -> usize {
+        self.sizes.len() - 1
+    }
+
+    /// Input dimension.
+    pub fn input_dim(&self) -> usize {
+        self.sizes[0]
+    }
+
+    /// Output dimension.
+    pub fn output_dim(&self) -> usize {
+        self.sizes[self.sizes.len() - 1]
+    }
+
+    /// Total number of parameters.
+    pub fn num_params(&self) -> usize {
+        self.params.len()
+    }
+
+    /// The flat parameter vector (gene-core order: per layer row-major weights, then bias).
+    pub fn params(&self) -> &[T] {
+        &self.params
+    }
+
+    /// Mutable flat parameters, for optimisers. Writing NaN here is the caller's business.
+    pub fn params_mut(&mut self) -> &mut [T] {
+        &mut self.params
+    }
+
+    /// Overwrite all parameters from a flat vector. Errors on a wrong length or non-finite
+    /// value; the network is unchanged on error.
+    pub fn set_params(&mut self, params: &[T]) -> Result<(), NnError> {
+        if params.len() != self.params.len() {
+            return Err(NnError::DimensionMismatch {
+                what: "parameters",
+                expected: self.params.len(),
+                got: params.len(),
+            });
+        }
+        if let Some(index) = params.iter().position(|p| !p.is_finite()) {
+            return Err(NnError::NonFinite {
+                what: "parameter",
+                index,
+            });
+        }
+        self.params.copy_from_slice(params);
+        Ok(())
+    }
+
+    /// The flat range of layer `l`'s parameters (weights then bias).
+    pub fn layer_range(&self, l: usize) -> std::ops::Range<usize> {
+        self.offsets[l]..self.offsets[l + 1]
+    }
+
+    /// Layer `l`'s weights as an `out × in` view and its bias. Panics if `l` is not a layer.
+    pub fn layer(&self, l: usize) -> (StridedView<'_, T>, &[T]) {
+        let (fan_in, fan_out) = (self.sizes[l], self.sizes[l + 1]);
+        let p = &self.params[self.layer_range(l)];
+        let (w, b) = p.split_at(fan_in * fan_out);
+        (
+            StridedView::from_slice_with_strides(w, fan_out, fan_in, fan_in, 1),
+            b,
+        )
+    }
+
+    /// Layer `l`'s weights as a row-major `out × in` matrix over the flat parameters.
+    fn weight(&self, l: usize) -> Mat<'_, T> {
+        let (fan_in, fan_out) = (self.sizes[l], self.sizes[l + 1]);
+        row_major(&self.params[self.offsets[l]..], fan_out, fan_in)
+    }
+
+    fn bias(&self, l: usize) -> &[T] {
+        let start = self.offsets[l] + self.sizes[l] * self.sizes[l + 1];
+        &self.params[start..self.offsets[l + 1]]
+    }
+
+    /// Forward pass on a batch (`in × n`, samples are columns). Caches every layer's output in
+    /// `ws` for [`Mlp::backward`] and returns the output, `out × n`.
+    /// Errors: [`NnError::DimensionMismatch`] for a wrong row count, [`NnError::EmptyBatch`].
+    pub fn forward<'w, S: Storage<T, Dyn, Dyn>>(
+        &self,
+        x: &Matrix<T, Dyn, Dyn, S>,
+        ws: &'w mut Workspace<T>,
+    ) -> Result<DMatrixView<'w, T>, NnError> {
+        check_batch("input rows", x, self.input_dim())?;
+        let n = x.ncols();
+        ws.prepare(&self.sizes, n);
+        DMatrixViewMut::from_slice(&mut ws.input[..self.sizes[0] * n], self.sizes[0], n)
+            .copy_from(x);
+        for l in 0..self.num_layers() {
+            let (fan_in, fan_out) = (self.sizes[l], self.sizes[l + 1]);
+            let (done, rest) = ws.outputs.split_at_mut(l);
+            let a_in = if l == 0 {
+                &ws.input[..fan_in * n]
+            } else {
+                &done[l - 1][..fan_in * n]
+            };
+            let out = &mut rest[0][..fan_out * n];
+            gemm(
+                &mut col_major_mut(out, fan_out, n),
+                T::one(),
+                self.weight(l),
+                col_major(a_in, fan_in, n),
+                T::zero(),
+            );
+            let b = self.bias(l);
+            let act = self.activations[l];
+            for col in out.chunks_exact_mut(fan_out) {
+                for (v, &bo) in col.iter_mut().zip(b) {
+                    *v = activate(act, *v + bo);
+                }
+            }
+        }
+        let out = self.output_dim();
+        Ok(DMatrixView::from_slice(
+            &ws.outputs[self.num_layers() - 1][..out * n],
+            out,
+            n,
+        ))
+    }
+
+    fn check_cache<S: Storage<T, Dyn, Dyn>>(
+        &self,
+        ws: &Workspace<T>,
+        d_output: &Matrix<T, Dyn, Dyn, S>,
+        grad: &[T],
+    ) -> Result<(), NnError> {
+        if ws.sizes != self.sizes || ws.batch == 0 {
+            return Err(NnError::NoForwardPass);
+        }
+        check_batch("output-gradient rows", d_output, self.output_dim())?;
+        if d_output.ncols() != ws.batch {
+            return Err(NnError::DimensionMismatch {
+                what: "output-gradient columns (batch of the forward pass)",
+                expected: ws.batch,
+                got: d_output.ncols(),
+            });
+        }
+        if grad.len() != self.num_params() {
+            return Err(NnError::DimensionMismatch {
+                what: "gradient length",
+                expected: self.num_params(),
+                got: grad.len(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Backward pass through the batch cached by the last [`Mlp::forward`] on `ws`: given
+    /// `∂L/∂Y` (`out × n`), writes `∂L/∂θ` (summed over the batch, gene-core order) into
+    /// `grad`, overwriting it. The cache stays valid for further backward passes.
+    /// Errors: [`NnError::NoForwardPass`], [`NnError::DimensionMismatch`].
+    pub fn backward<S: Storage<T, Dyn, Dyn>>(
+        &self,
+        ws: &mut Workspace<T>,
+        d_output: &Matrix<T, Dyn, Dyn, S>,
+        grad: &mut [T],
+    ) -> Result<(), NnError> {
+        self.backward_impl(ws, d_output, grad, false).map(|_| ())
+    }
+
+    /// [`Mlp::backward`] that also returns `∂L/∂X` (`in × n`), e.g. `∂Q/∂a` for MADDPG.
+    pub fn backward_with_input_grad<'w, S: Storage<T, Dyn, Dyn>>(
+        &self,
+        ws: &'w mut Workspace<T>,
+        d_output: &Matrix<T, Dyn, Dyn, S>,
+        grad: &mut [T],
+    ) -> Result<DMatrixView<'w, T>, NnError> {
+        let buf = self.backward_impl(ws, d_output, grad, true)?;
+        let (fan_in, n) = (self.input_dim(), ws.batch);
+        Ok(DMatrixView::from_slice(
+            &ws.delta[buf][..fan_in * n],
+            fan_in,
+            n,
+        ))
+    }
+
+    /// Returns the delta buffer that holds `∂L/∂X` when `want_input` is set.
+    fn backward_impl<S: Storage<T, Dyn, Dyn>>(
+        &self,
+        ws: &mut Workspace<T>,
+        d_output: &Matrix<T, Dyn, Dyn, S>,
+        grad: &mut [T],
+        want_input: bool,
+    ) -> Result<usize, NnError> {
+        self.check_cache(ws, d_output, grad)?;
+        let n = ws.batch;
+        let out = self.output_dim();
+        DMatrixViewMut::from_slice(&mut ws.delta[0][..out * n], out, n).copy_from(d_output);
+        let mut cur = 0;
+        for l in (0..self.num_layers()).rev() {
+            let (fan_in, fan_out) = (self.sizes[l], self.sizes[l + 1]);
+            let [d0, d1] = &mut ws.delta;
+            let (delta, next) = if cur == 0 { (d0, d1) } else { (d1, d0) };
+            let delta = &mut delta[..fan_out * n];
+            scale_by_derivative(self.activations[l], delta, &ws.outputs[l][..fan_out * n]);
+            let a_in = if l == 0 {
+                &ws.input[..fan_in * n]
+            } else {
+                &ws.outputs[l - 1][..fan_in * n]
+            };
+            let (gw, gb) =
+                grad[self.offsets[l]..self.offsets[l + 1]].split_at_mut(fan_in * fan_out);
+            // ∂L/∂W = Δ·Xᵀ; Xᵀ is the activation buffer read row-major.
+            gemm(
+                &mut row_major_mut(gw, fan_out, fan_in),
+                T::one(),
+                col_major(delta, fan_out, n),
+                row_major(a_in, n, fan_in),
+                T::zero(),
+            );
+            gb.fill(T::zero());
+            for col in delta.chunks_exact(fan_out) {
+                for (g, &d) in gb.iter_mut().zip(col) {
+                    *g += d;
+                }
+            }
+            if l > 0 || want_input {
+                // ∂L/∂X = Wᵀ·Δ; the row-major `out × in` weights are a column-major `in × out`.
+                let w = &self.params[self.offsets[l]..self.offsets[l] + fan_in * fan_out];
+                gemm(
+                    &mut col_major_mut(&mut next[..fan_in * n], fan_in, n),
+                    T::one(),
+                    col_major(w, fan_in, fan_out),
+                    col_major(delta, fan_out, n),
+                    T::zero(),
+                );
+                cur = 1 - cur;
+            }
+        }
+        Ok(cur)
+    }
+
+    /// Forward-mode Jacobian-vector product with respect to the parameters: for a direction
+    /// `v` in parameter space (gene-core order), returns `(∂Y/∂θ)·v` (`out × n`), the
+    /// directional derivative of the batch output. Also leaves the forward cache in `ws`, so
+    /// a following [`Mlp::backward`] gives the vector-Jacobian product at the same point (TRPO's
+    /// Fisher-vector product is `Jᵀ M J v`).
+    pub fn jvp<'w, S: Storage<T, Dyn, Dyn>>(
+        &self,
+        x: &Matrix<T, Dyn, Dyn, S>,
+        direction: &[T],
+        ws: &'w mut Workspace<T>,
+    ) -> Result<DMatrixView<'w, T>, NnError> {
+        if direction.len() != self.num_params() {
+            return Err(NnError::DimensionMismatch {
+                what: "JVP direction length",
+                expected: self.num_params(),
+                got: direction.len(),
+            });
+        }
+        self.forward(x, ws)?;
+        let n = ws.batch;
+        let mut cur = 0;
+        for l in 0..self.num_layers() {
+            let (fan_in, fan_out) = (self.sizes[l], self.sizes[l + 1]);
+            let [t0, t1] = &mut ws.tangent;
+            let (prev, next) = if cur == 0 { (t0, t1) } else { (t1, t0) };
+            let next = &mut next[..fan_out * n];
+            let a_in = if l == 0 {
+                &ws.input[..fan_in * n]
+            } else {
+                &ws.outputs[l - 1][..fan_in * n]
+            };
+            let v = &direction[self.offsets[l]..self.offsets[l + 1]];
+            let (vw, vb) = v.split_at(fan_in * fan_out);
+            let mut dz = col_major_mut(next, fan_out, n);
+            // dZ = dW·X + W·dX (+ db below); the input's tangent is zero.
+            gemm(
+                &mut dz,
+                T::one(),
+                row_major(vw, fan_out, fan_in),
+                col_major(a_in, fan_in, n),
+                T::zero(),
+            );
+            if l > 0 {
+                gemm(
+                    &mut dz,
+                    T::one(),
+                    self.weight(l),
+                    col_major(&prev[..fan_in * n], fan_in, n),
+                    T::one(),
+                );
+            }
+            let act = self.activations[l];
+            let y = &ws.outputs[l][..fan_out * n];
+            for (col, ycol) in next.chunks_exact_mut(fan_out).zip(y.chunks_exact(fan_out)) {
+                for ((t, &b), &y) in col.iter_mut().zip(vb).zip(ycol) {
+                    *t = (*t + b) * derivative_from_output(act, y);
+                }
+            }
+            cur = 1 - cur;
+        }
+        let out = self.output_dim();
+        Ok(DMatrixView::from_slice(&ws.tangent[cur][..out * n], out, n))
+    }
+
+    /// The parameters as versioned JSON (`{"format": "gene-mlp", "version": 1, ...}`), values
+    /// written as `f64` so `f32` parameters round-trip exactly.
+    pub fn to_json(&self) -> String {
+        let file = MlpFile {
+            format: MLP_FORMAT_NAME.to_owned(),
+            version: MLP_FORMAT_VERSION,
+            sizes: self.sizes.clone(),
+            activations: self
+                .activations
+                .iter()
+                .map(|a| activation_name(*a).to_owned())
+                .collect(),
+            params: self
+                .params
+                .iter()
+                .map(|p| p.to_subset().unwrap_or(f64::NAN))
+                .collect(),
+        };
+        // Serialising plain numbers, strings and vectors cannot fail.
+        serde_json::to_string(&file).unwrap_or_default()
+    }
+
+    /// Parse [`Mlp::to_json`] output. Errors: [`NnError::Json`], [`NnError::WrongFormat`],
+    /// [`NnError::UnsupportedVersion`], [`NnError::UnknownActivation`], and the shape and
+    /// finiteness errors of [`Mlp::from_params`] (a value outside `T`'s range is non-finite).
+    pub fn from_json(json: &str) -> Result<Self, NnError> {
+        let file: MlpFile = serde_json::from_str(json)?;
+        if file.format != MLP_FORMAT_NAME {
+            return Err(NnError::WrongFormat(file.format));
+        }
+        if file.version != MLP_FORMAT_VERSION {
+            return Err(NnError::UnsupportedVersion {
+                supported: MLP_FORMAT_VERSION,
+                found: file.version,
+            });
+        }
+        let activations = file
+            .activations
+            .iter()
+            .map(|a| activation_from_name(a))
+            .collect::<Result<Vec<_>, _>>()?;
+        let params = file.params.iter().map(|&p| nalgebra::convert(p)).collect();
+        Self::from_params(&file.sizes, &activations, params)
+    }
+
+    /// Write [`Mlp::to_json`] to a file.
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<(), NnError> {
+        std::fs::write(path, self.to_json())?;
+        Ok(())
+    }
+
+    /// Read a file written by [`Mlp::save`].
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, NnError> {
+        Self::from_json(&std::fs::read_to_string(path)?)
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+struct MlpFile {
+    format: String,
+    version: u32,
+    sizes: Vec<usize>,
+    activations: Vec<String>,
+    params: Vec<f64>,
+}
+
+fn activation_name(a: Activation) -> &'static str {
+    match a {
+        Activation::Identity => "identity",
+        Activation::Relu => "relu",
+        Activation::Tanh => "tanh",
+    }
+}
+
+fn activation_from_name(name: &str) -> Result<Activation, NnError> {
+    match name {
+        "identity" => Ok(Activation::Identity),
+        "relu" => Ok(Activation::Relu),
+        "tanh" => Ok(Activation::Tanh),
+        other => Err(NnError::UnknownActivation(other.to_owned())),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::DMatrix;
+    use rand_pcg::Pcg64Mcg;
+
+    use super::*;
+    use crate::nn::{Adam, AdamConfig, standard_normal};
+
+    fn random_matrix(rows: usize, cols: usize, rng: &mut Pcg64Mcg) -> DMatrix<f64> {
+        DMatrix::from_fn(rows, cols, |_, _| standard_normal(rng))
+    }
+
+    /// `L = Σ c ⊙ Y`, so `∂L/∂Y = c`.
+    fn weighted_sum(net: &Mlp<f64>, x: &DMatrix<f64>, c: &DMatrix<f64>) -> f64 {
+        let mut ws = Workspace::new();
+        net.forward(x, &mut ws).unwrap().component_mul(c).sum()
+    }
+
+    const SHAPES: &[&[usize]] = &[&[3, 5, 4, 2], &[1, 7, 1], &[4, 3, 3, 3, 2], &[2, 6]];
+    const ACTS: &[Activation] = &[Activation::Relu, Activation::Tanh, Activation::Identity];
+
+    /// Every shape with every activation on all layers, plus a mixed stack. Parameters get
+    /// noise on top of the init so that biases are non-zero: with zero biases a ReLU unit whose
+    /// inputs are all zero sits exactly on its kink, where no derivative exists.
+    fn nets(rng: &mut Pcg64Mcg) -> Vec<Mlp<f64>> {
+        let mut nets = Vec::new();
+        for sizes in SHAPES {
+            let mixed: Vec<_> = (0..sizes.len() - 1).map(|l| ACTS[l % 3]).collect();
+            let stacks = ACTS.iter().map(|&act| vec![act; sizes.len() - 1]);
+            for (i, acts) in stacks.chain([mixed]).enumerate() {
+                let init = if i % 2 == 0 { Init::Xavier } else { Init::He };
+                let mut net = Mlp::new(sizes, &acts, init, rng).unwrap();
+                for p in net.params_mut().iter_mut() {
+                    *p += 0.1 * standard_normal(rng);
+                }
+                nets.push(net);
+            }
+        }
+        nets
+    }
+
+    #[test]
+    fn backward_matches_central_differences_for_params_and_inputs() {
+        let mut rng = Pcg64Mcg::new(7);
+        let h = 1e-6;
+        for net in nets(&mut rng) {
+            let n = 5;
+            let x = random_matrix(net.input_dim(), n, &mut rng);
+            let c = random_matrix(net.output_dim(), n, &mut rng);
+            let mut ws = Workspace::new();
+            net.forward(&x, &mut ws).unwrap();
+            let mut grad = vec![0.0; net.num_params()];
+            let dx = net
+                .backward_with_input_grad(&mut ws, &c, &mut grad)
+                .unwrap()
+                .clone_owned();
+            let mut probe = net.clone();
+            for (i, &g) in grad.iter().enumerate() {
+                let p = net.params()[i];
+                probe.params_mut()[i] = p + h;
+                let up = weighted_sum(&probe, &x, &c);
+                probe.params_mut()[i] = p - h;
+                let down = weighted_sum(&probe, &x, &c);
+                probe.params_mut()[i] = p;
+                let fd = (up - down) / (2.0 * h);
+                assert!(
+                    (fd - g).abs() < 1e-6 * (1.0 + fd.abs()),
+                    "{:?} {:?} param {i}: fd {fd} vs backprop {g}",
+                    net.sizes(),
+                    net.activations(),
+                );
+            }
+            for i in 0..x.len() {
+                let mut xp = x.clone();
+                xp[i] += h;
+                let up = weighted_sum(&net, &xp, &c);
+                xp[i] -= 2.0 * h;
+                let down = weighted_sum(&net, &xp, &c);
+                let fd = (up - down) / (2.0 * h);
+                assert!(
+                    (fd - dx[i]).abs() < 1e-6 * (1.0 + fd.abs()),
+                    "{:?} {:?} input {i}: fd {fd} vs backprop {}",
+                    net.sizes(),
+                    net.activations(),
+                    dx[i]
+                );
+            }
+            // Plain backward gives the same parameter gradient.
+            let mut again = vec![f64::NAN; net.num_params()];
+            net.backward(&mut ws, &c, &mut again).unwrap();
+            assert_eq!(again, grad);
+        }
+    }
+
+    #[test]
+    fn jvp_matches_central_differences() {
+        let mut rng = Pcg64Mcg::new(11);
+        let h = 1e-6;
+        for net in nets(&mut rng) {
+            let n = 4;
+            let x = random_matrix(net.input_dim(), n, &mut rng);
+            let v: Vec<f64> = (0..net.num_params())
+                .map(|_| standard_normal(&mut rng))
+                .collect();
+            let mut ws = Workspace::new();
+            let jv = net.jvp(&x, &v, &mut ws).unwrap().clone_owned();
+            let shifted = |s: f64| {
+                let p: Vec<f64> = net
+                    .params()
+                    .iter()
+                    .zip(&v)
+                    .map(|(p, v)| p + s * v)
+                    .collect();
+                let m = Mlp::from_params(net.sizes(), net.activations(), p).unwrap();
+                let mut ws = Workspace::new();
+                m.forward(&x, &mut ws).unwrap().clone_owned()
+            };
+            let fd = (shifted(h) - shifted(-h)) / (2.0 * h);
+            for (a, b) in fd.iter().zip(jv.iter()) {
+                assert!(
+                    (a - b).abs() < 1e-6 * (1.0 + a.abs()),
+                    "{:?} {:?}: fd {a} vs jvp {b}",
+                    net.sizes(),
+                    net.activations()
+                );
+            }
+            // The forward cache left by jvp is the forward pass at θ.
+            assert_eq!(ws.output().unwrap().clone_owned(), shifted(0.0));
+        }
+    }
+
+    #[test]
+    fn workspace_reuse_across_batch_sizes_gives_the_same_results() {
+        let mut rng = Pcg64Mcg::new(3);
+        let net =
+            Mlp::<f64>::new(&[3, 8, 2], &[Activation::Tanh; 2], Init::Auto, &mut rng).unwrap();
+        let big = random_matrix(3, 9, &mut rng);
+        let small = big.columns(0, 2).clone_owned();
+        let mut fresh = Workspace::new();
+        let expected = net.forward(&small, &mut fresh).unwrap().clone_owned();
+        let mut ws = Workspace::new();
+        net.forward(&big, &mut ws).unwrap();
+        assert_eq!(
+            net.forward(&small, &mut ws).unwrap().clone_owned(),
+            expected
+        );
+        // Each column is computed independently of the others.
+        let full = net.forward(&big, &mut ws).unwrap().clone_owned();
+        assert_eq!(full.columns(0, 2).clone_owned(), expected);
+    }
+
+    #[test]
+    fn bad_shapes_and_calls_are_typed_errors() {
+        let mut rng = Pcg64Mcg::new(1);
+        assert!(matches!(
+            Mlp::<f32>::new(&[3], &[], Init::He, &mut rng),
+            Err(NnError::InvalidShape(_))
+        ));
+        assert!(matches!(
+            Mlp::<f32>::new(&[3, 0, 1], &[Activation::Relu; 2], Init::He, &mut rng),
+            Err(NnError::InvalidShape(_))
+        ));
+        assert!(matches!(
+            Mlp::<f32>::new(&[3, 2], &[Activation::Relu; 2], Init::He, &mut rng),
+            Err(NnError::DimensionMismatch {
+                expected: 1,
+                got: 2,
+                ..
+            })
+        ));
+        let net = Mlp::<f32>::new(&[3, 4, 2], &[Activation::Relu; 2], Init::He, &mut rng).unwrap();
+        let mut ws = Workspace::new();
+        let mut grad = vec![0.0; net.num_params()];
+        let dy = DMatrix::<f32>::zeros(2, 5);
+        assert!(matches!(
+            net.backward(&mut ws, &dy, &mut grad),
+            Err(NnError::NoForwardPass)
+        ));
+        assert!(matches!(
+            net.forward(&DMatrix::<f32>::zeros(2, 5), &mut ws),
+            Err(NnError::DimensionMismatch {
+                expected: 3,
+                got: 2,
+                ..
+            })
+        ));
+        assert!(matches!(
+            net.forward(&DMatrix::<f32>::zeros(3, 0), &mut ws),
+            Err(NnError::EmptyBatch)
+        ));
+        net.forward(&DMatrix::<f32>::zeros(3, 4), &mut ws).unwrap();
+        assert!(matches!(
+            net.backward(&mut ws, &dy, &mut grad),
+            Err(NnError::DimensionMismatch {
+                expected: 4,
+                got: 5,
+                ..
+            })
+        ));
+        assert!(matches!(
+            net.backward(&mut ws, &DMatrix::<f32>::zeros(2, 4), &mut grad[1..]),
+            Err(NnError::DimensionMismatch { .. })
+        ));
+        assert!(matches!(
+            net.jvp(&DMatrix::<f32>::zeros(3, 4), &grad[1..], &mut ws),
+            Err(NnError::DimensionMismatch { .. })
+        ));
+        let mut other = net.clone();
+        let mut bad = net.params().to_vec();
+        bad[3] = f32::NAN;
+        assert!(matches!(
+            other.set_params(&bad),
+            Err(NnError::NonFinite { index: 3, .. })
+        ));
+        assert_eq!(other, net);
+    }
+
+    #[test]
+    fn params_are_in_gene_core_order() {
+        // 2 → 3 layer: weights row-major (o, i) at o·2 + i, then bias; check by forward.
+        let params: Vec<f32> = vec![1.0, 2.0, -3.0, 0.5, 0.0, -1.0, 0.5, 1.0, -2.0];
+        let net = Mlp::from_params(&[2, 3], &[Activation::Identity], params).unwrap();
+        let x = DMatrix::from_column_slice(2, 1, &[2.0, -1.0]);
+        let mut ws = Workspace::new();
+        // Same numbers as gene-core's dense_matches_hand_computation: [0.5, -5.5, -1].
+        let y: Vec<f32> = net.forward(&x, &mut ws).unwrap().iter().copied().collect();
+        assert_eq!(y, [0.5, -5.5, -1.0]);
+        let (w, b) = net.layer(0);
+        assert_eq!(w[(1, 0)], -3.0);
+        assert_eq!(b, &[0.5, 1.0, -2.0]);
+    }
+
+    #[test]
+    fn json_round_trips_exactly_and_rejects_corrupt_files() {
+        let mut rng = Pcg64Mcg::new(5);
+        let acts = [Activation::Tanh, Activation::Relu, Activation::Identity];
+        let net = Mlp::<f32>::new(&[3, 5, 4, 2], &acts, Init::Auto, &mut rng).unwrap();
+        let json = net.to_json();
+        assert_eq!(Mlp::<f32>::from_json(&json).unwrap(), net);
+        let dir = std::env::temp_dir().join(format!("gene-mlp-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("net.json");
+        net.save(&path).unwrap();
+        assert_eq!(Mlp::<f32>::load(&path).unwrap(), net);
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(matches!(
+            Mlp::<f32>::load(dir.join("missing")),
+            Err(NnError::Io(_))
+        ));
+        assert!(matches!(
+            Mlp::<f32>::from_json(&json[..json.len() / 2]),
+            Err(NnError::Json(_))
+        ));
+        assert!(matches!(
+            Mlp::<f32>::from_json(&json.replace("\"version\":1", "\"version\":9")),
+            Err(NnError::UnsupportedVersion {
+                found: 9,
+                supported: 1
+            })
+        ));
+        assert!(matches!(
+            Mlp::<f32>::from_json(&json.replace("gene-mlp", "other")),
+            Err(NnError::WrongFormat(_))
+        ));
+        assert!(matches!(
+            Mlp::<f32>::from_json(&json.replace("\"tanh\"", "\"gelu\"")),
+            Err(NnError::UnknownActivation(_))
+        ));
+        assert!(matches!(
+            Mlp::<f32>::from_json(&json.replace("[3,5,4,2]", "[3,5,4,3]")),
+            Err(NnError::DimensionMismatch { .. })
+        ));
+        let first = f64::from(net.params()[0]);
+        let out_of_range = json.replacen(&format!("[{first}"), "[1e300", 1);
+        assert_ne!(out_of_range, json);
+        assert!(matches!(
+            Mlp::<f32>::from_json(&out_of_range),
+            Err(NnError::NonFinite { index: 0, .. })
+        ));
+    }
+
+    #[test]
+    fn learns_sin_on_minus_pi_to_pi() {
+        // 1 → 32 → 32 → 1 tanh MLP, full batch of 256 points, Adam lr 1e-2: MSE < 0.01.
+        let mut rng = Pcg64Mcg::new(42);
+        let n = 256;
+        let x = DMatrix::<f32>::from_fn(1, n, |_, j| {
+            -std::f32::consts::PI + 2.0 * std::f32::consts::PI * j as f32 / (n - 1) as f32
+        });
+        let y = x.map(f32::sin);
+        let acts = [Activation::Tanh, Activation::Tanh, Activation::Identity];
+        let mut net = Mlp::<f32>::new(&[1, 32, 32, 1], &acts, Init::Auto, &mut rng).unwrap();
+        let mut adam = Adam::new(
+            net.num_params(),
+            AdamConfig {
+                learning_rate: 1e-2,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let mut ws = Workspace::new();
+        let mut grad = vec![0.0; net.num_params()];
+        let mse = |net: &Mlp<f32>, ws: &mut Workspace<f32>| {
+            (net.forward(&x, ws).unwrap() - &y).map(|e| e * e).mean()
+        };
+        let initial = mse(&net, &mut ws);
+        let mut d = DMatrix::<f32>::zeros(1, n);
+        for _ in 0..500 {
+            let out = net.forward(&x, &mut ws).unwrap();
+            d.copy_from(&((out - &y) * (2.0 / n as f32)));
+            net.backward(&mut ws, &d, &mut grad).unwrap();
+            adam.step(net.params_mut(), &grad).unwrap();
+        }
+        let last = mse(&net, &mut ws);
+        assert!(initial > 0.1, "initial MSE {initial}");
+        assert!(
+            last < 0.01,
+            "MSE after 500 Adam steps: {last} (from {initial})"
+        );
+    }
+}

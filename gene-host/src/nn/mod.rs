@@ -1,0 +1,146 @@
+//! Neural-network training by hand over nalgebra: batched MLPs with backward passes and
+//! forward-mode JVPs ([`mlp`]), Adam and gradient-norm clipping ([`adam`]), and the small
+//! random-number helpers they share. Every random draw comes from an RNG the caller passes in.
+
+pub mod adam;
+pub mod mlp;
+
+use rand_core::RngCore;
+
+pub use adam::{Adam, AdamConfig, clip_grad_norm, clip_grad_norm_many, grad_norm};
+pub use mlp::{Activation, Init, MLP_FORMAT_VERSION, Mlp, Workspace, activate};
+
+/// The scalars the networks run on: `f32` for training, `f64` for finite-difference tests.
+pub trait Real: nalgebra::RealField + Copy {}
+
+impl<T: nalgebra::RealField + Copy> Real for T {}
+
+/// Everything that can go wrong in [`crate::nn`].
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum NnError {
+    /// Layer sizes that do not make a network.
+    #[error("invalid network shape: {0}")]
+    InvalidShape(&'static str),
+    /// A length or row count differs from what the network needs.
+    #[error("{what}: expected {expected}, got {got}")]
+    DimensionMismatch {
+        /// What was measured.
+        what: &'static str,
+        /// Required size.
+        expected: usize,
+        /// Given size.
+        got: usize,
+    },
+    /// A batch with no samples.
+    #[error("empty batch")]
+    EmptyBatch,
+    /// `backward` was called on a workspace without a forward pass of this network.
+    #[error("backward pass without a forward pass of this network on the workspace")]
+    NoForwardPass,
+    /// A NaN or infinite value at `index` of `what`.
+    #[error("{what} {index} is NaN or infinite")]
+    NonFinite {
+        /// Which kind of value.
+        what: &'static str,
+        /// Position of the first bad value.
+        index: usize,
+    },
+    /// An optimiser or clipping hyperparameter out of range.
+    #[error("invalid hyperparameter: {0}")]
+    InvalidHyperparameter(&'static str),
+    /// The saved parameters are not valid JSON of the expected structure.
+    #[error("malformed parameter file: {0}")]
+    Json(#[from] serde_json::Error),
+    /// The file is JSON but not a `gene-mlp` parameter file.
+    #[error("not a gene-mlp parameter file (format {0:?})")]
+    WrongFormat(String),
+    /// The parameter file was written by an unsupported format version.
+    #[error("unsupported gene-mlp format version {found} (this build reads {supported})")]
+    UnsupportedVersion {
+        /// The version this build reads.
+        supported: u32,
+        /// The version in the file.
+        found: u32,
+    },
+    /// An activation name this build does not know.
+    #[error("unknown activation {0:?}")]
+    UnknownActivation(String),
+    /// Reading or writing a parameter file failed.
+    #[error("parameter file I/O: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// A uniform draw from `[0, 1)` with 53 random bits.
+#[inline]
+pub fn uniform01(rng: &mut impl RngCore) -> f64 {
+    (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
+/// A standard normal draw (Box–Muller, one draw of the pair).
+#[inline]
+pub fn standard_normal(rng: &mut impl RngCore) -> f64 {
+    let (a, _) = normal_pair(rng);
+    a
+}
+
+/// Two independent standard normal draws (Box–Muller).
+#[inline]
+pub fn normal_pair(rng: &mut impl RngCore) -> (f64, f64) {
+    // 1 − u ∈ (0, 1], so the logarithm is finite.
+    let r = (-2.0 * (1.0 - uniform01(rng)).ln()).sqrt();
+    let (s, c) = (std::f64::consts::TAU * uniform01(rng)).sin_cos();
+    (r * c, r * s)
+}
+
+/// Fill `out` with standard normal draws, two per Box–Muller transform.
+pub fn fill_standard_normal<T: Real>(rng: &mut impl RngCore, out: &mut [T]) {
+    let mut chunks = out.chunks_exact_mut(2);
+    for pair in &mut chunks {
+        let (a, b) = normal_pair(rng);
+        pair[0] = nalgebra::convert(a);
+        pair[1] = nalgebra::convert(b);
+    }
+    if let [last] = chunks.into_remainder() {
+        *last = nalgebra::convert(standard_normal(rng));
+    }
+}
+
+/// A uniform index in `0..n` (`n > 0`) by a widening multiply (bias below 2⁻⁶⁴·n).
+#[inline]
+pub fn uniform_index(rng: &mut impl RngCore, n: usize) -> usize {
+    ((rng.next_u64() as u128 * n as u128) >> 64) as usize
+}
+
+/// Fisher–Yates shuffle.
+pub fn shuffle<X>(rng: &mut impl RngCore, items: &mut [X]) {
+    for i in (1..items.len()).rev() {
+        items.swap(i, uniform_index(rng, i + 1));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand_pcg::Pcg64Mcg;
+
+    use super::*;
+
+    #[test]
+    fn normals_have_unit_moments_and_shuffle_is_a_permutation() {
+        let mut rng = Pcg64Mcg::new(9);
+        let mut z = vec![0.0f64; 20_001];
+        fill_standard_normal(&mut rng, &mut z);
+        let mean = z.iter().sum::<f64>() / z.len() as f64;
+        let var = z.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / z.len() as f64;
+        assert!(
+            mean.abs() < 0.03 && (var - 1.0).abs() < 0.03,
+            "{mean} {var}"
+        );
+        let mut v: Vec<usize> = (0..100).collect();
+        shuffle(&mut rng, &mut v);
+        assert_ne!(v, (0..100).collect::<Vec<_>>());
+        v.sort_unstable();
+        assert_eq!(v, (0..100).collect::<Vec<_>>());
+        assert!((0..1000).all(|_| uniform_index(&mut rng, 7) < 7));
+    }
+}
