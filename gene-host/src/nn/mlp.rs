@@ -137,6 +137,12 @@ impl<T: Real> Workspace<T> {
         }
     }
 
+    /// The output of the last forward pass as a column-major slice (`out` values per sample).
+    pub fn output_slice(&self) -> Option<&[T]> {
+        let out = *self.sizes.last()?;
+        Some(&self.outputs.last()?[..out * self.batch])
+    }
+
     /// The output of the last forward pass, `out × batch`, if there was one.
     pub fn output(&self) -> Option<DMatrixView<'_, T>> {
         let out = *self.sizes.last()?;

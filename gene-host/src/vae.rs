@@ -1,0 +1,919 @@
+//! Training of GENE's VAE (DESIGN step 3, paper Table 3) and its export to `gene_core::Vae`.
+//!
+//! Encoder `S → H1 → H2 → (μ, log σ²) ∈ R^k × R^k`, decoder `k → H1 → H2 → S`, ReLU hidden
+//! layers, linear outputs; inputs are states min–max normalised to `[0, 1]^S` exactly as
+//! `gene_core::Normaliser::fit` does. Per minibatch of `B` normalised states the loss is
+//!
+//! `L = (1/B) Σ_b [ Σ_d (x̂_bd − x_bd)² + β · ½ Σ_j (μ_bj² + σ_bj² − log σ_bj² − 1) ]`,
+//!
+//! i.e. squared error summed over the `S` components (a Gaussian decoder of fixed variance)
+//! plus `β`·KL(q(z|x) ‖ N(0, I)) summed over the `k` latent dimensions, both averaged over the
+//! batch, with `z = μ + exp(½ log σ²)·ε`, `ε ~ N(0, I)` from the caller's RNG.
+//!
+//! Host trains, core infers: GENE's generation (encode the buffers, KDE, decode) runs on the
+//! `gene_core::Vae` from [`HostVae::to_core`]. The batched [`HostVae::encode_mean`] and
+//! [`HostVae::decode`] are the training network's own forward pass, for reports and host-side
+//! diagnostics, not a second generation path.
+
+use std::time::{Duration, Instant};
+
+use nalgebra::DMatrix;
+use rand_core::RngCore;
+
+use crate::nn::{
+    Activation, Adam, AdamConfig, Init, Mlp, NnError, Workspace, clip_grad_norm_many,
+    fill_standard_normal, shuffle,
+};
+
+/// DESIGN's KDE bandwidth `h`, the unit in which encoding spreads are reported.
+pub const KDE_BANDWIDTH: f32 = 0.05;
+
+/// Samples per forward pass when encoding a whole data set (bounds workspace memory).
+const EVAL_CHUNK: usize = 4096;
+
+/// Everything that can go wrong in VAE training and export.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum VaeError {
+    /// No states to train on.
+    #[error("no states to train on")]
+    EmptyDataset,
+    /// A state of zero components.
+    #[error("states have no components")]
+    ZeroDimensional,
+    /// State `sample` has `got` components where the first state had `expected`.
+    #[error("state {sample} has {got} components, expected {expected}")]
+    RaggedStates {
+        /// Index of the offending state.
+        sample: usize,
+        /// Components of the first state.
+        expected: usize,
+        /// Components of this state.
+        got: usize,
+    },
+    /// State `sample` holds NaN or ±inf in component `component`.
+    #[error("state {sample} component {component} is NaN or infinite")]
+    NonFiniteState {
+        /// Index of the offending state.
+        sample: usize,
+        /// Its first non-finite component.
+        component: usize,
+    },
+    /// A configuration value out of range.
+    #[error("invalid VAE config: {0}")]
+    InvalidConfig(&'static str),
+    /// A network size differs from what a caller asked for (e.g. the const shape of
+    /// [`HostVae::to_core`]).
+    #[error("shape mismatch in {what}: expected {expected}, got {got}")]
+    ShapeMismatch {
+        /// Which size.
+        what: &'static str,
+        /// Size asked for.
+        expected: usize,
+        /// Size of the trained VAE.
+        got: usize,
+    },
+    /// The loss became NaN or infinite at optimiser step `step` (1-based).
+    #[error("training diverged (non-finite loss) at step {step}")]
+    Diverged {
+        /// The step whose loss was non-finite.
+        step: usize,
+    },
+    /// An error of the underlying networks.
+    #[error(transparent)]
+    Nn(#[from] NnError),
+    /// gene-core rejected the exported parameters.
+    #[error("gene-core rejected the exported VAE: {0}")]
+    Core(#[from] gene_core::Error),
+}
+
+/// VAE training hyperparameters. There is no seed here: [`HostVae::train`] draws the
+/// initial weights, the epoch shuffles and the reparameterisation noise, in that order, from
+/// the RNG it is given, which the caller seeds from the run's seed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VaeConfig {
+    /// Latent dimension `k` (default: 1; DESIGN's high-dimensional Maze Ant uses 5).
+    pub latent_dim: usize,
+    /// Hidden sizes `H1`, `H2` of encoder and decoder (default: 32, 32, paper).
+    pub hidden: [usize; 2],
+    /// Adam step size (default: 1e-4, paper Table 3).
+    pub learning_rate: f64,
+    /// Passes over the training set (default: 3, paper Table 3).
+    pub epochs: usize,
+    /// States per Adam step (default: 8). Not in the paper. With lr 1e-4 and 3 epochs the
+    /// number of steps, `3·⌈N/B⌉`, decides whether the VAE learns anything: at `B = 256` the
+    /// encodings of 10,000 states stay about one KDE bandwidth wide (posterior collapse, see
+    /// DESIGN), at `B = 8` they span tens of bandwidths.
+    pub batch_size: usize,
+    /// Weight `β` of the KL term (default: 0.001, the GENE authors' later code; 1 is the plain
+    /// ELBO, which pulls all encodings into one bandwidth here).
+    pub kl_weight: f32,
+    /// Clip the joint gradient norm of encoder and decoder to this value (default: `None`).
+    pub max_grad_norm: Option<f32>,
+}
+
+impl Default for VaeConfig {
+    fn default() -> Self {
+        Self {
+            latent_dim: 1,
+            hidden: [32, 32],
+            learning_rate: 1e-4,
+            epochs: 3,
+            batch_size: 8,
+            kl_weight: 0.001,
+            max_grad_norm: None,
+        }
+    }
+}
+
+impl VaeConfig {
+    /// The configuration of DESIGN's reference PyTorch run: the paper's lr 1e-4 and 3 epochs,
+    /// batch 256, plain ELBO (`β = 1`). It collapses; it is kept for comparison and benches.
+    pub fn reference() -> Self {
+        Self {
+            batch_size: 256,
+            kl_weight: 1.0,
+            ..Self::default()
+        }
+    }
+
+    fn validate(&self) -> Result<(), VaeError> {
+        if self.latent_dim == 0 {
+            return Err(VaeError::InvalidConfig("latent_dim must be ≥ 1"));
+        }
+        if self.hidden.contains(&0) {
+            return Err(VaeError::InvalidConfig("hidden sizes must be ≥ 1"));
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return Err(VaeError::InvalidConfig("learning_rate must be > 0"));
+        }
+        if self.epochs == 0 {
+            return Err(VaeError::InvalidConfig("epochs must be ≥ 1"));
+        }
+        if self.batch_size == 0 {
+            return Err(VaeError::InvalidConfig("batch_size must be ≥ 1"));
+        }
+        if !(self.kl_weight.is_finite() && self.kl_weight >= 0.0) {
+            return Err(VaeError::InvalidConfig("kl_weight must be ≥ 0"));
+        }
+        if let Some(c) = self.max_grad_norm
+            && !(c.is_finite() && c > 0.0)
+        {
+            return Err(VaeError::InvalidConfig("max_grad_norm must be > 0"));
+        }
+        Ok(())
+    }
+}
+
+/// Per-component min–max scaling to `[0, 1]^S` for a run-time `S`, computed exactly as
+/// `gene_core::Normaliser::fit` (same `f32` operations, so the exported normaliser is equal).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MinMax {
+    /// Component-wise minimum.
+    pub lo: Vec<f32>,
+    /// Component-wise range; 1 for a component that never varied.
+    pub scale: Vec<f32>,
+}
+
+impl MinMax {
+    /// Fit on states already checked to be non-empty, equally long and finite.
+    fn fit<X: AsRef<[f32]>>(states: &[X]) -> Self {
+        let dim = states[0].as_ref().len();
+        let mut lo = vec![f32::INFINITY; dim];
+        let mut hi = vec![f32::NEG_INFINITY; dim];
+        for s in states {
+            for (d, &v) in s.as_ref().iter().enumerate() {
+                lo[d] = lo[d].min(v);
+                hi[d] = hi[d].max(v);
+            }
+        }
+        let scale = lo
+            .iter()
+            .zip(&hi)
+            .map(|(&l, &h)| {
+                let r = h - l;
+                if r.is_finite() && r > f32::EPSILON * l.abs().max(1.0) {
+                    r
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        Self { lo, scale }
+    }
+
+    /// `(s − lo) / scale` into `out`.
+    fn normalise_into(&self, s: &[f32], out: &mut [f32]) {
+        for (((o, &v), &l), &sc) in out.iter_mut().zip(s).zip(&self.lo).zip(&self.scale) {
+            *o = (v - l) / sc;
+        }
+    }
+
+    /// As a `gene_core::Normaliser` of const dimension `S`.
+    pub fn to_core<const S: usize>(&self) -> Result<gene_core::Normaliser<S>, VaeError> {
+        if self.lo.len() != S {
+            return Err(VaeError::ShapeMismatch {
+                what: "state_dim",
+                expected: S,
+                got: self.lo.len(),
+            });
+        }
+        Ok(gene_core::Normaliser {
+            lo: core::array::from_fn(|d| self.lo[d]),
+            scale: core::array::from_fn(|d| self.scale[d]),
+        })
+    }
+}
+
+/// What one training run did, for DESIGN's after-refit report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainReport {
+    /// Reconstruction error of the trained VAE on the training set, in normalised units:
+    /// `(1/(N·S)) Σ_n Σ_d (decode(μ(x_n))_d − x_nd)²` (mean over samples and components, no
+    /// sampling noise).
+    pub reconstruction_mse: f32,
+    /// Mean KL(q(z|x) ‖ N(0, I)) per training state (summed over latent dimensions).
+    pub mean_kl: f32,
+    /// `max − min` of `μ` over the training set, per latent dimension.
+    pub encoding_spread: Vec<f32>,
+    /// [`TrainReport::encoding_spread`] divided by the KDE bandwidth [`KDE_BANDWIDTH`].
+    pub spread_in_bandwidths: Vec<f32>,
+    /// Number of training states.
+    pub samples: usize,
+    /// Epochs run.
+    pub epochs: usize,
+    /// Adam steps taken.
+    pub steps: usize,
+    /// Wall time of training and the final evaluation pass (measured only, never used).
+    pub train_time: Duration,
+}
+
+/// A VAE as trained on the host: the normaliser fitted on its training set, the encoder
+/// (one MLP `S → H1 → H2 → 2k` whose output rows `0..k` are `μ` and `k..2k` are `log σ²`)
+/// and the decoder `k → H1 → H2 → S`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HostVae {
+    normaliser: MinMax,
+    encoder: Mlp<f32>,
+    decoder: Mlp<f32>,
+    latent_dim: usize,
+}
+
+/// Check states for emptiness, raggedness and non-finite values; returns `S`.
+fn check_states<X: AsRef<[f32]>>(states: &[X]) -> Result<usize, VaeError> {
+    let first = states.first().ok_or(VaeError::EmptyDataset)?;
+    let dim = first.as_ref().len();
+    if dim == 0 {
+        return Err(VaeError::ZeroDimensional);
+    }
+    for (sample, s) in states.iter().enumerate() {
+        let s = s.as_ref();
+        if s.len() != dim {
+            return Err(VaeError::RaggedStates {
+                sample,
+                expected: dim,
+                got: s.len(),
+            });
+        }
+        if let Some(component) = s.iter().position(|v| !v.is_finite()) {
+            return Err(VaeError::NonFiniteState { sample, component });
+        }
+    }
+    Ok(dim)
+}
+
+/// Mean over samples of `½ Σ_j (μ² + σ² − log σ² − 1)` for an encoder output `2k × n`.
+fn kl_sum(enc_out: &[f32], k: usize) -> f64 {
+    enc_out
+        .chunks_exact(2 * k)
+        .map(|col| {
+            let (mu, lv) = col.split_at(k);
+            mu.iter()
+                .zip(lv)
+                .map(|(&m, &l)| 0.5 * f64::from(m * m + l.exp() - l - 1.0))
+                .sum::<f64>()
+        })
+        .sum()
+}
+
+impl HostVae {
+    /// Train a VAE from scratch on `states` (each of the same length `S`; anything that is
+    /// `AsRef<[f32]>`: `Vec<f32>`, `[f32; S]`, ...). Errors: [`VaeError::EmptyDataset`],
+    /// [`VaeError::ZeroDimensional`], [`VaeError::RaggedStates`],
+    /// [`VaeError::NonFiniteState`], [`VaeError::InvalidConfig`], [`VaeError::Diverged`].
+    pub fn train<X: AsRef<[f32]>>(
+        states: &[X],
+        config: &VaeConfig,
+        rng: &mut impl RngCore,
+    ) -> Result<(Self, TrainReport), VaeError> {
+        config.validate()?;
+        let dim = check_states(states)?;
+        let started = Instant::now();
+        let (k, [h1, h2]) = (config.latent_dim, config.hidden);
+        let n = states.len();
+
+        let normaliser = MinMax::fit(states);
+        let mut data = vec![0.0f32; dim * n];
+        for (s, col) in states.iter().zip(data.chunks_exact_mut(dim)) {
+            normaliser.normalise_into(s.as_ref(), col);
+        }
+
+        let relu2 = [Activation::Relu, Activation::Relu, Activation::Identity];
+        let mut encoder = Mlp::<f32>::new(&[dim, h1, h2, 2 * k], &relu2, Init::Auto, rng)?;
+        let mut decoder = Mlp::<f32>::new(&[k, h1, h2, dim], &relu2, Init::Auto, rng)?;
+        let adam = AdamConfig {
+            learning_rate: config.learning_rate,
+            ..AdamConfig::default()
+        };
+        let mut enc_adam = Adam::new(encoder.num_params(), adam)?;
+        let mut dec_adam = Adam::new(decoder.num_params(), adam)?;
+        let mut enc_grad = vec![0.0f32; encoder.num_params()];
+        let mut dec_grad = vec![0.0f32; decoder.num_params()];
+        let (mut enc_ws, mut dec_ws) = (Workspace::new(), Workspace::new());
+
+        let bsz = config.batch_size.min(n);
+        let mut order: Vec<usize> = (0..n).collect();
+        let mut x = DMatrix::<f32>::zeros(dim, bsz);
+        let mut z = DMatrix::<f32>::zeros(k, bsz);
+        let mut d_enc = DMatrix::<f32>::zeros(2 * k, bsz);
+        let mut d_dec = DMatrix::<f32>::zeros(dim, bsz);
+        let mut eps = vec![0.0f32; k * bsz];
+        let mut sigma = vec![0.0f32; k * bsz];
+        let mut mu = vec![0.0f32; k * bsz];
+        let beta = config.kl_weight;
+        let mut steps = 0usize;
+
+        for _ in 0..config.epochs {
+            shuffle(rng, &mut order);
+            for batch in order.chunks(bsz) {
+                let b = batch.len();
+                if x.ncols() != b {
+                    // Only the last, shorter batch of an epoch reshapes these.
+                    x = DMatrix::zeros(dim, b);
+                    z = DMatrix::zeros(k, b);
+                    d_enc = DMatrix::zeros(2 * k, b);
+                    d_dec = DMatrix::zeros(dim, b);
+                }
+                for (col, &i) in x.as_mut_slice().chunks_exact_mut(dim).zip(batch) {
+                    col.copy_from_slice(&data[i * dim..(i + 1) * dim]);
+                }
+                let inv_b = 1.0 / b as f32;
+                steps += 1;
+
+                // Encode and reparameterise: z = μ + σ ε.
+                encoder.forward(&x, &mut enc_ws)?;
+                let enc_out = enc_ws.output_slice().unwrap_or_default();
+                let kl = kl_sum(enc_out, k);
+                fill_standard_normal(rng, &mut eps[..k * b]);
+                for (j, col) in enc_out.chunks_exact(2 * k).enumerate() {
+                    let (m, lv) = col.split_at(k);
+                    for i in 0..k {
+                        let at = j * k + i;
+                        let s = (0.5f32 * lv[i]).exp();
+                        sigma[at] = s;
+                        mu[at] = m[i];
+                        z[at] = m[i] + s * eps[at];
+                    }
+                }
+
+                // Decode; ∂L/∂x̂ = (2/B)(x̂ − x).
+                decoder.forward(&z, &mut dec_ws)?;
+                let x_hat = dec_ws.output_slice().unwrap_or_default();
+                let mut sq = 0.0f64;
+                for ((d, &xh), &xv) in d_dec.as_mut_slice().iter_mut().zip(x_hat).zip(x.as_slice())
+                {
+                    let e = xh - xv;
+                    sq += f64::from(e * e);
+                    *d = 2.0 * inv_b * e;
+                }
+                let loss = (sq + f64::from(beta) * kl) / b as f64;
+                if !loss.is_finite() {
+                    return Err(VaeError::Diverged { step: steps });
+                }
+                let dz = decoder.backward_with_input_grad(&mut dec_ws, &d_dec, &mut dec_grad)?;
+
+                // ∂L/∂μ = ∂L/∂z + (β/B) μ; ∂L/∂log σ² = ∂L/∂z · ε · σ/2 + (β/B) (σ² − 1)/2.
+                for (j, col) in d_enc.as_mut_slice().chunks_exact_mut(2 * k).enumerate() {
+                    let (dm, dlv) = col.split_at_mut(k);
+                    for i in 0..k {
+                        let at = j * k + i;
+                        let g = dz[at];
+                        let s = sigma[at];
+                        dm[i] = g + beta * inv_b * mu[at];
+                        dlv[i] = 0.5 * (g * eps[at] * s + beta * inv_b * (s * s - 1.0));
+                    }
+                }
+                encoder.backward(&mut enc_ws, &d_enc, &mut enc_grad)?;
+
+                if let Some(max) = config.max_grad_norm {
+                    clip_grad_norm_many(&mut [&mut enc_grad, &mut dec_grad], max)?;
+                }
+                enc_adam.step(encoder.params_mut(), &enc_grad)?;
+                dec_adam.step(decoder.params_mut(), &dec_grad)?;
+            }
+        }
+
+        let vae = Self {
+            normaliser,
+            encoder,
+            decoder,
+            latent_dim: k,
+        };
+        let (reconstruction_mse, mean_kl, lo, hi) = vae.evaluate(&data, dim);
+        let encoding_spread: Vec<f32> = lo.iter().zip(&hi).map(|(l, h)| h - l).collect();
+        let report = TrainReport {
+            reconstruction_mse,
+            mean_kl,
+            spread_in_bandwidths: encoding_spread.iter().map(|s| s / KDE_BANDWIDTH).collect(),
+            encoding_spread,
+            samples: n,
+            epochs: config.epochs,
+            steps,
+            train_time: started.elapsed(),
+        };
+        Ok((vae, report))
+    }
+
+    /// Reconstruction MSE, mean KL and per-dimension min / max of `μ` over normalised data.
+    fn evaluate(&self, data: &[f32], dim: usize) -> (f32, f32, Vec<f32>, Vec<f32>) {
+        let k = self.latent_dim;
+        let n = data.len() / dim;
+        let (mut enc_ws, mut dec_ws) = (Workspace::new(), Workspace::new());
+        let mut lo = vec![f32::INFINITY; k];
+        let mut hi = vec![f32::NEG_INFINITY; k];
+        let (mut sq, mut kl) = (0.0f64, 0.0f64);
+        for chunk in data.chunks(EVAL_CHUNK * dim) {
+            let m = chunk.len() / dim;
+            let x = DMatrix::from_column_slice(dim, m, chunk);
+            let mu = self.mean_of(&x, &mut enc_ws, &mut kl);
+            for col in mu.as_slice().chunks_exact(k) {
+                for ((l, h), &v) in lo.iter_mut().zip(hi.iter_mut()).zip(col) {
+                    *l = l.min(v);
+                    *h = h.max(v);
+                }
+            }
+            // Both networks are well formed and `mu` has the decoder's input rows.
+            if let Ok(x_hat) = self.decoder.forward(&mu, &mut dec_ws) {
+                sq += x_hat
+                    .iter()
+                    .zip(x.iter())
+                    .map(|(a, b)| f64::from((a - b) * (a - b)))
+                    .sum::<f64>();
+            }
+        }
+        (
+            (sq / (n * dim) as f64) as f32,
+            (kl / n as f64) as f32,
+            lo,
+            hi,
+        )
+    }
+
+    /// `μ` (`k × m`) of normalised inputs; adds the batch's KL sum to `kl`.
+    fn mean_of(&self, x: &DMatrix<f32>, ws: &mut Workspace<f32>, kl: &mut f64) -> DMatrix<f32> {
+        let k = self.latent_dim;
+        let m = x.ncols();
+        let mut mu = DMatrix::<f32>::zeros(k, m);
+        if self.encoder.forward(x, ws).is_ok() {
+            let out = ws.output_slice().unwrap_or_default();
+            *kl += kl_sum(out, k);
+            for (dst, col) in mu
+                .as_mut_slice()
+                .chunks_exact_mut(k)
+                .zip(out.chunks_exact(2 * k))
+            {
+                dst.copy_from_slice(&col[..k]);
+            }
+        }
+        mu
+    }
+
+    /// State dimension `S`.
+    pub fn state_dim(&self) -> usize {
+        self.encoder.input_dim()
+    }
+
+    /// Latent dimension `k`.
+    pub fn latent_dim(&self) -> usize {
+        self.latent_dim
+    }
+
+    /// Hidden sizes `[H1, H2]`.
+    pub fn hidden(&self) -> [usize; 2] {
+        [self.encoder.sizes()[1], self.encoder.sizes()[2]]
+    }
+
+    /// The normaliser fitted on the training set.
+    pub fn normaliser(&self) -> &MinMax {
+        &self.normaliser
+    }
+
+    /// The encoder network (`S → H1 → H2 → 2k`, rows `0..k` of its output are `μ`).
+    pub fn encoder(&self) -> &Mlp<f32> {
+        &self.encoder
+    }
+
+    /// The decoder network (`k → H1 → H2 → S`, output in normalised units).
+    pub fn decoder(&self) -> &Mlp<f32> {
+        &self.decoder
+    }
+
+    /// Encodings `μ(normalise(s))` of a batch of raw states, as a `k × N` matrix (column `n`
+    /// is state `n`). Host-side diagnostics; generation uses [`HostVae::to_core`].
+    pub fn encode_mean<X: AsRef<[f32]>>(&self, states: &[X]) -> Result<DMatrix<f32>, VaeError> {
+        let dim = check_states(states)?;
+        if dim != self.state_dim() {
+            return Err(VaeError::ShapeMismatch {
+                what: "state_dim",
+                expected: self.state_dim(),
+                got: dim,
+            });
+        }
+        let mut out = DMatrix::<f32>::zeros(self.latent_dim, states.len());
+        let mut ws = Workspace::new();
+        let mut kl = 0.0;
+        for (c, chunk) in states.chunks(EVAL_CHUNK).enumerate() {
+            let mut x = DMatrix::<f32>::zeros(dim, chunk.len());
+            for (col, s) in x.as_mut_slice().chunks_exact_mut(dim).zip(chunk) {
+                self.normaliser.normalise_into(s.as_ref(), col);
+            }
+            let mu = self.mean_of(&x, &mut ws, &mut kl);
+            out.columns_mut(c * EVAL_CHUNK, chunk.len()).copy_from(&mu);
+        }
+        Ok(out)
+    }
+
+    /// Decoded, denormalised states `denormalise(decoder(z))` of encodings `z` (`k × N`), as
+    /// an `S × N` matrix. Errors on a wrong row count, no columns or a non-finite encoding.
+    pub fn decode(&self, z: &DMatrix<f32>) -> Result<DMatrix<f32>, VaeError> {
+        if let Some(component) = z.iter().position(|v| !v.is_finite()) {
+            return Err(VaeError::NonFiniteState {
+                sample: component / z.nrows().max(1),
+                component: component % z.nrows().max(1),
+            });
+        }
+        let mut ws = Workspace::new();
+        let mut x = self.decoder.forward(z, &mut ws)?.clone_owned();
+        for col in x.as_mut_slice().chunks_exact_mut(self.state_dim()) {
+            for ((v, &l), &s) in col
+                .iter_mut()
+                .zip(&self.normaliser.lo)
+                .zip(&self.normaliser.scale)
+            {
+                *v = *v * s + l;
+            }
+        }
+        Ok(x)
+    }
+
+    /// All network parameters in gene-core's order (`gene_core::Vae::from_params`): encoder
+    /// `l1`, `l2`, `mu`, `log_var`, then decoder `l1`, `l2`, `l3`; each layer row-major
+    /// weights then bias. Pair with [`HostVae::normaliser`] to build a core VAE of any shape.
+    pub fn core_params(&self) -> Vec<f32> {
+        let k = self.latent_dim;
+        let h2 = self.encoder.sizes()[2];
+        let enc = self.encoder.params();
+        let mut out = Vec::with_capacity(enc.len() + self.decoder.num_params());
+        out.extend_from_slice(&enc[self.encoder.layer_range(0)]);
+        out.extend_from_slice(&enc[self.encoder.layer_range(1)]);
+        // The joint head is `2k` rows of `H2` then `2k` biases: rows 0..k are μ, k..2k log σ².
+        let head = &enc[self.encoder.layer_range(2)];
+        let (w, b) = head.split_at(2 * k * h2);
+        out.extend_from_slice(&w[..k * h2]);
+        out.extend_from_slice(&b[..k]);
+        out.extend_from_slice(&w[k * h2..]);
+        out.extend_from_slice(&b[k..]);
+        out.extend_from_slice(self.decoder.params());
+        out
+    }
+
+    /// The trained VAE as gene-core's fixed-shape inference type. Errors:
+    /// [`VaeError::ShapeMismatch`] when `S`, `K`, `H1`, `H2` differ from the trained shapes,
+    /// [`VaeError::Core`] if gene-core rejects the parameters.
+    pub fn to_core<const S: usize, const K: usize, const H1: usize, const H2: usize>(
+        &self,
+    ) -> Result<gene_core::Vae<S, K, H1, H2>, VaeError> {
+        let [h1, h2] = self.hidden();
+        for (what, expected, got) in [
+            ("state_dim", S, self.state_dim()),
+            ("latent_dim", K, self.latent_dim),
+            ("hidden1", H1, h1),
+            ("hidden2", H2, h2),
+        ] {
+            if expected != got {
+                return Err(VaeError::ShapeMismatch {
+                    what,
+                    expected,
+                    got,
+                });
+            }
+        }
+        Ok(gene_core::Vae::from_params(
+            self.normaliser.to_core()?,
+            &self.core_params(),
+        )?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand_pcg::Pcg64Mcg;
+
+    use super::*;
+    use crate::nn::uniform01;
+
+    /// `n` states uniform over a maze-like region of `[0, 1]²`: a U of corridors 0.2 wide
+    /// (left, bottom and right walls of the square) with a dead-end spur into the middle.
+    fn maze_states(n: usize, rng: &mut Pcg64Mcg) -> Vec<[f32; 2]> {
+        let inside = |x: f64, y: f64| {
+            !(0.2..=0.8).contains(&x) || y < 0.2 || ((0.4..0.6).contains(&x) && y < 0.6)
+        };
+        let mut out = Vec::with_capacity(n);
+        while out.len() < n {
+            let (x, y) = (uniform01(rng), uniform01(rng));
+            if inside(x, y) {
+                out.push([x as f32, y as f32]);
+            }
+        }
+        out
+    }
+
+    /// Fixed-seed states in `R^37` with structure (a few smooth functions of 5 factors).
+    fn high_dim_states(n: usize, rng: &mut Pcg64Mcg) -> Vec<Vec<f32>> {
+        (0..n)
+            .map(|_| {
+                let f: Vec<f64> = (0..5).map(|_| uniform01(rng)).collect();
+                (0..37)
+                    .map(|d| {
+                        let a = f[d % 5];
+                        let b = f[(d + 2) % 5];
+                        (3.0 * a + d as f64 * 0.1 * b).sin() as f32 * (1.0 + d as f32)
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn default_config_keeps_encodings_informative_and_reference_collapses() {
+        let mut rng = Pcg64Mcg::new(2020);
+        let states = maze_states(10_000, &mut rng);
+        let (_, default) =
+            HostVae::train(&states, &VaeConfig::default(), &mut Pcg64Mcg::new(1)).unwrap();
+        let (_, reference) =
+            HostVae::train(&states, &VaeConfig::reference(), &mut Pcg64Mcg::new(1)).unwrap();
+        // Predicting the mean of uniform [0,1]-ish data gives MSE ≈ 1/12 per component.
+        let baseline = {
+            let mean = |d: usize| states.iter().map(|s| f64::from(s[d])).sum::<f64>() / 1e4;
+            (0..2)
+                .map(|d| {
+                    let m = mean(d);
+                    states
+                        .iter()
+                        .map(|s| (f64::from(s[d]) - m).powi(2))
+                        .sum::<f64>()
+                        / 1e4
+                })
+                .sum::<f64>()
+                / 2.0
+        };
+        println!("default: {default:?}\nreference: {reference:?}\nmean-predictor MSE {baseline}");
+        assert_eq!(default.steps, 3 * 10_000usize.div_ceil(8));
+        assert_eq!(reference.steps, 3 * 10_000usize.div_ceil(256));
+        assert!(
+            default.spread_in_bandwidths[0] >= 10.0,
+            "default spread {} bandwidths",
+            default.spread_in_bandwidths[0]
+        );
+        assert!(
+            reference.spread_in_bandwidths[0] * 4.0 < default.spread_in_bandwidths[0],
+            "reference {} vs default {} bandwidths",
+            reference.spread_in_bandwidths[0],
+            default.spread_in_bandwidths[0]
+        );
+        // Informative: the default VAE reconstructs clearly better than the mean predictor.
+        assert!(
+            f64::from(default.reconstruction_mse) < 0.5 * baseline,
+            "default MSE {} vs mean predictor {baseline}",
+            default.reconstruction_mse
+        );
+    }
+
+    #[test]
+    fn training_is_deterministic_for_a_seed() {
+        let mut rng = Pcg64Mcg::new(3);
+        let states = maze_states(600, &mut rng);
+        let cfg = VaeConfig {
+            batch_size: 32,
+            ..VaeConfig::default()
+        };
+        let (a, ra) = HostVae::train(&states, &cfg, &mut Pcg64Mcg::new(9)).unwrap();
+        let (b, rb) = HostVae::train(&states, &cfg, &mut Pcg64Mcg::new(9)).unwrap();
+        let bits = |v: &HostVae| {
+            v.core_params()
+                .iter()
+                .map(|p| p.to_bits())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(bits(&a), bits(&b));
+        assert_eq!(
+            ra.reconstruction_mse.to_bits(),
+            rb.reconstruction_mse.to_bits()
+        );
+        let (c, _) = HostVae::train(&states, &cfg, &mut Pcg64Mcg::new(10)).unwrap();
+        assert_ne!(bits(&a), bits(&c));
+    }
+
+    #[test]
+    fn bad_data_and_configs_are_typed_errors() {
+        let rng = &mut Pcg64Mcg::new(0);
+        let cfg = VaeConfig::default();
+        let empty: [[f32; 2]; 0] = [];
+        assert!(matches!(
+            HostVae::train(&empty, &cfg, rng),
+            Err(VaeError::EmptyDataset)
+        ));
+        assert!(matches!(
+            HostVae::train(&[Vec::<f32>::new()], &cfg, rng),
+            Err(VaeError::ZeroDimensional)
+        ));
+        assert!(matches!(
+            HostVae::train(&[vec![0.0, 1.0], vec![0.5]], &cfg, rng),
+            Err(VaeError::RaggedStates {
+                sample: 1,
+                expected: 2,
+                got: 1
+            })
+        ));
+        assert!(matches!(
+            HostVae::train(&[[0.0, 1.0], [0.5, f32::NAN]], &cfg, rng),
+            Err(VaeError::NonFiniteState {
+                sample: 1,
+                component: 1
+            })
+        ));
+        let data = [[0.0f32, 1.0], [0.5, 0.25]];
+        for bad in [
+            VaeConfig {
+                latent_dim: 0,
+                ..cfg
+            },
+            VaeConfig {
+                hidden: [32, 0],
+                ..cfg
+            },
+            VaeConfig {
+                learning_rate: f64::NAN,
+                ..cfg
+            },
+            VaeConfig { epochs: 0, ..cfg },
+            VaeConfig {
+                batch_size: 0,
+                ..cfg
+            },
+            VaeConfig {
+                kl_weight: -1.0,
+                ..cfg
+            },
+            VaeConfig {
+                max_grad_norm: Some(0.0),
+                ..cfg
+            },
+        ] {
+            assert!(
+                matches!(
+                    HostVae::train(&data, &bad, rng),
+                    Err(VaeError::InvalidConfig(_))
+                ),
+                "{bad:?}"
+            );
+        }
+        // A learning rate this large blows the loss up: a typed error, not NaN weights.
+        let wild = VaeConfig {
+            learning_rate: 1e30,
+            epochs: 20,
+            batch_size: 1,
+            ..cfg
+        };
+        let many: Vec<[f32; 2]> = (0..50).map(|i| [i as f32, (i * i) as f32]).collect();
+        assert!(matches!(
+            HostVae::train(&many, &wild, rng),
+            Err(VaeError::Diverged { .. })
+        ));
+        let (vae, _) = HostVae::train(&data, &cfg, rng).unwrap();
+        assert!(matches!(
+            vae.to_core::<2, 2, 32, 32>(),
+            Err(VaeError::ShapeMismatch {
+                what: "latent_dim",
+                ..
+            })
+        ));
+        assert!(matches!(
+            vae.encode_mean(&[[0.0f32; 3]]),
+            Err(VaeError::ShapeMismatch {
+                what: "state_dim",
+                ..
+            })
+        ));
+        assert!(matches!(
+            vae.decode(&DMatrix::from_element(1, 1, f32::INFINITY)),
+            Err(VaeError::NonFiniteState { .. })
+        ));
+        assert!(matches!(
+            vae.decode(&DMatrix::zeros(2, 1)),
+            Err(VaeError::Nn(NnError::DimensionMismatch { .. }))
+        ));
+    }
+
+    #[test]
+    fn normaliser_matches_gene_core_bit_for_bit() {
+        let mut rng = Pcg64Mcg::new(4);
+        let states = maze_states(300, &mut rng);
+        let host = MinMax::fit(&states).to_core::<2>().unwrap();
+        assert_eq!(
+            host,
+            gene_core::Normaliser::<2>::fit(states.iter()).unwrap()
+        );
+        let hd: Vec<[f32; 37]> = high_dim_states(300, &mut rng)
+            .iter()
+            .map(|s| core::array::from_fn(|d| if d == 7 { 3.0 } else { s[d] }))
+            .collect();
+        let host = MinMax::fit(&hd).to_core::<37>().unwrap();
+        assert_eq!(host, gene_core::Normaliser::<37>::fit(hd.iter()).unwrap());
+        assert_eq!(host.scale[7], 1.0); // constant component
+    }
+
+    /// Host forward pass and gene-core inference agree on the same trained weights.
+    fn check_parity<const S: usize, const K: usize>(states: &[[f32; S]], rng: &mut Pcg64Mcg) {
+        let cfg = VaeConfig {
+            latent_dim: K,
+            epochs: 1,
+            batch_size: 32,
+            ..VaeConfig::default()
+        };
+        let (vae, _) = HostVae::train(states, &cfg, rng).unwrap();
+        let core = vae.to_core::<S, K, 32, 32>().unwrap();
+        let mut n = 0;
+        core.for_each_param(&mut |p| {
+            assert_eq!(p, vae.core_params()[n]);
+            n += 1;
+        });
+        assert_eq!(n, gene_core::Vae::<S, K, 32, 32>::PARAMS);
+        let mu = vae.encode_mean(states).unwrap();
+        let decoded = vae.decode(&mu).unwrap();
+        for (j, s) in states.iter().enumerate() {
+            let e = core.encode(s).unwrap();
+            for i in 0..K {
+                assert!(
+                    (e[i] - mu[(i, j)]).abs() < 1e-5,
+                    "encode {j}/{i}: {} vs {}",
+                    e[i],
+                    mu[(i, j)]
+                );
+            }
+            let d = core.decode(&e);
+            for (i, &v) in d.iter().enumerate() {
+                let tol = 1e-5 * vae.normaliser().scale[i].max(1.0);
+                assert!(
+                    (v - decoded[(i, j)]).abs() < tol,
+                    "decode {j}/{i}: {v} vs {}",
+                    decoded[(i, j)]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn host_and_core_inference_agree_on_trained_weights() {
+        let mut rng = Pcg64Mcg::new(12);
+        let maze = maze_states(500, &mut rng);
+        check_parity::<2, 1>(&maze, &mut rng);
+        let hd: Vec<[f32; 37]> = high_dim_states(500, &mut rng)
+            .iter()
+            .map(|s| core::array::from_fn(|d| s[d]))
+            .collect();
+        check_parity::<37, 5>(&hd, &mut rng);
+    }
+
+    #[test]
+    fn report_counts_and_spread_are_consistent() {
+        let mut rng = Pcg64Mcg::new(8);
+        let states = maze_states(1000, &mut rng);
+        let cfg = VaeConfig {
+            latent_dim: 2,
+            epochs: 2,
+            batch_size: 100,
+            ..VaeConfig::default()
+        };
+        let (vae, report) = HostVae::train(&states, &cfg, &mut rng).unwrap();
+        assert_eq!((report.samples, report.epochs, report.steps), (1000, 2, 20));
+        let mu = vae.encode_mean(&states).unwrap();
+        for d in 0..2 {
+            let row = mu.row(d);
+            let spread = row.max() - row.min();
+            assert_eq!(report.encoding_spread[d], spread);
+            assert_eq!(report.spread_in_bandwidths[d], spread / KDE_BANDWIDTH);
+        }
+        assert!(report.reconstruction_mse.is_finite() && report.mean_kl >= 0.0);
+    }
+}
