@@ -37,6 +37,8 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(7);
+    // Substring filter on case names, e.g. GENE_BENCH_CASE=reference.
+    let filter = std::env::var("GENE_BENCH_CASE").unwrap_or_default();
     let mut rng = Pcg64Mcg::new(2020);
     let maze = maze_states(10_000, &mut rng);
     let high = high_dim_states(20_000, &mut rng);
@@ -45,6 +47,10 @@ fn main() {
             ("reference", VaeConfig::reference()),
             ("default", VaeConfig::default()),
         ] {
+            let case = format!("{data_name}__{config_name}");
+            if !case.contains(&filter) {
+                continue;
+            }
             let config = VaeConfig {
                 latent_dim: k,
                 ..base
@@ -62,7 +68,7 @@ fn main() {
             let report = last.unwrap();
             let line = serde_json::json!({
                 "bench": "vae_train",
-                "case": format!("{data_name}__{config_name}"),
+                "case": case,
                 "samples": states.len(),
                 "state_dim": states[0].len(),
                 "latent_dim": k,

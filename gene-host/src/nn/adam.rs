@@ -111,15 +111,15 @@ impl<T: Real> Adam<T> {
             nalgebra::convert(1.0 - c.beta2),
         );
         let eps: T = nalgebra::convert(c.epsilon);
-        for (((p, &g), m), v) in params
-            .iter_mut()
-            .zip(grad)
-            .zip(self.m.iter_mut())
-            .zip(self.v.iter_mut())
-        {
-            *m = b1 * *m + one_b1 * g;
-            *v = b2 * *v + one_b2 * g * g;
-            *p -= step_size * *m / (v.sqrt() * inv_sqrt_bias2 + eps);
+        let n = params.len();
+        let (m, v) = (&mut self.m[..n], &mut self.v[..n]);
+        let grad = &grad[..n];
+        // Indexed over equal-length slices so that the loop vectorises.
+        for i in 0..n {
+            let g = grad[i];
+            m[i] = b1 * m[i] + one_b1 * g;
+            v[i] = b2 * v[i] + one_b2 * g * g;
+            params[i] -= step_size * m[i] / (v[i].sqrt() * inv_sqrt_bias2 + eps);
         }
         Ok(())
     }

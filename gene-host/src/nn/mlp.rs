@@ -70,20 +70,53 @@ fn derivative_from_output<T: Real>(act: Activation, y: T) -> T {
     }
 }
 
-/// Multiply `delta` in place by `act'` evaluated through the outputs `y`.
+/// Multiply `delta` (`fan_out × n`) in place by `act'` evaluated through the outputs `y`, and
+/// write the row sums of the result (the bias gradient) into `bias_grad`. One pass, with the
+/// activation matched outside the loops and selects instead of branches so that it vectorises.
 #[inline]
-fn scale_by_derivative<T: Real>(act: Activation, delta: &mut [T], y: &[T]) {
-    match act {
-        Activation::Identity => {}
-        Activation::Relu => delta.iter_mut().zip(y).for_each(|(d, &y)| {
-            if y <= T::zero() {
-                *d = T::zero();
+fn scale_by_derivative_and_sum<T: Real>(
+    act: Activation,
+    delta: &mut [T],
+    y: &[T],
+    bias_grad: &mut [T],
+) {
+    #[inline(always)]
+    fn run<T: Real>(delta: &mut [T], y: &[T], bias_grad: &mut [T], f: impl Fn(T, T) -> T) {
+        let m = bias_grad.len();
+        bias_grad.fill(T::zero());
+        for (dcol, ycol) in delta.chunks_exact_mut(m).zip(y.chunks_exact(m)) {
+            for i in 0..m {
+                let d = f(dcol[i], ycol[i]);
+                dcol[i] = d;
+                bias_grad[i] += d;
             }
+        }
+    }
+    match act {
+        Activation::Identity => run(delta, y, bias_grad, |d, _| d),
+        Activation::Relu => run(delta, y, bias_grad, |d, y| {
+            if y > T::zero() { d } else { T::zero() }
         }),
-        Activation::Tanh => delta
-            .iter_mut()
-            .zip(y)
-            .for_each(|(d, &y)| *d *= T::one() - y * y),
+        Activation::Tanh => run(delta, y, bias_grad, |d, y| d * (T::one() - y * y)),
+    }
+}
+
+/// `z ← act(z + b)` per column of `z` (`b.len()` rows), the activation matched outside the loop.
+#[inline]
+fn add_bias_and_activate<T: Real>(act: Activation, z: &mut [T], b: &[T]) {
+    #[inline(always)]
+    fn run<T: Real>(z: &mut [T], b: &[T], f: impl Fn(T) -> T) {
+        let m = b.len();
+        for col in z.chunks_exact_mut(m) {
+            for i in 0..m {
+                col[i] = f(col[i] + b[i]);
+            }
+        }
+    }
+    match act {
+        Activation::Identity => run(z, b, |v| v),
+        Activation::Relu => run(z, b, |v| if v > T::zero() { v } else { T::zero() }),
+        Activation::Tanh => run(z, b, |v| v.tanh()),
     }
 }
 
@@ -306,6 +339,63 @@ fn gemm<T: Real>(c: &mut MatMut<'_, T>, alpha: T, a: Mat<'_, T>, b: Mat<'_, T>, 
                 } else {
                     alpha * acc + beta * *ci
                 };
+            }
+        }
+    }
+}
+
+/// Layers with at most this many outputs skip gemm: matrixmultiply pads its 16-row
+/// micro-tiles, so a `2 × 32 × 256` product ran at a tenth of the speed of a `32 × 32 × 256` one.
+const NARROW: usize = 8;
+
+/// `a · b` with eight partial sums (so that it vectorises without reassociation flags).
+#[inline(always)]
+fn dot<T: Real>(a: &[T], b: &[T]) -> T {
+    let mut acc = [T::zero(); 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for i in 0..8 {
+            acc[i] += x[i] * y[i];
+        }
+    }
+    let mut sum = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for (x, y) in ra.iter().zip(rb) {
+        sum += *x * *y;
+    }
+    sum
+}
+
+/// `Z = W·X` for a narrow layer: row-major `w` (`fan_out × fan_in`), column-major `x` and `z`.
+fn forward_narrow<T: Real>(w: &[T], x: &[T], z: &mut [T], fan_in: usize, fan_out: usize) {
+    for (xcol, zcol) in x.chunks_exact(fan_in).zip(z.chunks_exact_mut(fan_out)) {
+        for (o, zv) in zcol.iter_mut().enumerate() {
+            *zv = dot(&w[o * fan_in..(o + 1) * fan_in], xcol);
+        }
+    }
+}
+
+/// `∂L/∂W = Δ·Xᵀ` for a narrow layer as a sum of per-sample outer products (each a
+/// contiguous axpy into one weight row).
+fn weight_grad_narrow<T: Real>(delta: &[T], x: &[T], gw: &mut [T], fan_in: usize, fan_out: usize) {
+    gw.fill(T::zero());
+    for (dcol, xcol) in delta.chunks_exact(fan_out).zip(x.chunks_exact(fan_in)) {
+        for (o, &d) in dcol.iter().enumerate() {
+            let row = &mut gw[o * fan_in..(o + 1) * fan_in];
+            for (g, &xv) in row.iter_mut().zip(xcol) {
+                *g += d * xv;
+            }
+        }
+    }
+}
+
+/// `∂L/∂X = Wᵀ·Δ` for a narrow layer: each sample's input gradient is a sum of weight rows.
+fn input_grad_narrow<T: Real>(w: &[T], delta: &[T], dx: &mut [T], fan_in: usize, fan_out: usize) {
+    for (dcol, xcol) in delta.chunks_exact(fan_out).zip(dx.chunks_exact_mut(fan_in)) {
+        xcol.fill(T::zero());
+        for (o, &d) in dcol.iter().enumerate() {
+            for (g, &wv) in xcol.iter_mut().zip(&w[o * fan_in..(o + 1) * fan_in]) {
+                *g += d * wv;
             }
         }
     }
@@ -544,20 +634,19 @@ impl<T: Real> Mlp<T> {
                 &done[l - 1][..fan_in * n]
             };
             let out = &mut rest[0][..fan_out * n];
-            gemm(
-                &mut col_major_mut(out, fan_out, n),
-                T::one(),
-                self.weight(l),
-                col_major(a_in, fan_in, n),
-                T::zero(),
-            );
-            let b = self.bias(l);
-            let act = self.activations[l];
-            for col in out.chunks_exact_mut(fan_out) {
-                for (v, &bo) in col.iter_mut().zip(b) {
-                    *v = activate(act, *v + bo);
-                }
+            if fan_out <= NARROW {
+                let w = &self.params[self.offsets[l]..self.offsets[l] + fan_in * fan_out];
+                forward_narrow(w, a_in, out, fan_in, fan_out);
+            } else {
+                gemm(
+                    &mut col_major_mut(out, fan_out, n),
+                    T::one(),
+                    self.weight(l),
+                    col_major(a_in, fan_in, n),
+                    T::zero(),
+                );
             }
+            add_bias_and_activate(self.activations[l], out, self.bias(l));
         }
         let out = self.output_dim();
         Ok(DMatrixView::from_slice(
@@ -641,38 +730,46 @@ impl<T: Real> Mlp<T> {
             let [d0, d1] = &mut ws.delta;
             let (delta, next) = if cur == 0 { (d0, d1) } else { (d1, d0) };
             let delta = &mut delta[..fan_out * n];
-            scale_by_derivative(self.activations[l], delta, &ws.outputs[l][..fan_out * n]);
+            let (gw, gb) =
+                grad[self.offsets[l]..self.offsets[l + 1]].split_at_mut(fan_in * fan_out);
+            scale_by_derivative_and_sum(
+                self.activations[l],
+                delta,
+                &ws.outputs[l][..fan_out * n],
+                gb,
+            );
             let a_in = if l == 0 {
                 &ws.input[..fan_in * n]
             } else {
                 &ws.outputs[l - 1][..fan_in * n]
             };
-            let (gw, gb) =
-                grad[self.offsets[l]..self.offsets[l + 1]].split_at_mut(fan_in * fan_out);
             // ∂L/∂W = Δ·Xᵀ; Xᵀ is the activation buffer read row-major.
-            gemm(
-                &mut row_major_mut(gw, fan_out, fan_in),
-                T::one(),
-                col_major(delta, fan_out, n),
-                row_major(a_in, n, fan_in),
-                T::zero(),
-            );
-            gb.fill(T::zero());
-            for col in delta.chunks_exact(fan_out) {
-                for (g, &d) in gb.iter_mut().zip(col) {
-                    *g += d;
-                }
+            if fan_out <= NARROW {
+                weight_grad_narrow(delta, a_in, gw, fan_in, fan_out);
+            } else {
+                gemm(
+                    &mut row_major_mut(gw, fan_out, fan_in),
+                    T::one(),
+                    col_major(delta, fan_out, n),
+                    row_major(a_in, n, fan_in),
+                    T::zero(),
+                );
             }
             if l > 0 || want_input {
                 // ∂L/∂X = Wᵀ·Δ; the row-major `out × in` weights are a column-major `in × out`.
                 let w = &self.params[self.offsets[l]..self.offsets[l] + fan_in * fan_out];
-                gemm(
-                    &mut col_major_mut(&mut next[..fan_in * n], fan_in, n),
-                    T::one(),
-                    col_major(w, fan_in, fan_out),
-                    col_major(delta, fan_out, n),
-                    T::zero(),
-                );
+                let dx = &mut next[..fan_in * n];
+                if fan_out <= NARROW {
+                    input_grad_narrow(w, delta, dx, fan_in, fan_out);
+                } else {
+                    gemm(
+                        &mut col_major_mut(dx, fan_in, n),
+                        T::one(),
+                        col_major(w, fan_in, fan_out),
+                        col_major(delta, fan_out, n),
+                        T::zero(),
+                    );
+                }
                 cur = 1 - cur;
             }
         }
@@ -844,7 +941,15 @@ mod tests {
         net.forward(x, &mut ws).unwrap().component_mul(c).sum()
     }
 
-    const SHAPES: &[&[usize]] = &[&[3, 5, 4, 2], &[1, 7, 1], &[4, 3, 3, 3, 2], &[2, 6]];
+    /// Narrow layers (≤ 8 outputs, hand kernels) and wide ones (gemm), in both directions.
+    const SHAPES: &[&[usize]] = &[
+        &[3, 5, 4, 2],
+        &[1, 7, 1],
+        &[4, 3, 3, 3, 2],
+        &[2, 6],
+        &[3, 12, 10, 9],
+        &[11, 2, 13],
+    ];
     const ACTS: &[Activation] = &[Activation::Relu, Activation::Tanh, Activation::Identity];
 
     /// Every shape with every activation on all layers, plus a mixed stack. Parameters get
