@@ -77,7 +77,8 @@ pub mod vae;
 pub use buffer::{FailedStates, Pushed, StateBuffer, SuccessfulStates};
 pub use error::{Error, Result};
 pub use generator::{
-    GenerationReport, GeneratorConfig, Mode, Output, StartStateGenerator, Workspace, generate,
+    GenerationReport, GeneratorConfig, Mode, Output, Stage, StartStateGenerator, Workspace,
+    generate, generate_observed,
 };
 pub use kde::{Bandwidth, Encoded, Kde};
 pub use model::Model;

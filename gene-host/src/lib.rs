@@ -5,4 +5,5 @@
 #![deny(missing_docs)]
 
 pub mod nn;
+pub mod starts;
 pub mod vae;

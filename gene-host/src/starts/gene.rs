@@ -1,0 +1,723 @@
+//! GENE's online loop (paper Algorithm 1), as a library type any RL loop drives.
+//!
+//! During an episode call [`Gene::observe`] with each state (the environment's generator
+//! slice); at its end call [`Gene::end_episode`] with its outcome. States of failed episodes go
+//! to `B0`, of successful ones to `B1` (each a uniform reservoir of `buffer_capacity` states).
+//! Every `T` episodes GENE trains a VAE from scratch on `B0 ∪ B1` (gene-host's trainer),
+//! exports it to gene-core, and generates `T` start states there (KDE, candidates, rejection
+//! sampling, decoding — the one inference path); then the buffers are cleared.
+//! [`Gene::next_start`] returns the next generated state with probability `p`, else
+//! [`Start::Initial`].
+//!
+//! Decoded states can be checked by the environment ([`Gene::with_validity`]): refused ones are
+//! counted and replaced by fresh draws (up to `replacement_rounds` rounds), then by the nearest
+//! buffered real states, which the environment produced and so accepts.
+//!
+//! ```
+//! use gene_host::starts::{Gene, GeneConfig, Start, StartStrategy};
+//! use rand_core::{RngCore, SeedableRng};
+//!
+//! // A random walk on [0, 1]² from (0.1, 0.1); success when it reaches x + y > 1.4.
+//! let config = GeneConfig { period: 20, ..GeneConfig::default() };
+//! let mut gene = Gene::<2, 1>::new(config)?
+//!     .with_validity(|s| s.iter().all(|v| (0.0..=1.0).contains(v)));
+//! let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
+//! let mut unit = |rng: &mut rand_pcg::Pcg64| (rng.next_u32() as f32 / u32::MAX as f32);
+//! for _episode in 0..60 {
+//!     let mut s = match gene.next_start(&mut rng) {
+//!         Start::Initial => vec![0.1, 0.1],
+//!         Start::Generated(s) => s,
+//!     };
+//!     let mut success = false;
+//!     for _step in 0..30 {
+//!         for v in s.iter_mut() {
+//!             *v = (*v + 0.1 * (unit(&mut rng) - 0.5)).clamp(0.0, 1.0);
+//!         }
+//!         gene.observe(&s)?;
+//!         if s[0] + s[1] > 1.4 { success = true; break; }
+//!     }
+//!     gene.end_episode(success)?;
+//! }
+//! assert_eq!(gene.refits().len(), 3);
+//! println!("{:?}", gene.refits().last().unwrap());
+//! # Ok::<(), gene_host::starts::StartError>(())
+//! ```
+
+use std::time::{Duration, Instant};
+
+use gene_core::buffer::reservoir_replacement;
+use gene_core::kde::{Bandwidth, Encoded};
+use gene_core::{GeneratorConfig, Mode, Model, Output, Stage, Workspace};
+use rand_core::{RngCore, SeedableRng};
+use rand_pcg::Pcg64;
+
+use super::{Start, StartError, StartStrategy, check_state};
+use crate::vae::{HostVae, VaeConfig};
+
+/// Settings of the GENE loop. Defaults follow paper Table 3 (Maze) and DESIGN.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GeneConfig {
+    /// `T`: episodes between refits, and states generated per refit (default 200, Maze).
+    pub period: usize,
+    /// `p`: probability of starting from a generated state (default 0.8).
+    pub p: f64,
+    /// GENE (`|f0 − f1|`) or GENE_e (`f0`) (default GENE).
+    pub mode: Mode,
+    /// Decoded states or nearest buffered states (default decoded).
+    pub output: Output,
+    /// KDE bandwidth `h` (default 0.05).
+    pub bandwidth: f32,
+    /// Rejection-sampling envelope slack `ε` (default 0.1).
+    pub epsilon: f32,
+    /// `|Z|`, candidates per refit; 0 means `10·T` (default 0).
+    pub candidates: usize,
+    /// States held per buffer, `B0` and `B1` each (default 20,000); past it, a uniform sample.
+    pub buffer_capacity: usize,
+    /// Rejection-sampling draws allowed per generated state (default 1,000).
+    pub max_tries_per_state: usize,
+    /// Rounds of fresh draws to replace refused states before falling back to nearest
+    /// buffered states (default 10).
+    pub replacement_rounds: usize,
+    /// VAE training settings (latent dimension `k` must equal the type's `K`).
+    pub vae: VaeConfig,
+    /// Seed of GENE's own RNG (buffers, VAE training, generation). Default 0.
+    pub seed: u64,
+}
+
+impl Default for GeneConfig {
+    fn default() -> Self {
+        Self {
+            period: 200,
+            p: 0.8,
+            mode: Mode::Gene,
+            output: Output::Decoded,
+            bandwidth: 0.05,
+            epsilon: 0.1,
+            candidates: 0,
+            buffer_capacity: 20_000,
+            max_tries_per_state: 1000,
+            replacement_rounds: 10,
+            vae: VaeConfig::default(),
+            seed: 0,
+        }
+    }
+}
+
+/// Wall time of each stage of one refit (measured only; never affects a result).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StageTimes {
+    /// VAE training.
+    pub train: Duration,
+    /// Encoding every buffered state.
+    pub encode: Duration,
+    /// Fitting both KDEs.
+    pub kde: Duration,
+    /// Drawing and scoring the candidates.
+    pub score: Duration,
+    /// Rejection sampling and decoding, validity checks and replacements included.
+    pub sample: Duration,
+}
+
+impl StageTimes {
+    /// Sum of all stages.
+    pub fn total(&self) -> Duration {
+        self.train + self.encode + self.kde + self.score + self.sample
+    }
+}
+
+/// What one refit saw and did (DESIGN's per-refit report).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RefitReport {
+    /// 1 for the first refit.
+    pub refit: usize,
+    /// Episodes ended when it ran.
+    pub episode: u64,
+    /// `|B0|`.
+    pub failed: usize,
+    /// `|B1|`.
+    pub successful: usize,
+    /// VAE reconstruction error on the training set (normalised units).
+    pub reconstruction_mse: f32,
+    /// Largest per-axis extent of the encodings, in bandwidths (≈ 1: posterior collapse).
+    pub spread_in_bandwidths: f32,
+    /// Rejection-sampling draws.
+    pub tries: usize,
+    /// Decoded states the validity check refused.
+    pub refused: usize,
+    /// Decoded states checked (refused included).
+    pub checked: usize,
+    /// Refused states finally replaced by nearest buffered states.
+    pub replaced_by_nearest: usize,
+    /// The `T` start states generated.
+    pub starts: Vec<Vec<f32>>,
+    /// Time of each stage.
+    pub times: StageTimes,
+}
+
+/// A uniform reservoir of states with a runtime capacity (Vitter's algorithm R, the step
+/// shared with gene-core's fixed-size buffer).
+#[derive(Debug, Clone)]
+struct Reservoir<const S: usize> {
+    states: Vec<[f32; S]>,
+    seen: u64,
+    capacity: usize,
+}
+
+impl<const S: usize> Reservoir<S> {
+    fn new(capacity: usize) -> Self {
+        Self {
+            states: Vec::new(),
+            seen: 0,
+            capacity,
+        }
+    }
+
+    fn push(&mut self, s: [f32; S], rng: &mut Pcg64) {
+        if self.states.len() < self.capacity {
+            self.states.push(s);
+        } else if let Some(j) = reservoir_replacement(self.seen, self.capacity, rng) {
+            self.states[j] = s;
+        }
+        self.seen += 1;
+    }
+
+    fn clear(&mut self) {
+        self.states.clear();
+        self.seen = 0;
+    }
+}
+
+type Validity = Box<dyn FnMut(&[f32]) -> bool + Send>;
+
+/// The GENE loop for states of `S` components, encodings of `K` dimensions and a VAE with
+/// hidden sizes `H1`, `H2` (paper: 32, 32).
+pub struct Gene<const S: usize, const K: usize, const H1: usize = 32, const H2: usize = 32> {
+    config: GeneConfig,
+    rng: Pcg64,
+    failed: Reservoir<S>,
+    successful: Reservoir<S>,
+    episode: Vec<[f32; S]>,
+    starts: Vec<[f32; S]>,
+    next: usize,
+    episodes: u64,
+    refits: Vec<RefitReport>,
+    validity: Option<Validity>,
+    model: Option<Model<S, K, H1, H2>>,
+}
+
+impl<const S: usize, const K: usize, const H1: usize, const H2: usize> std::fmt::Debug
+    for Gene<S, K, H1, H2>
+{
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Gene")
+            .field("config", &self.config)
+            .field("episodes", &self.episodes)
+            .field("failed", &self.failed.states.len())
+            .field("successful", &self.successful.states.len())
+            .field("starts", &self.starts.len())
+            .field("refits", &self.refits.len())
+            .finish()
+    }
+}
+
+impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Gene<S, K, H1, H2> {
+    /// A GENE loop; [`StartError::InvalidConfig`] for a setting out of range.
+    pub fn new(config: GeneConfig) -> Result<Self, StartError> {
+        if config.period == 0 {
+            return Err(StartError::InvalidConfig("period T must be > 0"));
+        }
+        if !(0.0..=1.0).contains(&config.p) {
+            return Err(StartError::InvalidConfig("p must be in [0, 1]"));
+        }
+        if config.buffer_capacity == 0 {
+            return Err(StartError::InvalidConfig("buffer_capacity must be > 0"));
+        }
+        if config.vae.latent_dim != K || config.vae.hidden != [H1, H2] {
+            return Err(StartError::InvalidConfig(
+                "vae latent_dim/hidden must match K, H1, H2",
+            ));
+        }
+        Bandwidth::new(config.bandwidth)?;
+        if !(config.epsilon.is_finite() && config.epsilon >= 0.0) {
+            return Err(StartError::InvalidConfig("epsilon must be finite and >= 0"));
+        }
+        Ok(Self {
+            config,
+            rng: Pcg64::seed_from_u64(config.seed),
+            failed: Reservoir::new(config.buffer_capacity),
+            successful: Reservoir::new(config.buffer_capacity),
+            episode: Vec::new(),
+            starts: Vec::new(),
+            next: 0,
+            episodes: 0,
+            refits: Vec::new(),
+            validity: None,
+            model: None,
+        })
+    }
+
+    /// Check every decoded state with `valid` (the environment's validity check); refused
+    /// states are counted and replaced.
+    pub fn with_validity(mut self, valid: impl FnMut(&[f32]) -> bool + Send + 'static) -> Self {
+        self.validity = Some(Box::new(valid));
+        self
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &GeneConfig {
+        &self.config
+    }
+
+    /// One report per refit so far.
+    pub fn refits(&self) -> &[RefitReport] {
+        &self.refits
+    }
+
+    /// Episodes ended so far.
+    pub fn episodes(&self) -> u64 {
+        self.episodes
+    }
+
+    /// The start states of the current period.
+    pub fn starts(&self) -> &[[f32; S]] {
+        &self.starts
+    }
+
+    /// `(|B0|, |B1|)` now.
+    pub fn buffered(&self) -> (usize, usize) {
+        (self.failed.states.len(), self.successful.states.len())
+    }
+
+    /// The model of the last refit (VAE and bandwidth), for export.
+    pub fn model(&self) -> Option<&Model<S, K, H1, H2>> {
+        self.model.as_ref()
+    }
+
+    /// Share of checked decoded states the validity check refused, over all refits.
+    pub fn refusal_rate(&self) -> f64 {
+        let (r, c) = self
+            .refits
+            .iter()
+            .fold((0, 0), |(r, c), x| (r + x.refused, c + x.checked));
+        if c == 0 { 0.0 } else { r as f64 / c as f64 }
+    }
+
+    /// Run a refit now on what is buffered: train, generate `T` start states, clear the
+    /// buffers. [`Gene::end_episode`] calls it every `T` episodes. On error the buffers and the
+    /// previous start states are kept.
+    pub fn refit(&mut self) -> Result<&RefitReport, StartError> {
+        let t = self.config.period;
+        let mut times = StageTimes::default();
+        let clock = Instant::now();
+        let training: Vec<[f32; S]> = self
+            .failed
+            .states
+            .iter()
+            .chain(&self.successful.states)
+            .copied()
+            .collect();
+        let (host_vae, train) = HostVae::train(&training, &self.config.vae, &mut self.rng)?;
+        let vae = host_vae.to_core::<S, K, H1, H2>()?;
+        times.train = clock.elapsed();
+
+        let gen_config = GeneratorConfig {
+            bandwidth: Bandwidth::new(self.config.bandwidth)?,
+            epsilon: self.config.epsilon,
+            candidates: self.config.candidates,
+            max_tries_per_state: self.config.max_tries_per_state,
+            mode: self.config.mode,
+            output: self.config.output,
+        };
+        let nz = if gen_config.candidates == 0 {
+            10 * t
+        } else {
+            gen_config.candidates
+        };
+        let mut enc0 = vec![
+            Encoded {
+                z: [0.0; K],
+                source: 0
+            };
+            self.failed.states.len()
+        ];
+        let mut enc1 = vec![
+            Encoded {
+                z: [0.0; K],
+                source: 0
+            };
+            self.successful.states.len()
+        ];
+        // Room for an encoding range of 2,730 bandwidths at h/24 spacing; wider takes the tree.
+        let grid_len = if K == 1 { 1 << 16 } else { 0 };
+        let (mut grid0, mut grid1) = (vec![0.0; grid_len], vec![0.0; grid_len]);
+        let mut candidates = vec![[0.0; K]; nz];
+        let mut scores = vec![0.0; nz];
+        let mut out = vec![[0.0; S]; t];
+
+        let mut valid: Vec<[f32; S]> = Vec::with_capacity(t);
+        let (mut refused, mut checked, mut tries, mut spread) = (0, 0, 0, 0.0);
+        let mut replaced_by_nearest = 0;
+        for round in 0..=self.config.replacement_rounds + 1 {
+            let missing = t - valid.len();
+            if missing == 0 {
+                break;
+            }
+            let fallback = round > self.config.replacement_rounds;
+            let cfg = if fallback {
+                GeneratorConfig {
+                    output: Output::NearestBuffered,
+                    ..gen_config
+                }
+            } else {
+                gen_config
+            };
+            let mut last = Instant::now();
+            let mut on_stage = |stage: Stage| {
+                let now = Instant::now();
+                let dt = now - last;
+                last = now;
+                match stage {
+                    Stage::Encoded => times.encode += dt,
+                    Stage::KdeFitted => times.kde += dt,
+                    Stage::Scored => times.score += dt,
+                    Stage::Sampled => times.sample += dt,
+                }
+            };
+            let ws = Workspace {
+                failed_encodings: &mut enc0,
+                successful_encodings: &mut enc1,
+                failed_grid: &mut grid0,
+                successful_grid: &mut grid1,
+                candidates: &mut candidates,
+                scores: &mut scores,
+            };
+            let report = gene_core::generate_observed(
+                &vae,
+                &self.failed.states,
+                &self.successful.states,
+                ws,
+                &cfg,
+                missing,
+                &mut out,
+                &mut self.rng,
+                &mut on_stage,
+            )?;
+            tries += report.tries;
+            spread = report.spread_in_bandwidths;
+            for s in &out[..missing] {
+                let ok = match &mut self.validity {
+                    // Buffered real states are checked too, but their refusals are not the
+                    // decoder's: they are dropped without counting.
+                    Some(valid_fn) => {
+                        let ok = valid_fn(s);
+                        if cfg.output == Output::Decoded {
+                            checked += 1;
+                            refused += usize::from(!ok);
+                        }
+                        ok
+                    }
+                    None => true,
+                };
+                if ok {
+                    valid.push(*s);
+                    replaced_by_nearest += usize::from(fallback);
+                }
+            }
+        }
+
+        self.model = Some(Model {
+            vae,
+            bandwidth: gen_config.bandwidth,
+        });
+        self.starts = valid;
+        self.next = 0;
+        let report = RefitReport {
+            refit: self.refits.len() + 1,
+            episode: self.episodes,
+            failed: self.failed.states.len(),
+            successful: self.successful.states.len(),
+            reconstruction_mse: train.reconstruction_mse,
+            spread_in_bandwidths: spread,
+            tries,
+            refused,
+            checked,
+            replaced_by_nearest,
+            starts: self.starts.iter().map(|s| s.to_vec()).collect(),
+            times,
+        };
+        self.failed.clear();
+        self.successful.clear();
+        self.refits.push(report);
+        Ok(self.refits.last().expect("just pushed"))
+    }
+}
+
+impl<const S: usize, const K: usize, const H1: usize, const H2: usize> StartStrategy
+    for Gene<S, K, H1, H2>
+{
+    fn name(&self) -> &'static str {
+        match self.config.mode {
+            Mode::Gene => "gene",
+            Mode::GeneE => "gene-e",
+        }
+    }
+
+    /// Record one state; a wrong length or a non-finite value is refused and changes nothing.
+    fn observe(&mut self, state: &[f32]) -> Result<(), StartError> {
+        check_state(state, S)?;
+        let mut s = [0.0; S];
+        s.copy_from_slice(state);
+        self.episode.push(s);
+        Ok(())
+    }
+
+    /// File the episode's states in `B0` or `B1`; every `T` episodes, refit. A refit error is
+    /// returned after the episode is filed (the loop stays usable; the next period retries).
+    fn end_episode(&mut self, success: bool) -> Result<(), StartError> {
+        let buffer = if success {
+            &mut self.successful
+        } else {
+            &mut self.failed
+        };
+        for s in self.episode.drain(..) {
+            buffer.push(s, &mut self.rng);
+        }
+        self.episodes += 1;
+        if self.episodes.is_multiple_of(self.config.period as u64) {
+            self.refit()?;
+        }
+        Ok(())
+    }
+
+    /// A generated state with probability `p` (the next of this period's, cycling), else the
+    /// initial state. Before the first refit, always the initial state.
+    fn next_start(&mut self, rng: &mut dyn RngCore) -> Start {
+        let coin = gene_core::rng::unit_f64(rng);
+        if coin < self.config.p && !self.starts.is_empty() {
+            let s = self.starts[self.next % self.starts.len()];
+            self.next += 1;
+            Start::Generated(s.to_vec())
+        } else {
+            Start::Initial
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unit(rng: &mut Pcg64) -> f32 {
+        (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    /// A diagonal corridor from a start at progress 0.05 to a goal at progress 0.95: a state
+    /// at progress `x` is `(x + n, x − n)` with small noise `n` across the corridor. Each episode
+    /// is 30 states. Failed episodes (`B0`) cover progress [0.05, 0.65], or with no successes
+    /// [0.05, 0.95] with four in five states crowded into [0.05, 0.35]. Successful episodes
+    /// (`B1`, every third episode when `successes`) cover [0.35, 0.95]. So with successes
+    /// `f0 = f1` on [0.35, 0.65] (both uniform over 0.6 of progress) and `|f0 − f1|` is large
+    /// elsewhere.
+    fn run(
+        gene: &mut Gene<2, 1>,
+        episodes: usize,
+        successes: bool,
+        seed: u64,
+    ) -> (Vec<[f32; 2]>, Vec<[f32; 2]>) {
+        let mut rng = Pcg64::seed_from_u64(seed);
+        let (mut b0, mut b1) = (Vec::new(), Vec::new());
+        for e in 0..episodes {
+            let success = successes && e % 3 == 0;
+            let states: Vec<[f32; 2]> = (0..30)
+                .map(|i| {
+                    let u = unit(&mut rng);
+                    let x = match (success, successes) {
+                        (true, _) => 0.35 + 0.6 * u,
+                        (false, true) => 0.05 + 0.6 * u,
+                        (false, false) if i % 5 != 0 => 0.05 + 0.3 * u,
+                        (false, false) => 0.35 + 0.6 * u,
+                    };
+                    let n = 0.015 * (unit(&mut rng) - 0.5);
+                    [x + n, x - n]
+                })
+                .collect();
+            for s in &states {
+                gene.observe(s).unwrap();
+            }
+            if success {
+                b1.extend(states)
+            } else {
+                b0.extend(states)
+            }
+            gene.end_episode(success).unwrap();
+        }
+        (b0, b1)
+    }
+
+    fn config(seed: u64) -> GeneConfig {
+        GeneConfig {
+            period: 300,
+            seed,
+            ..GeneConfig::default()
+        }
+    }
+
+    type Starts = Vec<Vec<f32>>;
+
+    /// The starts of one refit with GENE's rejection sampling, and with it switched off (an
+    /// envelope so wide that every candidate is accepted): same seed, so the same VAE and the
+    /// same candidates, and the only difference is GENE's density preference.
+    fn gene_and_blind(seed: u64, successes: bool) -> (Starts, Starts, Vec<[f32; 2]>) {
+        let mut gene = Gene::<2, 1>::new(config(seed)).unwrap();
+        let (b0, b1) = run(&mut gene, 300, successes, seed + 100);
+        let mut blind = Gene::<2, 1>::new(GeneConfig {
+            epsilon: 1e9,
+            ..config(seed)
+        })
+        .unwrap();
+        run(&mut blind, 300, successes, seed + 100);
+        let (g, r) = (&gene.refits()[0], &blind.refits()[0]);
+        assert_eq!((g.failed, g.successful), (b0.len(), b1.len()));
+        assert_eq!(
+            g.reconstruction_mse, r.reconstruction_mse,
+            "same seed, same VAE"
+        );
+        (g.starts.clone(), r.starts.clone(), b0)
+    }
+
+    /// How much more a region's odds are under GENE than under the density-blind sampler:
+    /// `(a / (1 − a)) / (b / (1 − b))` for shares `a`, `b`. 1 means no preference.
+    fn odds_ratio(a: f64, b: f64) -> f64 {
+        (a / (1.0 - a)) / (b / (1.0 - b))
+    }
+
+    /// Share of `starts` whose progress along the corridor lies in `[lo, hi)`.
+    fn share(starts: &[Vec<f32>], lo: f32, hi: f32) -> f64 {
+        let progress = |s: &Vec<f32>| 0.5 * (s[0] + s[1]);
+        starts
+            .iter()
+            .filter(|s| (lo..hi).contains(&progress(s)))
+            .count() as f64
+            / starts.len() as f64
+    }
+
+    /// B1 empty: `f = f0`, so generated states lie where B0 is sparse. Here B0's density on
+    /// [0.35, 0.95] is 1/8 of that on [0.05, 0.35].
+    #[test]
+    fn with_no_successes_states_concentrate_in_low_density_regions_of_b0() {
+        for seed in [1, 2, 3] {
+            let (gene, blind, b0) = gene_and_blind(seed, false);
+            let sparse = |v: &[Vec<f32>]| share(v, 0.35, 1.0);
+            let at_buffered =
+                b0.iter().filter(|s| 0.5 * (s[0] + s[1]) >= 0.35).count() as f64 / b0.len() as f64;
+            eprintln!(
+                "seed {seed}: share in B0's sparse part: GENE {:.2}, density-blind {:.2}, B0 itself {at_buffered:.2}",
+                sparse(&gene),
+                sparse(&blind)
+            );
+            assert!(
+                odds_ratio(sparse(&gene), sparse(&blind)) > 1.3,
+                "seed {seed}"
+            );
+            assert!(sparse(&gene) > 2.0 * at_buffered, "seed {seed}");
+        }
+    }
+
+    /// B0 from the start, B1 towards the goal: generated states go where `f0` and `f1`
+    /// balance, x ∈ [0.35, 0.65], rather than where one of them dominates.
+    #[test]
+    fn with_successes_states_concentrate_where_f0_and_f1_balance() {
+        for seed in [4, 5, 6] {
+            let (gene, blind, _) = gene_and_blind(seed, true);
+            let balanced = |v: &[Vec<f32>]| share(v, 0.35, 0.65);
+            eprintln!(
+                "seed {seed}: share where f0 = f1: GENE {:.2}, density-blind {:.2}",
+                balanced(&gene),
+                balanced(&blind)
+            );
+            assert!(
+                odds_ratio(balanced(&gene), balanced(&blind)) > 1.3,
+                "seed {seed}"
+            );
+        }
+    }
+
+    #[test]
+    fn same_seed_gives_bit_identical_starts() {
+        let starts = |seed| {
+            let mut gene = Gene::<2, 1>::new(config(seed)).unwrap();
+            run(&mut gene, 300, true, 9);
+            gene.refits()[0]
+                .starts
+                .iter()
+                .flatten()
+                .map(|v| v.to_bits())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(starts(5), starts(5));
+        assert_ne!(starts(5), starts(6));
+    }
+
+    #[test]
+    fn refused_states_are_counted_and_replaced() {
+        // Refuse every decoded state right of x = 0.5: refusals are counted, and every start
+        // handed out passes the check.
+        let mut gene = Gene::<2, 1>::new(config(7))
+            .unwrap()
+            .with_validity(|s| s[0] <= 0.5);
+        run(&mut gene, 300, false, 8);
+        let r = &gene.refits()[0];
+        assert!(r.refused > 0 && r.checked >= r.refused);
+        assert!(!r.starts.is_empty() && r.starts.len() <= 300);
+        assert!(r.starts.iter().all(|s| s[0] <= 0.5));
+        assert!(gene.refusal_rate() > 0.0);
+    }
+
+    #[test]
+    fn next_start_follows_p_and_bad_states_are_refused() {
+        let mut gene = Gene::<2, 1>::new(GeneConfig {
+            p: 0.25,
+            ..config(11)
+        })
+        .unwrap();
+        let mut rng = Pcg64::seed_from_u64(1);
+        assert_eq!(gene.next_start(&mut rng), Start::Initial);
+        run(&mut gene, 300, false, 12);
+        let generated = (0..4000)
+            .filter(|_| matches!(gene.next_start(&mut rng), Start::Generated(_)))
+            .count();
+        assert!(
+            (generated as f64 / 4000.0 - 0.25).abs() < 0.03,
+            "{generated}"
+        );
+        assert!(matches!(
+            gene.observe(&[0.1]),
+            Err(StartError::DimensionMismatch {
+                expected: 2,
+                got: 1
+            })
+        ));
+        assert!(matches!(
+            gene.observe(&[0.1, f32::NAN]),
+            Err(StartError::NonFiniteState { index: 1 })
+        ));
+        assert!(
+            Gene::<2, 1>::new(GeneConfig {
+                p: 1.5,
+                ..config(0)
+            })
+            .is_err()
+        );
+        assert!(
+            Gene::<2, 1>::new(GeneConfig {
+                period: 0,
+                ..config(0)
+            })
+            .is_err()
+        );
+        assert!(
+            Gene::<2, 2>::new(config(0)).is_err(),
+            "k must match the VAE config"
+        );
+    }
+}
