@@ -2,7 +2,8 @@
 //! |Z| = 10,000 candidates against n = 10,000 encodings (k = 1) and n = 20,000 (k = 5).
 //! Encodings are standard normal (what a VAE's latent roughly follows); candidates are uniform
 //! in their bounding box widened by 3h, as GENE draws them. Fast time includes the fit (k-d
-//! tree and grid build). Prints one JSON line per case. Run: `cargo bench -p gene-core`.
+//! tree and grid build). A third case packs the k = 5 encodings 3× tighter (sd 0.3), as a
+//! β = 1 VAE does. Prints one JSON line per case. Run: `cargo bench -p gene-core`.
 
 use std::time::Instant;
 
@@ -22,11 +23,11 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn case<const K: usize>(n: usize, queries: usize, grid_len: usize) {
+fn case<const K: usize>(name: &str, n: usize, queries: usize, grid_len: usize, sd: f32) {
     let mut rng = Pcg64::seed_from_u64(2020);
     let points: Vec<Encoded<K>> = (0..n)
         .map(|i| Encoded {
-            z: core::array::from_fn(|_| normal(&mut rng)),
+            z: core::array::from_fn(|_| sd * normal(&mut rng)),
             source: i as u32,
         })
         .collect();
@@ -71,7 +72,7 @@ fn case<const K: usize>(n: usize, queries: usize, grid_len: usize) {
         .fold(0.0, f64::max);
     let scipy_ms = if K == 1 { 760.0 } else { 2100.0 };
     println!(
-        "{{\"case\":\"kde_k{K}\",\"n\":{n},\"queries\":{queries},\"grid\":{uses_grid},\"fast_ms\":{:.3},\"naive_ms\":{:.1},\"speedup_vs_naive\":{:.1},\"scipy_ms\":{scipy_ms},\"speedup_vs_scipy\":{:.1},\"max_abs_err_over_max_density\":{:.2e}}}",
+        "{{\"case\":\"{name}\",\"n\":{n},\"queries\":{queries},\"grid\":{uses_grid},\"fast_ms\":{:.3},\"naive_ms\":{:.1},\"speedup_vs_naive\":{:.1},\"scipy_ms\":{scipy_ms},\"speedup_vs_scipy\":{:.1},\"max_abs_err_over_max_density\":{:.2e}}}",
         fast * 1e3,
         slow * 1e3,
         slow / fast,
@@ -85,6 +86,9 @@ fn main() {
     if !std::env::args().any(|a| a == "--bench") {
         return;
     }
-    case::<1>(10_000, 10_000, 8192);
-    case::<5>(20_000, 10_000, 0);
+    case::<1>("kde_k1", 10_000, 10_000, 8192, 1.0);
+    case::<5>("kde_k5", 20_000, 10_000, 0, 1.0);
+    // Encodings as compact as a β = 1 VAE's (sd 0.3, ~35 bandwidths wide): far more
+    // encodings inside each query's truncation ball.
+    case::<5>("kde_k5_compact", 20_000, 10_000, 0, 0.3);
 }

@@ -6,10 +6,12 @@
 //! error relative to the density's maximum), for every `z`. Two approximations are made, each
 //! with a proven bound, both as fractions of `sup f`:
 //!
-//! * **Truncation.** Only encodings within `r·h` of `z` are summed, with
-//!   `r = sqrt(2 ln(n / 1e-7))`. Each dropped term is below `(2π)^{-k/2} e^{-r²/2} / (n h^k)`,
-//!   at most `n` are dropped, and `sup f ≥ f(e_j) ≥ (2π)^{-k/2} / (n h^k)` (the self term), so the
-//!   dropped mass is at most `n e^{-r²/2} · sup f = 1e-7 · sup f`.
+//! * **Truncation.** Only encodings within `r·h` of `z` are summed. Each dropped term is below
+//!   `(2π)^{-k/2} e^{-r²/2} / (n h^k)` and at most `n` are dropped. With `S_max ≥ 1` the largest
+//!   kernel sum `Σ_i e^{−|u_i|²/2}` found at 64 probe encodings (a lower bound of the exact sum
+//!   there, so `sup f ≥ S_max (2π)^{-k/2} / (n h^k)`), the radius `r = sqrt(2 ln(n / (1e-7 ·
+//!   S_max)))` keeps the dropped mass below `1e-7 · sup f`. (`S_max = 1`, the self term alone,
+//!   gives the data-free radius `sqrt(2 ln(n / 1e-7))`; clustered encodings get a smaller one.)
 //! * **Grid interpolation (k = 1 only).** The truncated density is computed exactly at grid
 //!   nodes `h/24` apart (each encoding adds its kernel to the nodes it reaches by a two-multiply
 //!   recurrence, no `exp` per node) and interpolated with 4-point cubic Lagrange polynomials.
@@ -74,7 +76,7 @@ const TRUNCATION_TOLERANCE: f64 = 1e-7;
 /// Grid spacing in bandwidths (see the module docs for the bound it gives).
 const GRID_STEPS_PER_BANDWIDTH: f64 = 24.0;
 /// Leaf size of the k-d tree.
-const LEAF: usize = 8;
+const LEAF: usize = 16;
 
 /// `exp(−x)` in f64, from libm so every target gives the same bits.
 #[inline]
@@ -134,6 +136,7 @@ pub struct Kde<'a, const K: usize> {
     grid: Option<Grid<'a>>,
     h: Bandwidth,
     inv_2h2: f64,
+    radius: f64,
     radius2: f64,
     norm: f64,
     lo: [f32; K],
@@ -142,7 +145,8 @@ pub struct Kde<'a, const K: usize> {
 
 impl<'a, const K: usize> Kde<'a, K> {
     /// Fit on `points`, reordering them in place into a k-d tree. With `k = 1`, `grid` storage
-    /// (any length; `h/24`-spaced nodes covering the encodings' range widened by `3h` must fit,
+    /// (any length; `h/24`-spaced nodes covering the encodings' range widened by the truncation
+    /// radius `r·h` must fit,
     /// else the tree path is used) makes queries in that range constant-time; pass `&mut []`
     /// for none.
     ///
@@ -183,15 +187,46 @@ impl<'a, const K: usize> Kde<'a, K> {
             grid: None,
             h,
             inv_2h2: 1.0 / (2.0 * hf * hf),
+            radius: r,
             radius2: r * r,
             norm: normaliser(points.len(), hf, K),
             lo,
             hi,
         };
+        kde.tighten_radius();
         if K == 1 {
-            kde.grid = build_grid(points, grid, hf, r, lo[0] as f64, hi[0] as f64);
+            kde.grid = build_grid(points, grid, hf, kde.radius, lo[0] as f64, hi[0] as f64);
         }
         Ok(kde)
+    }
+
+    /// Shrink the truncation radius using a lower bound on `sup f` (module docs): the kernel
+    /// sums `Σ_i exp(−|u_i|²/2)` at a few encodings over the encodings within one bandwidth
+    /// (cheap: few points) are lower bounds of the exact sums there, so `sup f ≥ norm · S_max` and a radius with
+    /// `n e^{−r²/2} ≤ 1e-7 · S_max` keeps the truncation bound. `S_max ≥ 1` (the self term), so
+    /// this never widens the radius; for clustered encodings it cuts the ball's volume severalfold.
+    fn tighten_radius(&mut self) {
+        const PROBES: usize = 64;
+        let n = self.points.len();
+        let mut s_max = 1.0f64;
+        let (radius, radius2) = (self.radius, self.radius2);
+        let h = self.h.0 as f64;
+        self.radius2 = h * h;
+        for j in 0..PROBES.min(n) {
+            let e = &self.points[j * n / PROBES.min(n)].z;
+            let q: [f64; K] = core::array::from_fn(|d| e[d] as f64);
+            let mut acc = 0.0;
+            let mut off = [0.0; K];
+            self.sum_ball(0, n, 0, &q, &mut off, 0.0, &mut acc);
+            s_max = s_max.max(acc);
+        }
+        let r2 = 2.0 * libm::log(n as f64 / (TRUNCATION_TOLERANCE * s_max));
+        let r = libm::sqrt(r2.max(0.0)) * h;
+        (self.radius, self.radius2) = if r < radius {
+            (r, r * r)
+        } else {
+            (radius, radius2)
+        };
     }
 
     /// Number of encodings.
@@ -214,7 +249,7 @@ impl<'a, const K: usize> Kde<'a, K> {
         (self.lo, self.hi)
     }
 
-    /// Whether queries in the encodings' range (widened by `3h`) use the interpolation grid.
+    /// Whether queries use the interpolation grid (`k = 1` with enough grid storage).
     pub fn uses_grid(&self) -> bool {
         self.grid.is_some()
     }
@@ -227,14 +262,19 @@ impl<'a, const K: usize> Kde<'a, K> {
     /// The density at `z` (a non-finite `z` gives NaN).
     pub fn density(&self, z: &[f32; K]) -> f64 {
         let q: [f64; K] = core::array::from_fn(|d| z[d] as f64);
+        if q.iter().any(|v| !v.is_finite()) {
+            return f64::NAN;
+        }
+        // Farther than the truncation radius from the bounding box: no term survives.
+        let r = self.radius;
+        if (0..K).any(|d| q[d] < self.lo[d] as f64 - r || q[d] > self.hi[d] as f64 + r) {
+            return 0.0;
+        }
         if let Some(g) = &self.grid
             && q[0] >= g.lo
             && q[0] <= g.hi
         {
             return interpolate(g, q[0]) * self.norm;
-        }
-        if q.iter().any(|v| !v.is_finite()) {
-            return f64::NAN;
         }
         let mut acc = 0.0;
         let mut off = [0.0; K];
@@ -379,7 +419,8 @@ fn build<const K: usize>(points: &mut [Encoded<K>], depth: usize) {
 }
 
 /// Fill `storage` with exact truncated kernel sums at `h/24`-spaced nodes covering
-/// `[lo − 3h, hi + 3h]` plus one node of margin for the cubic stencil; `None` if it does not fit.
+/// `[lo − r·h, hi + r·h]` plus one node of margin for the cubic stencil; `None` if it does not
+/// fit.
 fn build_grid<'a, const K: usize>(
     points: &[Encoded<K>],
     storage: &'a mut [f64],
@@ -389,8 +430,9 @@ fn build_grid<'a, const K: usize>(
     hi: f64,
 ) -> Option<Grid<'a>> {
     let step = h / GRID_STEPS_PER_BANDWIDTH;
-    let a = lo - 3.0 * h;
-    let b = hi + 3.0 * h;
+    // Beyond `radius` of every encoding the truncated sum is empty: cover exactly where it is not.
+    let a = lo - radius;
+    let b = hi + radius;
     let intervals = libm::ceil((b - a) / step);
     if !(intervals.is_finite()) || intervals + 4.0 > storage.len() as f64 {
         return None;

@@ -16,14 +16,15 @@ fn unit(rng: &mut Pcg64) -> f32 {
 }
 
 /// `n` states of `S` components on a noisy 2-D sheet embedded in `R^S` (for `S = 2`, the
-/// plane itself); one in five from "successful" episodes near one corner.
+/// plane itself), in 200 episodes (so the 200th triggers the refit with all `n` buffered);
+/// one episode in five is "successful", its states near one corner.
 fn fill<const S: usize, const K: usize>(gene: &mut Gene<S, K>, n: usize, seed: u64) {
     let mut rng = Pcg64::seed_from_u64(seed);
     let mix: Vec<[f32; 2]> = (0..S)
         .map(|_| [unit(&mut rng) - 0.5, unit(&mut rng) - 0.5])
         .collect();
-    let per_episode = 50;
-    for e in 0..n / per_episode {
+    let per_episode = n / 200;
+    for e in 0..200 {
         let success = e % 5 == 0;
         for _ in 0..per_episode {
             let (a, b) = if success {
@@ -58,10 +59,10 @@ fn case<const S: usize, const K: usize>(name: &str, n: usize, vae: VaeConfig, py
             seed: rep,
             ..GeneConfig::default()
         };
-        // period 200 with fewer than 200 episodes: fill never triggers a refit by itself.
         let mut gene = Gene::<S, K>::new(config).unwrap();
         fill(&mut gene, n, 7);
-        let r = gene.refit().unwrap().clone();
+        let r = gene.refits()[0].clone();
+        assert_eq!(r.failed + r.successful, n);
         let t = r.times;
         let total = t.total().as_secs_f64() * 1e3;
         let line = format!(
