@@ -63,14 +63,16 @@ pub struct Model<const S: usize, const K: usize, const H1: usize, const H2: usiz
 }
 
 impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Model<S, K, H1, H2> {
-    const PAYLOAD: usize = 4 * (2 * S + Vae::<S, K, H1, H2>::PARAMS) + 4;
+    const fn payload_len(state_dim: usize) -> usize {
+        4 * (2 * state_dim + Vae::<S, K, H1, H2>::params_len(state_dim)) + 4
+    }
 
-    fn header(&self) -> Header {
+    fn header(&self, state_dim: usize) -> Header {
         Header {
             magic: MAGIC,
             version: FORMAT_VERSION,
-            payload_len: Self::PAYLOAD as u32,
-            state_dim: S as u32,
+            payload_len: Self::payload_len(state_dim) as u32,
+            state_dim: state_dim as u32,
             latent_dim: K as u32,
             hidden1: H1 as u32,
             hidden2: H2 as u32,
@@ -81,18 +83,37 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Model<S, 
 
     /// Bytes [`to_blob`](Self::to_blob) writes.
     pub fn blob_len(&self) -> usize {
+        self.blob_len_embedded(S)
+    }
+
+    /// Bytes [`to_blob_embedded`](Self::to_blob_embedded) writes for `state_dim`.
+    pub fn blob_len_embedded(&self, state_dim: usize) -> usize {
         let mut buf = [0u8; MAX_HEADER];
-        postcard::to_slice(&self.header(), &mut buf).map_or(MAX_HEADER, |b| b.len()) + Self::PAYLOAD
+        postcard::to_slice(&self.header(state_dim), &mut buf).map_or(MAX_HEADER, |b| b.len())
+            + Self::payload_len(state_dim)
     }
 
     /// Serialise into `buf`, returning the bytes written. [`Error::BufferTooSmall`] (with the
     /// size needed) when `buf` is too short; `buf` is then unspecified.
     pub fn to_blob(&self, buf: &mut [u8]) -> Result<usize> {
-        let required = self.blob_len();
+        self.to_blob_embedded(S, buf)
+    }
+
+    /// Serialise the VAE for the first `state_dim` components embedded in this one (see
+    /// [`Vae::from_embedded_params`]) as a model of that size. [`Error::DimensionMismatch`] for
+    /// `state_dim` 0 or above `S`; [`Error::BufferTooSmall`] as for [`to_blob`](Self::to_blob).
+    pub fn to_blob_embedded(&self, state_dim: usize, buf: &mut [u8]) -> Result<usize> {
+        if state_dim == 0 || state_dim > S {
+            return Err(Error::DimensionMismatch {
+                expected: S,
+                got: state_dim,
+            });
+        }
+        let required = self.blob_len_embedded(state_dim);
         if buf.len() < required {
             return Err(Error::BufferTooSmall { required });
         }
-        let head = postcard::to_slice(&self.header(), buf)
+        let head = postcard::to_slice(&self.header(state_dim), buf)
             .map_err(|_| Error::BufferTooSmall { required })?
             .len();
         let mut at = head;
@@ -100,9 +121,13 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Model<S, 
             buf[at..at + 4].copy_from_slice(&v.to_le_bytes());
             at += 4;
         };
-        self.vae.normaliser.lo.iter().for_each(|&v| put(v));
-        self.vae.normaliser.scale.iter().for_each(|&v| put(v));
-        self.vae.for_each_param(&mut put);
+        self.vae.normaliser.lo[..state_dim]
+            .iter()
+            .for_each(|&v| put(v));
+        self.vae.normaliser.scale[..state_dim]
+            .iter()
+            .for_each(|&v| put(v));
+        self.vae.for_each_param_embedded(state_dim, &mut put);
         let crc = crc32(&buf[..at]);
         buf[at..at + 4].copy_from_slice(&crc.to_le_bytes());
         Ok(at + 4)
@@ -110,6 +135,21 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Model<S, 
 
     /// Load a blob; see the module docs for the checks and their errors.
     pub fn from_blob(blob: &[u8]) -> Result<Self> {
+        let (model, state_dim) = Self::from_blob_embedded(blob)?;
+        if state_dim != S {
+            return Err(Error::ModelShapeMismatch {
+                field: "state_dim",
+                expected: S as u32,
+                found: state_dim as u32,
+            });
+        }
+        Ok(model)
+    }
+
+    /// Load a blob whose state dimension may be smaller than `S`, embedding its VAE (see
+    /// [`Vae::from_embedded_params`]); returns the model and the blob's state dimension. The
+    /// encoding dimension and hidden sizes must match exactly.
+    pub fn from_blob_embedded(blob: &[u8]) -> Result<(Self, usize)> {
         if blob.len() < MAGIC.len() {
             return Err(if MAGIC.starts_with(blob) {
                 Error::TruncatedModel
@@ -138,23 +178,25 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Model<S, 
         if rest.len() > payload_len || payload_len < 4 {
             return Err(Error::MalformedModel);
         }
-        let body = &blob[..blob.len() - 4];
-        let stored = u32::from_le_bytes([
-            blob[blob.len() - 4],
-            blob[blob.len() - 3],
-            blob[blob.len() - 2],
-            blob[blob.len() - 1],
-        ]);
-        if crc32(body) != stored {
+        let n = blob.len();
+        let stored = u32::from_le_bytes([blob[n - 4], blob[n - 3], blob[n - 2], blob[n - 1]]);
+        if crc32(&blob[..n - 4]) != stored {
             return Err(Error::ChecksumMismatch);
         }
+        let state_dim = header.state_dim as usize;
+        if state_dim == 0 || state_dim > S {
+            return Err(Error::ModelShapeMismatch {
+                field: "state_dim",
+                expected: S as u32,
+                found: header.state_dim,
+            });
+        }
         for (field, expected, found) in [
-            ("state_dim", S, header.state_dim),
             ("latent_dim", K, header.latent_dim),
             ("hidden1", H1, header.hidden1),
             ("hidden2", H2, header.hidden2),
         ] {
-            if expected as u32 != found || expected > u32::MAX as usize {
+            if expected as u32 != found {
                 return Err(Error::ModelShapeMismatch {
                     field,
                     expected: expected as u32,
@@ -162,32 +204,33 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Model<S, 
                 });
             }
         }
-        if header.normaliser != 0 || payload_len != Self::PAYLOAD {
+        if header.normaliser != 0 || payload_len != Self::payload_len(state_dim) {
             return Err(Error::MalformedModel);
         }
         let bandwidth = Bandwidth::new(header.bandwidth).map_err(|_| Error::MalformedModel)?;
         let mut floats = rest[..payload_len - 4]
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
-        let mut normaliser = Normaliser::<S>::identity();
-        for v in normaliser.lo.iter_mut().chain(normaliser.scale.iter_mut()) {
+        let mut lo = [0.0f32; S];
+        let mut scale = [1.0f32; S];
+        for v in lo[..state_dim]
+            .iter_mut()
+            .chain(scale[..state_dim].iter_mut())
+        {
             *v = floats.next().ok_or(Error::MalformedModel)?;
         }
-        if !normaliser.is_valid() {
-            return Err(Error::MalformedModel);
-        }
         let mut vae = Vae::zeros();
-        vae.normaliser = normaliser;
         let mut bad = false;
-        let complete = vae.set_params(&mut || {
+        let complete = vae.set_params_embedded(state_dim, &mut || {
             let v = floats.next()?;
             bad |= !v.is_finite();
             Some(v)
         });
-        if !complete || bad {
+        vae.normaliser = Normaliser { lo, scale };
+        if !complete || bad || !vae.normaliser.is_valid() {
             return Err(Error::MalformedModel);
         }
-        Ok(Self { vae, bandwidth })
+        Ok((Self { vae, bandwidth }, state_dim))
     }
 }
 
@@ -367,6 +410,28 @@ mod tests {
             })
         );
         assert_eq!(M::from_blob(b"not a model at all"), Err(Error::BadMagic));
+    }
+
+    /// A model exported from a wider type for its first components loads as the small one,
+    /// and the small one's blob loads into the wider type.
+    #[test]
+    fn embedded_models_round_trip_between_sizes() {
+        let small = sample_model();
+        let b = blob();
+        let (wide, dim) = Model::<6, 1, 4, 3>::from_blob_embedded(&b).unwrap();
+        assert_eq!(dim, 2);
+        let mut again = vec![0u8; wide.blob_len_embedded(2)];
+        assert_eq!(wide.to_blob_embedded(2, &mut again).unwrap(), b.len());
+        assert_eq!(again, b, "the wide model re-exports the identical blob");
+        assert_eq!(M::from_blob(&again).unwrap(), small);
+        assert!(matches!(
+            Model::<1, 1, 4, 3>::from_blob_embedded(&b),
+            Err(Error::ModelShapeMismatch {
+                field: "state_dim",
+                ..
+            })
+        ));
+        assert!(wide.to_blob_embedded(7, &mut again).is_err());
     }
 
     #[test]

@@ -76,30 +76,65 @@ impl<const IN: usize, const OUT: usize> Dense<IN, OUT> {
 
     /// Visit every parameter in the documented order.
     pub fn for_each_param(&self, f: &mut impl FnMut(f32)) {
-        for o in 0..OUT {
-            for i in 0..IN {
+        self.for_each_param_embedded(IN, OUT, f);
+    }
+
+    /// Visit the parameters of the `real_out × real_in` layer embedded in the top-left corner
+    /// of this one (a smaller layer padded with zeros), in the documented order.
+    pub fn for_each_param_embedded(
+        &self,
+        real_in: usize,
+        real_out: usize,
+        f: &mut impl FnMut(f32),
+    ) {
+        for o in 0..OUT.min(real_out) {
+            for i in 0..IN.min(real_in) {
                 f(self.weight[(o, i)]);
             }
         }
-        self.bias.iter().for_each(|&b| f(b));
+        self.bias.iter().take(real_out).for_each(|&b| f(b));
     }
 
     /// Overwrite every parameter, in the documented order, with values from `next`.
     /// Returns `false` (leaving the layer partly written) when `next` runs dry.
     pub fn set_params(&mut self, next: &mut impl FnMut() -> Option<f32>) -> bool {
+        self.set_params_embedded(IN, OUT, next)
+    }
+
+    /// Embed a smaller `real_out × real_in` layer, read from `next` in the documented order, in
+    /// the top-left corner of this one and zero the rest: the padded layer computes the same
+    /// first `real_out` outputs from inputs padded with anything, and zeros after them.
+    /// `false` when `next` runs dry or the real layer is larger than this one.
+    pub fn set_params_embedded(
+        &mut self,
+        real_in: usize,
+        real_out: usize,
+        next: &mut impl FnMut() -> Option<f32>,
+    ) -> bool {
+        if real_in > IN || real_out > OUT {
+            return false;
+        }
         for o in 0..OUT {
             for i in 0..IN {
-                match next() {
-                    Some(v) => self.weight[(o, i)] = v,
-                    None => return false,
-                }
+                self.weight[(o, i)] = if o < real_out && i < real_in {
+                    match next() {
+                        Some(v) => v,
+                        None => return false,
+                    }
+                } else {
+                    0.0
+                };
             }
         }
-        for b in self.bias.iter_mut() {
-            match next() {
-                Some(v) => *b = v,
-                None => return false,
-            }
+        for (o, b) in self.bias.iter_mut().enumerate() {
+            *b = if o < real_out {
+                match next() {
+                    Some(v) => v,
+                    None => return false,
+                }
+            } else {
+                0.0
+            };
         }
         true
     }

@@ -116,15 +116,19 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Encoder<S
         )
     }
 
-    fn for_each_param(&self, f: &mut impl FnMut(f32)) {
-        self.l1.for_each_param(f);
+    fn for_each_param_embedded(&self, state_dim: usize, f: &mut impl FnMut(f32)) {
+        self.l1.for_each_param_embedded(state_dim, H1, f);
         self.l2.for_each_param(f);
         self.mu.for_each_param(f);
         self.log_var.for_each_param(f);
     }
 
-    fn set_params(&mut self, next: &mut impl FnMut() -> Option<f32>) -> bool {
-        self.l1.set_params(next)
+    fn set_params_embedded(
+        &mut self,
+        state_dim: usize,
+        next: &mut impl FnMut() -> Option<f32>,
+    ) -> bool {
+        self.l1.set_params_embedded(state_dim, H1, next)
             && self.l2.set_params(next)
             && self.mu.set_params(next)
             && self.log_var.set_params(next)
@@ -164,17 +168,63 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Vae<S, K,
         }
     }
 
+    /// Number of network parameters of the VAE for `state_dim` components (`≤ S`) with this
+    /// type's `K`, `H1`, `H2`: what [`Vae::from_embedded_params`] reads.
+    pub const fn params_len(state_dim: usize) -> usize {
+        let encoder = state_dim * H1 + H1 + H1 * H2 + H2 + 2 * (H2 * K + K);
+        let decoder = K * H1 + H1 + H1 * H2 + H2 + H2 * state_dim + state_dim;
+        encoder + decoder
+    }
+
     /// A VAE from a flat parameter slice in the documented order.
     /// Errors: [`Error::DimensionMismatch`] for a wrong length, [`Error::NonFiniteState`] for a
-    /// non-finite parameter.
+    /// non-finite parameter, [`Error::InvalidParameter`] for a normaliser with a non-finite
+    /// value or a scale ≤ 0.
     pub fn from_params(normaliser: Normaliser<S>, params: &[f32]) -> Result<Self> {
-        if params.len() != Self::PARAMS {
+        Self::from_embedded_params(S, &normaliser.lo, &normaliser.scale, params)
+    }
+
+    /// Embed the VAE of a smaller state, `state_dim ≤ S` components (normaliser `lo`, `scale`
+    /// and `params` for that size, in the documented order), in this type: the extra input
+    /// components get weight 0 and an identity normaliser, the extra outputs weight and bias 0.
+    /// Encoding a state padded with anything, and the first `state_dim` components of a
+    /// decoded state, are then exactly those of the smaller VAE. This is how one compiled
+    /// shape serves every state size up to `S` (the C ABI, runtime-sized hosts).
+    ///
+    /// Errors: [`Error::DimensionMismatch`] for `state_dim > S` or slices of the wrong length,
+    /// [`Error::NonFiniteState`] for a non-finite parameter, [`Error::InvalidParameter`] for a
+    /// bad normaliser.
+    pub fn from_embedded_params(
+        state_dim: usize,
+        lo: &[f32],
+        scale: &[f32],
+        params: &[f32],
+    ) -> Result<Self> {
+        if state_dim > S || state_dim == 0 {
             return Err(Error::DimensionMismatch {
-                expected: Self::PARAMS,
+                expected: S,
+                got: state_dim,
+            });
+        }
+        for len in [lo.len(), scale.len()] {
+            if len != state_dim {
+                return Err(Error::DimensionMismatch {
+                    expected: state_dim,
+                    got: len,
+                });
+            }
+        }
+        let expected = Self::params_len(state_dim);
+        if params.len() != expected {
+            return Err(Error::DimensionMismatch {
+                expected,
                 got: params.len(),
             });
         }
         check_finite(params)?;
+        let mut normaliser = Normaliser::identity();
+        normaliser.lo[..state_dim].copy_from_slice(lo);
+        normaliser.scale[..state_dim].copy_from_slice(scale);
         if !normaliser.is_valid() {
             return Err(Error::InvalidParameter(
                 "normaliser must be finite with scale > 0",
@@ -183,19 +233,34 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Vae<S, K,
         let mut vae = Self::zeros();
         vae.normaliser = normaliser;
         let mut it = params.iter().copied();
-        let complete = vae.set_params(&mut || it.next());
+        let complete = vae.set_params_embedded(state_dim, &mut || it.next());
         debug_assert!(complete);
         Ok(vae)
     }
 
     /// Visit every network parameter in the documented order.
     pub fn for_each_param(&self, f: &mut impl FnMut(f32)) {
-        self.encoder.for_each_param(f);
-        self.decoder.for_each_param(f);
+        self.for_each_param_embedded(S, f);
     }
 
-    pub(crate) fn set_params(&mut self, next: &mut impl FnMut() -> Option<f32>) -> bool {
-        self.encoder.set_params(next) && self.decoder.set_params(next)
+    /// Visit the parameters of the embedded VAE for `state_dim` components (the inverse of
+    /// [`Vae::from_embedded_params`]).
+    pub fn for_each_param_embedded(&self, state_dim: usize, f: &mut impl FnMut(f32)) {
+        self.encoder.for_each_param_embedded(state_dim, f);
+        self.decoder.l1.for_each_param(f);
+        self.decoder.l2.for_each_param(f);
+        self.decoder.l3.for_each_param_embedded(H2, state_dim, f);
+    }
+
+    pub(crate) fn set_params_embedded(
+        &mut self,
+        state_dim: usize,
+        next: &mut impl FnMut() -> Option<f32>,
+    ) -> bool {
+        self.encoder.set_params_embedded(state_dim, next)
+            && self.decoder.l1.set_params(next)
+            && self.decoder.l2.set_params(next)
+            && self.decoder.l3.set_params_embedded(H2, state_dim, next)
     }
 
     /// The encoding `μ(normalise(s))` of a state. Errors on a non-finite state.
@@ -251,6 +316,39 @@ mod tests {
             V::from_params(Normaliser::identity(), &q),
             Err(Error::NonFiniteState { index: 4 })
         );
+    }
+
+    /// A VAE for 2 components embedded in one for 5 encodes and decodes exactly the same.
+    #[test]
+    fn embedded_vae_matches_the_small_one_bit_for_bit() {
+        type Small = Vae<2, 1, 4, 3>;
+        type Big = Vae<5, 1, 4, 3>;
+        let params: [f32; Small::PARAMS] =
+            core::array::from_fn(|i| libm::sinf(i as f32 * 1.3) * 0.7);
+        let (lo, scale) = ([-1.0f32, 0.5], [2.0f32, 0.25]);
+        let small = Small::from_params(Normaliser { lo, scale }, &params).unwrap();
+        assert_eq!(Big::params_len(2), Small::PARAMS);
+        let big = Big::from_embedded_params(2, &lo, &scale, &params).unwrap();
+        for j in 0..50 {
+            let s = [libm::sinf(j as f32) * 3.0, libm::cosf(j as f32 * 0.7)];
+            let z = small.encode(&s).unwrap();
+            assert_eq!(
+                big.encode(&[s[0], s[1], 0.0, 0.0, 0.0]).unwrap()[0].to_bits(),
+                z[0].to_bits()
+            );
+            let d = big.decode(&z);
+            assert_eq!(&d[..2], &small.decode(&z));
+            assert_eq!(&d[2..], &[0.0; 3]);
+        }
+        let mut back = [0.0f32; Small::PARAMS];
+        let mut n = 0;
+        big.for_each_param_embedded(2, &mut |p| {
+            back[n] = p;
+            n += 1;
+        });
+        assert_eq!((n, back), (Small::PARAMS, params));
+        assert!(Big::from_embedded_params(6, &lo, &scale, &params).is_err());
+        assert!(Big::from_embedded_params(2, &lo, &scale, &params[1..]).is_err());
     }
 
     #[test]
