@@ -18,7 +18,7 @@ fn unit(rng: &mut Pcg64) -> f32 {
 /// `n` states of `S` components on a noisy 2-D sheet embedded in `R^S` (for `S = 2`, the
 /// plane itself), in 200 episodes (so the 200th triggers the refit with all `n` buffered);
 /// one episode in five is "successful", its states near one corner.
-fn fill<const S: usize, const K: usize>(gene: &mut Gene<S, K>, n: usize, seed: u64) {
+fn fill<const S: usize>(gene: &mut Gene, n: usize, seed: u64) {
     let mut rng = Pcg64::seed_from_u64(seed);
     let mix: Vec<[f32; 2]> = (0..S)
         .map(|_| [unit(&mut rng) - 0.5, unit(&mut rng) - 0.5])
@@ -59,8 +59,8 @@ fn case<const S: usize, const K: usize>(name: &str, n: usize, vae: VaeConfig, py
             seed: rep,
             ..GeneConfig::default()
         };
-        let mut gene = Gene::<S, K>::new(config).unwrap();
-        fill(&mut gene, n, 7);
+        let mut gene = Gene::new(S, config).unwrap();
+        fill::<S>(&mut gene, n, 7);
         let r = gene.refits()[0].clone();
         assert_eq!(r.failed + r.successful, n);
         let t = r.times;

@@ -47,7 +47,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let in_corridor =
         |s: &[f32]| s.iter().all(|v| (0.0..=1.0).contains(v)) && (s[0] - s[1]).abs() <= 0.05;
-    let mut gene = Gene::<2, 1>::new(config)?.with_validity(in_corridor);
+    let mut gene = Gene::new(2, config)?.with_validity(in_corridor);
     let mut rng = Pcg64::seed_from_u64(seed ^ 0x5eed);
     let mut successes = 0;
     let mut period_states: Vec<f32> = Vec::new();

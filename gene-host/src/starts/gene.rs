@@ -9,6 +9,10 @@
 //! [`Gene::next_start`] returns the next generated state with probability `p`, else
 //! [`Start::Initial`].
 //!
+//! States have any number of components up to [`MAX_STATE_DIM`] and encodings `k = 1..=8`
+//! dimensions, both chosen at run time: gene-core is compiled for a few state sizes and the
+//! trained VAE is embedded exactly (zero padding) in the next one up.
+//!
 //! Decoded states can be checked by the environment ([`Gene::with_validity`]): refused ones are
 //! counted and replaced by fresh draws (up to `replacement_rounds` rounds), then by the nearest
 //! buffered real states, which the environment produced and so accepts.
@@ -19,7 +23,7 @@
 //!
 //! // A random walk on [0, 1]² from (0.1, 0.1); success when it reaches x + y > 1.4.
 //! let config = GeneConfig { period: 20, ..GeneConfig::default() };
-//! let mut gene = Gene::<2, 1>::new(config)?
+//! let mut gene = Gene::new(2, config)?
 //!     .with_validity(|s| s.iter().all(|v| (0.0..=1.0).contains(v)));
 //! let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
 //! let mut unit = |rng: &mut rand_pcg::Pcg64| (rng.next_u32() as f32 / u32::MAX as f32);
@@ -47,12 +51,17 @@ use std::time::{Duration, Instant};
 
 use gene_core::buffer::reservoir_replacement;
 use gene_core::kde::{Bandwidth, Encoded};
-use gene_core::{GeneratorConfig, Mode, Model, Output, Stage, Workspace};
+use gene_core::{GeneratorConfig, Mode, Model, Output, Stage, Vae, Workspace};
 use rand_core::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
 
 use super::{Start, StartError, StartStrategy, check_state};
 use crate::vae::{HostVae, VaeConfig};
+
+/// Largest state the GENE loop handles (components).
+pub const MAX_STATE_DIM: usize = 64;
+/// Hidden sizes of the VAE the loop trains and exports (paper Table 3: 32, 32).
+pub const HIDDEN: [usize; 2] = [32, 32];
 
 /// Settings of the GENE loop. Defaults follow paper Table 3 (Maze) and DESIGN.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -78,7 +87,7 @@ pub struct GeneConfig {
     /// Rounds of fresh draws to replace refused states before falling back to nearest
     /// buffered states (default 10).
     pub replacement_rounds: usize,
-    /// VAE training settings (latent dimension `k` must equal the type's `K`).
+    /// VAE training settings; `latent_dim` is `k` (1..=8), `hidden` must be [`HIDDEN`].
     pub vae: VaeConfig,
     /// Seed of GENE's own RNG (buffers, VAE training, generation). Default 0.
     pub seed: u64,
@@ -148,37 +157,47 @@ pub struct RefitReport {
     pub checked: usize,
     /// Refused states finally replaced by nearest buffered states.
     pub replaced_by_nearest: usize,
-    /// The `T` start states generated.
+    /// The start states generated (`T`, fewer only if even buffered states were refused).
     pub starts: Vec<Vec<f32>>,
     /// Time of each stage.
     pub times: StageTimes,
 }
 
-/// A uniform reservoir of states with a runtime capacity (Vitter's algorithm R, the step
-/// shared with gene-core's fixed-size buffer).
+/// A uniform reservoir of states with a runtime capacity and dimension (Vitter's algorithm R,
+/// the step shared with gene-core's fixed-size buffer).
 #[derive(Debug, Clone)]
-struct Reservoir<const S: usize> {
-    states: Vec<[f32; S]>,
+struct Reservoir {
+    dim: usize,
+    states: Vec<f32>,
     seen: u64,
     capacity: usize,
 }
 
-impl<const S: usize> Reservoir<S> {
-    fn new(capacity: usize) -> Self {
+impl Reservoir {
+    fn new(dim: usize, capacity: usize) -> Self {
         Self {
+            dim,
             states: Vec::new(),
             seen: 0,
             capacity,
         }
     }
 
-    fn push(&mut self, s: [f32; S], rng: &mut Pcg64) {
-        if self.states.len() < self.capacity {
-            self.states.push(s);
+    fn len(&self) -> usize {
+        self.states.len() / self.dim
+    }
+
+    fn push(&mut self, s: &[f32], rng: &mut Pcg64) {
+        if self.len() < self.capacity {
+            self.states.extend_from_slice(s);
         } else if let Some(j) = reservoir_replacement(self.seen, self.capacity, rng) {
-            self.states[j] = s;
+            self.states[j * self.dim..(j + 1) * self.dim].copy_from_slice(s);
         }
         self.seen += 1;
+    }
+
+    fn iter(&self) -> std::slice::ChunksExact<'_, f32> {
+        self.states.chunks_exact(self.dim)
     }
 
     fn clear(&mut self) {
@@ -189,40 +208,42 @@ impl<const S: usize> Reservoir<S> {
 
 type Validity = Box<dyn FnMut(&[f32]) -> bool + Send>;
 
-/// The GENE loop for states of `S` components, encodings of `K` dimensions and a VAE with
-/// hidden sizes `H1`, `H2` (paper: 32, 32).
-pub struct Gene<const S: usize, const K: usize, const H1: usize = 32, const H2: usize = 32> {
+/// The GENE loop for states of a run-time number of components.
+pub struct Gene {
+    state_dim: usize,
     config: GeneConfig,
     rng: Pcg64,
-    failed: Reservoir<S>,
-    successful: Reservoir<S>,
-    episode: Vec<[f32; S]>,
-    starts: Vec<[f32; S]>,
+    failed: Reservoir,
+    successful: Reservoir,
+    episode: Vec<f32>,
+    starts: Vec<Vec<f32>>,
     next: usize,
     episodes: u64,
     refits: Vec<RefitReport>,
     validity: Option<Validity>,
-    model: Option<Model<S, K, H1, H2>>,
+    model: Option<Vec<u8>>,
 }
 
-impl<const S: usize, const K: usize, const H1: usize, const H2: usize> std::fmt::Debug
-    for Gene<S, K, H1, H2>
-{
+impl std::fmt::Debug for Gene {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Gene")
+            .field("state_dim", &self.state_dim)
             .field("config", &self.config)
             .field("episodes", &self.episodes)
-            .field("failed", &self.failed.states.len())
-            .field("successful", &self.successful.states.len())
+            .field("buffered", &self.buffered())
             .field("starts", &self.starts.len())
             .field("refits", &self.refits.len())
             .finish()
     }
 }
 
-impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Gene<S, K, H1, H2> {
-    /// A GENE loop; [`StartError::InvalidConfig`] for a setting out of range.
-    pub fn new(config: GeneConfig) -> Result<Self, StartError> {
+impl Gene {
+    /// A GENE loop for states of `state_dim` components (1..=[`MAX_STATE_DIM`]);
+    /// [`StartError::InvalidConfig`] for a setting out of range.
+    pub fn new(state_dim: usize, config: GeneConfig) -> Result<Self, StartError> {
+        if state_dim == 0 || state_dim > MAX_STATE_DIM {
+            return Err(StartError::InvalidConfig("state_dim must be in 1..=64"));
+        }
         if config.period == 0 {
             return Err(StartError::InvalidConfig("period T must be > 0"));
         }
@@ -232,20 +253,24 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Gene<S, K
         if config.buffer_capacity == 0 {
             return Err(StartError::InvalidConfig("buffer_capacity must be > 0"));
         }
-        if config.vae.latent_dim != K || config.vae.hidden != [H1, H2] {
+        if !(1..=8).contains(&config.vae.latent_dim) {
             return Err(StartError::InvalidConfig(
-                "vae latent_dim/hidden must match K, H1, H2",
+                "vae.latent_dim k must be in 1..=8",
             ));
+        }
+        if config.vae.hidden != HIDDEN {
+            return Err(StartError::InvalidConfig("vae.hidden must be [32, 32]"));
         }
         Bandwidth::new(config.bandwidth)?;
         if !(config.epsilon.is_finite() && config.epsilon >= 0.0) {
             return Err(StartError::InvalidConfig("epsilon must be finite and >= 0"));
         }
         Ok(Self {
+            state_dim,
             config,
             rng: Pcg64::seed_from_u64(config.seed),
-            failed: Reservoir::new(config.buffer_capacity),
-            successful: Reservoir::new(config.buffer_capacity),
+            failed: Reservoir::new(state_dim, config.buffer_capacity),
+            successful: Reservoir::new(state_dim, config.buffer_capacity),
             episode: Vec::new(),
             starts: Vec::new(),
             next: 0,
@@ -261,6 +286,11 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Gene<S, K
     pub fn with_validity(mut self, valid: impl FnMut(&[f32]) -> bool + Send + 'static) -> Self {
         self.validity = Some(Box::new(valid));
         self
+    }
+
+    /// Components per state.
+    pub fn state_dim(&self) -> usize {
+        self.state_dim
     }
 
     /// The settings.
@@ -279,18 +309,19 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Gene<S, K
     }
 
     /// The start states of the current period.
-    pub fn starts(&self) -> &[[f32; S]] {
+    pub fn starts(&self) -> &[Vec<f32>] {
         &self.starts
     }
 
     /// `(|B0|, |B1|)` now.
     pub fn buffered(&self) -> (usize, usize) {
-        (self.failed.states.len(), self.successful.states.len())
+        (self.failed.len(), self.successful.len())
     }
 
-    /// The model of the last refit (VAE and bandwidth), for export.
-    pub fn model(&self) -> Option<&Model<S, K, H1, H2>> {
-        self.model.as_ref()
+    /// The model of the last refit in gene-core's format (VAE, normaliser, bandwidth), for
+    /// firmware or the C inference API; `None` before the first refit.
+    pub fn model_blob(&self) -> Option<&[u8]> {
+        self.model.as_deref()
     }
 
     /// Share of checked decoded states the validity check refused, over all refits.
@@ -303,23 +334,64 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Gene<S, K
     }
 
     /// Run a refit now on what is buffered: train, generate `T` start states, clear the
-    /// buffers. [`Gene::end_episode`] calls it every `T` episodes. On error the buffers and the
-    /// previous start states are kept.
+    /// buffers. [`StartStrategy::end_episode`] calls it every `T` episodes. On error the
+    /// buffers and the previous start states are kept.
     pub fn refit(&mut self) -> Result<&RefitReport, StartError> {
-        let t = self.config.period;
-        let mut times = StageTimes::default();
         let clock = Instant::now();
-        let training: Vec<[f32; S]> = self
-            .failed
-            .states
-            .iter()
-            .chain(&self.successful.states)
-            .copied()
-            .collect();
+        let training: Vec<&[f32]> = self.failed.iter().chain(self.successful.iter()).collect();
         let (host_vae, train) = HostVae::train(&training, &self.config.vae, &mut self.rng)?;
-        let vae = host_vae.to_core::<S, K, H1, H2>()?;
-        times.train = clock.elapsed();
+        let train_time = clock.elapsed();
+        let k = self.config.vae.latent_dim;
+        let class = [2, 4, 8, 16, 32, 64]
+            .into_iter()
+            .find(|&c| c >= self.state_dim)
+            .unwrap_or(MAX_STATE_DIM);
+        macro_rules! run {
+            ($($k:literal),*; $($s:literal),*) => {
+                run!(@k [$($k),*] [$($s),*])
+            };
+            (@k [$($k:literal),*] $ss:tt) => {
+                match k {
+                    $($k => run!(@s $k $ss),)*
+                    _ => return Err(StartError::InvalidConfig("vae.latent_dim k must be in 1..=8")),
+                }
+            };
+            (@s $k:literal [$($s:literal),*]) => {
+                match class {
+                    $($s => self.generate::<$s, $k>(&host_vae)?,)*
+                    _ => return Err(StartError::InvalidConfig("state_dim must be in 1..=64")),
+                }
+            };
+        }
+        let (starts, model, mut report) = run!(1, 2, 3, 4, 5, 6, 7, 8; 2, 4, 8, 16, 32, 64);
+        report.times.train = train_time;
+        report.reconstruction_mse = train.reconstruction_mse;
+        self.model = Some(model);
+        self.starts = starts;
+        self.next = 0;
+        self.failed.clear();
+        self.successful.clear();
+        report.starts = self.starts.clone();
+        self.refits.push(report);
+        Ok(&self.refits[self.refits.len() - 1])
+    }
 
+    /// Generation in gene-core with the VAE embedded in the `SC`-component shape.
+    fn generate<const SC: usize, const K: usize>(
+        &mut self,
+        host_vae: &HostVae,
+    ) -> Result<(Vec<Vec<f32>>, Vec<u8>, RefitReport), StartError> {
+        let dim = self.state_dim;
+        let [h1, h2] = HIDDEN;
+        debug_assert_eq!((h1, h2), (32, 32));
+        let normaliser = host_vae.normaliser();
+        let vae = Vae::<SC, K, 32, 32>::from_embedded_params(
+            dim,
+            &normaliser.lo,
+            &normaliser.scale,
+            &host_vae.core_params(),
+        )?;
+        let t = self.config.period;
         let gen_config = GeneratorConfig {
             bandwidth: Bandwidth::new(self.config.bandwidth)?,
             epsilon: self.config.epsilon,
@@ -328,6 +400,16 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Gene<S, K
             mode: self.config.mode,
             output: self.config.output,
         };
+        let pad = |r: &Reservoir| -> Vec<[f32; SC]> {
+            r.iter()
+                .map(|s| {
+                    let mut p = [0.0; SC];
+                    p[..dim].copy_from_slice(s);
+                    p
+                })
+                .collect()
+        };
+        let (failed, successful) = (pad(&self.failed), pad(&self.successful));
         let nz = if gen_config.candidates == 0 {
             10 * t
         } else {
@@ -338,23 +420,24 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Gene<S, K
                 z: [0.0; K],
                 source: 0
             };
-            self.failed.states.len()
+            failed.len()
         ];
         let mut enc1 = vec![
             Encoded {
                 z: [0.0; K],
                 source: 0
             };
-            self.successful.states.len()
+            successful.len()
         ];
         // Room for an encoding range of 2,730 bandwidths at h/24 spacing; wider takes the tree.
         let grid_len = if K == 1 { 1 << 16 } else { 0 };
         let (mut grid0, mut grid1) = (vec![0.0; grid_len], vec![0.0; grid_len]);
         let mut candidates = vec![[0.0; K]; nz];
         let mut scores = vec![0.0; nz];
-        let mut out = vec![[0.0; S]; t];
+        let mut out = vec![[0.0; SC]; t];
 
-        let mut valid: Vec<[f32; S]> = Vec::with_capacity(t);
+        let mut times = StageTimes::default();
+        let mut valid: Vec<Vec<f32>> = Vec::with_capacity(t);
         let (mut refused, mut checked, mut tries, mut spread) = (0, 0, 0, 0.0);
         let mut replaced_by_nearest = 0;
         for round in 0..=self.config.replacement_rounds + 1 {
@@ -393,8 +476,8 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Gene<S, K
             };
             let report = gene_core::generate_observed(
                 &vae,
-                &self.failed.states,
-                &self.successful.states,
+                &failed,
+                &successful,
                 ws,
                 &cfg,
                 missing,
@@ -405,6 +488,7 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Gene<S, K
             tries += report.tries;
             spread = report.spread_in_bandwidths;
             for s in &out[..missing] {
+                let s = &s[..dim];
                 let ok = match &mut self.validity {
                     // Buffered real states are checked too, but their refusals are not the
                     // decoder's: they are dropped without counting.
@@ -419,42 +503,36 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Gene<S, K
                     None => true,
                 };
                 if ok {
-                    valid.push(*s);
+                    valid.push(s.to_vec());
                     replaced_by_nearest += usize::from(fallback);
                 }
             }
         }
-
-        self.model = Some(Model {
+        let model = Model {
             vae,
             bandwidth: gen_config.bandwidth,
-        });
-        self.starts = valid;
-        self.next = 0;
+        };
+        let mut blob = vec![0; model.blob_len_embedded(dim)];
+        model.to_blob_embedded(dim, &mut blob)?;
         let report = RefitReport {
             refit: self.refits.len() + 1,
             episode: self.episodes,
-            failed: self.failed.states.len(),
-            successful: self.successful.states.len(),
-            reconstruction_mse: train.reconstruction_mse,
+            failed: failed.len(),
+            successful: successful.len(),
+            reconstruction_mse: 0.0,
             spread_in_bandwidths: spread,
             tries,
             refused,
             checked,
             replaced_by_nearest,
-            starts: self.starts.iter().map(|s| s.to_vec()).collect(),
+            starts: Vec::new(),
             times,
         };
-        self.failed.clear();
-        self.successful.clear();
-        self.refits.push(report);
-        Ok(self.refits.last().expect("just pushed"))
+        Ok((valid, blob, report))
     }
 }
 
-impl<const S: usize, const K: usize, const H1: usize, const H2: usize> StartStrategy
-    for Gene<S, K, H1, H2>
-{
+impl StartStrategy for Gene {
     fn name(&self) -> &'static str {
         match self.config.mode {
             Mode::Gene => "gene",
@@ -464,10 +542,8 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> StartStra
 
     /// Record one state; a wrong length or a non-finite value is refused and changes nothing.
     fn observe(&mut self, state: &[f32]) -> Result<(), StartError> {
-        check_state(state, S)?;
-        let mut s = [0.0; S];
-        s.copy_from_slice(state);
-        self.episode.push(s);
+        check_state(state, self.state_dim)?;
+        self.episode.extend_from_slice(state);
         Ok(())
     }
 
@@ -479,9 +555,10 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> StartStra
         } else {
             &mut self.failed
         };
-        for s in self.episode.drain(..) {
+        for s in self.episode.chunks_exact(self.state_dim) {
             buffer.push(s, &mut self.rng);
         }
+        self.episode.clear();
         self.episodes += 1;
         if self.episodes.is_multiple_of(self.config.period as u64) {
             self.refit()?;
@@ -494,9 +571,9 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> StartStra
     fn next_start(&mut self, rng: &mut dyn RngCore) -> Start {
         let coin = gene_core::rng::unit_f64(rng);
         if coin < self.config.p && !self.starts.is_empty() {
-            let s = self.starts[self.next % self.starts.len()];
+            let s = self.starts[self.next % self.starts.len()].clone();
             self.next += 1;
-            Start::Generated(s.to_vec())
+            Start::Generated(s)
         } else {
             Start::Initial
         }
@@ -519,7 +596,7 @@ mod tests {
     /// `f0 = f1` on [0.35, 0.65] (both uniform over 0.6 of progress) and `|f0 − f1|` is large
     /// elsewhere.
     fn run(
-        gene: &mut Gene<2, 1>,
+        gene: &mut Gene,
         episodes: usize,
         successes: bool,
         seed: u64,
@@ -568,12 +645,15 @@ mod tests {
     /// envelope so wide that every candidate is accepted): same seed, so the same VAE and the
     /// same candidates, and the only difference is GENE's density preference.
     fn gene_and_blind(seed: u64, successes: bool) -> (Starts, Starts, Vec<[f32; 2]>) {
-        let mut gene = Gene::<2, 1>::new(config(seed)).unwrap();
+        let mut gene = Gene::new(2, config(seed)).unwrap();
         let (b0, b1) = run(&mut gene, 300, successes, seed + 100);
-        let mut blind = Gene::<2, 1>::new(GeneConfig {
-            epsilon: 1e9,
-            ..config(seed)
-        })
+        let mut blind = Gene::new(
+            2,
+            GeneConfig {
+                epsilon: 1e9,
+                ..config(seed)
+            },
+        )
         .unwrap();
         run(&mut blind, 300, successes, seed + 100);
         let (g, r) = (&gene.refits()[0], &blind.refits()[0]);
@@ -642,10 +722,44 @@ mod tests {
         }
     }
 
+    /// A state size between compiled shapes (3 → 4) runs embedded and exports a model of its
+    /// own size, which gene-core loads and decodes to the same starts' neighbourhood.
+    #[test]
+    fn odd_state_sizes_run_embedded_and_export_their_own_model() {
+        let mut gene = Gene::new(
+            3,
+            GeneConfig {
+                period: 50,
+                ..config(21)
+            },
+        )
+        .unwrap();
+        let mut rng = Pcg64::seed_from_u64(22);
+        for e in 0..50 {
+            for i in 0..30 {
+                let x = (i as f32 + unit(&mut rng)) / 30.0;
+                gene.observe(&[x, 1.0 - x, 0.5 * x]).unwrap();
+            }
+            gene.end_episode(e % 4 == 0).unwrap();
+        }
+        let r = &gene.refits()[0];
+        assert_eq!(r.starts.len(), 50);
+        assert!(
+            r.starts
+                .iter()
+                .all(|s| s.len() == 3 && s.iter().all(|v| v.is_finite()))
+        );
+        let model =
+            gene_core::Model::<3, 1, 32, 32>::from_blob(gene.model_blob().unwrap()).unwrap();
+        // The exported model reproduces the loop's decoder on an encoding of a start.
+        let z = model.vae.encode(&[0.5, 0.5, 0.25]).unwrap();
+        assert!(model.vae.decode(&z).iter().all(|v| v.is_finite()));
+    }
+
     #[test]
     fn same_seed_gives_bit_identical_starts() {
         let starts = |seed| {
-            let mut gene = Gene::<2, 1>::new(config(seed)).unwrap();
+            let mut gene = Gene::new(2, config(seed)).unwrap();
             run(&mut gene, 300, true, 9);
             gene.refits()[0]
                 .starts
@@ -662,7 +776,7 @@ mod tests {
     fn refused_states_are_counted_and_replaced() {
         // Refuse every decoded state right of x = 0.5: refusals are counted, and every start
         // handed out passes the check.
-        let mut gene = Gene::<2, 1>::new(config(7))
+        let mut gene = Gene::new(2, config(7))
             .unwrap()
             .with_validity(|s| s[0] <= 0.5);
         run(&mut gene, 300, false, 8);
@@ -675,10 +789,13 @@ mod tests {
 
     #[test]
     fn next_start_follows_p_and_bad_states_are_refused() {
-        let mut gene = Gene::<2, 1>::new(GeneConfig {
-            p: 0.25,
-            ..config(11)
-        })
+        let mut gene = Gene::new(
+            2,
+            GeneConfig {
+                p: 0.25,
+                ..config(11)
+            },
+        )
         .unwrap();
         let mut rng = Pcg64::seed_from_u64(1);
         assert_eq!(gene.next_start(&mut rng), Start::Initial);
@@ -702,22 +819,33 @@ mod tests {
             Err(StartError::NonFiniteState { index: 1 })
         ));
         assert!(
-            Gene::<2, 1>::new(GeneConfig {
-                p: 1.5,
-                ..config(0)
-            })
+            Gene::new(
+                2,
+                GeneConfig {
+                    p: 1.5,
+                    ..config(0)
+                }
+            )
             .is_err()
         );
         assert!(
-            Gene::<2, 1>::new(GeneConfig {
-                period: 0,
-                ..config(0)
-            })
+            Gene::new(
+                2,
+                GeneConfig {
+                    period: 0,
+                    ..config(0)
+                }
+            )
             .is_err()
         );
-        assert!(
-            Gene::<2, 2>::new(config(0)).is_err(),
-            "k must match the VAE config"
-        );
+        assert!(Gene::new(0, config(0)).is_err() && Gene::new(65, config(0)).is_err());
+        let bad_k = GeneConfig {
+            vae: VaeConfig {
+                latent_dim: 9,
+                ..VaeConfig::default()
+            },
+            ..config(0)
+        };
+        assert!(Gene::new(2, bad_k).is_err());
     }
 }

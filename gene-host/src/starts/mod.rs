@@ -7,7 +7,7 @@ use rand_core::RngCore;
 
 pub mod gene;
 
-pub use gene::{Gene, GeneConfig, RefitReport, StageTimes};
+pub use gene::{Gene, GeneConfig, HIDDEN, MAX_STATE_DIM, RefitReport, StageTimes};
 
 /// Where the next episode starts.
 #[derive(Debug, Clone, PartialEq)]
