@@ -3,3 +3,5 @@
 //! GENE on a host with `std`: neural-network and VAE training, the online GENE loop that any RL
 //! code drives, the RL algorithms and baselines, the three environments and the `gene` CLI.
 #![deny(missing_docs)]
+
+pub mod env;

@@ -1,0 +1,104 @@
+//! Env steps per second, one thread, seeded random actions, one JSON line per env, beside the
+//! Python peers measured on this machine kind: a numpy point maze (70k steps/s), PettingZoo
+//! MPE `simple_spread` (3,748 steps/s at N = 3, 2,298 at N = 4) and Gymnasium MuJoCo Ant-v5
+//! (3,950 env steps/s of 0.05 simulated s = 197.5 simulated s per wall s).
+//!
+//! Run: `cargo bench -p gene-host --bench envs`. The clock only measures; it changes no result.
+
+use gene_host::env::coop_nav::{CoopNav, CoopNavConfig};
+use gene_host::env::maze::Maze;
+use gene_host::env::{Env, ParallelEnv};
+use rand_core::{RngCore, SeedableRng};
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+/// A uniform action component in `[-1, 1)`.
+fn action(rng: &mut rand_pcg::Pcg64Mcg) -> f32 {
+    (rng.next_u32() >> 8) as f32 / (1u32 << 23) as f32 - 1.0
+}
+
+/// Runs `step` (which reports whether the episode ended) for at least `min_time` after a short
+/// warm-up, resetting on episode end; returns steps per second.
+fn measure(min_time: Duration, mut step: impl FnMut() -> bool, mut reset: impl FnMut()) -> f64 {
+    for _ in 0..1000 {
+        if step() {
+            reset();
+        }
+    }
+    let t = Instant::now();
+    let mut n = 0u64;
+    loop {
+        for _ in 0..1000 {
+            if step() {
+                reset();
+            }
+        }
+        n += 1000;
+        let dt = t.elapsed();
+        if dt >= min_time {
+            return n as f64 / dt.as_secs_f64();
+        }
+    }
+}
+
+fn report(env: &str, steps_per_s: f64, peer: &str, peer_steps_per_s: f64, extra: &str) {
+    println!(
+        "{{\"env\":\"{env}\",\"steps_per_s\":{steps_per_s:.0},\"peer\":\"{peer}\",\"peer_steps_per_s\":{peer_steps_per_s:.0},\"ratio\":{:.1}{extra}}}",
+        steps_per_s / peer_steps_per_s
+    );
+}
+
+fn main() {
+    let min_time = Duration::from_secs(2);
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(0);
+
+    let mut maze = Maze::default();
+    maze.reset(Some(0));
+    let cell = std::cell::RefCell::new(maze);
+    let sps = measure(
+        min_time,
+        || {
+            let a = [action(&mut rng), action(&mut rng)];
+            let out = cell.borrow_mut().step(&a).expect("valid action");
+            black_box(&out.observation);
+            out.terminated || out.truncated
+        },
+        || {
+            cell.borrow_mut().reset(None);
+        },
+    );
+    report("maze", sps, "numpy point maze", 70_000.0, "");
+
+    for (n, peer) in [(3usize, 3_748.0), (4, 2_298.0)] {
+        let mut env = CoopNav::new(CoopNavConfig {
+            num_agents: n,
+            ..CoopNavConfig::default()
+        })
+        .expect("valid config");
+        env.reset(Some(0));
+        let cell = std::cell::RefCell::new(env);
+        let mut actions = vec![vec![0.0f32; 2]; n];
+        let sps = measure(
+            min_time,
+            || {
+                for a in actions.iter_mut() {
+                    a[0] = action(&mut rng);
+                    a[1] = action(&mut rng);
+                }
+                let out = cell.borrow_mut().step(&actions).expect("valid actions");
+                black_box(&out.observations);
+                out.terminations[0] || out.truncations[0]
+            },
+            || {
+                cell.borrow_mut().reset(None);
+            },
+        );
+        report(
+            &format!("coop_nav_n{n}"),
+            sps,
+            &format!("PettingZoo MPE simple_spread N={n}"),
+            peer,
+            "",
+        );
+    }
+}

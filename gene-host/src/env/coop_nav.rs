@@ -1,0 +1,731 @@
+//! Cooperative Navigation (GENE paper Section 5.3; appendix "Cooperative Navigation"): `N`
+//! agents must occupy the `N` landmarks at the corners of `[0,1]^2` at the same time.
+//!
+//! The physics is the core of PettingZoo MPE's `simple_spread` (`mpe/_mpe_utils/core.py`),
+//! step for step: per-agent force `u = SENSITIVITY · a`, pairwise soft contact between agents
+//! (`penetration = logaddexp(0, −(dist − dist_min)/k)·k`,
+//! `force = CONTACT_FORCE · Δpos/dist · penetration`, `+force` on the first agent, `−force`
+//! on the second), then `vel ← vel·(1 − DAMPING) + force/MASS·DT`, `pos ← pos + vel·DT`.
+//! Landmarks do not collide (as in `simple_spread`); there are no walls.
+//!
+//! Scale: MPE's world is `[-1,1]^2`, ours is `[0,1]^2`, half as wide. Lengths are halved: the
+//! agent radius is MPE's 0.15 → [`AGENT_RADIUS`] = 0.075, and the action sensitivity MPE's 5.0
+//! → [`SENSITIVITY`] = 2.5, so an agent's free motion is MPE's at half scale (top speed 1.0
+//! per second, 0.1 per step). Contact force, margin, damping, dt and mass are MPE's own.
+//! Where MPE would divide by a zero distance (coincident agents), the contact force is zero,
+//! and coincident states are refused.
+//!
+//! Start: the paper puts all agents "at the center". With MPE's soft contact and radius 0.075,
+//! agents overlapping at the centre are thrown about 1.2 units apart by the first step (with a
+//! jitter on the diagonals, straight onto the corner landmarks: the task solves itself with
+//! zero actions; see the test `agents_jittered_at_the_centre_explode_onto_the_landmarks`). So
+//! the initial state packs the agents around the centre just out of contact: agent `i` at angle
+//! `2πi/N` on the smallest circle whose neighbours are [`CoopNavConfig::start_gap`] (0.01) more
+//! than two radii apart (circle radius 0.08, 0.092, 0.113 for N = 2, 3, 4), so zero actions
+//! leave them at rest.
+//!
+//! Observations per agent are MPE's without the (always zero) communication channel: own
+//! velocity (2), own position (2), landmark positions relative to the agent (2N), other
+//! agents' positions relative to the agent (2(N−1)), in agent order. `state()` is their
+//! concatenation (PettingZoo's `state()`), agent by agent.
+
+use super::{
+    ActionError, BoxSpace, InvalidState, ParallelEnv, ParallelStep, StartStates, check_finite,
+    clamp_unit_action, seeded_rng, uniform_signed,
+};
+use thiserror::Error;
+
+/// Seconds per step (MPE `World.dt`).
+pub const DT: f32 = 0.1;
+/// Velocity damping per step (MPE `World.damping`).
+pub const DAMPING: f32 = 0.25;
+/// Contact stiffness (MPE `World.contact_force`).
+pub const CONTACT_FORCE: f32 = 1e2;
+/// Contact softness length `k` (MPE `World.contact_margin`).
+pub const CONTACT_MARGIN: f32 = 1e-3;
+/// Agent mass (MPE `Entity.mass`).
+pub const MASS: f32 = 1.0;
+/// Agent radius in `[0,1]^2` units: MPE's `simple_spread` size 0.15 at half scale.
+pub const AGENT_RADIUS: f32 = 0.075;
+/// Action-to-force gain: MPE's default sensitivity 5.0 at half scale.
+pub const SENSITIVITY: f32 = 2.5;
+/// A landmark is occupied when an agent's centre is closer than this (the paper's 0.1).
+pub const OCCUPY_RADIUS: f32 = 0.1;
+/// Landmark positions; an env with `N` agents uses the first `N`.
+pub const CORNERS: [[f32; 2]; 4] = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]];
+
+/// Cooperative Navigation settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CoopNavConfig {
+    /// Number of agents and landmarks, `2..=4` (default 3).
+    pub num_agents: usize,
+    /// Maximum steps per episode (default 50, paper Table 3).
+    pub horizon: usize,
+    /// Gap between neighbouring agents at the start, beyond contact (default 0.01): agents
+    /// start on a circle around `(0.5, 0.5)`, agent `i` at angle `2πi/N`, neighbours
+    /// `2·AGENT_RADIUS + start_gap` apart. Must exceed `−2·AGENT_RADIUS` (no coincident agents).
+    pub start_gap: f32,
+    /// Half-width of a uniform random offset added to each start position at `reset`
+    /// (default 0: the paper's fixed initial state).
+    pub reset_noise: f32,
+}
+
+impl Default for CoopNavConfig {
+    fn default() -> Self {
+        Self {
+            num_agents: 3,
+            horizon: 50,
+            start_gap: 0.01,
+            reset_noise: 0.0,
+        }
+    }
+}
+
+/// A configuration the env cannot run.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum CoopNavConfigError {
+    /// `num_agents` is not in `2..=4`.
+    #[error("num_agents must be 2..=4 (one landmark per corner), got {0}")]
+    AgentCount(usize),
+    /// `start_gap` would make agents coincide, or `reset_noise` is negative, or either is not
+    /// finite.
+    #[error("start_gap must exceed -2·AGENT_RADIUS and reset_noise be non-negative, both finite")]
+    BadStart,
+    /// `horizon` is zero.
+    #[error("horizon must be at least 1")]
+    ZeroHorizon,
+}
+
+/// Agent positions and velocities.
+type Agents = (Vec<[f32; 2]>, Vec<[f32; 2]>);
+
+/// The Cooperative Navigation env (PettingZoo parallel API through [`ParallelEnv`]).
+#[derive(Debug, Clone)]
+pub struct CoopNav {
+    config: CoopNavConfig,
+    pos: Vec<[f32; 2]>,
+    vel: Vec<[f32; 2]>,
+    steps: usize,
+    done: bool,
+    rng: rand_pcg::Pcg64Mcg,
+}
+
+/// MPE's contact penetration `logaddexp(0, −(dist − dist_min)/k)·k`, computed stably.
+pub fn penetration(dist: f32, dist_min: f32) -> f32 {
+    let x = -(dist - dist_min) / CONTACT_MARGIN;
+    (x.max(0.0) + (-x.abs()).exp().ln_1p()) * CONTACT_MARGIN
+}
+
+impl CoopNav {
+    /// An env at its initial state, RNG seeded with 0.
+    pub fn new(config: CoopNavConfig) -> Result<Self, CoopNavConfigError> {
+        if !(2..=4).contains(&config.num_agents) {
+            return Err(CoopNavConfigError::AgentCount(config.num_agents));
+        }
+        let gap_ok = config.start_gap.is_finite() && config.start_gap > -2.0 * AGENT_RADIUS;
+        let noise_ok = config.reset_noise.is_finite() && config.reset_noise >= 0.0;
+        if !gap_ok || !noise_ok {
+            return Err(CoopNavConfigError::BadStart);
+        }
+        if config.horizon == 0 {
+            return Err(CoopNavConfigError::ZeroHorizon);
+        }
+        let n = config.num_agents;
+        let mut env = Self {
+            config,
+            pos: vec![[0.0; 2]; n],
+            vel: vec![[0.0; 2]; n],
+            steps: 0,
+            done: false,
+            rng: seeded_rng(0),
+        };
+        env.pos = env.initial_positions();
+        Ok(env)
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &CoopNavConfig {
+        &self.config
+    }
+
+    /// Agent positions.
+    pub fn positions(&self) -> &[[f32; 2]] {
+        &self.pos
+    }
+
+    /// Agent velocities (units per second).
+    pub fn velocities(&self) -> &[[f32; 2]] {
+        &self.vel
+    }
+
+    /// The landmarks (the first `N` corners).
+    pub fn landmarks(&self) -> &[[f32; 2]] {
+        &CORNERS[..self.config.num_agents]
+    }
+
+    /// Steps taken in the current episode.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// The default start: agents packed on a circle around the centre, just out of contact
+    /// (see [`CoopNavConfig::start_gap`]).
+    pub fn initial_positions(&self) -> Vec<[f32; 2]> {
+        let n = self.config.num_agents;
+        let chord = 2.0 * AGENT_RADIUS + self.config.start_gap;
+        let r = chord / (2.0 * (core::f32::consts::PI / n as f32).sin());
+        (0..n)
+            .map(|i| {
+                let angle = core::f32::consts::TAU * i as f32 / n as f32;
+                [0.5 + r * angle.cos(), 0.5 + r * angle.sin()]
+            })
+            .collect()
+    }
+
+    /// Whether every landmark has an agent within [`OCCUPY_RADIUS`].
+    pub fn all_occupied(&self) -> bool {
+        self.landmarks().iter().all(|l| {
+            self.pos.iter().any(|p| {
+                let (dx, dy) = (p[0] - l[0], p[1] - l[1]);
+                dx * dx + dy * dy < OCCUPY_RADIUS * OCCUPY_RADIUS
+            })
+        })
+    }
+
+    /// Checks positions (in the field, no two coincident) and velocities (finite).
+    fn check_agents(&self, pos: &[[f32; 2]], vel: &[[f32; 2]]) -> Result<(), InvalidState> {
+        let n = self.config.num_agents;
+        for got in [pos.len(), vel.len()] {
+            if got != n {
+                return Err(InvalidState::WrongLength {
+                    expected: 2 * n,
+                    got: 2 * got,
+                });
+            }
+        }
+        for (i, (p, v)) in pos.iter().zip(vel).enumerate() {
+            if let Some(k) = p.iter().chain(v).position(|c| !c.is_finite()) {
+                return Err(InvalidState::NonFinite { index: 4 * i + k });
+            }
+            if !(0.0..=1.0).contains(&p[0]) || !(0.0..=1.0).contains(&p[1]) {
+                return Err(InvalidState::OutsideField { x: p[0], y: p[1] });
+            }
+            if pos[..i].contains(p) {
+                return Err(InvalidState::Inconsistent { index: 4 * i });
+            }
+        }
+        Ok(())
+    }
+
+    /// Starts a new episode with the given agent positions and velocities; a refused state
+    /// (wrong count, non-finite, outside the field, two agents at one point) changes nothing.
+    pub fn set_agents(&mut self, pos: &[[f32; 2]], vel: &[[f32; 2]]) -> Result<(), InvalidState> {
+        self.check_agents(pos, vel)?;
+        self.pos.copy_from_slice(pos);
+        self.vel.copy_from_slice(vel);
+        self.steps = 0;
+        self.done = false;
+        Ok(())
+    }
+
+    fn obs_dim(&self) -> usize {
+        4 * self.config.num_agents + 2
+    }
+
+    fn write_observation(&self, i: usize, out: &mut Vec<f32>) {
+        let p = self.pos[i];
+        out.extend_from_slice(&self.vel[i]);
+        out.extend_from_slice(&p);
+        for l in self.landmarks() {
+            out.extend_from_slice(&[l[0] - p[0], l[1] - p[1]]);
+        }
+        for (j, q) in self.pos.iter().enumerate() {
+            if j != i {
+                out.extend_from_slice(&[q[0] - p[0], q[1] - p[1]]);
+            }
+        }
+    }
+
+    /// Parses a `state()` vector into positions and velocities, checking that its relative
+    /// positions agree with its absolute ones (to 1e-4).
+    fn parse_state(&self, state: &[f32]) -> Result<Agents, InvalidState> {
+        let n = self.config.num_agents;
+        let d = self.obs_dim();
+        check_finite(state, n * d)?;
+        let vel: Vec<[f32; 2]> = (0..n).map(|i| [state[i * d], state[i * d + 1]]).collect();
+        let pos: Vec<[f32; 2]> = (0..n)
+            .map(|i| [state[i * d + 2], state[i * d + 3]])
+            .collect();
+        let mut probe = self.clone();
+        probe.pos.copy_from_slice(&pos);
+        probe.vel.copy_from_slice(&vel);
+        let mut expected = Vec::with_capacity(n * d);
+        for i in 0..n {
+            probe.write_observation(i, &mut expected);
+        }
+        if let Some(index) = expected
+            .iter()
+            .zip(state)
+            .position(|(e, s)| (e - s).abs() > 1e-4)
+        {
+            return Err(InvalidState::Inconsistent { index });
+        }
+        Ok((pos, vel))
+    }
+}
+
+impl StartStates for CoopNav {
+    fn state_dim(&self) -> usize {
+        self.config.num_agents * self.obs_dim()
+    }
+
+    fn state(&self) -> Vec<f32> {
+        let mut out = Vec::with_capacity(self.state_dim());
+        for i in 0..self.config.num_agents {
+            self.write_observation(i, &mut out);
+        }
+        out
+    }
+
+    fn is_valid_state(&self, state: &[f32]) -> bool {
+        self.parse_state(state)
+            .and_then(|(p, v)| self.check_agents(&p, &v))
+            .is_ok()
+    }
+
+    fn set_state(&mut self, state: &[f32]) -> Result<(), InvalidState> {
+        let (pos, vel) = self.parse_state(state)?;
+        self.set_agents(&pos, &vel)
+    }
+
+    fn generator_dim(&self) -> usize {
+        2 * self.config.num_agents
+    }
+
+    /// All agents' positions, `[x0, y0, x1, y1, ...]`.
+    fn generator_state(&self) -> Vec<f32> {
+        self.pos.iter().flatten().copied().collect()
+    }
+
+    /// Positions `[x0, y0, ...]`; velocities start at zero.
+    fn set_generator_state(&mut self, slice: &[f32]) -> Result<(), InvalidState> {
+        check_finite(slice, self.generator_dim())?;
+        let pos: Vec<[f32; 2]> = slice.chunks_exact(2).map(|c| [c[0], c[1]]).collect();
+        let vel = vec![[0.0; 2]; pos.len()];
+        self.set_agents(&pos, &vel)
+    }
+}
+
+impl ParallelEnv for CoopNav {
+    fn num_agents(&self) -> usize {
+        self.config.num_agents
+    }
+
+    /// Positions are bounded by the field widened by 1 on each side only nominally: agents are
+    /// free to leave the field (MPE has no walls), so the space is unbounded.
+    fn observation_space(&self) -> BoxSpace {
+        BoxSpace::uniform(self.obs_dim(), f32::NEG_INFINITY, f32::INFINITY)
+    }
+
+    fn action_space(&self) -> BoxSpace {
+        BoxSpace::uniform(2, -1.0, 1.0)
+    }
+
+    fn state_space(&self) -> BoxSpace {
+        BoxSpace::uniform(self.state_dim(), f32::NEG_INFINITY, f32::INFINITY)
+    }
+
+    fn horizon(&self) -> usize {
+        self.config.horizon
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> Vec<Vec<f32>> {
+        if let Some(seed) = seed {
+            self.rng = seeded_rng(seed);
+        }
+        let mut pos = self.initial_positions();
+        if self.config.reset_noise > 0.0 {
+            for p in &mut pos {
+                for c in p.iter_mut() {
+                    *c += self.config.reset_noise * uniform_signed(&mut self.rng);
+                }
+            }
+        }
+        self.pos = pos;
+        self.vel.iter_mut().for_each(|v| *v = [0.0; 2]);
+        self.steps = 0;
+        self.done = false;
+        self.observations()
+    }
+
+    fn observations(&self) -> Vec<Vec<f32>> {
+        (0..self.config.num_agents)
+            .map(|i| {
+                let mut o = Vec::with_capacity(self.obs_dim());
+                self.write_observation(i, &mut o);
+                o
+            })
+            .collect()
+    }
+
+    fn step(&mut self, actions: &[Vec<f32>]) -> Result<ParallelStep, ActionError> {
+        let n = self.config.num_agents;
+        if actions.len() != n {
+            return Err(ActionError::WrongAgentCount {
+                expected: n,
+                got: actions.len(),
+            });
+        }
+        // Agents' own forces, validated before anything changes.
+        let mut force = [[0.0f32; 2]; 4];
+        for (f, a) in force.iter_mut().zip(actions) {
+            let a = clamp_unit_action::<2>(a)?;
+            *f = [SENSITIVITY * a[0], SENSITIVITY * a[1]];
+        }
+        if self.done {
+            return Err(ActionError::EpisodeOver);
+        }
+        // Contact forces between every pair a < b (MPE apply_environment_force).
+        let dist_min = 2.0 * AGENT_RADIUS;
+        for a in 0..n {
+            for b in a + 1..n {
+                let delta = [
+                    self.pos[a][0] - self.pos[b][0],
+                    self.pos[a][1] - self.pos[b][1],
+                ];
+                let dist = (delta[0] * delta[0] + delta[1] * delta[1]).sqrt();
+                if dist == 0.0 {
+                    continue;
+                }
+                let k = CONTACT_FORCE * penetration(dist, dist_min) / dist;
+                for c in 0..2 {
+                    force[a][c] += k * delta[c];
+                    force[b][c] -= k * delta[c];
+                }
+            }
+        }
+        // MPE integrate_state: damp, accelerate, move.
+        for ((p, v), f) in self.pos.iter_mut().zip(&mut self.vel).zip(&force) {
+            for c in 0..2 {
+                v[c] = v[c] * (1.0 - DAMPING) + f[c] / MASS * DT;
+                p[c] += v[c] * DT;
+            }
+        }
+        self.steps += 1;
+        let terminated = self.all_occupied();
+        let truncated = !terminated && self.steps >= self.config.horizon;
+        self.done = terminated || truncated;
+        let reward = if terminated { 1.0 } else { 0.0 };
+        Ok(ParallelStep {
+            observations: self.observations(),
+            rewards: vec![reward; n],
+            terminations: vec![terminated; n],
+            truncations: vec![truncated; n],
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn env(n: usize) -> CoopNav {
+        CoopNav::new(CoopNavConfig {
+            num_agents: n,
+            ..CoopNavConfig::default()
+        })
+        .unwrap()
+    }
+
+    fn close(a: f32, b: f32) -> bool {
+        (a - b).abs() < 1e-6
+    }
+
+    #[test]
+    fn one_step_of_two_agents_in_contact_matches_the_hand_computed_mpe_step() {
+        // Agents 0.1 apart, dist_min 0.15: x = -(0.1 - 0.15)/1e-3 = 50, softplus(50) = 50 (to
+        // 2e-22), penetration = 0.05, contact force = 100 · (−1, 0) · 0.05 = (−5, 0) on agent 0
+        // and (+5, 0) on agent 1.
+        // Agent 0: v = 0.2·0.75 + (−5)·0.1 = −0.35, x = 0.4 − 0.035 = 0.365.
+        // Agent 1: force (5, 2.5·0.4 = 1), v = (0.5, 0.1), pos = (0.55, 0.51).
+        let mut e = env(2);
+        e.set_agents(&[[0.4, 0.5], [0.5, 0.5]], &[[0.2, 0.0], [0.0, 0.0]])
+            .unwrap();
+        let out = e.step(&[vec![0.0, 0.0], vec![0.0, 0.4]]).unwrap();
+        let (p, v) = (e.positions(), e.velocities());
+        assert!(close(v[0][0], -0.35) && close(v[0][1], 0.0), "{v:?}");
+        assert!(close(p[0][0], 0.365) && close(p[0][1], 0.5), "{p:?}");
+        assert!(close(v[1][0], 0.5) && close(v[1][1], 0.1), "{v:?}");
+        assert!(close(p[1][0], 0.55) && close(p[1][1], 0.51), "{p:?}");
+        // Observation of agent 0: vel, pos, landmarks (0,0),(1,0) relative, agent 1 relative.
+        let o = &out.observations[0];
+        assert_eq!(o.len(), 10);
+        assert!(close(o[4], -0.365) && close(o[6], 1.0 - 0.365) && close(o[8], 0.55 - 0.365));
+        assert_eq!(out.rewards, vec![0.0, 0.0]);
+    }
+
+    #[test]
+    fn agents_out_of_contact_only_feel_damping_and_their_own_force() {
+        // 0.2 apart: x = -50, penetration = 1e-3 · ln(1 + e^-50) ≈ 2e-25, no visible force.
+        let mut e = env(2);
+        e.set_agents(&[[0.3, 0.5], [0.5, 0.5]], &[[0.2, -0.4], [0.0, 0.0]])
+            .unwrap();
+        e.step(&[vec![-1.0, 0.0], vec![0.0, 0.0]]).unwrap();
+        let (p, v) = (e.positions(), e.velocities());
+        // v = 0.2·0.75 + (−2.5)·0.1 = −0.1; vy = −0.4·0.75 = −0.3.
+        assert!(close(v[0][0], -0.1) && close(v[0][1], -0.3), "{v:?}");
+        assert!(close(p[0][0], 0.29) && close(p[0][1], 0.47), "{p:?}");
+        assert!(v[1].iter().all(|c| c.abs() < 1e-20), "{v:?}");
+        assert_eq!(p[1], [0.5, 0.5]);
+        assert!(close(penetration(0.15, 0.15), 1e-3 * 2f32.ln()));
+    }
+
+    #[test]
+    fn reward_and_termination_only_when_every_landmark_is_occupied() {
+        let mut e = env(3);
+        // Two of three landmarks occupied: nothing.
+        e.set_agents(&[[0.02, 0.02], [0.98, 0.02], [0.5, 0.5]], &[[0.0; 2]; 3])
+            .unwrap();
+        let out = e.step(&vec![vec![0.0, 0.0]; 3]).unwrap();
+        assert_eq!(out.rewards, vec![0.0; 3]);
+        assert_eq!(out.terminations, vec![false; 3]);
+        // All three: +1 to every agent, terminated, not truncated.
+        e.set_agents(&[[0.02, 0.02], [0.98, 0.02], [0.95, 0.97]], &[[0.0; 2]; 3])
+            .unwrap();
+        let out = e.step(&vec![vec![0.0, 0.0]; 3]).unwrap();
+        assert_eq!(out.rewards, vec![1.0; 3]);
+        assert_eq!(out.terminations, vec![true; 3]);
+        assert_eq!(out.truncations, vec![false; 3]);
+        assert_eq!(
+            e.step(&vec![vec![0.0, 0.0]; 3]),
+            Err(ActionError::EpisodeOver)
+        );
+    }
+
+    #[test]
+    fn scripted_agents_solve_it_for_every_n_within_the_horizon() {
+        for n in 2..=4 {
+            let mut e = env(n);
+            let mut obs = e.reset(Some(1));
+            // Agent i goes to landmark target[i], the assignment of least total distance.
+            let perms: Vec<Vec<usize>> = match n {
+                2 => vec![vec![0, 1], vec![1, 0]],
+                _ => {
+                    let mut all = Vec::new();
+                    for code in 0..n.pow(n as u32) {
+                        let p: Vec<usize> = (0..n).map(|k| code / n.pow(k as u32) % n).collect();
+                        if (0..n).all(|v| p.contains(&v)) {
+                            all.push(p);
+                        }
+                    }
+                    all
+                }
+            };
+            let cost = |p: &Vec<usize>| -> f32 {
+                p.iter()
+                    .enumerate()
+                    .map(|(i, &l)| {
+                        let (a, b) = (e.positions()[i], e.landmarks()[l]);
+                        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+                    })
+                    .sum()
+            };
+            let target = perms
+                .iter()
+                .min_by(|a, b| cost(a).total_cmp(&cost(b)))
+                .unwrap()
+                .clone();
+            let mut solved = false;
+            for _ in 0..e.horizon() {
+                // Proportional-derivative steering on the relative landmark position.
+                let acts: Vec<Vec<f32>> = obs
+                    .iter()
+                    .enumerate()
+                    .map(|(i, o)| {
+                        let l = target[i];
+                        let rel = [o[4 + 2 * l], o[5 + 2 * l]];
+                        vec![4.0 * rel[0] - o[0], 4.0 * rel[1] - o[1]]
+                    })
+                    .collect();
+                let out = e.step(&acts).unwrap();
+                obs = out.observations;
+                if out.terminations[0] {
+                    solved = true;
+                    break;
+                }
+                assert!(!out.truncations[0], "n = {n}");
+            }
+            assert!(solved, "n = {n}");
+            assert!(e.steps() <= 25, "n = {n}: {} steps", e.steps());
+        }
+    }
+
+    #[test]
+    fn time_limit_truncates_at_50_steps() {
+        let mut e = env(4);
+        e.reset(None);
+        for t in 1..=50 {
+            let out = e.step(&vec![vec![0.0, 0.0]; 4]).unwrap();
+            assert_eq!(out.truncations, vec![t == 50; 4]);
+            assert_eq!(out.terminations, vec![false; 4]);
+        }
+    }
+
+    #[test]
+    fn start_is_packed_around_the_centre_and_stays_at_rest_under_zero_actions() {
+        for n in 2..=4 {
+            let mut e = env(n);
+            e.reset(Some(0));
+            let start = e.positions().to_vec();
+            for (a, p) in start.iter().enumerate() {
+                assert!(((p[0] - 0.5).powi(2) + (p[1] - 0.5).powi(2)).sqrt() < 0.12);
+                for q in &start[a + 1..] {
+                    let d = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt();
+                    assert!(d >= 2.0 * AGENT_RADIUS + 0.0099, "n = {n}: {d}");
+                }
+            }
+            for _ in 0..50 {
+                e.step(&vec![vec![0.0, 0.0]; n]).unwrap();
+            }
+            for (p, q) in e.positions().iter().zip(&start) {
+                assert!(
+                    (p[0] - q[0]).abs() < 1e-3 && (p[1] - q[1]).abs() < 1e-3,
+                    "n = {n}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn agents_jittered_at_the_centre_explode_onto_the_landmarks() {
+        // Why the start is packed instead: overlapping agents at the centre (0.01 jitter on the
+        // diagonals) are thrown onto the corners by MPE contact alone, solving the task.
+        let mut e = env(4);
+        let d = 0.01 / 2f32.sqrt();
+        let pos = [
+            [0.5 - d, 0.5 - d],
+            [0.5 + d, 0.5 - d],
+            [0.5 + d, 0.5 + d],
+            [0.5 - d, 0.5 + d],
+        ];
+        e.set_agents(&pos, &[[0.0; 2]; 4]).unwrap();
+        let mut terminated = false;
+        for _ in 0..50 {
+            let out = e.step(&vec![vec![0.0, 0.0]; 4]).unwrap();
+            assert!(e.state().iter().all(|v| v.is_finite()));
+            if out.terminations[0] {
+                terminated = true;
+                break;
+            }
+        }
+        assert!(terminated);
+    }
+
+    #[test]
+    fn set_state_round_trips_and_refused_states_change_nothing() {
+        let mut e = env(3);
+        e.reset(Some(3));
+        for _ in 0..3 {
+            e.step(&[vec![0.3, -0.2], vec![-1.0, 0.5], vec![0.0, 1.0]])
+                .unwrap();
+        }
+        let s = e.state();
+        assert_eq!(s.len(), e.state_dim());
+        assert_eq!(s.len(), 3 * 14);
+        let mut other = env(3);
+        other.set_state(&s).unwrap();
+        assert_eq!(other.state(), s);
+        assert_eq!(other.steps(), 0);
+        // Generator slice round trip (velocities reset to zero).
+        let g = e.generator_state();
+        assert_eq!(g.len(), 6);
+        other.set_generator_state(&g).unwrap();
+        assert_eq!(other.generator_state(), g);
+        assert!(other.velocities().iter().all(|v| *v == [0.0, 0.0]));
+        let before = other.state();
+        let mut inconsistent = s.clone();
+        inconsistent[5] += 0.5; // a relative landmark position
+        let mut outside = s.clone();
+        outside[2] = 1.5;
+        let mut coincident = g.clone();
+        coincident[2] = g[0];
+        coincident[3] = g[1];
+        let mut nan = s.clone();
+        nan[0] = f32::NAN;
+        for (bad, generator) in [
+            (inconsistent, false),
+            (nan, false),
+            (s[..10].to_vec(), false),
+            (coincident, true),
+            (vec![0.5, 1.2, 0.1, 0.1, 0.9, 0.9], true),
+        ] {
+            if generator {
+                assert!(other.set_generator_state(&bad).is_err(), "{bad:?}");
+            } else {
+                assert!(!other.is_valid_state(&bad), "{bad:?}");
+                assert!(other.set_state(&bad).is_err(), "{bad:?}");
+            }
+            assert_eq!(other.state(), before, "refused {bad:?} changed the env");
+        }
+        assert!(matches!(
+            other.set_state(&outside),
+            Err(InvalidState::Inconsistent { .. }) | Err(InvalidState::OutsideField { .. })
+        ));
+    }
+
+    #[test]
+    fn bad_configs_and_actions_are_typed_errors() {
+        for n in [0, 1, 5] {
+            assert_eq!(
+                CoopNav::new(CoopNavConfig {
+                    num_agents: n,
+                    ..CoopNavConfig::default()
+                })
+                .unwrap_err(),
+                CoopNavConfigError::AgentCount(n)
+            );
+        }
+        let mut e = env(2);
+        e.reset(None);
+        let before = e.state();
+        assert!(matches!(
+            e.step(&[vec![0.0, 0.0]]),
+            Err(ActionError::WrongAgentCount { .. })
+        ));
+        assert!(matches!(
+            e.step(&[vec![0.0, 0.0], vec![0.0, f32::INFINITY]]),
+            Err(ActionError::NonFinite { index: 1 })
+        ));
+        assert_eq!(e.state(), before);
+    }
+
+    #[test]
+    fn same_seed_gives_bit_identical_trajectories_and_seeds_matter() {
+        let run = |seed: u64| {
+            let mut e = CoopNav::new(CoopNavConfig {
+                num_agents: 4,
+                reset_noise: 0.02,
+                ..CoopNavConfig::default()
+            })
+            .unwrap();
+            let mut rng = seeded_rng(11);
+            let mut bits = Vec::new();
+            for _ in 0..2 {
+                e.reset(Some(seed));
+                for _ in 0..50 {
+                    let acts: Vec<Vec<f32>> = (0..4)
+                        .map(|_| vec![uniform_signed(&mut rng), uniform_signed(&mut rng)])
+                        .collect();
+                    let out = e.step(&acts).unwrap();
+                    bits.extend(out.observations.iter().flatten().map(|v| v.to_bits()));
+                    if out.truncations[0] || out.terminations[0] {
+                        break;
+                    }
+                }
+            }
+            bits
+        };
+        assert_eq!(run(2), run(2));
+        assert_ne!(run(2), run(3));
+    }
+}

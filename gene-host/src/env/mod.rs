@@ -1,0 +1,316 @@
+//! The three sparse-reward environments of the GENE paper (Jiang & Lu, AAAI 2020, Section 5):
+//! [`maze::Maze`], [`maze_ant::MazeAnt`] and [`coop_nav::CoopNav`], plus PNG rendering.
+//!
+//! Single-agent envs implement [`Env`], shaped like Gymnasium's `Env` (`reset(seed)`, `step`
+//! returning `terminated` and `truncated` separately, Box spaces). The multi-agent env
+//! implements [`ParallelEnv`], shaped like PettingZoo's parallel API (per-agent observations,
+//! actions and rewards, `state()` for centralised critics). Both build on [`StartStates`], the
+//! only face that start-state methods (GENE and its baselines) see: the full state, its
+//! validity, `set_state`, and the slice of the state that the generator models.
+//!
+//! Rewards are binary: `+1` on success, else `0`. `reset(Some(seed))` reseeds the env's RNG,
+//! `reset(None)` keeps drawing from the current stream (Gymnasium's convention).
+
+pub mod coop_nav;
+pub mod maze;
+pub mod render;
+
+use thiserror::Error;
+
+/// A box-shaped space: every component `i` lies in `[low[i], high[i]]` (Gymnasium's `Box`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoxSpace {
+    /// Lower bounds, one per component (may be `-inf`).
+    pub low: Vec<f32>,
+    /// Upper bounds, one per component (may be `+inf`).
+    pub high: Vec<f32>,
+}
+
+impl BoxSpace {
+    /// A box of `dim` components all bounded by `[low, high]`.
+    pub fn uniform(dim: usize, low: f32, high: f32) -> Self {
+        Self {
+            low: vec![low; dim],
+            high: vec![high; dim],
+        }
+    }
+
+    /// Number of components.
+    pub fn dim(&self) -> usize {
+        self.low.len()
+    }
+
+    /// Whether `x` has the right length and every component lies within its bounds.
+    pub fn contains(&self, x: &[f32]) -> bool {
+        x.len() == self.dim()
+            && x.iter()
+                .zip(self.low.iter().zip(&self.high))
+                .all(|(v, (lo, hi))| *v >= *lo && *v <= *hi)
+    }
+}
+
+/// What a single-agent [`Env::step`] returns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Step {
+    /// The observation after the step.
+    pub observation: Vec<f32>,
+    /// `1.0` when the step reached the goal, else `0.0`.
+    pub reward: f32,
+    /// The episode ended inside the task (goal reached).
+    pub terminated: bool,
+    /// The episode was cut by the time limit (never merged with `terminated`).
+    pub truncated: bool,
+}
+
+/// What a multi-agent [`ParallelEnv::step`] returns, one entry per agent (PettingZoo parallel).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParallelStep {
+    /// Per-agent observations after the step.
+    pub observations: Vec<Vec<f32>>,
+    /// Per-agent rewards (`1.0` each when the team succeeded, else `0.0`).
+    pub rewards: Vec<f32>,
+    /// Per-agent termination flags (the task ended in success).
+    pub terminations: Vec<bool>,
+    /// Per-agent truncation flags (time limit).
+    pub truncations: Vec<bool>,
+}
+
+/// A refused action: the env is left unchanged.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum ActionError {
+    /// The action has the wrong number of components.
+    #[error("action has {got} components, expected {expected}")]
+    WrongLength {
+        /// Components the action space has.
+        expected: usize,
+        /// Components given.
+        got: usize,
+    },
+    /// A component is NaN or infinite (finite out-of-range values are clamped instead).
+    #[error("action component {index} is not finite")]
+    NonFinite {
+        /// Index of the first offending component.
+        index: usize,
+    },
+    /// The multi-agent env got actions for the wrong number of agents.
+    #[error("got actions for {got} agents, expected {expected}")]
+    WrongAgentCount {
+        /// Number of agents in the env.
+        expected: usize,
+        /// Number of actions given.
+        got: usize,
+    },
+    /// `step` was called after the episode ended, before `reset` or `set_state`.
+    #[error("the episode is over: call reset or set_state first")]
+    EpisodeOver,
+}
+
+/// A refused state: `set_state` / `set_generator_state` leave the env unchanged.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum InvalidState {
+    /// The state vector has the wrong number of components.
+    #[error("state has {got} components, expected {expected}")]
+    WrongLength {
+        /// Components the env's state has.
+        expected: usize,
+        /// Components given.
+        got: usize,
+    },
+    /// A component is NaN or infinite.
+    #[error("state component {index} is not finite")]
+    NonFinite {
+        /// Index of the first offending component.
+        index: usize,
+    },
+    /// A position lies outside the `[0,1]^2` field.
+    #[error("position ({x}, {y}) lies outside the [0,1]^2 field")]
+    OutsideField {
+        /// Normalised x.
+        x: f32,
+        /// Normalised y.
+        y: f32,
+    },
+    /// A position lies inside (or on) a wall.
+    #[error("position ({x}, {y}) lies inside a wall")]
+    InsideWall {
+        /// Normalised x.
+        x: f32,
+        /// Normalised y.
+        y: f32,
+    },
+    /// A joint angle lies past its limits.
+    #[error("joint {joint} angle {angle} rad lies outside [{low}, {high}]")]
+    JointLimit {
+        /// Joint index in the env's joint order.
+        joint: usize,
+        /// The angle given, in radians.
+        angle: f32,
+        /// Lower limit, in radians.
+        low: f32,
+        /// Upper limit, in radians.
+        high: f32,
+    },
+    /// A body would start below the floor.
+    #[error("a body would start below the floor (lowest point {z} m)")]
+    BelowFloor {
+        /// Height of the lowest point, in metres.
+        z: f32,
+    },
+    /// An orientation quaternion is not of unit length.
+    #[error("orientation quaternion has norm {norm}, expected 1")]
+    NotUnitQuaternion {
+        /// The norm given.
+        norm: f32,
+    },
+    /// Redundant components of the state disagree (e.g. relative positions in an observation
+    /// that do not match the absolute positions).
+    #[error("state component {index} is inconsistent with the rest of the state")]
+    Inconsistent {
+        /// Index of the first offending component.
+        index: usize,
+    },
+}
+
+/// What start-state methods see of an env: its full state, validity, and the generator slice.
+pub trait StartStates {
+    /// Number of components of [`StartStates::state`].
+    fn state_dim(&self) -> usize;
+    /// The full state, enough to restore the env with [`StartStates::set_state`].
+    fn state(&self) -> Vec<f32>;
+    /// Whether `state` would be accepted by [`StartStates::set_state`].
+    fn is_valid_state(&self, state: &[f32]) -> bool;
+    /// Starts a new episode (step counter 0) from `state`; a refused state changes nothing.
+    fn set_state(&mut self, state: &[f32]) -> Result<(), InvalidState>;
+    /// Number of components of [`StartStates::generator_state`].
+    fn generator_dim(&self) -> usize;
+    /// The components of the state that GENE's generator models (e.g. the agent position).
+    fn generator_state(&self) -> Vec<f32>;
+    /// Starts a new episode from a generator slice, filling what the slice leaves out with the
+    /// env's default (initial) values; a refused slice changes nothing.
+    fn set_generator_state(&mut self, slice: &[f32]) -> Result<(), InvalidState>;
+}
+
+/// A single-agent environment, shaped like Gymnasium's `Env`.
+pub trait Env: StartStates {
+    /// The observation space.
+    fn observation_space(&self) -> BoxSpace;
+    /// The action space; finite actions outside it are clamped into it.
+    fn action_space(&self) -> BoxSpace;
+    /// Maximum steps per episode; the step that reaches it is `truncated`.
+    fn horizon(&self) -> usize;
+    /// Starts a new episode from the initial state; reseeds the env's RNG only when given a
+    /// seed.
+    fn reset(&mut self, seed: Option<u64>) -> Vec<f32>;
+    /// The current observation.
+    fn observation(&self) -> Vec<f32>;
+    /// Advances one step; a refused action changes nothing.
+    fn step(&mut self, action: &[f32]) -> Result<Step, ActionError>;
+}
+
+/// A multi-agent environment, shaped like PettingZoo's parallel API.
+pub trait ParallelEnv: StartStates {
+    /// Number of agents.
+    fn num_agents(&self) -> usize;
+    /// Observation space of one agent (all agents share it).
+    fn observation_space(&self) -> BoxSpace;
+    /// Action space of one agent (all agents share it); finite actions outside it are clamped.
+    fn action_space(&self) -> BoxSpace;
+    /// Space of the global [`StartStates::state`] given to centralised critics.
+    fn state_space(&self) -> BoxSpace;
+    /// Maximum steps per episode; the step that reaches it is `truncated` for every agent.
+    fn horizon(&self) -> usize;
+    /// Starts a new episode; reseeds the env's RNG only when given a seed.
+    fn reset(&mut self, seed: Option<u64>) -> Vec<Vec<f32>>;
+    /// Per-agent observations of the current state.
+    fn observations(&self) -> Vec<Vec<f32>>;
+    /// Advances one step with one action per agent; a refused action changes nothing.
+    fn step(&mut self, actions: &[Vec<f32>]) -> Result<ParallelStep, ActionError>;
+}
+
+/// Checks an action's length and finiteness, then clamps it into `[-1, 1]` per component.
+pub(crate) fn clamp_unit_action<const D: usize>(action: &[f32]) -> Result<[f32; D], ActionError> {
+    if action.len() != D {
+        return Err(ActionError::WrongLength {
+            expected: D,
+            got: action.len(),
+        });
+    }
+    let mut out = [0.0f32; D];
+    for (i, (o, a)) in out.iter_mut().zip(action).enumerate() {
+        if !a.is_finite() {
+            return Err(ActionError::NonFinite { index: i });
+        }
+        *o = a.clamp(-1.0, 1.0);
+    }
+    Ok(out)
+}
+
+/// Checks a state's length and finiteness.
+pub(crate) fn check_finite(state: &[f32], expected: usize) -> Result<(), InvalidState> {
+    if state.len() != expected {
+        return Err(InvalidState::WrongLength {
+            expected,
+            got: state.len(),
+        });
+    }
+    match state.iter().position(|v| !v.is_finite()) {
+        Some(index) => Err(InvalidState::NonFinite { index }),
+        None => Ok(()),
+    }
+}
+
+/// The RNG every env uses, seeded from a `u64` (PCG-64, stream fixed).
+pub(crate) fn seeded_rng(seed: u64) -> rand_pcg::Pcg64Mcg {
+    rand_pcg::Pcg64Mcg::new(0xcafe_f00d_d15e_a5e5_u128 ^ (u128::from(seed) << 64 | 1))
+}
+
+/// A uniform `f32` in `[-1, 1)` from the RNG (24 random mantissa bits).
+pub(crate) fn uniform_signed(rng: &mut rand_pcg::Pcg64Mcg) -> f32 {
+    use rand_core::RngCore;
+    let bits = rng.next_u32() >> 8;
+    (bits as f32 / (1u32 << 24) as f32) * 2.0 - 1.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn clamp_unit_action_refuses_nan_and_wrong_length_and_clamps_range() {
+        assert_eq!(
+            clamp_unit_action::<2>(&[0.0]),
+            Err(ActionError::WrongLength {
+                expected: 2,
+                got: 1
+            })
+        );
+        assert_eq!(
+            clamp_unit_action::<2>(&[0.0, f32::NAN]),
+            Err(ActionError::NonFinite { index: 1 })
+        );
+        assert_eq!(clamp_unit_action::<2>(&[3.0, -0.5]), Ok([1.0, -0.5]));
+    }
+
+    #[test]
+    fn box_space_contains_checks_bounds_and_length() {
+        let b = BoxSpace::uniform(2, 0.0, 1.0);
+        assert!(b.contains(&[0.0, 1.0]));
+        assert!(!b.contains(&[0.0, 1.1]));
+        assert!(!b.contains(&[0.5]));
+    }
+
+    #[test]
+    fn uniform_signed_stays_in_range_and_is_seeded() {
+        let mut a = seeded_rng(7);
+        let mut b = seeded_rng(7);
+        let mut c = seeded_rng(8);
+        let xa: Vec<f32> = (0..1000).map(|_| uniform_signed(&mut a)).collect();
+        let xb: Vec<f32> = (0..1000).map(|_| uniform_signed(&mut b)).collect();
+        let xc: Vec<f32> = (0..1000).map(|_| uniform_signed(&mut c)).collect();
+        assert_eq!(xa, xb);
+        assert_ne!(xa, xc);
+        assert!(xa.iter().all(|v| (-1.0..1.0).contains(v)));
+        let mean = xa.iter().sum::<f32>() / 1000.0;
+        assert!(mean.abs() < 0.1, "mean {mean}");
+    }
+}
