@@ -7,6 +7,7 @@
 
 use gene_host::env::coop_nav::{CoopNav, CoopNavConfig};
 use gene_host::env::maze::Maze;
+use gene_host::env::maze_ant::MazeAnt;
 use gene_host::env::{Env, ParallelEnv};
 use rand_core::{RngCore, SeedableRng};
 use std::hint::black_box;
@@ -101,4 +102,33 @@ fn main() {
             "",
         );
     }
+
+    let mut ant = MazeAnt::default();
+    ant.reset(Some(0));
+    let control_period = ant.config().control_period();
+    let cell = std::cell::RefCell::new(ant);
+    let sps = measure(
+        min_time,
+        || {
+            let a: Vec<f32> = (0..8).map(|_| action(&mut rng)).collect();
+            let out = cell.borrow_mut().step(&a).expect("valid action");
+            black_box(&out.observation);
+            out.terminated || out.truncated
+        },
+        || {
+            cell.borrow_mut().reset(None);
+        },
+    );
+    let sim = sps * f64::from(control_period);
+    let peer_sim = 3_950.0 * 0.05;
+    report(
+        "maze_ant",
+        sps,
+        "Gymnasium MuJoCo Ant-v5",
+        3_950.0,
+        &format!(
+            ",\"control_period_s\":{control_period},\"sim_s_per_s\":{sim:.1},\"peer_sim_s_per_s\":{peer_sim:.1},\"sim_ratio\":{:.2}",
+            sim / peer_sim
+        ),
+    );
 }

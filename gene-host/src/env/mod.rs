@@ -13,6 +13,7 @@
 
 pub mod coop_nav;
 pub mod maze;
+pub mod maze_ant;
 pub mod render;
 
 use thiserror::Error;

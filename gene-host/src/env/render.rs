@@ -5,6 +5,7 @@
 
 use super::coop_nav::{AGENT_RADIUS, CoopNav, OCCUPY_RADIUS};
 use super::maze::{Maze, Rect};
+use super::maze_ant::MazeAnt;
 use std::path::Path;
 use thiserror::Error;
 
@@ -275,6 +276,20 @@ impl Scene for CoopNav {
         for (i, p) in self.positions().iter().enumerate() {
             canvas.disc(*p, AGENT_RADIUS, AGENTS[i % AGENTS.len()]);
         }
+    }
+}
+
+impl Scene for MazeAnt {
+    fn draw_scenery(&self, canvas: &mut Canvas) {
+        for w in self.walls() {
+            canvas.fill_rect(*w, WALL);
+        }
+        canvas.disc(self.config().start, 0.015, START);
+        canvas.ring(self.config().goal, self.config().goal_radius, 2.0, GOAL);
+    }
+
+    fn draw_agents(&self, canvas: &mut Canvas) {
+        canvas.disc(self.torso_xy(), self.torso_radius_normalised(), AGENTS[0]);
     }
 }
 

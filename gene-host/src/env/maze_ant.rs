@@ -1,0 +1,999 @@
+//! Maze Ant (GENE paper Section 5.2; appendix "Maze Ant"): the rllab / MuJoCo ant quadruped,
+//! built with rapier3d, in a U-shaped maze on a 4×4-cell grid normalised to `[0,1]^2`.
+//!
+//! The ant (proportions of MuJoCo's `ant.xml`): a torso sphere of radius 0.25 m and four legs at
+//! 45°, 135°, 225°, 315°. Each leg is three capsules of radius 0.08 m: a fixed "aux" segment
+//! (0.2, 0.2) welded to the torso, a thigh (0.2, 0.2) on a hip hinge about the torso's z axis
+//! (±30°), and a shin (0.4, 0.4) on an ankle hinge about the horizontal axis `z × leg` (30°–70°,
+//! positive bends the shin down). Density 5 kg/m³ as in `ant.xml` (0.91 kg in all), plus an
+//! armature-like rotor inertia on each limb ([`MazeAntConfig::armature`]). Eight torque
+//! actuators: `τ = gear · a` (5 N·m at `|a| = 1`), `a ∈ [-1,1]^8`, applied as equal and
+//! opposite torques about the joint axis on the child and parent body
+//! (`RigidBody::add_torque` pairs, no motor), plus viscous joint damping from a force-based
+//! velocity motor with target 0. Impulse joints (rapier's fast path), no self-collision (as in
+//! `ant.xml`), friction 1, gravity 9.81 m/s², 8 solver iterations.
+//!
+//! Scale and timing: one field unit is [`MazeAntConfig::scale`] = 8 m, so a maze cell is 2 m
+//! (room for the ant's 1.5 m footprint, 2 m with the hips turned) and the route from start to
+//! goal along the corridor centres (down, across, up: 2.25 units) is 18 m. A control step is
+//! `substeps · physics_dt` = 10 × 0.02 s = 0.2 s, so the 200-step episode is 40 s of simulated
+//! time and the route needs 0.45 m/s on average. The open-loop trot of the test
+//! `open_loop_sinusoidal_gait_moves_the_torso` covers about 0.2 m/s; a trained gait needs about
+//! twice that (MuJoCo ants trained on Ant-v5 run at 1–3 m/s).
+//!
+//! The maze: walls are the closed rectangle `[0.25, 0.75] × [0.25, 1]` (hanging from the top
+//! edge between start and goal) plus the field's border; start `(0.125, 0.875)`, goal
+//! `(0.875, 0.875)`, success when the torso centre is within 0.125 of the goal (normalised).
+//!
+//! Full state (29 components, [`STATE_DIM`]): torso `x, y` (normalised), torso `z` (m),
+//! orientation quaternion `w, x, y, z`, the 8 joint angles (rad; leg 0 hip, leg 0 ankle, …,
+//! leg 3 ankle), torso linear velocity (3, m/s), torso angular velocity (3, rad/s), the 8 joint
+//! velocities (rad/s). The observation is the same numbers in the order torso height,
+//! quaternion, joint angles, linear and angular velocity, joint velocities, then normalised
+//! `x, y`. Legs' poses and velocities follow from the torso's by forward kinematics.
+
+use super::maze::Rect;
+use super::{
+    ActionError, BoxSpace, Env, InvalidState, StartStates, Step, check_finite, clamp_unit_action,
+    seeded_rng, uniform_signed,
+};
+use rapier3d::prelude::*;
+
+/// Components of the full state.
+pub const STATE_DIM: usize = 29;
+/// Number of actuated joints.
+pub const NUM_JOINTS: usize = 8;
+/// Torso sphere radius (m).
+pub const TORSO_RADIUS: f32 = 0.25;
+/// Limb capsule radius (m).
+pub const LIMB_RADIUS: f32 = 0.08;
+/// Hip range (rad): ±30°.
+pub const HIP_RANGE: [f32; 2] = [-core::f32::consts::PI / 6.0, core::f32::consts::PI / 6.0];
+/// Ankle range (rad): 30°–70°.
+pub const ANKLE_RANGE: [f32; 2] = [
+    30.0 * core::f32::consts::PI / 180.0,
+    70.0 * core::f32::consts::PI / 180.0,
+];
+/// Ankle angle of the default posture (rad): 45°, mid-range.
+pub const DEFAULT_ANKLE: f32 = core::f32::consts::FRAC_PI_4;
+/// How far a set joint angle may lie past its limit (rad) and still be accepted: impulse joints
+/// enforce limits softly, so states read back from a running ant sit slightly past them.
+pub const JOINT_LIMIT_TOLERANCE: f32 = 0.15;
+/// How far below the floor (m) a body may start: feet resting on the floor sink a little.
+pub const FLOOR_TOLERANCE: f32 = 0.02;
+
+const SQRT2: f32 = core::f32::consts::SQRT_2;
+/// Lengths of the aux, thigh and shin segments: (0.2, 0.2), (0.2, 0.2), (0.4, 0.4) in `ant.xml`.
+const SEGMENTS: [f32; 3] = [0.2 * SQRT2, 0.2 * SQRT2, 0.4 * SQRT2];
+const DENSITY: f32 = 5.0;
+const WALL_HEIGHT: f32 = 1.0;
+
+/// Which slice of the state the generator sees.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GeneratorSlice {
+    /// The torso `(x, y)`, normalised (the paper's default).
+    Position,
+    /// The full 29-component state ("GENE w/ high-dim").
+    Full,
+}
+
+/// Maze Ant settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MazeAntConfig {
+    /// Metres per field unit (default 8: 2 m cells).
+    pub scale: f32,
+    /// Physics timestep in seconds (default 0.02).
+    pub physics_dt: f32,
+    /// Physics steps per control step (default 10: a 0.2 s control period).
+    pub substeps: usize,
+    /// Maximum steps per episode (default 200).
+    pub horizon: usize,
+    /// Torque at `|a| = 1`, in N·m (default 5: about five times the ankle torque that holds
+    /// the standing ant up; 10 makes the solver blow up under random torques).
+    pub gear: f32,
+    /// Viscous joint damping in N·m·s/rad (default 0.05).
+    pub joint_damping: f32,
+    /// Rotor inertia added to every thigh and shin, isotropic about its centre of mass, in
+    /// kg·m² (MuJoCo's joint `armature`, which `ant.xml` sets to 1; default 0.05). Without it
+    /// the light limbs (0.04–0.07 kg) accelerate so fast that impulse-joint limits give way
+    /// by more than a radian under random torques; with 0.05 they hold within 0.1 rad.
+    pub armature: f32,
+    /// Rapier solver iterations per physics step (default 8, rapier's default is 4).
+    pub solver_iterations: usize,
+    /// Initial torso position, normalised (default `(0.125, 0.875)`).
+    pub start: [f32; 2],
+    /// Goal, normalised (default `(0.875, 0.875)`).
+    pub goal: [f32; 2],
+    /// Success radius, normalised (default 0.125).
+    pub goal_radius: f32,
+    /// Half-width of uniform noise added at `reset` to joint angles (rad, kept within limits)
+    /// and joint velocities (rad/s) (default 0: the paper's fixed initial state).
+    pub reset_noise: f32,
+    /// The generator slice (default [`GeneratorSlice::Position`]).
+    pub generator: GeneratorSlice,
+}
+
+impl Default for MazeAntConfig {
+    fn default() -> Self {
+        Self {
+            scale: 8.0,
+            physics_dt: 0.02,
+            substeps: 10,
+            horizon: 200,
+            gear: 5.0,
+            joint_damping: 0.05,
+            armature: 0.05,
+            solver_iterations: 8,
+            start: [0.125, 0.875],
+            goal: [0.875, 0.875],
+            goal_radius: 0.125,
+            reset_noise: 0.0,
+            generator: GeneratorSlice::Position,
+        }
+    }
+}
+
+impl MazeAntConfig {
+    /// Simulated seconds per control step.
+    pub fn control_period(&self) -> f32 {
+        self.physics_dt * self.substeps as f32
+    }
+}
+
+/// The physical state of the ant, in metres and radians.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct AntState {
+    pos: Vector,
+    rot: Rotation,
+    joints: [f32; NUM_JOINTS],
+    linvel: Vector,
+    angvel: Vector,
+    joint_vels: [f32; NUM_JOINTS],
+}
+
+/// Rapier handles of one leg.
+#[derive(Debug, Clone, Copy)]
+struct Leg {
+    thigh: RigidBodyHandle,
+    shin: RigidBodyHandle,
+}
+
+/// The Maze Ant env.
+pub struct MazeAnt {
+    config: MazeAntConfig,
+    walls: Vec<Rect>,
+    world: PhysicsWorld,
+    torso: RigidBodyHandle,
+    legs: [Leg; 4],
+    steps: usize,
+    done: bool,
+    rng: rand_pcg::Pcg64Mcg,
+}
+
+impl core::fmt::Debug for MazeAnt {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("MazeAnt")
+            .field("config", &self.config)
+            .field("state", &self.state())
+            .field("steps", &self.steps)
+            .finish()
+    }
+}
+
+/// Unit direction of leg `k` in the torso frame.
+fn leg_dir(k: usize) -> Vector {
+    let phi = core::f32::consts::FRAC_PI_4 + core::f32::consts::FRAC_PI_2 * k as f32;
+    Vector::new(phi.cos(), phi.sin(), 0.0)
+}
+
+/// Ankle axis of leg `k` in the thigh frame: `z × leg`.
+fn ankle_axis(k: usize) -> Vector {
+    Vector::Z.cross(leg_dir(k))
+}
+
+/// Poses (body origins at their joints) of thigh and shin of leg `k`.
+fn leg_poses(s: &AntState, k: usize) -> (Pose, Pose) {
+    let d = leg_dir(k);
+    let q_thigh = s.rot * Rotation::from_axis_angle(Vector::Z, s.joints[2 * k]);
+    let p_hip = s.pos + s.rot * (SEGMENTS[0] * d);
+    let q_shin = q_thigh * Rotation::from_axis_angle(ankle_axis(k), s.joints[2 * k + 1]);
+    let p_ankle = p_hip + q_thigh * (SEGMENTS[1] * d);
+    (
+        Pose::from_parts(p_hip, q_thigh),
+        Pose::from_parts(p_ankle, q_shin),
+    )
+}
+
+/// Lowest point (m) of any body of the ant in state `s`.
+fn lowest_point(s: &AntState) -> f32 {
+    let mut low = s.pos.z - TORSO_RADIUS;
+    for k in 0..4 {
+        let d = leg_dir(k);
+        let (thigh, shin) = leg_poses(s, k);
+        let ends = [
+            s.pos,
+            s.pos + s.rot * (SEGMENTS[0] * d),
+            thigh.transform_point(SEGMENTS[1] * d),
+            shin.transform_point(SEGMENTS[2] * d),
+        ];
+        for e in ends {
+            low = low.min(e.z - LIMB_RADIUS);
+        }
+    }
+    low
+}
+
+/// Joint angle of `child` relative to `parent` about `axis` (in the parent's frame at rest).
+fn joint_angle(parent: Rotation, child: Rotation, axis: Vector) -> f32 {
+    let mut rel = parent.inverse() * child;
+    if rel.w < 0.0 {
+        rel = -rel;
+    }
+    2.0 * Vector::new(rel.x, rel.y, rel.z).dot(axis).atan2(rel.w)
+}
+
+impl MazeAnt {
+    /// An ant at its start in the default posture, RNG seeded with 0.
+    pub fn new(config: MazeAntConfig) -> Self {
+        let walls = vec![Rect {
+            x0: 0.25,
+            y0: 0.25,
+            x1: 0.75,
+            y1: 1.0,
+        }];
+        let mut ant = Self {
+            world: PhysicsWorld::new(),
+            torso: RigidBodyHandle::invalid(),
+            legs: [Leg {
+                thigh: RigidBodyHandle::invalid(),
+                shin: RigidBodyHandle::invalid(),
+            }; 4],
+            walls,
+            steps: 0,
+            done: false,
+            rng: seeded_rng(0),
+            config,
+        };
+        let s = ant.default_posture(ant.config.start);
+        ant.build(&s);
+        ant
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &MazeAntConfig {
+        &self.config
+    }
+
+    /// The maze's interior walls, normalised (the field border is a wall too).
+    pub fn walls(&self) -> &[Rect] {
+        &self.walls
+    }
+
+    /// The torso centre, normalised.
+    pub fn torso_xy(&self) -> [f32; 2] {
+        let p = self.world.bodies[self.torso].translation();
+        [p.x / self.config.scale, p.y / self.config.scale]
+    }
+
+    /// The torso radius in field units.
+    pub fn torso_radius_normalised(&self) -> f32 {
+        TORSO_RADIUS / self.config.scale
+    }
+
+    /// Steps taken in the current episode.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// The standing posture at normalised `(x, y)`: hips 0, ankles 45°, feet 1 cm above the
+    /// floor, at rest.
+    fn default_posture(&self, xy: [f32; 2]) -> AntState {
+        let z = SEGMENTS[2] * DEFAULT_ANKLE.sin() + LIMB_RADIUS + 0.01;
+        let mut joints = [0.0; NUM_JOINTS];
+        for k in 0..4 {
+            joints[2 * k + 1] = DEFAULT_ANKLE;
+        }
+        AntState {
+            pos: Vector::new(xy[0] * self.config.scale, xy[1] * self.config.scale, z),
+            rot: Rotation::IDENTITY,
+            joints,
+            linvel: Vector::ZERO,
+            angvel: Vector::ZERO,
+            joint_vels: [0.0; NUM_JOINTS],
+        }
+    }
+
+    /// Builds a fresh rapier world holding the maze and the ant in state `s` (a fresh world
+    /// makes a set state's future independent of the env's history).
+    fn build(&mut self, s: &AntState) {
+        let c = &self.config;
+        let scale = c.scale;
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -9.81);
+        world.integration_parameters.dt = c.physics_dt;
+        world.integration_parameters.num_solver_iterations = c.solver_iterations;
+        let scenery = InteractionGroups::new(Group::GROUP_1, Group::ALL, InteractionTestMode::And);
+        let body = InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, InteractionTestMode::And);
+        // Floor and walls.
+        let fixed = world.insert_body(RigidBodyBuilder::fixed());
+        world.insert_collider(
+            ColliderBuilder::cuboid(scale, scale, 0.5)
+                .translation(Vector::new(0.5 * scale, 0.5 * scale, -0.5))
+                .friction(1.0)
+                .collision_groups(scenery),
+            Some(fixed),
+        );
+        let t = 0.5; // border half-thickness, m
+        let border = [
+            Rect {
+                x0: -t / scale,
+                y0: -t / scale,
+                x1: 0.0,
+                y1: 1.0 + t / scale,
+            },
+            Rect {
+                x0: 1.0,
+                y0: -t / scale,
+                x1: 1.0 + t / scale,
+                y1: 1.0 + t / scale,
+            },
+            Rect {
+                x0: 0.0,
+                y0: -t / scale,
+                x1: 1.0,
+                y1: 0.0,
+            },
+            Rect {
+                x0: 0.0,
+                y0: 1.0,
+                x1: 1.0,
+                y1: 1.0 + t / scale,
+            },
+        ];
+        for w in self.walls.iter().chain(&border) {
+            let (hx, hy) = (0.5 * (w.x1 - w.x0) * scale, 0.5 * (w.y1 - w.y0) * scale);
+            let centre = Vector::new(
+                0.5 * (w.x0 + w.x1) * scale,
+                0.5 * (w.y0 + w.y1) * scale,
+                0.5 * WALL_HEIGHT,
+            );
+            world.insert_collider(
+                ColliderBuilder::cuboid(hx, hy, 0.5 * WALL_HEIGHT)
+                    .translation(centre)
+                    .friction(1.0)
+                    .collision_groups(scenery),
+                Some(fixed),
+            );
+        }
+        // Torso with its four aux segments.
+        let torso = world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .pose(Pose::from_parts(s.pos, s.rot))
+                .linvel(s.linvel)
+                .angvel(s.angvel)
+                .can_sleep(false),
+        );
+        world.insert_collider(
+            ColliderBuilder::ball(TORSO_RADIUS)
+                .density(DENSITY)
+                .friction(1.0)
+                .collision_groups(body),
+            Some(torso),
+        );
+        for k in 0..4 {
+            world.insert_collider(
+                ColliderBuilder::capsule_from_endpoints(
+                    Vector::ZERO,
+                    SEGMENTS[0] * leg_dir(k),
+                    LIMB_RADIUS,
+                )
+                .density(DENSITY)
+                .friction(1.0)
+                .collision_groups(body),
+                Some(torso),
+            );
+        }
+        let mut legs = [Leg {
+            thigh: RigidBodyHandle::invalid(),
+            shin: RigidBodyHandle::invalid(),
+        }; 4];
+        for (k, leg) in legs.iter_mut().enumerate() {
+            let d = leg_dir(k);
+            let (thigh_pose, shin_pose) = leg_poses(s, k);
+            let w_thigh = s.angvel + s.joint_vels[2 * k] * (s.rot * Vector::Z);
+            let w_shin = w_thigh + s.joint_vels[2 * k + 1] * (thigh_pose.rotation * ankle_axis(k));
+            let v_hip = s.linvel + s.angvel.cross(thigh_pose.translation - s.pos);
+            let v_ankle = v_hip + w_thigh.cross(shin_pose.translation - thigh_pose.translation);
+            let mut segment = |pose: Pose, len: f32, v_origin: Vector, w: Vector| {
+                let com = pose.transform_point(0.5 * len * d);
+                let h = world.insert_body(
+                    RigidBodyBuilder::dynamic()
+                        .pose(pose)
+                        .linvel(v_origin + w.cross(com - pose.translation))
+                        .angvel(w)
+                        .additional_mass_properties(MassProperties::new(
+                            Vector::ZERO,
+                            0.0,
+                            Vector::splat(c.armature),
+                        ))
+                        .can_sleep(false),
+                );
+                world.insert_collider(
+                    ColliderBuilder::capsule_from_endpoints(Vector::ZERO, len * d, LIMB_RADIUS)
+                        .density(DENSITY)
+                        .friction(1.0)
+                        .collision_groups(body),
+                    Some(h),
+                );
+                h
+            };
+            leg.thigh = segment(thigh_pose, SEGMENTS[1], v_hip, w_thigh);
+            leg.shin = segment(shin_pose, SEGMENTS[2], v_ankle, w_shin);
+            let hinge = |axis: Vector, anchor1: Vector, limits: [f32; 2]| {
+                RevoluteJointBuilder::new(axis)
+                    .local_anchor1(anchor1)
+                    .local_anchor2(Vector::ZERO)
+                    .limits(limits)
+                    .contacts_enabled(false)
+                    .motor_model(MotorModel::ForceBased)
+                    .motor_velocity(0.0, c.joint_damping)
+                    .build()
+            };
+            world.insert_impulse_joint(
+                torso,
+                leg.thigh,
+                hinge(Vector::Z, SEGMENTS[0] * d, HIP_RANGE),
+            );
+            world.insert_impulse_joint(
+                leg.thigh,
+                leg.shin,
+                hinge(ankle_axis(k), SEGMENTS[1] * d, ANKLE_RANGE),
+            );
+        }
+        self.world = world;
+        self.torso = torso;
+        self.legs = legs;
+    }
+
+    /// The physical state read from the rapier bodies.
+    fn ant_state(&self) -> AntState {
+        let b = &self.world.bodies;
+        let torso = &b[self.torso];
+        let mut joints = [0.0; NUM_JOINTS];
+        let mut joint_vels = [0.0; NUM_JOINTS];
+        for (k, leg) in self.legs.iter().enumerate() {
+            let (thigh, shin) = (&b[leg.thigh], &b[leg.shin]);
+            joints[2 * k] = joint_angle(*torso.rotation(), *thigh.rotation(), Vector::Z);
+            joints[2 * k + 1] = joint_angle(*thigh.rotation(), *shin.rotation(), ankle_axis(k));
+            let hip_axis = *torso.rotation() * Vector::Z;
+            let ankle_world = *thigh.rotation() * ankle_axis(k);
+            joint_vels[2 * k] = (thigh.angvel() - torso.angvel()).dot(hip_axis);
+            joint_vels[2 * k + 1] = (shin.angvel() - thigh.angvel()).dot(ankle_world);
+        }
+        AntState {
+            pos: torso.translation(),
+            rot: *torso.rotation(),
+            joints,
+            linvel: torso.linvel(),
+            angvel: torso.angvel(),
+            joint_vels,
+        }
+    }
+
+    /// Parses and validates a full state vector.
+    fn parse_full(&self, state: &[f32]) -> Result<AntState, InvalidState> {
+        check_finite(state, STATE_DIM)?;
+        let scale = self.config.scale;
+        let q = Rotation::from_xyzw(state[4], state[5], state[6], state[3]);
+        let norm = q.length();
+        if (norm - 1.0).abs() > 1e-3 {
+            return Err(InvalidState::NotUnitQuaternion { norm });
+        }
+        let mut joints = [0.0; NUM_JOINTS];
+        joints.copy_from_slice(&state[7..15]);
+        let mut joint_vels = [0.0; NUM_JOINTS];
+        joint_vels.copy_from_slice(&state[21..29]);
+        let s = AntState {
+            pos: Vector::new(state[0] * scale, state[1] * scale, state[2]),
+            rot: q.normalize(),
+            joints,
+            linvel: Vector::new(state[15], state[16], state[17]),
+            angvel: Vector::new(state[18], state[19], state[20]),
+            joint_vels,
+        };
+        self.check(&s)?;
+        Ok(s)
+    }
+
+    /// Refuses states outside the field, with the torso in a wall, past joint limits or below
+    /// the floor.
+    fn check(&self, s: &AntState) -> Result<(), InvalidState> {
+        let scale = self.config.scale;
+        let (x, y) = (s.pos.x / scale, s.pos.y / scale);
+        if !(0.0..=1.0).contains(&x) || !(0.0..=1.0).contains(&y) {
+            return Err(InvalidState::OutsideField { x, y });
+        }
+        let r = TORSO_RADIUS / scale;
+        if x < r || x > 1.0 - r || y < r || y > 1.0 - r {
+            return Err(InvalidState::InsideWall { x, y });
+        }
+        for w in &self.walls {
+            let (cx, cy) = (x.clamp(w.x0, w.x1), y.clamp(w.y0, w.y1));
+            if (cx - x).powi(2) + (cy - y).powi(2) <= r * r {
+                return Err(InvalidState::InsideWall { x, y });
+            }
+        }
+        for (joint, &angle) in s.joints.iter().enumerate() {
+            let [low, high] = if joint % 2 == 0 {
+                HIP_RANGE
+            } else {
+                ANKLE_RANGE
+            };
+            if angle < low - JOINT_LIMIT_TOLERANCE || angle > high + JOINT_LIMIT_TOLERANCE {
+                return Err(InvalidState::JointLimit {
+                    joint,
+                    angle,
+                    low,
+                    high,
+                });
+            }
+        }
+        let z = lowest_point(s);
+        if z < -FLOOR_TOLERANCE {
+            return Err(InvalidState::BelowFloor { z });
+        }
+        Ok(())
+    }
+
+    fn full_state(s: &AntState, scale: f32) -> Vec<f32> {
+        let mut v = Vec::with_capacity(STATE_DIM);
+        v.extend_from_slice(&[s.pos.x / scale, s.pos.y / scale, s.pos.z]);
+        v.extend_from_slice(&[s.rot.w, s.rot.x, s.rot.y, s.rot.z]);
+        v.extend_from_slice(&s.joints);
+        v.extend_from_slice(&s.linvel.to_array());
+        v.extend_from_slice(&s.angvel.to_array());
+        v.extend_from_slice(&s.joint_vels);
+        v
+    }
+
+    fn start_episode(&mut self, s: &AntState) {
+        self.build(s);
+        self.steps = 0;
+        self.done = false;
+    }
+}
+
+impl Default for MazeAnt {
+    fn default() -> Self {
+        Self::new(MazeAntConfig::default())
+    }
+}
+
+impl StartStates for MazeAnt {
+    fn state_dim(&self) -> usize {
+        STATE_DIM
+    }
+
+    fn state(&self) -> Vec<f32> {
+        Self::full_state(&self.ant_state(), self.config.scale)
+    }
+
+    fn is_valid_state(&self, state: &[f32]) -> bool {
+        self.parse_full(state).is_ok()
+    }
+
+    fn set_state(&mut self, state: &[f32]) -> Result<(), InvalidState> {
+        let s = self.parse_full(state)?;
+        self.start_episode(&s);
+        Ok(())
+    }
+
+    fn generator_dim(&self) -> usize {
+        match self.config.generator {
+            GeneratorSlice::Position => 2,
+            GeneratorSlice::Full => STATE_DIM,
+        }
+    }
+
+    fn generator_state(&self) -> Vec<f32> {
+        match self.config.generator {
+            GeneratorSlice::Position => self.torso_xy().to_vec(),
+            GeneratorSlice::Full => self.state(),
+        }
+    }
+
+    /// With [`GeneratorSlice::Position`], `(x, y)` normalised in the default posture at rest;
+    /// with [`GeneratorSlice::Full`], the full state.
+    fn set_generator_state(&mut self, slice: &[f32]) -> Result<(), InvalidState> {
+        match self.config.generator {
+            GeneratorSlice::Position => {
+                check_finite(slice, 2)?;
+                let s = self.default_posture([slice[0], slice[1]]);
+                self.check(&s)?;
+                self.start_episode(&s);
+                Ok(())
+            }
+            GeneratorSlice::Full => self.set_state(slice),
+        }
+    }
+}
+
+impl Env for MazeAnt {
+    /// Torso height, quaternion and velocities unbounded; joint angles within their ranges
+    /// (plus tolerance); `x, y` in `[0, 1]`.
+    fn observation_space(&self) -> BoxSpace {
+        let mut b = BoxSpace::uniform(STATE_DIM, f32::NEG_INFINITY, f32::INFINITY);
+        for j in 0..NUM_JOINTS {
+            let [lo, hi] = if j % 2 == 0 { HIP_RANGE } else { ANKLE_RANGE };
+            b.low[5 + j] = lo - JOINT_LIMIT_TOLERANCE;
+            b.high[5 + j] = hi + JOINT_LIMIT_TOLERANCE;
+        }
+        for i in [27, 28] {
+            b.low[i] = 0.0;
+            b.high[i] = 1.0;
+        }
+        b
+    }
+
+    fn action_space(&self) -> BoxSpace {
+        BoxSpace::uniform(NUM_JOINTS, -1.0, 1.0)
+    }
+
+    fn horizon(&self) -> usize {
+        self.config.horizon
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
+        if let Some(seed) = seed {
+            self.rng = seeded_rng(seed);
+        }
+        let mut s = self.default_posture(self.config.start);
+        let n = self.config.reset_noise;
+        if n > 0.0 {
+            for j in 0..NUM_JOINTS {
+                let [lo, hi] = if j % 2 == 0 { HIP_RANGE } else { ANKLE_RANGE };
+                s.joints[j] = (s.joints[j] + n * uniform_signed(&mut self.rng)).clamp(lo, hi);
+                s.joint_vels[j] = n * uniform_signed(&mut self.rng);
+            }
+            // Noise may lower a foot: lift the ant so nothing starts under the floor.
+            let low = lowest_point(&s);
+            if low < 0.005 {
+                s.pos.z += 0.005 - low;
+            }
+        }
+        self.start_episode(&s);
+        self.observation()
+    }
+
+    fn observation(&self) -> Vec<f32> {
+        let s = self.ant_state();
+        let scale = self.config.scale;
+        let mut v = Vec::with_capacity(STATE_DIM);
+        v.push(s.pos.z);
+        v.extend_from_slice(&[s.rot.w, s.rot.x, s.rot.y, s.rot.z]);
+        v.extend_from_slice(&s.joints);
+        v.extend_from_slice(&s.linvel.to_array());
+        v.extend_from_slice(&s.angvel.to_array());
+        v.extend_from_slice(&s.joint_vels);
+        v.extend_from_slice(&[s.pos.x / scale, s.pos.y / scale]);
+        v
+    }
+
+    fn step(&mut self, action: &[f32]) -> Result<Step, ActionError> {
+        let a = clamp_unit_action::<NUM_JOINTS>(action)?;
+        if self.done {
+            return Err(ActionError::EpisodeOver);
+        }
+        let gear = self.config.gear;
+        for _ in 0..self.config.substeps {
+            let b = &mut self.world.bodies;
+            for h in [self.torso]
+                .into_iter()
+                .chain(self.legs.iter().flat_map(|l| [l.thigh, l.shin]))
+            {
+                b[h].reset_torques(false);
+            }
+            for (k, leg) in self.legs.iter().enumerate() {
+                let hip_axis = *b[self.torso].rotation() * Vector::Z;
+                let ankle_world = *b[leg.thigh].rotation() * ankle_axis(k);
+                let hip = gear * a[2 * k] * hip_axis;
+                let ankle = gear * a[2 * k + 1] * ankle_world;
+                b[leg.thigh].add_torque(hip - ankle, true);
+                b[self.torso].add_torque(-hip, true);
+                b[leg.shin].add_torque(ankle, true);
+            }
+            self.world.step();
+        }
+        self.steps += 1;
+        let [x, y] = self.torso_xy();
+        let g = self.config.goal;
+        let r = self.config.goal_radius;
+        let terminated = (x - g[0]).powi(2) + (y - g[1]).powi(2) < r * r;
+        let truncated = !terminated && self.steps >= self.config.horizon;
+        self.done = terminated || truncated;
+        Ok(Step {
+            observation: self.observation(),
+            reward: if terminated { 1.0 } else { 0.0 },
+            terminated,
+            truncated,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Leg phase signs of a trot along +x: diagonal pairs (0, 2) and (1, 3) alternate, hips
+    /// swing the stance feet backwards, ankles press the stance feet down.
+    const HIP_SIGN: [f32; 4] = [1.0, -1.0, -1.0, 1.0];
+    const ANKLE_SIGN: [f32; 4] = [1.0, -1.0, 1.0, -1.0];
+
+    /// Open-loop trot: sinusoidal joint targets tracked by a PD law on the observed angles.
+    fn trot(t: usize, period: f32, obs: &[f32]) -> [f32; NUM_JOINTS] {
+        let ph = core::f32::consts::TAU * 1.0 * t as f32 * period;
+        let mut a = [0.0; NUM_JOINTS];
+        for k in 0..4 {
+            let hip = HIP_SIGN[k] * 0.5 * ph.sin();
+            let ankle = DEFAULT_ANKLE + ANKLE_SIGN[k] * 0.35 * ph.cos();
+            a[2 * k] = 10.0 * (hip - obs[5 + 2 * k]) - 0.3 * obs[19 + 2 * k];
+            a[2 * k + 1] = 10.0 * (ankle - obs[6 + 2 * k]) - 0.3 * obs[20 + 2 * k];
+        }
+        a
+    }
+
+    fn random_action(rng: &mut rand_pcg::Pcg64Mcg) -> Vec<f32> {
+        (0..NUM_JOINTS).map(|_| uniform_signed(rng)).collect()
+    }
+
+    #[test]
+    fn default_posture_reads_back_as_set() {
+        let mut ant = MazeAnt::default();
+        ant.reset(Some(0));
+        let s = ant.state();
+        assert_eq!(s.len(), STATE_DIM);
+        assert!((s[0] - 0.125).abs() < 1e-6 && (s[1] - 0.875).abs() < 1e-6);
+        assert_eq!(&s[3..7], &[1.0, 0.0, 0.0, 0.0]);
+        for k in 0..4 {
+            assert!(s[7 + 2 * k].abs() < 1e-5, "hip {k}: {}", s[7 + 2 * k]);
+            assert!((s[8 + 2 * k] - DEFAULT_ANKLE).abs() < 1e-5, "ankle {k}");
+        }
+        assert!(s[15..].iter().all(|v| *v == 0.0));
+        let obs = ant.observation();
+        assert_eq!(obs.len(), ant.observation_space().dim());
+        assert!(ant.observation_space().contains(&obs));
+        assert_eq!(&obs[27..], &s[..2]);
+    }
+
+    #[test]
+    fn set_state_round_trips_a_running_state_and_its_future() {
+        let mut ant = MazeAnt::default();
+        ant.reset(Some(0));
+        let mut rng = seeded_rng(4);
+        for t in 0..30 {
+            let obs = ant.observation();
+            ant.step(&trot(t, 0.2, &obs)).unwrap();
+        }
+        let s = ant.state();
+        let mut a = MazeAnt::default();
+        let mut b = MazeAnt::default();
+        a.set_state(&s).unwrap();
+        for (i, (x, y)) in a.state().iter().zip(&s).enumerate() {
+            assert!((x - y).abs() < 1e-4, "component {i}: {x} vs {y}");
+        }
+        assert_eq!(a.steps(), 0);
+        // A set state's future does not depend on the env's history.
+        b.reset(None);
+        b.step(&random_action(&mut rng)).unwrap();
+        b.set_state(&s).unwrap();
+        for _ in 0..20 {
+            let act = random_action(&mut rng);
+            let (oa, ob) = (a.step(&act).unwrap(), b.step(&act).unwrap());
+            let bits = |o: &Step| {
+                o.observation
+                    .iter()
+                    .map(|v| v.to_bits())
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(bits(&oa), bits(&ob));
+        }
+    }
+
+    #[test]
+    fn refused_states_are_typed_and_change_nothing() {
+        let mut ant = MazeAnt::default();
+        ant.reset(None);
+        ant.step(&[0.3; NUM_JOINTS]).unwrap();
+        let before = ant.state();
+        let good = before.clone();
+        let with = |i: usize, v: f32| {
+            let mut s = good.clone();
+            s[i] = v;
+            s
+        };
+        let mut unnormalised = good.clone();
+        unnormalised[3] = 0.5;
+        type Case = (Vec<f32>, fn(&InvalidState) -> bool);
+        let cases: Vec<Case> = vec![
+            (with(0, 1.2), |e| {
+                matches!(e, InvalidState::OutsideField { .. })
+            }),
+            (with(0, 0.5), |e| {
+                matches!(e, InvalidState::InsideWall { .. })
+            }),
+            (with(0, 0.26), |e| {
+                matches!(e, InvalidState::InsideWall { .. })
+            }),
+            (with(0, 0.01), |e| {
+                matches!(e, InvalidState::InsideWall { .. })
+            }),
+            (with(7, 0.9), |e| {
+                matches!(e, InvalidState::JointLimit { joint: 0, .. })
+            }),
+            (with(8, 0.1), |e| {
+                matches!(e, InvalidState::JointLimit { joint: 1, .. })
+            }),
+            (with(2, 0.1), |e| {
+                matches!(e, InvalidState::BelowFloor { .. })
+            }),
+            (unnormalised, |e| {
+                matches!(e, InvalidState::NotUnitQuaternion { .. })
+            }),
+            (with(20, f32::NAN), |e| {
+                matches!(e, InvalidState::NonFinite { index: 20 })
+            }),
+            (good[..28].to_vec(), |e| {
+                matches!(e, InvalidState::WrongLength { .. })
+            }),
+        ];
+        for (bad, kind) in cases {
+            assert!(!ant.is_valid_state(&bad));
+            let err = ant.set_state(&bad).unwrap_err();
+            assert!(kind(&err), "{err:?}");
+            assert_eq!(ant.state(), before, "refused state changed the env: {err}");
+        }
+        for bad in [[0.5, 0.5], [0.125, 1.01], [0.2375, 0.5], [f32::NAN, 0.5]] {
+            assert!(ant.set_generator_state(&bad).is_err(), "{bad:?}");
+            assert_eq!(ant.state(), before);
+        }
+        assert!(ant.is_valid_state(&good));
+        assert_eq!(ant.steps(), 1, "refusals do not start an episode");
+    }
+
+    #[test]
+    fn generator_slices_position_and_full() {
+        let mut ant = MazeAnt::default();
+        ant.set_generator_state(&[0.125, 0.3]).unwrap();
+        let g = ant.generator_state();
+        assert!((g[0] - 0.125).abs() < 1e-6 && (g[1] - 0.3).abs() < 1e-6);
+        assert_eq!(ant.generator_dim(), 2);
+        let mut full = MazeAnt::new(MazeAntConfig {
+            generator: GeneratorSlice::Full,
+            ..MazeAntConfig::default()
+        });
+        assert_eq!(full.generator_dim(), STATE_DIM);
+        ant.step(&[0.5; NUM_JOINTS]).unwrap();
+        let s = ant.state();
+        full.set_generator_state(&s).unwrap();
+        let back = full.generator_state();
+        assert!(back.iter().zip(&s).all(|(a, b)| (a - b).abs() < 1e-4));
+    }
+
+    #[test]
+    fn reaching_the_goal_terminates_with_reward_one() {
+        let mut ant = MazeAnt::default();
+        ant.set_generator_state(&[0.875, 0.78]).unwrap();
+        let out = ant.step(&[0.0; NUM_JOINTS]).unwrap();
+        assert!(out.terminated && !out.truncated);
+        assert_eq!(out.reward, 1.0);
+        assert_eq!(ant.step(&[0.0; NUM_JOINTS]), Err(ActionError::EpisodeOver));
+        ant.set_generator_state(&[0.875, 0.70]).unwrap();
+        let out = ant.step(&[0.0; NUM_JOINTS]).unwrap();
+        assert!(!out.terminated);
+        assert_eq!(out.reward, 0.0);
+    }
+
+    #[test]
+    fn bad_actions_are_typed_errors_and_change_nothing() {
+        let mut ant = MazeAnt::default();
+        ant.reset(None);
+        let before = ant.state();
+        let mut a = vec![0.0; NUM_JOINTS];
+        a[3] = f32::NAN;
+        assert_eq!(ant.step(&a), Err(ActionError::NonFinite { index: 3 }));
+        assert!(matches!(
+            ant.step(&[0.0; 7]),
+            Err(ActionError::WrongLength { .. })
+        ));
+        assert_eq!(ant.state(), before);
+        assert_eq!(ant.steps(), 0);
+    }
+
+    #[test]
+    fn open_loop_sinusoidal_gait_moves_the_torso() {
+        let mut ant = MazeAnt::default();
+        // Start in the bottom corridor, where a straight walk has 8 m of room.
+        ant.set_generator_state(&[0.5, 0.125]).unwrap();
+        let start = ant.torso_xy();
+        let period = ant.config().control_period();
+        let mut obs = ant.observation();
+        for t in 0..ant.horizon() {
+            let out = ant.step(&trot(t, period, &obs)).unwrap();
+            obs = out.observation;
+            if out.truncated {
+                break;
+            }
+        }
+        let end = ant.torso_xy();
+        let metres =
+            ((end[0] - start[0]).powi(2) + (end[1] - start[1]).powi(2)).sqrt() * ant.config().scale;
+        assert!(metres >= 1.0, "moved {metres} m");
+        assert!(
+            obs[0] > TORSO_RADIUS,
+            "the torso stays above the floor: {}",
+            obs[0]
+        );
+        // Without torques the ant does not travel.
+        let mut idle = MazeAnt::default();
+        idle.set_generator_state(&[0.5, 0.125]).unwrap();
+        for _ in 0..50 {
+            idle.step(&[0.0; NUM_JOINTS]).unwrap();
+        }
+        let e = idle.torso_xy();
+        assert!(((e[0] - 0.5).powi(2) + (e[1] - 0.125).powi(2)).sqrt() * 8.0 < 0.3);
+    }
+
+    #[test]
+    fn ten_thousand_random_torque_steps_stay_finite_and_in_the_field() {
+        let mut ant = MazeAnt::new(MazeAntConfig {
+            horizon: 10_000,
+            ..MazeAntConfig::default()
+        });
+        ant.reset(Some(1));
+        let mut rng = seeded_rng(2);
+        let mut worst = 0.0f32;
+        for t in 0..10_000 {
+            let out = ant.step(&random_action(&mut rng)).unwrap();
+            let o = &out.observation;
+            assert!(o.iter().all(|v| v.is_finite()), "step {t}: {o:?}");
+            assert!(
+                (0.0..=1.0).contains(&o[27]) && (0.0..=1.0).contains(&o[28]),
+                "step {t}"
+            );
+            assert!(o[0] > 0.0, "step {t}: torso below the floor at {}", o[0]);
+            for j in 0..NUM_JOINTS {
+                let [lo, hi] = if j % 2 == 0 { HIP_RANGE } else { ANKLE_RANGE };
+                worst = worst.max(lo - o[5 + j]).max(o[5 + j] - hi);
+            }
+            if out.terminated {
+                ant.reset(None);
+            }
+        }
+        assert!(
+            worst < JOINT_LIMIT_TOLERANCE,
+            "joint limits gave way by {worst} rad"
+        );
+    }
+
+    #[test]
+    fn same_seed_gives_bit_identical_trajectories_and_seeds_matter() {
+        let run = |seed: u64| {
+            let mut ant = MazeAnt::new(MazeAntConfig {
+                reset_noise: 0.1,
+                ..MazeAntConfig::default()
+            });
+            let mut rng = seeded_rng(3);
+            let mut bits = Vec::new();
+            for _ in 0..2 {
+                ant.reset(Some(seed));
+                for _ in 0..60 {
+                    let out = ant.step(&random_action(&mut rng)).unwrap();
+                    bits.extend(out.observation.iter().map(|v| v.to_bits()));
+                }
+            }
+            bits
+        };
+        assert_eq!(run(7), run(7));
+        assert_ne!(run(7), run(8));
+    }
+}
