@@ -105,7 +105,7 @@ fn main() {
 
     let mut ant = MazeAnt::default();
     ant.reset(Some(0));
-    let control_period = ant.config().control_period();
+    let control_period = f64::from(ant.config().control_period());
     let cell = std::cell::RefCell::new(ant);
     let sps = measure(
         min_time,
@@ -119,7 +119,7 @@ fn main() {
             cell.borrow_mut().reset(None);
         },
     );
-    let sim = sps * f64::from(control_period);
+    let sim = sps * control_period;
     let peer_sim = 3_950.0 * 0.05;
     report(
         "maze_ant",
@@ -127,7 +127,7 @@ fn main() {
         "Gymnasium MuJoCo Ant-v5",
         3_950.0,
         &format!(
-            ",\"control_period_s\":{control_period},\"sim_s_per_s\":{sim:.1},\"peer_sim_s_per_s\":{peer_sim:.1},\"sim_ratio\":{:.2}",
+            ",\"control_period_s\":{control_period:.3},\"sim_s_per_s\":{sim:.1},\"peer_sim_s_per_s\":{peer_sim:.1},\"sim_ratio\":{:.2}",
             sim / peer_sim
         ),
     );

@@ -321,8 +321,7 @@ impl ParallelEnv for CoopNav {
         self.config.num_agents
     }
 
-    /// Positions are bounded by the field widened by 1 on each side only nominally: agents are
-    /// free to leave the field (MPE has no walls), so the space is unbounded.
+    /// Unbounded: agents may leave the field (MPE has no walls) and velocities are not capped.
     fn observation_space(&self) -> BoxSpace {
         BoxSpace::uniform(self.obs_dim(), f32::NEG_INFINITY, f32::INFINITY)
     }

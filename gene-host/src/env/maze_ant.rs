@@ -17,9 +17,11 @@
 //! (room for the ant's 1.5 m footprint, 2 m with the hips turned) and the route from start to
 //! goal along the corridor centres (down, across, up: 2.25 units) is 18 m. A control step is
 //! `substeps · physics_dt` = 10 × 0.02 s = 0.2 s, so the 200-step episode is 40 s of simulated
-//! time and the route needs 0.45 m/s on average. The open-loop trot of the test
-//! `open_loop_sinusoidal_gait_moves_the_torso` covers about 0.2 m/s; a trained gait needs about
-//! twice that (MuJoCo ants trained on Ant-v5 run at 1–3 m/s).
+//! time and the route needs 0.45 m/s on average. The best open-loop trot of a small grid search
+//! (the test `open_loop_sinusoidal_gait_moves_the_torso`) covers about 0.2 m/s, at either a
+//! 0.1 s or a 0.2 s control period; a trained gait needs a little over twice that (MuJoCo ants
+//! trained on Ant-v5 run at 1–3 m/s). The longer period halves the speed an episode asks for
+//! without slowing the simulation, which the bench counts in simulated seconds.
 //!
 //! The maze: walls are the closed rectangle `[0.25, 0.75] × [0.25, 1]` (hanging from the top
 //! edge between start and goal) plus the field's border; start `(0.125, 0.875)`, goal
@@ -729,13 +731,15 @@ mod tests {
     const HIP_SIGN: [f32; 4] = [1.0, -1.0, -1.0, 1.0];
     const ANKLE_SIGN: [f32; 4] = [1.0, -1.0, 1.0, -1.0];
 
-    /// Open-loop trot: sinusoidal joint targets tracked by a PD law on the observed angles.
+    /// Open-loop trot at 2.5 Hz: sinusoidal joint targets (hips ±0.5 rad, ankles 1.0 ± 0.2
+    /// rad) tracked by a PD law on the observed angles; the fastest of a small grid search
+    /// (about 0.2 m/s).
     fn trot(t: usize, period: f32, obs: &[f32]) -> [f32; NUM_JOINTS] {
-        let ph = core::f32::consts::TAU * 1.0 * t as f32 * period;
+        let ph = core::f32::consts::TAU * 2.5 * t as f32 * period;
         let mut a = [0.0; NUM_JOINTS];
         for k in 0..4 {
             let hip = HIP_SIGN[k] * 0.5 * ph.sin();
-            let ankle = DEFAULT_ANKLE + ANKLE_SIGN[k] * 0.35 * ph.cos();
+            let ankle = 1.0 + ANKLE_SIGN[k] * 0.2 * ph.cos();
             a[2 * k] = 10.0 * (hip - obs[5 + 2 * k]) - 0.3 * obs[19 + 2 * k];
             a[2 * k + 1] = 10.0 * (ankle - obs[6 + 2 * k]) - 0.3 * obs[20 + 2 * k];
         }

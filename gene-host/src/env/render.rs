@@ -396,6 +396,24 @@ mod tests {
     }
 
     #[test]
+    fn maze_ant_renders_the_u_maze_and_the_torso() {
+        let mut ant = MazeAnt::default();
+        ant.reset(None);
+        let c = render(&ant, &Overlay::default()).unwrap();
+        // The wall hanging from the top edge: x ∈ [0.25, 0.75], y ∈ [0.25, 1].
+        assert_eq!(c.pixel(256, 100), Some(WALL));
+        assert_eq!(
+            c.pixel(256, 450),
+            Some([255; 3]),
+            "the bottom corridor is free"
+        );
+        // The torso at the start (0.125, 0.875).
+        assert_eq!(c.pixel(64, 64), Some(AGENTS[0]));
+        let png = c.encode_png().unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    }
+
+    #[test]
     fn bin_counts_and_colour_map_behave() {
         let c = bin_counts(
             &[
