@@ -210,8 +210,8 @@ impl CoopNav {
             if !(0.0..=1.0).contains(&p[0]) || !(0.0..=1.0).contains(&p[1]) {
                 return Err(InvalidState::OutsideField { x: p[0], y: p[1] });
             }
-            if pos[..i].contains(p) {
-                return Err(InvalidState::Inconsistent { index: 4 * i });
+            if let Some(a) = pos[..i].iter().position(|q| q == p) {
+                return Err(InvalidState::CoincidentAgents { a, b: i });
             }
         }
         Ok(())
@@ -649,6 +649,10 @@ mod tests {
         let mut coincident = g.clone();
         coincident[2] = g[0];
         coincident[3] = g[1];
+        assert_eq!(
+            other.set_generator_state(&coincident),
+            Err(InvalidState::CoincidentAgents { a: 0, b: 1 })
+        );
         let mut nan = s.clone();
         nan[0] = f32::NAN;
         for (bad, generator) in [

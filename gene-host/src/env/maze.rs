@@ -407,6 +407,56 @@ impl Layout {
     }
 }
 
+/// A layout file that could not be loaded.
+#[derive(Debug, Error)]
+pub enum LayoutFileError {
+    /// The file could not be read.
+    #[error("reading {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The text did not parse.
+    #[error("{path}: {source}")]
+    Parse {
+        /// The file.
+        path: String,
+        /// The parse error, with its line.
+        source: LayoutError,
+    },
+}
+
+impl Layout {
+    /// Reads and parses a layout file (format of [`Layout::parse`]).
+    pub fn load(path: &std::path::Path) -> Result<Self, LayoutFileError> {
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| LayoutFileError::Io {
+            path: shown.clone(),
+            source,
+        })?;
+        Self::parse(&text).map_err(|source| LayoutFileError::Parse {
+            path: shown,
+            source,
+        })
+    }
+}
+
+/// A maze configuration the env cannot run.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum MazeConfigError {
+    /// `step_size` is not positive and finite.
+    #[error("step_size must be positive and finite, got {0}")]
+    StepSize(f32),
+    /// `horizon` is zero.
+    #[error("horizon must be at least 1")]
+    ZeroHorizon,
+    /// `reset_noise` is negative or not finite.
+    #[error("reset_noise must be non-negative and finite, got {0}")]
+    ResetNoise(f32),
+}
+
 /// Maze settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MazeConfig {
@@ -446,15 +496,24 @@ pub struct Maze {
 
 impl Maze {
     /// A maze at its start, RNG seeded with 0.
-    pub fn new(config: MazeConfig) -> Self {
+    pub fn new(config: MazeConfig) -> Result<Self, MazeConfigError> {
+        if !(config.step_size.is_finite() && config.step_size > 0.0) {
+            return Err(MazeConfigError::StepSize(config.step_size));
+        }
+        if config.horizon == 0 {
+            return Err(MazeConfigError::ZeroHorizon);
+        }
+        if !(config.reset_noise.is_finite() && config.reset_noise >= 0.0) {
+            return Err(MazeConfigError::ResetNoise(config.reset_noise));
+        }
         let pos = config.layout.start;
-        Self {
+        Ok(Self {
             config,
             pos,
             steps: 0,
             done: false,
             rng: seeded_rng(0),
-        }
+        })
     }
 
     /// The settings.
@@ -487,7 +546,7 @@ impl Maze {
 
 impl Default for Maze {
     fn default() -> Self {
-        Self::new(MazeConfig::default())
+        Self::new(MazeConfig::default()).expect("the default config is valid")
     }
 }
 
@@ -675,7 +734,8 @@ mod tests {
         let mut maze = Maze::new(MazeConfig {
             layout: l,
             ..MazeConfig::default()
-        });
+        })
+        .unwrap();
         maze.reset(None);
         let path = [[0.1, 0.9], [0.5, 0.9], [0.5, 0.1], [0.9, 0.1], [0.9, 0.9]];
         assert!(follow(&mut maze, &path).is_some());
@@ -806,6 +866,51 @@ mod tests {
     }
 
     #[test]
+    fn layouts_load_from_files_and_bad_configs_are_typed_errors() {
+        let dir = std::env::temp_dir().join(format!("gene-maze-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = dir.join("s.maze");
+        std::fs::write(&good, include_str!("layouts/s_maze.maze")).unwrap();
+        assert_eq!(Layout::load(&good).unwrap(), Layout::s_maze());
+        let bad = dir.join("bad.maze");
+        std::fs::write(&bad, "start 0.1 0.1\ngoal 0.9 0.9\nwal 0 0 1 1\n").unwrap();
+        match Layout::load(&bad) {
+            Err(LayoutFileError::Parse { source, .. }) => assert_eq!(source.line, 3),
+            other => panic!("{other:?}"),
+        }
+        assert!(matches!(
+            Layout::load(&dir.join("missing.maze")),
+            Err(LayoutFileError::Io { .. })
+        ));
+        std::fs::remove_dir_all(&dir).unwrap();
+        for (config, err) in [
+            (
+                MazeConfig {
+                    step_size: f32::NAN,
+                    ..MazeConfig::default()
+                },
+                "step_size",
+            ),
+            (
+                MazeConfig {
+                    horizon: 0,
+                    ..MazeConfig::default()
+                },
+                "horizon",
+            ),
+            (
+                MazeConfig {
+                    reset_noise: -1.0,
+                    ..MazeConfig::default()
+                },
+                "reset_noise",
+            ),
+        ] {
+            assert!(Maze::new(config).unwrap_err().to_string().contains(err));
+        }
+    }
+
+    #[test]
     fn time_limit_truncates_without_terminating_then_steps_are_refused() {
         let mut maze = Maze::default();
         maze.reset(None);
@@ -826,7 +931,8 @@ mod tests {
             let mut maze = Maze::new(MazeConfig {
                 reset_noise: 0.03,
                 ..MazeConfig::default()
-            });
+            })
+            .unwrap();
             let mut bits = Vec::new();
             let mut rng = seeded_rng(99);
             for _ in 0..3 {
@@ -869,7 +975,7 @@ mod tests {
             s_maze in any::<bool>(),
         ) {
             let layout = if s_maze { Layout::s_maze() } else { Layout::default_maze() };
-            let mut maze = Maze::new(MazeConfig { layout, step_size: 0.08, ..MazeConfig::default() });
+            let mut maze = Maze::new(MazeConfig { layout, step_size: 0.08, ..MazeConfig::default() }).unwrap();
             prop_assume!(maze.set_state(&[start.0, start.1]).is_ok());
             for (ax, ay) in actions {
                 let before = maze.position();
@@ -907,7 +1013,8 @@ mod tests {
             layout,
             step_size: 0.5,
             ..MazeConfig::default()
-        });
+        })
+        .unwrap();
         maze.set_state(&[0.3, 0.5]).unwrap();
         // Both ends are free, the segment crosses the wall: refused.
         maze.step(&[1.0, 0.0]).unwrap();

@@ -142,6 +142,37 @@ impl MazeAntConfig {
     }
 }
 
+/// A Maze Ant configuration the env cannot run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MazeAntConfigError {
+    /// A parameter that must be positive and finite is not (scale, physics_dt, goal_radius).
+    #[error("{name} must be positive and finite, got {value}")]
+    NotPositive {
+        /// The parameter.
+        name: &'static str,
+        /// Its value.
+        value: f32,
+    },
+    /// A parameter that must be non-negative and finite is not (gear, joint_damping,
+    /// armature, reset_noise).
+    #[error("{name} must be non-negative and finite, got {value}")]
+    Negative {
+        /// The parameter.
+        name: &'static str,
+        /// Its value.
+        value: f32,
+    },
+    /// `substeps`, `horizon` or `solver_iterations` is zero.
+    #[error("{0} must be at least 1")]
+    Zero(&'static str),
+    /// The start is not a valid torso position for the default posture.
+    #[error("invalid start: {0}")]
+    Start(InvalidState),
+    /// The goal lies outside the field.
+    #[error("the goal must lie in [0,1]^2")]
+    Goal,
+}
+
 /// The physical state of the ant, in metres and radians.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct AntState {
@@ -236,7 +267,39 @@ fn joint_angle(parent: Rotation, child: Rotation, axis: Vector) -> f32 {
 
 impl MazeAnt {
     /// An ant at its start in the default posture, RNG seeded with 0.
-    pub fn new(config: MazeAntConfig) -> Self {
+    pub fn new(config: MazeAntConfig) -> Result<Self, MazeAntConfigError> {
+        let c = &config;
+        for (name, value) in [
+            ("scale", c.scale),
+            ("physics_dt", c.physics_dt),
+            ("goal_radius", c.goal_radius),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(MazeAntConfigError::NotPositive { name, value });
+            }
+        }
+        for (name, value) in [
+            ("gear", c.gear),
+            ("joint_damping", c.joint_damping),
+            ("armature", c.armature),
+            ("reset_noise", c.reset_noise),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(MazeAntConfigError::Negative { name, value });
+            }
+        }
+        for (name, value) in [
+            ("substeps", c.substeps),
+            ("horizon", c.horizon),
+            ("solver_iterations", c.solver_iterations),
+        ] {
+            if value == 0 {
+                return Err(MazeAntConfigError::Zero(name));
+            }
+        }
+        if !c.goal.iter().all(|v| (0.0..=1.0).contains(v)) {
+            return Err(MazeAntConfigError::Goal);
+        }
         let walls = vec![Rect {
             x0: 0.25,
             y0: 0.25,
@@ -257,8 +320,9 @@ impl MazeAnt {
             config,
         };
         let s = ant.default_posture(ant.config.start);
+        ant.check(&s).map_err(MazeAntConfigError::Start)?;
         ant.build(&s);
-        ant
+        Ok(ant)
     }
 
     /// The settings.
@@ -567,7 +631,7 @@ impl MazeAnt {
 
 impl Default for MazeAnt {
     fn default() -> Self {
-        Self::new(MazeAntConfig::default())
+        Self::new(MazeAntConfig::default()).expect("the default config is valid")
     }
 }
 
@@ -874,7 +938,8 @@ mod tests {
         let mut full = MazeAnt::new(MazeAntConfig {
             generator: GeneratorSlice::Full,
             ..MazeAntConfig::default()
-        });
+        })
+        .unwrap();
         assert_eq!(full.generator_dim(), STATE_DIM);
         ant.step(&[0.5; NUM_JOINTS]).unwrap();
         let s = ant.state();
@@ -895,6 +960,44 @@ mod tests {
         let out = ant.step(&[0.0; NUM_JOINTS]).unwrap();
         assert!(!out.terminated);
         assert_eq!(out.reward, 0.0);
+    }
+
+    #[test]
+    fn bad_configs_are_typed_errors() {
+        let bad = |c: MazeAntConfig| MazeAnt::new(c).unwrap_err();
+        let d = MazeAntConfig::default;
+        assert_eq!(
+            bad(MazeAntConfig { scale: 0.0, ..d() }),
+            MazeAntConfigError::NotPositive {
+                name: "scale",
+                value: 0.0
+            }
+        );
+        assert!(matches!(
+            bad(MazeAntConfig {
+                gear: f32::NAN,
+                ..d()
+            }),
+            MazeAntConfigError::Negative { name: "gear", .. }
+        ));
+        assert_eq!(
+            bad(MazeAntConfig { substeps: 0, ..d() }),
+            MazeAntConfigError::Zero("substeps")
+        );
+        assert!(matches!(
+            bad(MazeAntConfig {
+                start: [0.5, 0.5],
+                ..d()
+            }),
+            MazeAntConfigError::Start(InvalidState::InsideWall { .. })
+        ));
+        assert_eq!(
+            bad(MazeAntConfig {
+                goal: [1.5, 0.5],
+                ..d()
+            }),
+            MazeAntConfigError::Goal
+        );
     }
 
     #[test]
@@ -952,7 +1055,8 @@ mod tests {
         let mut ant = MazeAnt::new(MazeAntConfig {
             horizon: 10_000,
             ..MazeAntConfig::default()
-        });
+        })
+        .unwrap();
         ant.reset(Some(1));
         let mut rng = seeded_rng(2);
         let mut worst = 0.0f32;
@@ -985,7 +1089,8 @@ mod tests {
             let mut ant = MazeAnt::new(MazeAntConfig {
                 reset_noise: 0.1,
                 ..MazeAntConfig::default()
-            });
+            })
+            .unwrap();
             let mut rng = seeded_rng(3);
             let mut bits = Vec::new();
             for _ in 0..2 {

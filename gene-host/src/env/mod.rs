@@ -163,6 +163,15 @@ pub enum InvalidState {
         /// The norm given.
         norm: f32,
     },
+    /// Two agents would start at the same point (MPE's contact force divides by their
+    /// distance).
+    #[error("agents {a} and {b} coincide")]
+    CoincidentAgents {
+        /// The earlier agent.
+        a: usize,
+        /// The later agent.
+        b: usize,
+    },
     /// Redundant components of the state disagree (e.g. relative positions in an observation
     /// that do not match the absolute positions).
     #[error("state component {index} is inconsistent with the rest of the state")]
