@@ -274,6 +274,15 @@ impl CoopNav {
     }
 }
 
+impl CoopNav {
+    fn parse_generator(&self, slice: &[f32]) -> Result<Agents, InvalidState> {
+        check_finite(slice, self.generator_dim())?;
+        let pos: Vec<[f32; 2]> = slice.chunks_exact(2).map(|c| [c[0], c[1]]).collect();
+        let vel = vec![[0.0; 2]; pos.len()];
+        Ok((pos, vel))
+    }
+}
+
 impl StartStates for CoopNav {
     fn state_dim(&self) -> usize {
         self.config.num_agents * self.obs_dim()
@@ -307,11 +316,15 @@ impl StartStates for CoopNav {
         self.pos.iter().flatten().copied().collect()
     }
 
+    fn is_valid_generator_state(&self, slice: &[f32]) -> bool {
+        self.parse_generator(slice)
+            .and_then(|(p, v)| self.check_agents(&p, &v))
+            .is_ok()
+    }
+
     /// Positions `[x0, y0, ...]`; velocities start at zero.
     fn set_generator_state(&mut self, slice: &[f32]) -> Result<(), InvalidState> {
-        check_finite(slice, self.generator_dim())?;
-        let pos: Vec<[f32; 2]> = slice.chunks_exact(2).map(|c| [c[0], c[1]]).collect();
-        let vel = vec![[0.0; 2]; pos.len()];
+        let (pos, vel) = self.parse_generator(slice)?;
         self.set_agents(&pos, &vel)
     }
 }
@@ -638,6 +651,7 @@ mod tests {
         // Generator slice round trip (velocities reset to zero).
         let g = e.generator_state();
         assert_eq!(g.len(), 6);
+        assert!(other.is_valid_generator_state(&g));
         other.set_generator_state(&g).unwrap();
         assert_eq!(other.generator_state(), g);
         assert!(other.velocities().iter().all(|v| *v == [0.0, 0.0]));
@@ -663,6 +677,7 @@ mod tests {
             (vec![0.5, 1.2, 0.1, 0.1, 0.9, 0.9], true),
         ] {
             if generator {
+                assert!(!other.is_valid_generator_state(&bad), "{bad:?}");
                 assert!(other.set_generator_state(&bad).is_err(), "{bad:?}");
             } else {
                 assert!(!other.is_valid_state(&bad), "{bad:?}");

@@ -578,6 +578,10 @@ impl StartStates for Maze {
         self.state()
     }
 
+    fn is_valid_generator_state(&self, slice: &[f32]) -> bool {
+        self.is_valid_state(slice)
+    }
+
     fn set_generator_state(&mut self, slice: &[f32]) -> Result<(), InvalidState> {
         self.set_state(slice)
     }
@@ -836,6 +840,7 @@ mod tests {
         ] {
             assert!(!other.is_valid_state(&bad));
             assert!(other.set_state(&bad).is_err());
+            assert!(!other.is_valid_generator_state(&bad));
             assert!(other.set_generator_state(&bad).is_err());
             assert_eq!(other.state(), s, "refused {bad:?} changed the state");
         }

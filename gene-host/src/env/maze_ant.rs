@@ -571,8 +571,10 @@ impl MazeAnt {
         Ok(s)
     }
 
-    /// Refuses states outside the field, with the torso in a wall, past joint limits or below
-    /// the floor.
+    /// Refuses states outside the field, with the torso sphere touching a wall or the border,
+    /// past joint limits (beyond [`JOINT_LIMIT_TOLERANCE`]) or below the floor (beyond
+    /// [`FLOOR_TOLERANCE`]). Legs are not tested against walls: a foot in a wall is pushed out
+    /// by the solver (at most rapier's corrective velocity), as happens in play.
     fn check(&self, s: &AntState) -> Result<(), InvalidState> {
         let scale = self.config.scale;
         let (x, y) = (s.pos.x / scale, s.pos.y / scale);
@@ -665,6 +667,18 @@ impl StartStates for MazeAnt {
         match self.config.generator {
             GeneratorSlice::Position => self.torso_xy().to_vec(),
             GeneratorSlice::Full => self.state(),
+        }
+    }
+
+    fn is_valid_generator_state(&self, slice: &[f32]) -> bool {
+        match self.config.generator {
+            GeneratorSlice::Position => {
+                check_finite(slice, 2).is_ok()
+                    && self
+                        .check(&self.default_posture([slice[0], slice[1]]))
+                        .is_ok()
+            }
+            GeneratorSlice::Full => self.is_valid_state(slice),
         }
     }
 
@@ -921,6 +935,7 @@ mod tests {
             assert_eq!(ant.state(), before, "refused state changed the env: {err}");
         }
         for bad in [[0.5, 0.5], [0.125, 1.01], [0.2375, 0.5], [f32::NAN, 0.5]] {
+            assert!(!ant.is_valid_generator_state(&bad), "{bad:?}");
             assert!(ant.set_generator_state(&bad).is_err(), "{bad:?}");
             assert_eq!(ant.state(), before);
         }
@@ -1048,6 +1063,30 @@ mod tests {
         }
         let e = idle.torso_xy();
         assert!(((e[0] - 0.5).powi(2) + (e[1] - 0.125).powi(2)).sqrt() * 8.0 < 0.3);
+    }
+
+    #[test]
+    fn an_ant_thrown_at_a_wall_does_not_pass_through_it() {
+        let mut ant = MazeAnt::default();
+        // Left corridor, 1 m from the hanging wall at x = 0.25 (2 m), flying at it at 10 m/s:
+        // without the wall it would land about 4 m further on, at x ≈ 0.6.
+        ant.set_generator_state(&[0.125, 0.5]).unwrap();
+        let mut s = ant.state();
+        s[2] = 0.6;
+        s[15] = 10.0;
+        ant.set_state(&s).unwrap();
+        let mut max_x = 0.0f32;
+        for t in 0..50 {
+            let obs = ant.step(&[0.0; NUM_JOINTS]).unwrap().observation;
+            max_x = max_x.max(obs[27]);
+            assert!(
+                obs[27] < 0.25 - ant.torso_radius_normalised() + 1e-3,
+                "step {t}: torso centre at x = {}",
+                obs[27]
+            );
+            assert!(obs.iter().all(|v| v.is_finite()));
+        }
+        assert!(max_x > 0.15, "the ant reached the wall: max x {max_x}");
     }
 
     #[test]

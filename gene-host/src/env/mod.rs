@@ -195,6 +195,9 @@ pub trait StartStates {
     fn generator_dim(&self) -> usize;
     /// The components of the state that GENE's generator models (e.g. the agent position).
     fn generator_state(&self) -> Vec<f32>;
+    /// Whether `slice` would be accepted by [`StartStates::set_generator_state`] (e.g. to count
+    /// the generator's unreasonable states without touching the env).
+    fn is_valid_generator_state(&self, slice: &[f32]) -> bool;
     /// Starts a new episode from a generator slice, filling what the slice leaves out with the
     /// env's default (initial) values; a refused slice changes nothing.
     fn set_generator_state(&mut self, slice: &[f32]) -> Result<(), InvalidState>;
