@@ -33,6 +33,10 @@
 //! velocities (rad/s). The observation is the same numbers in the order torso height,
 //! quaternion, joint angles, linear and angular velocity, joint velocities, then normalised
 //! `x, y`. Legs' poses and velocities follow from the torso's by forward kinematics.
+//! `set_state` also takes a torso `(x, y)` alone (normalised), in the default posture (hips 0,
+//! ankles 45°, feet 1 cm above the floor) at rest; so does `set_generator_state` in the default
+//! [`GeneratorSlice::Position`] mode. Every `set_state` builds a fresh rapier world, so the
+//! future of a set state does not depend on what the env did before.
 
 use super::maze::Rect;
 use super::{
@@ -546,6 +550,18 @@ impl MazeAnt {
         }
     }
 
+    /// Parses and validates a full state or a 2-D torso position.
+    fn parse(&self, state: &[f32]) -> Result<AntState, InvalidState> {
+        if state.len() == 2 {
+            check_finite(state, 2)?;
+            let s = self.default_posture([state[0], state[1]]);
+            self.check(&s)?;
+            Ok(s)
+        } else {
+            self.parse_full(state)
+        }
+    }
+
     /// Parses and validates a full state vector.
     fn parse_full(&self, state: &[f32]) -> Result<AntState, InvalidState> {
         check_finite(state, STATE_DIM)?;
@@ -646,12 +662,16 @@ impl StartStates for MazeAnt {
         Self::full_state(&self.ant_state(), self.config.scale)
     }
 
+    /// Accepts the full state ([`STATE_DIM`] components) or a torso `(x, y)` (normalised) in
+    /// the default posture at rest.
     fn is_valid_state(&self, state: &[f32]) -> bool {
-        self.parse_full(state).is_ok()
+        self.parse(state).is_ok()
     }
 
+    /// Accepts the full state ([`STATE_DIM`] components) or a torso `(x, y)` (normalised) in
+    /// the default posture at rest.
     fn set_state(&mut self, state: &[f32]) -> Result<(), InvalidState> {
-        let s = self.parse_full(state)?;
+        let s = self.parse(state)?;
         self.start_episode(&s);
         Ok(())
     }
@@ -671,15 +691,7 @@ impl StartStates for MazeAnt {
     }
 
     fn is_valid_generator_state(&self, slice: &[f32]) -> bool {
-        match self.config.generator {
-            GeneratorSlice::Position => {
-                check_finite(slice, 2).is_ok()
-                    && self
-                        .check(&self.default_posture([slice[0], slice[1]]))
-                        .is_ok()
-            }
-            GeneratorSlice::Full => self.is_valid_state(slice),
-        }
+        slice.len() == self.generator_dim() && self.is_valid_state(slice)
     }
 
     /// With [`GeneratorSlice::Position`], `(x, y)` normalised in the default posture at rest;
@@ -688,12 +700,12 @@ impl StartStates for MazeAnt {
         match self.config.generator {
             GeneratorSlice::Position => {
                 check_finite(slice, 2)?;
-                let s = self.default_posture([slice[0], slice[1]]);
-                self.check(&s)?;
-                self.start_episode(&s);
-                Ok(())
+                self.set_state(slice)
             }
-            GeneratorSlice::Full => self.set_state(slice),
+            GeneratorSlice::Full => {
+                check_finite(slice, STATE_DIM)?;
+                self.set_state(slice)
+            }
         }
     }
 }
@@ -944,6 +956,30 @@ mod tests {
     }
 
     #[test]
+    fn set_state_takes_a_2d_position_in_the_default_posture() {
+        let mut ant = MazeAnt::default();
+        ant.set_state(&[0.875, 0.125]).unwrap();
+        let s = ant.state();
+        let mut expected = MazeAnt::default();
+        expected.reset(None);
+        let mut e = expected.state();
+        e[0] = 0.875;
+        e[1] = 0.125;
+        for (i, (a, b)) in s.iter().zip(&e).enumerate() {
+            assert!((a - b).abs() < 1e-5, "component {i}: {a} vs {b}");
+        }
+        assert!(ant.is_valid_state(&[0.875, 0.125]));
+        assert!(!ant.is_valid_state(&[0.5, 0.6]));
+        assert!(matches!(
+            ant.set_state(&[0.1, 0.2, 0.3]),
+            Err(InvalidState::WrongLength {
+                expected: STATE_DIM,
+                got: 3
+            })
+        ));
+    }
+
+    #[test]
     fn generator_slices_position_and_full() {
         let mut ant = MazeAnt::default();
         ant.set_generator_state(&[0.125, 0.3]).unwrap();
@@ -956,6 +992,8 @@ mod tests {
         })
         .unwrap();
         assert_eq!(full.generator_dim(), STATE_DIM);
+        assert!(!full.is_valid_generator_state(&[0.125, 0.5]));
+        assert!(full.set_generator_state(&[0.125, 0.5]).is_err());
         ant.step(&[0.5; NUM_JOINTS]).unwrap();
         let s = ant.state();
         full.set_generator_state(&s).unwrap();
