@@ -7,7 +7,7 @@
 //! refused and the agent stays where it was, so it can never tunnel. Reaching the goal disc
 //! (`‖p − goal‖ ≤ radius`) terminates the episode with reward `+1`; every other step gives `0`.
 //! The default horizon is 200 steps (the paper's appendix; its Table 3 says 50): the scripted
-//! waypoint path through the default layout needs 72 steps, 36% of it (tested below).
+//! waypoint path through the default layout needs 71 steps, 36% of it (tested below).
 //!
 //! Layouts are text (see [`Layout::parse`]); [`Layout::default_maze`] and [`Layout::s_maze`]
 //! are built in.
