@@ -18,10 +18,11 @@
 //! goal along the corridor centres (down, across, up: 2.25 units) is 18 m. A control step is
 //! `substeps · physics_dt` = 10 × 0.02 s = 0.2 s, so the 200-step episode is 40 s of simulated
 //! time and the route needs 0.45 m/s on average. The best open-loop trot of a small grid search
-//! (the test `open_loop_sinusoidal_gait_moves_the_torso`) covers about 0.2 m/s, at either a
-//! 0.1 s or a 0.2 s control period; a trained gait needs a little over twice that (MuJoCo ants
-//! trained on Ant-v5 run at 1–3 m/s). The longer period halves the speed an episode asks for
-//! without slowing the simulation, which the bench counts in simulated seconds.
+//! (the one in the test `open_loop_sinusoidal_gait_moves_the_torso`) walks 4 m straight in its
+//! first 10 s (0.4 m/s), so a trained gait that also turns the two corners fits the horizon
+//! (MuJoCo ants trained on Ant-v5 run at 1–3 m/s). The 0.2 s period (a 0.1 s one would ask for
+//! 0.9 m/s) costs nothing in simulation speed, which the bench counts in simulated seconds.
+//! Stability bounds the torque: at `gear` ≥ 8 N·m random torques make the solver diverge.
 //!
 //! The maze: walls are the closed rectangle `[0.25, 0.75] × [0.25, 1]` (hanging from the top
 //! edge between start and goal) plus the field's border; start `(0.125, 0.875)`, goal
@@ -821,17 +822,17 @@ mod tests {
     const HIP_SIGN: [f32; 4] = [1.0, -1.0, -1.0, 1.0];
     const ANKLE_SIGN: [f32; 4] = [1.0, -1.0, 1.0, -1.0];
 
-    /// Open-loop trot at 2.5 Hz: sinusoidal joint targets (hips ±0.5 rad, ankles 1.0 ± 0.2
+    /// Open-loop trot at 2.5 Hz: sinusoidal joint targets (hips ±0.3 rad, ankles 0.87 ± 0.3
     /// rad) tracked by a PD law on the observed angles; the fastest of a small grid search
-    /// (about 0.2 m/s).
+    /// (about 0.4 m/s over its first 10 s).
     fn trot(t: usize, period: f32, obs: &[f32]) -> [f32; NUM_JOINTS] {
         let ph = core::f32::consts::TAU * 2.5 * t as f32 * period;
         let mut a = [0.0; NUM_JOINTS];
         for k in 0..4 {
-            let hip = HIP_SIGN[k] * 0.5 * ph.sin();
-            let ankle = 1.0 + ANKLE_SIGN[k] * 0.2 * ph.cos();
-            a[2 * k] = 10.0 * (hip - obs[5 + 2 * k]) - 0.3 * obs[19 + 2 * k];
-            a[2 * k + 1] = 10.0 * (ankle - obs[6 + 2 * k]) - 0.3 * obs[20 + 2 * k];
+            let hip = HIP_SIGN[k] * 0.3 * ph.sin();
+            let ankle = 0.87 + ANKLE_SIGN[k] * 0.3 * ph.cos();
+            a[2 * k] = 20.0 * (hip - obs[5 + 2 * k]) - 0.5 * obs[19 + 2 * k];
+            a[2 * k + 1] = 20.0 * (ankle - obs[6 + 2 * k]) - 0.5 * obs[20 + 2 * k];
         }
         a
     }
