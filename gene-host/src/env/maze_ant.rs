@@ -96,7 +96,7 @@ pub struct MazeAntConfig {
     /// Maximum steps per episode (default 200).
     pub horizon: usize,
     /// Torque at `|a| = 1`, in N·m (default 5: about five times the ankle torque that holds
-    /// the standing ant up; 10 makes the solver blow up under random torques).
+    /// the standing ant up; from 8 on, random torques make the solver diverge).
     pub gear: f32,
     /// Viscous joint damping in N·m·s/rad (default 0.05).
     pub joint_damping: f32,
