@@ -346,6 +346,23 @@ impl MazeAnt {
         [p.x / self.config.scale, p.y / self.config.scale]
     }
 
+    /// Each leg as the polyline torso centre → hip → ankle → foot tip, normalised `(x, y)`
+    /// (a top view of the ant).
+    pub fn legs_xy(&self) -> [[[f32; 2]; 4]; 4] {
+        let s = self.ant_state();
+        let scale = self.config.scale;
+        let xy = |v: Vector| [v.x / scale, v.y / scale];
+        core::array::from_fn(|k| {
+            let (thigh, shin) = leg_poses(&s, k);
+            [
+                xy(s.pos),
+                xy(thigh.translation),
+                xy(shin.translation),
+                xy(shin.transform_point(SEGMENTS[2] * leg_dir(k))),
+            ]
+        })
+    }
+
     /// The torso radius in field units.
     pub fn torso_radius_normalised(&self) -> f32 {
         TORSO_RADIUS / self.config.scale

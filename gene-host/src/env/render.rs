@@ -5,7 +5,7 @@
 
 use super::coop_nav::{AGENT_RADIUS, CoopNav, OCCUPY_RADIUS};
 use super::maze::{Maze, Rect};
-use super::maze_ant::MazeAnt;
+use super::maze_ant::{LIMB_RADIUS, MazeAnt};
 use std::path::Path;
 use thiserror::Error;
 
@@ -289,6 +289,10 @@ impl Scene for MazeAnt {
     }
 
     fn draw_agents(&self, canvas: &mut Canvas) {
+        let limb_px = 2.0 * LIMB_RADIUS / self.config().scale * canvas.size() as f32;
+        for leg in self.legs_xy() {
+            canvas.polyline(&leg, limb_px.max(1.0), AGENTS[1]);
+        }
         canvas.disc(self.torso_xy(), self.torso_radius_normalised(), AGENTS[0]);
     }
 }
@@ -407,8 +411,9 @@ mod tests {
             Some([255; 3]),
             "the bottom corridor is free"
         );
-        // The torso at the start (0.125, 0.875).
+        // The torso at the start (0.125, 0.875), a leg towards (+x, +y) beyond it.
         assert_eq!(c.pixel(64, 64), Some(AGENTS[0]));
+        assert_eq!(c.pixel(64 + 40, 64 - 40), Some(AGENTS[1]));
         let png = c.encode_png().unwrap();
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     }
