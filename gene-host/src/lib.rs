@@ -4,6 +4,7 @@
 //! code drives, the RL algorithms and baselines, the three environments and the `gene` CLI.
 #![deny(missing_docs)]
 
+pub mod env;
 pub mod nn;
 pub mod starts;
 pub mod vae;
