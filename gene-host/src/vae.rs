@@ -28,8 +28,9 @@ use crate::nn::{
 /// DESIGN's KDE bandwidth `h`, the unit in which encoding spreads are reported.
 pub const KDE_BANDWIDTH: f32 = 0.05;
 
-/// Samples per forward pass when encoding a whole data set (bounds workspace memory).
-const EVAL_CHUNK: usize = 4096;
+/// Samples per forward pass when encoding a whole data set (small enough that the activations
+/// stay in cache; larger chunks were slower, mostly page faults on fresh buffers).
+const EVAL_CHUNK: usize = 512;
 
 /// Everything that can go wrong in VAE training and export.
 #[derive(Debug, thiserror::Error)]
@@ -313,10 +314,6 @@ impl HostVae {
         let n = states.len();
 
         let normaliser = MinMax::fit(states);
-        let mut data = vec![0.0f32; dim * n];
-        for (s, col) in states.iter().zip(data.chunks_exact_mut(dim)) {
-            normaliser.normalise_into(s.as_ref(), col);
-        }
 
         let relu2 = [Activation::Relu, Activation::Relu, Activation::Identity];
         let mut encoder = Mlp::<f32>::new(&[dim, h1, h2, 2 * k], &relu2, Init::Auto, rng)?;
@@ -354,53 +351,63 @@ impl HostVae {
                     d_enc = DMatrix::zeros(2 * k, b);
                     d_dec = DMatrix::zeros(dim, b);
                 }
+                // Normalised on the fly: no normalised copy of the whole data set.
                 for (col, &i) in x.as_mut_slice().chunks_exact_mut(dim).zip(batch) {
-                    col.copy_from_slice(&data[i * dim..(i + 1) * dim]);
+                    normaliser.normalise_into(states[i].as_ref(), col);
                 }
                 let inv_b = 1.0 / b as f32;
                 steps += 1;
 
-                // Encode and reparameterise: z = μ + σ ε.
+                // Encode and reparameterise, z = μ + σ ε, summing the KL on the way.
                 encoder.forward(&x, &mut enc_ws)?;
                 let enc_out = enc_ws.output_slice().unwrap_or_default();
-                let kl = kl_sum(enc_out, k);
                 fill_standard_normal(rng, &mut eps[..k * b]);
-                for (j, col) in enc_out.chunks_exact(2 * k).enumerate() {
+                let mut kl = 0.0f32;
+                for (((col, zc), (mc, sc)), ec) in enc_out
+                    .chunks_exact(2 * k)
+                    .zip(z.as_mut_slice().chunks_exact_mut(k))
+                    .zip(mu.chunks_exact_mut(k).zip(sigma.chunks_exact_mut(k)))
+                    .zip(eps.chunks_exact(k))
+                {
                     let (m, lv) = col.split_at(k);
                     for i in 0..k {
-                        let at = j * k + i;
-                        let s = (0.5f32 * lv[i]).exp();
-                        sigma[at] = s;
-                        mu[at] = m[i];
-                        z[at] = m[i] + s * eps[at];
+                        let s = (0.5 * lv[i]).exp();
+                        kl += 0.5 * (m[i] * m[i] + s * s - lv[i] - 1.0);
+                        sc[i] = s;
+                        mc[i] = m[i];
+                        zc[i] = m[i] + s * ec[i];
                     }
                 }
 
                 // Decode; ∂L/∂x̂ = (2/B)(x̂ − x).
                 decoder.forward(&z, &mut dec_ws)?;
                 let x_hat = dec_ws.output_slice().unwrap_or_default();
-                let mut sq = 0.0f64;
-                for ((d, &xh), &xv) in d_dec.as_mut_slice().iter_mut().zip(x_hat).zip(x.as_slice())
+                let mut sq = 0.0f32;
+                for ((d, &xh), &xv) in d_dec
+                    .as_mut_slice()
+                    .iter_mut()
+                    .zip(x_hat)
+                    .zip(x.as_slice())
                 {
                     let e = xh - xv;
-                    sq += f64::from(e * e);
+                    sq += e * e;
                     *d = 2.0 * inv_b * e;
                 }
-                let loss = (sq + f64::from(beta) * kl) / b as f64;
-                if !loss.is_finite() {
+                // The loss value only guards against divergence; NaN and ∞ propagate.
+                if !(sq + beta * kl).is_finite() {
                     return Err(VaeError::Diverged { step: steps });
                 }
                 let dz = decoder.backward_with_input_grad(&mut dec_ws, &d_dec, &mut dec_grad)?;
 
                 // ∂L/∂μ = ∂L/∂z + (β/B) μ; ∂L/∂log σ² = ∂L/∂z · ε · σ/2 + (β/B) (σ² − 1)/2.
+                let scaled_beta = beta * inv_b;
                 for (j, col) in d_enc.as_mut_slice().chunks_exact_mut(2 * k).enumerate() {
                     let (dm, dlv) = col.split_at_mut(k);
                     for i in 0..k {
                         let at = j * k + i;
-                        let g = dz[at];
-                        let s = sigma[at];
-                        dm[i] = g + beta * inv_b * mu[at];
-                        dlv[i] = 0.5 * (g * eps[at] * s + beta * inv_b * (s * s - 1.0));
+                        let (g, s) = (dz[at], sigma[at]);
+                        dm[i] = g + scaled_beta * mu[at];
+                        dlv[i] = 0.5 * (g * eps[at] * s + scaled_beta * (s * s - 1.0));
                     }
                 }
                 encoder.backward(&mut enc_ws, &d_enc, &mut enc_grad)?;
@@ -419,7 +426,7 @@ impl HostVae {
             decoder,
             latent_dim: k,
         };
-        let (reconstruction_mse, mean_kl, lo, hi) = vae.evaluate(&data, dim);
+        let (reconstruction_mse, mean_kl, lo, hi) = vae.evaluate(states);
         let encoding_spread: Vec<f32> = lo.iter().zip(&hi).map(|(l, h)| h - l).collect();
         let report = TrainReport {
             reconstruction_mse,
@@ -434,17 +441,25 @@ impl HostVae {
         Ok((vae, report))
     }
 
-    /// Reconstruction MSE, mean KL and per-dimension min / max of `μ` over normalised data.
-    fn evaluate(&self, data: &[f32], dim: usize) -> (f32, f32, Vec<f32>, Vec<f32>) {
-        let k = self.latent_dim;
-        let n = data.len() / dim;
+    /// Normalise a chunk of checked states into an `S × m` matrix.
+    fn normalised<X: AsRef<[f32]>>(&self, chunk: &[X]) -> DMatrix<f32> {
+        let dim = self.state_dim();
+        let mut x = DMatrix::<f32>::zeros(dim, chunk.len());
+        for (col, s) in x.as_mut_slice().chunks_exact_mut(dim).zip(chunk) {
+            self.normaliser.normalise_into(s.as_ref(), col);
+        }
+        x
+    }
+
+    /// Reconstruction MSE, mean KL and per-dimension min / max of `μ` over checked states.
+    fn evaluate<X: AsRef<[f32]>>(&self, states: &[X]) -> (f32, f32, Vec<f32>, Vec<f32>) {
+        let (k, dim, n) = (self.latent_dim, self.state_dim(), states.len());
         let (mut enc_ws, mut dec_ws) = (Workspace::new(), Workspace::new());
         let mut lo = vec![f32::INFINITY; k];
         let mut hi = vec![f32::NEG_INFINITY; k];
         let (mut sq, mut kl) = (0.0f64, 0.0f64);
-        for chunk in data.chunks(EVAL_CHUNK * dim) {
-            let m = chunk.len() / dim;
-            let x = DMatrix::from_column_slice(dim, m, chunk);
+        for chunk in states.chunks(EVAL_CHUNK) {
+            let x = self.normalised(chunk);
             let mu = self.mean_of(&x, &mut enc_ws, &mut kl);
             for col in mu.as_slice().chunks_exact(k) {
                 for ((l, h), &v) in lo.iter_mut().zip(hi.iter_mut()).zip(col) {
@@ -533,10 +548,7 @@ impl HostVae {
         let mut ws = Workspace::new();
         let mut kl = 0.0;
         for (c, chunk) in states.chunks(EVAL_CHUNK).enumerate() {
-            let mut x = DMatrix::<f32>::zeros(dim, chunk.len());
-            for (col, s) in x.as_mut_slice().chunks_exact_mut(dim).zip(chunk) {
-                self.normaliser.normalise_into(s.as_ref(), col);
-            }
+            let x = self.normalised(chunk);
             let mu = self.mean_of(&x, &mut ws, &mut kl);
             out.columns_mut(c * EVAL_CHUNK, chunk.len()).copy_from(&mu);
         }

@@ -77,23 +77,34 @@ pub fn uniform01(rng: &mut impl RngCore) -> f64 {
     (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
-/// A standard normal draw (Box–Muller, one draw of the pair).
+/// A standard normal draw (one of a [`normal_pair`]).
 #[inline]
 pub fn standard_normal(rng: &mut impl RngCore) -> f64 {
     let (a, _) = normal_pair(rng);
     a
 }
 
-/// Two independent standard normal draws (Box–Muller).
+/// Two independent standard normal draws (Marsaglia's polar method: no trigonometry, a
+/// rejection loop that accepts with probability π/4). The loop is bounded: after 64 rejections
+/// (probability 2⁻¹⁴³ for a sound RNG; a stuck generator) it falls back to Box–Muller.
 #[inline]
 pub fn normal_pair(rng: &mut impl RngCore) -> (f64, f64) {
+    for _ in 0..64 {
+        let u = 2.0 * uniform01(rng) - 1.0;
+        let v = 2.0 * uniform01(rng) - 1.0;
+        let s = u * u + v * v;
+        if s > 0.0 && s < 1.0 {
+            let f = (-2.0 * s.ln() / s).sqrt();
+            return (u * f, v * f);
+        }
+    }
     // 1 − u ∈ (0, 1], so the logarithm is finite.
     let r = (-2.0 * (1.0 - uniform01(rng)).ln()).sqrt();
-    let (s, c) = (std::f64::consts::TAU * uniform01(rng)).sin_cos();
-    (r * c, r * s)
+    let (sin, cos) = (std::f64::consts::TAU * uniform01(rng)).sin_cos();
+    (r * cos, r * sin)
 }
 
-/// Fill `out` with standard normal draws, two per Box–Muller transform.
+/// Fill `out` with standard normal draws, two per [`normal_pair`].
 pub fn fill_standard_normal<T: Real>(rng: &mut impl RngCore, out: &mut [T]) {
     let mut chunks = out.chunks_exact_mut(2);
     for pair in &mut chunks {
