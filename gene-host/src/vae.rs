@@ -203,10 +203,12 @@ impl MinMax {
         Self { lo, scale }
     }
 
-    /// `(s − lo) / scale` into `out`.
+    /// `(s − lo) / scale` into `out` (all of length `S`); a division, exactly as gene-core.
     fn normalise_into(&self, s: &[f32], out: &mut [f32]) {
-        for (((o, &v), &l), &sc) in out.iter_mut().zip(s).zip(&self.lo).zip(&self.scale) {
-            *o = (v - l) / sc;
+        let dim = out.len();
+        let (s, lo, scale) = (&s[..dim], &self.lo[..dim], &self.scale[..dim]);
+        for d in 0..dim {
+            out[d] = (s[d] - lo[d]) / scale[d];
         }
     }
 
@@ -314,6 +316,11 @@ impl HostVae {
         let n = states.len();
 
         let normaliser = MinMax::fit(states);
+        // One contiguous, normalised copy: minibatches gather from it without pointer chasing.
+        let mut data = vec![0.0f32; dim * n];
+        for (s, col) in states.iter().zip(data.chunks_exact_mut(dim)) {
+            normaliser.normalise_into(s.as_ref(), col);
+        }
 
         let relu2 = [Activation::Relu, Activation::Relu, Activation::Identity];
         let mut encoder = Mlp::<f32>::new(&[dim, h1, h2, 2 * k], &relu2, Init::Auto, rng)?;
@@ -351,9 +358,8 @@ impl HostVae {
                     d_enc = DMatrix::zeros(2 * k, b);
                     d_dec = DMatrix::zeros(dim, b);
                 }
-                // Normalised on the fly: no normalised copy of the whole data set.
                 for (col, &i) in x.as_mut_slice().chunks_exact_mut(dim).zip(batch) {
-                    normaliser.normalise_into(states[i].as_ref(), col);
+                    col.copy_from_slice(&data[i * dim..(i + 1) * dim]);
                 }
                 let inv_b = 1.0 / b as f32;
                 steps += 1;
@@ -383,11 +389,7 @@ impl HostVae {
                 decoder.forward(&z, &mut dec_ws)?;
                 let x_hat = dec_ws.output_slice().unwrap_or_default();
                 let mut sq = 0.0f32;
-                for ((d, &xh), &xv) in d_dec
-                    .as_mut_slice()
-                    .iter_mut()
-                    .zip(x_hat)
-                    .zip(x.as_slice())
+                for ((d, &xh), &xv) in d_dec.as_mut_slice().iter_mut().zip(x_hat).zip(x.as_slice())
                 {
                     let e = xh - xv;
                     sq += e * e;
@@ -426,7 +428,7 @@ impl HostVae {
             decoder,
             latent_dim: k,
         };
-        let (reconstruction_mse, mean_kl, lo, hi) = vae.evaluate(states);
+        let (reconstruction_mse, mean_kl, lo, hi) = vae.evaluate(&data);
         let encoding_spread: Vec<f32> = lo.iter().zip(&hi).map(|(l, h)| h - l).collect();
         let report = TrainReport {
             reconstruction_mse,
@@ -451,15 +453,17 @@ impl HostVae {
         x
     }
 
-    /// Reconstruction MSE, mean KL and per-dimension min / max of `μ` over checked states.
-    fn evaluate<X: AsRef<[f32]>>(&self, states: &[X]) -> (f32, f32, Vec<f32>, Vec<f32>) {
-        let (k, dim, n) = (self.latent_dim, self.state_dim(), states.len());
+    /// Reconstruction MSE, mean KL and per-dimension min / max of `μ` over normalised data
+    /// (`S` values per state).
+    fn evaluate(&self, data: &[f32]) -> (f32, f32, Vec<f32>, Vec<f32>) {
+        let (k, dim) = (self.latent_dim, self.state_dim());
+        let n = data.len() / dim;
         let (mut enc_ws, mut dec_ws) = (Workspace::new(), Workspace::new());
         let mut lo = vec![f32::INFINITY; k];
         let mut hi = vec![f32::NEG_INFINITY; k];
         let (mut sq, mut kl) = (0.0f64, 0.0f64);
-        for chunk in states.chunks(EVAL_CHUNK) {
-            let x = self.normalised(chunk);
+        for chunk in data.chunks(EVAL_CHUNK * dim) {
+            let x = DMatrix::from_column_slice(dim, chunk.len() / dim, chunk);
             let mu = self.mean_of(&x, &mut enc_ws, &mut kl);
             for col in mu.as_slice().chunks_exact(k) {
                 for ((l, h), &v) in lo.iter_mut().zip(hi.iter_mut()).zip(col) {
@@ -468,12 +472,17 @@ impl HostVae {
                 }
             }
             // Both networks are well formed and `mu` has the decoder's input rows.
-            if let Ok(x_hat) = self.decoder.forward(&mu, &mut dec_ws) {
-                sq += x_hat
-                    .iter()
-                    .zip(x.iter())
-                    .map(|(a, b)| f64::from((a - b) * (a - b)))
-                    .sum::<f64>();
+            if self.decoder.forward(&mu, &mut dec_ws).is_ok() {
+                let x_hat = dec_ws.output_slice().unwrap_or_default();
+                // Per-state sums in f32 (S terms), accumulated in f64.
+                for (a, b) in x_hat.chunks_exact(dim).zip(chunk.chunks_exact(dim)) {
+                    let mut col = 0.0f32;
+                    for d in 0..dim {
+                        let e = a[d] - b[d];
+                        col += e * e;
+                    }
+                    sq += f64::from(col);
+                }
             }
         }
         (
