@@ -6,6 +6,7 @@ use std::time::Instant;
 
 use gene_host::nn::uniform01;
 use gene_host::vae::{HostVae, VaeConfig};
+use rand_core::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
 /// States uniform over a U of corridors with a dead-end spur, in `[0, 1]²`.
@@ -60,7 +61,8 @@ fn main() {
             for r in 0..repeats {
                 let start = Instant::now();
                 let (_, report) =
-                    HostVae::train(states, &config, &mut Pcg64Mcg::new(r as u128)).unwrap();
+                    HostVae::train(states, &config, &mut Pcg64Mcg::seed_from_u64(r as u64))
+                        .unwrap();
                 times.push(start.elapsed().as_secs_f64() * 1e3);
                 last = Some(report);
             }

@@ -101,16 +101,27 @@ pub struct VaeConfig {
     pub learning_rate: f64,
     /// Passes over the training set (default: 3, paper Table 3).
     pub epochs: usize,
-    /// States per Adam step (default: 8). Not in the paper. With lr 1e-4 and 3 epochs the
+    /// States per Adam step (default: 16). Not in the paper. With lr 1e-4 and 3 epochs the
     /// number of steps, `3·⌈N/B⌉`, decides whether the VAE learns anything: at `B = 256` the
-    /// encodings of 10,000 states stay about one KDE bandwidth wide (posterior collapse, see
-    /// DESIGN), at `B = 8` they span tens of bandwidths.
+    /// encodings of 10,000 maze states stay one to three KDE bandwidths wide (posterior
+    /// collapse, as in DESIGN's PyTorch run), at `B = 16` they span about fifty bandwidths.
+    /// `B = 8` reconstructs a little better at twice the training time.
     pub batch_size: usize,
     /// Weight `β` of the KL term (default: 0.001, the GENE authors' later code; 1 is the plain
-    /// ELBO, which pulls all encodings into one bandwidth here).
+    /// ELBO). At 3 epochs it matters little next to the batch size: measured spreads at
+    /// `β = 0.01` or `0.0001` are within 15% of those at `0.001`, while `β = 1` collapses.
     pub kl_weight: f32,
     /// Clip the joint gradient norm of encoder and decoder to this value (default: `None`).
     pub max_grad_norm: Option<f32>,
+    /// Weight initialisation of both networks (default: [`Init::Torch`], PyTorch's `nn.Linear`
+    /// default, which the reference run used; He init learnt slower here and failed more
+    /// seeds).
+    pub init: Init,
+    /// If set, the log-variance head starts with zero weights and this bias, so every state
+    /// starts with `σ² = exp(initial_log_var)` (default: `Some(-2.0)`, `σ ≈ 0.37`). With the
+    /// `σ ≈ 1` of a plain init the noise swamps the small initial spread of `μ` and, at lr 1e-4,
+    /// one seed in ten never learnt to use the latent; with −2 none of ten did.
+    pub initial_log_var: Option<f32>,
 }
 
 impl Default for VaeConfig {
@@ -120,20 +131,24 @@ impl Default for VaeConfig {
             hidden: [32, 32],
             learning_rate: 1e-4,
             epochs: 3,
-            batch_size: 8,
+            batch_size: 16,
             kl_weight: 0.001,
             max_grad_norm: None,
+            init: Init::Torch,
+            initial_log_var: Some(-2.0),
         }
     }
 }
 
 impl VaeConfig {
     /// The configuration of DESIGN's reference PyTorch run: the paper's lr 1e-4 and 3 epochs,
-    /// batch 256, plain ELBO (`β = 1`). It collapses; it is kept for comparison and benches.
+    /// batch 256, plain ELBO (`β = 1`), PyTorch's init with nothing else. It collapses; it is
+    /// kept for comparison and benches.
     pub fn reference() -> Self {
         Self {
             batch_size: 256,
             kl_weight: 1.0,
+            initial_log_var: None,
             ..Self::default()
         }
     }
@@ -156,6 +171,11 @@ impl VaeConfig {
         }
         if !(self.kl_weight.is_finite() && self.kl_weight >= 0.0) {
             return Err(VaeError::InvalidConfig("kl_weight must be ≥ 0"));
+        }
+        if let Some(lv) = self.initial_log_var
+            && !lv.is_finite()
+        {
+            return Err(VaeError::InvalidConfig("initial_log_var must be finite"));
         }
         if let Some(c) = self.max_grad_norm
             && !(c.is_finite() && c > 0.0)
@@ -323,8 +343,16 @@ impl HostVae {
         }
 
         let relu2 = [Activation::Relu, Activation::Relu, Activation::Identity];
-        let mut encoder = Mlp::<f32>::new(&[dim, h1, h2, 2 * k], &relu2, Init::Auto, rng)?;
-        let mut decoder = Mlp::<f32>::new(&[k, h1, h2, dim], &relu2, Init::Auto, rng)?;
+        let mut encoder = Mlp::<f32>::new(&[dim, h1, h2, 2 * k], &relu2, config.init, rng)?;
+        let mut decoder = Mlp::<f32>::new(&[k, h1, h2, dim], &relu2, config.init, rng)?;
+        if let Some(lv) = config.initial_log_var {
+            // Head layout: 2k rows of H2 weights (rows k..2k are log σ²), then 2k biases.
+            let range = encoder.layer_range(2);
+            let head = &mut encoder.params_mut()[range];
+            let (w, b) = head.split_at_mut(2 * k * h2);
+            w[k * h2..].fill(0.0);
+            b[k..].fill(lv);
+        }
         let adam = AdamConfig {
             learning_rate: config.learning_rate,
             ..AdamConfig::default()
@@ -638,6 +666,7 @@ impl HostVae {
 
 #[cfg(test)]
 mod tests {
+    use rand_core::SeedableRng;
     use rand_pcg::Pcg64Mcg;
 
     use super::*;
@@ -679,45 +708,52 @@ mod tests {
     fn default_config_keeps_encodings_informative_and_reference_collapses() {
         let mut rng = Pcg64Mcg::new(2020);
         let states = maze_states(10_000, &mut rng);
-        let (_, default) =
-            HostVae::train(&states, &VaeConfig::default(), &mut Pcg64Mcg::new(1)).unwrap();
-        let (_, reference) =
-            HostVae::train(&states, &VaeConfig::reference(), &mut Pcg64Mcg::new(1)).unwrap();
-        // Predicting the mean of uniform [0,1]-ish data gives MSE ≈ 1/12 per component.
-        let baseline = {
-            let mean = |d: usize| states.iter().map(|s| f64::from(s[d])).sum::<f64>() / 1e4;
-            (0..2)
-                .map(|d| {
-                    let m = mean(d);
-                    states
-                        .iter()
-                        .map(|s| (f64::from(s[d]) - m).powi(2))
-                        .sum::<f64>()
-                        / 1e4
-                })
-                .sum::<f64>()
-                / 2.0
-        };
-        println!("default: {default:?}\nreference: {reference:?}\nmean-predictor MSE {baseline}");
-        assert_eq!(default.steps, 3 * 10_000usize.div_ceil(8));
-        assert_eq!(reference.steps, 3 * 10_000usize.div_ceil(256));
-        assert!(
-            default.spread_in_bandwidths[0] >= 10.0,
-            "default spread {} bandwidths",
-            default.spread_in_bandwidths[0]
-        );
-        assert!(
-            reference.spread_in_bandwidths[0] * 4.0 < default.spread_in_bandwidths[0],
-            "reference {} vs default {} bandwidths",
-            reference.spread_in_bandwidths[0],
-            default.spread_in_bandwidths[0]
-        );
-        // Informative: the default VAE reconstructs clearly better than the mean predictor.
-        assert!(
-            f64::from(default.reconstruction_mse) < 0.5 * baseline,
-            "default MSE {} vs mean predictor {baseline}",
-            default.reconstruction_mse
-        );
+        // Per-component variance: the MSE of predicting the mean (≈ 0.098 on this region).
+        let baseline = (0..2)
+            .map(|d| {
+                let m = states.iter().map(|s| f64::from(s[d])).sum::<f64>() / 1e4;
+                states
+                    .iter()
+                    .map(|s| (f64::from(s[d]) - m).powi(2))
+                    .sum::<f64>()
+                    / 1e4
+            })
+            .sum::<f64>()
+            / 2.0;
+        for seed in [1u64, 2, 3] {
+            let train = |cfg: &VaeConfig| {
+                let mut rng = Pcg64Mcg::seed_from_u64(seed);
+                HostVae::train(&states, cfg, &mut rng).unwrap().1
+            };
+            let default = train(&VaeConfig::default());
+            let reference = train(&VaeConfig::reference());
+            println!("seed {seed}\n  default: {default:?}\n  reference: {reference:?}");
+            assert_eq!(default.steps, 3 * 10_000usize.div_ceil(16));
+            assert_eq!(reference.steps, 3 * 10_000usize.div_ceil(256));
+            let (d, r) = (
+                default.spread_in_bandwidths[0],
+                reference.spread_in_bandwidths[0],
+            );
+            assert!(d >= 10.0, "seed {seed}: default spread {d} bandwidths");
+            assert!(
+                r * 4.0 < d,
+                "seed {seed}: reference {r} vs default {d} bandwidths"
+            );
+            // Informative: the default VAE reconstructs far better than the mean predictor;
+            // the reference one does not beat it at all.
+            let (dm, rm) = (
+                f64::from(default.reconstruction_mse),
+                f64::from(reference.reconstruction_mse),
+            );
+            assert!(
+                dm < 0.5 * baseline,
+                "seed {seed}: default MSE {dm} vs mean {baseline}"
+            );
+            assert!(
+                rm > baseline,
+                "seed {seed}: reference MSE {rm} vs mean {baseline}"
+            );
+        }
     }
 
     #[test]

@@ -31,7 +31,7 @@ pub type StridedView<'a, T> = MatrixView<'a, T, Dyn, Dyn, Dyn, Dyn>;
 pub const MLP_FORMAT_VERSION: u32 = 1;
 const MLP_FORMAT_NAME: &str = "gene-mlp";
 
-/// Weight initialisation. Biases always start at zero.
+/// Weight initialisation. Biases start at zero except for [`Init::Torch`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Init {
     /// Glorot/Xavier uniform: `W ~ U(−a, a)`, `a = √(6 / (in + out))`.
@@ -40,6 +40,8 @@ pub enum Init {
     He,
     /// He for layers followed by ReLU, Xavier for tanh and identity layers.
     Auto,
+    /// PyTorch's `nn.Linear` default: weights and biases `U(−a, a)`, `a = 1/√in`.
+    Torch,
 }
 
 /// `act(z)` for any scalar; matches `gene_core::Activation::apply` on `f32` (ReLU maps NaN
@@ -480,9 +482,11 @@ impl<T: Real> Mlp<T> {
                 (Init::Xavier, _) => xavier,
                 (Init::He, _) | (Init::Auto, Activation::Relu) => he,
                 (Init::Auto, _) => xavier,
+                (Init::Torch, _) => 1.0 / (fan_in as f64).sqrt(),
             };
-            let w = &mut params[offsets[l]..offsets[l] + fan_in * fan_out];
-            for p in w {
+            let with_bias = if init == Init::Torch { fan_out } else { 0 };
+            let layer = &mut params[offsets[l]..offsets[l] + fan_in * fan_out + with_bias];
+            for p in layer {
                 *p = nalgebra::convert(a * (2.0 * super::uniform01(rng) - 1.0));
             }
         }
