@@ -44,7 +44,8 @@ impl AdamConfig {
 
 /// Adam state for one flat parameter vector:
 /// `m ← β1 m + (1 − β1) g`, `v ← β2 v + (1 − β2) g²`,
-/// `θ ← θ − (α / (1 − β1ᵗ)) · m / (√v / √(1 − β2ᵗ) + ε)` (PyTorch's form).
+/// `θ ← θ − (α / (1 − β1ᵗ)) · m / (√v / √(1 − β2ᵗ) + ε)` (PyTorch's form), with moments
+/// below 1e-30 in magnitude flushed to zero (they would otherwise go subnormal).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Adam<T> {
     /// Hyperparameters; the learning rate may be changed between steps (schedules).
@@ -114,12 +115,20 @@ impl<T: Real> Adam<T> {
         let n = params.len();
         let (m, v) = (&mut self.m[..n], &mut self.v[..n]);
         let grad = &grad[..n];
+        // Moments of parameters whose gradient stays zero (dead ReLUs) decay geometrically into
+        // subnormal floats, where arithmetic is ~100× slower; flushed to zero below 1e-30, where
+        // their effect on the step (≤ α·1e-30/ε) is nil.
+        let tiny: T = nalgebra::convert(1e-30);
         // Indexed over equal-length slices so that the loop vectorises.
         for i in 0..n {
             let g = grad[i];
-            m[i] = b1 * m[i] + one_b1 * g;
-            v[i] = b2 * v[i] + one_b2 * g * g;
-            params[i] -= step_size * m[i] / (v[i].sqrt() * inv_sqrt_bias2 + eps);
+            let mi = b1 * m[i] + one_b1 * g;
+            let vi = b2 * v[i] + one_b2 * g * g;
+            let mi = if mi.abs() < tiny { T::zero() } else { mi };
+            let vi = if vi < tiny { T::zero() } else { vi };
+            m[i] = mi;
+            v[i] = vi;
+            params[i] -= step_size * mi / (vi.sqrt() * inv_sqrt_bias2 + eps);
         }
         Ok(())
     }

@@ -7,13 +7,14 @@
 //! Parameters live in one flat vector in gene-core's order (`gene_core::nn`): layer by layer,
 //! the weight matrix row-major (`out` rows of `in`) and then the bias. A row-major `out × in`
 //! weight is a column-major `in × out` matrix, so `W`, `Wᵀ` and the gradient `∂L/∂W = Δ·Xᵀ`
-//! are all strided views of flat slices and every product goes to nalgebra's gemm
-//! (matrixmultiply) without a transpose copy. Activations, deltas and tangents live in a
-//! [`Workspace`] that grows to the largest batch seen and is then reused without allocating.
-
-use std::path::Path;
+//! are all strided views of flat slices and every product goes to matrixmultiply's strided
+//! gemm (nalgebra's own backend) without a transpose copy; layers with at most 8 outputs use
+//! hand loops instead, which are several times faster there. Activations, deltas and tangents
+//! live in a [`Workspace`] that grows to the largest batch seen and is then reused without
+//! allocating.
 
 use std::any::Any;
+use std::path::Path;
 
 use nalgebra::{DMatrixView, DMatrixViewMut, Dyn, Matrix, MatrixView, Storage};
 use rand_core::RngCore;
@@ -124,6 +125,10 @@ fn add_bias_and_activate<T: Real>(act: Activation, z: &mut [T], b: &[T]) {
 
 /// Reusable buffers for one network's forward, backward and JVP passes: the input copy, every
 /// layer's output, and two ping-pong buffers each for deltas and tangents. Buffers only grow.
+///
+/// Keep one workspace per network: a backward pass uses whatever forward pass of a network of
+/// the same layer sizes ran last on it (a different shape is caught as
+/// [`NnError::NoForwardPass`], a different network of the same shape is not).
 #[derive(Debug, Clone, Default)]
 pub struct Workspace<T> {
     /// Layer sizes of the network whose forward pass is cached (empty: none yet).
@@ -1150,6 +1155,41 @@ mod tests {
             Err(NnError::NonFinite { index: 3, .. })
         ));
         assert_eq!(other, net);
+    }
+
+    #[test]
+    fn init_respects_its_bounds_and_the_rng() {
+        let sizes = [6, 40, 3];
+        let acts = [Activation::Relu, Activation::Identity];
+        for init in [Init::Xavier, Init::He, Init::Auto, Init::Torch] {
+            let net = Mlp::<f64>::new(&sizes, &acts, init, &mut Pcg64Mcg::new(21)).unwrap();
+            for l in 0..2 {
+                let (fan_in, fan_out) = (sizes[l], sizes[l + 1]);
+                let xavier = (6.0 / (fan_in + fan_out) as f64).sqrt();
+                let he = (6.0 / fan_in as f64).sqrt();
+                let bound = match (init, l) {
+                    (Init::Xavier, _) | (Init::Auto, 1) => xavier,
+                    (Init::He, _) | (Init::Auto, _) => he,
+                    (Init::Torch, _) => 1.0 / (fan_in as f64).sqrt(),
+                };
+                let (w, b) = net.layer(l);
+                let max = w.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                // Uniform on (−a, a): the largest of 240 or 120 draws is close to a.
+                assert!(
+                    max <= bound && max > 0.9 * bound,
+                    "{init:?} layer {l}: {max} vs {bound}"
+                );
+                if init == Init::Torch {
+                    assert!(b.iter().all(|v| v.abs() <= bound) && b.iter().any(|v| *v != 0.0));
+                } else {
+                    assert!(b.iter().all(|v| *v == 0.0));
+                }
+            }
+            let other = Mlp::<f64>::new(&sizes, &acts, init, &mut Pcg64Mcg::new(23)).unwrap();
+            assert_ne!(net.params(), other.params());
+            let again = Mlp::<f64>::new(&sizes, &acts, init, &mut Pcg64Mcg::new(21)).unwrap();
+            assert_eq!(net, again);
+        }
     }
 
     #[test]
