@@ -21,7 +21,7 @@ use nalgebra::DMatrix;
 use rand_core::RngCore;
 
 use crate::nn::{
-    Activation, Adam, AdamConfig, Init, Mlp, NnError, Workspace, clip_grad_norm_many,
+    Activation, Adam, AdamConfig, Init, Mlp, NnError, Workspace, clip_grad_norm_many, dot,
     fill_standard_normal, shuffle,
 };
 
@@ -416,14 +416,14 @@ impl HostVae {
                 // Decode; ∂L/∂x̂ = (2/B)(x̂ − x).
                 decoder.forward(&z, &mut dec_ws)?;
                 let x_hat = dec_ws.output_slice().unwrap_or_default();
-                let mut sq = 0.0f32;
+                let two_inv_b = 2.0 * inv_b;
                 for ((d, &xh), &xv) in d_dec.as_mut_slice().iter_mut().zip(x_hat).zip(x.as_slice())
                 {
-                    let e = xh - xv;
-                    sq += e * e;
-                    *d = 2.0 * inv_b * e;
+                    *d = two_inv_b * (xh - xv);
                 }
-                // The loss value only guards against divergence; NaN and ∞ propagate.
+                // The loss only guards against divergence (NaN and ∞ propagate), so the squared
+                // error is taken as ‖∂L/∂x̂‖² (= (2/B)² Σ e²) by the vectorised dot product.
+                let sq = dot(d_dec.as_slice(), d_dec.as_slice());
                 if !(sq + beta * kl).is_finite() {
                     return Err(VaeError::Diverged { step: steps });
                 }

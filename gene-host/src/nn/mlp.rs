@@ -355,9 +355,10 @@ fn gemm<T: Real>(c: &mut MatMut<'_, T>, alpha: T, a: Mat<'_, T>, b: Mat<'_, T>, 
 /// micro-tiles, so a `2 × 32 × 256` product ran at a tenth of the speed of a `32 × 32 × 256` one.
 const NARROW: usize = 8;
 
-/// `a · b` with eight partial sums (so that it vectorises without reassociation flags).
+/// `a · b` over the shorter of the two, with eight partial sums (so that it vectorises without
+/// reassociation flags).
 #[inline(always)]
-fn dot<T: Real>(a: &[T], b: &[T]) -> T {
+pub fn dot<T: Real>(a: &[T], b: &[T]) -> T {
     let mut acc = [T::zero(); 8];
     let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
     let (ra, rb) = (ca.remainder(), cb.remainder());

@@ -8,7 +8,7 @@ pub mod mlp;
 use rand_core::RngCore;
 
 pub use adam::{Adam, AdamConfig, clip_grad_norm, clip_grad_norm_many, grad_norm};
-pub use mlp::{Activation, Init, MLP_FORMAT_VERSION, Mlp, Workspace, activate};
+pub use mlp::{Activation, Init, MLP_FORMAT_VERSION, Mlp, StridedView, Workspace, activate, dot};
 
 /// The scalars the networks run on: `f32` for training, `f64` for finite-difference tests.
 pub trait Real: nalgebra::RealField + Copy {}
