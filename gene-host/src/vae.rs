@@ -347,7 +347,7 @@ impl HostVae {
         let mut decoder = Mlp::<f32>::new(&[k, h1, h2, dim], &relu2, config.init, rng)?;
         if let Some(lv) = config.initial_log_var {
             // Head layout: 2k rows of H2 weights (rows k..2k are log σ²), then 2k biases.
-            let range = encoder.layer_range(2);
+            let range = encoder.layer_range(2).unwrap_or_default();
             let head = &mut encoder.params_mut()[range];
             let (w, b) = head.split_at_mut(2 * k * h2);
             w[k * h2..].fill(0.0);
@@ -623,10 +623,12 @@ impl HostVae {
         let h2 = self.encoder.sizes()[2];
         let enc = self.encoder.params();
         let mut out = Vec::with_capacity(enc.len() + self.decoder.num_params());
-        out.extend_from_slice(&enc[self.encoder.layer_range(0)]);
-        out.extend_from_slice(&enc[self.encoder.layer_range(1)]);
+        // The encoder has exactly three layers by construction.
+        let layer = |l: usize| self.encoder.layer_range(l).unwrap_or_default();
+        out.extend_from_slice(&enc[layer(0)]);
+        out.extend_from_slice(&enc[layer(1)]);
         // The joint head is `2k` rows of `H2` then `2k` biases: rows 0..k are μ, k..2k log σ².
-        let head = &enc[self.encoder.layer_range(2)];
+        let head = &enc[layer(2)];
         let (w, b) = head.split_at(2 * k * h2);
         out.extend_from_slice(&w[..k * h2]);
         out.extend_from_slice(&b[..k]);
@@ -910,34 +912,32 @@ mod tests {
         };
         let (vae, _) = HostVae::train(states, &cfg, rng).unwrap();
         let core = vae.to_core::<S, K, 32, 32>().unwrap();
+        let params = vae.core_params();
         let mut n = 0;
         core.for_each_param(&mut |p| {
-            assert_eq!(p, vae.core_params()[n]);
+            assert_eq!(p, params[n]);
             n += 1;
         });
         assert_eq!(n, gene_core::Vae::<S, K, 32, 32>::PARAMS);
         let mu = vae.encode_mean(states).unwrap();
         let decoded = vae.decode(&mu).unwrap();
+        let (lo, scale) = (&vae.normaliser().lo, &vae.normaliser().scale);
+        let (mut worst_encode, mut worst_decode) = (0.0f32, 0.0f32);
         for (j, s) in states.iter().enumerate() {
             let e = core.encode(s).unwrap();
             for i in 0..K {
-                assert!(
-                    (e[i] - mu[(i, j)]).abs() < 1e-5,
-                    "encode {j}/{i}: {} vs {}",
-                    e[i],
-                    mu[(i, j)]
-                );
+                worst_encode = worst_encode.max((e[i] - mu[(i, j)]).abs());
             }
-            let d = core.decode(&e);
-            for (i, &v) in d.iter().enumerate() {
-                let tol = 1e-5 * vae.normaliser().scale[i].max(1.0);
-                assert!(
-                    (v - decoded[(i, j)]).abs() < tol,
-                    "decode {j}/{i}: {v} vs {}",
-                    decoded[(i, j)]
-                );
+            // Decode the same encoding on both sides; compare in normalised units.
+            let z: [f32; K] = core::array::from_fn(|i| mu[(i, j)]);
+            for (i, &v) in core.decode(&z).iter().enumerate() {
+                let (a, b) = ((v - lo[i]) / scale[i], (decoded[(i, j)] - lo[i]) / scale[i]);
+                worst_decode = worst_decode.max((a - b).abs());
             }
         }
+        println!("S = {S}, k = {K}: max |Δμ| {worst_encode:e}, max |Δx̂| {worst_decode:e}");
+        assert!(worst_encode < 1e-5, "encode differs by {worst_encode}");
+        assert!(worst_decode < 1e-5, "decode differs by {worst_decode}");
     }
 
     #[test]

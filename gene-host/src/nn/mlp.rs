@@ -595,20 +595,21 @@ impl<T: Real> Mlp<T> {
         Ok(())
     }
 
-    /// The flat range of layer `l`'s parameters (weights then bias).
-    pub fn layer_range(&self, l: usize) -> std::ops::Range<usize> {
-        self.offsets[l]..self.offsets[l + 1]
+    /// The flat range of layer `l`'s parameters (weights then bias); `None` past the last
+    /// layer.
+    pub fn layer_range(&self, l: usize) -> Option<std::ops::Range<usize>> {
+        Some(self.offsets[l]..*self.offsets.get(l + 1)?)
     }
 
-    /// Layer `l`'s weights as an `out × in` view and its bias. Panics if `l` is not a layer.
-    pub fn layer(&self, l: usize) -> (StridedView<'_, T>, &[T]) {
+    /// Layer `l`'s weights as an `out × in` view and its bias; `None` past the last layer.
+    pub fn layer(&self, l: usize) -> Option<(StridedView<'_, T>, &[T])> {
+        let p = &self.params[self.layer_range(l)?];
         let (fan_in, fan_out) = (self.sizes[l], self.sizes[l + 1]);
-        let p = &self.params[self.layer_range(l)];
         let (w, b) = p.split_at(fan_in * fan_out);
-        (
+        Some((
             StridedView::from_slice_with_strides(w, fan_out, fan_in, fan_in, 1),
             b,
-        )
+        ))
     }
 
     /// Layer `l`'s weights as a row-major `out × in` matrix over the flat parameters.
@@ -1173,7 +1174,7 @@ mod tests {
                     (Init::He, _) | (Init::Auto, _) => he,
                     (Init::Torch, _) => 1.0 / (fan_in as f64).sqrt(),
                 };
-                let (w, b) = net.layer(l);
+                let (w, b) = net.layer(l).unwrap();
                 let max = w.iter().fold(0.0f64, |m, v| m.max(v.abs()));
                 // Uniform on (−a, a): the largest of 240 or 120 draws is close to a.
                 assert!(
@@ -1203,7 +1204,8 @@ mod tests {
         // Same numbers as gene-core's dense_matches_hand_computation: [0.5, -5.5, -1].
         let y: Vec<f32> = net.forward(&x, &mut ws).unwrap().iter().copied().collect();
         assert_eq!(y, [0.5, -5.5, -1.0]);
-        let (w, b) = net.layer(0);
+        let (w, b) = net.layer(0).unwrap();
+        assert!(net.layer(1).is_none() && net.layer_range(1).is_none());
         assert_eq!(w[(1, 0)], -3.0);
         assert_eq!(b, &[0.5, 1.0, -2.0]);
     }
