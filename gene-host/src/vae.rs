@@ -104,18 +104,19 @@ pub struct VaeConfig {
     /// States per Adam step (default: 16). Not in the paper. With lr 1e-4 and 3 epochs the
     /// number of steps, `3·⌈N/B⌉`, decides whether the VAE learns anything: at `B = 256` the
     /// encodings of 10,000 maze states stay one to three KDE bandwidths wide (posterior
-    /// collapse, as in DESIGN's PyTorch run), at `B = 16` they span about fifty bandwidths.
-    /// `B = 8` reconstructs a little better at twice the training time.
+    /// collapse, as in DESIGN's PyTorch run), at `B = 16` they span fifty to eighty (measured
+    /// over ten seeds). `B = 8` reconstructs a little better at twice the training time.
     pub batch_size: usize,
     /// Weight `β` of the KL term (default: 0.001, the GENE authors' later code; 1 is the plain
-    /// ELBO). At 3 epochs it matters little next to the batch size: measured spreads at
-    /// `β = 0.01` or `0.0001` are within 15% of those at `0.001`, while `β = 1` collapses.
+    /// ELBO). At 3 epochs it matters little next to the batch size: spreads measured at
+    /// `β = 0.01` and `0.0001` (batch 8, ten seeds) were within 15% of those at `0.001`, while
+    /// `β = 1` collapses to one or two bandwidths.
     pub kl_weight: f32,
     /// Clip the joint gradient norm of encoder and decoder to this value (default: `None`).
     pub max_grad_norm: Option<f32>,
     /// Weight initialisation of both networks (default: [`Init::Torch`], PyTorch's `nn.Linear`
-    /// default, which the reference run used; He init learnt slower here and failed more
-    /// seeds).
+    /// default, which the reference run used; with He init six of ten seeds failed to learn at
+    /// batch 8, against one of ten).
     pub init: Init,
     /// If set, the log-variance head starts with zero weights and this bias, so every state
     /// starts with `σ² = exp(initial_log_var)` (default: `Some(-2.0)`, `σ ≈ 0.37`). With the
