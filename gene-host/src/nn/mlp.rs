@@ -139,6 +139,8 @@ pub struct Workspace<T> {
     outputs: Vec<Vec<T>>,
     delta: [Vec<T>; 2],
     tangent: [Vec<T>; 2],
+    /// A transposed weight matrix or gradient for the narrow-input kernels.
+    scratch: Vec<T>,
 }
 
 fn grow<T: Real>(v: &mut Vec<T>, len: usize) {
@@ -157,6 +159,7 @@ impl<T: Real> Workspace<T> {
             outputs: Vec::new(),
             delta: [Vec::new(), Vec::new()],
             tangent: [Vec::new(), Vec::new()],
+            scratch: Vec::new(),
         }
     }
 
@@ -405,6 +408,56 @@ fn input_grad_narrow<T: Real>(w: &[T], delta: &[T], dx: &mut [T], fan_in: usize,
             for (g, &wv) in xcol.iter_mut().zip(&w[o * fan_in..(o + 1) * fan_in]) {
                 *g += d * wv;
             }
+        }
+    }
+}
+
+/// `∂L/∂W = Δ·Xᵀ` for a layer with few inputs: accumulated column-major in `scratch`
+/// (per sample and input, one contiguous axpy of `Δ`'s column), then transposed into the
+/// row-major `gw`.
+fn weight_grad_narrow_in<T: Real>(
+    delta: &[T],
+    x: &[T],
+    gw: &mut [T],
+    scratch: &mut [T],
+    fan_in: usize,
+    fan_out: usize,
+) {
+    let acc = &mut scratch[..fan_in * fan_out];
+    acc.fill(T::zero());
+    for (dcol, xcol) in delta.chunks_exact(fan_out).zip(x.chunks_exact(fan_in)) {
+        for (col, &xv) in acc.chunks_exact_mut(fan_out).zip(xcol) {
+            for (a, &d) in col.iter_mut().zip(dcol) {
+                *a += xv * d;
+            }
+        }
+    }
+    for (i, col) in acc.chunks_exact(fan_out).enumerate() {
+        for (o, &a) in col.iter().enumerate() {
+            gw[o * fan_in + i] = a;
+        }
+    }
+}
+
+/// `∂L/∂X = Wᵀ·Δ` for a layer with few inputs: each entry is a dot product of a column of `W`
+/// (copied contiguous into `scratch`) with a column of `Δ`.
+fn input_grad_narrow_in<T: Real>(
+    w: &[T],
+    delta: &[T],
+    dx: &mut [T],
+    scratch: &mut [T],
+    fan_in: usize,
+    fan_out: usize,
+) {
+    let wt = &mut scratch[..fan_in * fan_out];
+    for o in 0..fan_out {
+        for i in 0..fan_in {
+            wt[i * fan_out + o] = w[o * fan_in + i];
+        }
+    }
+    for (dcol, xcol) in delta.chunks_exact(fan_out).zip(dx.chunks_exact_mut(fan_in)) {
+        for (g, wrow) in xcol.iter_mut().zip(wt.chunks_exact(fan_out)) {
+            *g = dot(wrow, dcol);
         }
     }
 }
@@ -757,6 +810,9 @@ impl<T: Real> Mlp<T> {
             // ∂L/∂W = Δ·Xᵀ; Xᵀ is the activation buffer read row-major.
             if fan_out <= NARROW {
                 weight_grad_narrow(delta, a_in, gw, fan_in, fan_out);
+            } else if fan_in <= NARROW {
+                grow(&mut ws.scratch, fan_in * fan_out);
+                weight_grad_narrow_in(delta, a_in, gw, &mut ws.scratch, fan_in, fan_out);
             } else {
                 gemm(
                     &mut row_major_mut(gw, fan_out, fan_in),
@@ -772,6 +828,9 @@ impl<T: Real> Mlp<T> {
                 let dx = &mut next[..fan_in * n];
                 if fan_out <= NARROW {
                     input_grad_narrow(w, delta, dx, fan_in, fan_out);
+                } else if fan_in <= NARROW {
+                    grow(&mut ws.scratch, fan_in * fan_out);
+                    input_grad_narrow_in(w, delta, dx, &mut ws.scratch, fan_in, fan_out);
                 } else {
                     gemm(
                         &mut col_major_mut(dx, fan_in, n),
