@@ -204,9 +204,10 @@ impl MinMax {
         let mut lo = vec![f32::INFINITY; dim];
         let mut hi = vec![f32::NEG_INFINITY; dim];
         for s in states {
-            for (d, &v) in s.as_ref().iter().enumerate() {
-                lo[d] = lo[d].min(v);
-                hi[d] = hi[d].max(v);
+            let s = &s.as_ref()[..dim];
+            for d in 0..dim {
+                lo[d] = lo[d].min(s[d]);
+                hi[d] = hi[d].max(s[d]);
             }
         }
         let scale = lo
@@ -299,7 +300,9 @@ fn check_states<X: AsRef<[f32]>>(states: &[X]) -> Result<usize, VaeError> {
                 got: s.len(),
             });
         }
-        if let Some(component) = s.iter().position(|v| !v.is_finite()) {
+        // A branch-free scan first (it vectorises); the position only on failure.
+        if !s.iter().fold(true, |ok, v| ok & v.is_finite()) {
+            let component = s.iter().position(|v| !v.is_finite()).unwrap_or(0);
             return Err(VaeError::NonFiniteState { sample, component });
         }
     }

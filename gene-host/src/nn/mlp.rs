@@ -354,9 +354,10 @@ fn gemm<T: Real>(c: &mut MatMut<'_, T>, alpha: T, a: Mat<'_, T>, b: Mat<'_, T>, 
     }
 }
 
-/// Layers with at most this many outputs skip gemm: matrixmultiply pads its 16-row
-/// micro-tiles, so a `2 × 32 × 256` product ran at a tenth of the speed of a `32 × 32 × 256` one.
-const NARROW: usize = 8;
+/// Layers with at most this many outputs (forward, `∂L/∂W`) or inputs (`∂L/∂W`, `∂L/∂X`) use
+/// hand loops instead of gemm: matrixmultiply pads its micro-tiles, and measured on
+/// `32 × 256` batches the hand loops were 1.2–2.5× faster up to 2 and slower from 4 on.
+const NARROW: usize = 2;
 
 /// `a · b` over the shorter of the two, with eight partial sums (so that it vectorises without
 /// reassociation flags).
@@ -395,18 +396,6 @@ fn weight_grad_narrow<T: Real>(delta: &[T], x: &[T], gw: &mut [T], fan_in: usize
             let row = &mut gw[o * fan_in..(o + 1) * fan_in];
             for (g, &xv) in row.iter_mut().zip(xcol) {
                 *g += d * xv;
-            }
-        }
-    }
-}
-
-/// `∂L/∂X = Wᵀ·Δ` for a narrow layer: each sample's input gradient is a sum of weight rows.
-fn input_grad_narrow<T: Real>(w: &[T], delta: &[T], dx: &mut [T], fan_in: usize, fan_out: usize) {
-    for (dcol, xcol) in delta.chunks_exact(fan_out).zip(dx.chunks_exact_mut(fan_in)) {
-        xcol.fill(T::zero());
-        for (o, &d) in dcol.iter().enumerate() {
-            for (g, &wv) in xcol.iter_mut().zip(&w[o * fan_in..(o + 1) * fan_in]) {
-                *g += d * wv;
             }
         }
     }
@@ -826,9 +815,7 @@ impl<T: Real> Mlp<T> {
                 // ∂L/∂X = Wᵀ·Δ; the row-major `out × in` weights are a column-major `in × out`.
                 let w = &self.params[self.offsets[l]..self.offsets[l] + fan_in * fan_out];
                 let dx = &mut next[..fan_in * n];
-                if fan_out <= NARROW {
-                    input_grad_narrow(w, delta, dx, fan_in, fan_out);
-                } else if fan_in <= NARROW {
+                if fan_in <= NARROW {
                     grow(&mut ws.scratch, fan_in * fan_out);
                     input_grad_narrow_in(w, delta, dx, &mut ws.scratch, fan_in, fan_out);
                 } else {
@@ -1011,7 +998,7 @@ mod tests {
         net.forward(x, &mut ws).unwrap().component_mul(c).sum()
     }
 
-    /// Narrow layers (≤ 8 outputs, hand kernels) and wide ones (gemm), in both directions.
+    /// Narrow layers (≤ 2 outputs or inputs: hand kernels) and wide ones (gemm).
     const SHAPES: &[&[usize]] = &[
         &[3, 5, 4, 2],
         &[1, 7, 1],
