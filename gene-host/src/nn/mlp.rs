@@ -1140,6 +1140,36 @@ mod tests {
     }
 
     #[test]
+    fn warm_workspace_is_reused_without_reallocating() {
+        let mut rng = Pcg64Mcg::new(31);
+        let acts = [Activation::Relu, Activation::Tanh, Activation::Identity];
+        let net = Mlp::<f32>::new(&[2, 16, 16, 1], &acts, Init::Auto, &mut rng).unwrap();
+        let (big, small) = (DMatrix::<f32>::zeros(2, 64), DMatrix::<f32>::zeros(2, 7));
+        let mut grad = vec![0.0; net.num_params()];
+        let mut ws = Workspace::new();
+        net.forward(&big, &mut ws).unwrap();
+        net.backward_with_input_grad(&mut ws, &DMatrix::zeros(1, 64), &mut grad)
+            .unwrap();
+        net.jvp(&big, &grad, &mut ws).unwrap();
+        let buffers = |ws: &Workspace<f32>| {
+            let mut p: Vec<*const f32> = ws.outputs.iter().map(|b| b.as_ptr()).collect();
+            p.extend(ws.delta.iter().chain(&ws.tangent).map(|b| b.as_ptr()));
+            p.push(ws.input.as_ptr());
+            p.push(ws.scratch.as_ptr());
+            p
+        };
+        let before = buffers(&ws);
+        for x in [&small, &big, &small] {
+            net.forward(x, &mut ws).unwrap();
+            let dy = DMatrix::from_element(1, x.ncols(), 1.0);
+            net.backward_with_input_grad(&mut ws, &dy, &mut grad)
+                .unwrap();
+            net.jvp(x, &grad, &mut ws).unwrap();
+        }
+        assert_eq!(buffers(&ws), before);
+    }
+
+    #[test]
     fn bad_shapes_and_calls_are_typed_errors() {
         let mut rng = Pcg64Mcg::new(1);
         assert!(matches!(
