@@ -21,7 +21,7 @@ use nalgebra::DMatrix;
 use rand_core::RngCore;
 
 use crate::nn::{
-    Activation, Adam, AdamConfig, Init, Mlp, NnError, Workspace, clip_grad_norm_many, dot,
+    Activation, Adam, AdamConfig, Init, Mlp, NnError, Real, Workspace, clip_grad_norm_many, dot,
     fill_standard_normal, shuffle,
 };
 
@@ -323,6 +323,121 @@ fn kl_sum(enc_out: &[f32], k: usize) -> f64 {
         .sum()
 }
 
+/// The loss and gradients of one minibatch (module docs): buffers reused across steps. Generic
+/// over the scalar so that the hand-derived reparameterisation and KL gradients are checked
+/// against finite differences in `f64`.
+struct MinibatchStep<T> {
+    enc_ws: Workspace<T>,
+    dec_ws: Workspace<T>,
+    z: DMatrix<T>,
+    d_enc: DMatrix<T>,
+    d_dec: DMatrix<T>,
+    mu: Vec<T>,
+    sigma: Vec<T>,
+}
+
+impl<T: Real> MinibatchStep<T> {
+    fn new() -> Self {
+        Self {
+            enc_ws: Workspace::new(),
+            dec_ws: Workspace::new(),
+            z: DMatrix::zeros(0, 0),
+            d_enc: DMatrix::zeros(0, 0),
+            d_dec: DMatrix::zeros(0, 0),
+            mu: Vec::new(),
+            sigma: Vec::new(),
+        }
+    }
+
+    /// For normalised states `x` (`S × B`) and noise `eps` (`k·B`, column-major), write
+    /// `∂L/∂θ` of encoder and decoder and return `L`. The loss is computed from `∂L/∂x̂`
+    /// (`Σ e² = (B/2)² ‖∂L/∂x̂‖²`) by the vectorised dot product; NaN and ∞ propagate.
+    #[allow(clippy::too_many_arguments)]
+    fn run(
+        &mut self,
+        encoder: &Mlp<T>,
+        decoder: &Mlp<T>,
+        x: &DMatrix<T>,
+        eps: &[T],
+        beta: T,
+        enc_grad: &mut [T],
+        dec_grad: &mut [T],
+    ) -> Result<T, NnError> {
+        let (dim, b) = x.shape();
+        let k = decoder.input_dim();
+        if self.z.ncols() != b {
+            self.z = DMatrix::zeros(k, b);
+            self.d_enc = DMatrix::zeros(2 * k, b);
+            self.d_dec = DMatrix::zeros(dim, b);
+            self.mu.resize(k * b, T::zero());
+            self.sigma.resize(k * b, T::zero());
+        }
+        let half: T = nalgebra::convert(0.5);
+        let inv_b = T::one() / nalgebra::convert(b as f64);
+
+        // Encode and reparameterise, z = μ + σ ε, summing the KL on the way.
+        encoder.forward(x, &mut self.enc_ws)?;
+        let enc_out = self.enc_ws.output_slice().unwrap_or_default();
+        let mut kl = T::zero();
+        for (((col, zc), (mc, sc)), ec) in enc_out
+            .chunks_exact(2 * k)
+            .zip(self.z.as_mut_slice().chunks_exact_mut(k))
+            .zip(
+                self.mu
+                    .chunks_exact_mut(k)
+                    .zip(self.sigma.chunks_exact_mut(k)),
+            )
+            .zip(eps.chunks_exact(k))
+        {
+            let (m, lv) = col.split_at(k);
+            for i in 0..k {
+                let s = (half * lv[i]).exp();
+                kl += half * (m[i] * m[i] + s * s - lv[i] - T::one());
+                sc[i] = s;
+                mc[i] = m[i];
+                zc[i] = m[i] + s * ec[i];
+            }
+        }
+
+        // Decode; ∂L/∂x̂ = (2/B)(x̂ − x).
+        decoder.forward(&self.z, &mut self.dec_ws)?;
+        let x_hat = self.dec_ws.output_slice().unwrap_or_default();
+        let two_inv_b = (T::one() + T::one()) * inv_b;
+        for ((d, &xh), &xv) in self
+            .d_dec
+            .as_mut_slice()
+            .iter_mut()
+            .zip(x_hat)
+            .zip(x.as_slice())
+        {
+            *d = two_inv_b * (xh - xv);
+        }
+        let half_b = half / inv_b;
+        let sq = dot(self.d_dec.as_slice(), self.d_dec.as_slice()) * half_b * half_b;
+        let loss = (sq + beta * kl) * inv_b;
+        let dz = decoder.backward_with_input_grad(&mut self.dec_ws, &self.d_dec, dec_grad)?;
+
+        // ∂L/∂μ = ∂L/∂z + (β/B) μ; ∂L/∂log σ² = ∂L/∂z · ε · σ/2 + (β/B) (σ² − 1)/2.
+        let scaled_beta = beta * inv_b;
+        for (j, col) in self
+            .d_enc
+            .as_mut_slice()
+            .chunks_exact_mut(2 * k)
+            .enumerate()
+        {
+            let (dm, dlv) = col.split_at_mut(k);
+            for i in 0..k {
+                let at = j * k + i;
+                let (g, s) = (dz[at], self.sigma[at]);
+                dm[i] = g + scaled_beta * self.mu[at];
+                dlv[i] = half * (g * eps[at] * s + scaled_beta * (s * s - T::one()));
+            }
+        }
+        encoder.backward(&mut self.enc_ws, &self.d_enc, enc_grad)?;
+        Ok(loss)
+    }
+}
+
 impl HostVae {
     /// Train a VAE from scratch on `states` (each of the same length `S`; anything that is
     /// `AsRef<[f32]>`: `Vec<f32>`, `[f32; S]`, ...). Errors: [`VaeError::EmptyDataset`],
@@ -365,18 +480,12 @@ impl HostVae {
         let mut dec_adam = Adam::new(decoder.num_params(), adam)?;
         let mut enc_grad = vec![0.0f32; encoder.num_params()];
         let mut dec_grad = vec![0.0f32; decoder.num_params()];
-        let (mut enc_ws, mut dec_ws) = (Workspace::new(), Workspace::new());
+        let mut step = MinibatchStep::new();
 
         let bsz = config.batch_size.min(n);
         let mut order: Vec<usize> = (0..n).collect();
         let mut x = DMatrix::<f32>::zeros(dim, bsz);
-        let mut z = DMatrix::<f32>::zeros(k, bsz);
-        let mut d_enc = DMatrix::<f32>::zeros(2 * k, bsz);
-        let mut d_dec = DMatrix::<f32>::zeros(dim, bsz);
         let mut eps = vec![0.0f32; k * bsz];
-        let mut sigma = vec![0.0f32; k * bsz];
-        let mut mu = vec![0.0f32; k * bsz];
-        let beta = config.kl_weight;
         let mut steps = 0usize;
 
         for _ in 0..config.epochs {
@@ -384,68 +493,26 @@ impl HostVae {
             for batch in order.chunks(bsz) {
                 let b = batch.len();
                 if x.ncols() != b {
-                    // Only the last, shorter batch of an epoch reshapes these.
+                    // Only the last, shorter batch of an epoch reshapes this.
                     x = DMatrix::zeros(dim, b);
-                    z = DMatrix::zeros(k, b);
-                    d_enc = DMatrix::zeros(2 * k, b);
-                    d_dec = DMatrix::zeros(dim, b);
                 }
                 for (col, &i) in x.as_mut_slice().chunks_exact_mut(dim).zip(batch) {
                     col.copy_from_slice(&data[i * dim..(i + 1) * dim]);
                 }
-                let inv_b = 1.0 / b as f32;
                 steps += 1;
-
-                // Encode and reparameterise, z = μ + σ ε, summing the KL on the way.
-                encoder.forward(&x, &mut enc_ws)?;
-                let enc_out = enc_ws.output_slice().unwrap_or_default();
                 fill_standard_normal(rng, &mut eps[..k * b]);
-                let mut kl = 0.0f32;
-                for (((col, zc), (mc, sc)), ec) in enc_out
-                    .chunks_exact(2 * k)
-                    .zip(z.as_mut_slice().chunks_exact_mut(k))
-                    .zip(mu.chunks_exact_mut(k).zip(sigma.chunks_exact_mut(k)))
-                    .zip(eps.chunks_exact(k))
-                {
-                    let (m, lv) = col.split_at(k);
-                    for i in 0..k {
-                        let s = (0.5 * lv[i]).exp();
-                        kl += 0.5 * (m[i] * m[i] + s * s - lv[i] - 1.0);
-                        sc[i] = s;
-                        mc[i] = m[i];
-                        zc[i] = m[i] + s * ec[i];
-                    }
-                }
-
-                // Decode; ∂L/∂x̂ = (2/B)(x̂ − x).
-                decoder.forward(&z, &mut dec_ws)?;
-                let x_hat = dec_ws.output_slice().unwrap_or_default();
-                let two_inv_b = 2.0 * inv_b;
-                for ((d, &xh), &xv) in d_dec.as_mut_slice().iter_mut().zip(x_hat).zip(x.as_slice())
-                {
-                    *d = two_inv_b * (xh - xv);
-                }
-                // The loss only guards against divergence (NaN and ∞ propagate), so the squared
-                // error is taken as ‖∂L/∂x̂‖² (= (2/B)² Σ e²) by the vectorised dot product.
-                let sq = dot(d_dec.as_slice(), d_dec.as_slice());
-                if !(sq + beta * kl).is_finite() {
+                let loss = step.run(
+                    &encoder,
+                    &decoder,
+                    &x,
+                    &eps[..k * b],
+                    config.kl_weight,
+                    &mut enc_grad,
+                    &mut dec_grad,
+                )?;
+                if !loss.is_finite() {
                     return Err(VaeError::Diverged { step: steps });
                 }
-                let dz = decoder.backward_with_input_grad(&mut dec_ws, &d_dec, &mut dec_grad)?;
-
-                // ∂L/∂μ = ∂L/∂z + (β/B) μ; ∂L/∂log σ² = ∂L/∂z · ε · σ/2 + (β/B) (σ² − 1)/2.
-                let scaled_beta = beta * inv_b;
-                for (j, col) in d_enc.as_mut_slice().chunks_exact_mut(2 * k).enumerate() {
-                    let (dm, dlv) = col.split_at_mut(k);
-                    for i in 0..k {
-                        let at = j * k + i;
-                        let (g, s) = (dz[at], sigma[at]);
-                        dm[i] = g + scaled_beta * mu[at];
-                        dlv[i] = 0.5 * (g * eps[at] * s + scaled_beta * (s * s - 1.0));
-                    }
-                }
-                encoder.backward(&mut enc_ws, &d_enc, &mut enc_grad)?;
-
                 if let Some(max) = config.max_grad_norm {
                     clip_grad_norm_many(&mut [&mut enc_grad, &mut dec_grad], max)?;
                 }
@@ -676,7 +743,7 @@ mod tests {
     use rand_pcg::Pcg64Mcg;
 
     use super::*;
-    use crate::nn::uniform01;
+    use crate::nn::{standard_normal, uniform01};
 
     /// `n` states uniform over a maze-like region of `[0, 1]²`: a U of corridors 0.2 wide
     /// (left, bottom and right walls of the square) with a dead-end spur into the middle.
@@ -759,6 +826,79 @@ mod tests {
                 rm > baseline,
                 "seed {seed}: reference MSE {rm} vs mean {baseline}"
             );
+        }
+    }
+
+    /// `L` of one minibatch with fixed noise, recomputed from scratch (no shared buffers).
+    fn minibatch_loss(
+        enc: &Mlp<f64>,
+        dec: &Mlp<f64>,
+        x: &DMatrix<f64>,
+        eps: &[f64],
+        beta: f64,
+    ) -> f64 {
+        let k = dec.input_dim();
+        let b = x.ncols();
+        let mut ws = Workspace::new();
+        let out = enc.forward(x, &mut ws).unwrap().clone_owned();
+        let mut z = DMatrix::<f64>::zeros(k, b);
+        let mut kl = 0.0;
+        for j in 0..b {
+            for i in 0..k {
+                let (m, lv) = (out[(i, j)], out[(k + i, j)]);
+                kl += 0.5 * (m * m + lv.exp() - lv - 1.0);
+                z[(i, j)] = m + (0.5 * lv).exp() * eps[j * k + i];
+            }
+        }
+        let x_hat = dec.forward(&z, &mut ws).unwrap().clone_owned();
+        ((x_hat - x).norm_squared() + beta * kl) / b as f64
+    }
+
+    #[test]
+    fn minibatch_gradients_match_central_differences() {
+        let mut rng = Pcg64Mcg::new(77);
+        let (s, k, b) = (3, 2, 5);
+        let relu2 = [Activation::Relu, Activation::Relu, Activation::Identity];
+        let perturbed = |sizes: &[usize], rng: &mut Pcg64Mcg| {
+            let mut m = Mlp::<f64>::new(sizes, &relu2, Init::Torch, rng).unwrap();
+            for p in m.params_mut() {
+                *p += 0.05 * standard_normal(rng);
+            }
+            m
+        };
+        let enc = perturbed(&[s, 6, 5, 2 * k], &mut rng);
+        let dec = perturbed(&[k, 5, 6, s], &mut rng);
+        let x = DMatrix::from_fn(s, b, |_, _| uniform01(&mut rng));
+        let eps: Vec<f64> = (0..k * b).map(|_| standard_normal(&mut rng)).collect();
+        for beta in [1.0, 0.001] {
+            let mut step = MinibatchStep::new();
+            let mut ge = vec![0.0; enc.num_params()];
+            let mut gd = vec![0.0; dec.num_params()];
+            let loss = step
+                .run(&enc, &dec, &x, &eps, beta, &mut ge, &mut gd)
+                .unwrap();
+            assert!((loss - minibatch_loss(&enc, &dec, &x, &eps, beta)).abs() < 1e-12);
+            let h = 1e-6;
+            for (net, grad, is_enc) in [(&enc, &ge, true), (&dec, &gd, false)] {
+                for (i, &g) in grad.iter().enumerate() {
+                    let at = |delta: f64| {
+                        let mut p = net.params().to_vec();
+                        p[i] += delta;
+                        let m = Mlp::from_params(net.sizes(), net.activations(), p).unwrap();
+                        if is_enc {
+                            minibatch_loss(&m, &dec, &x, &eps, beta)
+                        } else {
+                            minibatch_loss(&enc, &m, &x, &eps, beta)
+                        }
+                    };
+                    let fd = (at(h) - at(-h)) / (2.0 * h);
+                    assert!(
+                        (fd - g).abs() < 1e-6 * (1.0 + fd.abs()),
+                        "β {beta}, {} param {i}: fd {fd} vs {g}",
+                        if is_enc { "encoder" } else { "decoder" }
+                    );
+                }
+            }
         }
     }
 
