@@ -21,15 +21,16 @@ use nalgebra::DMatrix;
 use rand_core::RngCore;
 
 use crate::nn::{
-    Activation, Adam, AdamConfig, Init, Mlp, NnError, Workspace, clip_grad_norm_many,
+    Activation, Adam, AdamConfig, Init, Mlp, NnError, Real, Workspace, clip_grad_norm_many, dot,
     fill_standard_normal, shuffle,
 };
 
 /// DESIGN's KDE bandwidth `h`, the unit in which encoding spreads are reported.
 pub const KDE_BANDWIDTH: f32 = 0.05;
 
-/// Samples per forward pass when encoding a whole data set (bounds workspace memory).
-const EVAL_CHUNK: usize = 4096;
+/// Samples per forward pass when encoding a whole data set (small enough that the activations
+/// stay in cache; larger chunks were slower, mostly page faults on fresh buffers).
+const EVAL_CHUNK: usize = 512;
 
 /// Everything that can go wrong in VAE training and export.
 #[derive(Debug, thiserror::Error)]
@@ -100,16 +101,28 @@ pub struct VaeConfig {
     pub learning_rate: f64,
     /// Passes over the training set (default: 3, paper Table 3).
     pub epochs: usize,
-    /// States per Adam step (default: 8). Not in the paper. With lr 1e-4 and 3 epochs the
+    /// States per Adam step (default: 16). Not in the paper. With lr 1e-4 and 3 epochs the
     /// number of steps, `3·⌈N/B⌉`, decides whether the VAE learns anything: at `B = 256` the
-    /// encodings of 10,000 states stay about one KDE bandwidth wide (posterior collapse, see
-    /// DESIGN), at `B = 8` they span tens of bandwidths.
+    /// encodings of 10,000 maze states stay one to three KDE bandwidths wide (posterior
+    /// collapse, as in DESIGN's PyTorch run), at `B = 16` they span fifty to eighty (measured
+    /// over ten seeds). `B = 8` reconstructs a little better at twice the training time.
     pub batch_size: usize,
     /// Weight `β` of the KL term (default: 0.001, the GENE authors' later code; 1 is the plain
-    /// ELBO, which pulls all encodings into one bandwidth here).
+    /// ELBO). At 3 epochs it matters little next to the batch size: spreads measured at
+    /// `β = 0.01` and `0.0001` (batch 8, ten seeds) were within 15% of those at `0.001`, while
+    /// `β = 1` collapses to one or two bandwidths.
     pub kl_weight: f32,
     /// Clip the joint gradient norm of encoder and decoder to this value (default: `None`).
     pub max_grad_norm: Option<f32>,
+    /// Weight initialisation of both networks (default: [`Init::Torch`], PyTorch's `nn.Linear`
+    /// default, which the reference run used; with He init six of ten seeds failed to learn at
+    /// batch 8, against one of ten).
+    pub init: Init,
+    /// If set, the log-variance head starts with zero weights and this bias, so every state
+    /// starts with `σ² = exp(initial_log_var)` (default: `Some(-2.0)`, `σ ≈ 0.37`). With the
+    /// `σ ≈ 1` of a plain init the noise swamps the small initial spread of `μ` and, at lr 1e-4,
+    /// one seed in ten never learnt to use the latent; with −2 none of ten did.
+    pub initial_log_var: Option<f32>,
 }
 
 impl Default for VaeConfig {
@@ -119,20 +132,24 @@ impl Default for VaeConfig {
             hidden: [32, 32],
             learning_rate: 1e-4,
             epochs: 3,
-            batch_size: 8,
+            batch_size: 16,
             kl_weight: 0.001,
             max_grad_norm: None,
+            init: Init::Torch,
+            initial_log_var: Some(-2.0),
         }
     }
 }
 
 impl VaeConfig {
     /// The configuration of DESIGN's reference PyTorch run: the paper's lr 1e-4 and 3 epochs,
-    /// batch 256, plain ELBO (`β = 1`). It collapses; it is kept for comparison and benches.
+    /// batch 256, plain ELBO (`β = 1`), PyTorch's init with nothing else. It collapses; it is
+    /// kept for comparison and benches.
     pub fn reference() -> Self {
         Self {
             batch_size: 256,
             kl_weight: 1.0,
+            initial_log_var: None,
             ..Self::default()
         }
     }
@@ -155,6 +172,11 @@ impl VaeConfig {
         }
         if !(self.kl_weight.is_finite() && self.kl_weight >= 0.0) {
             return Err(VaeError::InvalidConfig("kl_weight must be ≥ 0"));
+        }
+        if let Some(lv) = self.initial_log_var
+            && !lv.is_finite()
+        {
+            return Err(VaeError::InvalidConfig("initial_log_var must be finite"));
         }
         if let Some(c) = self.max_grad_norm
             && !(c.is_finite() && c > 0.0)
@@ -182,9 +204,10 @@ impl MinMax {
         let mut lo = vec![f32::INFINITY; dim];
         let mut hi = vec![f32::NEG_INFINITY; dim];
         for s in states {
-            for (d, &v) in s.as_ref().iter().enumerate() {
-                lo[d] = lo[d].min(v);
-                hi[d] = hi[d].max(v);
+            let s = &s.as_ref()[..dim];
+            for d in 0..dim {
+                lo[d] = lo[d].min(s[d]);
+                hi[d] = hi[d].max(s[d]);
             }
         }
         let scale = lo
@@ -202,10 +225,12 @@ impl MinMax {
         Self { lo, scale }
     }
 
-    /// `(s − lo) / scale` into `out`.
+    /// `(s − lo) / scale` into `out` (all of length `S`); a division, exactly as gene-core.
     fn normalise_into(&self, s: &[f32], out: &mut [f32]) {
-        for (((o, &v), &l), &sc) in out.iter_mut().zip(s).zip(&self.lo).zip(&self.scale) {
-            *o = (v - l) / sc;
+        let dim = out.len();
+        let (s, lo, scale) = (&s[..dim], &self.lo[..dim], &self.scale[..dim]);
+        for d in 0..dim {
+            out[d] = (s[d] - lo[d]) / scale[d];
         }
     }
 
@@ -275,7 +300,9 @@ fn check_states<X: AsRef<[f32]>>(states: &[X]) -> Result<usize, VaeError> {
                 got: s.len(),
             });
         }
-        if let Some(component) = s.iter().position(|v| !v.is_finite()) {
+        // A branch-free scan first (it vectorises); the position only on failure.
+        if !s.iter().fold(true, |ok, v| ok & v.is_finite()) {
+            let component = s.iter().position(|v| !v.is_finite()).unwrap_or(0);
             return Err(VaeError::NonFiniteState { sample, component });
         }
     }
@@ -296,6 +323,121 @@ fn kl_sum(enc_out: &[f32], k: usize) -> f64 {
         .sum()
 }
 
+/// The loss and gradients of one minibatch (module docs): buffers reused across steps. Generic
+/// over the scalar so that the hand-derived reparameterisation and KL gradients are checked
+/// against finite differences in `f64`.
+struct MinibatchStep<T> {
+    enc_ws: Workspace<T>,
+    dec_ws: Workspace<T>,
+    z: DMatrix<T>,
+    d_enc: DMatrix<T>,
+    d_dec: DMatrix<T>,
+    mu: Vec<T>,
+    sigma: Vec<T>,
+}
+
+impl<T: Real> MinibatchStep<T> {
+    fn new() -> Self {
+        Self {
+            enc_ws: Workspace::new(),
+            dec_ws: Workspace::new(),
+            z: DMatrix::zeros(0, 0),
+            d_enc: DMatrix::zeros(0, 0),
+            d_dec: DMatrix::zeros(0, 0),
+            mu: Vec::new(),
+            sigma: Vec::new(),
+        }
+    }
+
+    /// For normalised states `x` (`S × B`) and noise `eps` (`k·B`, column-major), write
+    /// `∂L/∂θ` of encoder and decoder and return `L`. The loss is computed from `∂L/∂x̂`
+    /// (`Σ e² = (B/2)² ‖∂L/∂x̂‖²`) by the vectorised dot product; NaN and ∞ propagate.
+    #[allow(clippy::too_many_arguments)]
+    fn run(
+        &mut self,
+        encoder: &Mlp<T>,
+        decoder: &Mlp<T>,
+        x: &DMatrix<T>,
+        eps: &[T],
+        beta: T,
+        enc_grad: &mut [T],
+        dec_grad: &mut [T],
+    ) -> Result<T, NnError> {
+        let (dim, b) = x.shape();
+        let k = decoder.input_dim();
+        if self.z.ncols() != b {
+            self.z = DMatrix::zeros(k, b);
+            self.d_enc = DMatrix::zeros(2 * k, b);
+            self.d_dec = DMatrix::zeros(dim, b);
+            self.mu.resize(k * b, T::zero());
+            self.sigma.resize(k * b, T::zero());
+        }
+        let half: T = nalgebra::convert(0.5);
+        let inv_b = T::one() / nalgebra::convert(b as f64);
+
+        // Encode and reparameterise, z = μ + σ ε, summing the KL on the way.
+        encoder.forward(x, &mut self.enc_ws)?;
+        let enc_out = self.enc_ws.output_slice().unwrap_or_default();
+        let mut kl = T::zero();
+        for (((col, zc), (mc, sc)), ec) in enc_out
+            .chunks_exact(2 * k)
+            .zip(self.z.as_mut_slice().chunks_exact_mut(k))
+            .zip(
+                self.mu
+                    .chunks_exact_mut(k)
+                    .zip(self.sigma.chunks_exact_mut(k)),
+            )
+            .zip(eps.chunks_exact(k))
+        {
+            let (m, lv) = col.split_at(k);
+            for i in 0..k {
+                let s = (half * lv[i]).exp();
+                kl += half * (m[i] * m[i] + s * s - lv[i] - T::one());
+                sc[i] = s;
+                mc[i] = m[i];
+                zc[i] = m[i] + s * ec[i];
+            }
+        }
+
+        // Decode; ∂L/∂x̂ = (2/B)(x̂ − x).
+        decoder.forward(&self.z, &mut self.dec_ws)?;
+        let x_hat = self.dec_ws.output_slice().unwrap_or_default();
+        let two_inv_b = (T::one() + T::one()) * inv_b;
+        for ((d, &xh), &xv) in self
+            .d_dec
+            .as_mut_slice()
+            .iter_mut()
+            .zip(x_hat)
+            .zip(x.as_slice())
+        {
+            *d = two_inv_b * (xh - xv);
+        }
+        let half_b = half / inv_b;
+        let sq = dot(self.d_dec.as_slice(), self.d_dec.as_slice()) * half_b * half_b;
+        let loss = (sq + beta * kl) * inv_b;
+        let dz = decoder.backward_with_input_grad(&mut self.dec_ws, &self.d_dec, dec_grad)?;
+
+        // ∂L/∂μ = ∂L/∂z + (β/B) μ; ∂L/∂log σ² = ∂L/∂z · ε · σ/2 + (β/B) (σ² − 1)/2.
+        let scaled_beta = beta * inv_b;
+        for (j, col) in self
+            .d_enc
+            .as_mut_slice()
+            .chunks_exact_mut(2 * k)
+            .enumerate()
+        {
+            let (dm, dlv) = col.split_at_mut(k);
+            for i in 0..k {
+                let at = j * k + i;
+                let (g, s) = (dz[at], self.sigma[at]);
+                dm[i] = g + scaled_beta * self.mu[at];
+                dlv[i] = half * (g * eps[at] * s + scaled_beta * (s * s - T::one()));
+            }
+        }
+        encoder.backward(&mut self.enc_ws, &self.d_enc, enc_grad)?;
+        Ok(loss)
+    }
+}
+
 impl HostVae {
     /// Train a VAE from scratch on `states` (each of the same length `S`; anything that is
     /// `AsRef<[f32]>`: `Vec<f32>`, `[f32; S]`, ...). Errors: [`VaeError::EmptyDataset`],
@@ -313,14 +455,23 @@ impl HostVae {
         let n = states.len();
 
         let normaliser = MinMax::fit(states);
+        // One contiguous, normalised copy: minibatches gather from it without pointer chasing.
         let mut data = vec![0.0f32; dim * n];
         for (s, col) in states.iter().zip(data.chunks_exact_mut(dim)) {
             normaliser.normalise_into(s.as_ref(), col);
         }
 
         let relu2 = [Activation::Relu, Activation::Relu, Activation::Identity];
-        let mut encoder = Mlp::<f32>::new(&[dim, h1, h2, 2 * k], &relu2, Init::Auto, rng)?;
-        let mut decoder = Mlp::<f32>::new(&[k, h1, h2, dim], &relu2, Init::Auto, rng)?;
+        let mut encoder = Mlp::<f32>::new(&[dim, h1, h2, 2 * k], &relu2, config.init, rng)?;
+        let mut decoder = Mlp::<f32>::new(&[k, h1, h2, dim], &relu2, config.init, rng)?;
+        if let Some(lv) = config.initial_log_var {
+            // Head layout: 2k rows of H2 weights (rows k..2k are log σ²), then 2k biases.
+            let range = encoder.layer_range(2).unwrap_or_default();
+            let head = &mut encoder.params_mut()[range];
+            let (w, b) = head.split_at_mut(2 * k * h2);
+            w[k * h2..].fill(0.0);
+            b[k..].fill(lv);
+        }
         let adam = AdamConfig {
             learning_rate: config.learning_rate,
             ..AdamConfig::default()
@@ -329,18 +480,12 @@ impl HostVae {
         let mut dec_adam = Adam::new(decoder.num_params(), adam)?;
         let mut enc_grad = vec![0.0f32; encoder.num_params()];
         let mut dec_grad = vec![0.0f32; decoder.num_params()];
-        let (mut enc_ws, mut dec_ws) = (Workspace::new(), Workspace::new());
+        let mut step = MinibatchStep::new();
 
         let bsz = config.batch_size.min(n);
         let mut order: Vec<usize> = (0..n).collect();
         let mut x = DMatrix::<f32>::zeros(dim, bsz);
-        let mut z = DMatrix::<f32>::zeros(k, bsz);
-        let mut d_enc = DMatrix::<f32>::zeros(2 * k, bsz);
-        let mut d_dec = DMatrix::<f32>::zeros(dim, bsz);
         let mut eps = vec![0.0f32; k * bsz];
-        let mut sigma = vec![0.0f32; k * bsz];
-        let mut mu = vec![0.0f32; k * bsz];
-        let beta = config.kl_weight;
         let mut steps = 0usize;
 
         for _ in 0..config.epochs {
@@ -348,63 +493,26 @@ impl HostVae {
             for batch in order.chunks(bsz) {
                 let b = batch.len();
                 if x.ncols() != b {
-                    // Only the last, shorter batch of an epoch reshapes these.
+                    // Only the last, shorter batch of an epoch reshapes this.
                     x = DMatrix::zeros(dim, b);
-                    z = DMatrix::zeros(k, b);
-                    d_enc = DMatrix::zeros(2 * k, b);
-                    d_dec = DMatrix::zeros(dim, b);
                 }
                 for (col, &i) in x.as_mut_slice().chunks_exact_mut(dim).zip(batch) {
                     col.copy_from_slice(&data[i * dim..(i + 1) * dim]);
                 }
-                let inv_b = 1.0 / b as f32;
                 steps += 1;
-
-                // Encode and reparameterise: z = μ + σ ε.
-                encoder.forward(&x, &mut enc_ws)?;
-                let enc_out = enc_ws.output_slice().unwrap_or_default();
-                let kl = kl_sum(enc_out, k);
                 fill_standard_normal(rng, &mut eps[..k * b]);
-                for (j, col) in enc_out.chunks_exact(2 * k).enumerate() {
-                    let (m, lv) = col.split_at(k);
-                    for i in 0..k {
-                        let at = j * k + i;
-                        let s = (0.5f32 * lv[i]).exp();
-                        sigma[at] = s;
-                        mu[at] = m[i];
-                        z[at] = m[i] + s * eps[at];
-                    }
-                }
-
-                // Decode; ∂L/∂x̂ = (2/B)(x̂ − x).
-                decoder.forward(&z, &mut dec_ws)?;
-                let x_hat = dec_ws.output_slice().unwrap_or_default();
-                let mut sq = 0.0f64;
-                for ((d, &xh), &xv) in d_dec.as_mut_slice().iter_mut().zip(x_hat).zip(x.as_slice())
-                {
-                    let e = xh - xv;
-                    sq += f64::from(e * e);
-                    *d = 2.0 * inv_b * e;
-                }
-                let loss = (sq + f64::from(beta) * kl) / b as f64;
+                let loss = step.run(
+                    &encoder,
+                    &decoder,
+                    &x,
+                    &eps[..k * b],
+                    config.kl_weight,
+                    &mut enc_grad,
+                    &mut dec_grad,
+                )?;
                 if !loss.is_finite() {
                     return Err(VaeError::Diverged { step: steps });
                 }
-                let dz = decoder.backward_with_input_grad(&mut dec_ws, &d_dec, &mut dec_grad)?;
-
-                // ∂L/∂μ = ∂L/∂z + (β/B) μ; ∂L/∂log σ² = ∂L/∂z · ε · σ/2 + (β/B) (σ² − 1)/2.
-                for (j, col) in d_enc.as_mut_slice().chunks_exact_mut(2 * k).enumerate() {
-                    let (dm, dlv) = col.split_at_mut(k);
-                    for i in 0..k {
-                        let at = j * k + i;
-                        let g = dz[at];
-                        let s = sigma[at];
-                        dm[i] = g + beta * inv_b * mu[at];
-                        dlv[i] = 0.5 * (g * eps[at] * s + beta * inv_b * (s * s - 1.0));
-                    }
-                }
-                encoder.backward(&mut enc_ws, &d_enc, &mut enc_grad)?;
-
                 if let Some(max) = config.max_grad_norm {
                     clip_grad_norm_many(&mut [&mut enc_grad, &mut dec_grad], max)?;
                 }
@@ -419,7 +527,7 @@ impl HostVae {
             decoder,
             latent_dim: k,
         };
-        let (reconstruction_mse, mean_kl, lo, hi) = vae.evaluate(&data, dim);
+        let (reconstruction_mse, mean_kl, lo, hi) = vae.evaluate(&data);
         let encoding_spread: Vec<f32> = lo.iter().zip(&hi).map(|(l, h)| h - l).collect();
         let report = TrainReport {
             reconstruction_mse,
@@ -434,17 +542,27 @@ impl HostVae {
         Ok((vae, report))
     }
 
-    /// Reconstruction MSE, mean KL and per-dimension min / max of `μ` over normalised data.
-    fn evaluate(&self, data: &[f32], dim: usize) -> (f32, f32, Vec<f32>, Vec<f32>) {
-        let k = self.latent_dim;
+    /// Normalise a chunk of checked states into an `S × m` matrix.
+    fn normalised<X: AsRef<[f32]>>(&self, chunk: &[X]) -> DMatrix<f32> {
+        let dim = self.state_dim();
+        let mut x = DMatrix::<f32>::zeros(dim, chunk.len());
+        for (col, s) in x.as_mut_slice().chunks_exact_mut(dim).zip(chunk) {
+            self.normaliser.normalise_into(s.as_ref(), col);
+        }
+        x
+    }
+
+    /// Reconstruction MSE, mean KL and per-dimension min / max of `μ` over normalised data
+    /// (`S` values per state).
+    fn evaluate(&self, data: &[f32]) -> (f32, f32, Vec<f32>, Vec<f32>) {
+        let (k, dim) = (self.latent_dim, self.state_dim());
         let n = data.len() / dim;
         let (mut enc_ws, mut dec_ws) = (Workspace::new(), Workspace::new());
         let mut lo = vec![f32::INFINITY; k];
         let mut hi = vec![f32::NEG_INFINITY; k];
         let (mut sq, mut kl) = (0.0f64, 0.0f64);
         for chunk in data.chunks(EVAL_CHUNK * dim) {
-            let m = chunk.len() / dim;
-            let x = DMatrix::from_column_slice(dim, m, chunk);
+            let x = DMatrix::from_column_slice(dim, chunk.len() / dim, chunk);
             let mu = self.mean_of(&x, &mut enc_ws, &mut kl);
             for col in mu.as_slice().chunks_exact(k) {
                 for ((l, h), &v) in lo.iter_mut().zip(hi.iter_mut()).zip(col) {
@@ -453,12 +571,17 @@ impl HostVae {
                 }
             }
             // Both networks are well formed and `mu` has the decoder's input rows.
-            if let Ok(x_hat) = self.decoder.forward(&mu, &mut dec_ws) {
-                sq += x_hat
-                    .iter()
-                    .zip(x.iter())
-                    .map(|(a, b)| f64::from((a - b) * (a - b)))
-                    .sum::<f64>();
+            if self.decoder.forward(&mu, &mut dec_ws).is_ok() {
+                let x_hat = dec_ws.output_slice().unwrap_or_default();
+                // Per-state sums in f32 (S terms), accumulated in f64.
+                for (a, b) in x_hat.chunks_exact(dim).zip(chunk.chunks_exact(dim)) {
+                    let mut col = 0.0f32;
+                    for d in 0..dim {
+                        let e = a[d] - b[d];
+                        col += e * e;
+                    }
+                    sq += f64::from(col);
+                }
             }
         }
         (
@@ -533,10 +656,7 @@ impl HostVae {
         let mut ws = Workspace::new();
         let mut kl = 0.0;
         for (c, chunk) in states.chunks(EVAL_CHUNK).enumerate() {
-            let mut x = DMatrix::<f32>::zeros(dim, chunk.len());
-            for (col, s) in x.as_mut_slice().chunks_exact_mut(dim).zip(chunk) {
-                self.normaliser.normalise_into(s.as_ref(), col);
-            }
+            let x = self.normalised(chunk);
             let mu = self.mean_of(&x, &mut ws, &mut kl);
             out.columns_mut(c * EVAL_CHUNK, chunk.len()).copy_from(&mu);
         }
@@ -574,10 +694,12 @@ impl HostVae {
         let h2 = self.encoder.sizes()[2];
         let enc = self.encoder.params();
         let mut out = Vec::with_capacity(enc.len() + self.decoder.num_params());
-        out.extend_from_slice(&enc[self.encoder.layer_range(0)]);
-        out.extend_from_slice(&enc[self.encoder.layer_range(1)]);
+        // The encoder has exactly three layers by construction.
+        let layer = |l: usize| self.encoder.layer_range(l).unwrap_or_default();
+        out.extend_from_slice(&enc[layer(0)]);
+        out.extend_from_slice(&enc[layer(1)]);
         // The joint head is `2k` rows of `H2` then `2k` biases: rows 0..k are μ, k..2k log σ².
-        let head = &enc[self.encoder.layer_range(2)];
+        let head = &enc[layer(2)];
         let (w, b) = head.split_at(2 * k * h2);
         out.extend_from_slice(&w[..k * h2]);
         out.extend_from_slice(&b[..k]);
@@ -617,10 +739,11 @@ impl HostVae {
 
 #[cfg(test)]
 mod tests {
+    use rand_core::SeedableRng;
     use rand_pcg::Pcg64Mcg;
 
     use super::*;
-    use crate::nn::uniform01;
+    use crate::nn::{standard_normal, uniform01};
 
     /// `n` states uniform over a maze-like region of `[0, 1]²`: a U of corridors 0.2 wide
     /// (left, bottom and right walls of the square) with a dead-end spur into the middle.
@@ -658,45 +781,125 @@ mod tests {
     fn default_config_keeps_encodings_informative_and_reference_collapses() {
         let mut rng = Pcg64Mcg::new(2020);
         let states = maze_states(10_000, &mut rng);
-        let (_, default) =
-            HostVae::train(&states, &VaeConfig::default(), &mut Pcg64Mcg::new(1)).unwrap();
-        let (_, reference) =
-            HostVae::train(&states, &VaeConfig::reference(), &mut Pcg64Mcg::new(1)).unwrap();
-        // Predicting the mean of uniform [0,1]-ish data gives MSE ≈ 1/12 per component.
-        let baseline = {
-            let mean = |d: usize| states.iter().map(|s| f64::from(s[d])).sum::<f64>() / 1e4;
-            (0..2)
-                .map(|d| {
-                    let m = mean(d);
-                    states
-                        .iter()
-                        .map(|s| (f64::from(s[d]) - m).powi(2))
-                        .sum::<f64>()
-                        / 1e4
-                })
-                .sum::<f64>()
-                / 2.0
+        // Per-component variance: the MSE of predicting the mean (≈ 0.098 on this region).
+        let baseline = (0..2)
+            .map(|d| {
+                let m = states.iter().map(|s| f64::from(s[d])).sum::<f64>() / 1e4;
+                states
+                    .iter()
+                    .map(|s| (f64::from(s[d]) - m).powi(2))
+                    .sum::<f64>()
+                    / 1e4
+            })
+            .sum::<f64>()
+            / 2.0;
+        for seed in [1u64, 2, 3] {
+            let train = |cfg: &VaeConfig| {
+                let mut rng = Pcg64Mcg::seed_from_u64(seed);
+                HostVae::train(&states, cfg, &mut rng).unwrap().1
+            };
+            let default = train(&VaeConfig::default());
+            let reference = train(&VaeConfig::reference());
+            println!("seed {seed}\n  default: {default:?}\n  reference: {reference:?}");
+            assert_eq!(default.steps, 3 * 10_000usize.div_ceil(16));
+            assert_eq!(reference.steps, 3 * 10_000usize.div_ceil(256));
+            let (d, r) = (
+                default.spread_in_bandwidths[0],
+                reference.spread_in_bandwidths[0],
+            );
+            assert!(d >= 10.0, "seed {seed}: default spread {d} bandwidths");
+            assert!(
+                r * 4.0 < d,
+                "seed {seed}: reference {r} vs default {d} bandwidths"
+            );
+            // Informative: the default VAE reconstructs far better than the mean predictor;
+            // the reference one does not beat it at all.
+            let (dm, rm) = (
+                f64::from(default.reconstruction_mse),
+                f64::from(reference.reconstruction_mse),
+            );
+            assert!(
+                dm < 0.5 * baseline,
+                "seed {seed}: default MSE {dm} vs mean {baseline}"
+            );
+            assert!(
+                rm > baseline,
+                "seed {seed}: reference MSE {rm} vs mean {baseline}"
+            );
+        }
+    }
+
+    /// `L` of one minibatch with fixed noise, recomputed from scratch (no shared buffers).
+    fn minibatch_loss(
+        enc: &Mlp<f64>,
+        dec: &Mlp<f64>,
+        x: &DMatrix<f64>,
+        eps: &[f64],
+        beta: f64,
+    ) -> f64 {
+        let k = dec.input_dim();
+        let b = x.ncols();
+        let mut ws = Workspace::new();
+        let out = enc.forward(x, &mut ws).unwrap().clone_owned();
+        let mut z = DMatrix::<f64>::zeros(k, b);
+        let mut kl = 0.0;
+        for j in 0..b {
+            for i in 0..k {
+                let (m, lv) = (out[(i, j)], out[(k + i, j)]);
+                kl += 0.5 * (m * m + lv.exp() - lv - 1.0);
+                z[(i, j)] = m + (0.5 * lv).exp() * eps[j * k + i];
+            }
+        }
+        let x_hat = dec.forward(&z, &mut ws).unwrap().clone_owned();
+        ((x_hat - x).norm_squared() + beta * kl) / b as f64
+    }
+
+    #[test]
+    fn minibatch_gradients_match_central_differences() {
+        let mut rng = Pcg64Mcg::new(77);
+        let (s, k, b) = (3, 2, 5);
+        let relu2 = [Activation::Relu, Activation::Relu, Activation::Identity];
+        let perturbed = |sizes: &[usize], rng: &mut Pcg64Mcg| {
+            let mut m = Mlp::<f64>::new(sizes, &relu2, Init::Torch, rng).unwrap();
+            for p in m.params_mut() {
+                *p += 0.05 * standard_normal(rng);
+            }
+            m
         };
-        println!("default: {default:?}\nreference: {reference:?}\nmean-predictor MSE {baseline}");
-        assert_eq!(default.steps, 3 * 10_000usize.div_ceil(8));
-        assert_eq!(reference.steps, 3 * 10_000usize.div_ceil(256));
-        assert!(
-            default.spread_in_bandwidths[0] >= 10.0,
-            "default spread {} bandwidths",
-            default.spread_in_bandwidths[0]
-        );
-        assert!(
-            reference.spread_in_bandwidths[0] * 4.0 < default.spread_in_bandwidths[0],
-            "reference {} vs default {} bandwidths",
-            reference.spread_in_bandwidths[0],
-            default.spread_in_bandwidths[0]
-        );
-        // Informative: the default VAE reconstructs clearly better than the mean predictor.
-        assert!(
-            f64::from(default.reconstruction_mse) < 0.5 * baseline,
-            "default MSE {} vs mean predictor {baseline}",
-            default.reconstruction_mse
-        );
+        let enc = perturbed(&[s, 6, 5, 2 * k], &mut rng);
+        let dec = perturbed(&[k, 5, 6, s], &mut rng);
+        let x = DMatrix::from_fn(s, b, |_, _| uniform01(&mut rng));
+        let eps: Vec<f64> = (0..k * b).map(|_| standard_normal(&mut rng)).collect();
+        for beta in [1.0, 0.001] {
+            let mut step = MinibatchStep::new();
+            let mut ge = vec![0.0; enc.num_params()];
+            let mut gd = vec![0.0; dec.num_params()];
+            let loss = step
+                .run(&enc, &dec, &x, &eps, beta, &mut ge, &mut gd)
+                .unwrap();
+            assert!((loss - minibatch_loss(&enc, &dec, &x, &eps, beta)).abs() < 1e-12);
+            let h = 1e-6;
+            for (net, grad, is_enc) in [(&enc, &ge, true), (&dec, &gd, false)] {
+                for (i, &g) in grad.iter().enumerate() {
+                    let at = |delta: f64| {
+                        let mut p = net.params().to_vec();
+                        p[i] += delta;
+                        let m = Mlp::from_params(net.sizes(), net.activations(), p).unwrap();
+                        if is_enc {
+                            minibatch_loss(&m, &dec, &x, &eps, beta)
+                        } else {
+                            minibatch_loss(&enc, &m, &x, &eps, beta)
+                        }
+                    };
+                    let fd = (at(h) - at(-h)) / (2.0 * h);
+                    assert!(
+                        (fd - g).abs() < 1e-6 * (1.0 + fd.abs()),
+                        "β {beta}, {} param {i}: fd {fd} vs {g}",
+                        if is_enc { "encoder" } else { "decoder" }
+                    );
+                }
+            }
+        }
     }
 
     #[test]
@@ -853,34 +1056,32 @@ mod tests {
         };
         let (vae, _) = HostVae::train(states, &cfg, rng).unwrap();
         let core = vae.to_core::<S, K, 32, 32>().unwrap();
+        let params = vae.core_params();
         let mut n = 0;
         core.for_each_param(&mut |p| {
-            assert_eq!(p, vae.core_params()[n]);
+            assert_eq!(p, params[n]);
             n += 1;
         });
         assert_eq!(n, gene_core::Vae::<S, K, 32, 32>::PARAMS);
         let mu = vae.encode_mean(states).unwrap();
         let decoded = vae.decode(&mu).unwrap();
+        let (lo, scale) = (&vae.normaliser().lo, &vae.normaliser().scale);
+        let (mut worst_encode, mut worst_decode) = (0.0f32, 0.0f32);
         for (j, s) in states.iter().enumerate() {
             let e = core.encode(s).unwrap();
             for i in 0..K {
-                assert!(
-                    (e[i] - mu[(i, j)]).abs() < 1e-5,
-                    "encode {j}/{i}: {} vs {}",
-                    e[i],
-                    mu[(i, j)]
-                );
+                worst_encode = worst_encode.max((e[i] - mu[(i, j)]).abs());
             }
-            let d = core.decode(&e);
-            for (i, &v) in d.iter().enumerate() {
-                let tol = 1e-5 * vae.normaliser().scale[i].max(1.0);
-                assert!(
-                    (v - decoded[(i, j)]).abs() < tol,
-                    "decode {j}/{i}: {v} vs {}",
-                    decoded[(i, j)]
-                );
+            // Decode the same encoding on both sides; compare in normalised units.
+            let z: [f32; K] = core::array::from_fn(|i| mu[(i, j)]);
+            for (i, &v) in core.decode(&z).iter().enumerate() {
+                let (a, b) = ((v - lo[i]) / scale[i], (decoded[(i, j)] - lo[i]) / scale[i]);
+                worst_decode = worst_decode.max((a - b).abs());
             }
         }
+        println!("S = {S}, k = {K}: max |Δμ| {worst_encode:e}, max |Δx̂| {worst_decode:e}");
+        assert!(worst_encode < 1e-5, "encode differs by {worst_encode}");
+        assert!(worst_decode < 1e-5, "decode differs by {worst_decode}");
     }
 
     #[test]

@@ -7,13 +7,14 @@
 //! Parameters live in one flat vector in gene-core's order (`gene_core::nn`): layer by layer,
 //! the weight matrix row-major (`out` rows of `in`) and then the bias. A row-major `out × in`
 //! weight is a column-major `in × out` matrix, so `W`, `Wᵀ` and the gradient `∂L/∂W = Δ·Xᵀ`
-//! are all strided views of flat slices and every product goes to nalgebra's gemm
-//! (matrixmultiply) without a transpose copy. Activations, deltas and tangents live in a
-//! [`Workspace`] that grows to the largest batch seen and is then reused without allocating.
-
-use std::path::Path;
+//! are all strided views of flat slices and every product goes to matrixmultiply's strided
+//! gemm (nalgebra's own backend) without a transpose copy; layers with at most 8 outputs use
+//! hand loops instead, which are several times faster there. Activations, deltas and tangents
+//! live in a [`Workspace`] that grows to the largest batch seen and is then reused without
+//! allocating.
 
 use std::any::Any;
+use std::path::Path;
 
 use nalgebra::{DMatrixView, DMatrixViewMut, Dyn, Matrix, MatrixView, Storage};
 use rand_core::RngCore;
@@ -31,7 +32,7 @@ pub type StridedView<'a, T> = MatrixView<'a, T, Dyn, Dyn, Dyn, Dyn>;
 pub const MLP_FORMAT_VERSION: u32 = 1;
 const MLP_FORMAT_NAME: &str = "gene-mlp";
 
-/// Weight initialisation. Biases always start at zero.
+/// Weight initialisation. Biases start at zero except for [`Init::Torch`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Init {
     /// Glorot/Xavier uniform: `W ~ U(−a, a)`, `a = √(6 / (in + out))`.
@@ -40,6 +41,8 @@ pub enum Init {
     He,
     /// He for layers followed by ReLU, Xavier for tanh and identity layers.
     Auto,
+    /// PyTorch's `nn.Linear` default: weights and biases `U(−a, a)`, `a = 1/√in`.
+    Torch,
 }
 
 /// `act(z)` for any scalar; matches `gene_core::Activation::apply` on `f32` (ReLU maps NaN
@@ -122,6 +125,10 @@ fn add_bias_and_activate<T: Real>(act: Activation, z: &mut [T], b: &[T]) {
 
 /// Reusable buffers for one network's forward, backward and JVP passes: the input copy, every
 /// layer's output, and two ping-pong buffers each for deltas and tangents. Buffers only grow.
+///
+/// Keep one workspace per network: a backward pass uses whatever forward pass of a network of
+/// the same layer sizes ran last on it (a different shape is caught as
+/// [`NnError::NoForwardPass`], a different network of the same shape is not).
 #[derive(Debug, Clone, Default)]
 pub struct Workspace<T> {
     /// Layer sizes of the network whose forward pass is cached (empty: none yet).
@@ -132,6 +139,8 @@ pub struct Workspace<T> {
     outputs: Vec<Vec<T>>,
     delta: [Vec<T>; 2],
     tangent: [Vec<T>; 2],
+    /// A transposed weight matrix or gradient for the narrow-input kernels.
+    scratch: Vec<T>,
 }
 
 fn grow<T: Real>(v: &mut Vec<T>, len: usize) {
@@ -150,6 +159,7 @@ impl<T: Real> Workspace<T> {
             outputs: Vec::new(),
             delta: [Vec::new(), Vec::new()],
             tangent: [Vec::new(), Vec::new()],
+            scratch: Vec::new(),
         }
     }
 
@@ -344,13 +354,15 @@ fn gemm<T: Real>(c: &mut MatMut<'_, T>, alpha: T, a: Mat<'_, T>, b: Mat<'_, T>, 
     }
 }
 
-/// Layers with at most this many outputs skip gemm: matrixmultiply pads its 16-row
-/// micro-tiles, so a `2 × 32 × 256` product ran at a tenth of the speed of a `32 × 32 × 256` one.
-const NARROW: usize = 8;
+/// Layers with at most this many outputs (forward, `∂L/∂W`) or inputs (`∂L/∂W`, `∂L/∂X`) use
+/// hand loops instead of gemm: matrixmultiply pads its micro-tiles, and measured on
+/// `32 × 256` batches the hand loops were 1.2–2.5× faster up to 2 and slower from 4 on.
+const NARROW: usize = 2;
 
-/// `a · b` with eight partial sums (so that it vectorises without reassociation flags).
+/// `a · b` over the shorter of the two, with eight partial sums (so that it vectorises without
+/// reassociation flags).
 #[inline(always)]
-fn dot<T: Real>(a: &[T], b: &[T]) -> T {
+pub fn dot<T: Real>(a: &[T], b: &[T]) -> T {
     let mut acc = [T::zero(); 8];
     let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
     let (ra, rb) = (ca.remainder(), cb.remainder());
@@ -389,14 +401,52 @@ fn weight_grad_narrow<T: Real>(delta: &[T], x: &[T], gw: &mut [T], fan_in: usize
     }
 }
 
-/// `∂L/∂X = Wᵀ·Δ` for a narrow layer: each sample's input gradient is a sum of weight rows.
-fn input_grad_narrow<T: Real>(w: &[T], delta: &[T], dx: &mut [T], fan_in: usize, fan_out: usize) {
-    for (dcol, xcol) in delta.chunks_exact(fan_out).zip(dx.chunks_exact_mut(fan_in)) {
-        xcol.fill(T::zero());
-        for (o, &d) in dcol.iter().enumerate() {
-            for (g, &wv) in xcol.iter_mut().zip(&w[o * fan_in..(o + 1) * fan_in]) {
-                *g += d * wv;
+/// `∂L/∂W = Δ·Xᵀ` for a layer with few inputs: accumulated column-major in `scratch`
+/// (per sample and input, one contiguous axpy of `Δ`'s column), then transposed into the
+/// row-major `gw`.
+fn weight_grad_narrow_in<T: Real>(
+    delta: &[T],
+    x: &[T],
+    gw: &mut [T],
+    scratch: &mut [T],
+    fan_in: usize,
+    fan_out: usize,
+) {
+    let acc = &mut scratch[..fan_in * fan_out];
+    acc.fill(T::zero());
+    for (dcol, xcol) in delta.chunks_exact(fan_out).zip(x.chunks_exact(fan_in)) {
+        for (col, &xv) in acc.chunks_exact_mut(fan_out).zip(xcol) {
+            for (a, &d) in col.iter_mut().zip(dcol) {
+                *a += xv * d;
             }
+        }
+    }
+    for (i, col) in acc.chunks_exact(fan_out).enumerate() {
+        for (o, &a) in col.iter().enumerate() {
+            gw[o * fan_in + i] = a;
+        }
+    }
+}
+
+/// `∂L/∂X = Wᵀ·Δ` for a layer with few inputs: each entry is a dot product of a column of `W`
+/// (copied contiguous into `scratch`) with a column of `Δ`.
+fn input_grad_narrow_in<T: Real>(
+    w: &[T],
+    delta: &[T],
+    dx: &mut [T],
+    scratch: &mut [T],
+    fan_in: usize,
+    fan_out: usize,
+) {
+    let wt = &mut scratch[..fan_in * fan_out];
+    for o in 0..fan_out {
+        for i in 0..fan_in {
+            wt[i * fan_out + o] = w[o * fan_in + i];
+        }
+    }
+    for (dcol, xcol) in delta.chunks_exact(fan_out).zip(dx.chunks_exact_mut(fan_in)) {
+        for (g, wrow) in xcol.iter_mut().zip(wt.chunks_exact(fan_out)) {
+            *g = dot(wrow, dcol);
         }
     }
 }
@@ -480,9 +530,11 @@ impl<T: Real> Mlp<T> {
                 (Init::Xavier, _) => xavier,
                 (Init::He, _) | (Init::Auto, Activation::Relu) => he,
                 (Init::Auto, _) => xavier,
+                (Init::Torch, _) => 1.0 / (fan_in as f64).sqrt(),
             };
-            let w = &mut params[offsets[l]..offsets[l] + fan_in * fan_out];
-            for p in w {
+            let with_bias = if init == Init::Torch { fan_out } else { 0 };
+            let layer = &mut params[offsets[l]..offsets[l] + fan_in * fan_out + with_bias];
+            for p in layer {
                 *p = nalgebra::convert(a * (2.0 * super::uniform01(rng) - 1.0));
             }
         }
@@ -585,20 +637,21 @@ impl<T: Real> Mlp<T> {
         Ok(())
     }
 
-    /// The flat range of layer `l`'s parameters (weights then bias).
-    pub fn layer_range(&self, l: usize) -> std::ops::Range<usize> {
-        self.offsets[l]..self.offsets[l + 1]
+    /// The flat range of layer `l`'s parameters (weights then bias); `None` past the last
+    /// layer.
+    pub fn layer_range(&self, l: usize) -> Option<std::ops::Range<usize>> {
+        Some(self.offsets[l]..*self.offsets.get(l + 1)?)
     }
 
-    /// Layer `l`'s weights as an `out × in` view and its bias. Panics if `l` is not a layer.
-    pub fn layer(&self, l: usize) -> (StridedView<'_, T>, &[T]) {
+    /// Layer `l`'s weights as an `out × in` view and its bias; `None` past the last layer.
+    pub fn layer(&self, l: usize) -> Option<(StridedView<'_, T>, &[T])> {
+        let p = &self.params[self.layer_range(l)?];
         let (fan_in, fan_out) = (self.sizes[l], self.sizes[l + 1]);
-        let p = &self.params[self.layer_range(l)];
         let (w, b) = p.split_at(fan_in * fan_out);
-        (
+        Some((
             StridedView::from_slice_with_strides(w, fan_out, fan_in, fan_in, 1),
             b,
-        )
+        ))
     }
 
     /// Layer `l`'s weights as a row-major `out × in` matrix over the flat parameters.
@@ -746,6 +799,9 @@ impl<T: Real> Mlp<T> {
             // ∂L/∂W = Δ·Xᵀ; Xᵀ is the activation buffer read row-major.
             if fan_out <= NARROW {
                 weight_grad_narrow(delta, a_in, gw, fan_in, fan_out);
+            } else if fan_in <= NARROW {
+                grow(&mut ws.scratch, fan_in * fan_out);
+                weight_grad_narrow_in(delta, a_in, gw, &mut ws.scratch, fan_in, fan_out);
             } else {
                 gemm(
                     &mut row_major_mut(gw, fan_out, fan_in),
@@ -759,8 +815,9 @@ impl<T: Real> Mlp<T> {
                 // ∂L/∂X = Wᵀ·Δ; the row-major `out × in` weights are a column-major `in × out`.
                 let w = &self.params[self.offsets[l]..self.offsets[l] + fan_in * fan_out];
                 let dx = &mut next[..fan_in * n];
-                if fan_out <= NARROW {
-                    input_grad_narrow(w, delta, dx, fan_in, fan_out);
+                if fan_in <= NARROW {
+                    grow(&mut ws.scratch, fan_in * fan_out);
+                    input_grad_narrow_in(w, delta, dx, &mut ws.scratch, fan_in, fan_out);
                 } else {
                     gemm(
                         &mut col_major_mut(dx, fan_in, n),
@@ -941,7 +998,7 @@ mod tests {
         net.forward(x, &mut ws).unwrap().component_mul(c).sum()
     }
 
-    /// Narrow layers (≤ 8 outputs, hand kernels) and wide ones (gemm), in both directions.
+    /// Narrow layers (≤ 2 outputs or inputs: hand kernels) and wide ones (gemm).
     const SHAPES: &[&[usize]] = &[
         &[3, 5, 4, 2],
         &[1, 7, 1],
@@ -1083,6 +1140,36 @@ mod tests {
     }
 
     #[test]
+    fn warm_workspace_is_reused_without_reallocating() {
+        let mut rng = Pcg64Mcg::new(31);
+        let acts = [Activation::Relu, Activation::Tanh, Activation::Identity];
+        let net = Mlp::<f32>::new(&[2, 16, 16, 1], &acts, Init::Auto, &mut rng).unwrap();
+        let (big, small) = (DMatrix::<f32>::zeros(2, 64), DMatrix::<f32>::zeros(2, 7));
+        let mut grad = vec![0.0; net.num_params()];
+        let mut ws = Workspace::new();
+        net.forward(&big, &mut ws).unwrap();
+        net.backward_with_input_grad(&mut ws, &DMatrix::zeros(1, 64), &mut grad)
+            .unwrap();
+        net.jvp(&big, &grad, &mut ws).unwrap();
+        let buffers = |ws: &Workspace<f32>| {
+            let mut p: Vec<*const f32> = ws.outputs.iter().map(|b| b.as_ptr()).collect();
+            p.extend(ws.delta.iter().chain(&ws.tangent).map(|b| b.as_ptr()));
+            p.push(ws.input.as_ptr());
+            p.push(ws.scratch.as_ptr());
+            p
+        };
+        let before = buffers(&ws);
+        for x in [&small, &big, &small] {
+            net.forward(x, &mut ws).unwrap();
+            let dy = DMatrix::from_element(1, x.ncols(), 1.0);
+            net.backward_with_input_grad(&mut ws, &dy, &mut grad)
+                .unwrap();
+            net.jvp(x, &grad, &mut ws).unwrap();
+        }
+        assert_eq!(buffers(&ws), before);
+    }
+
+    #[test]
     fn bad_shapes_and_calls_are_typed_errors() {
         let mut rng = Pcg64Mcg::new(1);
         assert!(matches!(
@@ -1149,6 +1236,41 @@ mod tests {
     }
 
     #[test]
+    fn init_respects_its_bounds_and_the_rng() {
+        let sizes = [6, 40, 3];
+        let acts = [Activation::Relu, Activation::Identity];
+        for init in [Init::Xavier, Init::He, Init::Auto, Init::Torch] {
+            let net = Mlp::<f64>::new(&sizes, &acts, init, &mut Pcg64Mcg::new(21)).unwrap();
+            for l in 0..2 {
+                let (fan_in, fan_out) = (sizes[l], sizes[l + 1]);
+                let xavier = (6.0 / (fan_in + fan_out) as f64).sqrt();
+                let he = (6.0 / fan_in as f64).sqrt();
+                let bound = match (init, l) {
+                    (Init::Xavier, _) | (Init::Auto, 1) => xavier,
+                    (Init::He, _) | (Init::Auto, _) => he,
+                    (Init::Torch, _) => 1.0 / (fan_in as f64).sqrt(),
+                };
+                let (w, b) = net.layer(l).unwrap();
+                let max = w.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                // Uniform on (−a, a): the largest of 240 or 120 draws is close to a.
+                assert!(
+                    max <= bound && max > 0.9 * bound,
+                    "{init:?} layer {l}: {max} vs {bound}"
+                );
+                if init == Init::Torch {
+                    assert!(b.iter().all(|v| v.abs() <= bound) && b.iter().any(|v| *v != 0.0));
+                } else {
+                    assert!(b.iter().all(|v| *v == 0.0));
+                }
+            }
+            let other = Mlp::<f64>::new(&sizes, &acts, init, &mut Pcg64Mcg::new(23)).unwrap();
+            assert_ne!(net.params(), other.params());
+            let again = Mlp::<f64>::new(&sizes, &acts, init, &mut Pcg64Mcg::new(21)).unwrap();
+            assert_eq!(net, again);
+        }
+    }
+
+    #[test]
     fn params_are_in_gene_core_order() {
         // 2 → 3 layer: weights row-major (o, i) at o·2 + i, then bias; check by forward.
         let params: Vec<f32> = vec![1.0, 2.0, -3.0, 0.5, 0.0, -1.0, 0.5, 1.0, -2.0];
@@ -1158,7 +1280,8 @@ mod tests {
         // Same numbers as gene-core's dense_matches_hand_computation: [0.5, -5.5, -1].
         let y: Vec<f32> = net.forward(&x, &mut ws).unwrap().iter().copied().collect();
         assert_eq!(y, [0.5, -5.5, -1.0]);
-        let (w, b) = net.layer(0);
+        let (w, b) = net.layer(0).unwrap();
+        assert!(net.layer(1).is_none() && net.layer_range(1).is_none());
         assert_eq!(w[(1, 0)], -3.0);
         assert_eq!(b, &[0.5, 1.0, -2.0]);
     }
