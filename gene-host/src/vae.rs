@@ -97,11 +97,15 @@ pub struct VaeConfig {
     pub latent_dim: usize,
     /// Hidden sizes `H1`, `H2` of encoder and decoder (default: 32, 32, paper).
     pub hidden: [usize; 2],
-    /// Adam step size (default: 1e-4, paper Table 3).
+    /// Adam step size (default: 1e-3; the paper's Table 3 says 1e-4). With 1e-4 and 3 epochs
+    /// the VAE is under-trained on the few thousand states a GENE period buffers: in the
+    /// `gene-host` demo (four refits of 3,000–6,000 states, four seeds) reconstruction MSE
+    /// ranged 0.002–0.05 at 1e-4 and was 0.0002–0.0004 at 1e-3 on every refit, and refused
+    /// (off-corridor) decoded states fell accordingly. [`VaeConfig::reference`] keeps 1e-4.
     pub learning_rate: f64,
     /// Passes over the training set (default: 3, paper Table 3).
     pub epochs: usize,
-    /// States per Adam step (default: 16). Not in the paper. With lr 1e-4 and 3 epochs the
+    /// States per Adam step (default: 16). Not in the paper. With 3 epochs the
     /// number of steps, `3·⌈N/B⌉`, decides whether the VAE learns anything: at `B = 256` the
     /// encodings of 10,000 maze states stay one to three KDE bandwidths wide (posterior
     /// collapse, as in DESIGN's PyTorch run), at `B = 16` they span fifty to eighty (measured
@@ -130,7 +134,7 @@ impl Default for VaeConfig {
         Self {
             latent_dim: 1,
             hidden: [32, 32],
-            learning_rate: 1e-4,
+            learning_rate: 1e-3,
             epochs: 3,
             batch_size: 16,
             kl_weight: 0.001,
@@ -147,6 +151,7 @@ impl VaeConfig {
     /// kept for comparison and benches.
     pub fn reference() -> Self {
         Self {
+            learning_rate: 1e-4,
             batch_size: 256,
             kl_weight: 1.0,
             initial_log_var: None,

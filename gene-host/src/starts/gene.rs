@@ -207,6 +207,8 @@ impl Reservoir {
 }
 
 type Validity = Box<dyn FnMut(&[f32]) -> bool + Send>;
+/// One generation's start states, model blob and (partial) report.
+type Generated = (Vec<Vec<f32>>, Vec<u8>, RefitReport);
 
 /// The GENE loop for states of a run-time number of components.
 pub struct Gene {
@@ -380,7 +382,7 @@ impl Gene {
     fn generate<const SC: usize, const K: usize>(
         &mut self,
         host_vae: &HostVae,
-    ) -> Result<(Vec<Vec<f32>>, Vec<u8>, RefitReport), StartError> {
+    ) -> Result<Generated, StartError> {
         let dim = self.state_dim;
         let [h1, h2] = HIDDEN;
         debug_assert_eq!((h1, h2), (32, 32));
