@@ -6,5 +6,6 @@
 
 pub mod env;
 pub mod nn;
+pub mod rl;
 pub mod starts;
 pub mod vae;

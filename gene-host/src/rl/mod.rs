@@ -1,0 +1,74 @@
+//! Reinforcement-learning algorithms (paper Table 3's base learners): PPO (Maze), TRPO (Maze
+//! Ant) and MADDPG (Cooperative Navigation). Each reads top to bottom in its own file; the
+//! pieces they share (GAE, Gaussian policies, replay) live once here or in [`crate::nn`].
+//!
+//! Learners know environments only through observations, actions and rewards, and know
+//! nothing of GENE: the experiment runner drives them through [`Agent`] / [`MultiAgent`],
+//! one call per environment step. Start-state methods change where episodes begin, not this
+//! interface. (RND adds an intrinsic reward to what the runner passes in; HER relabels
+//! MADDPG's replay — both hook in at the learner, see their files.)
+
+use rand_core::RngCore;
+
+/// Errors of learners.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RlError {
+    /// An observation, action or reward had the wrong length or a non-finite value.
+    #[error("bad input: {0}")]
+    BadInput(String),
+    /// A setting is out of range.
+    #[error("invalid configuration: {0}")]
+    InvalidConfig(&'static str),
+    /// A network error.
+    #[error(transparent)]
+    Nn(#[from] crate::nn::NnError),
+    /// An update produced non-finite parameters (it was rolled back).
+    #[error("update diverged: {0}")]
+    Diverged(&'static str),
+}
+
+/// Statistics of one learner update, with stable keys for logs (`losses/...`, `charts/...`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct UpdateStats {
+    /// `(key, value)` pairs, e.g. `("losses/value", 0.12)`.
+    pub values: Vec<(&'static str, f64)>,
+}
+
+/// A single-agent learner. The runner calls [`Agent::act`] with the current observation,
+/// steps the environment with the action, then calls [`Agent::observe`] with what followed.
+/// The learner updates itself when it has collected enough (its batch size).
+pub trait Agent {
+    /// The action for `obs`: sampled from the policy when `explore`, its mean/mode otherwise
+    /// (evaluation). Calls with `explore = false` record nothing.
+    fn act(&mut self, obs: &[f32], explore: bool, rng: &mut dyn RngCore) -> Vec<f32>;
+    /// The outcome of the last explored `act`: reward (binary reward plus any intrinsic
+    /// bonus), the next observation, and the two end flags (never merged: a truncated
+    /// episode is bootstrapped, a terminated one is not). Returns the stats of an update if
+    /// this transition completed a batch.
+    fn observe(
+        &mut self,
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+        truncated: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Option<UpdateStats>, RlError>;
+}
+
+/// A multi-agent learner over a PettingZoo-style parallel environment, one observation and
+/// action per agent. Centralised critics see all agents' observations and actions.
+pub trait MultiAgent {
+    /// Actions for every agent; noisy when `explore`, deterministic otherwise.
+    fn act(&mut self, obs: &[Vec<f32>], explore: bool, rng: &mut dyn RngCore) -> Vec<Vec<f32>>;
+    /// The outcome of the last explored `act` (per-agent rewards, next observations, the
+    /// episode's end flags). Returns update stats when an update ran.
+    fn observe(
+        &mut self,
+        rewards: &[f32],
+        next_obs: &[Vec<f32>],
+        terminated: bool,
+        truncated: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Option<UpdateStats>, RlError>;
+}
