@@ -5,6 +5,7 @@
 #![deny(missing_docs)]
 
 pub mod env;
+pub mod experiment;
 pub mod nn;
 pub mod rl;
 pub mod starts;

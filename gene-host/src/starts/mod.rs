@@ -73,3 +73,22 @@ pub(crate) fn check_state(x: &[f32], expected: usize) -> Result<(), StartError> 
         None => Ok(()),
     }
 }
+
+/// The base learner alone (`--method none`): every episode starts from the initial state.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct InitialOnly;
+
+impl StartStrategy for InitialOnly {
+    fn name(&self) -> &'static str {
+        "none"
+    }
+    fn observe(&mut self, _state: &[f32]) -> Result<(), StartError> {
+        Ok(())
+    }
+    fn end_episode(&mut self, _success: bool) -> Result<(), StartError> {
+        Ok(())
+    }
+    fn next_start(&mut self, _rng: &mut dyn RngCore) -> Start {
+        Start::Initial
+    }
+}
