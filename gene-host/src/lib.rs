@@ -7,6 +7,7 @@
 pub mod env;
 pub mod experiment;
 pub mod nn;
+pub mod plot;
 pub mod rl;
 pub mod starts;
 pub mod vae;

@@ -50,7 +50,7 @@
 use std::time::{Duration, Instant};
 
 use gene_core::buffer::reservoir_replacement;
-use gene_core::kde::{Bandwidth, Encoded};
+use gene_core::kde::{Bandwidth, Encoded, Kde};
 use gene_core::{GeneratorConfig, Mode, Model, Output, Stage, Vae, Workspace};
 use rand_core::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
@@ -159,6 +159,9 @@ pub struct RefitReport {
     pub replaced_by_nearest: usize,
     /// The start states generated (`T`, fewer only if even buffered states were refused).
     pub starts: Vec<Vec<f32>>,
+    /// For `k = 1`: `[z, f0(z), f1(z), f(z)]` at 200 points across the candidate box (paper
+    /// Fig. 4's density curves); empty for `k > 1`.
+    pub profile: Vec<[f32; 4]>,
     /// Time of each stage.
     pub times: StageTimes,
 }
@@ -510,6 +513,11 @@ impl Gene {
                 }
             }
         }
+        let profile = if K == 1 {
+            density_profile(&mut enc0, &mut enc1, gen_config.bandwidth, self.config.mode)?
+        } else {
+            Vec::new()
+        };
         let model = Model {
             vae,
             bandwidth: gen_config.bandwidth,
@@ -528,10 +536,53 @@ impl Gene {
             checked,
             replaced_by_nearest,
             starts: Vec::new(),
+            profile,
             times,
         };
         Ok((valid, blob, report))
     }
+}
+
+/// `[z, f0, f1, f]` at 200 points across the box of the encodings widened by `3h` (1-D
+/// encodings), from the encodings a generation left in its workspace.
+fn density_profile<const K: usize>(
+    enc0: &mut [Encoded<K>],
+    enc1: &mut [Encoded<K>],
+    h: Bandwidth,
+    mode: Mode,
+) -> Result<Vec<[f32; 4]>, StartError> {
+    fn fit<const K: usize>(
+        e: &mut [Encoded<K>],
+        h: Bandwidth,
+    ) -> gene_core::Result<Option<Kde<'_, K>>> {
+        if e.is_empty() {
+            Ok(None)
+        } else {
+            Kde::fit(e, &mut [], h).map(Some)
+        }
+    }
+    let (kde0, kde1) = (fit(enc0, h)?, fit(enc1, h)?);
+    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+    for k in kde0.iter().chain(kde1.iter()) {
+        let (l, u) = k.bounds();
+        lo = lo.min(l[0]);
+        hi = hi.max(u[0]);
+    }
+    let (lo, hi) = (lo - 3.0 * h.get(), hi + 3.0 * h.get());
+    Ok((0..200)
+        .map(|i| {
+            let z = lo + (hi - lo) * i as f32 / 199.0;
+            let mut q = [0.0; K];
+            q[0] = z;
+            let f0 = kde0.as_ref().map_or(0.0, |k| k.density(&q));
+            let f1 = kde1.as_ref().map_or(0.0, |k| k.density(&q));
+            let f = match mode {
+                Mode::Gene => (f0 - f1).abs(),
+                Mode::GeneE => f0,
+            };
+            [z, f0 as f32, f1 as f32, f as f32]
+        })
+        .collect())
 }
 
 impl StartStrategy for Gene {
