@@ -102,12 +102,15 @@ pub struct RunOutcome {
     pub train_steps: usize,
 }
 
+/// A callback run after every training episode with its record and the run so far.
+pub type EpisodeHook<'a> = Box<dyn FnMut(&EpisodeRecord, &RunOutcome) + 'a>;
+
 /// Drives one run; `on_episode` sees each training episode as it ends (progress bars).
 pub struct Runner<'a> {
     /// Loop settings.
     pub config: LoopConfig,
     /// Called after every training episode.
-    pub on_episode: Box<dyn FnMut(&EpisodeRecord, &RunOutcome) + 'a>,
+    pub on_episode: EpisodeHook<'a>,
 }
 
 impl<'a> Runner<'a> {
