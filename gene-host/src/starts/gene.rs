@@ -49,13 +49,12 @@
 
 use std::time::{Duration, Instant};
 
-use gene_core::buffer::reservoir_replacement;
 use gene_core::kde::{Bandwidth, Encoded, Kde};
 use gene_core::{GeneratorConfig, Mode, Model, Output, Stage, Vae, Workspace};
 use rand_core::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
 
-use super::{Start, StartError, StartStrategy, check_state};
+use super::{Reservoir, Start, StartError, StartStrategy, check_state};
 use crate::vae::{HostVae, VaeConfig};
 
 /// Largest state the GENE loop handles (components).
@@ -164,49 +163,6 @@ pub struct RefitReport {
     pub profile: Vec<[f32; 4]>,
     /// Time of each stage.
     pub times: StageTimes,
-}
-
-/// A uniform reservoir of states with a runtime capacity and dimension (Vitter's algorithm R,
-/// the step shared with gene-core's fixed-size buffer).
-#[derive(Debug, Clone)]
-struct Reservoir {
-    dim: usize,
-    states: Vec<f32>,
-    seen: u64,
-    capacity: usize,
-}
-
-impl Reservoir {
-    fn new(dim: usize, capacity: usize) -> Self {
-        Self {
-            dim,
-            states: Vec::new(),
-            seen: 0,
-            capacity,
-        }
-    }
-
-    fn len(&self) -> usize {
-        self.states.len() / self.dim
-    }
-
-    fn push(&mut self, s: &[f32], rng: &mut Pcg64) {
-        if self.len() < self.capacity {
-            self.states.extend_from_slice(s);
-        } else if let Some(j) = reservoir_replacement(self.seen, self.capacity, rng) {
-            self.states[j * self.dim..(j + 1) * self.dim].copy_from_slice(s);
-        }
-        self.seen += 1;
-    }
-
-    fn iter(&self) -> std::slice::ChunksExact<'_, f32> {
-        self.states.chunks_exact(self.dim)
-    }
-
-    fn clear(&mut self) {
-        self.states.clear();
-        self.seen = 0;
-    }
 }
 
 type Validity = Box<dyn FnMut(&[f32]) -> bool + Send>;

@@ -5,9 +5,15 @@
 
 use rand_core::RngCore;
 
+pub mod demonstration;
 pub mod gene;
+pub mod history;
+pub mod uniform;
 
+pub use demonstration::Demonstration;
 pub use gene::{Gene, GeneConfig, HIDDEN, MAX_STATE_DIM, RefitReport, StageTimes};
+pub use history::History;
+pub use uniform::Uniform;
 
 /// Where the next episode starts.
 #[derive(Debug, Clone, PartialEq)]
@@ -58,6 +64,55 @@ pub trait StartStrategy {
     fn end_episode(&mut self, success: bool) -> Result<(), StartError>;
     /// Where the next episode starts.
     fn next_start(&mut self, rng: &mut dyn RngCore) -> Start;
+}
+
+/// A uniform reservoir of states with a runtime capacity and dimension (Vitter's algorithm R,
+/// the step shared with gene-core's fixed-size buffer).
+#[derive(Debug, Clone)]
+pub(crate) struct Reservoir {
+    dim: usize,
+    states: Vec<f32>,
+    seen: u64,
+    capacity: usize,
+}
+
+impl Reservoir {
+    pub(crate) fn new(dim: usize, capacity: usize) -> Self {
+        Self {
+            dim,
+            states: Vec::new(),
+            seen: 0,
+            capacity,
+        }
+    }
+
+    pub(crate) fn len(&self) -> usize {
+        self.states.len() / self.dim
+    }
+
+    pub(crate) fn push(&mut self, s: &[f32], rng: &mut rand_pcg::Pcg64) {
+        if self.len() < self.capacity {
+            self.states.extend_from_slice(s);
+        } else if let Some(j) =
+            gene_core::buffer::reservoir_replacement(self.seen, self.capacity, rng)
+        {
+            self.states[j * self.dim..(j + 1) * self.dim].copy_from_slice(s);
+        }
+        self.seen += 1;
+    }
+
+    pub(crate) fn get(&self, i: usize) -> &[f32] {
+        &self.states[i * self.dim..(i + 1) * self.dim]
+    }
+
+    pub(crate) fn iter(&self) -> std::slice::ChunksExact<'_, f32> {
+        self.states.chunks_exact(self.dim)
+    }
+
+    pub(crate) fn clear(&mut self) {
+        self.states.clear();
+        self.seen = 0;
+    }
 }
 
 /// The first non-finite component of `x`, as an error.
