@@ -505,3 +505,410 @@ mod tests {
         );
     }
 }
+
+/// The three environments of the paper, each with its base learner (Table 3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case", tag = "name")]
+pub enum EnvKind {
+    /// Maze, PPO.
+    Maze,
+    /// Maze Ant, TRPO.
+    MazeAnt,
+    /// Cooperative Navigation with `agents` agents, MADDPG.
+    CoopNav {
+        /// 2..=4.
+        agents: usize,
+    },
+}
+
+impl EnvKind {
+    /// The CLI name (`maze`, `maze-ant`, `coop-nav`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            EnvKind::Maze => "maze",
+            EnvKind::MazeAnt => "maze-ant",
+            EnvKind::CoopNav { .. } => "coop-nav",
+        }
+    }
+
+    /// GENE's `T` for this environment (paper Table 3).
+    pub fn period(&self) -> usize {
+        match self {
+            EnvKind::Maze => 200,
+            EnvKind::MazeAnt => 100,
+            EnvKind::CoopNav { .. } => 400,
+        }
+    }
+}
+
+/// Start-state methods the runner builds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MethodKind {
+    /// GENE, `f = |f0 − f1|`.
+    Gene,
+    /// GENE_e, `f = f0`.
+    GeneE,
+    /// The base learner alone.
+    None,
+}
+
+impl MethodKind {
+    /// The CLI name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            MethodKind::Gene => "gene",
+            MethodKind::GeneE => "gene-e",
+            MethodKind::None => "none",
+        }
+    }
+}
+
+/// Everything that defines one run; written to `result.json` beside its results.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunSpec {
+    /// Environment (and so base learner).
+    pub env: EnvKind,
+    /// Start-state method.
+    pub method: MethodKind,
+    /// Seed of every random choice in the run.
+    pub seed: u64,
+    /// Probability of a generated start (default 0.8).
+    pub p: f64,
+    /// GENE's encoding dimension (default 1).
+    pub k: usize,
+    /// Loop settings (budget, evaluation, solved criterion).
+    pub loop_config: LoopConfig,
+}
+
+impl RunSpec {
+    /// A run with the defaults of its environment.
+    pub fn new(env: EnvKind, method: MethodKind, seed: u64) -> Self {
+        let max_episodes = match env {
+            EnvKind::Maze => 4000,
+            EnvKind::MazeAnt => 1000,
+            EnvKind::CoopNav { .. } => 4000,
+        };
+        Self {
+            env,
+            method,
+            seed,
+            p: 0.8,
+            k: 1,
+            loop_config: LoopConfig {
+                max_episodes,
+                ..LoopConfig::default()
+            },
+        }
+    }
+
+    /// `{env}__{method}__{seed}` (CleanRL's run naming), with the agent count for coop-nav.
+    pub fn name(&self) -> String {
+        match self.env {
+            EnvKind::CoopNav { agents } => {
+                format!("coop-nav-{agents}__{}__{}", self.method.name(), self.seed)
+            }
+            _ => format!("{}__{}__{}", self.env.name(), self.method.name(), self.seed),
+        }
+    }
+}
+
+/// What [`execute`] returns: the loop's outcome and, for GENE, its refits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunResult {
+    /// Episodes, solved or not, time split.
+    pub outcome: RunOutcome,
+    /// GENE's refit reports (empty for other methods).
+    pub refits: Vec<crate::starts::RefitReport>,
+    /// Share of decoded states the environment refused (GENE only).
+    pub refusal_rate: Option<f64>,
+}
+
+/// Errors of writing or reading a run directory.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum OutputError {
+    /// Reading or writing a file.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What went wrong.
+        source: std::io::Error,
+    },
+    /// A JSON file did not parse or lacks a field.
+    #[error("{path}: {message}")]
+    Format {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// Drawing a figure.
+    #[error(transparent)]
+    Render(#[from] crate::env::render::RenderError),
+}
+
+fn write_file(path: &std::path::Path, contents: &[u8]) -> Result<(), OutputError> {
+    std::fs::write(path, contents).map_err(|source| OutputError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+fn read_file(path: &std::path::Path) -> Result<String, OutputError> {
+    std::fs::read_to_string(path).map_err(|source| OutputError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Write `result.json` (the whole spec, `solved`, `episodes_to_solve`, wall time, the Table 1
+/// time split, the refusal rate, one summary per refit), `curve.csv` (per episode: success,
+/// started from a generated state, evaluation success) and `refits.json` (generated starts and
+/// density profiles per refit, for `gene plot`) into `dir`.
+pub fn write_results(
+    dir: &std::path::Path,
+    spec: &RunSpec,
+    result: &RunResult,
+    wall: Duration,
+) -> Result<(), OutputError> {
+    let o = &result.outcome;
+    let secs = |d: Duration| d.as_secs_f64();
+    let refits: Vec<serde_json::Value> = result
+        .refits
+        .iter()
+        .map(|r| {
+            serde_json::json!({
+                "refit": r.refit, "episode": r.episode, "failed": r.failed, "successful": r.successful,
+                "reconstruction_mse": r.reconstruction_mse, "spread_in_bandwidths": r.spread_in_bandwidths,
+                "tries": r.tries, "refused": r.refused, "checked": r.checked,
+                "replaced_by_nearest": r.replaced_by_nearest,
+                "times_s": {"train": secs(r.times.train), "encode": secs(r.times.encode), "kde": secs(r.times.kde),
+                            "score": secs(r.times.score), "sample": secs(r.times.sample)},
+            })
+        })
+        .collect();
+    let total = o.time.interaction_s + o.time.rl_update_s + o.time.generator_s;
+    let share = |x: f64| if total > 0.0 { x / total } else { 0.0 };
+    let json = serde_json::json!({
+        "name": spec.name(),
+        "config": spec,
+        "solved": o.episodes_to_solve.is_some(),
+        "episodes_to_solve": o.episodes_to_solve,
+        "training_episodes": o.episodes.len(),
+        "train_steps": o.train_steps,
+        "wall_time_s": wall.as_secs_f64(),
+        "time_split_s": o.time,
+        "time_split_share": {"interaction": share(o.time.interaction_s), "rl_update": share(o.time.rl_update_s),
+                              "generator": share(o.time.generator_s)},
+        "refused_starts": o.refused_starts,
+        "generator_refusal_rate": result.refusal_rate,
+        "refits": refits,
+    });
+    let pretty = serde_json::to_vec_pretty(&json).expect("a JSON value always serialises");
+    write_file(&dir.join("result.json"), &pretty)?;
+    write_file(&dir.join("curve.csv"), curve_csv(&o.episodes).as_bytes())?;
+    let detail: Vec<serde_json::Value> = result
+        .refits
+        .iter()
+        .map(|r| serde_json::json!({"refit": r.refit, "episode": r.episode, "starts": r.starts, "profile": r.profile}))
+        .collect();
+    let detail = serde_json::json!({"env": spec.env, "refits": detail});
+    write_file(
+        &dir.join("refits.json"),
+        &serde_json::to_vec(&detail).expect("a JSON value always serialises"),
+    )
+}
+
+/// Draw a run directory's figures: `learning_curve.png` and, when GENE refitted,
+/// `generated_starts.png` (paper Fig. 4: generated start states over the top view and
+/// `f0`, `f1`, `f` over the encoding space at up to four refits). Returns the files written.
+pub fn plot_run(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>, OutputError> {
+    use crate::plot::{Chart, Image, Series, moving_average};
+    let mut written = Vec::new();
+    let curve_path = dir.join("curve.csv");
+    let curve = read_file(&curve_path)?;
+    let bad = |message: &str| OutputError::Format {
+        path: curve_path.clone(),
+        message: message.to_string(),
+    };
+    let (mut episode, mut success, mut generated, mut eval) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for line in curve.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != 5 {
+            return Err(bad("expected 5 columns"));
+        }
+        let num = |s: &str| s.parse::<f64>().map_err(|_| bad("not a number"));
+        episode.push(num(f[0])?);
+        success.push(num(f[1])?);
+        generated.push(num(f[2])?);
+        if !f[3].is_empty() {
+            eval.push([num(f[0])?, num(f[3])?]);
+        }
+    }
+    let window = (episode.len() / 20).clamp(1, 100);
+    let smooth = |xs: &[f64]| -> Vec<[f64; 2]> {
+        episode
+            .iter()
+            .zip(moving_average(xs, window))
+            .map(|(&e, v)| [e, v])
+            .collect()
+    };
+    let eval_y: Vec<f64> = eval.iter().map(|p| p[1]).collect();
+    let eval_smooth: Vec<[f64; 2]> = eval
+        .iter()
+        .zip(moving_average(&eval_y, window))
+        .map(|(p, v)| [p[0], v])
+        .collect();
+    let chart = Chart {
+        title: format!(
+            "{} (moving average over {window} episodes)",
+            dir.file_name().and_then(|n| n.to_str()).unwrap_or("run")
+        ),
+        x_label: "training episode".into(),
+        y_label: "rate".into(),
+        series: vec![
+            Series {
+                label: "training success".into(),
+                points: smooth(&success),
+                band: None,
+            },
+            Series {
+                label: "evaluation success".into(),
+                points: eval_smooth,
+                band: None,
+            },
+            Series {
+                label: "generated starts".into(),
+                points: smooth(&generated),
+                band: None,
+            },
+        ],
+        y_range: Some([0.0, 1.0]),
+    };
+    let path = dir.join("learning_curve.png");
+    chart.write_png(&path, 720, 420)?;
+    written.push(path);
+
+    let refits_path = dir.join("refits.json");
+    let detail: serde_json::Value =
+        serde_json::from_str(&read_file(&refits_path)?).map_err(|e| OutputError::Format {
+            path: refits_path.clone(),
+            message: e.to_string(),
+        })?;
+    let refits = detail["refits"].as_array().cloned().unwrap_or_default();
+    if refits.is_empty() {
+        return Ok(written);
+    }
+    let env: EnvKind = match detail["env"]["name"].as_str() {
+        Some("maze") => EnvKind::Maze,
+        Some("maze-ant") => EnvKind::MazeAnt,
+        Some("coop-nav") => EnvKind::CoopNav {
+            agents: detail["env"]["agents"].as_u64().unwrap_or(2) as usize,
+        },
+        _ => {
+            return Err(OutputError::Format {
+                path: refits_path,
+                message: "unknown env".into(),
+            });
+        }
+    };
+    let picks: Vec<usize> = {
+        let n = refits.len();
+        let mut v: Vec<usize> = (0..4.min(n))
+            .map(|i| if n <= 4 { i } else { i * (n - 1) / 3 })
+            .collect();
+        v.dedup();
+        v
+    };
+    let (cell, chart_h) = (300u32, 240u32);
+    let mut img = Image::new(cell * picks.len() as u32, cell + chart_h + 24);
+    for (col, &i) in picks.iter().enumerate() {
+        let r = &refits[i];
+        let heat: Vec<[f32; 2]> = r["starts"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|s| s.as_array())
+            .flat_map(|s| {
+                let v: Vec<f32> = s
+                    .iter()
+                    .filter_map(|x| x.as_f64())
+                    .map(|x| x as f32)
+                    .collect();
+                v.chunks_exact(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>()
+            })
+            .collect();
+        let overlay = crate::env::render::Overlay {
+            heat: &heat,
+            bins: 30,
+            size: cell,
+            ..Default::default()
+        };
+        let canvas = match env {
+            EnvKind::Maze => {
+                crate::env::render::render(&crate::env::maze::Maze::default(), &overlay)?
+            }
+            EnvKind::MazeAnt => {
+                crate::env::render::render(&crate::env::maze_ant::MazeAnt::default(), &overlay)?
+            }
+            EnvKind::CoopNav { agents } => {
+                let config = crate::env::coop_nav::CoopNavConfig {
+                    num_agents: agents,
+                    ..Default::default()
+                };
+                let nav = crate::env::coop_nav::CoopNav::new(config).map_err(|e| {
+                    OutputError::Format {
+                        path: refits_path.clone(),
+                        message: e.to_string(),
+                    }
+                })?;
+                crate::env::render::render(&nav, &overlay)?
+            }
+        };
+        img.blit(&canvas, (col as u32 * cell) as i64, 20);
+        let label = format!("refit {} (episode {})", r["refit"], r["episode"]);
+        img.text((col as u32 * cell) as i64 + 8, 4, &label, 1, [0, 0, 0]);
+        let profile: Vec<[f64; 4]> = r["profile"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|p| {
+                let p = p.as_array()?;
+                Some([
+                    p.first()?.as_f64()?,
+                    p.get(1)?.as_f64()?,
+                    p.get(2)?.as_f64()?,
+                    p.get(3)?.as_f64()?,
+                ])
+            })
+            .collect();
+        if !profile.is_empty() {
+            let series = |label: &str, j: usize| Series {
+                label: label.into(),
+                points: profile.iter().map(|p| [p[0], p[j]]).collect(),
+                band: None,
+            };
+            let chart = Chart {
+                title: String::new(),
+                x_label: "encoding z".into(),
+                y_label: "density".into(),
+                series: vec![series("f0", 1), series("f1", 2), series("f", 3)],
+                y_range: None,
+            };
+            chart.draw(
+                &mut img,
+                (col as u32 * cell) as i64,
+                (cell + 24) as i64,
+                cell as i64,
+                chart_h as i64,
+            );
+        }
+    }
+    let path = dir.join("generated_starts.png");
+    img.write_png(&path)?;
+    written.push(path);
+    Ok(written)
+}
