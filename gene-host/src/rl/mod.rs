@@ -8,6 +8,10 @@
 //! interface. (RND adds an intrinsic reward to what the runner passes in; HER relabels
 //! MADDPG's replay — both hook in at the learner, see their files.)
 
+pub mod common;
+pub mod ppo;
+pub mod trpo;
+
 use rand_core::RngCore;
 
 /// Errors of learners.

@@ -1,0 +1,562 @@
+//! Pieces PPO and TRPO share, written once: the diagonal Gaussian policy (mean from an MLP,
+//! state-independent learned log-std), its log-density, entropy and KL, generalised advantage
+//! estimation (Schulman et al., 2016), running observation statistics, advantage
+//! normalisation, the on-policy rollout buffer, the pending-transition bookkeeping of
+//! [`crate::rl::Agent`], and a soft (Polyak) target update for off-policy learners.
+
+use nalgebra::DMatrix;
+use rand_core::RngCore;
+
+use super::RlError;
+use crate::nn::{Activation, Init, Mlp, Workspace, fill_standard_normal};
+
+/// `½ ln(2π)`, the constant of a unit Gaussian's log-density.
+pub const HALF_LN_TWO_PI: f64 = 0.918_938_533_204_672_7;
+
+/// A multilayer perceptron `in → hidden… → out` with ReLU hidden layers and a linear output,
+/// He-initialised; the output layer's weights are scaled by `output_scale` (0.01 for a policy
+/// mean, as CleanRL does, so the first policy is close to `N(0, σ²)`; 1 for a critic).
+pub fn relu_mlp(
+    input: usize,
+    hidden: &[usize],
+    output: usize,
+    output_scale: f32,
+    rng: &mut dyn RngCore,
+) -> Result<Mlp<f32>, RlError> {
+    let mut sizes = Vec::with_capacity(hidden.len() + 2);
+    sizes.push(input);
+    sizes.extend_from_slice(hidden);
+    sizes.push(output);
+    let mut acts = vec![Activation::Relu; hidden.len()];
+    acts.push(Activation::Identity);
+    let mut net = Mlp::new(&sizes, &acts, Init::Auto, &mut &mut *rng)?;
+    let last = net.num_layers() - 1;
+    let range = net.layer_range(last).expect("the last layer exists");
+    let weights = sizes[last] * output;
+    for w in &mut net.params_mut()[range.start..range.start + weights] {
+        *w *= output_scale;
+    }
+    Ok(net)
+}
+
+/// Checks that `x` has `expected` finite components.
+pub fn check_vector(what: &str, x: &[f32], expected: usize) -> Result<(), RlError> {
+    if x.len() != expected {
+        return Err(RlError::BadInput(format!(
+            "{what} has {} components, expected {expected}",
+            x.len()
+        )));
+    }
+    if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+        return Err(RlError::BadInput(format!(
+            "{what} component {i} is not finite"
+        )));
+    }
+    Ok(())
+}
+
+/// `n` samples of `dim` values each, stored sample after sample, as a `dim × n` matrix
+/// (samples are columns, as [`crate::nn`] wants).
+pub fn columns(data: &[f32], dim: usize) -> DMatrix<f32> {
+    DMatrix::from_column_slice(dim, data.len() / dim, data)
+}
+
+/// The log-density of `action` under `N(mean, diag(exp(log_std))²)`, accumulated in `f64`.
+pub fn gaussian_log_prob(action: &[f32], mean: &[f32], log_std: &[f32]) -> f64 {
+    let mut lp = 0.0;
+    for j in 0..action.len() {
+        let s = f64::from(log_std[j]);
+        let z = (f64::from(action[j]) - f64::from(mean[j])) * (-s).exp();
+        lp -= 0.5 * z * z + s + HALF_LN_TWO_PI;
+    }
+    lp
+}
+
+/// The entropy of a diagonal Gaussian, `Σ (log σ_j + ½ ln(2πe))`.
+pub fn gaussian_entropy(log_std: &[f32]) -> f64 {
+    log_std
+        .iter()
+        .map(|&s| f64::from(s) + HALF_LN_TWO_PI + 0.5)
+        .sum()
+}
+
+/// `KL(p ‖ q)` between diagonal Gaussians `p = N(mean_p, σ_p²)` and `q = N(mean_q, σ_q²)`:
+/// `Σ_j log(σ_q/σ_p) + (σ_p² + (μ_p − μ_q)²) / (2σ_q²) − ½`.
+pub fn gaussian_kl(mean_p: &[f32], log_std_p: &[f32], mean_q: &[f32], log_std_q: &[f32]) -> f64 {
+    let mut kl = 0.0;
+    for j in 0..mean_p.len() {
+        let (sp, sq) = (f64::from(log_std_p[j]), f64::from(log_std_q[j]));
+        let d = f64::from(mean_p[j]) - f64::from(mean_q[j]);
+        kl += sq - sp + ((2.0 * sp).exp() + d * d) * 0.5 * (-2.0 * sq).exp() - 0.5;
+    }
+    kl
+}
+
+/// The mean `KL(old ‖ new)` over a batch: `means_*` hold `act_dim` values per sample.
+pub fn mean_batch_kl(
+    means_old: &[f32],
+    log_std_old: &[f32],
+    means_new: &[f32],
+    log_std_new: &[f32],
+) -> f64 {
+    let d = log_std_old.len();
+    let n = means_old.len() / d;
+    let total: f64 = means_old
+        .chunks_exact(d)
+        .zip(means_new.chunks_exact(d))
+        .map(|(mo, mn)| gaussian_kl(mo, log_std_old, mn, log_std_new))
+        .sum();
+    total / n as f64
+}
+
+/// `net(x)` on a batch, as a column-major slice (`out` values per sample).
+pub fn forward<'w>(
+    net: &Mlp<f32>,
+    x: &DMatrix<f32>,
+    ws: &'w mut Workspace<f32>,
+) -> Result<&'w [f32], RlError> {
+    net.forward(x, ws)?;
+    ws.output_slice()
+        .ok_or(RlError::Nn(crate::nn::NnError::NoForwardPass))
+}
+
+/// A diagonal Gaussian policy: the mean is an MLP of the observation, the log standard
+/// deviations are learned parameters that do not depend on the state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GaussianPolicy {
+    /// The mean network, `obs_dim → hidden… → act_dim`.
+    pub mean: Mlp<f32>,
+    /// One log standard deviation per action component.
+    pub log_std: Vec<f32>,
+}
+
+impl GaussianPolicy {
+    /// A policy with ReLU hidden layers `hidden`, a near-zero initial mean and
+    /// `log_std = init_log_std` in every component.
+    pub fn new(
+        obs_dim: usize,
+        hidden: &[usize],
+        act_dim: usize,
+        init_log_std: f32,
+        rng: &mut dyn RngCore,
+    ) -> Result<Self, RlError> {
+        Ok(Self {
+            mean: relu_mlp(obs_dim, hidden, act_dim, 0.01, rng)?,
+            log_std: vec![init_log_std; act_dim],
+        })
+    }
+
+    /// Observation dimension.
+    pub fn obs_dim(&self) -> usize {
+        self.mean.input_dim()
+    }
+
+    /// Action dimension.
+    pub fn act_dim(&self) -> usize {
+        self.log_std.len()
+    }
+
+    /// Parameters in the flat order `[mean network…, log_std…]`.
+    pub fn num_params(&self) -> usize {
+        self.mean.num_params() + self.log_std.len()
+    }
+
+    /// All parameters, flat: the mean network's (gene-core order), then `log_std`.
+    pub fn flat_params(&self) -> Vec<f32> {
+        let mut p = self.mean.params().to_vec();
+        p.extend_from_slice(&self.log_std);
+        p
+    }
+
+    /// Overwrite all parameters from [`GaussianPolicy::flat_params`] order.
+    pub fn set_flat_params(&mut self, p: &[f32]) -> Result<(), RlError> {
+        let m = self.mean.num_params();
+        check_vector("policy parameters", p, self.num_params())?;
+        self.mean.set_params(&p[..m])?;
+        self.log_std.copy_from_slice(&p[m..]);
+        Ok(())
+    }
+
+    /// Whether every parameter is finite.
+    pub fn is_finite(&self) -> bool {
+        self.mean.params().iter().all(|p| p.is_finite())
+            && self.log_std.iter().all(|p| p.is_finite())
+    }
+
+    /// The means for a batch of observations (`obs_dim × n`), written into `out`
+    /// (`act_dim` values per sample).
+    pub fn means_into(
+        &self,
+        obs: &DMatrix<f32>,
+        ws: &mut Workspace<f32>,
+        out: &mut Vec<f32>,
+    ) -> Result<(), RlError> {
+        let y = forward(&self.mean, obs, ws)?;
+        out.clear();
+        out.extend_from_slice(y);
+        Ok(())
+    }
+
+    /// Draws an action for one observation: `(unclipped action, its log-density, mean)`.
+    pub fn sample(
+        &self,
+        obs: &[f32],
+        ws: &mut Workspace<f32>,
+        rng: &mut dyn RngCore,
+    ) -> Result<(Vec<f32>, f64, Vec<f32>), RlError> {
+        let x = columns(obs, obs.len());
+        let mean = forward(&self.mean, &x, ws)?.to_vec();
+        let mut noise = vec![0.0f32; self.act_dim()];
+        fill_standard_normal(&mut &mut *rng, &mut noise);
+        let action: Vec<f32> = (0..self.act_dim())
+            .map(|j| mean[j] + self.log_std[j].exp() * noise[j])
+            .collect();
+        let lp = gaussian_log_prob(&action, &mean, &self.log_std);
+        Ok((action, lp, mean))
+    }
+}
+
+/// Clamps every component into `[-1, 1]`, the action space of every env here.
+pub fn clip_unit(action: &[f32]) -> Vec<f32> {
+    action.iter().map(|a| a.clamp(-1.0, 1.0)).collect()
+}
+
+/// Generalised advantage estimation as an explicit reversed loop. Per transition `t`:
+/// `δ_t = r_t + γ·V(s'_t)·(1 − terminated_t) − V(s_t)` (a truncated episode is bootstrapped
+/// from its next observation, a terminated one is not), and
+/// `A_t = δ_t + γλ·(1 − end_t)·A_{t+1}` where `end_t` is either flag (the next stored
+/// transition belongs to another episode). The last stored transition has no successor, so
+/// an episode cut by the batch end is bootstrapped through `V(s'_t)` alone. Writes the
+/// advantages and the returns `A_t + V(s_t)` (the critic's targets).
+#[allow(clippy::too_many_arguments)]
+pub fn gae(
+    rewards: &[f32],
+    values: &[f32],
+    next_values: &[f32],
+    terminated: &[bool],
+    truncated: &[bool],
+    gamma: f64,
+    lambda: f64,
+    advantages: &mut Vec<f32>,
+    returns: &mut Vec<f32>,
+) {
+    let n = rewards.len();
+    advantages.clear();
+    advantages.resize(n, 0.0);
+    returns.clear();
+    returns.resize(n, 0.0);
+    let mut next_adv = 0.0f64;
+    for t in (0..n).rev() {
+        let not_terminal = if terminated[t] { 0.0 } else { 1.0 };
+        let continues = if terminated[t] || truncated[t] {
+            0.0
+        } else {
+            1.0
+        };
+        let v = f64::from(values[t]);
+        let delta = f64::from(rewards[t]) + gamma * f64::from(next_values[t]) * not_terminal - v;
+        next_adv = delta + gamma * lambda * continues * next_adv;
+        advantages[t] = next_adv as f32;
+        returns[t] = (next_adv + v) as f32;
+    }
+}
+
+/// Shifts and scales `x` to mean 0 and standard deviation 1 (statistics in `f64`; a constant
+/// vector is only centred).
+pub fn normalize(x: &mut [f32]) {
+    if x.is_empty() {
+        return;
+    }
+    let n = x.len() as f64;
+    let mean = x.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
+    let var = x
+        .iter()
+        .map(|&v| (f64::from(v) - mean).powi(2))
+        .sum::<f64>()
+        / n;
+    let inv = 1.0 / (var.sqrt() + 1e-8);
+    for v in x {
+        *v = ((f64::from(*v) - mean) * inv) as f32;
+    }
+}
+
+/// Running mean and variance of observations (Chan et al.'s parallel update, as in
+/// Gymnasium's `NormalizeObservation`); `normalize` maps to about zero mean, unit variance,
+/// clipped to `±clip`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunningMeanStd {
+    /// Per-component mean.
+    pub mean: Vec<f64>,
+    /// Per-component variance.
+    pub var: Vec<f64>,
+    /// Samples seen (starts at a tiny ε so the first update is well defined).
+    pub count: f64,
+    /// Normalised values are clipped to `[-clip, clip]` (default 10).
+    pub clip: f64,
+}
+
+impl RunningMeanStd {
+    /// Statistics of `dim` components: mean 0, variance 1, count 1e-4.
+    pub fn new(dim: usize) -> Self {
+        Self {
+            mean: vec![0.0; dim],
+            var: vec![1.0; dim],
+            count: 1e-4,
+            clip: 10.0,
+        }
+    }
+
+    /// Folds in a batch of samples, `dim` values each, stored sample after sample.
+    pub fn update(&mut self, data: &[f32]) {
+        let d = self.mean.len();
+        let n = data.len() / d;
+        if n == 0 {
+            return;
+        }
+        for j in 0..d {
+            let col = data.chunks_exact(d).map(|s| f64::from(s[j]));
+            let bm = col.clone().sum::<f64>() / n as f64;
+            let bv = col.map(|v| (v - bm).powi(2)).sum::<f64>() / n as f64;
+            let total = self.count + n as f64;
+            let delta = bm - self.mean[j];
+            let m2 = self.var[j] * self.count
+                + bv * n as f64
+                + delta * delta * self.count * n as f64 / total;
+            self.mean[j] += delta * n as f64 / total;
+            self.var[j] = m2 / total;
+        }
+        self.count += n as f64;
+    }
+
+    /// Normalises `data` (samples of `dim` values) in place.
+    pub fn normalize(&self, data: &mut [f32]) {
+        let d = self.mean.len();
+        for s in data.chunks_exact_mut(d) {
+            for j in 0..d {
+                let z = (f64::from(s[j]) - self.mean[j]) / (self.var[j] + 1e-8).sqrt();
+                s[j] = z.clamp(-self.clip, self.clip) as f32;
+            }
+        }
+    }
+}
+
+/// On-policy rollout storage, one entry per transition, observations flat (`obs_dim` per
+/// transition).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RolloutBuffer {
+    /// Observation dimension.
+    pub obs_dim: usize,
+    /// Action dimension.
+    pub act_dim: usize,
+    /// Observations the actions were taken in (raw, before any normalisation).
+    pub obs: Vec<f32>,
+    /// Observations that followed.
+    pub next_obs: Vec<f32>,
+    /// The unclipped sampled actions.
+    pub actions: Vec<f32>,
+    /// Their log-densities under the policy that drew them.
+    pub log_probs: Vec<f32>,
+    /// Rewards.
+    pub rewards: Vec<f32>,
+    /// The episode reached the goal (not bootstrapped).
+    pub terminated: Vec<bool>,
+    /// The episode was cut by the time limit (bootstrapped).
+    pub truncated: Vec<bool>,
+}
+
+impl RolloutBuffer {
+    /// An empty buffer for the given dimensions, with room for `capacity` transitions.
+    pub fn new(obs_dim: usize, act_dim: usize, capacity: usize) -> Self {
+        Self {
+            obs_dim,
+            act_dim,
+            obs: Vec::with_capacity(capacity * obs_dim),
+            next_obs: Vec::with_capacity(capacity * obs_dim),
+            actions: Vec::with_capacity(capacity * act_dim),
+            log_probs: Vec::with_capacity(capacity),
+            rewards: Vec::with_capacity(capacity),
+            terminated: Vec::with_capacity(capacity),
+            truncated: Vec::with_capacity(capacity),
+        }
+    }
+
+    /// Transitions stored.
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// Whether nothing is stored.
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+
+    /// Forget every transition (capacity is kept).
+    pub fn clear(&mut self) {
+        self.obs.clear();
+        self.next_obs.clear();
+        self.actions.clear();
+        self.log_probs.clear();
+        self.rewards.clear();
+        self.terminated.clear();
+        self.truncated.clear();
+    }
+
+    /// Stores one transition (lengths are the caller's business; see [`check_vector`]).
+    pub fn push(&mut self, pending: &Pending, reward: f32, next_obs: &[f32], flags: (bool, bool)) {
+        self.obs.extend_from_slice(&pending.obs);
+        self.actions.extend_from_slice(&pending.action);
+        self.log_probs.push(pending.log_prob as f32);
+        self.rewards.push(reward);
+        self.next_obs.extend_from_slice(next_obs);
+        self.terminated.push(flags.0);
+        self.truncated.push(flags.1);
+    }
+}
+
+/// What an explored [`crate::rl::Agent::act`] leaves for the following `observe`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pending {
+    /// The observation acted in.
+    pub obs: Vec<f32>,
+    /// The unclipped sampled action.
+    pub action: Vec<f32>,
+    /// Its log-density.
+    pub log_prob: f64,
+}
+
+/// The last explored `act`'s outcome: a transition waiting for its reward, or the error of a
+/// bad observation, reported by the next `observe` (`act` cannot return errors).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub enum PendingStep {
+    /// Nothing was acted on since the last `observe`.
+    #[default]
+    None,
+    /// A transition waiting for its reward.
+    Ready(Pending),
+    /// `act` got a bad observation (it returned a zero action).
+    Failed(String),
+}
+
+impl PendingStep {
+    /// Takes the pending transition, or the error `observe` must return.
+    pub fn take(&mut self) -> Result<Pending, RlError> {
+        match std::mem::take(self) {
+            PendingStep::Ready(p) => Ok(p),
+            PendingStep::Failed(msg) => Err(RlError::BadInput(msg)),
+            PendingStep::None => Err(RlError::BadInput(
+                "observe without a preceding explored act".into(),
+            )),
+        }
+    }
+}
+
+/// A random permutation of `0..n` drawn from `rng` (Fisher–Yates).
+pub fn permutation(n: usize, rng: &mut dyn RngCore) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..n).collect();
+    crate::nn::shuffle(&mut &mut *rng, &mut idx);
+    idx
+}
+
+/// Copies the samples `idx` of `src` (`dim` values each) into `dst`, one after another.
+pub fn gather(src: &[f32], dim: usize, idx: &[usize], dst: &mut Vec<f32>) {
+    dst.clear();
+    for &i in idx {
+        dst.extend_from_slice(&src[i * dim..(i + 1) * dim]);
+    }
+}
+
+/// Polyak averaging `target ← τ·source + (1 − τ)·target` (DDPG/MADDPG target networks).
+pub fn soft_update(target: &mut [f32], source: &[f32], tau: f32) {
+    for (t, &s) in target.iter_mut().zip(source) {
+        *t = tau * s + (1.0 - tau) * *t;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand_pcg::Pcg64Mcg;
+
+    use super::*;
+
+    #[test]
+    fn gae_matches_hand_computation_and_respects_the_end_flags() {
+        // Three transitions: t0 continues, t1 is truncated, t2 terminates.
+        let (g, l) = (0.9, 0.5);
+        let r = [1.0f32, 0.0, 2.0];
+        let v = [0.5f32, 1.0, 0.25];
+        let nv = [1.0f32, 3.0, 7.0];
+        let (mut adv, mut ret) = (Vec::new(), Vec::new());
+        gae(
+            &r,
+            &v,
+            &nv,
+            &[false, false, true],
+            &[false, true, false],
+            g,
+            l,
+            &mut adv,
+            &mut ret,
+        );
+        let d2 = 2.0 - 0.25; // terminated: no bootstrap from 7.0
+        let d1 = 0.0 + 0.9 * 3.0 - 1.0; // truncated: bootstrapped, but no carry from t2
+        let d0 = 1.0 + 0.9 * 1.0 - 0.5;
+        let a0 = d0 + g * l * d1;
+        for (got, want) in adv.iter().zip([a0, d1, d2]) {
+            assert!((f64::from(*got) - want).abs() < 1e-6, "{adv:?}");
+        }
+        assert!((ret[0] - (a0 as f32 + 0.5)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn kl_is_zero_on_equal_gaussians_and_matches_the_closed_form() {
+        let (m, s) = ([0.3f32, -1.0], [-0.5f32, 0.2]);
+        assert!(gaussian_kl(&m, &s, &m, &s).abs() < 1e-12);
+        // 1-D: KL(N(0,1) ‖ N(1, e²)) = 1 + (1 + 1)/(2e²) − ½.
+        let want = 1.0 + 2.0 / (2.0 * std::f64::consts::E.powi(2)) - 0.5;
+        assert!((gaussian_kl(&[0.0], &[0.0], &[1.0], &[1.0]) - want).abs() < 1e-7);
+        // Log-density of the mean of a unit Gaussian, entropy of a unit Gaussian.
+        assert!((gaussian_log_prob(&[0.0], &[0.0], &[0.0]) + HALF_LN_TWO_PI).abs() < 1e-12);
+        assert!((gaussian_entropy(&[0.0]) - (HALF_LN_TWO_PI + 0.5)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn sampled_actions_have_the_policy_moments() {
+        let mut rng = Pcg64Mcg::new(3);
+        let pol = GaussianPolicy::new(2, &[8], 1, (0.5f32).ln(), &mut rng).unwrap();
+        let mut ws = Workspace::new();
+        let (mut sum, mut sq, n) = (0.0f64, 0.0f64, 20_000);
+        let mut mean0 = 0.0;
+        for _ in 0..n {
+            let (a, lp, mean) = pol.sample(&[0.2, -0.4], &mut ws, &mut rng).unwrap();
+            assert!((lp - gaussian_log_prob(&a, &mean, &pol.log_std)).abs() < 1e-12);
+            let d = f64::from(a[0] - mean[0]);
+            mean0 = mean[0];
+            sum += d;
+            sq += d * d;
+        }
+        let (m, var) = (sum / n as f64, sq / n as f64);
+        assert!(m.abs() < 0.02 && (var - 0.25).abs() < 0.01, "{m} {var}");
+        assert!(mean0.abs() < 0.05, "initial mean {mean0} should be near 0");
+    }
+
+    #[test]
+    fn running_stats_match_the_batch_moments() {
+        let data: Vec<f32> = (0..1000).map(|i| (i % 10) as f32 * 2.0 + 1.0).collect();
+        let mut rms = RunningMeanStd::new(1);
+        for chunk in data.chunks(100) {
+            rms.update(chunk);
+        }
+        assert!((rms.mean[0] - 10.0).abs() < 1e-3, "{}", rms.mean[0]);
+        assert!((rms.var[0] - 33.0).abs() < 1e-2, "{}", rms.var[0]);
+        let mut x = vec![10.0f32];
+        rms.normalize(&mut x);
+        assert!(x[0].abs() < 1e-3);
+        let mut a = vec![1.0f32, 2.0, 3.0, 4.0];
+        normalize(&mut a);
+        assert!(a.iter().sum::<f32>().abs() < 1e-6);
+        assert!((a.iter().map(|v| v * v).sum::<f32>() / 4.0 - 1.0).abs() < 1e-5);
+        let mut t = [0.0f32, 10.0];
+        soft_update(&mut t, &[10.0, 0.0], 0.1);
+        assert_eq!(t, [1.0, 9.0]);
+    }
+}

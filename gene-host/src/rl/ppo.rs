@@ -1,0 +1,472 @@
+//! Proximal Policy Optimization with a clipped surrogate (Schulman et al., 2017), the base
+//! learner of the paper's Maze task, following CleanRL's `ppo_continuous_action.py`:
+//! a diagonal Gaussian policy, a separate critic, GAE, several epochs of minibatch Adam steps
+//! over each rollout. Defaults are paper Table 3 (Maze column); what the table leaves open
+//! (epochs, minibatch, clip, λ, gradient clipping) takes CleanRL's defaults.
+//!
+//! Actions: the Gaussian sample is kept unclipped for its log-density and returned clamped
+//! to the env's `[-1, 1]^d` (the envs would clamp it anyway; clamping here keeps what the
+//! caller sees inside the action space).
+
+use nalgebra::DMatrix;
+use rand_core::RngCore;
+
+use super::common::{
+    GaussianPolicy, PendingStep, RolloutBuffer, RunningMeanStd, check_vector, clip_unit, columns,
+    forward, gae, gather, gaussian_entropy, normalize, permutation, relu_mlp,
+};
+use super::{Agent, RlError, UpdateStats};
+use crate::nn::{Adam, AdamConfig, Mlp, NnError, Workspace, clip_grad_norm, clip_grad_norm_many};
+
+/// PPO hyperparameters. Defaults: paper Table 3 (Maze) and, where it is silent, CleanRL.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PpoConfig {
+    /// Discount γ (default 0.98, Table 3).
+    pub gamma: f64,
+    /// GAE λ (default 0.95).
+    pub gae_lambda: f64,
+    /// Transitions per rollout; an update runs when the buffer holds this many (default 200,
+    /// Table 3 "batch size").
+    pub batch: usize,
+    /// Passes over each rollout (default 10).
+    pub epochs: usize,
+    /// Transitions per Adam step; the last minibatch of an epoch takes the remainder
+    /// (default 64: 200 = 3·64 + 8).
+    pub minibatch: usize,
+    /// Surrogate clipping range ε: ratios are clipped to `[1 − ε, 1 + ε]` (default 0.2).
+    pub clip: f64,
+    /// Policy-mean hidden layers, ReLU (default 128-128, Table 3).
+    pub actor_hidden: Vec<usize>,
+    /// Critic hidden layers, ReLU (default 128-128, Table 3).
+    pub critic_hidden: Vec<usize>,
+    /// Adam step size of the policy (mean network and log-std) (default 3e-4, Table 3).
+    pub actor_lr: f64,
+    /// Adam step size of the critic (default 1e-3, Table 3).
+    pub critic_lr: f64,
+    /// Entropy bonus coefficient (default 0, CleanRL's for continuous actions).
+    pub entropy_coef: f64,
+    /// Gradient-norm clip of each network's update (default 0.5).
+    pub max_grad_norm: f64,
+    /// Initial log standard deviation of every action component (default 0: σ = 1).
+    pub init_log_std: f32,
+    /// Normalise advantages over each rollout to mean 0, std 1 (default true).
+    pub normalize_advantages: bool,
+    /// Normalise observations by running statistics, refreshed after each update (default
+    /// false: Maze observations already lie in `[0, 1]²`).
+    pub normalize_obs: bool,
+    /// Stop an update's epochs early once the approximate KL exceeds this (default none).
+    pub target_kl: Option<f64>,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            gamma: 0.98,
+            gae_lambda: 0.95,
+            batch: 200,
+            epochs: 10,
+            minibatch: 64,
+            clip: 0.2,
+            actor_hidden: vec![128, 128],
+            critic_hidden: vec![128, 128],
+            actor_lr: 3e-4,
+            critic_lr: 1e-3,
+            entropy_coef: 0.0,
+            max_grad_norm: 0.5,
+            init_log_std: 0.0,
+            normalize_advantages: true,
+            normalize_obs: false,
+            target_kl: None,
+        }
+    }
+}
+
+impl PpoConfig {
+    /// Checks every setting; the derived values are computed in [`PpoConfig::minibatches`].
+    pub fn validate(&self) -> Result<(), RlError> {
+        let unit = |x: f64| (0.0..=1.0).contains(&x);
+        if !unit(self.gamma) || !unit(self.gae_lambda) {
+            return Err(RlError::InvalidConfig(
+                "gamma and gae_lambda must lie in [0, 1]",
+            ));
+        }
+        if self.batch == 0 || self.epochs == 0 || self.minibatch == 0 {
+            return Err(RlError::InvalidConfig(
+                "batch, epochs and minibatch must be > 0",
+            ));
+        }
+        if !(self.clip > 0.0 && self.clip.is_finite()) {
+            return Err(RlError::InvalidConfig("clip must be > 0"));
+        }
+        if !(self.max_grad_norm > 0.0 && self.max_grad_norm.is_finite()) {
+            return Err(RlError::InvalidConfig("max_grad_norm must be > 0"));
+        }
+        if !self.entropy_coef.is_finite() || !self.init_log_std.is_finite() {
+            return Err(RlError::InvalidConfig(
+                "entropy_coef and init_log_std must be finite",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Derived: Adam steps per epoch, `⌈batch / minibatch⌉`.
+    pub fn minibatches(&self) -> usize {
+        self.batch.div_ceil(self.minibatch)
+    }
+}
+
+/// A PPO learner for one agent (see the module docs).
+#[derive(Debug, Clone)]
+pub struct Ppo {
+    config: PpoConfig,
+    policy: GaussianPolicy,
+    critic: Mlp<f32>,
+    actor_adam: Adam<f32>,
+    log_std_adam: Adam<f32>,
+    critic_adam: Adam<f32>,
+    obs_stats: Option<RunningMeanStd>,
+    buffer: RolloutBuffer,
+    pending: PendingStep,
+    updates: u64,
+    actor_ws: Workspace<f32>,
+    critic_ws: Workspace<f32>,
+}
+
+impl Ppo {
+    /// A fresh learner for `obs_dim`-dimensional observations and `act_dim`-dimensional
+    /// actions, networks initialised from `rng`.
+    pub fn new(
+        obs_dim: usize,
+        act_dim: usize,
+        config: PpoConfig,
+        rng: &mut dyn RngCore,
+    ) -> Result<Self, RlError> {
+        config.validate()?;
+        let policy = GaussianPolicy::new(
+            obs_dim,
+            &config.actor_hidden,
+            act_dim,
+            config.init_log_std,
+            rng,
+        )?;
+        let critic = relu_mlp(obs_dim, &config.critic_hidden, 1, 1.0, rng)?;
+        let adam = |lr: f64, n: usize| {
+            Adam::new(
+                n,
+                AdamConfig {
+                    learning_rate: lr,
+                    // CleanRL's (and PyTorch PPO codes') ε.
+                    epsilon: 1e-5,
+                    ..Default::default()
+                },
+            )
+        };
+        Ok(Self {
+            actor_adam: adam(config.actor_lr, policy.mean.num_params())?,
+            log_std_adam: adam(config.actor_lr, act_dim)?,
+            critic_adam: adam(config.critic_lr, critic.num_params())?,
+            obs_stats: config.normalize_obs.then(|| RunningMeanStd::new(obs_dim)),
+            buffer: RolloutBuffer::new(obs_dim, act_dim, config.batch),
+            pending: PendingStep::None,
+            updates: 0,
+            actor_ws: Workspace::new(),
+            critic_ws: Workspace::new(),
+            policy,
+            critic,
+            config,
+        })
+    }
+
+    /// The hyperparameters.
+    pub fn config(&self) -> &PpoConfig {
+        &self.config
+    }
+
+    /// The policy.
+    pub fn policy(&self) -> &GaussianPolicy {
+        &self.policy
+    }
+
+    /// The critic `V(s)`.
+    pub fn critic(&self) -> &Mlp<f32> {
+        &self.critic
+    }
+
+    /// Transitions waiting for the next update.
+    pub fn buffered(&self) -> usize {
+        self.buffer.len()
+    }
+
+    /// Updates run so far.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    fn normalized(&self, obs: &[f32]) -> Vec<f32> {
+        let mut x = obs.to_vec();
+        if let Some(stats) = &self.obs_stats {
+            stats.normalize(&mut x);
+        }
+        x
+    }
+
+    /// [`Agent::act`] with errors: a bad observation is [`RlError::BadInput`].
+    pub fn try_act(
+        &mut self,
+        obs: &[f32],
+        explore: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Vec<f32>, RlError> {
+        check_vector("observation", obs, self.policy.obs_dim())?;
+        let x = self.normalized(obs);
+        if explore {
+            let (action, log_prob, _) = self.policy.sample(&x, &mut self.actor_ws, rng)?;
+            let out = clip_unit(&action);
+            self.pending = PendingStep::Ready(super::common::Pending {
+                obs: obs.to_vec(),
+                action,
+                log_prob,
+            });
+            Ok(out)
+        } else {
+            let mean = forward(&self.policy.mean, &columns(&x, x.len()), &mut self.actor_ws)?;
+            Ok(clip_unit(mean))
+        }
+    }
+
+    /// Runs one update on the buffered transitions (however many there are) and empties the
+    /// buffer. A non-finite result rolls every network and optimiser back and is
+    /// [`RlError::Diverged`].
+    pub fn update(&mut self, rng: &mut dyn RngCore) -> Result<UpdateStats, RlError> {
+        let snapshot = (
+            self.policy.clone(),
+            self.critic.clone(),
+            self.actor_adam.clone(),
+            self.log_std_adam.clone(),
+            self.critic_adam.clone(),
+        );
+        let result = self.update_inner(rng);
+        self.buffer.clear();
+        let result = match result {
+            Ok(_)
+                if !(self.policy.is_finite()
+                    && self.critic.params().iter().all(|p| p.is_finite())) =>
+            {
+                Err(RlError::Diverged("non-finite parameters after the update"))
+            }
+            Err(RlError::Nn(NnError::NonFinite { .. })) => {
+                Err(RlError::Diverged("non-finite gradient"))
+            }
+            other => other,
+        };
+        if result.is_err() {
+            (
+                self.policy,
+                self.critic,
+                self.actor_adam,
+                self.log_std_adam,
+                self.critic_adam,
+            ) = snapshot;
+        } else {
+            self.updates += 1;
+        }
+        result
+    }
+
+    fn update_inner(&mut self, rng: &mut dyn RngCore) -> Result<UpdateStats, RlError> {
+        let c = self.config.clone();
+        let (od, ad, n) = (self.buffer.obs_dim, self.buffer.act_dim, self.buffer.len());
+        if n == 0 {
+            return Err(RlError::BadInput(
+                "update with an empty rollout buffer".into(),
+            ));
+        }
+        // Rollout → advantages: V(s) and V(s') in one batched pass each, then GAE.
+        let mut obs = self.buffer.obs.clone();
+        let mut next_obs = self.buffer.next_obs.clone();
+        if let Some(stats) = &self.obs_stats {
+            stats.normalize(&mut obs);
+            stats.normalize(&mut next_obs);
+        }
+        let values = forward(&self.critic, &columns(&obs, od), &mut self.critic_ws)?.to_vec();
+        let next_values =
+            forward(&self.critic, &columns(&next_obs, od), &mut self.critic_ws)?.to_vec();
+        let (mut adv, mut returns) = (Vec::new(), Vec::new());
+        let b = &self.buffer;
+        gae(
+            &b.rewards,
+            &values,
+            &next_values,
+            &b.terminated,
+            &b.truncated,
+            c.gamma,
+            c.gae_lambda,
+            &mut adv,
+            &mut returns,
+        );
+        if adv.iter().chain(&returns).any(|v| !v.is_finite()) {
+            return Err(RlError::Diverged("non-finite advantages or returns"));
+        }
+        if c.normalize_advantages {
+            normalize(&mut adv);
+        }
+
+        // Update: epochs of shuffled minibatches, one Adam step of each network per minibatch.
+        let mut grad_mean = vec![0.0f32; self.policy.mean.num_params()];
+        let mut grad_log_std = vec![0.0f32; ad];
+        let mut grad_critic = vec![0.0f32; self.critic.num_params()];
+        let (mut mb_obs, mut mb_act) = (Vec::new(), Vec::new());
+        let mut d_mean = DMatrix::<f32>::zeros(ad, 0);
+        let (mut sum_pg, mut sum_v, mut sum_kl, mut sum_clip, mut steps) = (0.0, 0.0, 0.0, 0.0, 0);
+        let (lo, hi) = (1.0 - c.clip, 1.0 + c.clip);
+        'epochs: for _ in 0..c.epochs {
+            let perm = permutation(n, rng);
+            let (mut epoch_kl, mut epoch_steps) = (0.0, 0);
+            for idx in perm.chunks(c.minibatch) {
+                let m = idx.len();
+                gather(&obs, od, idx, &mut mb_obs);
+                gather(&b.actions, ad, idx, &mut mb_act);
+                let x = columns(&mb_obs, od);
+
+                // Policy: clipped surrogate, gradient through log π(a|s) by hand.
+                let means = forward(&self.policy.mean, &x, &mut self.actor_ws)?;
+                if d_mean.ncols() != m {
+                    d_mean = DMatrix::zeros(ad, m);
+                }
+                grad_log_std.fill(0.0);
+                let inv_std: Vec<f64> = self
+                    .policy
+                    .log_std
+                    .iter()
+                    .map(|&s| (-f64::from(s)).exp())
+                    .collect();
+                let (mut pg, mut kl, mut clipped) = (0.0, 0.0, 0.0);
+                for (k, &i) in idx.iter().enumerate() {
+                    let mu = &means[k * ad..(k + 1) * ad];
+                    let a = &mb_act[k * ad..(k + 1) * ad];
+                    let mut log_prob = 0.0;
+                    for j in 0..ad {
+                        let z = (f64::from(a[j]) - f64::from(mu[j])) * inv_std[j];
+                        log_prob -= 0.5 * z * z
+                            + f64::from(self.policy.log_std[j])
+                            + super::common::HALF_LN_TWO_PI;
+                    }
+                    let log_ratio = log_prob - f64::from(b.log_probs[i]);
+                    let ratio = log_ratio.exp();
+                    let a_i = f64::from(adv[i]);
+                    let (surr1, surr2) = (ratio * a_i, ratio.clamp(lo, hi) * a_i);
+                    pg -= surr1.min(surr2);
+                    kl += (ratio - 1.0) - log_ratio;
+                    if !(lo..=hi).contains(&ratio) {
+                        clipped += 1.0;
+                    }
+                    // ∂(−min(surr1, surr2))/∂log π: −A·r where the unclipped term is the min.
+                    let g = if surr1 <= surr2 {
+                        -a_i * ratio / m as f64
+                    } else {
+                        0.0
+                    };
+                    for j in 0..ad {
+                        let z = (f64::from(a[j]) - f64::from(mu[j])) * inv_std[j];
+                        d_mean[(j, k)] = (g * z * inv_std[j]) as f32;
+                        grad_log_std[j] += (g * (z * z - 1.0)) as f32;
+                    }
+                }
+                for g in &mut grad_log_std {
+                    *g -= c.entropy_coef as f32;
+                }
+                self.policy
+                    .mean
+                    .backward(&mut self.actor_ws, &d_mean, &mut grad_mean)?;
+                clip_grad_norm_many(
+                    &mut [&mut grad_mean, &mut grad_log_std],
+                    c.max_grad_norm as f32,
+                )?;
+                self.actor_adam
+                    .step(self.policy.mean.params_mut(), &grad_mean)?;
+                self.log_std_adam
+                    .step(&mut self.policy.log_std, &grad_log_std)?;
+
+                // Critic: ½·mean (V(s) − R)².
+                let v = self.critic.forward(&x, &mut self.critic_ws)?;
+                let mut d_v = DMatrix::<f32>::zeros(1, m);
+                let mut v_loss = 0.0;
+                for (k, &i) in idx.iter().enumerate() {
+                    let e = v[(0, k)] - returns[i];
+                    v_loss += 0.5 * f64::from(e) * f64::from(e);
+                    d_v[(0, k)] = e / m as f32;
+                }
+                self.critic
+                    .backward(&mut self.critic_ws, &d_v, &mut grad_critic)?;
+                clip_grad_norm(&mut grad_critic, c.max_grad_norm as f32)?;
+                self.critic_adam
+                    .step(self.critic.params_mut(), &grad_critic)?;
+
+                sum_pg += pg / m as f64;
+                sum_v += v_loss / m as f64;
+                sum_kl += kl / m as f64;
+                sum_clip += clipped / m as f64;
+                epoch_kl += kl / m as f64;
+                steps += 1;
+                epoch_steps += 1;
+            }
+            if let Some(target) = c.target_kl {
+                if epoch_kl / epoch_steps as f64 > target {
+                    break 'epochs;
+                }
+            }
+        }
+        if let Some(stats) = &mut self.obs_stats {
+            stats.update(&self.buffer.obs);
+        }
+        let s = steps as f64;
+        Ok(UpdateStats {
+            values: vec![
+                ("losses/policy", sum_pg / s),
+                ("losses/value", sum_v / s),
+                ("losses/entropy", gaussian_entropy(&self.policy.log_std)),
+                ("losses/approx_kl", sum_kl / s),
+                ("losses/clipfrac", sum_clip / s),
+                ("charts/transitions", n as f64),
+            ],
+        })
+    }
+}
+
+impl Agent for Ppo {
+    /// A bad observation returns a zero action; when `explore`, the following `observe`
+    /// reports it as [`RlError::BadInput`].
+    fn act(&mut self, obs: &[f32], explore: bool, rng: &mut dyn RngCore) -> Vec<f32> {
+        match self.try_act(obs, explore, rng) {
+            Ok(a) => a,
+            Err(e) => {
+                if explore {
+                    self.pending = PendingStep::Failed(e.to_string());
+                }
+                vec![0.0; self.policy.act_dim()]
+            }
+        }
+    }
+
+    fn observe(
+        &mut self,
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+        truncated: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Option<UpdateStats>, RlError> {
+        let pending = self.pending.take()?;
+        if !reward.is_finite() {
+            return Err(RlError::BadInput(format!("reward {reward} is not finite")));
+        }
+        check_vector("next observation", next_obs, self.policy.obs_dim())?;
+        self.buffer
+            .push(&pending, reward, next_obs, (terminated, truncated));
+        if self.buffer.len() >= self.config.batch {
+            self.update(rng).map(Some)
+        } else {
+            Ok(None)
+        }
+    }
+}
