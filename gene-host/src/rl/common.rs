@@ -472,6 +472,127 @@ pub fn soft_update(target: &mut [f32], source: &[f32], tau: f32) {
     }
 }
 
+/// A dense-reward "go to the target" task for the learners' tests, and a driver loop.
+#[cfg(test)]
+pub(crate) mod testenv {
+    use rand_core::RngCore;
+    use rand_pcg::Pcg64Mcg;
+
+    use crate::nn::uniform01;
+    use crate::rl::{Agent, RlError, UpdateStats};
+
+    /// A point in `[-1, 1]^dim` starting uniformly at random; each step moves it by
+    /// `0.1·clamp(a, −1, 1)`. Reward `−‖p‖` (the target is the origin); terminated within 0.1
+    /// of it, truncated after `horizon` steps.
+    pub(crate) struct PointEnv {
+        pub(crate) pos: Vec<f32>,
+        pub(crate) t: usize,
+        pub(crate) horizon: usize,
+        /// The episode is over (or none began): the next [`train`] resets first.
+        pub(crate) done: bool,
+        rng: Pcg64Mcg,
+    }
+
+    impl PointEnv {
+        pub(crate) fn new(dim: usize, horizon: usize, seed: u64) -> Self {
+            Self {
+                pos: vec![0.0; dim],
+                t: 0,
+                horizon,
+                done: true,
+                rng: Pcg64Mcg::new(u128::from(seed) | 1 << 100),
+            }
+        }
+
+        pub(crate) fn reset(&mut self) -> Vec<f32> {
+            for p in &mut self.pos {
+                *p = (2.0 * uniform01(&mut self.rng) - 1.0) as f32;
+            }
+            self.t = 0;
+            self.done = false;
+            self.pos.clone()
+        }
+
+        /// `(next obs, reward, terminated, truncated)`.
+        pub(crate) fn step(&mut self, a: &[f32]) -> (Vec<f32>, f32, bool, bool) {
+            for (p, a) in self.pos.iter_mut().zip(a) {
+                *p = (*p + 0.1 * a.clamp(-1.0, 1.0)).clamp(-1.0, 1.0);
+            }
+            self.t += 1;
+            let d = self.pos.iter().map(|p| p * p).sum::<f32>().sqrt();
+            let (terminated, truncated) = (d < 0.1, self.t >= self.horizon);
+            self.done = terminated || truncated;
+            (self.pos.clone(), -d, terminated, truncated)
+        }
+    }
+
+    /// Trains `agent` for `steps` env steps, continuing the env's episode if one is running;
+    /// returns the undiscounted return of every episode finished (the return of an episode
+    /// that spans calls counts only its last part) and the stats of every update.
+    pub(crate) fn train(
+        agent: &mut dyn Agent,
+        env: &mut PointEnv,
+        steps: usize,
+        rng: &mut dyn RngCore,
+    ) -> Result<(Vec<f64>, Vec<UpdateStats>), RlError> {
+        let (mut returns, mut stats) = (Vec::new(), Vec::new());
+        let mut obs = if env.done {
+            env.reset()
+        } else {
+            env.pos.clone()
+        };
+        let mut ret = 0.0;
+        for _ in 0..steps {
+            let a = agent.act(&obs, true, rng);
+            let (next, r, term, trunc) = env.step(&a);
+            ret += f64::from(r);
+            if let Some(s) = agent.observe(r, &next, term, trunc, rng)? {
+                stats.push(s);
+            }
+            obs = if term || trunc {
+                returns.push(ret);
+                ret = 0.0;
+                env.reset()
+            } else {
+                next
+            };
+        }
+        Ok((returns, stats))
+    }
+
+    /// Mean return over `episodes` episodes of `policy` (which sees the observation).
+    pub(crate) fn evaluate(
+        env: &mut PointEnv,
+        episodes: usize,
+        mut policy: impl FnMut(&[f32]) -> Vec<f32>,
+    ) -> f64 {
+        let mut total = 0.0;
+        for _ in 0..episodes {
+            let mut obs = env.reset();
+            loop {
+                let (next, r, term, trunc) = env.step(&policy(&obs));
+                total += f64::from(r);
+                if term || trunc {
+                    break;
+                }
+                obs = next;
+            }
+        }
+        total / episodes as f64
+    }
+
+    /// Mean return of the uniform random policy on `[-1, 1]^dim`.
+    pub(crate) fn random_return(dim: usize, horizon: usize, episodes: usize, seed: u64) -> f64 {
+        let mut env = PointEnv::new(dim, horizon, seed);
+        let mut rng = Pcg64Mcg::new(u128::from(seed) + 77);
+        evaluate(&mut env, episodes, |_| {
+            (0..dim)
+                .map(|_| (2.0 * uniform01(&mut rng) - 1.0) as f32)
+                .collect()
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use rand_pcg::Pcg64Mcg;

@@ -470,3 +470,108 @@ impl Agent for Ppo {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use rand_pcg::Pcg64Mcg;
+
+    use super::*;
+    use crate::rl::common::testenv::{PointEnv, evaluate, random_return, train};
+
+    #[test]
+    fn ppo_learns_to_reach_the_target_on_a_2d_point_task() {
+        let (dim, horizon) = (2, 30);
+        let mut rng = Pcg64Mcg::new(11);
+        let mut agent = Ppo::new(dim, dim, PpoConfig::default(), &mut rng).unwrap();
+        let mut env = PointEnv::new(dim, horizon, 5);
+        let before = evaluate(&mut PointEnv::new(dim, horizon, 99), 50, |o| {
+            agent.act(o, false, &mut Pcg64Mcg::new(0))
+        });
+        let (returns, stats) = train(&mut agent, &mut env, 30_000, &mut rng).unwrap();
+        assert_eq!(stats.len(), 150);
+        let last: f64 = returns[returns.len() - 50..].iter().sum::<f64>() / 50.0;
+        let random = random_return(dim, horizon, 200, 99);
+        let after = evaluate(&mut PointEnv::new(dim, horizon, 99), 50, |o| {
+            agent.act(o, false, &mut Pcg64Mcg::new(0))
+        });
+        eprintln!(
+            "ppo point2d: random {random:.2}, untrained mean {before:.2}, last-50 training \
+             episodes {last:.2}, trained mean policy {after:.2}"
+        );
+        // Random wandering costs ≈ −0.75 per step; heading straight in costs ≈ −3 per episode.
+        assert!(
+            after > 0.3 * random && last > 0.5 * random,
+            "{after} {last} vs {random}"
+        );
+    }
+
+    #[test]
+    fn same_seed_gives_bit_identical_parameters() {
+        let run = || {
+            let mut rng = Pcg64Mcg::new(4);
+            let config = PpoConfig {
+                actor_hidden: vec![16],
+                critic_hidden: vec![16],
+                ..Default::default()
+            };
+            let mut agent = Ppo::new(2, 2, config, &mut rng).unwrap();
+            train(&mut agent, &mut PointEnv::new(2, 30, 1), 1000, &mut rng).unwrap();
+            let mut p = agent.policy().flat_params();
+            p.extend_from_slice(agent.critic().params());
+            p.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        };
+        assert_eq!(run(), run());
+    }
+
+    #[test]
+    fn bad_input_is_an_error_and_a_diverged_update_is_rolled_back() {
+        let mut rng = Pcg64Mcg::new(8);
+        let config = PpoConfig {
+            batch: 20,
+            actor_hidden: vec![8],
+            critic_hidden: vec![8],
+            ..Default::default()
+        };
+        let mut agent = Ppo::new(2, 2, config, &mut rng).unwrap();
+        // Wrong observation length: a zero action, then observe reports it.
+        assert_eq!(agent.act(&[0.0], true, &mut rng), vec![0.0, 0.0]);
+        assert!(matches!(
+            agent.observe(0.0, &[0.0, 0.0], false, false, &mut rng),
+            Err(RlError::BadInput(_))
+        ));
+        assert!(agent.try_act(&[f32::NAN, 0.0], true, &mut rng).is_err());
+        agent.act(&[0.0, 0.0], true, &mut rng);
+        assert!(matches!(
+            agent.observe(f32::NAN, &[0.0, 0.0], false, false, &mut rng),
+            Err(RlError::BadInput(_))
+        ));
+        agent.act(&[0.0, 0.0], true, &mut rng);
+        assert!(matches!(
+            agent.observe(0.0, &[0.0, 0.0, 1.0], false, false, &mut rng),
+            Err(RlError::BadInput(_))
+        ));
+        assert_eq!(agent.buffered(), 0);
+        // Rewards at f32::MAX overflow the returns: rolled back, nothing changed.
+        let before = (agent.policy().clone(), agent.critic().clone());
+        let mut last = Ok(None);
+        for _ in 0..20 {
+            agent.act(&[0.1, 0.2], true, &mut rng);
+            last = agent.observe(f32::MAX, &[0.1, 0.2], false, false, &mut rng);
+        }
+        assert!(matches!(last, Err(RlError::Diverged(_))), "{last:?}");
+        assert_eq!((agent.policy().clone(), agent.critic().clone()), before);
+        assert_eq!((agent.buffered(), agent.updates()), (0, 0));
+        assert!(
+            Ppo::new(
+                2,
+                2,
+                PpoConfig {
+                    minibatch: 0,
+                    ..Default::default()
+                },
+                &mut rng
+            )
+            .is_err()
+        );
+    }
+}
