@@ -8,6 +8,9 @@
 //! interface. (RND adds an intrinsic reward to what the runner passes in; HER relabels
 //! MADDPG's replay — both hook in at the learner, see their files.)
 
+pub mod maddpg;
+pub mod replay;
+
 use rand_core::RngCore;
 
 /// Errors of learners.

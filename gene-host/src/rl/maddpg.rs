@@ -1,0 +1,834 @@
+//! MADDPG (Lowe et al., "Multi-Agent Actor-Critic for Mixed Cooperative-Competitive
+//! Environments", NeurIPS 2017): one deterministic actor per agent on its own observation,
+//! one centralised critic per agent on every agent's observation and action, target networks
+//! with soft updates, a shared replay buffer. The GENE paper's base learner on Cooperative
+//! Navigation (Table 3: γ 0.95, batch 1024, 64-64 actor and critic, learning rates 1e-2,
+//! replay 10⁶, networks updated every 50 timesteps). Where the paper is silent we follow the
+//! authors' reference code, openai/maddpg (MPE), and say so per field.
+//!
+//! Reads top to bottom: [`MaddpgConfig`] (defaults = Table 3 + MPE), the per-agent networks,
+//! acting (Gaussian exploration), observing (replay, update schedule), then one update:
+//!
+//! 1. Draw one batch of `B` transitions uniformly with replacement (shared by all agents, so
+//!    the target actions `a'_j = μ'_j(o'_j)` are computed once: `N` target-actor passes
+//!    instead of MPE's `N²`; MPE draws one batch per agent).
+//! 2. For each agent `i`, one critic step on
+//!    `L_Q = mean_b (Q_i(x, a) − y)²`, `y = r_i + γ (1 − terminated) Q'_i(x', a')`
+//!    (truncation is bootstrapped, termination is not; `x` is the joint observation).
+//! 3. Then one actor step on `L_μ = −mean_b Q_i(x, a_1..μ_i(o_i)..a_N) + c · mean(u_i²)`,
+//!    other agents' actions from the batch, the critic just updated (as MPE). `u_i` is the
+//!    actor's pre-tanh output and `c` = 1e-3 MPE's regulariser on the policy's flat output
+//!    (`p_reg`), which keeps tanh out of saturation. `∂Q/∂a_i` comes from the critic's
+//!    [`Mlp::backward_with_input_grad`].
+//! 4. Gradients are clipped to norm 0.5 per parameter tensor (each weight matrix and each
+//!    bias on its own: MPE's `minimize_and_clip` is `tf.clip_by_norm` per variable), Adam.
+//! 5. After every agent has stepped, all targets move: `θ' ← τ θ + (1 − τ) θ'`, τ = 0.01.
+//!
+//! Every random draw (initialisation, exploration noise, batch indices) comes from the RNG
+//! passed in; an update uses none, so agents may update on several threads
+//! ([`MaddpgConfig::threads`]) with bit-identical results.
+
+use nalgebra::DMatrix;
+use rand_core::RngCore;
+
+use super::replay::{Batch, ReplayBuffer, Transition};
+use super::{MultiAgent, RlError, UpdateStats};
+use crate::env::ParallelEnv;
+use crate::nn::{
+    Activation, Adam, AdamConfig, Init, Mlp, NnError, Workspace, clip_grad_norm, grad_norm,
+};
+
+/// MADDPG settings. Defaults: paper Table 3 (Cooperative Navigation) and MPE's MADDPG.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MaddpgConfig {
+    /// Number of agents, each with its own actor and critic (default 3).
+    pub num_agents: usize,
+    /// Observation length of one agent (default 14: Cooperative Navigation, `4N + 2`, N = 3).
+    pub obs_dim: usize,
+    /// Action length of one agent; actions lie in `[-1, 1]` (default 2: a 2-D force).
+    pub action_dim: usize,
+    /// Discount γ (default 0.95, Table 3).
+    pub gamma: f64,
+    /// Soft target-update rate τ (default 0.01, MPE's `1 − polyak` = 1 − 0.99).
+    pub tau: f64,
+    /// Actor hidden layers, ReLU (default 64-64, Table 3).
+    pub actor_hidden: Vec<usize>,
+    /// Critic hidden layers, ReLU (default 64-64, Table 3).
+    pub critic_hidden: Vec<usize>,
+    /// Actor Adam learning rate (default 1e-2, Table 3).
+    pub actor_lr: f64,
+    /// Critic Adam learning rate (default 1e-2, Table 3).
+    pub critic_lr: f64,
+    /// Transitions per gradient step (default 1024, Table 3).
+    pub batch_size: usize,
+    /// Replay capacity in transitions (default 10⁶, Table 3).
+    pub buffer_capacity: usize,
+    /// Environment steps between updates; each update is one gradient step per agent on one
+    /// batch (default 50: the paper's "networks are updated every 50 timesteps").
+    pub update_every: u64,
+    /// Transitions in the buffer before the first update (default 51 200: MPE's rule
+    /// `batch_size · max_episode_len` with the paper's 50-step episodes).
+    pub learning_starts: usize,
+    /// Standard deviation σ of the Gaussian exploration noise added to `μ(o)` before clipping
+    /// to `[-1, 1]` (default 0.1, DDPG/TD3 practice for a unit action box; MPE samples its
+    /// policy distribution instead).
+    pub exploration_noise: f64,
+    /// Per-tensor gradient-norm clip (default 0.5, MPE's `grad_norm_clipping`).
+    pub max_grad_norm: f64,
+    /// Weight `c` of the actor's `mean(u²)` pre-tanh regulariser (default 1e-3, MPE's `p_reg`).
+    pub action_reg: f64,
+    /// Threads over which agents' gradient steps are spread in an update (default 1; results
+    /// do not depend on it).
+    pub threads: usize,
+}
+
+impl Default for MaddpgConfig {
+    fn default() -> Self {
+        Self {
+            num_agents: 3,
+            obs_dim: 14,
+            action_dim: 2,
+            gamma: 0.95,
+            tau: 0.01,
+            actor_hidden: vec![64, 64],
+            critic_hidden: vec![64, 64],
+            actor_lr: 1e-2,
+            critic_lr: 1e-2,
+            batch_size: 1024,
+            buffer_capacity: 1_000_000,
+            update_every: 50,
+            learning_starts: 1024 * 50,
+            exploration_noise: 0.1,
+            max_grad_norm: 0.5,
+            action_reg: 1e-3,
+            threads: 1,
+        }
+    }
+}
+
+impl MaddpgConfig {
+    /// The defaults with the agent count and the observation and action sizes of `env`.
+    /// Errors: [`RlError::InvalidConfig`] unless the action space is `[-1, 1]^d` (the actor's
+    /// tanh range).
+    pub fn for_env(env: &impl ParallelEnv) -> Result<Self, RlError> {
+        let space = env.action_space();
+        if space.low.iter().any(|&l| l != -1.0) || space.high.iter().any(|&h| h != 1.0) {
+            return Err(RlError::InvalidConfig(
+                "MADDPG's tanh actors need the action space [-1, 1]^d",
+            ));
+        }
+        Ok(Self {
+            num_agents: env.num_agents(),
+            obs_dim: env.observation_space().dim(),
+            action_dim: space.dim(),
+            ..Self::default()
+        })
+    }
+
+    fn validate(&self) -> Result<(), RlError> {
+        let positive = |x: f64| x.is_finite() && x > 0.0;
+        if self.num_agents == 0 || self.obs_dim == 0 || self.action_dim == 0 {
+            return Err(RlError::InvalidConfig(
+                "num_agents, obs_dim and action_dim must be at least 1",
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.gamma) {
+            return Err(RlError::InvalidConfig("gamma must be in [0, 1]"));
+        }
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return Err(RlError::InvalidConfig("tau must be in (0, 1]"));
+        }
+        if self.actor_hidden.contains(&0) || self.critic_hidden.contains(&0) {
+            return Err(RlError::InvalidConfig(
+                "hidden layer sizes must be positive",
+            ));
+        }
+        if !positive(self.actor_lr) || !positive(self.critic_lr) {
+            return Err(RlError::InvalidConfig("learning rates must be > 0"));
+        }
+        if self.batch_size == 0 || self.buffer_capacity == 0 || self.update_every == 0 {
+            return Err(RlError::InvalidConfig(
+                "batch_size, buffer_capacity and update_every must be at least 1",
+            ));
+        }
+        if !(self.exploration_noise.is_finite() && self.exploration_noise >= 0.0) {
+            return Err(RlError::InvalidConfig("exploration_noise must be >= 0"));
+        }
+        if !positive(self.max_grad_norm) {
+            return Err(RlError::InvalidConfig("max_grad_norm must be > 0"));
+        }
+        if !(self.action_reg.is_finite() && self.action_reg >= 0.0) {
+            return Err(RlError::InvalidConfig("action_reg must be >= 0"));
+        }
+        if self.threads == 0 {
+            return Err(RlError::InvalidConfig("threads must be at least 1"));
+        }
+        Ok(())
+    }
+
+    /// Joint observation width `N · obs_dim`.
+    fn joint_obs(&self) -> usize {
+        self.num_agents * self.obs_dim
+    }
+
+    /// Joint action width `N · action_dim`.
+    fn joint_action(&self) -> usize {
+        self.num_agents * self.action_dim
+    }
+}
+
+/// `target ← τ·source + (1 − τ)·target`, element by element (Polyak averaging).
+/// Errors: [`RlError::BadInput`] for different lengths or τ outside `[0, 1]`.
+pub fn soft_update(target: &mut [f32], source: &[f32], tau: f32) -> Result<(), RlError> {
+    if target.len() != source.len() {
+        return Err(RlError::BadInput(format!(
+            "soft update of {} parameters from {}",
+            target.len(),
+            source.len()
+        )));
+    }
+    if !(0.0..=1.0).contains(&tau) {
+        return Err(RlError::BadInput(format!("tau {tau} is outside [0, 1]")));
+    }
+    let keep = 1.0 - tau;
+    for (t, &s) in target.iter_mut().zip(source) {
+        *t = tau * s + keep * *t;
+    }
+    Ok(())
+}
+
+/// Clips every parameter tensor of `net` (each weight matrix, each bias) to norm `max_norm`
+/// in `grad` (MPE's per-variable `tf.clip_by_norm`); returns the global norm before clipping.
+fn clip_per_tensor(net: &Mlp<f32>, grad: &mut [f32], max_norm: f32) -> Result<f32, NnError> {
+    let norm = grad_norm(&[grad]);
+    for l in 0..net.num_layers() {
+        let range = net.layer_range(l).unwrap_or(0..0);
+        let weights = net.sizes()[l] * net.sizes()[l + 1];
+        let (w, b) = grad[range].split_at_mut(weights);
+        clip_grad_norm(w, max_norm)?;
+        clip_grad_norm(b, max_norm)?;
+    }
+    Ok(norm)
+}
+
+/// One agent's networks, optimisers and the buffers its gradient steps reuse.
+#[derive(Debug, Clone)]
+struct AgentNets {
+    /// μ_i: `obs_dim → hidden → action_dim`, ReLU, identity output; tanh is applied outside
+    /// so that the pre-tanh output `u` can be regularised.
+    actor: Mlp<f32>,
+    /// Q_i: `N·obs_dim + N·action_dim → hidden → 1`, ReLU, identity output.
+    critic: Mlp<f32>,
+    target_actor: Mlp<f32>,
+    target_critic: Mlp<f32>,
+    actor_opt: Adam<f32>,
+    critic_opt: Adam<f32>,
+    actor_ws: Workspace<f32>,
+    critic_ws: Workspace<f32>,
+    actor_grad: Vec<f32>,
+    critic_grad: Vec<f32>,
+    /// The critic's parameter gradient of the actor loss (computed, then discarded).
+    unused_grad: Vec<f32>,
+    /// The critic input with this agent's action replaced by `μ_i(o_i)`.
+    policy_in: DMatrix<f32>,
+    /// This agent's observations, `obs_dim × B`.
+    own_obs: DMatrix<f32>,
+    /// `∂L/∂Q` or `∂L/∂u`, reused.
+    d_q: DMatrix<f32>,
+    d_u: DMatrix<f32>,
+}
+
+/// What one agent's gradient steps measured.
+#[derive(Debug, Clone, Copy, Default)]
+struct AgentStats {
+    critic_loss: f64,
+    actor_loss: f64,
+    q_mean: f64,
+    critic_grad_norm: f64,
+    actor_grad_norm: f64,
+}
+
+/// The inputs every agent's gradient steps share, read-only.
+struct Shared<'a> {
+    config: &'a MaddpgConfig,
+    batch: &'a Batch,
+    /// `[x; a]` per sample: joint observation then joint action from the batch.
+    current_in: &'a DMatrix<f32>,
+    /// `[x'; a']` per sample: joint next observation then the target actors' actions.
+    next_in: &'a DMatrix<f32>,
+}
+
+impl AgentNets {
+    fn new(config: &MaddpgConfig, rng: &mut dyn RngCore) -> Result<Self, RlError> {
+        let mut rng = rng;
+        let net = |input: usize, hidden: &[usize], output: usize, rng: &mut dyn RngCore| {
+            let mut sizes = vec![input];
+            sizes.extend_from_slice(hidden);
+            sizes.push(output);
+            let mut acts = vec![Activation::Relu; hidden.len()];
+            acts.push(Activation::Identity);
+            // TF's dense-layer default, which MPE uses: Glorot uniform, zero bias.
+            let mut rng = rng;
+            Mlp::<f32>::new(&sizes, &acts, Init::Xavier, &mut rng)
+        };
+        let actor = net(
+            config.obs_dim,
+            &config.actor_hidden,
+            config.action_dim,
+            &mut rng,
+        )?;
+        let critic_input = config.joint_obs() + config.joint_action();
+        let critic = net(critic_input, &config.critic_hidden, 1, &mut rng)?;
+        let adam = |lr: f64, n: usize| {
+            Adam::new(
+                n,
+                AdamConfig {
+                    learning_rate: lr,
+                    ..AdamConfig::default()
+                },
+            )
+        };
+        Ok(Self {
+            target_actor: actor.clone(),
+            target_critic: critic.clone(),
+            actor_opt: adam(config.actor_lr, actor.num_params())?,
+            critic_opt: adam(config.critic_lr, critic.num_params())?,
+            actor_ws: Workspace::new(),
+            critic_ws: Workspace::new(),
+            actor_grad: vec![0.0; actor.num_params()],
+            critic_grad: vec![0.0; critic.num_params()],
+            unused_grad: vec![0.0; critic.num_params()],
+            policy_in: DMatrix::zeros(0, 0),
+            own_obs: DMatrix::zeros(0, 0),
+            d_q: DMatrix::zeros(0, 0),
+            d_u: DMatrix::zeros(0, 0),
+            actor,
+            critic,
+        })
+    }
+
+    /// Critic step, then actor step, for agent `i` (steps 2–4 of the module docs).
+    fn gradient_steps(&mut self, i: usize, s: &Shared<'_>) -> Result<AgentStats, RlError> {
+        let mut stats = AgentStats::default();
+        self.critic_step(i, s, &mut stats)?;
+        self.actor_step(i, s, &mut stats)?;
+        let finite = |net: &Mlp<f32>| net.params().iter().all(|p| p.is_finite());
+        if !(finite(&self.actor) && finite(&self.critic)) {
+            return Err(RlError::Diverged("non-finite actor or critic parameters"));
+        }
+        Ok(stats)
+    }
+
+    /// Step 2 (and 4 for the critic): one Adam step on the TD error of Q_i.
+    fn critic_step(
+        &mut self,
+        i: usize,
+        s: &Shared<'_>,
+        stats: &mut AgentStats,
+    ) -> Result<(), RlError> {
+        let c = s.config;
+        let b = s.batch.len();
+        let inv_b = 1.0 / b as f32;
+        let clip = c.max_grad_norm as f32;
+
+        // Critic: y = r_i + γ (1 − terminated) Q'_i(x', a').
+        let gamma = c.gamma as f32;
+        let mut y: Vec<f32> = {
+            let next_q = self.target_critic.forward(s.next_in, &mut self.critic_ws)?;
+            next_q
+                .iter()
+                .zip(&s.batch.not_terminated)
+                .map(|(q, m)| gamma * m * q)
+                .collect()
+        };
+        for (yj, r) in y.iter_mut().zip(s.batch.rewards.row(i).iter()) {
+            *yj += r;
+        }
+        resize(&mut self.d_q, 1, b);
+        {
+            let q = self.critic.forward(s.current_in, &mut self.critic_ws)?;
+            let mut loss = 0.0f64;
+            for ((d, &q), &y) in self.d_q.iter_mut().zip(q.iter()).zip(&y) {
+                let e = q - y;
+                loss += f64::from(e * e);
+                *d = 2.0 * e * inv_b;
+            }
+            stats.critic_loss = loss / b as f64;
+        }
+        self.critic
+            .backward(&mut self.critic_ws, &self.d_q, &mut self.critic_grad)?;
+        stats.critic_grad_norm =
+            f64::from(clip_per_tensor(&self.critic, &mut self.critic_grad, clip)?);
+        self.critic_opt
+            .step(self.critic.params_mut(), &self.critic_grad)?;
+        Ok(())
+    }
+
+    /// Step 3 (and 4 for the actor): one Adam step on `−Q_i(x, …, tanh(μ_i(o_i)), …)` plus the
+    /// pre-tanh regulariser, the critic held fixed.
+    fn actor_step(
+        &mut self,
+        i: usize,
+        s: &Shared<'_>,
+        stats: &mut AgentStats,
+    ) -> Result<(), RlError> {
+        let c = s.config;
+        let b = s.batch.len();
+        let inv_b = 1.0 / b as f32;
+        let clip = c.max_grad_norm as f32;
+        // a_i = tanh(u), u = μ_i(o_i); other agents' actions stay the batch's.
+        let (od, ad) = (c.obs_dim, c.action_dim);
+        let action_row = c.joint_obs() + i * ad;
+        resize(&mut self.own_obs, od, b);
+        for (dst, src) in self
+            .own_obs
+            .as_mut_slice()
+            .chunks_exact_mut(od)
+            .zip(s.batch.obs.as_slice().chunks_exact(c.joint_obs()))
+        {
+            dst.copy_from_slice(&src[i * od..(i + 1) * od]);
+        }
+        self.policy_in.clone_from(s.current_in);
+        resize(&mut self.d_u, ad, b);
+        {
+            self.actor.forward(&self.own_obs, &mut self.actor_ws)?;
+            let u = self.actor_ws.output_slice().unwrap_or(&[]);
+            let rows = self.policy_in.nrows();
+            for (j, ucol) in u.chunks_exact(ad).enumerate() {
+                let col = &mut self.policy_in.as_mut_slice()[j * rows..(j + 1) * rows];
+                for (a, &u) in col[action_row..action_row + ad].iter_mut().zip(ucol) {
+                    *a = u.tanh();
+                }
+            }
+        }
+        self.d_q.fill(-inv_b);
+        {
+            let q = self.critic.forward(&self.policy_in, &mut self.critic_ws)?;
+            stats.q_mean = q.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
+        }
+        let reg = c.action_reg as f32;
+        let reg_scale = 2.0 * reg / (b * ad) as f32;
+        let mut reg_loss = 0.0f64;
+        {
+            let dx = self.critic.backward_with_input_grad(
+                &mut self.critic_ws,
+                &self.d_q,
+                &mut self.unused_grad,
+            )?;
+            let u = self.actor_ws.output_slice().unwrap_or(&[]);
+            for (j, (du, ucol)) in self
+                .d_u
+                .as_mut_slice()
+                .chunks_exact_mut(ad)
+                .zip(u.chunks_exact(ad))
+                .enumerate()
+            {
+                let dq_da = dx.column(j);
+                let dq_da = dq_da.rows(action_row, ad);
+                for ((d, &g), &u) in du.iter_mut().zip(dq_da.iter()).zip(ucol) {
+                    let a = u.tanh();
+                    *d = g * (1.0 - a * a) + reg_scale * u;
+                    reg_loss += f64::from(u * u);
+                }
+            }
+        }
+        stats.actor_loss = -stats.q_mean + f64::from(reg) * reg_loss / (b * ad) as f64;
+        self.actor
+            .backward(&mut self.actor_ws, &self.d_u, &mut self.actor_grad)?;
+        stats.actor_grad_norm =
+            f64::from(clip_per_tensor(&self.actor, &mut self.actor_grad, clip)?);
+        self.actor_opt
+            .step(self.actor.params_mut(), &self.actor_grad)?;
+        Ok(())
+    }
+
+    /// Step 5: both targets move towards the current networks.
+    fn soft_update_targets(&mut self, tau: f32) -> Result<(), RlError> {
+        soft_update(self.target_actor.params_mut(), self.actor.params(), tau)?;
+        soft_update(self.target_critic.params_mut(), self.critic.params(), tau)
+    }
+}
+
+/// Reshapes `m` to `rows × cols` when it has another shape (its values are then zero).
+fn resize(m: &mut DMatrix<f32>, rows: usize, cols: usize) {
+    if m.shape() != (rows, cols) {
+        *m = DMatrix::zeros(rows, cols);
+    }
+}
+
+/// The transition being built: the joint observation and action of the last explored `act`.
+#[derive(Debug, Clone)]
+struct Pending {
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+}
+
+/// A MADDPG learner for `N` agents (see the module docs). Drive it through [`MultiAgent`].
+#[derive(Debug, Clone)]
+pub struct Maddpg {
+    config: MaddpgConfig,
+    agents: Vec<AgentNets>,
+    replay: ReplayBuffer,
+    pending: Option<Pending>,
+    /// An error of the last `act` (which cannot return one), handed back by `observe`.
+    act_error: Option<String>,
+    env_steps: u64,
+    updates: u64,
+    slots: Vec<usize>,
+    batch: Batch,
+    current_in: DMatrix<f32>,
+    next_in: DMatrix<f32>,
+    /// One column of one agent's observation, for acting.
+    act_in: DMatrix<f32>,
+    /// The target actors' inputs and workspace (step 1).
+    target_obs: DMatrix<f32>,
+    target_ws: Workspace<f32>,
+}
+
+impl Maddpg {
+    /// A learner with fresh networks (Glorot-uniform weights from `rng`, zero biases, targets
+    /// equal to the networks) and an empty replay buffer.
+    /// Errors: [`RlError::InvalidConfig`] for settings out of range.
+    pub fn new(config: MaddpgConfig, rng: &mut dyn RngCore) -> Result<Self, RlError> {
+        config.validate()?;
+        let mut agents = Vec::with_capacity(config.num_agents);
+        for _ in 0..config.num_agents {
+            agents.push(AgentNets::new(&config, rng)?);
+        }
+        let replay = ReplayBuffer::new(
+            config.buffer_capacity,
+            config.num_agents,
+            config.joint_obs(),
+            config.joint_action(),
+        )?;
+        Ok(Self {
+            agents,
+            replay,
+            pending: None,
+            act_error: None,
+            env_steps: 0,
+            updates: 0,
+            slots: Vec::new(),
+            batch: Batch::new(),
+            current_in: DMatrix::zeros(0, 0),
+            next_in: DMatrix::zeros(0, 0),
+            act_in: DMatrix::zeros(config.obs_dim, 1),
+            target_obs: DMatrix::zeros(0, 0),
+            target_ws: Workspace::new(),
+            config,
+        })
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &MaddpgConfig {
+        &self.config
+    }
+
+    /// The replay buffer.
+    pub fn replay(&self) -> &ReplayBuffer {
+        &self.replay
+    }
+
+    /// The replay buffer, mutable: HER relabels or adds transitions here.
+    pub fn replay_mut(&mut self) -> &mut ReplayBuffer {
+        &mut self.replay
+    }
+
+    /// Agent `i`'s actor μ_i (pre-tanh output), if there is an agent `i`.
+    pub fn actor(&self, i: usize) -> Option<&Mlp<f32>> {
+        self.agents.get(i).map(|a| &a.actor)
+    }
+
+    /// Agent `i`'s critic Q_i, if there is an agent `i`.
+    pub fn critic(&self, i: usize) -> Option<&Mlp<f32>> {
+        self.agents.get(i).map(|a| &a.critic)
+    }
+
+    /// Agent `i`'s target actor and target critic, if there is an agent `i`.
+    pub fn targets(&self, i: usize) -> Option<(&Mlp<f32>, &Mlp<f32>)> {
+        self.agents
+            .get(i)
+            .map(|a| (&a.target_actor, &a.target_critic))
+    }
+
+    /// Environment steps observed so far.
+    pub fn env_steps(&self) -> u64 {
+        self.env_steps
+    }
+
+    /// Updates run so far.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// Checks per-agent observations: the agent count, each length, finiteness.
+    fn check_obs(&self, what: &str, obs: &[Vec<f32>]) -> Result<(), RlError> {
+        let c = &self.config;
+        if obs.len() != c.num_agents {
+            return Err(RlError::BadInput(format!(
+                "{what}: {} agents, expected {}",
+                obs.len(),
+                c.num_agents
+            )));
+        }
+        for (i, o) in obs.iter().enumerate() {
+            if o.len() != c.obs_dim {
+                return Err(RlError::BadInput(format!(
+                    "{what} of agent {i}: {} values, expected {}",
+                    o.len(),
+                    c.obs_dim
+                )));
+            }
+            if let Some(k) = o.iter().position(|v| !v.is_finite()) {
+                return Err(RlError::BadInput(format!(
+                    "{what} of agent {i}: value {k} is NaN or infinite"
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// [`MultiAgent::act`] with bad input as an error: `tanh(μ_i(o_i))` per agent, plus
+    /// `N(0, σ²)` noise clipped to `[-1, 1]` when `explore` (which also remembers the
+    /// observation and action for the next [`MultiAgent::observe`]).
+    pub fn try_act(
+        &mut self,
+        obs: &[Vec<f32>],
+        explore: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Vec<Vec<f32>>, RlError> {
+        self.check_obs("observation", obs)?;
+        let mut actions = Vec::with_capacity(obs.len());
+        for (agent, o) in self.agents.iter_mut().zip(obs) {
+            self.act_in.as_mut_slice().copy_from_slice(o);
+            let u = agent.actor.forward(&self.act_in, &mut agent.actor_ws)?;
+            actions.push(u.iter().map(|u| u.tanh()).collect::<Vec<f32>>());
+        }
+        if explore {
+            let mut noise = vec![0.0f32; self.config.joint_action()];
+            let mut rng = rng;
+            crate::nn::fill_standard_normal(&mut rng, &mut noise);
+            let sigma = self.config.exploration_noise as f32;
+            for (a, z) in actions.iter_mut().flatten().zip(&noise) {
+                *a = (*a + sigma * z).clamp(-1.0, 1.0);
+            }
+            self.pending = Some(Pending {
+                obs: obs.iter().flatten().copied().collect(),
+                actions: actions.iter().flatten().copied().collect(),
+            });
+        }
+        Ok(actions)
+    }
+
+    /// One update (steps 1–5 of the module docs) on a batch drawn from `rng`, regardless of
+    /// the schedule. On an error no network of the failing agent changes; agents that had
+    /// already stepped keep their step and no target moves.
+    /// Errors: [`RlError::BadInput`] for an empty buffer, [`RlError::Diverged`] when a step
+    /// would leave non-finite parameters (rolled back).
+    pub fn update(&mut self, rng: &mut dyn RngCore) -> Result<UpdateStats, RlError> {
+        self.prepare_batch(rng)?;
+        self.step_agents()
+    }
+
+    /// Step 1: draws a batch and builds the critics' inputs `[x; a]` and `[x'; a']`.
+    fn prepare_batch(&mut self, rng: &mut dyn RngCore) -> Result<(), RlError> {
+        let c = &self.config;
+        self.replay
+            .sample_slots(c.batch_size, rng, &mut self.slots)?;
+        self.replay.gather(&self.slots, &mut self.batch)?;
+        let b = self.batch.len();
+        let (jo, ja, od, ad) = (c.joint_obs(), c.joint_action(), c.obs_dim, c.action_dim);
+
+        // Critic inputs: [x; a] and [x'; a'] per sample.
+        resize(&mut self.current_in, jo + ja, b);
+        resize(&mut self.next_in, jo + ja, b);
+        for (dst, (x, a)) in self
+            .current_in
+            .as_mut_slice()
+            .chunks_exact_mut(jo + ja)
+            .zip(
+                self.batch
+                    .obs
+                    .as_slice()
+                    .chunks_exact(jo)
+                    .zip(self.batch.actions.as_slice().chunks_exact(ja)),
+            )
+        {
+            dst[..jo].copy_from_slice(x);
+            dst[jo..].copy_from_slice(a);
+        }
+        resize(&mut self.target_obs, od, b);
+        for (j, agent) in self.agents.iter().enumerate() {
+            for (dst, src) in self
+                .target_obs
+                .as_mut_slice()
+                .chunks_exact_mut(od)
+                .zip(self.batch.next_obs.as_slice().chunks_exact(jo))
+            {
+                dst.copy_from_slice(&src[j * od..(j + 1) * od]);
+            }
+            agent
+                .target_actor
+                .forward(&self.target_obs, &mut self.target_ws)?;
+            let u = self.target_ws.output_slice().unwrap_or(&[]);
+            for ((dst, x), ucol) in self
+                .next_in
+                .as_mut_slice()
+                .chunks_exact_mut(jo + ja)
+                .zip(self.batch.next_obs.as_slice().chunks_exact(jo))
+                .zip(u.chunks_exact(ad))
+            {
+                if j == 0 {
+                    dst[..jo].copy_from_slice(x);
+                }
+                for (a, &u) in dst[jo + j * ad..jo + (j + 1) * ad].iter_mut().zip(ucol) {
+                    *a = u.tanh();
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Steps 2–5 on the prepared batch.
+    fn step_agents(&mut self) -> Result<UpdateStats, RlError> {
+        let shared = Shared {
+            config: &self.config,
+            batch: &self.batch,
+            current_in: &self.current_in,
+            next_in: &self.next_in,
+        };
+        let step = |i: usize, agent: &mut AgentNets| -> Result<AgentStats, RlError> {
+            let backup = agent.clone();
+            agent.gradient_steps(i, &shared).inspect_err(|_| {
+                *agent = backup;
+            })
+        };
+        let threads = self.config.threads.min(self.agents.len());
+        let results: Vec<Result<AgentStats, RlError>> = if threads <= 1 {
+            self.agents
+                .iter_mut()
+                .enumerate()
+                .map(|(i, a)| step(i, a))
+                .collect()
+        } else {
+            let per = self.agents.len().div_ceil(threads);
+            std::thread::scope(|scope| {
+                let handles: Vec<_> = self
+                    .agents
+                    .chunks_mut(per)
+                    .enumerate()
+                    .map(|(k, chunk)| {
+                        let step = &step;
+                        scope.spawn(move || {
+                            chunk
+                                .iter_mut()
+                                .enumerate()
+                                .map(|(j, a)| step(k * per + j, a))
+                                .collect::<Vec<_>>()
+                        })
+                    })
+                    .collect();
+                handles
+                    .into_iter()
+                    .flat_map(|h| {
+                        h.join().unwrap_or_else(|_| {
+                            vec![Err(RlError::Diverged("an update thread panicked"))]
+                        })
+                    })
+                    .collect()
+            })
+        };
+        let mut all = Vec::with_capacity(results.len());
+        for r in results {
+            all.push(r?);
+        }
+        let tau = self.config.tau as f32;
+        for agent in &mut self.agents {
+            agent.soft_update_targets(tau)?;
+        }
+        self.updates += 1;
+
+        let n = all.len() as f64;
+        let mean = |f: fn(&AgentStats) -> f64| all.iter().map(f).sum::<f64>() / n;
+        Ok(UpdateStats {
+            values: vec![
+                ("losses/critic", mean(|s| s.critic_loss)),
+                ("losses/actor", mean(|s| s.actor_loss)),
+                ("losses/q_values", mean(|s| s.q_mean)),
+                ("charts/critic_grad_norm", mean(|s| s.critic_grad_norm)),
+                ("charts/actor_grad_norm", mean(|s| s.actor_grad_norm)),
+                ("charts/updates", self.updates as f64),
+                ("charts/replay_size", self.replay.len() as f64),
+            ],
+        })
+    }
+
+    /// [`MultiAgent::observe`]: store the transition, then update when the schedule says so.
+    fn observe_impl(
+        &mut self,
+        rewards: &[f32],
+        next_obs: &[Vec<f32>],
+        terminated: bool,
+        truncated: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Option<UpdateStats>, RlError> {
+        if let Some(msg) = self.act_error.take() {
+            self.pending = None;
+            return Err(RlError::BadInput(format!("the last act failed: {msg}")));
+        }
+        self.check_obs("next observation", next_obs)?;
+        let pending = self
+            .pending
+            .take()
+            .ok_or_else(|| RlError::BadInput("observe without a preceding explored act".into()))?;
+        let next: Vec<f32> = next_obs.iter().flatten().copied().collect();
+        let pushed = self.replay.push(Transition {
+            obs: &pending.obs,
+            actions: &pending.actions,
+            rewards,
+            next_obs: &next,
+            terminated,
+            truncated,
+        });
+        if let Err(e) = pushed {
+            // Keep the transition pending so that a corrected observe can follow.
+            self.pending = Some(pending);
+            return Err(e);
+        }
+        self.env_steps += 1;
+        let due = self.env_steps % self.config.update_every == 0;
+        let warm = self.replay.len() >= self.config.learning_starts.max(1);
+        if due && warm {
+            return self.update(rng).map(Some);
+        }
+        Ok(None)
+    }
+}
+
+impl MultiAgent for Maddpg {
+    /// As [`Maddpg::try_act`]; on bad input (which this signature cannot return) it gives
+    /// zero actions and the next `observe` returns the error.
+    fn act(&mut self, obs: &[Vec<f32>], explore: bool, rng: &mut dyn RngCore) -> Vec<Vec<f32>> {
+        match self.try_act(obs, explore, rng) {
+            Ok(actions) => actions,
+            Err(e) => {
+                if explore {
+                    self.act_error = Some(e.to_string());
+                    self.pending = None;
+                }
+                vec![vec![0.0; self.config.action_dim]; self.config.num_agents]
+            }
+        }
+    }
+
+    fn observe(
+        &mut self,
+        rewards: &[f32],
+        next_obs: &[Vec<f32>],
+        terminated: bool,
+        truncated: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Option<UpdateStats>, RlError> {
+        self.observe_impl(rewards, next_obs, terminated, truncated, rng)
+    }
+}
