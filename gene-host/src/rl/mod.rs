@@ -9,7 +9,9 @@
 //! MADDPG's replay — both hook in at the learner, see their files.)
 
 pub mod common;
+pub mod maddpg;
 pub mod ppo;
+pub mod replay;
 pub mod trpo;
 
 use rand_core::RngCore;
