@@ -912,3 +912,129 @@ pub fn plot_run(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>, Output
     written.push(path);
     Ok(written)
 }
+
+/// A progress callback: each training episode's record, the run so far, and GENE's refits.
+pub type Progress<'a> = dyn FnMut(&EpisodeRecord, &RunOutcome, usize) + 'a;
+
+/// GENE for `spec` on a generator slice of `dim` components, checking decoded states with
+/// `valid` (the environment's own check), or `None` for the base learner alone.
+fn build_gene(
+    spec: &RunSpec,
+    dim: usize,
+    valid: impl FnMut(&[f32]) -> bool + Send + 'static,
+) -> Result<Option<crate::starts::Gene>, RunError> {
+    let mode = match spec.method {
+        MethodKind::Gene => gene_core::Mode::Gene,
+        MethodKind::GeneE => gene_core::Mode::GeneE,
+        MethodKind::None => return Ok(None),
+    };
+    let config = crate::starts::GeneConfig {
+        period: spec.env.period(),
+        p: spec.p,
+        mode,
+        vae: crate::vae::VaeConfig {
+            latent_dim: spec.k,
+            ..Default::default()
+        },
+        // GENE's own stream, apart from the learner's and the environment's.
+        seed: spec.seed ^ 0x6e6e_5eed,
+        ..Default::default()
+    };
+    Ok(Some(
+        crate::starts::Gene::new(dim, config)?.with_validity(valid),
+    ))
+}
+
+/// Run `spec` end to end: build the environment, its base learner (paper Table 3 defaults)
+/// and the start-state method, train until solved or out of budget. Every random choice
+/// comes from `spec.seed`.
+pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult, RunError> {
+    use crate::env::StartStates;
+    use crate::env::coop_nav::{CoopNav, CoopNavConfig};
+    use crate::env::maze::Maze;
+    use crate::env::maze_ant::MazeAnt;
+    use crate::rl::maddpg::{Maddpg, MaddpgConfig};
+    use crate::rl::ppo::{Ppo, PpoConfig};
+    use crate::rl::trpo::{Trpo, TrpoConfig};
+    use crate::starts::InitialOnly;
+    use rand_core::SeedableRng;
+
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(spec.seed);
+    let period = spec.env.period();
+    let gene_on = spec.method != MethodKind::None;
+    let mut runner = Runner::new(spec.loop_config);
+    runner.on_episode = Box::new(move |record, outcome| {
+        progress(
+            record,
+            outcome,
+            if gene_on { record.episode / period } else { 0 },
+        )
+    });
+    let bad_env = |e: &dyn std::fmt::Display| RunError::Env(e.to_string());
+    let (outcome, gene) = match spec.env {
+        EnvKind::Maze | EnvKind::MazeAnt => {
+            let (mut env, checker): (Box<dyn Env>, Box<dyn StartStates + Send>) = match spec.env {
+                EnvKind::Maze => (Box::new(Maze::default()), Box::new(Maze::default())),
+                _ => (
+                    Box::new(MazeAnt::new(Default::default()).map_err(|e| bad_env(&e))?),
+                    Box::new(MazeAnt::new(Default::default()).map_err(|e| bad_env(&e))?),
+                ),
+            };
+            env.reset(Some(spec.seed));
+            let (obs, act) = (env.observation_space().dim(), env.action_space().dim());
+            let mut agent: Box<dyn Agent> = match spec.env {
+                EnvKind::Maze => Box::new(Ppo::new(obs, act, PpoConfig::default(), &mut rng)?),
+                _ => Box::new(Trpo::new(obs, act, TrpoConfig::default(), &mut rng)?),
+            };
+            let mut gene = build_gene(spec, env.generator_dim(), move |s| {
+                checker.is_valid_generator_state(s)
+            })?;
+            let mut none = InitialOnly;
+            let starts: &mut dyn StartStrategy = match &mut gene {
+                Some(g) => g,
+                None => &mut none,
+            };
+            (
+                runner.run_single(env.as_mut(), agent.as_mut(), starts, &mut rng)?,
+                gene,
+            )
+        }
+        EnvKind::CoopNav { agents } => {
+            let config = CoopNavConfig {
+                num_agents: agents,
+                ..Default::default()
+            };
+            let mut env = CoopNav::new(config.clone()).map_err(|e| bad_env(&e))?;
+            let checker = CoopNav::new(config).map_err(|e| bad_env(&e))?;
+            env.reset(Some(spec.seed));
+            let maddpg = MaddpgConfig {
+                num_agents: agents,
+                obs_dim: env.observation_space().dim(),
+                action_dim: env.action_space().dim(),
+                ..Default::default()
+            };
+            let mut agent = Maddpg::new(maddpg, &mut rng)?;
+            let mut gene = build_gene(spec, env.generator_dim(), move |s| {
+                checker.is_valid_generator_state(s)
+            })?;
+            let mut none = InitialOnly;
+            let starts: &mut dyn StartStrategy = match &mut gene {
+                Some(g) => g,
+                None => &mut none,
+            };
+            (
+                runner.run_multi(&mut env, &mut agent, starts, &mut rng)?,
+                gene,
+            )
+        }
+    };
+    let (refits, refusal_rate) = match &gene {
+        Some(g) => (g.refits().to_vec(), Some(g.refusal_rate())),
+        None => (Vec::new(), None),
+    };
+    Ok(RunResult {
+        outcome,
+        refits,
+        refusal_rate,
+    })
+}
