@@ -698,9 +698,19 @@ impl Maddpg {
             next_in: &self.next_in,
         };
         let step = |i: usize, agent: &mut AgentNets| -> Result<AgentStats, RlError> {
-            let backup = agent.clone();
+            // Parameters and optimiser moments only: the workspaces are scratch.
+            let backup = (
+                agent.actor.params().to_vec(),
+                agent.critic.params().to_vec(),
+                agent.actor_opt.clone(),
+                agent.critic_opt.clone(),
+            );
             agent.gradient_steps(i, &shared).inspect_err(|_| {
-                *agent = backup;
+                let (actor, critic, actor_opt, critic_opt) = backup;
+                agent.actor.params_mut().copy_from_slice(&actor);
+                agent.critic.params_mut().copy_from_slice(&critic);
+                agent.actor_opt = actor_opt;
+                agent.critic_opt = critic_opt;
             })
         };
         let threads = self.config.threads.min(self.agents.len());
@@ -830,5 +840,476 @@ impl MultiAgent for Maddpg {
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError> {
         self.observe_impl(rewards, next_obs, terminated, truncated, rng)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand_pcg::Pcg64Mcg;
+
+    use super::*;
+    use crate::env::coop_nav::{CoopNav, CoopNavConfig};
+    use crate::nn::{standard_normal, uniform01};
+
+    /// A small learner for `n` agents with `obs_dim` observations.
+    fn small_config(n: usize, obs_dim: usize) -> MaddpgConfig {
+        MaddpgConfig {
+            num_agents: n,
+            obs_dim,
+            action_dim: 2,
+            actor_hidden: vec![16, 16],
+            critic_hidden: vec![16, 16],
+            batch_size: 64,
+            buffer_capacity: 10_000,
+            update_every: 10,
+            learning_starts: 200,
+            ..MaddpgConfig::default()
+        }
+    }
+
+    /// Fills the buffer with `count` transitions of standard normal values.
+    fn fill_random(learner: &mut Maddpg, count: usize, rng: &mut Pcg64Mcg) {
+        let c = learner.config().clone();
+        let mut v =
+            |len: usize| -> Vec<f32> { (0..len).map(|_| standard_normal(rng) as f32).collect() };
+        for _ in 0..count {
+            let (obs, next, rewards) = (v(c.joint_obs()), v(c.joint_obs()), v(c.num_agents));
+            let actions: Vec<f32> = v(c.joint_action()).iter().map(|a| a.tanh()).collect();
+            learner
+                .replay_mut()
+                .push(Transition {
+                    obs: &obs,
+                    actions: &actions,
+                    rewards: &rewards,
+                    next_obs: &next,
+                    terminated: false,
+                    truncated: false,
+                })
+                .unwrap();
+        }
+    }
+
+    /// Mean of `Q_i(x, a_1 .. tanh(μ_i(o_i)) .. a_N)` over the prepared batch.
+    fn policy_q(learner: &Maddpg, i: usize) -> f64 {
+        let c = learner.config();
+        let agent = &learner.agents[i];
+        let mut input = learner.current_in.clone();
+        let mut own = DMatrix::<f32>::zeros(c.obs_dim, learner.batch.len());
+        for j in 0..learner.batch.len() {
+            for k in 0..c.obs_dim {
+                own[(k, j)] = learner.batch.obs[(i * c.obs_dim + k, j)];
+            }
+        }
+        let mut ws = Workspace::new();
+        let u = agent.actor.forward(&own, &mut ws).unwrap().clone_owned();
+        for j in 0..learner.batch.len() {
+            for k in 0..c.action_dim {
+                input[(c.joint_obs() + i * c.action_dim + k, j)] = u[(k, j)].tanh();
+            }
+        }
+        let q = agent.critic.forward(&input, &mut ws).unwrap();
+        q.iter().map(|&v| f64::from(v)).sum::<f64>() / q.len() as f64
+    }
+
+    /// Every parameter of every network, as bits.
+    fn all_bits(learner: &Maddpg) -> Vec<u32> {
+        learner
+            .agents
+            .iter()
+            .flat_map(|a| {
+                [&a.actor, &a.critic, &a.target_actor, &a.target_critic]
+                    .into_iter()
+                    .flat_map(|n| n.params().iter().map(|p| p.to_bits()))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn soft_update_is_polyak_averaging() {
+        let mut target = [1.0f32, -2.0, 4.0];
+        let source = [3.0f32, 2.0, 0.0];
+        soft_update(&mut target, &source, 0.25).unwrap();
+        // 0.25·s + 0.75·t: [0.75 + 0.75, 0.5 − 1.5, 0 + 3].
+        assert_eq!(target, [1.5, -1.0, 3.0]);
+        soft_update(&mut target, &source, 1.0).unwrap();
+        assert_eq!(target, source);
+        let before = target;
+        soft_update(&mut target, &[9.0; 3], 0.0).unwrap();
+        assert_eq!(target, before);
+        assert!(matches!(
+            soft_update(&mut target, &[0.0; 2], 0.5),
+            Err(RlError::BadInput(_))
+        ));
+        assert!(matches!(
+            soft_update(&mut target, &source, 1.5),
+            Err(RlError::BadInput(_))
+        ));
+
+        // In the learner: after one update each target is τ·(new) + (1 − τ)·(old target).
+        let mut rng = Pcg64Mcg::new(3);
+        let mut learner = Maddpg::new(small_config(2, 4), &mut rng).unwrap();
+        fill_random(&mut learner, 300, &mut rng);
+        let old: Vec<f32> = learner.targets(1).unwrap().1.params().to_vec();
+        learner.update(&mut rng).unwrap();
+        let new = learner.critic(1).unwrap().params();
+        let target = learner.targets(1).unwrap().1.params();
+        assert_ne!(target, &old[..]);
+        for ((t, n), o) in target.iter().zip(new).zip(&old) {
+            assert_eq!(*t, 0.01 * n + 0.99 * o);
+        }
+    }
+
+    #[test]
+    fn actor_step_increases_the_critics_value_of_the_policy() {
+        let mut rng = Pcg64Mcg::new(17);
+        let config = MaddpgConfig {
+            actor_lr: 1e-3,
+            action_reg: 0.0,
+            ..small_config(3, 5)
+        };
+        let mut learner = Maddpg::new(config, &mut rng).unwrap();
+        fill_random(&mut learner, 500, &mut rng);
+        // A few full updates first, so that the critic is not at its initialisation.
+        for _ in 0..20 {
+            learner.update(&mut rng).unwrap();
+        }
+        learner.prepare_batch(&mut rng).unwrap();
+        for i in 0..3 {
+            let before = policy_q(&learner, i);
+            let shared = Shared {
+                config: &learner.config,
+                batch: &learner.batch,
+                current_in: &learner.current_in,
+                next_in: &learner.next_in,
+            };
+            let mut stats = AgentStats::default();
+            let critic = learner.agents[i].critic.clone();
+            learner.agents[i]
+                .actor_step(i, &shared, &mut stats)
+                .unwrap();
+            // The actor loss is −Q of the policy before the step; the critic is untouched.
+            assert!((stats.actor_loss + before).abs() < 1e-4 * (1.0 + before.abs()));
+            assert_eq!(learner.agents[i].critic, critic);
+            let after = policy_q(&learner, i);
+            assert!(
+                after > before,
+                "agent {i}: Q(s, μ(o)) {before} → {after} after one actor step"
+            );
+        }
+    }
+
+    #[test]
+    fn same_seed_gives_the_same_bits_on_any_thread_count() {
+        let run = |seed: u64, threads: usize| {
+            let mut rng = Pcg64Mcg::new(u128::from(seed));
+            let mut env = CoopNav::new(CoopNavConfig {
+                num_agents: 2,
+                ..CoopNavConfig::default()
+            })
+            .unwrap();
+            let config = MaddpgConfig {
+                threads,
+                ..small_config(2, 10)
+            };
+            let mut learner = Maddpg::new(config, &mut rng).unwrap();
+            let mut obs = env.reset(Some(seed));
+            let mut updates = 0;
+            for _ in 0..600 {
+                let actions = learner.act(&obs, true, &mut rng);
+                let step = env.step(&actions).unwrap();
+                let (term, trunc) = (step.terminations[0], step.truncations[0]);
+                let stats = learner
+                    .observe(&step.rewards, &step.observations, term, trunc, &mut rng)
+                    .unwrap();
+                updates += usize::from(stats.is_some());
+                obs = if term || trunc {
+                    env.reset(None)
+                } else {
+                    step.observations
+                };
+            }
+            assert_eq!(updates, 41, "updates at steps 200, 210, ..., 600");
+            all_bits(&learner)
+        };
+        let a = run(5, 1);
+        assert_eq!(a, run(5, 1));
+        assert_eq!(a, run(5, 2));
+        assert_ne!(a, run(6, 1));
+    }
+
+    #[test]
+    fn bad_inputs_are_typed_errors() {
+        let mut rng = Pcg64Mcg::new(1);
+        let bad_configs = [
+            MaddpgConfig {
+                num_agents: 0,
+                ..MaddpgConfig::default()
+            },
+            MaddpgConfig {
+                gamma: 1.5,
+                ..MaddpgConfig::default()
+            },
+            MaddpgConfig {
+                tau: 0.0,
+                ..MaddpgConfig::default()
+            },
+            MaddpgConfig {
+                actor_hidden: vec![64, 0],
+                ..MaddpgConfig::default()
+            },
+            MaddpgConfig {
+                critic_lr: f64::NAN,
+                ..MaddpgConfig::default()
+            },
+            MaddpgConfig {
+                batch_size: 0,
+                ..MaddpgConfig::default()
+            },
+            MaddpgConfig {
+                exploration_noise: -0.1,
+                ..MaddpgConfig::default()
+            },
+            MaddpgConfig {
+                max_grad_norm: 0.0,
+                ..MaddpgConfig::default()
+            },
+            MaddpgConfig {
+                threads: 0,
+                ..MaddpgConfig::default()
+            },
+        ];
+        for config in bad_configs {
+            assert!(
+                matches!(
+                    Maddpg::new(config.clone(), &mut rng),
+                    Err(RlError::InvalidConfig(_))
+                ),
+                "{config:?}"
+            );
+        }
+        let mut learner = Maddpg::new(small_config(2, 3), &mut rng).unwrap();
+        // Nothing to learn from yet, nothing acted on yet.
+        assert!(matches!(
+            learner.update(&mut rng),
+            Err(RlError::BadInput(_))
+        ));
+        let good = vec![vec![0.1f32; 3]; 2];
+        assert!(matches!(
+            learner.observe(&[0.0, 0.0], &good, false, false, &mut rng),
+            Err(RlError::BadInput(_))
+        ));
+        for bad in [
+            vec![vec![0.1f32; 3]; 3],
+            vec![vec![0.1f32; 3], vec![0.1; 2]],
+            vec![vec![0.1f32; 3], vec![0.1, f32::NAN, 0.0]],
+        ] {
+            assert!(matches!(
+                learner.try_act(&bad, true, &mut rng),
+                Err(RlError::BadInput(_))
+            ));
+            // Through the trait: zero actions now, the error at the next observe.
+            assert_eq!(learner.act(&bad, true, &mut rng), vec![vec![0.0; 2]; 2]);
+            assert!(matches!(
+                learner.observe(&[0.0, 0.0], &good, false, false, &mut rng),
+                Err(RlError::BadInput(_))
+            ));
+        }
+        let actions = learner.act(&good, true, &mut rng);
+        assert!(actions.iter().flatten().all(|a| (-1.0..=1.0).contains(a)));
+        for (rewards, next) in [
+            (vec![0.0, f32::NAN], good.clone()),
+            (vec![0.0], good.clone()),
+            (vec![0.0, 0.0], vec![vec![0.1; 3]]),
+            (vec![0.0, 0.0], vec![vec![0.1; 3], vec![f32::INFINITY; 3]]),
+        ] {
+            assert!(matches!(
+                learner.observe(&rewards, &next, false, false, &mut rng),
+                Err(RlError::BadInput(_))
+            ));
+        }
+        assert!(learner.replay().is_empty());
+        // The transition stayed pending through the refusals: a correct observe stores it.
+        assert_eq!(
+            learner
+                .observe(&[0.0, 0.0], &good, false, true, &mut rng)
+                .unwrap(),
+            None
+        );
+        assert_eq!(learner.replay().len(), 1);
+        assert_eq!(learner.env_steps(), 1);
+        assert!(learner.actor(2).is_none() && learner.critic(2).is_none());
+    }
+
+    #[test]
+    fn termination_is_not_bootstrapped_and_truncation_is() {
+        // One transition, reward 1, replayed alone: Q(x, a) → 1 when it terminated, and above
+        // 1 (towards 1/(1 − γ)) when it was truncated.
+        let fit = |terminated: bool| {
+            let mut rng = Pcg64Mcg::new(8);
+            let config = MaddpgConfig {
+                tau: 0.1,
+                actor_lr: 1e-4,
+                ..small_config(2, 3)
+            };
+            let mut learner = Maddpg::new(config, &mut rng).unwrap();
+            let obs = [0.3f32, -0.2, 0.5, 0.1, 0.4, -0.6];
+            let actions = [0.2f32, -0.1, 0.4, 0.3];
+            learner
+                .replay_mut()
+                .push(Transition {
+                    obs: &obs,
+                    actions: &actions,
+                    rewards: &[1.0, 1.0],
+                    next_obs: &obs,
+                    terminated,
+                    truncated: !terminated,
+                })
+                .unwrap();
+            for _ in 0..400 {
+                learner.update(&mut rng).unwrap();
+            }
+            let mut x = obs.to_vec();
+            x.extend_from_slice(&actions);
+            let x = DMatrix::from_column_slice(10, 1, &x);
+            let mut ws = Workspace::new();
+            learner.critic(0).unwrap().forward(&x, &mut ws).unwrap()[0]
+        };
+        let (q_term, q_trunc) = (fit(true), fit(false));
+        assert!((q_term - 1.0).abs() < 0.05, "terminated: Q = {q_term}");
+        assert!(q_trunc > 2.0, "truncated: Q = {q_trunc}");
+    }
+
+    /// Two point agents in `[0,1]²`, each rewarded `−‖p_i − t_i‖` per step for its own
+    /// target; obs_i = `[p_i, t_i − p_i, p_j − p_i]`; a step moves by `0.1·a`; 25 steps from
+    /// uniform random starts.
+    struct Reach {
+        pos: [[f32; 2]; 2],
+        steps: usize,
+    }
+
+    const TARGETS: [[f32; 2]; 2] = [[0.2, 0.8], [0.8, 0.2]];
+
+    impl Reach {
+        fn reset(&mut self, rng: &mut Pcg64Mcg) -> Vec<Vec<f32>> {
+            for p in &mut self.pos {
+                *p = [uniform01(rng) as f32, uniform01(rng) as f32];
+            }
+            self.steps = 0;
+            self.obs()
+        }
+
+        fn obs(&self) -> Vec<Vec<f32>> {
+            (0..2)
+                .map(|i| {
+                    let (p, q, t) = (self.pos[i], self.pos[1 - i], TARGETS[i]);
+                    vec![
+                        p[0],
+                        p[1],
+                        t[0] - p[0],
+                        t[1] - p[1],
+                        q[0] - p[0],
+                        q[1] - p[1],
+                    ]
+                })
+                .collect()
+        }
+
+        /// Rewards, next observations, truncated.
+        fn step(&mut self, actions: &[Vec<f32>]) -> (Vec<f32>, Vec<Vec<f32>>, bool) {
+            let mut rewards = Vec::new();
+            for i in 0..2 {
+                for k in 0..2 {
+                    self.pos[i][k] = (self.pos[i][k] + 0.1 * actions[i][k]).clamp(0.0, 1.0);
+                }
+                let (dx, dy) = (
+                    self.pos[i][0] - TARGETS[i][0],
+                    self.pos[i][1] - TARGETS[i][1],
+                );
+                rewards.push(-(dx * dx + dy * dy).sqrt());
+            }
+            self.steps += 1;
+            (rewards, self.obs(), self.steps == 25)
+        }
+    }
+
+    /// Mean per-agent return over 20 fixed-seed episodes of `policy`.
+    fn evaluate(mut policy: impl FnMut(&[Vec<f32>]) -> Vec<Vec<f32>>) -> f32 {
+        let mut env = Reach {
+            pos: [[0.0; 2]; 2],
+            steps: 0,
+        };
+        let mut rng = Pcg64Mcg::new(1234);
+        let mut total = 0.0;
+        for _ in 0..20 {
+            let mut obs = env.reset(&mut rng);
+            loop {
+                let (r, next, done) = env.step(&policy(&obs));
+                total += r.iter().sum::<f32>() / 2.0;
+                obs = next;
+                if done {
+                    break;
+                }
+            }
+        }
+        total / 20.0
+    }
+
+    #[test]
+    fn learns_to_reach_two_targets() {
+        let mut rng = Pcg64Mcg::new(2024);
+        let config = MaddpgConfig {
+            num_agents: 2,
+            obs_dim: 6,
+            action_dim: 2,
+            batch_size: 256,
+            update_every: 5,
+            learning_starts: 1000,
+            ..MaddpgConfig::default()
+        };
+        let mut learner = Maddpg::new(config, &mut rng).unwrap();
+        let mut eval_rng = Pcg64Mcg::new(99);
+        let random = evaluate(|_| {
+            (0..2)
+                .map(|_| {
+                    (0..2)
+                        .map(|_| 2.0 * uniform01(&mut eval_rng) as f32 - 1.0)
+                        .collect()
+                })
+                .collect()
+        });
+        let untrained = evaluate(|o| learner.act(o, false, &mut eval_rng));
+        let mut env = Reach {
+            pos: [[0.0; 2]; 2],
+            steps: 0,
+        };
+        let episodes = 400;
+        let mut returns = Vec::new();
+        for _ in 0..episodes {
+            let mut obs = env.reset(&mut rng);
+            let mut ret = 0.0;
+            loop {
+                let actions = learner.act(&obs, true, &mut rng);
+                let (r, next, truncated) = env.step(&actions);
+                ret += r.iter().sum::<f32>() / 2.0;
+                learner
+                    .observe(&r, &next, false, truncated, &mut rng)
+                    .unwrap();
+                obs = next;
+                if truncated {
+                    break;
+                }
+            }
+            returns.push(ret);
+        }
+        let trained = evaluate(|o| learner.act(o, false, &mut eval_rng));
+        let last: f32 = returns[episodes - 20..].iter().sum::<f32>() / 20.0;
+        // Per-agent return over 25 steps; an agent that walks straight to its target from a
+        // uniform start scores about −2.
+        assert!(
+            trained > -3.0 && trained > random + 4.0 && last > random + 3.0,
+            "random {random:.2}, untrained {untrained:.2}, last 20 training episodes {last:.2}, \
+             trained (greedy) {trained:.2}, after {} updates",
+            learner.updates()
+        );
     }
 }
