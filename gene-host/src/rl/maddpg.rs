@@ -806,7 +806,7 @@ impl Maddpg {
             return Err(e);
         }
         self.env_steps += 1;
-        let due = self.env_steps % self.config.update_every == 0;
+        let due = self.env_steps.is_multiple_of(self.config.update_every);
         let warm = self.replay.len() >= self.config.learning_starts.max(1);
         if due && warm {
             return self.update(rng).map(Some);
@@ -1175,6 +1175,7 @@ mod tests {
             learner.critic(0).unwrap().forward(&x, &mut ws).unwrap()[0]
         };
         let (q_term, q_trunc) = (fit(true), fit(false));
+        println!("single transition, reward 1: Q = {q_term} terminated, {q_trunc} truncated");
         assert!((q_term - 1.0).abs() < 0.05, "terminated: Q = {q_term}");
         assert!(q_trunc > 2.0, "truncated: Q = {q_trunc}");
     }
@@ -1303,6 +1304,11 @@ mod tests {
         }
         let trained = evaluate(|o| learner.act(o, false, &mut eval_rng));
         let last: f32 = returns[episodes - 20..].iter().sum::<f32>() / 20.0;
+        println!(
+            "reach: random {random:.2}, untrained {untrained:.2}, last 20 training episodes \
+             {last:.2}, trained (greedy) {trained:.2}, {} updates",
+            learner.updates()
+        );
         // Per-agent return over 25 steps; an agent that walks straight to its target from a
         // uniform start scores about −2.
         assert!(

@@ -361,7 +361,7 @@ mod tests {
             rewards: &[k, -k],
             next_obs: &next,
             terminated: k as u32 % 2 == 1,
-            truncated: k as u32 % 3 == 0,
+            truncated: (k as u32).is_multiple_of(3),
         })
         .unwrap()
     }
