@@ -3,6 +3,8 @@
 //! PyTorch CPU MADDPG update measured on this machine kind (12 ms for the same shapes).
 //!
 //! Run: `cargo bench -p gene-host --bench maddpg`. The clock only measures; it changes no result.
+//! Besides wall-clock `ms`, each line gives `cpu_ms`, the process CPU time per update (from
+//! `/proc/self/stat`, Linux), which stays meaningful when other jobs load the machine.
 
 use gene_host::env::ParallelEnv;
 use gene_host::env::coop_nav::{CoopNav, CoopNavConfig};
@@ -53,6 +55,18 @@ fn filled_learner(threads: usize, rng: &mut rand_pcg::Pcg64Mcg) -> Maddpg {
     learner
 }
 
+/// CPU time (user + system) of this process in milliseconds, if `/proc/self/stat` is readable.
+fn process_cpu_ms() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = stat.rsplit_once(')')?.1;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    // Linux reports clock ticks of USER_HZ = 100 per second.
+    Some((utime + stime) * 10.0)
+}
+
 fn main() {
     let min_time = Duration::from_secs(3);
     for threads in [1usize, 2] {
@@ -61,6 +75,7 @@ fn main() {
         for _ in 0..20 {
             black_box(learner.update(&mut rng).expect("update"));
         }
+        let cpu0 = process_cpu_ms();
         let t = Instant::now();
         let mut n = 0u32;
         while t.elapsed() < min_time {
@@ -68,8 +83,12 @@ fn main() {
             n += 1;
         }
         let ms = t.elapsed().as_secs_f64() * 1e3 / f64::from(n);
+        let cpu_ms = match (cpu0, process_cpu_ms()) {
+            (Some(a), Some(b)) => format!("{:.3}", (b - a) / f64::from(n)),
+            _ => "null".to_owned(),
+        };
         println!(
-            "{{\"case\":\"maddpg_update\",\"agents\":3,\"batch\":1024,\"hidden\":[64,64],\"obs_dim\":14,\"threads\":{threads},\"updates\":{n},\"ms\":{ms:.3},\"peer\":\"pytorch cpu\",\"peer_ms\":{PEER_MS},\"speedup\":{:.2}}}",
+            "{{\"case\":\"maddpg_update\",\"agents\":3,\"batch\":1024,\"hidden\":[64,64],\"obs_dim\":14,\"threads\":{threads},\"updates\":{n},\"ms\":{ms:.3},\"cpu_ms\":{cpu_ms},\"peer\":\"pytorch cpu\",\"peer_ms\":{PEER_MS},\"speedup\":{:.2}}}",
             PEER_MS / ms
         );
     }
