@@ -925,6 +925,30 @@ mod tests {
     }
 
     #[test]
+    fn config_for_coop_nav_has_its_sizes_and_table_3_defaults() {
+        let env = CoopNav::new(CoopNavConfig::default()).unwrap();
+        let config = MaddpgConfig::for_env(&env).unwrap();
+        assert_eq!(config, MaddpgConfig::default());
+        assert_eq!(
+            (config.num_agents, config.obs_dim, config.action_dim),
+            (3, 14, 2)
+        );
+        let learner = Maddpg::new(config, &mut Pcg64Mcg::new(0)).unwrap();
+        // Centralised critic: 3 observations of 14 and 3 actions of 2.
+        assert_eq!(learner.critic(0).unwrap().sizes(), [48, 64, 64, 1]);
+        assert_eq!(learner.actor(2).unwrap().sizes(), [14, 64, 64, 2]);
+        assert_eq!(learner.replay().capacity(), 1_000_000);
+        // No weight sharing: every agent's networks are their own draws.
+        assert_ne!(
+            learner.actor(0).unwrap().params(),
+            learner.actor(1).unwrap().params()
+        );
+        let (target_actor, target_critic) = learner.targets(1).unwrap();
+        assert_eq!(target_actor, learner.actor(1).unwrap());
+        assert_eq!(target_critic, learner.critic(1).unwrap());
+    }
+
+    #[test]
     fn soft_update_is_polyak_averaging() {
         let mut target = [1.0f32, -2.0, 4.0];
         let source = [3.0f32, 2.0, 0.0];
