@@ -12,8 +12,8 @@ use nalgebra::DMatrix;
 use rand_core::RngCore;
 
 use super::common::{
-    GaussianPolicy, PendingStep, RolloutBuffer, RunningMeanStd, check_vector, clip_unit, columns,
-    forward, gae, gather, gaussian_entropy, normalize, permutation, relu_mlp,
+    GaussianPolicy, HALF_LN_TWO_PI, PendingStep, RolloutBuffer, RunningMeanStd, check_vector,
+    clip_unit, columns, forward, gae, gather, gaussian_entropy, normalize, permutation, relu_mlp,
 };
 use super::{Agent, RlError, UpdateStats};
 use crate::nn::{Adam, AdamConfig, Mlp, NnError, Workspace, clip_grad_norm, clip_grad_norm_many};
@@ -275,7 +275,7 @@ impl Ppo {
 
     fn update_inner(&mut self, rng: &mut dyn RngCore) -> Result<UpdateStats, RlError> {
         let c = self.config.clone();
-        let (od, ad, n) = (self.buffer.obs_dim, self.buffer.act_dim, self.buffer.len());
+        let (od, n) = (self.buffer.obs_dim, self.buffer.len());
         if n == 0 {
             return Err(RlError::BadInput(
                 "update with an empty rollout buffer".into(),
@@ -312,46 +312,137 @@ impl Ppo {
         }
 
         // Update: epochs of shuffled minibatches, one Adam step of each network per minibatch.
+        // The permutations are drawn up front, so the policy and the critic (independent given
+        // the advantages and returns) see the same minibatches and can train on two threads
+        // with results that do not depend on scheduling.
+        let perms: Vec<Vec<usize>> = (0..c.epochs).map(|_| permutation(n, rng)).collect();
+        let rollout = Minibatches {
+            obs: &obs,
+            obs_dim: od,
+            perms: &perms,
+            minibatch: c.minibatch,
+        };
+        let actor = ActorPass {
+            policy: &mut self.policy,
+            mean_adam: &mut self.actor_adam,
+            log_std_adam: &mut self.log_std_adam,
+            ws: &mut self.actor_ws,
+        };
+        let critic = CriticPass {
+            critic: &mut self.critic,
+            adam: &mut self.critic_adam,
+            ws: &mut self.critic_ws,
+        };
+        let (b, adv, returns) = (&self.buffer, &adv, &returns);
+        let (actor_out, value_loss) = if c.target_kl.is_some() {
+            // Early stopping decides the critic's epochs too: run one after the other.
+            let out = actor.run(&c, &rollout, b, adv)?;
+            let value_loss = critic.run(&c, &rollout.first(out.epochs), returns)?;
+            (out, value_loss)
+        } else {
+            std::thread::scope(|scope| {
+                let critic_job = scope.spawn(|| critic.run(&c, &rollout, returns));
+                let out = actor.run(&c, &rollout, b, adv);
+                let value_loss = critic_job
+                    .join()
+                    .unwrap_or(Err(RlError::Diverged("critic update panicked")));
+                Ok::<_, RlError>((out?, value_loss?))
+            })?
+        };
+        if let Some(stats) = &mut self.obs_stats {
+            stats.update(&self.buffer.obs);
+        }
+        let s = actor_out.steps as f64;
+        Ok(UpdateStats {
+            values: vec![
+                ("losses/policy", actor_out.policy_loss / s),
+                ("losses/value", value_loss),
+                ("losses/entropy", gaussian_entropy(&self.policy.log_std)),
+                ("losses/approx_kl", actor_out.approx_kl / s),
+                ("losses/clipfrac", actor_out.clipfrac / s),
+                ("charts/transitions", n as f64),
+            ],
+        })
+    }
+}
+
+/// The minibatches of one update: `perms[e]` is epoch `e`'s order, cut into `minibatch`-sized
+/// chunks (the last takes the remainder).
+struct Minibatches<'a> {
+    obs: &'a [f32],
+    obs_dim: usize,
+    perms: &'a [Vec<usize>],
+    minibatch: usize,
+}
+
+impl<'a> Minibatches<'a> {
+    /// The first `epochs` epochs only.
+    fn first(&self, epochs: usize) -> Minibatches<'a> {
+        Minibatches {
+            perms: &self.perms[..epochs.min(self.perms.len())],
+            ..*self
+        }
+    }
+}
+
+/// Sums over the policy's minibatch steps.
+#[derive(Default)]
+struct ActorOutcome {
+    policy_loss: f64,
+    approx_kl: f64,
+    clipfrac: f64,
+    steps: usize,
+    epochs: usize,
+}
+
+/// What the policy half of an update touches.
+struct ActorPass<'a> {
+    policy: &'a mut GaussianPolicy,
+    mean_adam: &'a mut Adam<f32>,
+    log_std_adam: &'a mut Adam<f32>,
+    ws: &'a mut Workspace<f32>,
+}
+
+impl ActorPass<'_> {
+    /// Clipped-surrogate steps over every minibatch; the gradient through `log π(a|s)` by hand.
+    fn run(
+        self,
+        c: &PpoConfig,
+        mb: &Minibatches<'_>,
+        b: &RolloutBuffer,
+        adv: &[f32],
+    ) -> Result<ActorOutcome, RlError> {
+        let (od, ad) = (mb.obs_dim, b.act_dim);
         let mut grad_mean = vec![0.0f32; self.policy.mean.num_params()];
         let mut grad_log_std = vec![0.0f32; ad];
-        let mut grad_critic = vec![0.0f32; self.critic.num_params()];
         let (mut mb_obs, mut mb_act) = (Vec::new(), Vec::new());
         let mut d_mean = DMatrix::<f32>::zeros(ad, 0);
-        let (mut sum_pg, mut sum_v, mut sum_kl, mut sum_clip, mut steps) = (0.0, 0.0, 0.0, 0.0, 0);
         let (lo, hi) = (1.0 - c.clip, 1.0 + c.clip);
-        'epochs: for _ in 0..c.epochs {
-            let perm = permutation(n, rng);
+        let mut out = ActorOutcome::default();
+        for perm in mb.perms {
             let (mut epoch_kl, mut epoch_steps) = (0.0, 0);
-            for idx in perm.chunks(c.minibatch) {
+            for idx in perm.chunks(mb.minibatch) {
                 let m = idx.len();
-                gather(&obs, od, idx, &mut mb_obs);
+                gather(mb.obs, od, idx, &mut mb_obs);
                 gather(&b.actions, ad, idx, &mut mb_act);
-                let x = columns(&mb_obs, od);
-
-                // Policy: clipped surrogate, gradient through log π(a|s) by hand.
-                let means = forward(&self.policy.mean, &x, &mut self.actor_ws)?;
+                let means = forward(&self.policy.mean, &columns(&mb_obs, od), self.ws)?;
                 if d_mean.ncols() != m {
                     d_mean = DMatrix::zeros(ad, m);
                 }
                 grad_log_std.fill(0.0);
-                let inv_std: Vec<f64> = self
-                    .policy
-                    .log_std
-                    .iter()
-                    .map(|&s| (-f64::from(s)).exp())
-                    .collect();
+                let log_std = &self.policy.log_std;
+                let inv_std: Vec<f64> = log_std.iter().map(|&s| (-f64::from(s)).exp()).collect();
+                let norm: f64 = log_std.iter().map(|&s| f64::from(s) + HALF_LN_TWO_PI).sum();
                 let (mut pg, mut kl, mut clipped) = (0.0, 0.0, 0.0);
                 for (k, &i) in idx.iter().enumerate() {
                     let mu = &means[k * ad..(k + 1) * ad];
                     let a = &mb_act[k * ad..(k + 1) * ad];
-                    let mut log_prob = 0.0;
+                    let mut sq = 0.0;
                     for j in 0..ad {
                         let z = (f64::from(a[j]) - f64::from(mu[j])) * inv_std[j];
-                        log_prob -= 0.5 * z * z
-                            + f64::from(self.policy.log_std[j])
-                            + super::common::HALF_LN_TWO_PI;
+                        sq += z * z;
                     }
-                    let log_ratio = log_prob - f64::from(b.log_probs[i]);
+                    let log_ratio = -0.5 * sq - norm - f64::from(b.log_probs[i]);
                     let ratio = log_ratio.exp();
                     let a_i = f64::from(adv[i]);
                     let (surr1, surr2) = (ratio * a_i, ratio.clamp(lo, hi) * a_i);
@@ -377,59 +468,70 @@ impl Ppo {
                 }
                 self.policy
                     .mean
-                    .backward(&mut self.actor_ws, &d_mean, &mut grad_mean)?;
+                    .backward(self.ws, &d_mean, &mut grad_mean)?;
                 clip_grad_norm_many(
                     &mut [&mut grad_mean, &mut grad_log_std],
                     c.max_grad_norm as f32,
                 )?;
-                self.actor_adam
+                self.mean_adam
                     .step(self.policy.mean.params_mut(), &grad_mean)?;
                 self.log_std_adam
                     .step(&mut self.policy.log_std, &grad_log_std)?;
-
-                // Critic: ½·mean (V(s) − R)².
-                let v = self.critic.forward(&x, &mut self.critic_ws)?;
-                let mut d_v = DMatrix::<f32>::zeros(1, m);
-                let mut v_loss = 0.0;
-                for (k, &i) in idx.iter().enumerate() {
-                    let e = v[(0, k)] - returns[i];
-                    v_loss += 0.5 * f64::from(e) * f64::from(e);
-                    d_v[(0, k)] = e / m as f32;
-                }
-                self.critic
-                    .backward(&mut self.critic_ws, &d_v, &mut grad_critic)?;
-                clip_grad_norm(&mut grad_critic, c.max_grad_norm as f32)?;
-                self.critic_adam
-                    .step(self.critic.params_mut(), &grad_critic)?;
-
-                sum_pg += pg / m as f64;
-                sum_v += v_loss / m as f64;
-                sum_kl += kl / m as f64;
-                sum_clip += clipped / m as f64;
+                out.policy_loss += pg / m as f64;
+                out.approx_kl += kl / m as f64;
+                out.clipfrac += clipped / m as f64;
+                out.steps += 1;
                 epoch_kl += kl / m as f64;
-                steps += 1;
                 epoch_steps += 1;
             }
+            out.epochs += 1;
             if let Some(target) = c.target_kl {
                 if epoch_kl / epoch_steps as f64 > target {
-                    break 'epochs;
+                    break;
                 }
             }
         }
-        if let Some(stats) = &mut self.obs_stats {
-            stats.update(&self.buffer.obs);
+        Ok(out)
+    }
+}
+
+/// What the critic half of an update touches.
+struct CriticPass<'a> {
+    critic: &'a mut Mlp<f32>,
+    adam: &'a mut Adam<f32>,
+    ws: &'a mut Workspace<f32>,
+}
+
+impl CriticPass<'_> {
+    /// Steps on `½·mean (V(s) − R)²` over every minibatch; returns the mean loss.
+    fn run(self, c: &PpoConfig, mb: &Minibatches<'_>, returns: &[f32]) -> Result<f64, RlError> {
+        let od = mb.obs_dim;
+        let mut grad = vec![0.0f32; self.critic.num_params()];
+        let mut mb_obs = Vec::new();
+        let mut d_v = DMatrix::<f32>::zeros(1, 0);
+        let (mut total, mut steps) = (0.0, 0);
+        for perm in mb.perms {
+            for idx in perm.chunks(mb.minibatch) {
+                let m = idx.len();
+                gather(mb.obs, od, idx, &mut mb_obs);
+                let v = forward(self.critic, &columns(&mb_obs, od), self.ws)?;
+                if d_v.ncols() != m {
+                    d_v = DMatrix::zeros(1, m);
+                }
+                let mut loss = 0.0;
+                for (k, &i) in idx.iter().enumerate() {
+                    let e = v[k] - returns[i];
+                    loss += 0.5 * f64::from(e) * f64::from(e);
+                    d_v[(0, k)] = e / m as f32;
+                }
+                self.critic.backward(self.ws, &d_v, &mut grad)?;
+                clip_grad_norm(&mut grad, c.max_grad_norm as f32)?;
+                self.adam.step(self.critic.params_mut(), &grad)?;
+                total += loss / m as f64;
+                steps += 1;
+            }
         }
-        let s = steps as f64;
-        Ok(UpdateStats {
-            values: vec![
-                ("losses/policy", sum_pg / s),
-                ("losses/value", sum_v / s),
-                ("losses/entropy", gaussian_entropy(&self.policy.log_std)),
-                ("losses/approx_kl", sum_kl / s),
-                ("losses/clipfrac", sum_clip / s),
-                ("charts/transitions", n as f64),
-            ],
-        })
+        Ok(total / steps.max(1) as f64)
     }
 }
 
