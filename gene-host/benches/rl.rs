@@ -57,8 +57,8 @@ fn one_update(
     unreachable!("batch > 0")
 }
 
-/// One JSON line: wall-clock median and minimum, median thread CPU time, and the speedup of
-/// the median wall time over `reference`.
+/// One JSON line: wall-clock median and minimum, the median CPU time of the calling thread
+/// (with two threads it leaves out the critic's), and the speedups over `reference`.
 fn report(case: &str, detail: &str, times: Vec<(f64, f64)>, reference: Option<f64>) {
     let median = |mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
@@ -88,17 +88,32 @@ fn main() {
         .unwrap_or(11);
     let filter = std::env::var("GENE_BENCH_CASE").unwrap_or_default();
     let mut rng = Pcg64Mcg::new(2020);
-    if "ppo_update".contains(&filter) {
-        let config = PpoConfig::default();
+    // The default PPO update trains the policy and the critic on two threads; with a
+    // `target_kl` (here one that never stops it) the two run one after the other on one
+    // thread, the same arithmetic, so that case's thread CPU time is the whole update's cost.
+    for (case, target_kl) in [
+        ("ppo_update", None),
+        ("ppo_update_one_thread", Some(f64::INFINITY)),
+    ] {
+        if !case.contains(&filter) {
+            continue;
+        }
+        let config = PpoConfig {
+            target_kl,
+            ..PpoConfig::default()
+        };
         let batch = config.batch;
         let mut agent = Ppo::new(2, 2, config, &mut rng).expect("valid config");
         one_update(&mut agent, 2, batch, &mut rng); // warm-up
         let times = (0..repeats)
             .map(|_| one_update(&mut agent, 2, batch, &mut rng))
             .collect();
+        let threads = if target_kl.is_some() { 1 } else { 2 };
         report(
-            "ppo_update",
-            r#""transitions":200,"epochs":10,"minibatch":64,"hidden":[128,128],"obs_dim":2,"act_dim":2"#,
+            case,
+            &format!(
+                r#""threads":{threads},"transitions":200,"epochs":10,"minibatch":64,"hidden":[128,128],"obs_dim":2,"act_dim":2"#
+            ),
             times,
             Some(PYTORCH_PPO_MS),
         );

@@ -589,8 +589,8 @@ mod tests {
         let before = evaluate(&mut PointEnv::new(dim, horizon, 99), 50, |o| {
             agent.act(o, false, &mut Pcg64Mcg::new(0))
         });
-        let (returns, stats) = train(&mut agent, &mut env, 30_000, &mut rng).unwrap();
-        assert_eq!(stats.len(), 150);
+        let (returns, stats) = train(&mut agent, &mut env, 16_000, &mut rng).unwrap();
+        assert_eq!(stats.len(), 80);
         let last: f64 = returns[returns.len() - 50..].iter().sum::<f64>() / 50.0;
         let random = random_return(dim, horizon, 200, 99);
         let after = evaluate(&mut PointEnv::new(dim, horizon, 99), 50, |o| {
@@ -608,12 +608,14 @@ mod tests {
     }
 
     #[test]
-    fn same_seed_gives_bit_identical_parameters() {
-        let run = || {
+    fn same_seed_gives_bit_identical_parameters_on_one_or_two_threads() {
+        // `target_kl` runs the policy and critic passes one after the other on one thread.
+        let run = |target_kl: Option<f64>| {
             let mut rng = Pcg64Mcg::new(4);
             let config = PpoConfig {
                 actor_hidden: vec![16],
                 critic_hidden: vec![16],
+                target_kl,
                 ..Default::default()
             };
             let mut agent = Ppo::new(2, 2, config, &mut rng).unwrap();
@@ -622,7 +624,9 @@ mod tests {
             p.extend_from_slice(agent.critic().params());
             p.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
         };
-        assert_eq!(run(), run());
+        let two_threads = run(None);
+        assert_eq!(two_threads, run(None));
+        assert_eq!(two_threads, run(Some(f64::INFINITY)));
     }
 
     #[test]
