@@ -485,10 +485,10 @@ impl ActorPass<'_> {
                 epoch_steps += 1;
             }
             out.epochs += 1;
-            if let Some(target) = c.target_kl {
-                if epoch_kl / epoch_steps as f64 > target {
-                    break;
-                }
+            if let Some(target) = c.target_kl
+                && epoch_kl / epoch_steps as f64 > target
+            {
+                break;
             }
         }
         Ok(out)
