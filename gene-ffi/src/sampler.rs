@@ -1,0 +1,579 @@
+//! Inference only, no heap: load a model blob (from `gene_generator_save_model` or gene-host),
+//! fit the KDEs on state buffers the caller fills, and generate `T` start states, all inside one
+//! workspace buffer the caller owns (gene-core's [`generate`] over a borrowed [`Workspace`]).
+//!
+//! The model is loaded into a compiled shape: state sizes up to 4, 16 or 64 (the blob's state
+//! size is embedded exactly, zero padded, in the smallest that fits), `k` = 1..=8, hidden sizes
+//! 32, 32. The loaded model, the padded states and every scratch array live in the workspace;
+//! `gene_sampler_workspace_size` gives its size.
+
+use gene_core::kde::{Bandwidth, Encoded};
+use gene_core::model::peek_header;
+use gene_core::{GenerationReport, GeneratorConfig, Model, Workspace};
+use rand_core::SeedableRng;
+use rand_pcg::Pcg64;
+
+use crate::generator::{GENE_MODE_GENE, GENE_MODE_GENE_E, output_mode};
+use crate::result::{check_null, fail, fail_core, ffi_boundary, gene_result, slice_in, slice_out};
+
+/// Largest state size the inference path loads (components).
+pub const GENE_SAMPLER_MAX_STATE_DIM: usize = 64;
+/// Largest encoding dimension `k` the inference path loads.
+pub const GENE_SAMPLER_MAX_LATENT_DIM: usize = 8;
+
+/// Settings of one inference-only generation. Fill it with `gene_sampler_config_default`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[allow(non_camel_case_types)]
+pub struct gene_sampler_config {
+    /// `T`: start states to generate, ≥ 1.
+    pub count: usize,
+    /// KDE bandwidth `h`; 0 means the model's own (default 0).
+    pub bandwidth: f32,
+    /// Rejection-sampling envelope slack `ε`, ≥ 0 (default 0.1).
+    pub epsilon: f32,
+    /// `|Z|`, candidate encodings; 0 means `10·count` (default 0).
+    pub candidates: usize,
+    /// Rejection-sampling draws allowed per generated state (default 1,000).
+    pub max_tries_per_state: usize,
+    /// Nodes of each KDE's interpolation grid when `k = 1` (8 bytes each, two grids); 0 uses the
+    /// exact tree for every query (default 0). A grid too short for the encodings' range is not
+    /// an error: the tree is used.
+    pub kde_grid_nodes: usize,
+    /// `GENE_MODE_GENE` or `GENE_MODE_GENE_E` (default `GENE_MODE_GENE`).
+    pub mode: u32,
+    /// `GENE_OUTPUT_DECODED` or `GENE_OUTPUT_NEAREST_BUFFERED` (default decoded).
+    pub output: u32,
+    /// Seed of the candidates and rejection sampling; same seed, inputs and model give
+    /// bit-identical states (default 0).
+    pub seed: u64,
+}
+
+/// Write the default inference settings for `count` start states into `*out`.
+/// `GENE_RESULT_INVALID_ARGUMENT` for `count` 0. Thread-safe.
+///
+/// # Safety
+/// `out` must be valid for a write of one `gene_sampler_config`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn gene_sampler_config_default(
+    count: usize,
+    out: *mut gene_sampler_config,
+) -> gene_result {
+    ffi_boundary!({
+        check_null!(out);
+        if count == 0 {
+            return fail(gene_result::InvalidArgument, "count must be >= 1");
+        }
+        let d = GeneratorConfig::default();
+        let cfg = gene_sampler_config {
+            count,
+            bandwidth: 0.0,
+            epsilon: d.epsilon,
+            candidates: d.candidates,
+            max_tries_per_state: d.max_tries_per_state,
+            kde_grid_nodes: 0,
+            mode: GENE_MODE_GENE,
+            output: crate::generator::GENE_OUTPUT_DECODED,
+            seed: 0,
+        };
+        // SAFETY: non-NULL (checked), valid for a write.
+        unsafe { out.write(cfg) };
+        gene_result::Ok
+    })
+}
+
+/// What a model blob holds.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[allow(non_camel_case_types)]
+pub struct gene_model_info {
+    /// Components of a state.
+    pub state_dim: usize,
+    /// `k`, dimension of the encodings.
+    pub latent_dim: usize,
+    /// Hidden sizes of encoder and decoder.
+    pub hidden: [usize; 2],
+    /// The KDE bandwidth the model was exported with.
+    pub bandwidth: f32,
+}
+
+/// What one inference-only generation saw and did.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[allow(non_camel_case_types)]
+pub struct gene_sampler_report {
+    /// `|B0|`, failed states given.
+    pub failed: usize,
+    /// `|B1|`, successful states given.
+    pub successful: usize,
+    /// `|Z|`, candidates drawn.
+    pub candidates: usize,
+    /// Rejection-sampling draws made.
+    pub tries: usize,
+    /// `max f` over the candidates.
+    pub max_score: f64,
+    /// Largest per-axis extent of the encodings, in bandwidths (near 1: posterior collapse).
+    pub spread_in_bandwidths: f32,
+    /// Generated states taken from the successful buffer (nearest-buffered output only).
+    pub from_successful: usize,
+}
+
+impl<const K: usize> From<GenerationReport<K>> for gene_sampler_report {
+    fn from(r: GenerationReport<K>) -> Self {
+        Self {
+            failed: r.failed,
+            successful: r.successful,
+            candidates: r.candidates,
+            tries: r.tries,
+            max_score: r.max_score,
+            spread_in_bandwidths: r.spread_in_bandwidths,
+            from_successful: r.from_successful,
+        }
+    }
+}
+
+/// Call `$f::<SC, K>($args)` for the compiled shape that holds `$state_dim`, `$k`.
+macro_rules! dispatch {
+    ($f:ident, $state_dim:expr, $k:expr, $($args:expr),*) => {
+        dispatch!(@k $f, $state_dim, $k, [$($args),*], [1, 2, 3, 4, 5, 6, 7, 8])
+    };
+    (@k $f:ident, $s:expr, $k:expr, $args:tt, [$($kk:literal),*]) => {
+        match $k {
+            $($kk => dispatch!(@s $f, $s, $kk, $args),)*
+            k => Err(fail(
+                gene_result::ModelShapeMismatch,
+                format_args!("model latent_dim {k} is outside 1..=8"),
+            )),
+        }
+    };
+    (@s $f:ident, $s:expr, $kk:literal, [$($args:expr),*]) => {
+        match $s {
+            1..=4 => $f::<4, $kk>($($args),*),
+            5..=16 => $f::<16, $kk>($($args),*),
+            17..=64 => $f::<64, $kk>($($args),*),
+            s => Err(fail(
+                gene_result::ModelShapeMismatch,
+                format_args!("model state_dim {s} is outside 1..=64"),
+            )),
+        }
+    };
+}
+
+/// The header's shapes, checked against what this build loads.
+fn shapes(blob: &[u8]) -> Result<(usize, usize), gene_result> {
+    let h = peek_header(blob).map_err(fail_core)?;
+    if (h.hidden1, h.hidden2) != (32, 32) {
+        return Err(fail(
+            gene_result::ModelShapeMismatch,
+            format_args!(
+                "model hidden sizes are {}, {}; this build loads 32, 32",
+                h.hidden1, h.hidden2
+            ),
+        ));
+    }
+    Ok((h.state_dim as usize, h.latent_dim as usize))
+}
+
+/// Bytes of one workspace region of `n` values of `T`, with the worst-case alignment padding.
+fn region<T>(n: usize) -> Option<usize> {
+    n.checked_mul(size_of::<T>())?
+        .checked_add(align_of::<T>() - 1)
+}
+
+/// Candidates drawn for `cfg`.
+fn candidates(cfg: &gene_sampler_config) -> Option<usize> {
+    if cfg.candidates == 0 {
+        cfg.count.checked_mul(10)
+    } else {
+        Some(cfg.candidates)
+    }
+}
+
+/// Workspace bytes for shape `SC`, `K` (see `gene_sampler_workspace_size`).
+fn workspace_len<const SC: usize, const K: usize>(
+    n0: usize,
+    n1: usize,
+    cfg: &gene_sampler_config,
+) -> Result<usize, gene_result> {
+    let nz = candidates(cfg);
+    let grid = if K == 1 { cfg.kde_grid_nodes } else { 0 };
+    let parts = [
+        region::<Model<SC, K, 32, 32>>(1),
+        region::<[f32; SC]>(n0),
+        region::<[f32; SC]>(n1),
+        region::<Encoded<K>>(n0),
+        region::<Encoded<K>>(n1),
+        region::<f64>(grid),
+        region::<f64>(grid),
+        nz.and_then(region::<[f32; K]>),
+        nz.and_then(region::<f32>),
+        region::<[f32; SC]>(cfg.count),
+    ];
+    parts
+        .into_iter()
+        .try_fold(0usize, |acc, p| acc.checked_add(p?))
+        .ok_or_else(|| {
+            fail(
+                gene_result::InvalidArgument,
+                "workspace size overflows size_t",
+            )
+        })
+}
+
+/// Hands out aligned, zero-filled typed regions of the caller's workspace, front to back.
+struct Carver<'a> {
+    rest: &'a mut [u8],
+}
+
+impl<'a> Carver<'a> {
+    /// `n` zeroed values of `T` (every `T` here is plain `f32`/`f64`/`u32` data, for which zero
+    /// bytes are a valid value); `None` when the workspace is exhausted.
+    fn zeroed<T: Copy>(&mut self, n: usize) -> Option<&'a mut [T]> {
+        let rest = std::mem::take(&mut self.rest);
+        let pad = rest.as_ptr().align_offset(align_of::<T>());
+        let bytes = n.checked_mul(size_of::<T>())?;
+        if pad.checked_add(bytes)? > rest.len() {
+            return None;
+        }
+        let (_, tail) = rest.split_at_mut(pad);
+        let (mine, tail) = tail.split_at_mut(bytes);
+        self.rest = tail;
+        mine.fill(0);
+        // SAFETY: `mine` is `n · size_of::<T>()` bytes, aligned for `T` (padded above), borrowed
+        // exclusively for `'a`, and all-zero bytes are a valid `T` for the plain-data types
+        // this is called with (`f32`, `f64`, arrays of them, `Encoded` = `f32`s and a `u32`).
+        Some(unsafe { std::slice::from_raw_parts_mut(mine.as_mut_ptr().cast::<T>(), n) })
+    }
+
+    /// Move `value` into the workspace; `None` when it is exhausted.
+    fn place<T>(&mut self, value: T) -> Option<&'a mut T> {
+        let rest = std::mem::take(&mut self.rest);
+        let pad = rest.as_ptr().align_offset(align_of::<T>());
+        if pad.checked_add(size_of::<T>())? > rest.len() {
+            return None;
+        }
+        let (_, tail) = rest.split_at_mut(pad);
+        let (mine, tail) = tail.split_at_mut(size_of::<T>());
+        self.rest = tail;
+        let p = mine.as_mut_ptr().cast::<T>();
+        // SAFETY: `p` is aligned for `T` and has `size_of::<T>()` bytes borrowed exclusively
+        // for `'a`; writing initialises it. `T` (a `Model`) has no destructor to skip.
+        unsafe {
+            p.write(value);
+            Some(&mut *p)
+        }
+    }
+}
+
+/// The inputs of one generation.
+struct Job<'a> {
+    blob: &'a [u8],
+    failed: &'a [f32],
+    successful: &'a [f32],
+    state_dim: usize,
+    cfg: &'a gene_sampler_config,
+    workspace: &'a mut [u8],
+    out: &'a mut [f32],
+}
+
+fn too_small(needed: usize, have: usize) -> gene_result {
+    fail(
+        gene_result::WorkspaceTooSmall,
+        format_args!("the workspace needs {needed} bytes, it has {have}"),
+    )
+}
+
+/// Copy `states` (flat, `dim` per state) into padded form, refusing non-finite values.
+fn pad_into<const SC: usize>(
+    states: &[f32],
+    dim: usize,
+    padded: &mut [[f32; SC]],
+    name: &str,
+) -> Result<(), gene_result> {
+    for (i, (s, p)) in states.chunks_exact(dim).zip(padded.iter_mut()).enumerate() {
+        if let Some(c) = s.iter().position(|v| !v.is_finite()) {
+            return Err(fail(
+                gene_result::NonFiniteState,
+                format_args!("{name} state {i} component {c} is NaN or infinite"),
+            ));
+        }
+        p[..dim].copy_from_slice(s);
+    }
+    Ok(())
+}
+
+fn generate_in<const SC: usize, const K: usize>(
+    job: Job<'_>,
+) -> Result<gene_sampler_report, gene_result> {
+    let dim = job.state_dim;
+    let (n0, n1) = (job.failed.len() / dim, job.successful.len() / dim);
+    let cfg = job.cfg;
+    let needed = workspace_len::<SC, K>(n0, n1, cfg)?;
+    let have = job.workspace.len();
+    if have < needed {
+        return Err(too_small(needed, have));
+    }
+    let (model, blob_dim) = Model::<SC, K, 32, 32>::from_blob_embedded(job.blob).map_err(fail_core)?;
+    if blob_dim != dim {
+        return Err(fail(
+            gene_result::DimensionMismatch,
+            format_args!("state_dim is {dim} but the model's is {blob_dim}"),
+        ));
+    }
+    let bandwidth = if cfg.bandwidth == 0.0 {
+        model.bandwidth
+    } else {
+        Bandwidth::new(cfg.bandwidth).map_err(fail_core)?
+    };
+    let gen_cfg = GeneratorConfig {
+        bandwidth,
+        epsilon: cfg.epsilon,
+        candidates: cfg.candidates,
+        max_tries_per_state: cfg.max_tries_per_state,
+        mode: match cfg.mode {
+            GENE_MODE_GENE => gene_core::Mode::Gene,
+            GENE_MODE_GENE_E => gene_core::Mode::GeneE,
+            m => {
+                return Err(fail(
+                    gene_result::InvalidArgument,
+                    format_args!("mode {m} is neither GENE_MODE_GENE nor GENE_MODE_GENE_E"),
+                ));
+            }
+        },
+        output: output_mode(cfg.output)?,
+    };
+    let nz = candidates(cfg).unwrap_or(usize::MAX);
+    let grid = if K == 1 { cfg.kde_grid_nodes } else { 0 };
+    let mut carve = Carver {
+        rest: job.workspace,
+    };
+    let short = || too_small(needed, have);
+    let model = carve.place(model).ok_or_else(short)?;
+    let failed = carve.zeroed::<[f32; SC]>(n0).ok_or_else(short)?;
+    let successful = carve.zeroed::<[f32; SC]>(n1).ok_or_else(short)?;
+    pad_into(job.failed, dim, failed, "failed")?;
+    pad_into(job.successful, dim, successful, "successful")?;
+    let ws = Workspace {
+        failed_encodings: carve.zeroed::<Encoded<K>>(n0).ok_or_else(short)?,
+        successful_encodings: carve.zeroed::<Encoded<K>>(n1).ok_or_else(short)?,
+        failed_grid: carve.zeroed::<f64>(grid).ok_or_else(short)?,
+        successful_grid: carve.zeroed::<f64>(grid).ok_or_else(short)?,
+        candidates: carve.zeroed::<[f32; K]>(nz).ok_or_else(short)?,
+        scores: carve.zeroed::<f32>(nz).ok_or_else(short)?,
+    };
+    let staged = carve.zeroed::<[f32; SC]>(cfg.count).ok_or_else(short)?;
+    let mut rng = Pcg64::seed_from_u64(cfg.seed);
+    let report = gene_core::generate(
+        &model.vae,
+        failed,
+        successful,
+        ws,
+        &gen_cfg,
+        cfg.count,
+        staged,
+        &mut rng,
+    )
+    .map_err(fail_core)?;
+    // Only now, on success, the caller's output.
+    for (o, s) in job.out.chunks_exact_mut(dim).zip(staged.iter()) {
+        o.copy_from_slice(&s[..dim]);
+    }
+    Ok(report.into())
+}
+
+fn info_in<const SC: usize, const K: usize>(blob: &[u8]) -> Result<gene_model_info, gene_result> {
+    let (model, state_dim) = Model::<SC, K, 32, 32>::from_blob_embedded(blob).map_err(fail_core)?;
+    Ok(gene_model_info {
+        state_dim,
+        latent_dim: K,
+        hidden: [32, 32],
+        bandwidth: model.bandwidth.get(),
+    })
+}
+
+/// Check a model blob completely (magic, version, length, checksum, shapes, values) and write
+/// what it holds into `*out`. Errors: the `GENE_RESULT_MODEL_*` codes. Uses up to one loaded
+/// model of stack (about 26 KiB for a state size above 16; see `gene_sampler_workspace_size`).
+/// Thread-safe.
+///
+/// # Safety
+/// `model` must point to `model_len` bytes; `out` must be valid for a write.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn gene_model_info_get(
+    model: *const u8,
+    model_len: usize,
+    out: *mut gene_model_info,
+) -> gene_result {
+    ffi_boundary!({
+        check_null!(model, out);
+        // SAFETY: `model` points to `model_len` bytes (caller's contract).
+        let blob = match unsafe { slice_in(model, model_len, "model") } {
+            Ok(b) => b,
+            Err(code) => return code,
+        };
+        let info = match shapes(blob).and_then(|(s, k)| dispatch!(info_in, s, k, blob)) {
+            Ok(i) => i,
+            Err(code) => return code,
+        };
+        // SAFETY: non-NULL (checked), valid for a write.
+        unsafe { out.write(info) };
+        gene_result::Ok
+    })
+}
+
+/// Write into `*out` the workspace bytes `gene_sampler_generate` needs for this model,
+/// `n_failed` and `n_successful` buffered states (counts of states, not floats) and `*cfg`.
+/// Only the model's header is read here (`gene_sampler_generate` checks the whole blob).
+///
+/// The workspace holds, each region padded to its alignment: the loaded model
+/// (`4·(2·S + 2·(S·32 + 32 + 32·32 + 32) + 32·2k + 2k + k·32 + 32·S + S)` bytes for the compiled
+/// state size `S` = 4, 16 or 64 that holds the model's), the failed and successful states padded
+/// to `S` floats (`4·S` bytes each), their encodings (`4·(k + 1)` bytes each), two KDE grids
+/// (`8·kde_grid_nodes` bytes each, `k = 1` only), `|Z|` candidates and scores (`4·(k + 1)` bytes
+/// each) and `count` staged output states (`4·S` bytes each). For example S = 2 (compiled 4),
+/// k = 1, 2,000 + 2,000 states, count 200 and `|Z|` = 2,000: about 100 KiB.
+/// Thread-safe; no heap.
+///
+/// # Safety
+/// `model` must point to `model_len` bytes; `cfg` to a `gene_sampler_config`; `out` must be
+/// valid for a write.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn gene_sampler_workspace_size(
+    model: *const u8,
+    model_len: usize,
+    n_failed: usize,
+    n_successful: usize,
+    cfg: *const gene_sampler_config,
+    out: *mut usize,
+) -> gene_result {
+    ffi_boundary!({
+        check_null!(model, cfg, out);
+        // SAFETY: `model` points to `model_len` bytes (caller's contract).
+        let blob = match unsafe { slice_in(model, model_len, "model") } {
+            Ok(b) => b,
+            Err(code) => return code,
+        };
+        // SAFETY: non-NULL, points to a config (caller's contract); read by copy.
+        let cfg = unsafe { cfg.read() };
+        let size = shapes(blob).and_then(|(s, k)| {
+            dispatch!(workspace_len, s, k, n_failed, n_successful, &cfg)
+        });
+        match size {
+            Ok(size) => {
+                // SAFETY: non-NULL (checked), valid for a write.
+                unsafe { out.write(size) };
+                gene_result::Ok
+            }
+            Err(code) => code,
+        }
+    })
+}
+
+/// Generate `cfg->count` start states from a model blob and the caller's state buffers, with no
+/// heap: encode every state, fit the KDEs of failed (`B0`) and successful (`B1`) states, draw
+/// candidates, keep `count` by rejection sampling and decode them (or take the nearest buffered
+/// states) into `out`.
+///
+/// - `failed` / `successful`: states flattened, `state_dim` floats each, lengths in floats
+///   (multiples of `state_dim`). Either may be empty (NULL with length 0), not both.
+/// - `state_dim` must be the model's.
+/// - `workspace`: at least `gene_sampler_workspace_size` bytes, any alignment; its contents on
+///   return are unspecified (it holds no state between calls).
+/// - `out`: at least `count · state_dim` floats; written only on success.
+/// - `report`: may be NULL; else written on success.
+///
+/// Errors, with outputs untouched: `GENE_RESULT_NULL_ARGUMENT`, the `GENE_RESULT_MODEL_*` codes,
+/// `GENE_RESULT_DIMENSION_MISMATCH` (a length not a multiple of `state_dim`, or `state_dim` not
+/// the model's), `GENE_RESULT_NON_FINITE_STATE`, `GENE_RESULT_EMPTY_BUFFERS`,
+/// `GENE_RESULT_WORKSPACE_TOO_SMALL`, `GENE_RESULT_BUFFER_TOO_SMALL` (`out`),
+/// `GENE_RESULT_INVALID_ARGUMENT` (a setting), `GENE_RESULT_TOO_MANY_REJECTIONS`.
+///
+/// Deterministic: the same blob, states, settings and seed give bit-identical states. Stack use
+/// is bounded by one loaded model (moved into the workspace). Thread-safe: calls share nothing
+/// but what the caller passes.
+///
+/// # Safety
+/// Every pointer must point to its length of valid elements (`out` and `workspace` writable and
+/// not overlapping the inputs); `cfg` to a config.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn gene_sampler_generate(
+    model: *const u8,
+    model_len: usize,
+    failed: *const f32,
+    failed_len: usize,
+    successful: *const f32,
+    successful_len: usize,
+    state_dim: usize,
+    cfg: *const gene_sampler_config,
+    workspace: *mut u8,
+    workspace_len: usize,
+    out: *mut f32,
+    out_len: usize,
+    report: *mut gene_sampler_report,
+) -> gene_result {
+    ffi_boundary!({
+        check_null!(model, cfg, workspace, out);
+        // SAFETY: non-NULL, points to a config (caller's contract); read by copy.
+        let cfg = unsafe { cfg.read() };
+        // SAFETY: each pointer points to its length of elements (caller's contract).
+        let inputs = unsafe {
+            (|| {
+                Ok::<_, gene_result>((
+                    slice_in(model, model_len, "model")?,
+                    slice_in(failed, failed_len, "failed")?,
+                    slice_in(successful, successful_len, "successful")?,
+                    slice_out(workspace, workspace_len, "workspace")?,
+                    slice_out(out, out_len, "out")?,
+                ))
+            })()
+        };
+        let (blob, failed, successful, workspace, out) = match inputs {
+            Ok(x) => x,
+            Err(code) => return code,
+        };
+        if cfg.count == 0 {
+            return fail(gene_result::InvalidArgument, "count must be >= 1");
+        }
+        if state_dim == 0 {
+            return fail(gene_result::DimensionMismatch, "state_dim must be >= 1");
+        }
+        for (name, len) in [("failed", failed_len), ("successful", successful_len)] {
+            if len % state_dim != 0 {
+                return fail(
+                    gene_result::DimensionMismatch,
+                    format_args!("{name}_len {len} is not a multiple of state_dim {state_dim}"),
+                );
+            }
+        }
+        let needed_out = cfg.count.checked_mul(state_dim).unwrap_or(usize::MAX);
+        if out_len < needed_out {
+            return fail(
+                gene_result::BufferTooSmall,
+                format_args!("out needs {needed_out} floats (count · state_dim), it has {out_len}"),
+            );
+        }
+        let (s, k) = match shapes(blob) {
+            Ok(x) => x,
+            Err(code) => return code,
+        };
+        let job = Job {
+            blob,
+            failed,
+            successful,
+            state_dim,
+            cfg: &cfg,
+            workspace,
+            out,
+        };
+        match dispatch!(generate_in, s, k, job) {
+            Ok(r) => {
+                if !report.is_null() {
+                    // SAFETY: non-NULL, valid for a write (caller's contract).
+                    unsafe { report.write(r) };
+                }
+                gene_result::Ok
+            }
+            Err(code) => code,
+        }
+    })
+}
