@@ -308,17 +308,19 @@ fn generate_in<const SC: usize, const K: usize>(
     let dim = job.state_dim;
     let (n0, n1) = (job.failed.len() / dim, job.successful.len() / dim);
     let cfg = job.cfg;
-    let needed = workspace_len::<SC, K>(n0, n1, cfg)?;
-    let have = job.workspace.len();
-    if have < needed {
-        return Err(too_small(needed, have));
-    }
-    let (model, blob_dim) = Model::<SC, K, 32, 32>::from_blob_embedded(job.blob).map_err(fail_core)?;
+    // The whole blob is checked first, so a corrupted one is always a `GENE_RESULT_MODEL_*`.
+    let (model, blob_dim) =
+        Model::<SC, K, 32, 32>::from_blob_embedded(job.blob).map_err(fail_core)?;
     if blob_dim != dim {
         return Err(fail(
             gene_result::DimensionMismatch,
             format_args!("state_dim is {dim} but the model's is {blob_dim}"),
         ));
+    }
+    let needed = workspace_len::<SC, K>(n0, n1, cfg)?;
+    let have = job.workspace.len();
+    if have < needed {
+        return Err(too_small(needed, have));
     }
     let bandwidth = if cfg.bandwidth == 0.0 {
         model.bandwidth

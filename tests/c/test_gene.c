@@ -1,0 +1,677 @@
+/* C tests of gene's C ABI (include/gene.h): normal use and every bad input.
+ * Each test is a `bool test_x(void)`; the runner at the bottom runs them all and exits non-zero
+ * if one fails. Built with -std=c99 -Wall -Wextra -Werror, run under ASan + UBSan by
+ * gene-ffi/tests/c_tests.rs and under valgrind by tests/c/run_valgrind.sh. */
+#include "gene.h"
+
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define CHECK(cond)                                                              \
+    do {                                                                         \
+        if (!(cond)) {                                                           \
+            fprintf(stderr, "  %s:%d: CHECK failed: %s\n", __FILE__, __LINE__, #cond); \
+            return false;                                                        \
+        }                                                                        \
+    } while (0)
+
+#define CHECK_RESULT(expr, expected)                                              \
+    do {                                                                          \
+        gene_result r_ = (expr);                                                  \
+        if (r_ != (expected)) {                                                   \
+            char msg_[256];                                                       \
+            size_t n_ = 0;                                                        \
+            if (gene_last_error_message(msg_, sizeof msg_, &n_) != GENE_RESULT_OK) \
+                msg_[0] = 0;                                                      \
+            fprintf(stderr, "  %s:%d: %s gave %s, expected %s (%s)\n", __FILE__,  \
+                    __LINE__, #expr, gene_result_str(r_), gene_result_str(expected), msg_); \
+            return false;                                                         \
+        }                                                                         \
+    } while (0)
+
+/* A deterministic uniform in [0, 1) (xorshift64*), so the tests need no libc rand. */
+static uint64_t rng_state = 88172645463325252ull;
+static float unit(void) {
+    rng_state ^= rng_state >> 12;
+    rng_state ^= rng_state << 25;
+    rng_state ^= rng_state >> 27;
+    return (float)((rng_state * 2685821657736338717ull) >> 40) / (float)(1u << 24);
+}
+
+/* A small online config for 2-D states: refits every `period` episodes. */
+static gene_config small_config(size_t period, uint64_t seed) {
+    gene_config cfg;
+    if (gene_config_default(2, &cfg) != GENE_RESULT_OK) abort();
+    cfg.period = period;
+    cfg.buffer_capacity = 2000;
+    cfg.seed = seed;
+    return cfg;
+}
+
+/* Run `episodes` episodes of 30 states along the diagonal of [0, 1]^2; every third succeeds. */
+static bool run_episodes(gene_generator *g, int episodes) {
+    for (int e = 0; e < episodes; e++) {
+        bool success = e % 3 == 0;
+        for (int i = 0; i < 30; i++) {
+            float x = success ? 0.5f + 0.5f * unit() : 0.6f * unit();
+            float s[2] = {x + 0.01f * (unit() - 0.5f), x - 0.01f * (unit() - 0.5f)};
+            CHECK_RESULT(gene_generator_observe(g, s, 2), GENE_RESULT_OK);
+        }
+        CHECK_RESULT(gene_generator_end_episode(g, success), GENE_RESULT_OK);
+    }
+    return true;
+}
+
+/* A model blob from one refit of a small online generator. Caller frees. */
+static uint8_t *make_model(size_t *len) {
+    gene_config cfg = small_config(30, 3);
+    gene_generator *g = NULL;
+    if (gene_generator_new(&cfg, &g) != GENE_RESULT_OK) return NULL;
+    if (!run_episodes(g, 30)) {
+        gene_generator_free(g);
+        return NULL;
+    }
+    size_t need = 0;
+    if (gene_generator_save_model(g, NULL, 0, &need) != GENE_RESULT_BUFFER_TOO_SMALL) {
+        gene_generator_free(g);
+        return NULL;
+    }
+    uint8_t *blob = malloc(need);
+    size_t written = 0;
+    gene_result r = gene_generator_save_model(g, blob, need, &written);
+    gene_generator_free(g);
+    if (r != GENE_RESULT_OK || written != need) {
+        free(blob);
+        return NULL;
+    }
+    *len = written;
+    return blob;
+}
+
+/* ---------------------------------------------------------------- version, results, errors */
+
+bool test_version_matches_header(void) {
+    char expected[64];
+    snprintf(expected, sizeof expected, "%d.%d.%d", GENE_VERSION_MAJOR, GENE_VERSION_MINOR,
+             GENE_VERSION_PATCH);
+    CHECK(strcmp(gene_version(), expected) == 0);
+    return true;
+}
+
+bool test_result_str_names_every_code(void) {
+    CHECK(strcmp(gene_result_str(GENE_RESULT_OK), "GENE_RESULT_OK") == 0);
+    CHECK(strcmp(gene_result_str(GENE_RESULT_NULL_ARGUMENT), "GENE_RESULT_NULL_ARGUMENT") == 0);
+    CHECK(strcmp(gene_result_str(GENE_RESULT_MODEL_CHECKSUM_MISMATCH),
+                 "GENE_RESULT_MODEL_CHECKSUM_MISMATCH") == 0);
+    CHECK(strcmp(gene_result_str(GENE_RESULT_INTERNAL), "GENE_RESULT_INTERNAL") == 0);
+    CHECK(strcmp(gene_result_str(999), "GENE_RESULT_UNKNOWN") == 0);
+    /* Fixed values: these must never change. */
+    CHECK(GENE_RESULT_OK == 0 && GENE_RESULT_NULL_ARGUMENT == 1 && GENE_RESULT_BUFFER_TOO_SMALL == 5);
+    CHECK(GENE_RESULT_MODEL_BAD_MAGIC == 10 && GENE_RESULT_PANIC == 17 && GENE_RESULT_INTERNAL == 18);
+    return true;
+}
+
+bool test_last_error_message_is_copied_and_sized(void) {
+    CHECK_RESULT(gene_config_default(0, NULL), GENE_RESULT_NULL_ARGUMENT);
+    size_t need = 0;
+    CHECK_RESULT(gene_last_error_message(NULL, 0, &need), GENE_RESULT_BUFFER_TOO_SMALL);
+    CHECK(need == strlen("argument `out` is NULL") + 1);
+    char small[4] = {'x', 'x', 'x', 'x'};
+    size_t w = 12345;
+    CHECK_RESULT(gene_last_error_message(small, sizeof small, &w), GENE_RESULT_BUFFER_TOO_SMALL);
+    CHECK(w == need && small[0] == 'x');
+    char buf[128];
+    CHECK_RESULT(gene_last_error_message(buf, sizeof buf, &w), GENE_RESULT_OK);
+    CHECK(strcmp(buf, "argument `out` is NULL") == 0 && w == need - 1);
+    CHECK_RESULT(gene_last_error_message(buf, sizeof buf, NULL), GENE_RESULT_NULL_ARGUMENT);
+    /* The failed call above did not replace the message. */
+    CHECK_RESULT(gene_last_error_message(buf, sizeof buf, &w), GENE_RESULT_OK);
+    CHECK(strcmp(buf, "argument `out` is NULL") == 0);
+    return true;
+}
+
+/* ---------------------------------------------------------------- config and handle */
+
+bool test_config_default_values_and_bad_state_dim(void) {
+    gene_config cfg;
+    CHECK_RESULT(gene_config_default(3, &cfg), GENE_RESULT_OK);
+    CHECK(cfg.state_dim == 3 && cfg.period == 200 && cfg.p == 0.8 && cfg.latent_dim == 1);
+    CHECK(cfg.bandwidth == 0.05f && cfg.epsilon == 0.1f && cfg.mode == GENE_MODE_GENE);
+    CHECK(cfg.output == GENE_OUTPUT_DECODED && cfg.vae_epochs == 3 && cfg.vae_batch_size == 16);
+    gene_config untouched = cfg;
+    CHECK_RESULT(gene_config_default(0, &cfg), GENE_RESULT_INVALID_ARGUMENT);
+    CHECK_RESULT(gene_config_default(65, &cfg), GENE_RESULT_INVALID_ARGUMENT);
+    CHECK(memcmp(&cfg, &untouched, sizeof cfg) == 0);
+    CHECK_RESULT(gene_config_default(64, &cfg), GENE_RESULT_OK);
+    return true;
+}
+
+bool test_generator_new_refuses_every_bad_setting(void) {
+    gene_generator *g = (gene_generator *)(uintptr_t)0x1; /* must stay untouched */
+    gene_config base = small_config(10, 0), c;
+#define BAD(field, value)                                                          \
+    c = base;                                                                      \
+    c.field = value;                                                               \
+    CHECK_RESULT(gene_generator_new(&c, &g), GENE_RESULT_INVALID_ARGUMENT);        \
+    CHECK(g == (gene_generator *)(uintptr_t)0x1)
+    BAD(state_dim, 0);
+    BAD(state_dim, 65);
+    BAD(period, 0);
+    BAD(p, 1.5);
+    BAD(p, -0.1);
+    BAD(p, NAN);
+    BAD(latent_dim, 0);
+    BAD(latent_dim, 9);
+    BAD(bandwidth, 0.0f);
+    BAD(bandwidth, NAN);
+    BAD(epsilon, -1.0f);
+    BAD(epsilon, INFINITY);
+    BAD(buffer_capacity, 0);
+    BAD(mode, 2);
+    BAD(output, 7);
+    BAD(vae_learning_rate, 0.0);
+    BAD(vae_learning_rate, NAN);
+    BAD(vae_epochs, 0);
+    BAD(vae_batch_size, 0);
+    BAD(vae_kl_weight, -1.0f);
+#undef BAD
+    CHECK_RESULT(gene_generator_new(NULL, &g), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_new(&base, NULL), GENE_RESULT_NULL_ARGUMENT);
+    CHECK(g == (gene_generator *)(uintptr_t)0x1);
+    CHECK_RESULT(gene_generator_new(&base, &g), GENE_RESULT_OK);
+    CHECK(g != NULL && g != (gene_generator *)(uintptr_t)0x1);
+    gene_generator_free(g);
+    gene_generator_free(NULL); /* NULL-safe */
+    return true;
+}
+
+static bool refuse_all(const float *state, size_t len, void *user) {
+    (void)state;
+    (void)len;
+    (void)user;
+    return false;
+}
+
+bool test_every_generator_function_refuses_null(void) {
+    gene_config cfg = small_config(10, 0);
+    gene_generator *g = NULL;
+    CHECK_RESULT(gene_generator_new(&cfg, &g), GENE_RESULT_OK);
+    float s[2] = {0.1f, 0.2f};
+    bool generated = true;
+    size_t written = 0;
+    uint8_t buf[8];
+    gene_stats stats;
+    gene_refit_report report;
+    CHECK_RESULT(gene_generator_observe(NULL, s, 2), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_observe(g, NULL, 2), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_end_episode(NULL, true), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_next_start(NULL, s, 2, &generated), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_next_start(g, NULL, 2, &generated), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_next_start(g, s, 2, NULL), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_save_model(NULL, buf, 8, &written), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_save_model(g, buf, 8, NULL), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_set_validity(NULL, refuse_all, NULL), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_set_validity(g, NULL, NULL), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_stats(NULL, &stats), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_stats(g, NULL), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_last_refit(NULL, &report), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_last_refit(g, NULL), GENE_RESULT_NULL_ARGUMENT);
+    CHECK(generated == true && written == 0); /* no output written on errors */
+    /* Still usable. */
+    CHECK_RESULT(gene_generator_observe(g, s, 2), GENE_RESULT_OK);
+    CHECK_RESULT(gene_generator_end_episode(g, false), GENE_RESULT_OK);
+    CHECK_RESULT(gene_generator_stats(g, &stats), GENE_RESULT_OK);
+    CHECK(stats.episodes == 1 && stats.failed_buffered == 1);
+    gene_generator_free(g);
+    return true;
+}
+
+bool test_bad_states_are_refused_and_change_nothing(void) {
+    gene_config cfg = small_config(10, 0);
+    gene_generator *g = NULL;
+    CHECK_RESULT(gene_generator_new(&cfg, &g), GENE_RESULT_OK);
+    float ok[3] = {0.1f, 0.2f, 0.3f};
+    float nan_state[2] = {0.5f, NAN};
+    float inf_state[2] = {INFINITY, 0.5f};
+    CHECK_RESULT(gene_generator_observe(g, ok, 3), GENE_RESULT_DIMENSION_MISMATCH);
+    CHECK_RESULT(gene_generator_observe(g, ok, 1), GENE_RESULT_DIMENSION_MISMATCH);
+    CHECK_RESULT(gene_generator_observe(g, ok, 0), GENE_RESULT_DIMENSION_MISMATCH);
+    CHECK_RESULT(gene_generator_observe(g, nan_state, 2), GENE_RESULT_NON_FINITE_STATE);
+    CHECK_RESULT(gene_generator_observe(g, inf_state, 2), GENE_RESULT_NON_FINITE_STATE);
+    char msg[128];
+    size_t n;
+    CHECK_RESULT(gene_last_error_message(msg, sizeof msg, &n), GENE_RESULT_OK);
+    CHECK(strstr(msg, "component 0") != NULL);
+    CHECK_RESULT(gene_generator_end_episode(g, false), GENE_RESULT_OK);
+    gene_stats stats;
+    CHECK_RESULT(gene_generator_stats(g, &stats), GENE_RESULT_OK);
+    CHECK(stats.episodes == 1 && stats.failed_buffered == 0 && stats.successful_buffered == 0);
+    float out[2] = {-7.0f, -7.0f};
+    bool generated = true;
+    CHECK_RESULT(gene_generator_next_start(g, out, 3, &generated), GENE_RESULT_DIMENSION_MISMATCH);
+    CHECK(generated == true && out[0] == -7.0f);
+    gene_generator_free(g);
+    return true;
+}
+
+bool test_before_first_refit_starts_are_initial_and_there_is_no_model(void) {
+    gene_config cfg = small_config(10, 0);
+    gene_generator *g = NULL;
+    CHECK_RESULT(gene_generator_new(&cfg, &g), GENE_RESULT_OK);
+    float out[2] = {-7.0f, -7.0f};
+    for (int i = 0; i < 20; i++) {
+        bool generated = true;
+        CHECK_RESULT(gene_generator_next_start(g, out, 2, &generated), GENE_RESULT_OK);
+        CHECK(!generated && out[0] == -7.0f);
+    }
+    uint8_t buf[16];
+    size_t written = 99;
+    CHECK_RESULT(gene_generator_save_model(g, buf, sizeof buf, &written), GENE_RESULT_NO_MODEL);
+    CHECK(written == 99);
+    gene_refit_report r;
+    CHECK_RESULT(gene_generator_last_refit(g, &r), GENE_RESULT_NO_MODEL);
+    gene_generator_free(g);
+    return true;
+}
+
+/* ---------------------------------------------------------------- the online loop */
+
+bool test_online_loop_refits_and_hands_out_generated_starts(void) {
+    gene_config cfg = small_config(30, 1);
+    gene_generator *g = NULL;
+    CHECK_RESULT(gene_generator_new(&cfg, &g), GENE_RESULT_OK);
+    CHECK(run_episodes(g, 30));
+    gene_stats stats;
+    CHECK_RESULT(gene_generator_stats(g, &stats), GENE_RESULT_OK);
+    CHECK(stats.episodes == 30 && stats.refits == 1 && stats.starts == 30);
+    CHECK(stats.failed_buffered == 0 && stats.successful_buffered == 0); /* cleared */
+    gene_refit_report r;
+    CHECK_RESULT(gene_generator_last_refit(g, &r), GENE_RESULT_OK);
+    CHECK(r.refit == 1 && r.episode == 30 && r.failed == 20 * 30 && r.successful == 10 * 30);
+    CHECK(r.starts == 30 && r.tries >= 30 && r.checked == 0 && r.refused == 0);
+    CHECK(isfinite(r.reconstruction_mse) && r.spread_in_bandwidths > 0.0f);
+    int generated_count = 0;
+    for (int i = 0; i < 1000; i++) {
+        float s[2];
+        bool generated = false;
+        CHECK_RESULT(gene_generator_next_start(g, s, 2, &generated), GENE_RESULT_OK);
+        if (generated) {
+            generated_count++;
+            CHECK(isfinite(s[0]) && isfinite(s[1]));
+            /* Decoded states lie near the data (the diagonal of [0, 1]^2). */
+            CHECK(s[0] > -0.5f && s[0] < 1.5f && fabsf(s[0] - s[1]) < 0.3f);
+        }
+    }
+    CHECK(generated_count > 740 && generated_count < 860); /* p = 0.8 */
+    gene_generator_free(g);
+    return true;
+}
+
+bool test_save_model_reports_needed_size_and_writes_only_on_success(void) {
+    gene_config cfg = small_config(30, 2);
+    gene_generator *g = NULL;
+    CHECK_RESULT(gene_generator_new(&cfg, &g), GENE_RESULT_OK);
+    CHECK(run_episodes(g, 30));
+    size_t need = 0;
+    CHECK_RESULT(gene_generator_save_model(g, NULL, 0, &need), GENE_RESULT_BUFFER_TOO_SMALL);
+    CHECK(need > 100);
+    uint8_t *buf = malloc(need + 8);
+    memset(buf, 0xAB, need + 8);
+    size_t written = 0;
+    CHECK_RESULT(gene_generator_save_model(g, buf, need - 1, &written), GENE_RESULT_BUFFER_TOO_SMALL);
+    CHECK(written == need && buf[0] == 0xAB);
+    CHECK_RESULT(gene_generator_save_model(g, NULL, need, &written), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_save_model(g, buf, need + 8, &written), GENE_RESULT_OK);
+    CHECK(written == need && memcmp(buf, "GENE", 4) == 0 && buf[need] == 0xAB);
+    gene_model_info info;
+    CHECK_RESULT(gene_model_info_get(buf, written, &info), GENE_RESULT_OK);
+    CHECK(info.state_dim == 2 && info.latent_dim == 1 && info.hidden[0] == 32);
+    CHECK(info.bandwidth == 0.05f);
+    free(buf);
+    gene_generator_free(g);
+    return true;
+}
+
+struct half_plane {
+    int calls;
+    size_t bad_len;
+};
+
+/* Refuses every state right of x = 0.3 (and counts calls). */
+static bool left_of_0_3(const float *state, size_t len, void *user) {
+    struct half_plane *h = user;
+    h->calls++;
+    if (len != 2) h->bad_len++;
+    return state[0] <= 0.3f;
+}
+
+bool test_validity_callback_refusals_are_counted_and_never_handed_out(void) {
+    gene_config cfg = small_config(30, 4);
+    gene_generator *g = NULL;
+    CHECK_RESULT(gene_generator_new(&cfg, &g), GENE_RESULT_OK);
+    struct half_plane h = {0, 0};
+    CHECK_RESULT(gene_generator_set_validity(g, left_of_0_3, &h), GENE_RESULT_OK);
+    CHECK(run_episodes(g, 30));
+    CHECK(h.calls > 0 && h.bad_len == 0);
+    gene_refit_report r;
+    CHECK_RESULT(gene_generator_last_refit(g, &r), GENE_RESULT_OK);
+    CHECK(r.refused > 0 && r.checked >= r.refused && r.starts > 0);
+    gene_stats stats;
+    CHECK_RESULT(gene_generator_stats(g, &stats), GENE_RESULT_OK);
+    CHECK(stats.refused == r.refused && stats.checked == r.checked);
+    CHECK(fabs(stats.refusal_rate - (double)r.refused / (double)r.checked) < 1e-12);
+    for (int i = 0; i < 300; i++) {
+        float s[2];
+        bool generated = false;
+        CHECK_RESULT(gene_generator_next_start(g, s, 2, &generated), GENE_RESULT_OK);
+        if (generated) CHECK(s[0] <= 0.3f);
+    }
+    gene_generator_free(g);
+    return true;
+}
+
+bool test_same_seed_same_starts_other_seed_other_starts(void) {
+    float starts[3][50][2];
+    uint64_t seeds[3] = {9, 9, 10};
+    for (int run = 0; run < 3; run++) {
+        rng_state = 42; /* same episodes each run */
+        gene_config cfg = small_config(30, seeds[run]);
+        gene_generator *g = NULL;
+        CHECK_RESULT(gene_generator_new(&cfg, &g), GENE_RESULT_OK);
+        CHECK(run_episodes(g, 30));
+        for (int i = 0; i < 50; i++) {
+            bool generated = false;
+            starts[run][i][0] = starts[run][i][1] = -1.0f;
+            CHECK_RESULT(gene_generator_next_start(g, starts[run][i], 2, &generated), GENE_RESULT_OK);
+        }
+        gene_generator_free(g);
+    }
+    CHECK(memcmp(starts[0], starts[1], sizeof starts[0]) == 0);
+    CHECK(memcmp(starts[0], starts[2], sizeof starts[0]) != 0);
+    return true;
+}
+
+/* ---------------------------------------------------------------- inference only (no heap) */
+
+/* Failed states on [0, 0.6] of the diagonal, successful ones on [0.5, 1]. */
+static void fill_states(float *failed, size_t n_failed, float *successful, size_t n_successful) {
+    for (size_t i = 0; i < n_failed; i++) {
+        float x = 0.6f * unit();
+        failed[2 * i] = x;
+        failed[2 * i + 1] = x;
+    }
+    for (size_t i = 0; i < n_successful; i++) {
+        float x = 0.5f + 0.5f * unit();
+        successful[2 * i] = x;
+        successful[2 * i + 1] = x;
+    }
+}
+
+enum { NF = 400, NS = 200, COUNT = 50 };
+
+bool test_sampler_generates_into_caller_storage(void) {
+    size_t blob_len = 0;
+    uint8_t *blob = make_model(&blob_len);
+    CHECK(blob != NULL);
+    static float failed[NF * 2], successful[NS * 2];
+    fill_states(failed, NF, successful, NS);
+    gene_sampler_config cfg;
+    CHECK_RESULT(gene_sampler_config_default(COUNT, &cfg), GENE_RESULT_OK);
+    CHECK(cfg.count == COUNT && cfg.bandwidth == 0.0f && cfg.candidates == 0);
+    size_t ws_len = 0;
+    CHECK_RESULT(gene_sampler_workspace_size(blob, blob_len, NF, NS, &cfg, &ws_len), GENE_RESULT_OK);
+    CHECK(ws_len > (NF + NS) * 2 * sizeof(float));
+    uint8_t *ws = malloc(ws_len + 1);
+    float out[2][COUNT * 2];
+    gene_sampler_report rep[2];
+    for (int run = 0; run < 2; run++) {
+        /* An odd offset: the workspace may have any alignment. */
+        CHECK_RESULT(gene_sampler_generate(blob, blob_len, failed, NF * 2, successful, NS * 2, 2, &cfg,
+                                           ws + 1, ws_len, out[run], COUNT * 2, &rep[run]),
+                     GENE_RESULT_OK);
+    }
+    CHECK(rep[0].failed == NF && rep[0].successful == NS && rep[0].candidates == 10 * COUNT);
+    CHECK(rep[0].tries >= COUNT && rep[0].max_score > 0.0);
+    CHECK(memcmp(out[0], out[1], sizeof out[0]) == 0); /* deterministic */
+    for (int i = 0; i < COUNT; i++) CHECK(isfinite(out[0][2 * i]) && isfinite(out[0][2 * i + 1]));
+    /* Another seed, other states; nearest-buffered output gives buffered states exactly. */
+    cfg.seed = 1;
+    CHECK_RESULT(gene_sampler_generate(blob, blob_len, failed, NF * 2, successful, NS * 2, 2, &cfg, ws,
+                                       ws_len, out[1], COUNT * 2, NULL),
+                 GENE_RESULT_OK);
+    CHECK(memcmp(out[0], out[1], sizeof out[0]) != 0);
+    cfg.output = GENE_OUTPUT_NEAREST_BUFFERED;
+    CHECK_RESULT(gene_sampler_generate(blob, blob_len, failed, NF * 2, successful, NS * 2, 2, &cfg, ws,
+                                       ws_len, out[1], COUNT * 2, &rep[1]),
+                 GENE_RESULT_OK);
+    int from_successful = 0;
+    for (int i = 0; i < COUNT; i++) {
+        bool found = false;
+        for (int j = 0; j < NF && !found; j++)
+            found = failed[2 * j] == out[1][2 * i] && failed[2 * j + 1] == out[1][2 * i + 1];
+        for (int j = 0; j < NS && !found; j++)
+            if (successful[2 * j] == out[1][2 * i] && successful[2 * j + 1] == out[1][2 * i + 1]) {
+                found = true;
+                from_successful++;
+            }
+        CHECK(found);
+    }
+    CHECK((size_t)from_successful >= rep[1].from_successful);
+    /* Only successful states (B0 empty, NULL allowed with length 0). */
+    cfg.output = GENE_OUTPUT_DECODED;
+    size_t ws_only = 0;
+    CHECK_RESULT(gene_sampler_workspace_size(blob, blob_len, 0, NS, &cfg, &ws_only), GENE_RESULT_OK);
+    CHECK(ws_only < ws_len);
+    CHECK_RESULT(gene_sampler_generate(blob, blob_len, NULL, 0, successful, NS * 2, 2, &cfg, ws, ws_only,
+                                       out[1], COUNT * 2, NULL),
+                 GENE_RESULT_OK);
+    free(ws);
+    free(blob);
+    return true;
+}
+
+bool test_sampler_bad_inputs_get_typed_errors_and_outputs_stay_untouched(void) {
+    size_t blob_len = 0;
+    uint8_t *blob = make_model(&blob_len);
+    CHECK(blob != NULL);
+    static float failed[NF * 2], successful[NS * 2];
+    fill_states(failed, NF, successful, NS);
+    gene_sampler_config cfg;
+    CHECK_RESULT(gene_sampler_config_default(COUNT, &cfg), GENE_RESULT_OK);
+    size_t ws_len = 0;
+    CHECK_RESULT(gene_sampler_workspace_size(blob, blob_len, NF, NS, &cfg, &ws_len), GENE_RESULT_OK);
+    uint8_t *ws = malloc(ws_len);
+    float out[COUNT * 2];
+    for (int i = 0; i < COUNT * 2; i++) out[i] = -7.0f;
+    gene_sampler_report rep;
+    memset(&rep, 0x5A, sizeof rep);
+    gene_sampler_report rep_before = rep;
+    const float *F = failed, *S = successful;
+#define GEN(blob_, blen, f, flen, s, slen, dim, cfg_, w, wlen, o, olen) \
+    gene_sampler_generate(blob_, blen, f, flen, s, slen, dim, cfg_, w, wlen, o, olen, &rep)
+    /* NULL in each pointer. */
+    CHECK_RESULT(GEN(NULL, blob_len, F, NF * 2, S, NS * 2, 2, &cfg, ws, ws_len, out, COUNT * 2), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(GEN(blob, blob_len, NULL, NF * 2, S, NS * 2, 2, &cfg, ws, ws_len, out, COUNT * 2), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, NULL, NS * 2, 2, &cfg, ws, ws_len, out, COUNT * 2), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, NULL, ws, ws_len, out, COUNT * 2), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, &cfg, NULL, ws_len, out, COUNT * 2), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, &cfg, ws, ws_len, NULL, COUNT * 2), GENE_RESULT_NULL_ARGUMENT);
+    /* Wrong lengths. */
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2 - 1, S, NS * 2, 2, &cfg, ws, ws_len, out, COUNT * 2), GENE_RESULT_DIMENSION_MISMATCH);
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2 + 1, 2, &cfg, ws, ws_len, out, COUNT * 2), GENE_RESULT_DIMENSION_MISMATCH);
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 1, &cfg, ws, ws_len, out, COUNT * 2), GENE_RESULT_DIMENSION_MISMATCH);
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 0, &cfg, ws, ws_len, out, COUNT * 2), GENE_RESULT_DIMENSION_MISMATCH);
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, &cfg, ws, ws_len, out, COUNT * 2 - 1), GENE_RESULT_BUFFER_TOO_SMALL);
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, &cfg, ws, ws_len - 1, out, COUNT * 2), GENE_RESULT_WORKSPACE_TOO_SMALL);
+    CHECK_RESULT(GEN(blob, blob_len, F, 0, S, 0, 2, &cfg, ws, ws_len, out, COUNT * 2), GENE_RESULT_EMPTY_BUFFERS);
+    /* NaN and infinite states. */
+    failed[2 * 17 + 1] = NAN;
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, &cfg, ws, ws_len, out, COUNT * 2), GENE_RESULT_NON_FINITE_STATE);
+    failed[2 * 17 + 1] = 0.3f;
+    successful[0] = -INFINITY;
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, &cfg, ws, ws_len, out, COUNT * 2), GENE_RESULT_NON_FINITE_STATE);
+    successful[0] = 0.7f;
+    /* Bad settings. */
+    gene_sampler_config bad = cfg;
+    bad.count = 0;
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, &bad, ws, ws_len, out, COUNT * 2), GENE_RESULT_INVALID_ARGUMENT);
+    bad = cfg;
+    bad.mode = 5;
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, &bad, ws, ws_len, out, COUNT * 2), GENE_RESULT_INVALID_ARGUMENT);
+    bad = cfg;
+    bad.output = 5;
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, &bad, ws, ws_len, out, COUNT * 2), GENE_RESULT_INVALID_ARGUMENT);
+    bad = cfg;
+    bad.epsilon = -1.0f;
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, &bad, ws, ws_len, out, COUNT * 2), GENE_RESULT_INVALID_ARGUMENT);
+    bad = cfg;
+    bad.bandwidth = -0.5f;
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, &bad, ws, ws_len, out, COUNT * 2), GENE_RESULT_INVALID_ARGUMENT);
+    bad = cfg;
+    bad.max_tries_per_state = 0;
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, &bad, ws, ws_len, out, COUNT * 2), GENE_RESULT_TOO_MANY_REJECTIONS);
+    bad = cfg;
+    bad.candidates = 100000; /* more than the workspace was sized for */
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, &bad, ws, ws_len, out, COUNT * 2), GENE_RESULT_WORKSPACE_TOO_SMALL);
+    /* workspace_size: NULLs and overflow. */
+    size_t sz = 77;
+    CHECK_RESULT(gene_sampler_workspace_size(NULL, blob_len, NF, NS, &cfg, &sz), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_sampler_workspace_size(blob, blob_len, NF, NS, NULL, &sz), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_sampler_workspace_size(blob, blob_len, NF, NS, &cfg, NULL), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_sampler_workspace_size(blob, blob_len, SIZE_MAX / 2, NS, &cfg, &sz), GENE_RESULT_INVALID_ARGUMENT);
+    CHECK(sz == 77);
+    CHECK_RESULT(gene_sampler_config_default(0, &bad), GENE_RESULT_INVALID_ARGUMENT);
+    CHECK_RESULT(gene_sampler_config_default(5, NULL), GENE_RESULT_NULL_ARGUMENT);
+    gene_model_info info;
+    CHECK_RESULT(gene_model_info_get(NULL, blob_len, &info), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_model_info_get(blob, blob_len, NULL), GENE_RESULT_NULL_ARGUMENT);
+#undef GEN
+    for (int i = 0; i < COUNT * 2; i++) CHECK(out[i] == -7.0f);
+    CHECK(memcmp(&rep, &rep_before, sizeof rep) == 0);
+    /* After all of that, a good call works. */
+    CHECK_RESULT(gene_sampler_generate(blob, blob_len, F, NF * 2, S, NS * 2, 2, &cfg, ws, ws_len, out,
+                                       COUNT * 2, &rep),
+                 GENE_RESULT_OK);
+    CHECK(out[0] != -7.0f);
+    free(ws);
+    free(blob);
+    return true;
+}
+
+static bool is_model_error(gene_result r) {
+    return r == GENE_RESULT_MODEL_BAD_MAGIC || r == GENE_RESULT_MODEL_UNSUPPORTED_VERSION ||
+           r == GENE_RESULT_MODEL_TRUNCATED || r == GENE_RESULT_MODEL_CHECKSUM_MISMATCH ||
+           r == GENE_RESULT_MODEL_SHAPE_MISMATCH || r == GENE_RESULT_MODEL_MALFORMED;
+}
+
+/* Byte stride of the truncation and corruption loops: 1 (every byte) unless
+ * GENE_C_TESTS_BLOB_STRIDE says otherwise (the valgrind run, ~50x slower, checks every 7th). */
+static size_t blob_stride(void) {
+    const char *s = getenv("GENE_C_TESTS_BLOB_STRIDE");
+    long v = s ? strtol(s, NULL, 10) : 1;
+    return v >= 1 ? (size_t)v : 1;
+}
+
+bool test_every_truncated_and_corrupted_blob_is_refused(void) {
+    const size_t stride = blob_stride();
+    size_t blob_len = 0;
+    uint8_t *blob = make_model(&blob_len);
+    CHECK(blob != NULL);
+    static float failed[NF * 2], successful[NS * 2];
+    fill_states(failed, NF, successful, NS);
+    gene_sampler_config cfg;
+    CHECK_RESULT(gene_sampler_config_default(10, &cfg), GENE_RESULT_OK);
+    size_t ws_len = 0;
+    CHECK_RESULT(gene_sampler_workspace_size(blob, blob_len, NF, NS, &cfg, &ws_len), GENE_RESULT_OK);
+    uint8_t *ws = malloc(ws_len);
+    float out[20];
+    gene_model_info info;
+    /* Every truncation: a heap copy of exactly that length, so ASan sees any over-read. */
+    for (size_t n = 0; n < blob_len; n += stride) {
+        uint8_t *cut = malloc(n ? n : 1);
+        memcpy(cut, blob, n);
+        gene_result r = gene_model_info_get(cut, n, &info);
+        if (!is_model_error(r)) {
+            fprintf(stderr, "  truncation to %zu bytes gave %s\n", n, gene_result_str(r));
+            return false;
+        }
+        r = gene_sampler_generate(cut, n, failed, NF * 2, successful, NS * 2, 2, &cfg, ws, ws_len, out,
+                                  20, NULL);
+        CHECK(is_model_error(r));
+        free(cut);
+    }
+    /* Every corrupted byte (each bit pattern flip 0x01 and 0x80). */
+    for (size_t i = 0; i < blob_len; i += stride) {
+        for (int m = 0; m < 2; m++) {
+            uint8_t mask = m ? 0x80 : 0x01;
+            blob[i] ^= mask;
+            gene_result r = gene_model_info_get(blob, blob_len, &info);
+            gene_result r2 = gene_sampler_generate(blob, blob_len, failed, NF * 2, successful, NS * 2, 2,
+                                                   &cfg, ws, ws_len, out, 20, NULL);
+            blob[i] ^= mask;
+            if (!is_model_error(r) || !is_model_error(r2)) {
+                fprintf(stderr, "  byte %zu ^ 0x%02x gave %s / %s\n", i, mask, gene_result_str(r),
+                        gene_result_str(r2));
+                return false;
+            }
+        }
+    }
+    /* Garbage and a trailing byte. */
+    uint8_t junk[64];
+    memset(junk, 0x42, sizeof junk);
+    CHECK_RESULT(gene_model_info_get(junk, sizeof junk, &info), GENE_RESULT_MODEL_BAD_MAGIC);
+    uint8_t *longer = malloc(blob_len + 1);
+    memcpy(longer, blob, blob_len);
+    longer[blob_len] = 0;
+    CHECK(is_model_error(gene_model_info_get(longer, blob_len + 1, &info)));
+    free(longer);
+    /* The intact blob still works. */
+    CHECK_RESULT(gene_sampler_generate(blob, blob_len, failed, NF * 2, successful, NS * 2, 2, &cfg, ws,
+                                       ws_len, out, 20, NULL),
+                 GENE_RESULT_OK);
+    free(ws);
+    free(blob);
+    return true;
+}
+
+/* ---------------------------------------------------------------- runner */
+
+typedef bool (*test_fn)(void);
+struct test {
+    const char *name;
+    test_fn fn;
+};
+#define T(name) {#name, name}
+
+int main(int argc, char **argv) {
+    static const struct test tests[] = {
+        T(test_version_matches_header),
+        T(test_result_str_names_every_code),
+        T(test_last_error_message_is_copied_and_sized),
+        T(test_config_default_values_and_bad_state_dim),
+        T(test_generator_new_refuses_every_bad_setting),
+        T(test_every_generator_function_refuses_null),
+        T(test_bad_states_are_refused_and_change_nothing),
+        T(test_before_first_refit_starts_are_initial_and_there_is_no_model),
+        T(test_online_loop_refits_and_hands_out_generated_starts),
+        T(test_save_model_reports_needed_size_and_writes_only_on_success),
+        T(test_validity_callback_refusals_are_counted_and_never_handed_out),
+        T(test_same_seed_same_starts_other_seed_other_starts),
+        T(test_sampler_generates_into_caller_storage),
+        T(test_sampler_bad_inputs_get_typed_errors_and_outputs_stay_untouched),
+        T(test_every_truncated_and_corrupted_blob_is_refused),
+    };
+    int failed = 0, run = 0;
+    for (size_t i = 0; i < sizeof tests / sizeof tests[0]; i++) {
+        if (argc > 1 && strstr(tests[i].name, argv[1]) == NULL) continue;
+        bool ok = tests[i].fn();
+        run++;
+        failed += !ok;
+        printf("%s %s\n", ok ? "ok  " : "FAIL", tests[i].name);
+    }
+    printf("%d of %d C tests passed\n", run - failed, run);
+    return failed == 0 && run > 0 ? 0 : 1;
+}
