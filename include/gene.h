@@ -8,14 +8,664 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#define GENE_VERSION_MAJOR 0
+#define GENE_VERSION_MINOR 1
+#define GENE_VERSION_PATCH 0
+
+
+/**
+ * `gene_config.mode`: GENE, rejection sampling keeps `|f0 − f1|` low (the paper's method).
+ */
+#define GENE_MODE_GENE 0
+
+/**
+ * `gene_config.mode`: GENE_e (the paper's ablation), keeps `f0` low (novelty only).
+ */
+#define GENE_MODE_GENE_E 1
+
+/**
+ * Output mode: the decoder's output for each accepted encoding (the paper).
+ */
+#define GENE_OUTPUT_DECODED 0
+
+/**
+ * Output mode: the buffered real state nearest each accepted encoding (always a state the
+ * simulator produced).
+ */
+#define GENE_OUTPUT_NEAREST_BUFFERED 1
+
+/**
+ * Largest state size the inference path loads (components).
+ */
+#define GENE_SAMPLER_MAX_STATE_DIM 64
+
+/**
+ * Largest encoding dimension `k` the inference path loads.
+ */
+#define GENE_SAMPLER_MAX_LATENT_DIM 8
+
+/**
+ * What a fallible gene function did. `GENE_RESULT_OK` is 0; every other value names one kind of
+ * failure. Values are fixed and never reused: new codes get new numbers.
+ *
+ * After a failure, `gene_last_error_message` gives a human-readable description, and the
+ * object the call was made on is unchanged and stays usable.
+ */
+enum gene_result
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  /**
+   * Success.
+   */
+  GENE_RESULT_OK = 0,
+  /**
+   * A required pointer argument was NULL.
+   */
+  GENE_RESULT_NULL_ARGUMENT = 1,
+  /**
+   * A setting or argument is out of its documented range (T = 0, p > 1, k = 9, an unknown
+   * mode, ...).
+   */
+  GENE_RESULT_INVALID_ARGUMENT = 2,
+  /**
+   * A buffer length does not match the state size (or is not a multiple of it).
+   */
+  GENE_RESULT_DIMENSION_MISMATCH = 3,
+  /**
+   * A state holds NaN or ±infinity.
+   */
+  GENE_RESULT_NON_FINITE_STATE = 4,
+  /**
+   * The caller's output buffer is too small; where a function has a `written` output it
+   * receives the size needed.
+   */
+  GENE_RESULT_BUFFER_TOO_SMALL = 5,
+  /**
+   * The caller's workspace is smaller than `gene_sampler_workspace_size` says it must be.
+   */
+  GENE_RESULT_WORKSPACE_TOO_SMALL = 6,
+  /**
+   * Both state buffers are empty: there is nothing to model.
+   */
+  GENE_RESULT_EMPTY_BUFFERS = 7,
+  /**
+   * Rejection sampling ran out of its draw budget (`max_tries_per_state · T`).
+   */
+  GENE_RESULT_TOO_MANY_REJECTIONS = 8,
+  /**
+   * No model yet: the generator has not completed a refit.
+   */
+  GENE_RESULT_NO_MODEL = 9,
+  /**
+   * The model blob does not start with the `GENE` magic: it is not a model.
+   */
+  GENE_RESULT_MODEL_BAD_MAGIC = 10,
+  /**
+   * The model blob was written by an unsupported format version.
+   */
+  GENE_RESULT_MODEL_UNSUPPORTED_VERSION = 11,
+  /**
+   * The model blob is shorter than its header says.
+   */
+  GENE_RESULT_MODEL_TRUNCATED = 12,
+  /**
+   * The model blob's checksum does not match: it was corrupted.
+   */
+  GENE_RESULT_MODEL_CHECKSUM_MISMATCH = 13,
+  /**
+   * The model's shapes are not supported by this build (state size above 64, hidden sizes
+   * other than 32, 32, encoding dimension outside 1..=8).
+   */
+  GENE_RESULT_MODEL_SHAPE_MISMATCH = 14,
+  /**
+   * The model blob holds invalid values or is not well formed.
+   */
+  GENE_RESULT_MODEL_MALFORMED = 15,
+  /**
+   * VAE training failed during a refit (the episode was still recorded).
+   */
+  GENE_RESULT_TRAINING_FAILED = 16,
+  /**
+   * A bug: a Rust panic was caught at the boundary. Please report it.
+   */
+  GENE_RESULT_PANIC = 17,
+  /**
+   * An error this version of the C ABI has no code for (a newer gene-core error).
+   */
+  GENE_RESULT_INTERNAL = 18,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum gene_result gene_result;
+#else
+typedef uint32_t gene_result;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+/**
+ * An online GENE generator (opaque). Create with `gene_generator_new`, destroy with
+ * `gene_generator_free`.
+ *
+ * Thread safety: not thread-safe; calls on one handle must not overlap. A handle may be moved
+ * to another thread between calls (if its validity callback's `user` data allows that).
+ * Different handles are independent.
+ */
+typedef struct gene_generator gene_generator;
+
+/**
+ * Settings of an online generator. Fill it with `gene_config_default`, then change fields.
+ * Defaults follow the paper (Table 3, Maze) and gene's DESIGN.
+ */
+typedef struct {
+  /**
+   * Components of a state, 1..=64 (the simulator's generator slice).
+   */
+  size_t state_dim;
+  /**
+   * `T`: episodes between refits, and start states generated per refit (default 200).
+   */
+  size_t period;
+  /**
+   * `p`: probability that `gene_generator_next_start` gives a generated state (default 0.8).
+   */
+  double p;
+  /**
+   * `k`: dimension of the VAE's encodings, 1..=8 (default 1).
+   */
+  size_t latent_dim;
+  /**
+   * KDE bandwidth `h`, in encoding units, > 0 (default 0.05).
+   */
+  float bandwidth;
+  /**
+   * Rejection-sampling envelope slack `ε`, `M = (1 + ε)·max f`, ≥ 0 (default 0.1).
+   */
+  float epsilon;
+  /**
+   * `|Z|`, candidate encodings per refit; 0 means `10·T` (default 0).
+   */
+  size_t candidates;
+  /**
+   * States held per buffer (`B0` and `B1` each); past it a uniform sample (default 20,000).
+   */
+  size_t buffer_capacity;
+  /**
+   * Rejection-sampling draws allowed per generated state (default 1,000).
+   */
+  size_t max_tries_per_state;
+  /**
+   * Rounds of fresh draws replacing states the validity callback refused, before falling
+   * back to the nearest buffered states (default 10).
+   */
+  size_t replacement_rounds;
+  /**
+   * Seed of all randomness of the handle (buffers, VAE training, generation, the `p` coin).
+   * The same seed and the same calls give bit-identical starts (default 0).
+   */
+  uint64_t seed;
+  /**
+   * `GENE_MODE_GENE` or `GENE_MODE_GENE_E` (default `GENE_MODE_GENE`).
+   */
+  uint32_t mode;
+  /**
+   * `GENE_OUTPUT_DECODED` or `GENE_OUTPUT_NEAREST_BUFFERED` (default decoded).
+   */
+  uint32_t output;
+  /**
+   * VAE Adam learning rate, > 0 (default 1e-3).
+   */
+  double vae_learning_rate;
+  /**
+   * VAE passes over the buffered states per refit, ≥ 1 (default 3).
+   */
+  size_t vae_epochs;
+  /**
+   * VAE states per Adam step, ≥ 1 (default 16).
+   */
+  size_t vae_batch_size;
+  /**
+   * Weight `β` of the VAE's KL term, ≥ 0 (default 0.001).
+   */
+  float vae_kl_weight;
+} gene_config;
+
+/**
+ * The validity callback: `true` when the state is one the simulator can start from.
+ */
+typedef bool (*gene_validity_fn)(const float *state, size_t len, void *user);
+
+/**
+ * Counters of an online generator over its whole life.
+ */
+typedef struct {
+  /**
+   * Episodes ended.
+   */
+  uint64_t episodes;
+  /**
+   * Refits completed.
+   */
+  uint64_t refits;
+  /**
+   * Decoded states the validity callback refused, over all refits.
+   */
+  uint64_t refused;
+  /**
+   * Decoded states checked by the validity callback (refused included), over all refits.
+   */
+  uint64_t checked;
+  /**
+   * `refused / checked` (0 when nothing was checked).
+   */
+  double refusal_rate;
+  /**
+   * States in `B0` (failed episodes) now.
+   */
+  uint64_t failed_buffered;
+  /**
+   * States in `B1` (successful episodes) now.
+   */
+  uint64_t successful_buffered;
+  /**
+   * Start states generated by the last refit (what `next_start` cycles through).
+   */
+  uint64_t starts;
+} gene_stats;
+
+/**
+ * What the last refit saw and did (gene's per-refit report).
+ */
+typedef struct {
+  /**
+   * 1 for the first refit.
+   */
+  uint64_t refit;
+  /**
+   * Episodes ended when it ran.
+   */
+  uint64_t episode;
+  /**
+   * `|B0|`, states of failed episodes trained on.
+   */
+  uint64_t failed;
+  /**
+   * `|B1|`, states of successful episodes trained on.
+   */
+  uint64_t successful;
+  /**
+   * VAE reconstruction error on the training states (normalised units).
+   */
+  float reconstruction_mse;
+  /**
+   * Largest per-axis extent of the encodings, in bandwidths (near 1: posterior collapse).
+   */
+  float spread_in_bandwidths;
+  /**
+   * Rejection-sampling draws.
+   */
+  uint64_t tries;
+  /**
+   * Decoded states the validity callback refused.
+   */
+  uint64_t refused;
+  /**
+   * Decoded states checked (refused included).
+   */
+  uint64_t checked;
+  /**
+   * Refused states finally replaced by nearest buffered states.
+   */
+  uint64_t replaced_by_nearest;
+  /**
+   * Start states generated (`T`, fewer only if even buffered states were refused).
+   */
+  uint64_t starts;
+  /**
+   * Wall time of VAE training, in seconds (measured only; never affects a result).
+   */
+  double train_seconds;
+  /**
+   * Wall time of the whole refit, in seconds (measured only).
+   */
+  double total_seconds;
+} gene_refit_report;
+
+/**
+ * Settings of one inference-only generation. Fill it with `gene_sampler_config_default`.
+ */
+typedef struct {
+  /**
+   * `T`: start states to generate, ≥ 1.
+   */
+  size_t count;
+  /**
+   * KDE bandwidth `h`; 0 means the model's own (default 0).
+   */
+  float bandwidth;
+  /**
+   * Rejection-sampling envelope slack `ε`, ≥ 0 (default 0.1).
+   */
+  float epsilon;
+  /**
+   * `|Z|`, candidate encodings; 0 means `10·count` (default 0).
+   */
+  size_t candidates;
+  /**
+   * Rejection-sampling draws allowed per generated state (default 1,000).
+   */
+  size_t max_tries_per_state;
+  /**
+   * Nodes of each KDE's interpolation grid when `k = 1` (8 bytes each, two grids); 0 uses the
+   * exact tree for every query (default 0). A grid too short for the encodings' range is not
+   * an error: the tree is used.
+   */
+  size_t kde_grid_nodes;
+  /**
+   * `GENE_MODE_GENE` or `GENE_MODE_GENE_E` (default `GENE_MODE_GENE`).
+   */
+  uint32_t mode;
+  /**
+   * `GENE_OUTPUT_DECODED` or `GENE_OUTPUT_NEAREST_BUFFERED` (default decoded).
+   */
+  uint32_t output;
+  /**
+   * Seed of the candidates and rejection sampling; same seed, inputs and model give
+   * bit-identical states (default 0).
+   */
+  uint64_t seed;
+} gene_sampler_config;
+
+/**
+ * What a model blob holds.
+ */
+typedef struct {
+  /**
+   * Components of a state.
+   */
+  size_t state_dim;
+  /**
+   * `k`, dimension of the encodings.
+   */
+  size_t latent_dim;
+  /**
+   * Hidden sizes of encoder and decoder.
+   */
+  size_t hidden[2];
+  /**
+   * The KDE bandwidth the model was exported with.
+   */
+  float bandwidth;
+} gene_model_info;
+
+/**
+ * What one inference-only generation saw and did.
+ */
+typedef struct {
+  /**
+   * `|B0|`, failed states given.
+   */
+  size_t failed;
+  /**
+   * `|B1|`, successful states given.
+   */
+  size_t successful;
+  /**
+   * `|Z|`, candidates drawn.
+   */
+  size_t candidates;
+  /**
+   * Rejection-sampling draws made.
+   */
+  size_t tries;
+  /**
+   * `max f` over the candidates.
+   */
+  double max_score;
+  /**
+   * Largest per-axis extent of the encodings, in bandwidths (near 1: posterior collapse).
+   */
+  float spread_in_bandwidths;
+  /**
+   * Generated states taken from the successful buffer (nearest-buffered output only).
+   */
+  size_t from_successful;
+} gene_sampler_report;
+
 #ifdef __cplusplus
 extern "C" {
 #endif // __cplusplus
 
 /**
  * The library version as a NUL-terminated string, e.g. `"0.1.0"`. Never NULL; static storage.
+ * Compare it with the header's `GENE_VERSION_MAJOR` / `_MINOR` / `_PATCH` to check that the
+ * library linked is the one compiled against. Thread-safe.
  */
 const char *gene_version(void);
+
+/**
+ * Write the default settings for states of `state_dim` components into `*out`.
+ * `GENE_RESULT_INVALID_ARGUMENT` for `state_dim` outside 1..=64. Thread-safe.
+ *
+ * # Safety
+ * `out` must be valid for a write of one `gene_config`.
+ */
+gene_result gene_config_default(size_t state_dim, gene_config *out);
+
+/**
+ * Create an online generator with the settings `*cfg` and store it in `*out`. Every setting is
+ * checked: `GENE_RESULT_INVALID_ARGUMENT` (message names the field) and `*out` untouched when
+ * one is out of range. Thread-safe.
+ *
+ * # Safety
+ * `cfg` must point to a `gene_config`; `out` must be valid for a write of one pointer.
+ */
+gene_result gene_generator_new(const gene_config *cfg, gene_generator **out);
+
+/**
+ * Destroy a generator. NULL is allowed (does nothing). Must not be called twice on the same
+ * handle, nor while another call on it is running.
+ *
+ * # Safety
+ * `g` must be NULL or a live handle from `gene_generator_new`.
+ */
+void gene_generator_free(gene_generator *g);
+
+/**
+ * Register `valid`, called on each decoded start state (`len` = `state_dim` floats) during a
+ * refit; it returns `false` for a state the simulator cannot start from (inside an obstacle,
+ * outside the arena). Refused states are counted (`gene_refit_report.refused`, the refusal rate)
+ * and replaced. `user` is passed back to every call. Replaces any earlier callback; `valid`
+ * NULL is `GENE_RESULT_NULL_ARGUMENT`.
+ *
+ * The callback runs on the thread that calls `gene_generator_end_episode`, only inside that
+ * call; it must not call back into this handle.
+ *
+ * # Safety
+ * `g` must be a live handle; `valid` must be safe to call with `user` until the handle is freed
+ * or another callback is registered.
+ */
+gene_result gene_generator_set_validity(gene_generator *g, gene_validity_fn valid, void *user);
+
+/**
+ * Record one state of the current episode (`len` must be `state_dim`).
+ * `GENE_RESULT_DIMENSION_MISMATCH` for another length, `GENE_RESULT_NON_FINITE_STATE` for NaN
+ * or ±inf; a refused state changes nothing.
+ *
+ * # Safety
+ * `g` must be a live handle; `state` must point to `len` floats.
+ */
+gene_result gene_generator_observe(gene_generator *g, const float *state, size_t len);
+
+/**
+ * End the current episode; `success` when it reached the goal. Its states go to `B1` (success)
+ * or `B0`. Every `T`-th episode this refits: trains the VAE and generates `T` start states,
+ * calling the validity callback. If the refit fails (e.g. `GENE_RESULT_TRAINING_FAILED`,
+ * `GENE_RESULT_TOO_MANY_REJECTIONS`), the episode is still recorded, the previous starts are
+ * kept and the next period retries.
+ *
+ * # Safety
+ * `g` must be a live handle.
+ */
+gene_result gene_generator_end_episode(gene_generator *g, bool success);
+
+/**
+ * Where the next episode starts. With probability `p` (and once a refit has produced starts)
+ * `*generated` is set to `true` and the next generated state is written to `out` (`len` must be
+ * `state_dim`); otherwise `*generated` is `false`, `out` is untouched, and the episode starts
+ * from the simulator's own initial state. The coin comes from the handle's RNG (seeded from
+ * `cfg.seed`). On an error neither output is written and no coin is drawn.
+ *
+ * # Safety
+ * `g` must be a live handle; `out` must point to `len` writable floats; `generated` must be
+ * valid for a write.
+ */
+gene_result gene_generator_next_start(gene_generator *g, float *out, size_t len, bool *generated);
+
+/**
+ * Copy the model of the last refit (gene-core's versioned blob: normaliser, VAE, bandwidth)
+ * into `buf`; `*written` gets its length. Load it with the `gene_sampler_*` functions, on this
+ * machine or a microcontroller. `GENE_RESULT_NO_MODEL` before the first refit;
+ * `GENE_RESULT_BUFFER_TOO_SMALL` when `len` is too short: `*written` then gets the size needed
+ * and `buf` is untouched. `buf` may be NULL when `len` is 0 (to ask for the size). Does not
+ * change the handle.
+ *
+ * # Safety
+ * `g` must be a live handle; `buf` must point to `len` writable bytes; `written` must be valid
+ * for a write.
+ */
+gene_result gene_generator_save_model(const gene_generator *g,
+                                      uint8_t *buf,
+                                      size_t len,
+                                      size_t *written);
+
+/**
+ * Write the generator's counters into `*out`. Does not change the handle.
+ *
+ * # Safety
+ * `g` must be a live handle; `out` must be valid for a write of one `gene_stats`.
+ */
+gene_result gene_generator_stats(const gene_generator *g, gene_stats *out);
+
+/**
+ * Write the report of the last refit into `*out`; `GENE_RESULT_NO_MODEL` (and `*out`
+ * untouched) before the first refit. Does not change the handle.
+ *
+ * # Safety
+ * `g` must be a live handle; `out` must be valid for a write of one `gene_refit_report`.
+ */
+gene_result gene_generator_last_refit(const gene_generator *g, gene_refit_report *out);
+
+/**
+ * A short static NUL-terminated description of a result code, e.g. `"GENE_RESULT_OK"`. Never
+ * NULL; a value that is no code gives `"GENE_RESULT_UNKNOWN"`. (The argument is a plain
+ * `uint32_t`, which `gene_result` is in C, so any value is safe to pass.) Thread-safe.
+ */
+const char *gene_result_str(uint32_t result);
+
+/**
+ * Copy this thread's last error message (from the most recent failed gene call on this thread)
+ * into `buf` as a NUL-terminated string of `len` bytes at most; `*written` gets its length
+ * without the NUL. An empty message means no call has failed on this thread yet.
+ *
+ * `GENE_RESULT_BUFFER_TOO_SMALL` when `len` is not enough: `*written` then gets the number of
+ * bytes `buf` needs (NUL included) and `buf` is untouched. `buf` may be NULL when `len` is 0
+ * (to ask for the size). This call does not change the last error. Thread-safe (the message is
+ * per thread).
+ *
+ * # Safety
+ * `buf` must point to `len` writable bytes (or be NULL with `len` 0); `written` must be valid
+ * for a write.
+ */
+gene_result gene_last_error_message(char *buf, size_t len, size_t *written);
+
+/**
+ * Write the default inference settings for `count` start states into `*out`.
+ * `GENE_RESULT_INVALID_ARGUMENT` for `count` 0. Thread-safe.
+ *
+ * # Safety
+ * `out` must be valid for a write of one `gene_sampler_config`.
+ */
+gene_result gene_sampler_config_default(size_t count, gene_sampler_config *out);
+
+/**
+ * Check a model blob completely (magic, version, length, checksum, shapes, values) and write
+ * what it holds into `*out`. Errors: the `GENE_RESULT_MODEL_*` codes. Uses up to one loaded
+ * model of stack (about 26 KiB for a state size above 16; see `gene_sampler_workspace_size`).
+ * Thread-safe.
+ *
+ * # Safety
+ * `model` must point to `model_len` bytes; `out` must be valid for a write.
+ */
+gene_result gene_model_info_get(const uint8_t *model, size_t model_len, gene_model_info *out);
+
+/**
+ * Write into `*out` the workspace bytes `gene_sampler_generate` needs for this model,
+ * `n_failed` and `n_successful` buffered states (counts of states, not floats) and `*cfg`.
+ * Only the model's header is read here (`gene_sampler_generate` checks the whole blob).
+ *
+ * The workspace holds, each region padded to its alignment: the loaded model
+ * (`4·(2·S + 2·(S·32 + 32 + 32·32 + 32) + 32·2k + 2k + k·32 + 32·S + S)` bytes for the compiled
+ * state size `S` = 4, 16 or 64 that holds the model's), the failed and successful states padded
+ * to `S` floats (`4·S` bytes each), their encodings (`4·(k + 1)` bytes each), two KDE grids
+ * (`8·kde_grid_nodes` bytes each, `k = 1` only), `|Z|` candidates and scores (`4·(k + 1)` bytes
+ * each) and `count` staged output states (`4·S` bytes each). For example S = 2 (compiled 4),
+ * k = 1, 2,000 + 2,000 states, count 200 and `|Z|` = 2,000: about 100 KiB.
+ * Thread-safe; no heap.
+ *
+ * # Safety
+ * `model` must point to `model_len` bytes; `cfg` to a `gene_sampler_config`; `out` must be
+ * valid for a write.
+ */
+gene_result gene_sampler_workspace_size(const uint8_t *model,
+                                        size_t model_len,
+                                        size_t n_failed,
+                                        size_t n_successful,
+                                        const gene_sampler_config *cfg,
+                                        size_t *out);
+
+/**
+ * Generate `cfg->count` start states from a model blob and the caller's state buffers, with no
+ * heap: encode every state, fit the KDEs of failed (`B0`) and successful (`B1`) states, draw
+ * candidates, keep `count` by rejection sampling and decode them (or take the nearest buffered
+ * states) into `out`.
+ *
+ * - `failed` / `successful`: states flattened, `state_dim` floats each, lengths in floats
+ *   (multiples of `state_dim`). Either may be empty (NULL with length 0), not both.
+ * - `state_dim` must be the model's.
+ * - `workspace`: at least `gene_sampler_workspace_size` bytes, any alignment; its contents on
+ *   return are unspecified (it holds no state between calls).
+ * - `out`: at least `count · state_dim` floats; written only on success.
+ * - `report`: may be NULL; else written on success.
+ *
+ * Errors, with outputs untouched: `GENE_RESULT_NULL_ARGUMENT`, the `GENE_RESULT_MODEL_*` codes,
+ * `GENE_RESULT_DIMENSION_MISMATCH` (a length not a multiple of `state_dim`, or `state_dim` not
+ * the model's), `GENE_RESULT_NON_FINITE_STATE`, `GENE_RESULT_EMPTY_BUFFERS`,
+ * `GENE_RESULT_WORKSPACE_TOO_SMALL`, `GENE_RESULT_BUFFER_TOO_SMALL` (`out`),
+ * `GENE_RESULT_INVALID_ARGUMENT` (a setting), `GENE_RESULT_TOO_MANY_REJECTIONS`.
+ *
+ * Deterministic: the same blob, states, settings and seed give bit-identical states. Stack use
+ * is bounded by one loaded model (moved into the workspace). Thread-safe: calls share nothing
+ * but what the caller passes.
+ *
+ * # Safety
+ * Every pointer must point to its length of valid elements (`out` and `workspace` writable and
+ * not overlapping the inputs); `cfg` to a config.
+ */
+gene_result gene_sampler_generate(const uint8_t *model,
+                                  size_t model_len,
+                                  const float *failed,
+                                  size_t failed_len,
+                                  const float *successful,
+                                  size_t successful_len,
+                                  size_t state_dim,
+                                  const gene_sampler_config *cfg,
+                                  uint8_t *workspace,
+                                  size_t workspace_len,
+                                  float *out,
+                                  size_t out_len,
+                                  gene_sampler_report *report);
 
 #ifdef __cplusplus
 }  // extern "C"

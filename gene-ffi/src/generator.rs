@@ -126,7 +126,9 @@ pub(crate) fn output_mode(v: u32) -> Result<Output, gene_result> {
         GENE_OUTPUT_NEAREST_BUFFERED => Ok(Output::NearestBuffered),
         o => Err(fail(
             gene_result::InvalidArgument,
-            format_args!("output {o} is neither GENE_OUTPUT_DECODED nor GENE_OUTPUT_NEAREST_BUFFERED"),
+            format_args!(
+                "output {o} is neither GENE_OUTPUT_DECODED nor GENE_OUTPUT_NEAREST_BUFFERED"
+            ),
         )),
     }
 }
@@ -137,7 +139,10 @@ pub(crate) fn output_mode(v: u32) -> Result<Output, gene_result> {
 /// # Safety
 /// `out` must be valid for a write of one `gene_config`.
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn gene_config_default(state_dim: usize, out: *mut gene_config) -> gene_result {
+pub unsafe extern "C" fn gene_config_default(
+    state_dim: usize,
+    out: *mut gene_config,
+) -> gene_result {
     ffi_boundary!({
         check_null!(out);
         if state_dim == 0 || state_dim > MAX_STATE_DIM {
@@ -526,10 +531,9 @@ pub unsafe extern "C" fn gene_generator_stats(
             Ok(g) => g,
             Err(code) => return code,
         };
-        let (refused, checked) = gene
-            .refits()
-            .iter()
-            .fold((0u64, 0u64), |(r, c), x| (r + x.refused as u64, c + x.checked as u64));
+        let (refused, checked) = gene.refits().iter().fold((0u64, 0u64), |(r, c), x| {
+            (r + x.refused as u64, c + x.checked as u64)
+        });
         let (b0, b1) = gene.buffered();
         let stats = gene_stats {
             episodes: gene.episodes(),

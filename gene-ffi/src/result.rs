@@ -232,7 +232,10 @@ pub(crate) unsafe fn slice_in<'a, T>(
             format_args!("argument `{name}` is NULL with a length of {len}"),
         ));
     }
-    if len.checked_mul(size_of::<T>()).is_none_or(|b| b > isize::MAX as usize) {
+    if len
+        .checked_mul(size_of::<T>())
+        .is_none_or(|b| b > isize::MAX as usize)
+    {
         return Err(fail(
             gene_result::InvalidArgument,
             format_args!("length of `{name}` ({len}) is too large"),
@@ -261,7 +264,10 @@ pub(crate) unsafe fn slice_out<'a, T>(
             format_args!("argument `{name}` is NULL with a length of {len}"),
         ));
     }
-    if len.checked_mul(size_of::<T>()).is_none_or(|b| b > isize::MAX as usize) {
+    if len
+        .checked_mul(size_of::<T>())
+        .is_none_or(|b| b > isize::MAX as usize)
+    {
         return Err(fail(
             gene_result::InvalidArgument,
             format_args!("length of `{name}` ({len}) is too large"),

@@ -366,14 +366,7 @@ fn generate_in<const SC: usize, const K: usize>(
     let staged = carve.zeroed::<[f32; SC]>(cfg.count).ok_or_else(short)?;
     let mut rng = Pcg64::seed_from_u64(cfg.seed);
     let report = gene_core::generate(
-        &model.vae,
-        failed,
-        successful,
-        ws,
-        &gen_cfg,
-        cfg.count,
-        staged,
-        &mut rng,
+        &model.vae, failed, successful, ws, &gen_cfg, cfg.count, staged, &mut rng,
     )
     .map_err(fail_core)?;
     // Only now, on success, the caller's output.
@@ -457,9 +450,8 @@ pub unsafe extern "C" fn gene_sampler_workspace_size(
         };
         // SAFETY: non-NULL, points to a config (caller's contract); read by copy.
         let cfg = unsafe { cfg.read() };
-        let size = shapes(blob).and_then(|(s, k)| {
-            dispatch!(workspace_len, s, k, n_failed, n_successful, &cfg)
-        });
+        let size = shapes(blob)
+            .and_then(|(s, k)| dispatch!(workspace_len, s, k, n_failed, n_successful, &cfg));
         match size {
             Ok(size) => {
                 // SAFETY: non-NULL (checked), valid for a write.

@@ -1,7 +1,7 @@
 // A real simulator client of gene's C ABI: a ball rolling (ODE rigid-body physics, gravity,
 // friction, contacts) in a walled 10 m x 10 m arena with a long wall in the middle. The ball
 // starts at (1, 1) and must reach the goal at (8.5, 1.5) on the other side of the wall within
-// 6 s, steered by a scripted noisy policy (a force towards the goal, its direction jittered).
+// 8 s, steered by a scripted noisy policy (a force towards the goal, its direction jittered).
 // From the initial state the wall is in the way; GENE generates start states (x, y) that move
 // from the frontier of the explored space towards the goal.
 //
@@ -24,15 +24,17 @@ namespace {
 constexpr double kArena = 10.0;   // side, m
 constexpr double kWall = 0.2;     // thickness of the outer walls, m
 constexpr double kRadius = 0.25;  // ball radius, m
-// The middle wall: x in [4, 5], y in [0, 7].
-constexpr double kObsX0 = 4.0, kObsX1 = 5.0, kObsY0 = 0.0, kObsY1 = 7.0;
+// The middle wall: x in [4, 5], y in [0, 6].
+constexpr double kObsX0 = 4.0, kObsX1 = 5.0, kObsY0 = 0.0, kObsY1 = 6.0;
 constexpr double kStartX = 1.0, kStartY = 1.0;
 constexpr double kGoalX = 8.5, kGoalY = 1.5, kGoalRadius = 0.75;
 constexpr double kDt = 0.02;       // s
-constexpr int kSteps = 300;        // 6 s per episode
+constexpr int kSteps = 400;        // 8 s per episode
 constexpr int kObserveEvery = 5;   // steps between states reported to GENE
 constexpr int kEpisodes = 320;
 constexpr double kPush = 4.0;      // N
+constexpr double kNoise = 5.2;     // width of the heading jitter, rad
+constexpr int kNoiseEvery = 25;    // steps between new jitters
 constexpr double kDrag = 2.0;      // N per m/s
 
 // xorshift64*: the policy's noise, seeded from the command line.
@@ -83,11 +85,12 @@ void near_callback(void *data, dGeomID a, dGeomID b) {
     dContact contact[4];
     const int n = dCollide(a, b, 4, &contact[0].geom, sizeof(dContact));
     for (int i = 0; i < n; i++) {
-        contact[i].surface.mode = dContactBounce | dContactRolling;
+        contact[i].surface.mode = dContactBounce | dContactSoftCFM | dContactSoftERP;
         contact[i].surface.mu = 1.0;
         contact[i].surface.bounce = 0.2;
         contact[i].surface.bounce_vel = 0.1;
-        contact[i].surface.rho = 0.02;  // rolling resistance
+        contact[i].surface.soft_cfm = 1e-4;
+        contact[i].surface.soft_erp = 0.5;
         dJointID j = dJointCreateContact(w->world, w->contacts, &contact[i]);
         dJointAttach(j, dGeomGetBody(contact[i].geom.g1), dGeomGetBody(contact[i].geom.g2));
     }
@@ -130,7 +133,8 @@ void place_ball(World &w, double x, double y) {
     dBodySetPosition(w.ball, x, y, kRadius);
     dBodySetLinearVel(w.ball, 0, 0, 0);
     dBodySetAngularVel(w.ball, 0, 0, 0);
-    dBodySetQuaternion(w.ball, dQuaternion{1, 0, 0, 0});
+    const dQuaternion upright = {1, 0, 0, 0};
+    dBodySetQuaternion(w.ball, upright);
 }
 
 bool check(gene_result r, const char *what) {
@@ -199,7 +203,7 @@ int main(int argc, char **argv) {
                 success = true;
                 break;
             }
-            if (step % 10 == 0) noise = 2.4 * (rng.unit() - 0.5);
+            if (step % kNoiseEvery == 0) noise = kNoise * (rng.unit() - 0.5);
             const double heading = std::atan2(dy, dx) + noise;
             const dReal *v = dBodyGetLinearVel(w.ball);
             dBodyAddForce(w.ball, kPush * std::cos(heading) - kDrag * v[0],
