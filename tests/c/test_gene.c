@@ -144,7 +144,9 @@ bool test_config_default_values_and_bad_state_dim(void) {
     gene_config untouched = cfg;
     CHECK_RESULT(gene_config_default(0, &cfg), GENE_RESULT_INVALID_ARGUMENT);
     CHECK_RESULT(gene_config_default(65, &cfg), GENE_RESULT_INVALID_ARGUMENT);
-    CHECK(memcmp(&cfg, &untouched, sizeof cfg) == 0);
+    /* Field by field: Rust may leave the struct's padding bytes uninitialised. */
+    CHECK(cfg.state_dim == untouched.state_dim && cfg.period == untouched.period);
+    CHECK(cfg.seed == untouched.seed && cfg.vae_kl_weight == untouched.vae_kl_weight);
     CHECK_RESULT(gene_config_default(64, &cfg), GENE_RESULT_OK);
     return true;
 }
