@@ -542,7 +542,7 @@ pub unsafe extern "C" fn gene_sampler_generate(
                 );
             }
         }
-        let needed_out = cfg.count.checked_mul(state_dim).unwrap_or(usize::MAX);
+        let needed_out = cfg.count.saturating_mul(state_dim);
         if out_len < needed_out {
             return fail(
                 gene_result::BufferTooSmall,
