@@ -606,12 +606,13 @@ gene_result gene_model_info_get(const uint8_t *model, size_t model_len, gene_mod
  * Only the model's header is read here (`gene_sampler_generate` checks the whole blob).
  *
  * The workspace holds, each region padded to its alignment: the loaded model
- * (`4·(2·S + 2·(S·32 + 32 + 32·32 + 32) + 32·2k + 2k + k·32 + 32·S + S)` bytes for the compiled
- * state size `S` = 4, 16 or 64 that holds the model's), the failed and successful states padded
- * to `S` floats (`4·S` bytes each), their encodings (`4·(k + 1)` bytes each), two KDE grids
- * (`8·kde_grid_nodes` bytes each, `k = 1` only), `|Z|` candidates and scores (`4·(k + 1)` bytes
- * each) and `count` staged output states (`4·S` bytes each). For example S = 2 (compiled 4),
- * k = 1, 2,000 + 2,000 states, count 200 and `|Z|` = 2,000: about 100 KiB.
+ * (`4·(67·S + 98·k + 2178)` bytes, for the compiled state size `S` = 4, 16 or 64 that holds the
+ * model's: 10,176 bytes for `S` = 4, `k` = 1; 29,000 for `S` = 64, `k` = 8), the failed and
+ * successful states padded to `S` floats (`4·S` bytes each), their encodings (`4·(k + 1)` bytes
+ * each), two KDE grids (`8·kde_grid_nodes` bytes each, `k = 1` only), `|Z|` candidates and
+ * scores (`4·(k + 1)` bytes each) and `count` staged output states (`4·S` bytes each). For
+ * example a 2-component state (compiled 4), `k` = 1, 2,000 + 2,000 states, `count` 200 and
+ * `|Z|` = 2,000: 125,414 bytes (test `workspace_example_in_the_docs`).
  * Thread-safe; no heap.
  *
  * # Safety

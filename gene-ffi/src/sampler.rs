@@ -421,13 +421,13 @@ pub unsafe extern "C" fn gene_model_info_get(
 /// Only the model's header is read here (`gene_sampler_generate` checks the whole blob).
 ///
 /// The workspace holds, each region padded to its alignment: the loaded model
-/// (`4·(67·S + 98·k + 2176)` bytes, for the compiled state size `S` = 4, 16 or 64 that holds the
-/// model's: 10,168 bytes for `S` = 4, `k` = 1; 28,992 for `S` = 64, `k` = 8), the failed and
+/// (`4·(67·S + 98·k + 2178)` bytes, for the compiled state size `S` = 4, 16 or 64 that holds the
+/// model's: 10,176 bytes for `S` = 4, `k` = 1; 29,000 for `S` = 64, `k` = 8), the failed and
 /// successful states padded to `S` floats (`4·S` bytes each), their encodings (`4·(k + 1)` bytes
 /// each), two KDE grids (`8·kde_grid_nodes` bytes each, `k = 1` only), `|Z|` candidates and
 /// scores (`4·(k + 1)` bytes each) and `count` staged output states (`4·S` bytes each). For
 /// example a 2-component state (compiled 4), `k` = 1, 2,000 + 2,000 states, `count` 200 and
-/// `|Z|` = 2,000: 125,406 bytes (test `workspace_example_in_the_docs`).
+/// `|Z|` = 2,000: 125,414 bytes (test `workspace_example_in_the_docs`).
 /// Thread-safe; no heap.
 ///
 /// # Safety
@@ -583,13 +583,13 @@ mod tests {
     #[test]
     fn model_sizes_in_the_docs() {
         fn doc<const S: usize, const K: usize>() -> usize {
-            4 * (67 * S + 98 * K + 2176)
+            4 * (67 * S + 98 * K + 2178)
         }
         assert_eq!(size_of::<Model<4, 1, 32, 32>>(), doc::<4, 1>());
-        assert_eq!(size_of::<Model<4, 1, 32, 32>>(), 10_168);
+        assert_eq!(size_of::<Model<4, 1, 32, 32>>(), 10_176);
         assert_eq!(size_of::<Model<16, 3, 32, 32>>(), doc::<16, 3>());
         assert_eq!(size_of::<Model<64, 8, 32, 32>>(), doc::<64, 8>());
-        assert_eq!(size_of::<Model<64, 8, 32, 32>>(), 28_992);
+        assert_eq!(size_of::<Model<64, 8, 32, 32>>(), 29_000);
     }
 
     #[test]
@@ -605,6 +605,6 @@ mod tests {
             output: 0,
             seed: 0,
         };
-        assert_eq!(workspace_len::<4, 1>(2000, 2000, &cfg).unwrap(), 125_406);
+        assert_eq!(workspace_len::<4, 1>(2000, 2000, &cfg).unwrap(), 125_414);
     }
 }
