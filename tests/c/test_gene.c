@@ -396,6 +396,26 @@ bool test_same_seed_same_starts_other_seed_other_starts(void) {
     return true;
 }
 
+bool test_failed_refit_is_typed_and_the_next_period_retries(void) {
+    gene_config cfg = small_config(2, 5);
+    gene_generator *g = NULL;
+    CHECK_RESULT(gene_generator_new(&cfg, &g), GENE_RESULT_OK);
+    /* Two episodes without a single state: the refit has nothing to train on. */
+    CHECK_RESULT(gene_generator_end_episode(g, false), GENE_RESULT_OK);
+    CHECK_RESULT(gene_generator_end_episode(g, true), GENE_RESULT_TRAINING_FAILED);
+    gene_stats stats;
+    CHECK_RESULT(gene_generator_stats(g, &stats), GENE_RESULT_OK);
+    CHECK(stats.episodes == 2 && stats.refits == 0 && stats.starts == 0);
+    size_t written = 0;
+    CHECK_RESULT(gene_generator_save_model(g, NULL, 0, &written), GENE_RESULT_NO_MODEL);
+    /* The handle stays usable: the next period refits. */
+    CHECK(run_episodes(g, 2));
+    CHECK_RESULT(gene_generator_stats(g, &stats), GENE_RESULT_OK);
+    CHECK(stats.episodes == 4 && stats.refits == 1 && stats.starts == 2);
+    gene_generator_free(g);
+    return true;
+}
+
 /* ---------------------------------------------------------------- inference only (no heap) */
 
 /* Failed states on [0, 0.6] of the diagonal, successful ones on [0.5, 1]. */
@@ -639,6 +659,56 @@ bool test_every_truncated_and_corrupted_blob_is_refused(void) {
     return true;
 }
 
+/* Other compiled shapes: 5 components with k = 3 (compiled 16), 40 with k = 8 (compiled 64). */
+bool test_sampler_loads_models_of_other_state_sizes_and_k(void) {
+    const size_t dims[2] = {5, 40}, ks[2] = {3, 8};
+    for (int c = 0; c < 2; c++) {
+        const size_t dim = dims[c];
+        gene_config cfg;
+        CHECK_RESULT(gene_config_default(dim, &cfg), GENE_RESULT_OK);
+        cfg.period = 10;
+        cfg.latent_dim = ks[c];
+        gene_generator *g = NULL;
+        CHECK_RESULT(gene_generator_new(&cfg, &g), GENE_RESULT_OK);
+        float *states = malloc(20 * dim * sizeof(float));
+        for (int e = 0; e < 10; e++) {
+            for (int i = 0; i < 20; i++) {
+                for (size_t d = 0; d < dim; d++) states[i * dim + d] = (float)d / (float)dim + 0.5f * unit();
+                CHECK_RESULT(gene_generator_observe(g, states + i * dim, dim), GENE_RESULT_OK);
+            }
+            CHECK_RESULT(gene_generator_end_episode(g, e % 2 == 0), GENE_RESULT_OK);
+        }
+        size_t len = 0;
+        CHECK_RESULT(gene_generator_save_model(g, NULL, 0, &len), GENE_RESULT_BUFFER_TOO_SMALL);
+        uint8_t *blob = malloc(len);
+        CHECK_RESULT(gene_generator_save_model(g, blob, len, &len), GENE_RESULT_OK);
+        gene_generator_free(g);
+        gene_model_info info;
+        CHECK_RESULT(gene_model_info_get(blob, len, &info), GENE_RESULT_OK);
+        CHECK(info.state_dim == dim && info.latent_dim == ks[c]);
+        gene_sampler_config sc;
+        CHECK_RESULT(gene_sampler_config_default(8, &sc), GENE_RESULT_OK);
+        size_t ws_len = 0;
+        CHECK_RESULT(gene_sampler_workspace_size(blob, len, 10, 10, &sc, &ws_len), GENE_RESULT_OK);
+        uint8_t *ws = malloc(ws_len);
+        float *out = malloc(8 * dim * sizeof(float));
+        /* The last 20 states observed, as 10 failed and 10 successful. */
+        CHECK_RESULT(gene_sampler_generate(blob, len, states, 10 * dim, states + 10 * dim, 10 * dim, dim,
+                                           &sc, ws, ws_len, out, 8 * dim, NULL),
+                     GENE_RESULT_OK);
+        for (size_t i = 0; i < 8 * dim; i++) CHECK(isfinite(out[i]));
+        /* Lengths that fit dim - 1 components: refused because the model has dim. */
+        CHECK_RESULT(gene_sampler_generate(blob, len, states, 10 * (dim - 1), states + 10 * dim, 10 * (dim - 1), dim - 1,
+                                           &sc, ws, ws_len, out, 8 * dim, NULL),
+                     GENE_RESULT_DIMENSION_MISMATCH);
+        free(out);
+        free(ws);
+        free(blob);
+        free(states);
+    }
+    return true;
+}
+
 /* ---------------------------------------------------------------- runner */
 
 typedef bool (*test_fn)(void);
@@ -662,9 +732,11 @@ int main(int argc, char **argv) {
         T(test_save_model_reports_needed_size_and_writes_only_on_success),
         T(test_validity_callback_refusals_are_counted_and_never_handed_out),
         T(test_same_seed_same_starts_other_seed_other_starts),
+        T(test_failed_refit_is_typed_and_the_next_period_retries),
         T(test_sampler_generates_into_caller_storage),
         T(test_sampler_bad_inputs_get_typed_errors_and_outputs_stay_untouched),
         T(test_every_truncated_and_corrupted_blob_is_refused),
+        T(test_sampler_loads_models_of_other_state_sizes_and_k),
     };
     int failed = 0, run = 0;
     for (size_t i = 0; i < sizeof tests / sizeof tests[0]; i++) {
