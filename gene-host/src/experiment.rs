@@ -148,6 +148,43 @@ impl<'a> Runner<'a> {
         starts: &mut dyn StartStrategy,
         rng: &mut dyn RngCore,
     ) -> Result<RunOutcome, RunError> {
+        self.run(
+            &mut Single {
+                env,
+                agent,
+                obs: Vec::new(),
+            },
+            starts,
+            rng,
+        )
+    }
+
+    /// Train a multi-agent learner on `env` with start states from `starts`.
+    pub fn run_multi(
+        &mut self,
+        env: &mut dyn ParallelEnv,
+        agent: &mut dyn MultiAgent,
+        starts: &mut dyn StartStrategy,
+        rng: &mut dyn RngCore,
+    ) -> Result<RunOutcome, RunError> {
+        self.run(
+            &mut Multi {
+                env,
+                agent,
+                obs: Vec::new(),
+            },
+            starts,
+            rng,
+        )
+    }
+
+    /// The training loop, the same for one agent or many.
+    fn run(
+        &mut self,
+        task: &mut dyn Episodes,
+        starts: &mut dyn StartStrategy,
+        rng: &mut dyn RngCore,
+    ) -> Result<RunOutcome, RunError> {
         let mut out = RunOutcome {
             episodes: Vec::new(),
             episodes_to_solve: None,
@@ -161,11 +198,10 @@ impl<'a> Runner<'a> {
             let start = starts.next_start(rng);
             TimeSplit::add(&mut out.time.generator_s, clock.elapsed());
             let clock = Instant::now();
-            let mut obs = env.reset(None);
+            task.reset();
             let mut generated = false;
             if let Start::Generated(s) = start {
-                if env.set_generator_state(&s).is_ok() {
-                    obs = env.observation();
+                if task.set_start(&s) {
                     generated = true;
                 } else {
                     out.refused_starts += 1;
@@ -173,32 +209,22 @@ impl<'a> Runner<'a> {
             }
             TimeSplit::add(&mut out.time.interaction_s, clock.elapsed());
             let clock = Instant::now();
-            starts.observe(&env.generator_state())?;
+            starts.observe(&task.generator_state())?;
             TimeSplit::add(&mut out.time.generator_s, clock.elapsed());
             let mut steps = 0;
             let success = loop {
                 let clock = Instant::now();
-                let action = agent.act(&obs, true, rng);
-                let step = env
-                    .step(&action)
-                    .map_err(|e| RunError::Env(e.to_string()))?;
+                let outcome = task.act_and_step(rng)?;
                 TimeSplit::add(&mut out.time.interaction_s, clock.elapsed());
                 steps += 1;
                 let clock = Instant::now();
-                starts.observe(&env.generator_state())?;
+                starts.observe(&task.generator_state())?;
                 TimeSplit::add(&mut out.time.generator_s, clock.elapsed());
                 let clock = Instant::now();
-                agent.observe(
-                    step.reward,
-                    &step.observation,
-                    step.terminated,
-                    step.truncated,
-                    rng,
-                )?;
+                task.learn(&outcome, rng)?;
                 TimeSplit::add(&mut out.time.rl_update_s, clock.elapsed());
-                obs = step.observation;
-                if step.terminated || step.truncated {
-                    break step.terminated;
+                if outcome.terminated || outcome.truncated {
+                    break outcome.terminated;
                 }
             };
             out.train_steps += steps;
@@ -207,7 +233,7 @@ impl<'a> Runner<'a> {
             TimeSplit::add(&mut out.time.generator_s, clock.elapsed());
             let eval_success = if episode % self.config.eval_every == 0 {
                 let clock = Instant::now();
-                let ok = evaluate_single(env, agent, rng)?;
+                let ok = task.evaluate(rng)?;
                 TimeSplit::add(&mut out.time.interaction_s, clock.elapsed());
                 Some(ok)
             } else {
@@ -226,94 +252,115 @@ impl<'a> Runner<'a> {
         }
         Ok(out)
     }
+}
 
-    /// Train a multi-agent learner on `env` with start states from `starts`.
-    pub fn run_multi(
-        &mut self,
-        env: &mut dyn ParallelEnv,
-        agent: &mut dyn MultiAgent,
-        starts: &mut dyn StartStrategy,
-        rng: &mut dyn RngCore,
-    ) -> Result<RunOutcome, RunError> {
-        let mut out = RunOutcome {
-            episodes: Vec::new(),
-            episodes_to_solve: None,
-            time: TimeSplit::default(),
-            refused_starts: 0,
-            train_steps: 0,
-        };
-        let mut streak = 0;
-        for episode in 1..=self.config.max_episodes {
-            let clock = Instant::now();
-            let start = starts.next_start(rng);
-            TimeSplit::add(&mut out.time.generator_s, clock.elapsed());
-            let clock = Instant::now();
-            let mut obs = env.reset(None);
-            let mut generated = false;
-            if let Start::Generated(s) = start {
-                if env.set_generator_state(&s).is_ok() {
-                    obs = env.observations();
-                    generated = true;
-                } else {
-                    out.refused_starts += 1;
-                }
-            }
-            TimeSplit::add(&mut out.time.interaction_s, clock.elapsed());
-            let clock = Instant::now();
-            starts.observe(&env.generator_state())?;
-            TimeSplit::add(&mut out.time.generator_s, clock.elapsed());
-            let mut steps = 0;
-            let success = loop {
-                let clock = Instant::now();
-                let actions = agent.act(&obs, true, rng);
-                let step = env
-                    .step(&actions)
-                    .map_err(|e| RunError::Env(e.to_string()))?;
-                TimeSplit::add(&mut out.time.interaction_s, clock.elapsed());
-                steps += 1;
-                let clock = Instant::now();
-                starts.observe(&env.generator_state())?;
-                TimeSplit::add(&mut out.time.generator_s, clock.elapsed());
-                let terminated = step.terminations.iter().any(|&t| t);
-                let truncated = step.truncations.iter().any(|&t| t);
-                let clock = Instant::now();
-                agent.observe(
-                    &step.rewards,
-                    &step.observations,
-                    terminated,
-                    truncated,
-                    rng,
-                )?;
-                TimeSplit::add(&mut out.time.rl_update_s, clock.elapsed());
-                obs = step.observations;
-                if terminated || truncated {
-                    break terminated;
-                }
-            };
-            out.train_steps += steps;
-            let clock = Instant::now();
-            starts.end_episode(success)?;
-            TimeSplit::add(&mut out.time.generator_s, clock.elapsed());
-            let eval_success = if episode % self.config.eval_every == 0 {
-                let clock = Instant::now();
-                let ok = evaluate_multi(env, agent, rng)?;
-                TimeSplit::add(&mut out.time.interaction_s, clock.elapsed());
-                Some(ok)
-            } else {
-                None
-            };
-            let record = EpisodeRecord {
-                episode,
-                success,
-                generated_start: generated,
-                eval_success,
-                steps,
-            };
-            if self.finish_episode(&mut out, record, &mut streak) {
-                break;
-            }
+/// What one explored step produced, kept until the learner has seen it.
+struct StepOutcome {
+    rewards: Vec<f32>,
+    next_obs: Vec<Vec<f32>>,
+    terminated: bool,
+    truncated: bool,
+}
+
+/// An environment and its learner as the loop drives them: one agent or many.
+trait Episodes {
+    fn reset(&mut self);
+    /// Start from a generator-slice state; `false` (initial state kept) when refused.
+    fn set_start(&mut self, state: &[f32]) -> bool;
+    fn generator_state(&self) -> Vec<f32>;
+    /// Act with exploration and step the environment.
+    fn act_and_step(&mut self, rng: &mut dyn RngCore) -> Result<StepOutcome, RunError>;
+    /// Show the learner what followed its last action.
+    fn learn(&mut self, step: &StepOutcome, rng: &mut dyn RngCore) -> Result<(), RunError>;
+    /// One deterministic episode from the initial state; whether it succeeded.
+    fn evaluate(&mut self, rng: &mut dyn RngCore) -> Result<bool, RunError>;
+}
+
+struct Single<'a> {
+    env: &'a mut dyn Env,
+    agent: &'a mut dyn Agent,
+    obs: Vec<f32>,
+}
+
+impl Episodes for Single<'_> {
+    fn reset(&mut self) {
+        self.obs = self.env.reset(None);
+    }
+    fn set_start(&mut self, state: &[f32]) -> bool {
+        let ok = self.env.set_generator_state(state).is_ok();
+        if ok {
+            self.obs = self.env.observation();
         }
-        Ok(out)
+        ok
+    }
+    fn generator_state(&self) -> Vec<f32> {
+        self.env.generator_state()
+    }
+    fn act_and_step(&mut self, rng: &mut dyn RngCore) -> Result<StepOutcome, RunError> {
+        let action = self.agent.act(&self.obs, true, rng);
+        let step = self
+            .env
+            .step(&action)
+            .map_err(|e| RunError::Env(e.to_string()))?;
+        self.obs.clone_from(&step.observation);
+        Ok(StepOutcome {
+            rewards: vec![step.reward],
+            next_obs: vec![step.observation],
+            terminated: step.terminated,
+            truncated: step.truncated,
+        })
+    }
+    fn learn(&mut self, s: &StepOutcome, rng: &mut dyn RngCore) -> Result<(), RunError> {
+        self.agent
+            .observe(s.rewards[0], &s.next_obs[0], s.terminated, s.truncated, rng)?;
+        Ok(())
+    }
+    fn evaluate(&mut self, rng: &mut dyn RngCore) -> Result<bool, RunError> {
+        evaluate_single(self.env, self.agent, rng)
+    }
+}
+
+struct Multi<'a> {
+    env: &'a mut dyn ParallelEnv,
+    agent: &'a mut dyn MultiAgent,
+    obs: Vec<Vec<f32>>,
+}
+
+impl Episodes for Multi<'_> {
+    fn reset(&mut self) {
+        self.obs = self.env.reset(None);
+    }
+    fn set_start(&mut self, state: &[f32]) -> bool {
+        let ok = self.env.set_generator_state(state).is_ok();
+        if ok {
+            self.obs = self.env.observations();
+        }
+        ok
+    }
+    fn generator_state(&self) -> Vec<f32> {
+        self.env.generator_state()
+    }
+    fn act_and_step(&mut self, rng: &mut dyn RngCore) -> Result<StepOutcome, RunError> {
+        let actions = self.agent.act(&self.obs, true, rng);
+        let step = self
+            .env
+            .step(&actions)
+            .map_err(|e| RunError::Env(e.to_string()))?;
+        self.obs.clone_from(&step.observations);
+        Ok(StepOutcome {
+            rewards: step.rewards,
+            next_obs: step.observations,
+            terminated: step.terminations.iter().any(|&t| t),
+            truncated: step.truncations.iter().any(|&t| t),
+        })
+    }
+    fn learn(&mut self, s: &StepOutcome, rng: &mut dyn RngCore) -> Result<(), RunError> {
+        self.agent
+            .observe(&s.rewards, &s.next_obs, s.terminated, s.truncated, rng)?;
+        Ok(())
+    }
+    fn evaluate(&mut self, rng: &mut dyn RngCore) -> Result<bool, RunError> {
+        evaluate_multi(self.env, self.agent, rng)
     }
 }
 
