@@ -2,6 +2,15 @@
 //!
 //! GENE on a host with `std`: neural-network and VAE training, the online GENE loop that any RL
 //! code drives, the RL algorithms and baselines, the three environments and the `gene` CLI.
+//!
+//! | module | what |
+//! |---|---|
+//! | [`starts`] | start-state methods behind one trait: [`starts::Gene`] (its docs show it driving a 20-line random-walk loop), Uniform, History, Demonstration, InitialOnly |
+//! | [`vae`], [`nn`] | hand-written batched MLPs, Adam, the VAE trainer and its export to gene-core |
+//! | [`rl`] | PPO, TRPO, MADDPG behind the [`rl::Agent`] / [`rl::MultiAgent`] interface |
+//! | [`env`] | Maze, Cooperative Navigation, Maze Ant; PNG rendering |
+//! | [`experiment`] | the runner that wires them, evaluation, results files, figures |
+//! | [`plot`] | PNG charts |
 #![deny(missing_docs)]
 
 pub mod env;
