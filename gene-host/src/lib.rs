@@ -8,7 +8,7 @@
 //! | [`starts`] | start-state methods behind one trait: [`starts::Gene`] (its docs show it driving a 20-line random-walk loop), Uniform, History, Demonstration, InitialOnly |
 //! | [`vae`], [`nn`] | hand-written batched MLPs, Adam, the VAE trainer and its export to gene-core |
 //! | [`rl`] | PPO, TRPO, MADDPG behind the [`rl::Agent`] / [`rl::MultiAgent`] interface |
-//! | [`env`] | Maze, Cooperative Navigation, Maze Ant; PNG rendering |
+//! | [`env`](mod@env) | Maze, Cooperative Navigation, Maze Ant; PNG rendering |
 //! | [`experiment`] | the runner that wires them, evaluation, results files, figures |
 //! | [`plot`] | PNG charts |
 #![deny(missing_docs)]
