@@ -10,7 +10,8 @@ cd "$(dirname "$0")/../.."
 
 cargo test --workspace --no-run
 target_dir="$(cargo metadata --format-version 1 --no-deps | sed -n 's/.*"target_directory":"\([^"]*\)".*/\1/p')"
-lib="$(ls -t "$target_dir"/debug/libgene_ffi*.a "$target_dir"/debug/deps/libgene_ffi*.a 2>/dev/null | head -n 1)"
+# `ls` exits 2 when one of the globs matches nothing; that is fine as long as one matches.
+lib="$( (ls -t "$target_dir"/debug/libgene_ffi*.a "$target_dir"/debug/deps/libgene_ffi*.a 2>/dev/null || true) | head -n 1)"
 [ -n "$lib" ] || { echo "no libgene_ffi*.a under $target_dir/debug" >&2; exit 1; }
 
 out="$target_dir/debug/gene-ffi-client-tests"
