@@ -438,7 +438,16 @@ mod tests {
     use rand_core::SeedableRng;
     use rand_pcg::Pcg64;
 
-    /// Follows the default maze's corridors with a proportional controller (it reads the
+    /// The serpentine maze, whose corridors [`Scripted`] follows.
+    fn serpentine() -> Maze {
+        Maze::new(crate::env::maze::MazeConfig {
+            layout: crate::env::maze::Layout::serpentine(),
+            ..Default::default()
+        })
+        .unwrap()
+    }
+
+    /// Follows the serpentine maze's corridors with a proportional controller (it reads the
     /// position from the observation), or stands still.
     struct Scripted {
         waypoints: Vec<[f32; 2]>,
@@ -495,7 +504,7 @@ mod tests {
 
     #[test]
     fn a_policy_that_solves_is_solved_after_the_streak() {
-        let mut env = Maze::default();
+        let mut env = serpentine();
         let mut agent = scripted(false);
         let mut rng = Pcg64::seed_from_u64(0);
         let mut seen = 0;
@@ -527,7 +536,7 @@ mod tests {
 
     #[test]
     fn a_policy_that_never_succeeds_uses_the_whole_budget() {
-        let mut env = Maze::default();
+        let mut env = serpentine();
         let mut agent = scripted(true);
         let mut rng = Pcg64::seed_from_u64(0);
         let out = Runner::new(LoopConfig {

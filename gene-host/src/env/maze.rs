@@ -166,10 +166,18 @@ pub struct LayoutError {
 }
 
 impl Layout {
-    /// The default GENE maze (`layouts/default.maze`): a 10×10-cell serpentine with a dead end
-    /// at the bottom, start `(0.05, 0.95)`, goal `(0.05, 0.35)`, goal radius 0.05.
+    /// The default GENE maze (`layouts/default.maze`): a corridor 0.2 wide from the start
+    /// `(0.05, 0.95)` right, down at the right wall and back left to the goal `(0.05, 0.55)`
+    /// (radius 0.1), with a dead end along the bottom through a gap under the goal's corridor.
     pub fn default_maze() -> Self {
         Self::parse(include_str!("layouts/default.maze")).expect("built-in layout parses")
+    }
+
+    /// The narrow serpentine (`layouts/serpentine.maze`), the default before: corridors one
+    /// cell (0.1, two moves) wide winding four times from `(0.05, 0.95)` to `(0.05, 0.35)`
+    /// (radius 0.05), dead end at the bottom.
+    pub fn serpentine() -> Self {
+        Self::parse(include_str!("layouts/serpentine.maze")).expect("built-in layout parses")
     }
 
     /// The S-maze (`layouts/s_maze.maze`): walls `[0.2,0.4]×[0,0.8]` and `[0.6,0.8]×[0.2,1]`,
@@ -467,6 +475,8 @@ pub struct MazeConfig {
     pub step_size: f32,
     /// Maximum steps per episode (default 200).
     pub horizon: usize,
+    /// What a blocked move does (default [`WallContact::Slide`]).
+    pub wall_contact: WallContact,
     /// Half-width of a uniform jitter added to the start at `reset`, in field units (default
     /// 0: the paper's fixed initial position). Jittered starts that are not free fall back to
     /// the exact start.
@@ -479,9 +489,23 @@ impl Default for MazeConfig {
             layout: Layout::default_maze(),
             step_size: 0.05,
             horizon: 200,
+            wall_contact: WallContact::Slide,
             reset_noise: 0.0,
         }
     }
+}
+
+/// What happens to a move whose segment meets a wall or leaves the field.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WallContact {
+    /// The move is refused as a whole: the agent stays where it was.
+    Refuse,
+    /// The move is refused component by component: if the whole move is blocked, the agent
+    /// takes the free one of its axis-aligned parts (`x` first), if any. A push along a
+    /// corridor with a component into its wall still moves along the corridor, as a point
+    /// sliding on a wall would; no part of a move can tunnel either way.
+    #[default]
+    Slide,
 }
 
 /// The point maze. State, observation and generator slice are all the position `(x, y)`.
@@ -632,8 +656,17 @@ impl Env for Maze {
         }
         let s = self.config.step_size;
         let next = [self.pos[0] + s * a[0], self.pos[1] + s * a[1]];
-        if self.config.layout.move_is_free(self.pos, next) {
+        let layout = &self.config.layout;
+        if layout.move_is_free(self.pos, next) {
             self.pos = next;
+        } else if self.config.wall_contact == WallContact::Slide {
+            let along_x = [next[0], self.pos[1]];
+            let along_y = [self.pos[0], next[1]];
+            if layout.move_is_free(self.pos, along_x) {
+                self.pos = along_x;
+            } else if layout.move_is_free(self.pos, along_y) {
+                self.pos = along_y;
+            }
         }
         self.steps += 1;
         let g = self.config.layout.goal;
@@ -681,8 +714,26 @@ mod tests {
     }
 
     #[test]
-    fn default_layout_is_solved_by_a_scripted_path_within_70_percent_of_the_horizon() {
+    fn default_layout_is_solved_by_a_scripted_path_within_30_percent_of_the_horizon() {
         let mut maze = Maze::default();
+        maze.reset(Some(0));
+        let path = [[0.9, 0.9], [0.9, 0.5], [0.1, 0.5]];
+        let steps = follow(&mut maze, &path).expect("scripted path reaches the goal");
+        assert!(
+            steps as f32 <= 0.3 * maze.horizon() as f32,
+            "{steps} steps of {}",
+            maze.horizon()
+        );
+        assert!(steps >= 30, "the path is long: {steps}");
+    }
+
+    #[test]
+    fn serpentine_layout_is_solved_by_a_scripted_path_within_70_percent_of_the_horizon() {
+        let mut maze = Maze::new(MazeConfig {
+            layout: Layout::serpentine(),
+            ..MazeConfig::default()
+        })
+        .unwrap();
         maze.reset(Some(0));
         let path = [
             [0.85, 0.95],
@@ -706,9 +757,48 @@ mod tests {
     fn straight_line_to_the_goal_is_blocked_in_the_default_layout() {
         let mut maze = Maze::default();
         maze.reset(None);
-        assert_eq!(follow(&mut maze, &[[0.05, 0.35]]), None);
-        let start = maze.config().layout.start;
-        assert_eq!(maze.position(), start, "the first wall stops it at once");
+        assert_eq!(follow(&mut maze, &[[0.05, 0.55]]), None);
+        assert!(
+            maze.position()[1] > 0.8,
+            "the first wall stops it: {:?}",
+            maze.position()
+        );
+    }
+
+    #[test]
+    fn a_blocked_move_slides_along_the_wall_or_is_refused_whole() {
+        // Start (0.05, 0.95) of the serpentine, wall below at y = 0.9: a push right-and-down
+        // meets it. Sliding keeps the free x part; refusing keeps the agent where it was.
+        for (contact, expected) in [
+            (WallContact::Slide, [0.1f32, 0.95]),
+            (WallContact::Refuse, [0.05, 0.95]),
+        ] {
+            let mut maze = Maze::new(MazeConfig {
+                layout: Layout::serpentine(),
+                wall_contact: contact,
+                ..MazeConfig::default()
+            })
+            .unwrap();
+            maze.reset(None);
+            maze.step(&[1.0, -1.0]).unwrap();
+            let p = maze.position();
+            assert!(
+                (p[0] - expected[0]).abs() < 1e-6 && (p[1] - expected[1]).abs() < 1e-6,
+                "{contact:?}: {p:?}"
+            );
+        }
+        // Into the corner of the field's left edge and the wall below: the first push slides
+        // to the edge, after which neither part is free.
+        let mut maze = Maze::new(MazeConfig {
+            layout: Layout::serpentine(),
+            ..MazeConfig::default()
+        })
+        .unwrap();
+        maze.reset(None);
+        maze.step(&[-1.0, -1.0]).unwrap();
+        assert_eq!(maze.position(), [0.0, 0.95]);
+        maze.step(&[-1.0, -1.0]).unwrap();
+        assert_eq!(maze.position(), [0.0, 0.95]);
     }
 
     #[test]
@@ -754,7 +844,8 @@ mod tests {
         assert!((w.x0 - third).abs() < 1e-6 && (w.x1 - 2.0 * third).abs() < 1e-6);
         assert!((w.y0 - third).abs() < 1e-6 && (w.y1 - 1.0).abs() < 1e-6);
         assert!((l.start[0] - third / 2.0).abs() < 1e-6);
-        assert_eq!(Layout::default_maze().walls.len(), 5);
+        assert_eq!(Layout::default_maze().walls.len(), 3);
+        assert_eq!(Layout::serpentine().walls.len(), 5);
     }
 
     #[test]
@@ -833,8 +924,8 @@ mod tests {
         assert_eq!(other.state(), s);
         assert_eq!(other.steps(), 0);
         for bad in [
-            vec![0.5, 0.85], // inside the first wall
-            vec![1.2, 0.5],  // outside the field
+            vec![0.5, 0.7], // inside the first wall
+            vec![1.2, 0.5], // outside the field
             vec![f32::NAN, 0.5],
             vec![0.5],
         ] {
@@ -845,7 +936,7 @@ mod tests {
             assert_eq!(other.state(), s, "refused {bad:?} changed the state");
         }
         assert!(matches!(
-            other.set_state(&[0.5, 0.85]),
+            other.set_state(&[0.5, 0.7]),
             Err(InvalidState::InsideWall { .. })
         ));
         assert_eq!(other.generator_state(), s);

@@ -216,6 +216,13 @@ impl GaussianPolicy {
     }
 }
 
+/// `tanh` of every component: the squashed-Gaussian action (`a = tanh(u)`, `u` the Gaussian
+/// sample). The Jacobian of `tanh` does not depend on the policy, so the PPO/TRPO ratio of
+/// `u`'s densities is the ratio of the actions' densities.
+pub fn squash_unit(action: &[f32]) -> Vec<f32> {
+    action.iter().map(|a| a.tanh()).collect()
+}
+
 /// Clamps every component into `[-1, 1]`, the action space of every env here.
 pub fn clip_unit(action: &[f32]) -> Vec<f32> {
     action.iter().map(|a| a.clamp(-1.0, 1.0)).collect()

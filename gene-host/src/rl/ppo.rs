@@ -14,6 +14,7 @@ use rand_core::RngCore;
 use super::common::{
     GaussianPolicy, HALF_LN_TWO_PI, PendingStep, RolloutBuffer, RunningMeanStd, check_vector,
     clip_unit, columns, forward, gae, gather, gaussian_entropy, normalize, permutation, relu_mlp,
+    squash_unit,
 };
 use super::{Agent, RlError, UpdateStats};
 use crate::nn::{Adam, AdamConfig, Mlp, NnError, Workspace, clip_grad_norm, clip_grad_norm_many};
@@ -49,6 +50,17 @@ pub struct PpoConfig {
     pub max_grad_norm: f64,
     /// Initial log standard deviation of every action component (default 0: σ = 1).
     pub init_log_std: f32,
+    /// Act with `tanh(u)` of the Gaussian sample `u` (default true) instead of clipping `u`
+    /// into `[-1, 1]`. With clipping, every sample past the box acts alike, so an advantage
+    /// that favours one direction pushes the mean ever further out, the state dependence is
+    /// lost in the clip and a maze agent ends up pressing into walls; `tanh` is strictly
+    /// monotone, so it has no such flat region.
+    pub squash_actions: bool,
+    /// Start the critic's output layer at zero (default true), so `V ≡ 0` and every
+    /// advantage is exactly 0 until the first reward: with binary rewards a randomly
+    /// initialised critic's artefacts would otherwise steer the policy (Adam rescales even
+    /// tiny gradients to full steps), typically into a wall where it stays.
+    pub zero_init_critic: bool,
     /// Normalise advantages over each rollout to mean 0, std 1 (default true).
     pub normalize_advantages: bool,
     /// Normalise observations by running statistics, refreshed after each update (default
@@ -74,6 +86,8 @@ impl Default for PpoConfig {
             entropy_coef: 0.0,
             max_grad_norm: 0.5,
             init_log_std: 0.0,
+            squash_actions: true,
+            zero_init_critic: true,
             normalize_advantages: true,
             normalize_obs: false,
             target_kl: None,
@@ -149,7 +163,8 @@ impl Ppo {
             config.init_log_std,
             rng,
         )?;
-        let critic = relu_mlp(obs_dim, &config.critic_hidden, 1, 1.0, rng)?;
+        let critic_scale = if config.zero_init_critic { 0.0 } else { 1.0 };
+        let critic = relu_mlp(obs_dim, &config.critic_hidden, 1, critic_scale, rng)?;
         let adam = |lr: f64, n: usize| {
             Adam::new(
                 n,
@@ -210,6 +225,15 @@ impl Ppo {
         x
     }
 
+    /// The action the env gets for the Gaussian sample (or mean) `u`.
+    fn to_env(&self, u: &[f32]) -> Vec<f32> {
+        if self.config.squash_actions {
+            squash_unit(u)
+        } else {
+            clip_unit(u)
+        }
+    }
+
     /// [`Agent::act`] with errors: a bad observation is [`RlError::BadInput`].
     pub fn try_act(
         &mut self,
@@ -221,7 +245,7 @@ impl Ppo {
         let x = self.normalized(obs);
         if explore {
             let (action, log_prob, _) = self.policy.sample(&x, &mut self.actor_ws, rng)?;
-            let out = clip_unit(&action);
+            let out = self.to_env(&action);
             self.pending = PendingStep::Ready(super::common::Pending {
                 obs: obs.to_vec(),
                 action,
@@ -230,7 +254,8 @@ impl Ppo {
             Ok(out)
         } else {
             let mean = forward(&self.policy.mean, &columns(&x, x.len()), &mut self.actor_ws)?;
-            Ok(clip_unit(mean))
+            let mean = mean.to_vec();
+            Ok(self.to_env(&mean))
         }
     }
 
