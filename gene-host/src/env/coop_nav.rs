@@ -68,6 +68,10 @@ pub struct CoopNavConfig {
     /// Half-width of a uniform random offset added to each start position at `reset`
     /// (default 0: the paper's fixed initial state).
     pub reset_noise: f32,
+    /// How far outside the field a set start position may lie (default 1: positions in
+    /// `[-1, 2]^2`). MPE has no walls and agents leave `[0,1]^2` freely, so a start there is
+    /// physical; farther ones are refused as unreasonable.
+    pub start_margin: f32,
 }
 
 impl Default for CoopNavConfig {
@@ -77,6 +81,7 @@ impl Default for CoopNavConfig {
             horizon: 50,
             start_gap: 0.01,
             reset_noise: 0.0,
+            start_margin: 1.0,
         }
     }
 }
@@ -87,9 +92,11 @@ pub enum CoopNavConfigError {
     /// `num_agents` is not in `2..=4`.
     #[error("num_agents must be 2..=4 (one landmark per corner), got {0}")]
     AgentCount(usize),
-    /// `start_gap` would make agents coincide, or `reset_noise` is negative, or either is not
-    /// finite.
-    #[error("start_gap must exceed -2·AGENT_RADIUS and reset_noise be non-negative, both finite")]
+    /// `start_gap` would make agents coincide, or `reset_noise` or `start_margin` is negative,
+    /// or one of them is not finite.
+    #[error(
+        "start_gap must exceed -2·AGENT_RADIUS, reset_noise and start_margin be non-negative, all finite"
+    )]
     BadStart,
     /// `horizon` is zero.
     #[error("horizon must be at least 1")]
@@ -123,7 +130,10 @@ impl CoopNav {
             return Err(CoopNavConfigError::AgentCount(config.num_agents));
         }
         let gap_ok = config.start_gap.is_finite() && config.start_gap > -2.0 * AGENT_RADIUS;
-        let noise_ok = config.reset_noise.is_finite() && config.reset_noise >= 0.0;
+        let noise_ok = config.reset_noise.is_finite()
+            && config.reset_noise >= 0.0
+            && config.start_margin.is_finite()
+            && config.start_margin >= 0.0;
         if !gap_ok || !noise_ok {
             return Err(CoopNavConfigError::BadStart);
         }
@@ -207,7 +217,8 @@ impl CoopNav {
             if let Some(k) = p.iter().chain(v).position(|c| !c.is_finite()) {
                 return Err(InvalidState::NonFinite { index: 4 * i + k });
             }
-            if !(0.0..=1.0).contains(&p[0]) || !(0.0..=1.0).contains(&p[1]) {
+            let region = -self.config.start_margin..=1.0 + self.config.start_margin;
+            if !region.contains(&p[0]) || !region.contains(&p[1]) {
                 return Err(InvalidState::OutsideField { x: p[0], y: p[1] });
             }
             if let Some(a) = pos[..i].iter().position(|q| q == p) {
@@ -218,7 +229,8 @@ impl CoopNav {
     }
 
     /// Starts a new episode with the given agent positions and velocities; a refused state
-    /// (wrong count, non-finite, outside the field, two agents at one point) changes nothing.
+    /// (wrong count, non-finite, farther than `start_margin` outside the field, two agents at
+    /// one point) changes nothing.
     pub fn set_agents(&mut self, pos: &[[f32; 2]], vel: &[[f32; 2]]) -> Result<(), InvalidState> {
         self.check_agents(pos, vel)?;
         self.pos.copy_from_slice(pos);
@@ -674,7 +686,8 @@ mod tests {
             (nan, false),
             (s[..10].to_vec(), false),
             (coincident, true),
-            (vec![0.5, 1.2, 0.1, 0.1, 0.9, 0.9], true),
+            (vec![0.5, 2.2, 0.1, 0.1, 0.9, 0.9], true),
+            (vec![-1.5, 0.5, 0.1, 0.1, 0.9, 0.9], true),
         ] {
             if generator {
                 assert!(!other.is_valid_generator_state(&bad), "{bad:?}");
