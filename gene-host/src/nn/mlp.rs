@@ -428,6 +428,33 @@ fn weight_grad_narrow_in<T: Real>(
     }
 }
 
+/// `∂L/∂W = Δ·Xᵀ` into the row-major `gw` (`fan_out × fan_in`), by the kernel that suits the
+/// shape.
+fn weight_grad<T: Real>(
+    scratch: &mut Vec<T>,
+    delta: &[T],
+    a_in: &[T],
+    gw: &mut [T],
+    fan_in: usize,
+    fan_out: usize,
+    n: usize,
+) {
+    if fan_out <= NARROW {
+        weight_grad_narrow(delta, a_in, gw, fan_in, fan_out);
+    } else if fan_in <= NARROW {
+        grow(scratch, fan_in * fan_out);
+        weight_grad_narrow_in(delta, a_in, gw, scratch, fan_in, fan_out);
+    } else {
+        gemm(
+            &mut row_major_mut(gw, fan_out, fan_in),
+            T::one(),
+            col_major(delta, fan_out, n),
+            row_major(a_in, n, fan_in),
+            T::zero(),
+        );
+    }
+}
+
 /// `∂L/∂X = Wᵀ·Δ` for a layer with few inputs: each entry is a dot product of a column of `W`
 /// (copied contiguous into `scratch`) with a column of `Δ`.
 fn input_grad_narrow_in<T: Real>(
@@ -746,7 +773,8 @@ impl<T: Real> Mlp<T> {
         d_output: &Matrix<T, Dyn, Dyn, S>,
         grad: &mut [T],
     ) -> Result<(), NnError> {
-        self.backward_impl(ws, d_output, grad, false).map(|_| ())
+        self.backward_impl(ws, d_output, grad, false, true)
+            .map(|_| ())
     }
 
     /// [`Mlp::backward`] that also returns `∂L/∂X` (`in × n`), e.g. `∂Q/∂a` for MADDPG.
@@ -756,22 +784,38 @@ impl<T: Real> Mlp<T> {
         d_output: &Matrix<T, Dyn, Dyn, S>,
         grad: &mut [T],
     ) -> Result<DMatrixView<'w, T>, NnError> {
-        let buf = self.backward_impl(ws, d_output, grad, true)?;
-        let (fan_in, n) = (self.input_dim(), ws.batch);
-        Ok(DMatrixView::from_slice(
-            &ws.delta[buf][..fan_in * n],
-            fan_in,
-            n,
-        ))
+        let buf = self.backward_impl(ws, d_output, grad, true, true)?;
+        Ok(self.input_grad_view(ws, buf))
     }
 
-    /// Returns the delta buffer that holds `∂L/∂X` when `want_input` is set.
+    /// `∂L/∂X` (`in × n`) alone: [`Mlp::backward_with_input_grad`] without the weight
+    /// gradients, about half the work (MADDPG's actor step needs only `∂Q/∂a`). `grad` is
+    /// scratch of [`Mlp::num_params`] values; what it holds afterwards is unspecified. The
+    /// input gradient is bit-identical to [`Mlp::backward_with_input_grad`]'s.
+    pub fn input_grad<'w, S: Storage<T, Dyn, Dyn>>(
+        &self,
+        ws: &'w mut Workspace<T>,
+        d_output: &Matrix<T, Dyn, Dyn, S>,
+        grad: &mut [T],
+    ) -> Result<DMatrixView<'w, T>, NnError> {
+        let buf = self.backward_impl(ws, d_output, grad, true, false)?;
+        Ok(self.input_grad_view(ws, buf))
+    }
+
+    fn input_grad_view<'w>(&self, ws: &'w Workspace<T>, buf: usize) -> DMatrixView<'w, T> {
+        let (fan_in, n) = (self.input_dim(), ws.batch);
+        DMatrixView::from_slice(&ws.delta[buf][..fan_in * n], fan_in, n)
+    }
+
+    /// Returns the delta buffer that holds `∂L/∂X` when `want_input` is set; skips the weight
+    /// gradients unless `want_weights`.
     fn backward_impl<S: Storage<T, Dyn, Dyn>>(
         &self,
         ws: &mut Workspace<T>,
         d_output: &Matrix<T, Dyn, Dyn, S>,
         grad: &mut [T],
         want_input: bool,
+        want_weights: bool,
     ) -> Result<usize, NnError> {
         self.check_cache(ws, d_output, grad)?;
         let n = ws.batch;
@@ -797,19 +841,8 @@ impl<T: Real> Mlp<T> {
                 &ws.outputs[l - 1][..fan_in * n]
             };
             // ∂L/∂W = Δ·Xᵀ; Xᵀ is the activation buffer read row-major.
-            if fan_out <= NARROW {
-                weight_grad_narrow(delta, a_in, gw, fan_in, fan_out);
-            } else if fan_in <= NARROW {
-                grow(&mut ws.scratch, fan_in * fan_out);
-                weight_grad_narrow_in(delta, a_in, gw, &mut ws.scratch, fan_in, fan_out);
-            } else {
-                gemm(
-                    &mut row_major_mut(gw, fan_out, fan_in),
-                    T::one(),
-                    col_major(delta, fan_out, n),
-                    row_major(a_in, n, fan_in),
-                    T::zero(),
-                );
+            if want_weights {
+                weight_grad(&mut ws.scratch, delta, a_in, gw, fan_in, fan_out, n);
             }
             if l > 0 || want_input {
                 // ∂L/∂X = Wᵀ·Δ; the row-major `out × in` weights are a column-major `in × out`.
@@ -1027,6 +1060,29 @@ mod tests {
             }
         }
         nets
+    }
+
+    #[test]
+    fn input_grad_alone_is_bit_identical_to_the_full_backward() {
+        let mut rng = Pcg64Mcg::new(11);
+        for net in nets(&mut rng) {
+            let n = 7;
+            let x = random_matrix(net.input_dim(), n, &mut rng);
+            let c = random_matrix(net.output_dim(), n, &mut rng);
+            let mut ws = Workspace::new();
+            net.forward(&x, &mut ws).unwrap();
+            let mut grad = vec![0.0; net.num_params()];
+            let full = net
+                .backward_with_input_grad(&mut ws, &c, &mut grad)
+                .unwrap()
+                .clone_owned();
+            let alone = net
+                .input_grad(&mut ws, &c, &mut grad)
+                .unwrap()
+                .clone_owned();
+            let bits = |m: &DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&full), bits(&alone), "{:?}", net.sizes());
+        }
     }
 
     #[test]

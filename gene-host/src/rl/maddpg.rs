@@ -19,7 +19,7 @@
 //!    other agents' actions from the batch, the critic just updated (as MPE). `u_i` is the
 //!    actor's pre-tanh output and `c` = 1e-3 MPE's regulariser on the policy's flat output
 //!    (`p_reg`), which keeps tanh out of saturation. `∂Q/∂a_i` comes from the critic's
-//!    [`Mlp::backward_with_input_grad`].
+//!    [`Mlp::input_grad`] (the input gradient alone, no weight gradients).
 //! 4. Gradients are clipped to norm 0.5 per parameter tensor (each weight matrix and each
 //!    bias on its own: MPE's `minimize_and_clip` is `tf.clip_by_norm` per variable), Adam.
 //! 5. After every agent has stepped, all targets move: `θ' ← τ θ + (1 − τ) θ'`, τ = 0.01.
@@ -227,7 +227,7 @@ struct AgentNets {
     critic_ws: Workspace<f32>,
     actor_grad: Vec<f32>,
     critic_grad: Vec<f32>,
-    /// The critic's parameter gradient of the actor loss (computed, then discarded).
+    /// Scratch for the critic backward of the actor loss (only `∂Q/∂a` is used).
     unused_grad: Vec<f32>,
     /// The critic input with this agent's action replaced by `μ_i(o_i)`.
     policy_in: DMatrix<f32>,
@@ -410,11 +410,9 @@ impl AgentNets {
         let reg_scale = 2.0 * reg / (b * ad) as f32;
         let mut reg_loss = 0.0f64;
         {
-            let dx = self.critic.backward_with_input_grad(
-                &mut self.critic_ws,
-                &self.d_q,
-                &mut self.unused_grad,
-            )?;
+            let dx =
+                self.critic
+                    .input_grad(&mut self.critic_ws, &self.d_q, &mut self.unused_grad)?;
             let u = self.actor_ws.output_slice().unwrap_or(&[]);
             for (j, (du, ucol)) in self
                 .d_u
