@@ -438,16 +438,7 @@ mod tests {
     use rand_core::SeedableRng;
     use rand_pcg::Pcg64;
 
-    /// The serpentine maze, whose corridors [`Scripted`] follows.
-    fn serpentine() -> Maze {
-        Maze::new(crate::env::maze::MazeConfig {
-            layout: crate::env::maze::Layout::serpentine(),
-            ..Default::default()
-        })
-        .unwrap()
-    }
-
-    /// Follows the serpentine maze's corridors with a proportional controller (it reads the
+    /// Follows the serpentine maze's corridors ([`Maze::serpentine_for_tests`]) with a proportional controller (it reads the
     /// position from the observation), or stands still.
     struct Scripted {
         waypoints: Vec<[f32; 2]>,
@@ -504,7 +495,7 @@ mod tests {
 
     #[test]
     fn a_policy_that_solves_is_solved_after_the_streak() {
-        let mut env = serpentine();
+        let mut env = Maze::serpentine_for_tests(crate::env::maze::WallContact::Slide);
         let mut agent = scripted(false);
         let mut rng = Pcg64::seed_from_u64(0);
         let mut seen = 0;
@@ -536,7 +527,7 @@ mod tests {
 
     #[test]
     fn a_policy_that_never_succeeds_uses_the_whole_budget() {
-        let mut env = serpentine();
+        let mut env = Maze::serpentine_for_tests(crate::env::maze::WallContact::Slide);
         let mut agent = scripted(true);
         let mut rng = Pcg64::seed_from_u64(0);
         let out = Runner::new(LoopConfig {

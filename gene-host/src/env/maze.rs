@@ -540,6 +540,18 @@ impl Maze {
         })
     }
 
+    /// Tests' maze: the serpentine layout, default settings otherwise, `wall_contact` as
+    /// given (the scripted paths and pixel checks of several modules' tests are laid out on it).
+    #[cfg(test)]
+    pub(crate) fn serpentine_for_tests(wall_contact: WallContact) -> Self {
+        Self::new(MazeConfig {
+            layout: Layout::serpentine(),
+            wall_contact,
+            ..MazeConfig::default()
+        })
+        .expect("built-in layout and default settings are valid")
+    }
+
     /// The settings.
     pub fn config(&self) -> &MazeConfig {
         &self.config
@@ -729,11 +741,7 @@ mod tests {
 
     #[test]
     fn serpentine_layout_is_solved_by_a_scripted_path_within_70_percent_of_the_horizon() {
-        let mut maze = Maze::new(MazeConfig {
-            layout: Layout::serpentine(),
-            ..MazeConfig::default()
-        })
-        .unwrap();
+        let mut maze = Maze::serpentine_for_tests(WallContact::Slide);
         maze.reset(Some(0));
         let path = [
             [0.85, 0.95],
@@ -773,12 +781,7 @@ mod tests {
             (WallContact::Slide, [0.1f32, 0.95]),
             (WallContact::Refuse, [0.05, 0.95]),
         ] {
-            let mut maze = Maze::new(MazeConfig {
-                layout: Layout::serpentine(),
-                wall_contact: contact,
-                ..MazeConfig::default()
-            })
-            .unwrap();
+            let mut maze = Maze::serpentine_for_tests(contact);
             maze.reset(None);
             maze.step(&[1.0, -1.0]).unwrap();
             let p = maze.position();
@@ -789,11 +792,7 @@ mod tests {
         }
         // Into the corner of the field's left edge and the wall below: the first push slides
         // to the edge, after which neither part is free.
-        let mut maze = Maze::new(MazeConfig {
-            layout: Layout::serpentine(),
-            ..MazeConfig::default()
-        })
-        .unwrap();
+        let mut maze = Maze::serpentine_for_tests(WallContact::Slide);
         maze.reset(None);
         maze.step(&[-1.0, -1.0]).unwrap();
         assert_eq!(maze.position(), [0.0, 0.95]);

@@ -353,11 +353,7 @@ mod tests {
     #[test]
     fn maze_png_with_trajectory_and_heatmap_is_written_with_a_valid_header() {
         // The serpentine layout: its row-1 wall is what the pixel checks below look at.
-        let mut maze = Maze::new(crate::env::maze::MazeConfig {
-            layout: crate::env::maze::Layout::serpentine(),
-            ..Default::default()
-        })
-        .unwrap();
+        let mut maze = Maze::serpentine_for_tests(crate::env::maze::WallContact::Slide);
         maze.reset(None);
         let mut traj = vec![maze.position()];
         for _ in 0..15 {

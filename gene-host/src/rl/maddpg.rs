@@ -228,7 +228,7 @@ struct AgentNets {
     actor_grad: Vec<f32>,
     critic_grad: Vec<f32>,
     /// Scratch for the critic backward of the actor loss (only `∂Q/∂a` is used).
-    unused_grad: Vec<f32>,
+    critic_scratch_grad: Vec<f32>,
     /// The critic input with this agent's action replaced by `μ_i(o_i)`.
     policy_in: DMatrix<f32>,
     /// This agent's observations, `obs_dim × B`.
@@ -297,7 +297,7 @@ impl AgentNets {
             critic_ws: Workspace::new(),
             actor_grad: vec![0.0; actor.num_params()],
             critic_grad: vec![0.0; critic.num_params()],
-            unused_grad: vec![0.0; critic.num_params()],
+            critic_scratch_grad: vec![0.0; critic.num_params()],
             policy_in: DMatrix::zeros(0, 0),
             own_obs: DMatrix::zeros(0, 0),
             d_q: DMatrix::zeros(0, 0),
@@ -410,9 +410,11 @@ impl AgentNets {
         let reg_scale = 2.0 * reg / (b * ad) as f32;
         let mut reg_loss = 0.0f64;
         {
-            let dx =
-                self.critic
-                    .input_grad(&mut self.critic_ws, &self.d_q, &mut self.unused_grad)?;
+            let dx = self.critic.input_grad(
+                &mut self.critic_ws,
+                &self.d_q,
+                &mut self.critic_scratch_grad,
+            )?;
             let u = self.actor_ws.output_slice().unwrap_or(&[]);
             for (j, (du, ucol)) in self
                 .d_u

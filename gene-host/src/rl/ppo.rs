@@ -4,9 +4,9 @@
 //! over each rollout. Defaults are paper Table 3 (Maze column); what the table leaves open
 //! (epochs, minibatch, clip, λ, gradient clipping) takes CleanRL's defaults.
 //!
-//! Actions: the Gaussian sample is kept unclipped for its log-density and returned clamped
-//! to the env's `[-1, 1]^d` (the envs would clamp it anyway; clamping here keeps what the
-//! caller sees inside the action space).
+//! Actions: the Gaussian sample `u` is kept as drawn for its log-density; the env gets
+//! `tanh(u)` ([`PpoConfig::squash_actions`], default) or `u` clamped to `[-1, 1]^d`, so what
+//! the caller sees lies inside the action space either way.
 
 use nalgebra::DMatrix;
 use rand_core::RngCore;
@@ -225,15 +225,6 @@ impl Ppo {
         x
     }
 
-    /// The action the env gets for the Gaussian sample (or mean) `u`.
-    fn to_env(&self, u: &[f32]) -> Vec<f32> {
-        if self.config.squash_actions {
-            squash_unit(u)
-        } else {
-            clip_unit(u)
-        }
-    }
-
     /// [`Agent::act`] with errors: a bad observation is [`RlError::BadInput`].
     pub fn try_act(
         &mut self,
@@ -245,7 +236,7 @@ impl Ppo {
         let x = self.normalized(obs);
         if explore {
             let (action, log_prob, _) = self.policy.sample(&x, &mut self.actor_ws, rng)?;
-            let out = self.to_env(&action);
+            let out = to_env(self.config.squash_actions, &action);
             self.pending = PendingStep::Ready(super::common::Pending {
                 obs: obs.to_vec(),
                 action,
@@ -254,8 +245,7 @@ impl Ppo {
             Ok(out)
         } else {
             let mean = forward(&self.policy.mean, &columns(&x, x.len()), &mut self.actor_ws)?;
-            let mean = mean.to_vec();
-            Ok(self.to_env(&mean))
+            Ok(to_env(self.config.squash_actions, mean))
         }
     }
 
@@ -389,6 +379,12 @@ impl Ppo {
             ],
         })
     }
+}
+
+/// The action the env gets for the Gaussian sample (or mean) `u`: `tanh(u)` when `squash`,
+/// else `u` clamped.
+fn to_env(squash: bool, u: &[f32]) -> Vec<f32> {
+    if squash { squash_unit(u) } else { clip_unit(u) }
 }
 
 /// The minibatches of one update: `perms[e]` is epoch `e`'s order, cut into `minibatch`-sized
@@ -630,6 +626,40 @@ mod tests {
             after > 0.3 * random && last > 0.5 * random,
             "{after} {last} vs {random}"
         );
+    }
+
+    #[test]
+    fn without_reward_a_zero_initialised_critic_leaves_every_network_unchanged() {
+        // Rewards all 0: V ≡ 0 gives advantages and value targets of exactly 0, so neither
+        // the policy nor the critic moves; a randomly initialised critic moves both.
+        let run = |zero_init_critic: bool| {
+            let mut rng = Pcg64Mcg::new(9);
+            let config = PpoConfig {
+                actor_hidden: vec![16],
+                critic_hidden: vec![16],
+                zero_init_critic,
+                ..Default::default()
+            };
+            let mut agent = Ppo::new(2, 2, config.clone(), &mut rng).unwrap();
+            let before = (
+                agent.policy().flat_params(),
+                agent.critic().params().to_vec(),
+            );
+            for t in 0..config.batch {
+                let obs = [t as f32 / 200.0, 0.5];
+                agent.try_act(&obs, true, &mut rng).unwrap();
+                let last = t + 1 == config.batch;
+                agent.observe(0.0, &obs, false, last, &mut rng).unwrap();
+            }
+            assert_eq!(agent.updates(), 1);
+            let after = (
+                agent.policy().flat_params(),
+                agent.critic().params().to_vec(),
+            );
+            before == after
+        };
+        assert!(run(true));
+        assert!(!run(false));
     }
 
     #[test]
