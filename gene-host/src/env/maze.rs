@@ -6,11 +6,12 @@
 //! slab (Liang–Barsky) clipping: a move whose segment touches a wall or leaves the field is
 //! refused and the agent stays where it was, so it can never tunnel. Reaching the goal disc
 //! (`‖p − goal‖ ≤ radius`) terminates the episode with reward `+1`; every other step gives `0`.
-//! The default horizon is 200 steps (the paper's appendix; its Table 3 says 50): the scripted
-//! waypoint path through the default layout needs 71 steps, 36% of it (tested below).
+//! The default horizon is 50 steps (paper Table 3; its appendix text says 200): the scripted
+//! waypoint path through the default layout needs about two thirds of it (tested below), and
+//! an undirected random walk from the start does not reach the goal in that time.
 //!
-//! Layouts are text (see [`Layout::parse`]); [`Layout::default_maze`] and [`Layout::s_maze`]
-//! are built in.
+//! Layouts are text (see [`Layout::parse`]); [`Layout::default_maze`], [`Layout::u_maze`],
+//! [`Layout::serpentine`] and [`Layout::s_maze`] are built in.
 
 use super::{
     ActionError, BoxSpace, Env, InvalidState, StartStates, Step, check_finite, clamp_unit_action,
@@ -166,11 +167,20 @@ pub struct LayoutError {
 }
 
 impl Layout {
-    /// The default GENE maze (`layouts/default.maze`): a corridor 0.2 wide from the start
-    /// `(0.05, 0.95)` right, down at the right wall and back left to the goal `(0.05, 0.55)`
-    /// (radius 0.1), with a dead end along the bottom through a gap under the goal's corridor.
+    /// The default GENE maze (`layouts/default.maze`): corridors 0.2 wide from the start
+    /// `(0.05, 0.95)` down a staircase (right, down, right, down) to the goal `(0.85, 0.15)`
+    /// (radius 0.1); a side gap off the middle corridor leads down into a dead end along the
+    /// bottom, which is also where a push straight at the goal ends.
     pub fn default_maze() -> Self {
         Self::parse(include_str!("layouts/default.maze")).expect("built-in layout parses")
+    }
+
+    /// The U maze (`layouts/u_maze.maze`), the default before the staircase: a corridor 0.2
+    /// wide from `(0.05, 0.95)` right, down at the right wall and back left to the goal
+    /// `(0.05, 0.55)` (radius 0.1), dead end along the bottom. Its route asks the policy for
+    /// opposite actions in two corridors 0.4 apart; see README for how PPO fares on it.
+    pub fn u_maze() -> Self {
+        Self::parse(include_str!("layouts/u_maze.maze")).expect("built-in layout parses")
     }
 
     /// The narrow serpentine (`layouts/serpentine.maze`), the default before: corridors one
@@ -473,7 +483,7 @@ pub struct MazeConfig {
     /// Largest move per axis per step, in field units (default 0.05): a move is
     /// `step_size · clamp(a, -1, 1)`.
     pub step_size: f32,
-    /// Maximum steps per episode (default 200).
+    /// Maximum steps per episode (default 50, paper Table 3).
     pub horizon: usize,
     /// What a blocked move does (default [`WallContact::Slide`]).
     pub wall_contact: WallContact,
@@ -488,7 +498,7 @@ impl Default for MazeConfig {
         Self {
             layout: Layout::default_maze(),
             step_size: 0.05,
-            horizon: 200,
+            horizon: 50,
             wall_contact: WallContact::Slide,
             reset_noise: 0.0,
         }
@@ -540,13 +550,14 @@ impl Maze {
         })
     }
 
-    /// Tests' maze: the serpentine layout, default settings otherwise, `wall_contact` as
+    /// Tests' maze: the serpentine layout, horizon 200, default settings otherwise, `wall_contact` as
     /// given (the scripted paths and pixel checks of several modules' tests are laid out on it).
     #[cfg(test)]
     pub(crate) fn serpentine_for_tests(wall_contact: WallContact) -> Self {
         Self::new(MazeConfig {
             layout: Layout::serpentine(),
             wall_contact,
+            horizon: 200,
             ..MazeConfig::default()
         })
         .expect("built-in layout and default settings are valid")
@@ -726,17 +737,31 @@ mod tests {
     }
 
     #[test]
-    fn default_layout_is_solved_by_a_scripted_path_within_30_percent_of_the_horizon() {
+    fn default_layout_is_solved_by_a_scripted_path_within_75_percent_of_the_horizon() {
         let mut maze = Maze::default();
         maze.reset(Some(0));
-        let path = [[0.9, 0.9], [0.9, 0.5], [0.1, 0.5]];
+        let path = [[0.3, 0.95], [0.3, 0.5], [0.9, 0.5], [0.9, 0.15]];
         let steps = follow(&mut maze, &path).expect("scripted path reaches the goal");
         assert!(
-            steps as f32 <= 0.3 * maze.horizon() as f32,
+            steps as f32 <= 0.75 * maze.horizon() as f32,
             "{steps} steps of {}",
             maze.horizon()
         );
-        assert!(steps >= 30, "the path is long: {steps}");
+        assert!(steps >= 25, "the path is long: {steps}");
+    }
+
+    #[test]
+    fn u_maze_is_solved_by_a_scripted_path_in_200_steps() {
+        let mut maze = Maze::new(MazeConfig {
+            layout: Layout::u_maze(),
+            horizon: 200,
+            ..MazeConfig::default()
+        })
+        .unwrap();
+        maze.reset(Some(0));
+        let path = [[0.9, 0.9], [0.9, 0.5], [0.1, 0.5]];
+        let steps = follow(&mut maze, &path).expect("scripted path reaches the goal");
+        assert!((30..=60).contains(&steps), "{steps} steps");
     }
 
     #[test]
@@ -762,15 +787,13 @@ mod tests {
     }
 
     #[test]
-    fn straight_line_to_the_goal_is_blocked_in_the_default_layout() {
+    fn pushing_straight_at_the_goal_ends_in_the_dead_end_of_the_default_layout() {
         let mut maze = Maze::default();
         maze.reset(None);
-        assert_eq!(follow(&mut maze, &[[0.05, 0.55]]), None);
-        assert!(
-            maze.position()[1] > 0.8,
-            "the first wall stops it: {:?}",
-            maze.position()
-        );
+        let goal = maze.config().layout.goal;
+        assert_eq!(follow(&mut maze, &[goal]), None);
+        let p = maze.position();
+        assert!(p[0] < 0.7 && p[1] < 0.2, "stuck in the dead end: {p:?}");
     }
 
     #[test]
@@ -826,6 +849,7 @@ mod tests {
         );
         let mut maze = Maze::new(MazeConfig {
             layout: l,
+            horizon: 200,
             ..MazeConfig::default()
         })
         .unwrap();
@@ -843,7 +867,8 @@ mod tests {
         assert!((w.x0 - third).abs() < 1e-6 && (w.x1 - 2.0 * third).abs() < 1e-6);
         assert!((w.y0 - third).abs() < 1e-6 && (w.y1 - 1.0).abs() < 1e-6);
         assert!((l.start[0] - third / 2.0).abs() < 1e-6);
-        assert_eq!(Layout::default_maze().walls.len(), 3);
+        assert_eq!(Layout::u_maze().walls.len(), 3);
+        assert!(Layout::default_maze().walls.len() >= 3);
         assert_eq!(Layout::serpentine().walls.len(), 5);
     }
 
@@ -923,7 +948,7 @@ mod tests {
         assert_eq!(other.state(), s);
         assert_eq!(other.steps(), 0);
         for bad in [
-            vec![0.5, 0.7], // inside the first wall
+            vec![0.2, 0.7], // inside the first wall
             vec![1.2, 0.5], // outside the field
             vec![f32::NAN, 0.5],
             vec![0.5],
@@ -935,7 +960,7 @@ mod tests {
             assert_eq!(other.state(), s, "refused {bad:?} changed the state");
         }
         assert!(matches!(
-            other.set_state(&[0.5, 0.7]),
+            other.set_state(&[0.2, 0.7]),
             Err(InvalidState::InsideWall { .. })
         ));
         assert_eq!(other.generator_state(), s);
@@ -1009,11 +1034,13 @@ mod tests {
     fn time_limit_truncates_without_terminating_then_steps_are_refused() {
         let mut maze = Maze::default();
         maze.reset(None);
-        for t in 1..=200 {
+        let horizon = maze.horizon();
+        assert_eq!(horizon, 50);
+        for t in 1..=horizon {
             let out = maze.step(&[0.0, 0.0]).unwrap();
             assert!(!out.terminated);
             assert_eq!(out.reward, 0.0);
-            assert_eq!(out.truncated, t == 200);
+            assert_eq!(out.truncated, t == horizon);
         }
         assert_eq!(maze.step(&[0.0, 0.0]), Err(ActionError::EpisodeOver));
         maze.reset(None);

@@ -68,6 +68,20 @@ pub struct PpoConfig {
     pub normalize_obs: bool,
     /// Stop an update's epochs early once the approximate KL exceeds this (default none).
     pub target_kl: Option<f64>,
+    /// Coefficient `c` of a penalty `½·c·Σ max(|μ| − b, 0)²` (per transition, averaged over
+    /// the minibatch) on the pre-squash policy mean beyond [`PpoConfig::mean_bound`]
+    /// (default 1; 0 turns it off). It is soft: a steady push of the surrogate still holds
+    /// `μ` somewhat past `b` (tested). Past `|μ| ≈ 3` every sample acts alike after `tanh`, so
+    /// the surrogate no longer constrains `μ`, which then drifts (measured on the Maze: means
+    /// of ±17 with the agent pressed into walls); this is the "bound loss" of rl_games.
+    pub mean_bound_coef: f64,
+    /// Where the mean penalty starts, `b` (default 2: `tanh(2) ≈ 0.96`).
+    pub mean_bound: f64,
+    /// Floor of every log standard deviation, enforced after each Adam step (default
+    /// `Some(-1)`: σ ≥ 0.37 before `tanh`; `None` leaves it free). With sparse rewards a free
+    /// σ collapses after the first successes (measured on the Maze: σ ≈ 0.1–0.2) and
+    /// exploration from new start states stops.
+    pub min_log_std: Option<f32>,
 }
 
 impl Default for PpoConfig {
@@ -91,6 +105,9 @@ impl Default for PpoConfig {
             normalize_advantages: true,
             normalize_obs: false,
             target_kl: None,
+            mean_bound_coef: 1.0,
+            mean_bound: 2.0,
+            min_log_std: Some(-1.0),
         }
     }
 }
@@ -114,6 +131,14 @@ impl PpoConfig {
         }
         if !(self.max_grad_norm > 0.0 && self.max_grad_norm.is_finite()) {
             return Err(RlError::InvalidConfig("max_grad_norm must be > 0"));
+        }
+        let non_negative = |x: f64| x >= 0.0 && x.is_finite();
+        if !(non_negative(self.mean_bound_coef) && non_negative(self.mean_bound))
+            || self.min_log_std.is_some_and(|f| !f.is_finite())
+        {
+            return Err(RlError::InvalidConfig(
+                "mean_bound_coef and mean_bound must be finite and >= 0, min_log_std finite",
+            ));
         }
         if !self.entropy_coef.is_finite() || !self.init_log_std.is_finite() {
             return Err(RlError::InvalidConfig(
@@ -480,7 +505,14 @@ impl ActorPass<'_> {
                     };
                     for j in 0..ad {
                         let z = (f64::from(a[j]) - f64::from(mu[j])) * inv_std[j];
-                        d_mean[(j, k)] = (g * z * inv_std[j]) as f32;
+                        let m_j = f64::from(mu[j]);
+                        let over = m_j.abs() - c.mean_bound;
+                        let bound = if over > 0.0 {
+                            c.mean_bound_coef * over * m_j.signum() / m as f64
+                        } else {
+                            0.0
+                        };
+                        d_mean[(j, k)] = (g * z * inv_std[j] + bound) as f32;
                         grad_log_std[j] += (g * (z * z - 1.0)) as f32;
                     }
                 }
@@ -498,6 +530,11 @@ impl ActorPass<'_> {
                     .step(self.policy.mean.params_mut(), &grad_mean)?;
                 self.log_std_adam
                     .step(&mut self.policy.log_std, &grad_log_std)?;
+                if let Some(floor) = c.min_log_std {
+                    for s in &mut self.policy.log_std {
+                        *s = s.max(floor);
+                    }
+                }
                 out.policy_loss += pg / m as f64;
                 out.approx_kl += kl / m as f64;
                 out.clipfrac += clipped / m as f64;
@@ -660,6 +697,48 @@ mod tests {
         };
         assert!(run(true));
         assert!(!run(false));
+    }
+
+    #[test]
+    fn the_mean_penalty_holds_the_mean_near_its_bound_and_the_log_std_floor_holds() {
+        // One-step episodes rewarding the squashed action: pushing right is always better,
+        // so nothing but the penalty stops the pre-squash mean from running off.
+        let run = |mean_bound_coef: f64, min_log_std: Option<f32>| {
+            let mut rng = Pcg64Mcg::new(5);
+            let config = PpoConfig {
+                actor_hidden: vec![16],
+                critic_hidden: vec![16],
+                mean_bound_coef,
+                min_log_std,
+                init_log_std: -0.5,
+                ..Default::default()
+            };
+            let mut agent = Ppo::new(1, 1, config, &mut rng).unwrap();
+            let mut lowest_log_std = f32::INFINITY;
+            for _ in 0..12_000 {
+                let a = agent.try_act(&[0.5], true, &mut rng).unwrap();
+                agent.observe(a[0], &[0.5], true, false, &mut rng).unwrap();
+                lowest_log_std = lowest_log_std.min(agent.policy().log_std[0]);
+            }
+            let mean = forward(
+                &agent.policy().mean,
+                &columns(&[0.5], 1),
+                &mut Workspace::new(),
+            )
+            .unwrap()[0];
+            (mean, lowest_log_std)
+        };
+        let (free_mean, free_log_std) = run(0.0, None);
+        let (held_mean, held_log_std) = run(1.0, Some(-1.0));
+        eprintln!("free {free_mean} {free_log_std}, held {held_mean} {held_log_std}");
+        // The penalty is soft: it balances the surrogate's push a little past the bound.
+        assert!(free_mean > 6.0, "unpenalised mean {free_mean}");
+        assert!(
+            held_mean > 2.0 && held_mean < 0.6 * free_mean,
+            "penalised mean {held_mean}"
+        );
+        assert!(free_log_std < -1.0, "free log std {free_log_std}");
+        assert!(held_log_std >= -1.0, "floored log std {held_log_std}");
     }
 
     #[test]

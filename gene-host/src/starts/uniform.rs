@@ -102,18 +102,26 @@ impl StartStrategy for Uniform {
 mod tests {
     use super::*;
     use crate::env::StartStates;
-    use crate::env::maze::Maze;
+    use crate::env::maze::{Layout, Maze, MazeConfig};
     use rand_core::SeedableRng;
     use rand_pcg::Pcg64;
 
     #[test]
     fn uniform_never_yields_an_invalid_state_and_covers_the_free_space() {
-        let checker = Maze::default();
+        // The U maze: each quadrant of the field holds a good share of its free space.
+        let u_maze = || {
+            Maze::new(MazeConfig {
+                layout: Layout::u_maze(),
+                ..MazeConfig::default()
+            })
+            .unwrap()
+        };
+        let checker = u_maze();
         let mut u = Uniform::new(vec![0.0; 2], vec![1.0; 2], 1.0, 1000, move |s| {
             checker.is_valid_generator_state(s)
         })
         .unwrap();
-        let maze = Maze::default();
+        let maze = u_maze();
         let mut rng = Pcg64::seed_from_u64(3);
         let mut quadrants = [0; 4];
         for _ in 0..2000 {
