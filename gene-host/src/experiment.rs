@@ -29,6 +29,9 @@ pub enum RunError {
     /// The environment refused an action the learner produced.
     #[error("environment: {0}")]
     Env(String),
+    /// The method cannot run on this environment (e.g. no scripted demonstration).
+    #[error("{0}")]
+    Unsupported(String),
 }
 
 /// Settings of the training loop.
@@ -551,6 +554,41 @@ mod tests {
                 .all(|e| !e.success && e.steps == env.horizon())
         );
     }
+
+    #[test]
+    fn every_baseline_runs_end_to_end_and_demonstration_keeps_its_trajectory() {
+        for env in [EnvKind::Maze, EnvKind::CoopNav { agents: 2 }] {
+            for method in [
+                MethodKind::Uniform,
+                MethodKind::History,
+                MethodKind::Demonstration,
+            ] {
+                let mut spec = RunSpec::new(env, method, 3);
+                spec.p = 1.0;
+                spec.loop_config.max_episodes = 4;
+                let result = execute(&spec, &mut |_, _, _| {}).unwrap();
+                assert_eq!(result.outcome.episodes.len(), 4);
+                // p = 1: every episode after the first (History has nothing before it)
+                // starts from the method's state.
+                assert!(
+                    result.outcome.episodes[1..]
+                        .iter()
+                        .all(|e| e.generated_start),
+                    "{env:?} {method:?}"
+                );
+                assert_eq!(
+                    result.demonstration.is_some(),
+                    method == MethodKind::Demonstration
+                );
+                assert!(result.refits.is_empty() && result.refusal_rate.is_none());
+            }
+        }
+        let spec = RunSpec::new(EnvKind::MazeAnt, MethodKind::Demonstration, 0);
+        assert!(matches!(
+            execute(&spec, &mut |_, _, _| {}),
+            Err(RunError::Unsupported(_))
+        ));
+    }
 }
 
 /// The three environments of the paper, each with its base learner (Table 3).
@@ -598,6 +636,12 @@ pub enum MethodKind {
     GeneE,
     /// The base learner alone.
     None,
+    /// Uniform valid states of the generator slice's unit box.
+    Uniform,
+    /// Uniform from the agent's past states.
+    History,
+    /// Uniform from one successful scripted trajectory (saved with the run).
+    Demonstration,
 }
 
 impl MethodKind {
@@ -607,6 +651,9 @@ impl MethodKind {
             MethodKind::Gene => "gene",
             MethodKind::GeneE => "gene-e",
             MethodKind::None => "none",
+            MethodKind::Uniform => "uniform",
+            MethodKind::History => "history",
+            MethodKind::Demonstration => "demonstration",
         }
     }
 }
@@ -669,6 +716,8 @@ pub struct RunResult {
     pub refits: Vec<crate::starts::RefitReport>,
     /// Share of decoded states the environment refused (GENE only).
     pub refusal_rate: Option<f64>,
+    /// The Demonstration baseline's trajectory (generator states), when it ran.
+    pub demonstration: Option<Vec<Vec<f32>>>,
 }
 
 /// Errors of writing or reading a run directory.
@@ -703,7 +752,7 @@ fn write_file(path: &std::path::Path, contents: &[u8]) -> Result<(), OutputError
     })
 }
 
-fn read_file(path: &std::path::Path) -> Result<String, OutputError> {
+pub(crate) fn read_file(path: &std::path::Path) -> Result<String, OutputError> {
     std::fs::read_to_string(path).map_err(|source| OutputError::Io {
         path: path.to_path_buf(),
         source,
@@ -756,6 +805,16 @@ pub fn write_results(
     let pretty = serde_json::to_vec_pretty(&json).expect("a JSON value always serialises");
     write_file(&dir.join("result.json"), &pretty)?;
     write_file(&dir.join("curve.csv"), curve_csv(&o.episodes).as_bytes())?;
+    if let Some(demo) = &result.demonstration {
+        let csv: String = demo
+            .iter()
+            .map(|s| {
+                let row: Vec<String> = s.iter().map(f32::to_string).collect();
+                row.join(",") + "\n"
+            })
+            .collect();
+        write_file(&dir.join("demonstration.csv"), csv.as_bytes())?;
+    }
     let detail: Vec<serde_json::Value> = result
         .refits
         .iter()
@@ -964,7 +1023,7 @@ pub fn plot_run(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>, Output
 pub type Progress<'a> = dyn FnMut(&EpisodeRecord, &RunOutcome, usize) + 'a;
 
 /// GENE for `spec` on a generator slice of `dim` components, checking decoded states with
-/// `valid` (the environment's own check), or `None` for the base learner alone.
+/// `valid` (the environment's own check), or `None` for the other methods.
 fn build_gene(
     spec: &RunSpec,
     dim: usize,
@@ -973,7 +1032,7 @@ fn build_gene(
     let mode = match spec.method {
         MethodKind::Gene => gene_core::Mode::Gene,
         MethodKind::GeneE => gene_core::Mode::GeneE,
-        MethodKind::None => return Ok(None),
+        _ => return Ok(None),
     };
     let config = crate::starts::GeneConfig {
         period: spec.env.period(),
@@ -992,6 +1051,77 @@ fn build_gene(
     ))
 }
 
+/// A single-agent run's environment, its validity checker and its scripted demonstration.
+type SingleAgentSetup = (
+    Box<dyn Env>,
+    Box<dyn crate::env::StartStates + Send>,
+    Option<Vec<Vec<f32>>>,
+);
+
+/// The start-state method of a run: GENE (kept by type for its refit reports) or a baseline.
+struct Starts {
+    gene: Option<crate::starts::Gene>,
+    other: Box<dyn StartStrategy>,
+    demonstration: Option<Vec<Vec<f32>>>,
+}
+
+impl Starts {
+    /// The method of `spec` on a generator slice of `dim` components; `valid` is the
+    /// environment's check, `demonstration` its scripted successful trajectory, if any.
+    fn build(
+        spec: &RunSpec,
+        dim: usize,
+        valid: impl FnMut(&[f32]) -> bool + Send + 'static,
+        demonstration: impl FnOnce() -> Option<Vec<Vec<f32>>>,
+    ) -> Result<Self, RunError> {
+        use crate::starts::{Demonstration, GeneConfig, History, InitialOnly, Uniform};
+        let mut out = Self {
+            gene: None,
+            other: Box::new(InitialOnly),
+            demonstration: None,
+        };
+        match spec.method {
+            MethodKind::Gene | MethodKind::GeneE => out.gene = build_gene(spec, dim, valid)?,
+            MethodKind::None => {}
+            MethodKind::Uniform => {
+                out.other = Box::new(Uniform::new(
+                    vec![0.0; dim],
+                    vec![1.0; dim],
+                    spec.p,
+                    1000,
+                    valid,
+                )?)
+            }
+            MethodKind::History => {
+                out.other = Box::new(History::new(
+                    dim,
+                    spec.p,
+                    GeneConfig::default().buffer_capacity,
+                    spec.seed ^ 0x4157_0e11,
+                )?)
+            }
+            MethodKind::Demonstration => {
+                let demo = demonstration().ok_or_else(|| {
+                    RunError::Unsupported(format!(
+                        "no scripted demonstration for {}",
+                        spec.env.name()
+                    ))
+                })?;
+                out.other = Box::new(Demonstration::new(demo.clone(), spec.p)?);
+                out.demonstration = Some(demo);
+            }
+        }
+        Ok(out)
+    }
+
+    fn strategy(&mut self) -> &mut dyn StartStrategy {
+        match &mut self.gene {
+            Some(g) => g,
+            None => self.other.as_mut(),
+        }
+    }
+}
+
 /// Run `spec` end to end: build the environment, its base learner (paper Table 3 defaults)
 /// and the start-state method, train until solved or out of budget. Every random choice
 /// comes from `spec.seed`.
@@ -1003,12 +1133,11 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
     use crate::rl::maddpg::{Maddpg, MaddpgConfig};
     use crate::rl::ppo::{Ppo, PpoConfig};
     use crate::rl::trpo::{Trpo, TrpoConfig};
-    use crate::starts::InitialOnly;
     use rand_core::SeedableRng;
 
     let mut rng = rand_pcg::Pcg64::seed_from_u64(spec.seed);
     let period = spec.env.period();
-    let gene_on = spec.method != MethodKind::None;
+    let gene_on = matches!(spec.method, MethodKind::Gene | MethodKind::GeneE);
     let mut runner = Runner::new(spec.loop_config);
     runner.on_episode = Box::new(move |record, outcome| {
         progress(
@@ -1018,13 +1147,20 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
         )
     });
     let bad_env = |e: &dyn std::fmt::Display| RunError::Env(e.to_string());
-    let (outcome, gene) = match spec.env {
+    let (outcome, mut starts) = match spec.env {
         EnvKind::Maze | EnvKind::MazeAnt => {
-            let (mut env, checker): (Box<dyn Env>, Box<dyn StartStates + Send>) = match spec.env {
-                EnvKind::Maze => (Box::new(Maze::default()), Box::new(Maze::default())),
+            // The Maze has a scripted demonstration; Maze Ant has none yet (no scripted gait
+            // walks the route within its horizon).
+            let (mut env, checker, mut demonstration): SingleAgentSetup = match spec.env {
+                EnvKind::Maze => {
+                    let maze = Maze::default();
+                    let demo = maze.scripted_demonstration();
+                    (Box::new(maze), Box::new(Maze::default()), demo)
+                }
                 _ => (
                     Box::new(MazeAnt::new(Default::default()).map_err(|e| bad_env(&e))?),
                     Box::new(MazeAnt::new(Default::default()).map_err(|e| bad_env(&e))?),
+                    None,
                 ),
             };
             env.reset(Some(spec.seed));
@@ -1033,17 +1169,16 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
                 EnvKind::Maze => Box::new(Ppo::new(obs, act, PpoConfig::default(), &mut rng)?),
                 _ => Box::new(Trpo::new(obs, act, TrpoConfig::default(), &mut rng)?),
             };
-            let mut gene = build_gene(spec, env.generator_dim(), move |s| {
-                checker.is_valid_generator_state(s)
-            })?;
-            let mut none = InitialOnly;
-            let starts: &mut dyn StartStrategy = match &mut gene {
-                Some(g) => g,
-                None => &mut none,
-            };
+            let demo = demonstration.take();
+            let mut starts = Starts::build(
+                spec,
+                env.generator_dim(),
+                move |s| checker.is_valid_generator_state(s),
+                || demo,
+            )?;
             (
-                runner.run_single(env.as_mut(), agent.as_mut(), starts, &mut rng)?,
-                gene,
+                runner.run_single(env.as_mut(), agent.as_mut(), starts.strategy(), &mut rng)?,
+                starts,
             )
         }
         EnvKind::CoopNav { agents } => {
@@ -1061,21 +1196,20 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
                 ..Default::default()
             };
             let mut agent = Maddpg::new(maddpg, &mut rng)?;
-            let mut gene = build_gene(spec, env.generator_dim(), move |s| {
-                checker.is_valid_generator_state(s)
-            })?;
-            let mut none = InitialOnly;
-            let starts: &mut dyn StartStrategy = match &mut gene {
-                Some(g) => g,
-                None => &mut none,
-            };
+            let demo = checker.scripted_demonstration();
+            let mut starts = Starts::build(
+                spec,
+                env.generator_dim(),
+                move |s| checker.is_valid_generator_state(s),
+                || demo,
+            )?;
             (
-                runner.run_multi(&mut env, &mut agent, starts, &mut rng)?,
-                gene,
+                runner.run_multi(&mut env, &mut agent, starts.strategy(), &mut rng)?,
+                starts,
             )
         }
     };
-    let (refits, refusal_rate) = match &gene {
+    let (refits, refusal_rate) = match &starts.gene {
         Some(g) => (g.refits().to_vec(), Some(g.refusal_rate())),
         None => (Vec::new(), None),
     };
@@ -1083,5 +1217,6 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
         outcome,
         refits,
         refusal_rate,
+        demonstration: starts.demonstration.take(),
     })
 }

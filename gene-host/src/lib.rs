@@ -10,6 +10,7 @@
 //! | [`rl`] | PPO, TRPO, MADDPG behind the [`rl::Agent`] / [`rl::MultiAgent`] interface |
 //! | [`env`](mod@env) | Maze, Cooperative Navigation, Maze Ant; PNG rendering |
 //! | [`experiment`] | the runner that wires them, evaluation, results files, figures |
+//! | [`sweep`] | many runs in parallel (shardable, resumable), summary CSV / table, the paper's figures |
 //! | [`plot`] | PNG charts |
 #![deny(missing_docs)]
 
@@ -19,4 +20,5 @@ pub mod nn;
 pub mod plot;
 pub mod rl;
 pub mod starts;
+pub mod sweep;
 pub mod vae;

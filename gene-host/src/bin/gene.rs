@@ -1,8 +1,10 @@
-//! The `gene` command line: run one experiment (`gene run`), draw its figures (`gene plot`).
+//! The `gene` command line: run one experiment (`gene run`), draw its figures (`gene plot`),
+//! run many in parallel and summarise them (`gene sweep`).
 //!
 //! ```text
 //! gene run --env maze --method gene --p 0.8 --seed 0 --out runs/maze__gene__0
 //! gene plot runs/maze__gene__0
+//! gene sweep --env maze --methods gene,none --seeds 5 --p 0.4,0.8 --jobs 2 --out runs/sweep
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -27,6 +29,9 @@ struct Cli {
 enum Command {
     /// Train one base learner on one environment with one start-state method.
     Run(RunArgs),
+    /// Run methods × seeds × p (× agent counts) in parallel, one directory per run, then write
+    /// summary.csv, summary.md and the sweep's figures.
+    Sweep(SweepArgs),
     /// Draw a run's figures (learning curve; for the Maze, generated starts and f0/f1/f).
     Plot {
         /// A directory written by `gene run`.
@@ -46,6 +51,9 @@ enum MethodArg {
     Gene,
     GeneE,
     None,
+    Uniform,
+    History,
+    Demonstration,
 }
 
 #[derive(clap::Args)]
@@ -79,24 +87,153 @@ struct RunArgs {
     quiet: bool,
 }
 
+#[derive(clap::Args)]
+struct SweepArgs {
+    /// Environment (its base learner: maze PPO, maze-ant TRPO, coop-nav MADDPG).
+    #[arg(long, value_enum)]
+    env: EnvArg,
+    /// Start-state methods, comma-separated.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "gene,none")]
+    methods: Vec<MethodArg>,
+    /// Seeds 0..N.
+    #[arg(long, default_value_t = 5)]
+    seeds: u64,
+    /// Values of p, comma-separated (ignored by `none`).
+    #[arg(long, value_delimiter = ',', default_value = "0.8")]
+    p: Vec<f64>,
+    /// Agent counts for Cooperative Navigation, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "2")]
+    agents: Vec<usize>,
+    /// Training-episode budget per run (default: the environment's).
+    #[arg(long)]
+    max_episodes: Option<usize>,
+    /// Encoding dimension k of GENE's VAE.
+    #[arg(long, default_value_t = 1)]
+    k: usize,
+    /// Parallel runs (default: the number of cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Run only shard I of N (`I/N`, runs with index % N == I), e.g. one per batch job; the
+    /// summary then covers every run already present under --out.
+    #[arg(long, default_value = "0/1")]
+    shard: String,
+    /// Output directory (one subdirectory per run).
+    #[arg(long, default_value = "runs/sweep")]
+    out: PathBuf,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
 fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Run(a) => run(a),
+        Command::Sweep(a) => sweep(a),
         Command::Plot { dir } => plot(&dir),
     }
 }
 
-fn run(a: RunArgs) -> Result<()> {
-    let env = match a.env {
+fn env_kind(env: EnvArg, agents: usize) -> EnvKind {
+    match env {
         EnvArg::Maze => EnvKind::Maze,
         EnvArg::MazeAnt => EnvKind::MazeAnt,
-        EnvArg::CoopNav => EnvKind::CoopNav { agents: a.agents },
-    };
-    let method = match a.method {
+        EnvArg::CoopNav => EnvKind::CoopNav { agents },
+    }
+}
+
+fn method_kind(method: MethodArg) -> MethodKind {
+    match method {
         MethodArg::Gene => MethodKind::Gene,
         MethodArg::GeneE => MethodKind::GeneE,
         MethodArg::None => MethodKind::None,
+        MethodArg::Uniform => MethodKind::Uniform,
+        MethodArg::History => MethodKind::History,
+        MethodArg::Demonstration => MethodKind::Demonstration,
+    }
+}
+
+fn sweep(a: SweepArgs) -> Result<()> {
+    use gene_host::sweep::{SweepSpec, plot_sweep, run_all, summarize, summary_csv, summary_table};
+    let shard = a
+        .shard
+        .split_once('/')
+        .and_then(|(i, n)| Some((i.parse::<usize>().ok()?, n.parse::<usize>().ok()?)))
+        .filter(|&(i, n)| n > 0 && i < n)
+        .with_context(|| format!("--shard {}: expected I/N with 0 <= I < N", a.shard))?;
+    if a.p.iter().any(|p| !(0.0..=1.0).contains(p)) {
+        bail!("--p values must lie in [0, 1]");
+    }
+    let envs = match a.env {
+        EnvArg::CoopNav => a.agents.iter().map(|&n| env_kind(a.env, n)).collect(),
+        other => vec![env_kind(other, 0)],
     };
+    let spec = SweepSpec {
+        envs,
+        methods: a.methods.iter().map(|&m| method_kind(m)).collect(),
+        seeds: a.seeds,
+        ps: a.p.clone(),
+        max_episodes: a.max_episodes,
+        k: a.k,
+    };
+    let runs = spec.runs();
+    let jobs = a
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let mine = runs
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| i % shard.1 == shard.0)
+        .count();
+    let bar = indicatif::ProgressBar::new(mine as u64);
+    if a.quiet {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} runs {msg}",
+        )
+        .expect("static template")
+        .progress_chars("=> "),
+    );
+    let solved = std::sync::atomic::AtomicUsize::new(0);
+    let failures = run_all(&runs, &a.out, jobs, shard, &|run, result| {
+        if matches!(result, Ok(true)) {
+            solved.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
+        bar.inc(1);
+        bar.set_message(format!(
+            "| solved {} | last {}",
+            solved.load(std::sync::atomic::Ordering::Relaxed),
+            run.dir
+        ));
+    });
+    bar.finish();
+    for (dir, e) in &failures {
+        eprintln!("{dir}: failed: {e}");
+    }
+    let rows = summarize(&runs, &a.out);
+    let write = |name: &str, text: String| {
+        let path = a.out.join(name);
+        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+        println!("wrote {}", path.display());
+        anyhow::Ok(())
+    };
+    write("summary.csv", summary_csv(&rows))?;
+    write("summary.md", summary_table(&rows))?;
+    for path in plot_sweep(&a.out, &spec, &rows)? {
+        println!("wrote {}", path.display());
+    }
+    print!("{}", summary_table(&rows));
+    if !failures.is_empty() {
+        bail!("{} of {} runs failed", failures.len(), mine);
+    }
+    Ok(())
+}
+
+fn run(a: RunArgs) -> Result<()> {
+    let env = env_kind(a.env, a.agents);
+    let method = method_kind(a.method);
     let mut spec = RunSpec::new(env, method, a.seed);
     spec.p = a.p;
     spec.k = a.k;

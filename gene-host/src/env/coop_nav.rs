@@ -228,6 +228,60 @@ impl CoopNav {
         Ok(())
     }
 
+    /// The scripted policy's actions: agent `i` steers to landmark `target[i]` of the
+    /// assignment of least total distance, by proportional-derivative steering
+    /// (`4·(landmark − position) − velocity`).
+    pub fn scripted_actions(&self) -> Vec<Vec<f32>> {
+        let n = self.config.num_agents;
+        let mut best: Option<(f32, Vec<usize>)> = None;
+        for code in 0..n.pow(n as u32) {
+            let perm: Vec<usize> = (0..n).map(|k| code / n.pow(k as u32) % n).collect();
+            if !(0..n).all(|v| perm.contains(&v)) {
+                continue;
+            }
+            let cost: f32 = perm
+                .iter()
+                .enumerate()
+                .map(|(i, &l)| {
+                    let (a, b) = (self.pos[i], self.landmarks()[l]);
+                    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+                })
+                .sum();
+            if best.as_ref().is_none_or(|(c, _)| cost < *c) {
+                best = Some((cost, perm));
+            }
+        }
+        let target = best.map(|(_, p)| p).unwrap_or_default();
+        target
+            .iter()
+            .enumerate()
+            .map(|(i, &l)| {
+                let (p, v, g) = (self.pos[i], self.vel[i], self.landmarks()[l]);
+                vec![4.0 * (g[0] - p[0]) - v[0], 4.0 * (g[1] - p[1]) - v[1]]
+            })
+            .collect()
+    }
+
+    /// One successful episode of [`CoopNav::scripted_actions`] from the initial state, as the
+    /// generator states visited (start first): the Demonstration baseline's trajectory.
+    /// `None` if the script does not occupy every landmark within the horizon. Runs on a
+    /// copy: `self` is untouched.
+    pub fn scripted_demonstration(&self) -> Option<Vec<Vec<f32>>> {
+        let mut env = self.clone();
+        env.reset(None);
+        let mut states = vec![env.generator_state()];
+        loop {
+            let out = env.step(&env.scripted_actions()).ok()?;
+            states.push(env.generator_state());
+            if out.terminations.first().copied().unwrap_or(false) {
+                return Some(states);
+            }
+            if out.truncations.first().copied().unwrap_or(true) {
+                return None;
+            }
+        }
+    }
+
     /// Starts a new episode with the given agent positions and velocities; a refused state
     /// (wrong count, non-finite, farther than `start_margin` outside the field, two agents at
     /// one point) changes nothing.
@@ -530,49 +584,10 @@ mod tests {
     fn scripted_agents_solve_it_for_every_n_within_the_horizon() {
         for n in 2..=4 {
             let mut e = env(n);
-            let mut obs = e.reset(Some(1));
-            // Agent i goes to landmark target[i], the assignment of least total distance.
-            let perms: Vec<Vec<usize>> = match n {
-                2 => vec![vec![0, 1], vec![1, 0]],
-                _ => {
-                    let mut all = Vec::new();
-                    for code in 0..n.pow(n as u32) {
-                        let p: Vec<usize> = (0..n).map(|k| code / n.pow(k as u32) % n).collect();
-                        if (0..n).all(|v| p.contains(&v)) {
-                            all.push(p);
-                        }
-                    }
-                    all
-                }
-            };
-            let cost = |p: &Vec<usize>| -> f32 {
-                p.iter()
-                    .enumerate()
-                    .map(|(i, &l)| {
-                        let (a, b) = (e.positions()[i], e.landmarks()[l]);
-                        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
-                    })
-                    .sum()
-            };
-            let target = perms
-                .iter()
-                .min_by(|a, b| cost(a).total_cmp(&cost(b)))
-                .unwrap()
-                .clone();
+            e.reset(Some(1));
             let mut solved = false;
             for _ in 0..e.horizon() {
-                // Proportional-derivative steering on the relative landmark position.
-                let acts: Vec<Vec<f32>> = obs
-                    .iter()
-                    .enumerate()
-                    .map(|(i, o)| {
-                        let l = target[i];
-                        let rel = [o[4 + 2 * l], o[5 + 2 * l]];
-                        vec![4.0 * rel[0] - o[0], 4.0 * rel[1] - o[1]]
-                    })
-                    .collect();
-                let out = e.step(&acts).unwrap();
-                obs = out.observations;
+                let out = e.step(&e.scripted_actions()).unwrap();
                 if out.terminations[0] {
                     solved = true;
                     break;
@@ -581,6 +596,12 @@ mod tests {
             }
             assert!(solved, "n = {n}");
             assert!(e.steps() <= 25, "n = {n}: {} steps", e.steps());
+            let demo = env(n)
+                .scripted_demonstration()
+                .expect("the script succeeds");
+            assert!(demo.len() <= 26, "n = {n}: {} states", demo.len());
+            assert_eq!(demo[0], env(n).generator_state());
+            assert!(demo.iter().all(|s| e.is_valid_generator_state(s)));
         }
     }
 

@@ -563,6 +563,81 @@ impl Maze {
         .expect("built-in layout and default settings are valid")
     }
 
+    /// One successful episode of a scripted policy from the initial state, as the generator
+    /// states visited (the start first, the state that reached the goal last): the
+    /// Demonstration baseline's trajectory. The script steers along shortest paths of a
+    /// 40 × 40 grid of free cell centres (breadth-first from the goal disc), aiming two cells
+    /// (one full step) ahead. `None` when the layout leaves no such path or the script does not
+    /// reach the goal within the horizon. Runs on a copy: `self` is untouched.
+    pub fn scripted_demonstration(&self) -> Option<Vec<Vec<f32>>> {
+        const N: usize = 40;
+        let layout = &self.config.layout;
+        let cell = 1.0 / N as f32;
+        let centre = |k: usize| [((k % N) as f32 + 0.5) * cell, ((k / N) as f32 + 0.5) * cell];
+        let free: Vec<bool> = (0..N * N).map(|k| layout.is_free(centre(k))).collect();
+        let near_goal = |k: usize| {
+            let c = centre(k);
+            let (dx, dy) = (c[0] - layout.goal[0], c[1] - layout.goal[1]);
+            (dx * dx + dy * dy).sqrt() <= layout.goal_radius
+        };
+        let neighbours = |k: usize| {
+            let (i, j) = ((k % N) as i64, (k / N) as i64);
+            [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)]
+                .into_iter()
+                .map(move |(di, dj)| (i + di, j + dj))
+                .filter(|&(a, b)| (0..N as i64).contains(&a) && (0..N as i64).contains(&b))
+                .map(|(a, b)| b as usize * N + a as usize)
+        };
+        let mut dist = vec![usize::MAX; N * N];
+        let mut queue = std::collections::VecDeque::new();
+        for k in (0..N * N).filter(|&k| free[k] && near_goal(k)) {
+            dist[k] = 0;
+            queue.push_back(k);
+        }
+        while let Some(k) = queue.pop_front() {
+            for n in neighbours(k) {
+                if free[n] && dist[n] == usize::MAX {
+                    dist[n] = dist[k] + 1;
+                    queue.push_back(n);
+                }
+            }
+        }
+        let cell_of = |p: [f32; 2]| {
+            let idx = |v: f32| ((v / cell) as usize).min(N - 1);
+            idx(p[1]) * N + idx(p[0])
+        };
+        let mut maze = self.clone();
+        maze.reset(None);
+        let mut states = vec![maze.generator_state()];
+        loop {
+            let p = maze.position();
+            let here = cell_of(p);
+            if dist[here] == usize::MAX {
+                return None;
+            }
+            // Head for the centre two cells down the shortest path (one full step away).
+            let descend = |k: usize| {
+                neighbours(k)
+                    .filter(|&n| dist[n] < dist[k])
+                    .min_by_key(|&n| dist[n])
+                    .unwrap_or(k)
+            };
+            let next = descend(descend(here));
+            let target = centre(next);
+            let s = self.config.step_size;
+            let out = maze
+                .step(&[(target[0] - p[0]) / s, (target[1] - p[1]) / s])
+                .ok()?;
+            states.push(maze.generator_state());
+            if out.terminated {
+                return Some(states);
+            }
+            if out.truncated {
+                return None;
+            }
+        }
+    }
+
     /// The settings.
     pub fn config(&self) -> &MazeConfig {
         &self.config
@@ -748,6 +823,41 @@ mod tests {
             maze.horizon()
         );
         assert!(steps >= 25, "the path is long: {steps}");
+    }
+
+    #[test]
+    fn scripted_demonstrations_reach_the_goal_through_free_space_on_every_built_in_layout() {
+        for (layout, horizon) in [
+            (Layout::default_maze(), 50),
+            (Layout::u_maze(), 200),
+            (Layout::serpentine(), 200),
+            (Layout::s_maze(), 200),
+        ] {
+            let maze = Maze::new(MazeConfig {
+                layout,
+                horizon,
+                ..MazeConfig::default()
+            })
+            .unwrap();
+            let demo = maze.scripted_demonstration().expect("the script succeeds");
+            assert_eq!(demo[0], maze.config().layout.start.to_vec());
+            assert!(demo.iter().all(|s| maze.is_valid_generator_state(s)));
+            let (last, goal) = (demo.last().unwrap(), maze.config().layout.goal);
+            let d = ((last[0] - goal[0]).powi(2) + (last[1] - goal[1]).powi(2)).sqrt();
+            assert!(d <= maze.config().layout.goal_radius, "{last:?}");
+            assert!(demo.len() <= horizon + 1);
+        }
+        // A goal walled off from the start: no demonstration.
+        let shut = Layout::parse("S#G\n.#.\n.#.\n").unwrap();
+        let maze = Maze::new(MazeConfig {
+            layout: Layout {
+                goal_radius: 0.1,
+                ..shut
+            },
+            ..MazeConfig::default()
+        })
+        .unwrap();
+        assert_eq!(maze.scripted_demonstration(), None);
     }
 
     #[test]

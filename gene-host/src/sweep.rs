@@ -1,0 +1,592 @@
+//! Sweeps: many independent runs (methods × seeds × p × agent counts), run in parallel, one
+//! result directory each (so the same runs can be sharded over machines or a batch
+//! scheduler and summarised together), then a summary CSV and the paper's figures.
+//!
+//! A run's directory is `{env}__{method}__{seed}` plus `__p{p}` for methods that take `p`
+//! (every method but `none`); a directory that already holds a `result.json` is not run again,
+//! so an interrupted sweep resumes where it stopped.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use crate::experiment::{
+    EnvKind, MethodKind, OutputError, RunError, RunSpec, execute, read_file, write_results,
+};
+use crate::plot::{Chart, Series, moving_average};
+
+/// What to sweep.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepSpec {
+    /// The environments (one per agent count for Cooperative Navigation).
+    pub envs: Vec<EnvKind>,
+    /// Start-state methods.
+    pub methods: Vec<MethodKind>,
+    /// Seeds `0..seeds`.
+    pub seeds: u64,
+    /// Values of `p` for the methods that take it.
+    pub ps: Vec<f64>,
+    /// Training-episode budget per run (`None`: each environment's default).
+    pub max_episodes: Option<usize>,
+    /// GENE's encoding dimension.
+    pub k: usize,
+}
+
+/// One run of a sweep: its directory name and spec.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepRun {
+    /// Directory name under the sweep's output directory.
+    pub dir: String,
+    /// The run.
+    pub spec: RunSpec,
+}
+
+impl SweepSpec {
+    /// Every run, in a fixed order (environment, method, p, seed). `none` ignores `p` and
+    /// runs once per seed.
+    pub fn runs(&self) -> Vec<SweepRun> {
+        let mut out = Vec::new();
+        for &env in &self.envs {
+            for &method in &self.methods {
+                let ps: Vec<Option<f64>> = if method == MethodKind::None {
+                    vec![None]
+                } else {
+                    self.ps.iter().copied().map(Some).collect()
+                };
+                for p in ps {
+                    for seed in 0..self.seeds {
+                        let mut spec = RunSpec::new(env, method, seed);
+                        spec.k = self.k;
+                        if let Some(n) = self.max_episodes {
+                            spec.loop_config.max_episodes = n;
+                        }
+                        let dir = match p {
+                            Some(p) => {
+                                spec.p = p;
+                                format!("{}__p{p}", spec.name())
+                            }
+                            None => {
+                                spec.p = 0.0;
+                                spec.name()
+                            }
+                        };
+                        out.push(SweepRun { dir, spec });
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+/// Runs `runs` (those of shard `shard.0` of `shard.1`: index `% shard.1 == shard.0`) on
+/// `jobs` threads, writing each into `out/{dir}`; skips directories that already hold a
+/// `result.json`. `done` is called after each run (from worker threads) with its directory
+/// and outcome. Returns the runs that failed, with their errors.
+pub fn run_all(
+    runs: &[SweepRun],
+    out: &Path,
+    jobs: usize,
+    shard: (usize, usize),
+    done: &(dyn Fn(&SweepRun, &Result<bool, String>) + Sync),
+) -> Vec<(String, String)> {
+    let mine: Vec<&SweepRun> = runs
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| shard.1 > 0 && i % shard.1 == shard.0)
+        .map(|(_, r)| r)
+        .collect();
+    let next = AtomicUsize::new(0);
+    let failures = Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.max(1) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(run) = mine.get(i) else { break };
+                    let result = run_one(run, out);
+                    if let Err(e) = &result {
+                        failures
+                            .lock()
+                            .unwrap_or_else(|p| p.into_inner())
+                            .push((run.dir.clone(), e.clone()));
+                    }
+                    done(run, &result);
+                }
+            });
+        }
+    });
+    failures.into_inner().unwrap_or_else(|p| p.into_inner())
+}
+
+/// One run into `out/{dir}`: `Ok(solved)`; an existing `result.json` is read, not rerun.
+fn run_one(run: &SweepRun, out: &Path) -> Result<bool, String> {
+    let dir = out.join(&run.dir);
+    if let Ok(row) = SummaryRow::read(&dir) {
+        return Ok(row.solved);
+    }
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let started = Instant::now();
+    let result = execute(&run.spec, &mut |_, _, _| {}).map_err(|e: RunError| e.to_string())?;
+    write_results(&dir, &run.spec, &result, started.elapsed()).map_err(|e| e.to_string())?;
+    Ok(result.outcome.episodes_to_solve.is_some())
+}
+
+/// One line of `summary.csv`, read back from a run's `result.json`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SummaryRow {
+    /// The run's directory name.
+    pub dir: String,
+    /// Environment name (`maze`, `maze-ant`, `coop-nav`).
+    pub env: String,
+    /// Agents (Cooperative Navigation), else 1.
+    pub agents: usize,
+    /// Method name.
+    pub method: String,
+    /// `p` (0 for `none`).
+    pub p: f64,
+    /// Seed.
+    pub seed: u64,
+    /// Whether the run solved its task.
+    pub solved: bool,
+    /// Training episodes until solved.
+    pub episodes_to_solve: Option<usize>,
+    /// Training-episode budget.
+    pub budget: usize,
+    /// Wall time, seconds.
+    pub wall_time_s: f64,
+    /// Shares of interaction, RL updates and the generator (paper Table 1).
+    pub time_share: [f64; 3],
+    /// Share of generated states the environment refused (GENE only).
+    pub refusal_rate: Option<f64>,
+}
+
+impl SummaryRow {
+    /// Reads `dir/result.json`.
+    pub fn read(dir: &Path) -> Result<Self, OutputError> {
+        let path = dir.join("result.json");
+        let text = read_file(&path)?;
+        let bad = |message: &str| OutputError::Format {
+            path: path.clone(),
+            message: message.to_string(),
+        };
+        let v: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| bad(&format!("not JSON: {e}")))?;
+        let config = &v["config"];
+        let num = |x: &serde_json::Value, what: &str| x.as_f64().ok_or_else(|| bad(what));
+        let share = &v["time_split_share"];
+        Ok(Self {
+            dir: dir
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            env: config["env"]["name"]
+                .as_str()
+                .ok_or_else(|| bad("config.env.name"))?
+                .to_string(),
+            agents: config["env"]["agents"].as_u64().unwrap_or(1) as usize,
+            method: config["method"]
+                .as_str()
+                .ok_or_else(|| bad("config.method"))?
+                .to_string(),
+            p: num(&config["p"], "config.p")?,
+            seed: config["seed"].as_u64().ok_or_else(|| bad("config.seed"))?,
+            solved: v["solved"].as_bool().ok_or_else(|| bad("solved"))?,
+            episodes_to_solve: v["episodes_to_solve"].as_u64().map(|n| n as usize),
+            budget: config["loop_config"]["max_episodes"]
+                .as_u64()
+                .ok_or_else(|| bad("config.loop_config.max_episodes"))?
+                as usize,
+            wall_time_s: num(&v["wall_time_s"], "wall_time_s")?,
+            time_share: [
+                num(&share["interaction"], "time_split_share")?,
+                num(&share["rl_update"], "time_split_share")?,
+                num(&share["generator"], "time_split_share")?,
+            ],
+            refusal_rate: v["generator_refusal_rate"].as_f64(),
+        })
+    }
+
+    /// Episodes to solve, an unsolved run counting as its whole budget (a lower bound).
+    pub fn censored_episodes(&self) -> f64 {
+        self.episodes_to_solve.unwrap_or(self.budget) as f64
+    }
+}
+
+/// The rows of every run of `runs` that has a `result.json` under `out` (missing ones are
+/// skipped: a shard's summary covers what has run).
+pub fn summarize(runs: &[SweepRun], out: &Path) -> Vec<SummaryRow> {
+    runs.iter()
+        .filter_map(|r| SummaryRow::read(&out.join(&r.dir)).ok())
+        .collect()
+}
+
+/// `summary.csv`: one line per run.
+pub fn summary_csv(rows: &[SummaryRow]) -> String {
+    let mut s = String::from(
+        "dir,env,agents,method,p,seed,solved,episodes_to_solve,budget,wall_time_s,\
+         interaction_share,rl_update_share,generator_share,refusal_rate\n",
+    );
+    for r in rows {
+        let opt = |x: Option<String>| x.unwrap_or_default();
+        s += &format!(
+            "{},{},{},{},{},{},{},{},{},{:.3},{:.4},{:.4},{:.4},{}\n",
+            r.dir,
+            r.env,
+            r.agents,
+            r.method,
+            r.p,
+            r.seed,
+            u8::from(r.solved),
+            opt(r.episodes_to_solve.map(|n| n.to_string())),
+            r.budget,
+            r.wall_time_s,
+            r.time_share[0],
+            r.time_share[1],
+            r.time_share[2],
+            opt(r.refusal_rate.map(|x| format!("{x:.4}"))),
+        );
+    }
+    s
+}
+
+/// Mean and sample standard deviation (0 for fewer than two values).
+pub fn mean_std(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len() as f64;
+    if xs.is_empty() {
+        return (f64::NAN, 0.0);
+    }
+    let mean = xs.iter().sum::<f64>() / n;
+    let var = if xs.len() > 1 {
+        xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
+    (mean, var.sqrt())
+}
+
+/// One line per (env, agents, method, p): runs, solved, episodes to solve (mean ± std over
+/// the solved runs, and censored at the budget over all), time shares — as a Markdown table.
+pub fn summary_table(rows: &[SummaryRow]) -> String {
+    let mut groups: Vec<(String, usize, String, f64)> = Vec::new();
+    for r in rows {
+        let key = (r.env.clone(), r.agents, r.method.clone(), r.p);
+        if !groups.contains(&key) {
+            groups.push(key);
+        }
+    }
+    let mut s = String::from(
+        "| env | agents | method | p | solved | episodes to solve (solved runs) | \
+         episodes, unsolved = budget | interaction / RL / generator |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for (env, agents, method, p) in groups {
+        let g: Vec<&SummaryRow> = rows
+            .iter()
+            .filter(|r| r.env == env && r.agents == agents && r.method == method && r.p == p)
+            .collect();
+        let solved: Vec<f64> = g
+            .iter()
+            .filter_map(|r| r.episodes_to_solve.map(|n| n as f64))
+            .collect();
+        let censored: Vec<f64> = g.iter().map(|r| r.censored_episodes()).collect();
+        let (sm, ss) = mean_std(&solved);
+        let (cm, cs) = mean_std(&censored);
+        let share = |j: usize| mean_std(&g.iter().map(|r| r.time_share[j]).collect::<Vec<_>>()).0;
+        let solved_cell = if solved.is_empty() {
+            "—".to_string()
+        } else {
+            format!("{sm:.0} ± {ss:.0}")
+        };
+        s += &format!(
+            "| {env} | {agents} | {method} | {p} | {} / {} | {solved_cell} | {cm:.0} ± {cs:.0} | {:.2} / {:.2} / {:.2} |\n",
+            solved.len(),
+            g.len(),
+            share(0),
+            share(1),
+            share(2),
+        );
+    }
+    s
+}
+
+/// Per-episode evaluation success of one run (`curve.csv`), extended to `budget` episodes:
+/// after a run stopped because it was solved, its evaluations count as successes.
+fn eval_curve(dir: &Path, budget: usize) -> Result<Vec<f64>, OutputError> {
+    let path = dir.join("curve.csv");
+    let text = read_file(&path)?;
+    let mut ys = Vec::with_capacity(budget);
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != 5 {
+            return Err(OutputError::Format {
+                path: path.clone(),
+                message: "expected 5 columns".into(),
+            });
+        }
+        ys.push(if f[3] == "1" { 1.0 } else { 0.0 });
+    }
+    let solved_tail = text.lines().count() > 1 && ys.len() < budget;
+    ys.resize(budget, if solved_tail { 1.0 } else { 0.0 });
+    Ok(ys)
+}
+
+/// Writes the sweep's figures into `out` and returns their paths:
+/// - `episodes_vs_p.png` (paper Fig. 5): episodes to solve (mean ± std, unsolved runs at
+///   the budget) against `p`, one line per method (`none` drawn flat), when several `p`;
+/// - `learning_curves.png` (Figs. 7, 9): evaluation success from the initial state (moving
+///   average over 100 episodes), mean ± std over seeds, per method at the largest `p`
+///   swept, one panel per environment;
+/// - `episodes_vs_agents.png` (Fig. 10): episodes to solve against the agent count, when
+///   several counts were swept.
+pub fn plot_sweep(
+    out: &Path,
+    spec: &SweepSpec,
+    rows: &[SummaryRow],
+) -> Result<Vec<PathBuf>, OutputError> {
+    let mut written = Vec::new();
+    let methods: Vec<&str> = spec.methods.iter().map(|m| m.name()).collect();
+    let censored = |f: &dyn Fn(&SummaryRow) -> bool| -> (f64, f64) {
+        mean_std(
+            &rows
+                .iter()
+                .filter(|r| f(r))
+                .map(|r| r.censored_episodes())
+                .collect::<Vec<_>>(),
+        )
+    };
+    if spec.ps.len() > 1 {
+        for &env in &spec.envs {
+            let (name, agents) = env_key(env);
+            let series = methods
+                .iter()
+                .map(|&m| {
+                    let (points, band): (Vec<[f64; 2]>, Vec<f64>) = spec
+                        .ps
+                        .iter()
+                        .filter_map(|&p| {
+                            let (mean, std) = censored(&|r| {
+                                r.env == name
+                                    && r.agents == agents
+                                    && r.method == m
+                                    && (m == "none" || r.p == p)
+                            });
+                            mean.is_finite().then_some(([p, mean], std))
+                        })
+                        .unzip();
+                    Series {
+                        label: m.to_string(),
+                        points,
+                        band: Some(band),
+                    }
+                })
+                .filter(|s| !s.points.is_empty())
+                .collect();
+            let chart = Chart {
+                title: format!("{} episodes to solve (unsolved = budget)", env_label(env)),
+                x_label: "p".into(),
+                y_label: "episodes".into(),
+                series,
+                y_range: None,
+            };
+            let path = out.join(format!("episodes_vs_p_{}.png", env_file(env)));
+            chart.write_png(&path, 720, 420)?;
+            written.push(path);
+        }
+    }
+    let p_main = spec.ps.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    for &env in &spec.envs {
+        let (name, agents) = env_key(env);
+        let mut series = Vec::new();
+        for &m in &methods {
+            let runs: Vec<&SummaryRow> = rows
+                .iter()
+                .filter(|r| {
+                    r.env == name
+                        && r.agents == agents
+                        && r.method == m
+                        && (m == "none" || r.p == p_main)
+                })
+                .collect();
+            let Some(budget) = runs.iter().map(|r| r.budget).max() else {
+                continue;
+            };
+            let curves = runs
+                .iter()
+                .map(|r| eval_curve(&out.join(&r.dir), budget).map(|c| moving_average(&c, 100)))
+                .collect::<Result<Vec<_>, _>>()?;
+            let stride = (budget / 200).max(1);
+            let (mut points, mut band) = (Vec::new(), Vec::new());
+            for e in (0..budget).step_by(stride) {
+                let (mean, std) = mean_std(&curves.iter().map(|c| c[e]).collect::<Vec<_>>());
+                points.push([(e + 1) as f64, mean]);
+                band.push(std);
+            }
+            series.push(Series {
+                label: m.to_string(),
+                points,
+                band: Some(band),
+            });
+        }
+        if series.is_empty() {
+            continue;
+        }
+        let chart = Chart {
+            title: format!(
+                "{} evaluation success (p = {p_main}, mean ± std over seeds)",
+                env_label(env)
+            ),
+            x_label: "training episodes".into(),
+            y_label: "success".into(),
+            series,
+            y_range: Some([0.0, 1.0]),
+        };
+        let path = out.join(format!("learning_curves_{}.png", env_file(env)));
+        chart.write_png(&path, 720, 420)?;
+        written.push(path);
+    }
+    let counts: Vec<usize> = spec
+        .envs
+        .iter()
+        .filter_map(|e| match e {
+            EnvKind::CoopNav { agents } => Some(*agents),
+            _ => None,
+        })
+        .collect();
+    if counts.len() > 1 {
+        let series = methods
+            .iter()
+            .map(|&m| {
+                let (points, band): (Vec<[f64; 2]>, Vec<f64>) = counts
+                    .iter()
+                    .filter_map(|&n| {
+                        let (mean, std) = censored(&|r| {
+                            r.env == "coop-nav"
+                                && r.agents == n
+                                && r.method == m
+                                && (m == "none" || r.p == p_main)
+                        });
+                        mean.is_finite().then_some(([n as f64, mean], std))
+                    })
+                    .unzip();
+                Series {
+                    label: m.to_string(),
+                    points,
+                    band: Some(band),
+                }
+            })
+            .filter(|s| !s.points.is_empty())
+            .collect();
+        let chart = Chart {
+            title: "Cooperative Navigation episodes to solve (unsolved = budget)".into(),
+            x_label: "agents".into(),
+            y_label: "episodes".into(),
+            series,
+            y_range: None,
+        };
+        let path = out.join("episodes_vs_agents.png");
+        chart.write_png(&path, 720, 420)?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+fn env_key(env: EnvKind) -> (&'static str, usize) {
+    match env {
+        EnvKind::CoopNav { agents } => ("coop-nav", agents),
+        other => (other.name(), 1),
+    }
+}
+
+fn env_label(env: EnvKind) -> String {
+    match env {
+        EnvKind::Maze => "Maze".into(),
+        EnvKind::MazeAnt => "Maze Ant".into(),
+        EnvKind::CoopNav { agents } => format!("Coop. Nav. N = {agents}"),
+    }
+}
+
+fn env_file(env: EnvKind) -> String {
+    match env {
+        EnvKind::CoopNav { agents } => format!("coop-nav-{agents}"),
+        other => other.name().to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> SweepSpec {
+        SweepSpec {
+            envs: vec![EnvKind::Maze],
+            methods: vec![MethodKind::Gene, MethodKind::None],
+            seeds: 2,
+            ps: vec![0.4, 0.8],
+            max_episodes: Some(3),
+            k: 1,
+        }
+    }
+
+    #[test]
+    fn runs_cover_methods_ps_and_seeds_and_none_ignores_p() {
+        let runs = spec().runs();
+        let dirs: Vec<&str> = runs.iter().map(|r| r.dir.as_str()).collect();
+        assert_eq!(
+            dirs,
+            [
+                "maze__gene__0__p0.4",
+                "maze__gene__1__p0.4",
+                "maze__gene__0__p0.8",
+                "maze__gene__1__p0.8",
+                "maze__none__0",
+                "maze__none__1"
+            ]
+        );
+        assert!(runs.iter().all(|r| r.spec.loop_config.max_episodes == 3));
+        assert_eq!(runs[2].spec.p, 0.8);
+    }
+
+    #[test]
+    fn shards_partition_the_runs_and_a_finished_run_is_not_rerun() {
+        let dir = std::env::temp_dir().join(format!("gene-sweep-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let runs = spec().runs();
+        let seen = Mutex::new(Vec::new());
+        let record = |r: &SweepRun, res: &Result<bool, String>| {
+            assert!(res.is_ok(), "{res:?}");
+            seen.lock().unwrap().push(r.dir.clone());
+        };
+        for shard in 0..2 {
+            assert!(run_all(&runs, &dir, 2, (shard, 2), &record).is_empty());
+        }
+        let mut seen = seen.into_inner().unwrap();
+        seen.sort();
+        let mut all: Vec<String> = runs.iter().map(|r| r.dir.clone()).collect();
+        all.sort();
+        assert_eq!(seen, all, "every run exactly once over the two shards");
+        let rows = summarize(&runs, &dir);
+        assert_eq!(rows.len(), runs.len());
+        assert!(rows.iter().all(|r| r.budget == 3 && !r.solved));
+        // Rerunning reads the results back instead of training again.
+        let before = std::fs::read(dir.join(&runs[0].dir).join("result.json")).unwrap();
+        assert!(run_all(&runs, &dir, 1, (0, 1), &|_, _| {}).is_empty());
+        let after = std::fs::read(dir.join(&runs[0].dir).join("result.json")).unwrap();
+        assert_eq!(before, after);
+        let csv = summary_csv(&rows);
+        assert_eq!(csv.lines().count(), runs.len() + 1);
+        assert!(summary_table(&rows).contains("| maze | 1 | gene | 0.8 | 0 / 2 |"));
+        let figures = plot_sweep(&dir, &spec(), &rows).unwrap();
+        assert_eq!(figures.len(), 2);
+        assert!(figures.iter().all(|f| f.exists()));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn mean_std_is_the_sample_estimate() {
+        let (m, s) = mean_std(&[1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(m, 2.5);
+        assert!((s - (5.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert_eq!(mean_std(&[7.0]), (7.0, 0.0));
+    }
+}
