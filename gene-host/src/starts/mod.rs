@@ -1,18 +1,21 @@
 //! Start-state methods: where each training episode begins. GENE and the baselines share the
 //! one small [`StartStrategy`] trait, so each method is one file and the experiment runner
 //! drives them all the same way. (RND and HER change the learner, not the start, and hook in
-//! there instead.)
+//! there instead.) [`Rcg`] also needs the environment's dynamics for its random walks: it takes
+//! them through the small [`rcg::RandomWalk`] trait, over a second copy of the environment.
 
 use rand_core::RngCore;
 
 pub mod demonstration;
 pub mod gene;
 pub mod history;
+pub mod rcg;
 pub mod uniform;
 
 pub use demonstration::Demonstration;
 pub use gene::{Gene, GeneConfig, HIDDEN, MAX_STATE_DIM, RefitReport, StageTimes};
 pub use history::History;
+pub use rcg::{EnvWalk, ParallelEnvWalk, RandomWalk, Rcg, RcgConfig, RoundReport};
 pub use uniform::Uniform;
 
 /// Where the next episode starts.
@@ -51,6 +54,12 @@ pub enum StartError {
     /// The generator (gene-core) refused.
     #[error("generator: {0}")]
     Core(#[from] gene_core::Error),
+    /// The environment refused a state (e.g. a random walk's starting point).
+    #[error("environment refused a state: {0}")]
+    Refused(#[from] crate::env::InvalidState),
+    /// The environment refused an action (a random walk's step).
+    #[error("environment refused an action: {0}")]
+    Action(#[from] crate::env::ActionError),
 }
 
 /// What every start-state method does: watch the states of the current episode, learn from its
