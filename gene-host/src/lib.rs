@@ -5,9 +5,9 @@
 //!
 //! | module | what |
 //! |---|---|
-//! | [`starts`] | start-state methods behind one trait: [`starts::Gene`] (its docs show it driving a 20-line random-walk loop), Uniform, History, Demonstration, InitialOnly |
+//! | [`starts`] | start-state methods behind one trait: [`starts::Gene`] (its docs show it driving a 20-line random-walk loop), Uniform, History, Demonstration, RCG, InitialOnly |
 //! | [`vae`], [`nn`] | hand-written batched MLPs, Adam, the VAE trainer and its export to gene-core |
-//! | [`rl`] | PPO, TRPO, MADDPG behind the [`rl::Agent`] / [`rl::MultiAgent`] interface |
+//! | [`rl`] | PPO, TRPO, MADDPG behind the [`rl::Agent`] / [`rl::MultiAgent`] interface; the RND bonus as an [`rl::Agent`] wrapper |
 //! | [`env`](mod@env) | Maze, Cooperative Navigation, Maze Ant; PNG rendering |
 //! | [`experiment`] | the runner that wires them, evaluation, results files, figures |
 //! | [`plot`] | PNG charts |

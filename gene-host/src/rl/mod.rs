@@ -12,6 +12,7 @@ pub mod common;
 pub mod maddpg;
 pub mod ppo;
 pub mod replay;
+pub mod rnd;
 pub mod trpo;
 
 use rand_core::RngCore;
@@ -60,6 +61,23 @@ pub trait Agent {
         truncated: bool,
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError>;
+}
+
+/// A boxed learner is a learner (so wrappers such as [`rnd::Rnd`] take a `Box<dyn Agent>`).
+impl<A: Agent + ?Sized> Agent for Box<A> {
+    fn act(&mut self, obs: &[f32], explore: bool, rng: &mut dyn RngCore) -> Vec<f32> {
+        (**self).act(obs, explore, rng)
+    }
+    fn observe(
+        &mut self,
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+        truncated: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Option<UpdateStats>, RlError> {
+        (**self).observe(reward, next_obs, terminated, truncated, rng)
+    }
 }
 
 /// A multi-agent learner over a PettingZoo-style parallel environment, one observation and
