@@ -562,6 +562,7 @@ mod tests {
                 MethodKind::Uniform,
                 MethodKind::History,
                 MethodKind::Demonstration,
+                MethodKind::Rcg,
             ] {
                 let mut spec = RunSpec::new(env, method, 3);
                 spec.p = 1.0;
@@ -583,11 +584,20 @@ mod tests {
                 assert!(result.refits.is_empty() && result.refusal_rate.is_none());
             }
         }
-        let spec = RunSpec::new(EnvKind::MazeAnt, MethodKind::Demonstration, 0);
-        assert!(matches!(
-            execute(&spec, &mut |_, _, _| {}),
-            Err(RunError::Unsupported(_))
-        ));
+        // RND changes the reward, not the start.
+        let mut spec = RunSpec::new(EnvKind::Maze, MethodKind::Rnd, 3);
+        spec.loop_config.max_episodes = 3;
+        let result = execute(&spec, &mut |_, _, _| {}).unwrap();
+        assert!(result.outcome.episodes.iter().all(|e| !e.generated_start));
+        for spec in [
+            RunSpec::new(EnvKind::MazeAnt, MethodKind::Demonstration, 0),
+            RunSpec::new(EnvKind::CoopNav { agents: 2 }, MethodKind::Rnd, 0),
+        ] {
+            assert!(matches!(
+                execute(&spec, &mut |_, _, _| {}),
+                Err(RunError::Unsupported(_))
+            ));
+        }
     }
 }
 
@@ -642,6 +652,12 @@ pub enum MethodKind {
     History,
     /// Uniform from one successful scripted trajectory (saved with the run).
     Demonstration,
+    /// Reverse Curriculum Generation: random walks back from the goal, starts kept by their
+    /// success rate (its probing rollouts are training episodes).
+    Rcg,
+    /// Random Network Distillation: an intrinsic reward for the learner, starts unchanged
+    /// (single-agent tasks).
+    Rnd,
 }
 
 impl MethodKind {
@@ -654,7 +670,14 @@ impl MethodKind {
             MethodKind::Uniform => "uniform",
             MethodKind::History => "history",
             MethodKind::Demonstration => "demonstration",
+            MethodKind::Rcg => "rcg",
+            MethodKind::Rnd => "rnd",
         }
+    }
+
+    /// Whether the method changes start states, and so takes `p` (all but `none` and `rnd`).
+    pub fn uses_p(&self) -> bool {
+        !matches!(self, MethodKind::None | MethodKind::Rnd)
     }
 }
 
@@ -1068,13 +1091,15 @@ struct Starts {
 impl Starts {
     /// The method of `spec` on a generator slice of `dim` components; `valid` is the
     /// environment's check, `demonstration` its scripted successful trajectory, if any.
+    /// `rcg` builds RCG for a config (from the env's goal and a walker copy of the env).
     fn build(
         spec: &RunSpec,
         dim: usize,
         valid: impl FnMut(&[f32]) -> bool + Send + 'static,
         demonstration: impl FnOnce() -> Option<Vec<Vec<f32>>>,
+        rcg: impl FnOnce(crate::starts::RcgConfig) -> Result<crate::starts::Rcg, RunError>,
     ) -> Result<Self, RunError> {
-        use crate::starts::{Demonstration, GeneConfig, History, InitialOnly, Uniform};
+        use crate::starts::{Demonstration, GeneConfig, History, InitialOnly, RcgConfig, Uniform};
         let mut out = Self {
             gene: None,
             other: Box::new(InitialOnly),
@@ -1082,7 +1107,14 @@ impl Starts {
         };
         match spec.method {
             MethodKind::Gene | MethodKind::GeneE => out.gene = build_gene(spec, dim, valid)?,
-            MethodKind::None => {}
+            MethodKind::None | MethodKind::Rnd => {}
+            MethodKind::Rcg => {
+                out.other = Box::new(rcg(RcgConfig {
+                    p: spec.p,
+                    seed: spec.seed ^ 0x5263_6700,
+                    ..RcgConfig::default()
+                })?)
+            }
             MethodKind::Uniform => {
                 out.other = Box::new(Uniform::new(
                     vec![0.0; dim],
@@ -1132,7 +1164,9 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
     use crate::env::maze_ant::MazeAnt;
     use crate::rl::maddpg::{Maddpg, MaddpgConfig};
     use crate::rl::ppo::{Ppo, PpoConfig};
+    use crate::rl::rnd::{Rnd, RndConfig};
     use crate::rl::trpo::{Trpo, TrpoConfig};
+    use crate::starts::{EnvWalk, ParallelEnvWalk, Rcg};
     use rand_core::SeedableRng;
 
     let mut rng = rand_pcg::Pcg64::seed_from_u64(spec.seed);
@@ -1169,12 +1203,29 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
                 EnvKind::Maze => Box::new(Ppo::new(obs, act, PpoConfig::default(), &mut rng)?),
                 _ => Box::new(Trpo::new(obs, act, TrpoConfig::default(), &mut rng)?),
             };
+            if spec.method == MethodKind::Rnd {
+                agent = Box::new(Rnd::new(agent, obs, RndConfig::default(), &mut rng)?);
+            }
             let demo = demonstration.take();
+            let env_kind = spec.env;
             let mut starts = Starts::build(
                 spec,
                 env.generator_dim(),
                 move |s| checker.is_valid_generator_state(s),
                 || demo,
+                |config| {
+                    let (goal, walker): (Vec<f32>, Box<dyn Env + Send>) = match env_kind {
+                        EnvKind::Maze => {
+                            let maze = Maze::default();
+                            (maze.config().layout.goal.to_vec(), Box::new(maze))
+                        }
+                        _ => {
+                            let ant = MazeAnt::new(Default::default()).map_err(|e| bad_env(&e))?;
+                            (ant.config().goal.to_vec(), Box::new(ant))
+                        }
+                    };
+                    Ok(Rcg::new(&goal, EnvWalk::new(walker), config)?)
+                },
             )?;
             (
                 runner.run_single(env.as_mut(), agent.as_mut(), starts.strategy(), &mut rng)?,
@@ -1196,12 +1247,27 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
                 ..Default::default()
             };
             let mut agent = Maddpg::new(maddpg, &mut rng)?;
+            if spec.method == MethodKind::Rnd {
+                return Err(RunError::Unsupported(
+                    "rnd needs a single-agent learner (maze, maze-ant)".into(),
+                ));
+            }
             let demo = checker.scripted_demonstration();
+            // RCG's goal: every agent on its landmark.
+            let goal: Vec<f32> = checker.landmarks().iter().flatten().copied().collect();
+            let walker = CoopNav::new(checker.config().clone()).map_err(|e| bad_env(&e))?;
             let mut starts = Starts::build(
                 spec,
                 env.generator_dim(),
                 move |s| checker.is_valid_generator_state(s),
                 || demo,
+                |config| {
+                    Ok(Rcg::new(
+                        &goal,
+                        ParallelEnvWalk::new(Box::new(walker)),
+                        config,
+                    )?)
+                },
             )?;
             (
                 runner.run_multi(&mut env, &mut agent, starts.strategy(), &mut rng)?,

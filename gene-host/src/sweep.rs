@@ -3,7 +3,7 @@
 //! scheduler and summarised together), then a summary CSV and the paper's figures.
 //!
 //! A run's directory is `{env}__{method}__{seed}` plus `__p{p}` for methods that take `p`
-//! (every method but `none`); a directory that already holds a `result.json` is not run again,
+//! (every method but `none` and `rnd`); a directory that already holds a `result.json` is not run again,
 //! so an interrupted sweep resumes where it stopped.
 
 use std::path::{Path, PathBuf};
@@ -43,13 +43,13 @@ pub struct SweepRun {
 }
 
 impl SweepSpec {
-    /// Every run, in a fixed order (environment, method, p, seed). `none` ignores `p` and
-    /// runs once per seed.
+    /// Every run, in a fixed order (environment, method, p, seed). Methods that do not take
+    /// `p` (`none`, `rnd`) run once per seed.
     pub fn runs(&self) -> Vec<SweepRun> {
         let mut out = Vec::new();
         for &env in &self.envs {
             for &method in &self.methods {
-                let ps: Vec<Option<f64>> = if method == MethodKind::None {
+                let ps: Vec<Option<f64>> = if !method.uses_p() {
                     vec![None]
                 } else {
                     self.ps.iter().copied().map(Some).collect()
@@ -346,6 +346,13 @@ pub fn plot_sweep(
 ) -> Result<Vec<PathBuf>, OutputError> {
     let mut written = Vec::new();
     let methods: Vec<&str> = spec.methods.iter().map(|m| m.name()).collect();
+    let fixed: Vec<&str> = spec
+        .methods
+        .iter()
+        .filter(|m| !m.uses_p())
+        .map(|m| m.name())
+        .collect();
+    let fixed = |m: &str| fixed.contains(&m);
     let censored = |f: &dyn Fn(&SummaryRow) -> bool| -> (f64, f64) {
         mean_std(
             &rows
@@ -369,7 +376,7 @@ pub fn plot_sweep(
                                 r.env == name
                                     && r.agents == agents
                                     && r.method == m
-                                    && (m == "none" || r.p == p)
+                                    && (fixed(m) || r.p == p)
                             });
                             mean.is_finite().then_some(([p, mean], std))
                         })
@@ -405,7 +412,7 @@ pub fn plot_sweep(
                     r.env == name
                         && r.agents == agents
                         && r.method == m
-                        && (m == "none" || r.p == p_main)
+                        && (fixed(m) || r.p == p_main)
                 })
                 .collect();
             let Some(budget) = runs.iter().map(|r| r.budget).max() else {
@@ -464,7 +471,7 @@ pub fn plot_sweep(
                             r.env == "coop-nav"
                                 && r.agents == n
                                 && r.method == m
-                                && (m == "none" || r.p == p_main)
+                                && (fixed(m) || r.p == p_main)
                         });
                         mean.is_finite().then_some(([n as f64, mean], std))
                     })

@@ -54,6 +54,8 @@ enum MethodArg {
     Uniform,
     History,
     Demonstration,
+    Rcg,
+    Rnd,
 }
 
 #[derive(clap::Args)]
@@ -98,7 +100,7 @@ struct SweepArgs {
     /// Seeds 0..N.
     #[arg(long, default_value_t = 5)]
     seeds: u64,
-    /// Values of p, comma-separated (ignored by `none`).
+    /// Values of p, comma-separated (ignored by `none` and `rnd`).
     #[arg(long, value_delimiter = ',', default_value = "0.8")]
     p: Vec<f64>,
     /// Agent counts for Cooperative Navigation, comma-separated.
@@ -149,6 +151,8 @@ fn method_kind(method: MethodArg) -> MethodKind {
         MethodArg::Uniform => MethodKind::Uniform,
         MethodArg::History => MethodKind::History,
         MethodArg::Demonstration => MethodKind::Demonstration,
+        MethodArg::Rcg => MethodKind::Rcg,
+        MethodArg::Rnd => MethodKind::Rnd,
     }
 }
 
