@@ -332,13 +332,15 @@ fn eval_curve(dir: &Path, budget: usize) -> Result<Vec<f64>, OutputError> {
 }
 
 /// Writes the sweep's figures into `out` and returns their paths:
-/// - `episodes_vs_p.png` (paper Fig. 5): episodes to solve (mean ± std, unsolved runs at
+/// - `episodes_vs_p_{env}.png` (paper Fig. 5): episodes to solve (mean ± std, unsolved runs at
 ///   the budget) against `p`, one line per method (`none` drawn flat), when several `p`;
-/// - `learning_curves.png` (Figs. 7, 9): evaluation success from the initial state (moving
-///   average over 100 episodes), mean ± std over seeds, per method at the largest `p`
-///   swept, one panel per environment;
+/// - `learning_curves_{env}.png` (Figs. 7, 9): evaluation success from the initial state
+///   (moving average over 100 episodes), mean ± std over seeds, per method at the swept `p`
+///   nearest 0.8 (the paper's);
 /// - `episodes_vs_agents.png` (Fig. 10): episodes to solve against the agent count, when
-///   several counts were swept.
+///   several counts were swept;
+/// - `start_distance_maze_{gene,gene-e}.png` (Fig. 4 as a number): per seed, the median
+///   shortest-path distance to the goal of each refit's generated starts.
 pub fn plot_sweep(
     out: &Path,
     spec: &SweepSpec,
@@ -401,7 +403,13 @@ pub fn plot_sweep(
             written.push(path);
         }
     }
-    let p_main = spec.ps.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    // The paper's p = 0.8, or the swept value nearest to it.
+    let p_main = spec
+        .ps
+        .iter()
+        .copied()
+        .min_by(|a, b| (a - 0.8).abs().total_cmp(&(b - 0.8).abs()))
+        .unwrap_or(0.8);
     for &env in &spec.envs {
         let (name, agents) = env_key(env);
         let mut series = Vec::new();
@@ -440,7 +448,7 @@ pub fn plot_sweep(
         }
         let chart = Chart {
             title: format!(
-                "{} evaluation success (p = {p_main}, mean ± std over seeds)",
+                "{} evaluation success (p = {p_main}, mean +/- std over seeds)",
                 env_label(env)
             ),
             x_label: "training episodes".into(),
@@ -449,6 +457,42 @@ pub fn plot_sweep(
             y_range: Some([0.0, 1.0]),
         };
         let path = out.join(format!("learning_curves_{}.png", env_file(env)));
+        chart.write_png(&path, 720, 420)?;
+        written.push(path);
+    }
+    // Fig. 4 as a number: where GENE's generated starts lie, refit by refit.
+    let distances = start_distances(out, rows)?;
+    for method in ["gene", "gene-e"] {
+        let series: Vec<Series> = rows
+            .iter()
+            .filter(|r| r.env == "maze" && r.method == method && r.p == p_main)
+            .filter_map(|r| {
+                let points: Vec<[f64; 2]> = distances
+                    .iter()
+                    .filter(|d| d.dir == r.dir)
+                    .map(|d| [d.episode as f64, d.median_distance])
+                    .collect();
+                (!points.is_empty()).then(|| Series {
+                    label: format!("seed {}", r.seed),
+                    points,
+                    band: None,
+                })
+            })
+            .collect();
+        if series.is_empty() {
+            continue;
+        }
+        let start = distances.first().map_or(f64::NAN, |d| d.start_distance);
+        let chart = Chart {
+            title: format!(
+                "Maze {method} (p = {p_main}): median path distance of generated starts to the goal (start: {start:.2})"
+            ),
+            x_label: "training episodes (refit)".into(),
+            y_label: "distance".into(),
+            series,
+            y_range: Some([0.0, (start * 1.2).max(0.1)]),
+        };
+        let path = out.join(format!("start_distance_maze_{method}.png"));
         chart.write_png(&path, 720, 420)?;
         written.push(path);
     }
@@ -496,6 +540,88 @@ pub fn plot_sweep(
         written.push(path);
     }
     Ok(written)
+}
+
+/// One GENE refit of a Maze run: where its generated start states lie (paper Fig. 4's
+/// reversing, as a number).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StartDistance {
+    /// The run's directory name.
+    pub dir: String,
+    /// Refit number (1, 2, ...).
+    pub refit: usize,
+    /// Training episode of the refit.
+    pub episode: usize,
+    /// `|B1|` at the refit (0 while nothing has succeeded).
+    pub successful: usize,
+    /// Median shortest-path distance from the generated starts to the goal
+    /// ([`crate::env::maze::Maze::distance_to_goal`]) over those with a path.
+    pub median_distance: f64,
+    /// The same for the initial state, for scale.
+    pub start_distance: f64,
+}
+
+/// For every Maze run among `rows` with GENE refits: the median distance to the goal of each
+/// refit's generated starts.
+pub fn start_distances(out: &Path, rows: &[SummaryRow]) -> Result<Vec<StartDistance>, OutputError> {
+    use crate::env::maze::Maze;
+    let maze = Maze::default();
+    let start_distance = maze
+        .distance_to_goal(maze.config().layout.start)
+        .map_or(f64::NAN, f64::from);
+    let mut result = Vec::new();
+    for r in rows.iter().filter(|r| r.env == "maze") {
+        let dir = out.join(&r.dir);
+        let path = dir.join("refits.json");
+        let Ok(text) = read_file(&path) else { continue };
+        let bad = |message: &str| OutputError::Format {
+            path: path.clone(),
+            message: message.to_string(),
+        };
+        let detail: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| bad(&format!("not JSON: {e}")))?;
+        let summary: serde_json::Value =
+            serde_json::from_str(&read_file(&dir.join("result.json"))?)
+                .map_err(|e| bad(&format!("result.json: {e}")))?;
+        let refits = detail["refits"].as_array().ok_or_else(|| bad("refits"))?;
+        for (i, refit) in refits.iter().enumerate() {
+            let mut d: Vec<f64> = refit["starts"]
+                .as_array()
+                .ok_or_else(|| bad("starts"))?
+                .iter()
+                .filter_map(|s| {
+                    let x = s.get(0)?.as_f64()? as f32;
+                    let y = s.get(1)?.as_f64()? as f32;
+                    maze.distance_to_goal([x, y]).map(f64::from)
+                })
+                .collect();
+            if d.is_empty() {
+                continue;
+            }
+            d.sort_by(f64::total_cmp);
+            result.push(StartDistance {
+                dir: r.dir.clone(),
+                refit: refit["refit"].as_u64().unwrap_or(i as u64 + 1) as usize,
+                episode: refit["episode"].as_u64().unwrap_or(0) as usize,
+                successful: summary["refits"][i]["successful"].as_u64().unwrap_or(0) as usize,
+                median_distance: d[d.len() / 2],
+                start_distance,
+            });
+        }
+    }
+    Ok(result)
+}
+
+/// `start_distances.csv`.
+pub fn start_distances_csv(rows: &[StartDistance]) -> String {
+    let mut s = String::from("dir,refit,episode,successful,median_distance,start_distance\n");
+    for r in rows {
+        s += &format!(
+            "{},{},{},{},{:.4},{:.4}\n",
+            r.dir, r.refit, r.episode, r.successful, r.median_distance, r.start_distance
+        );
+    }
+    s
 }
 
 fn env_key(env: EnvKind) -> (&'static str, usize) {

@@ -157,7 +157,10 @@ fn method_kind(method: MethodArg) -> MethodKind {
 }
 
 fn sweep(a: SweepArgs) -> Result<()> {
-    use gene_host::sweep::{SweepSpec, plot_sweep, run_all, summarize, summary_csv, summary_table};
+    use gene_host::sweep::{
+        SweepSpec, plot_sweep, run_all, start_distances, start_distances_csv, summarize,
+        summary_csv, summary_table,
+    };
     let shard = a
         .shard
         .split_once('/')
@@ -225,6 +228,10 @@ fn sweep(a: SweepArgs) -> Result<()> {
     };
     write("summary.csv", summary_csv(&rows))?;
     write("summary.md", summary_table(&rows))?;
+    let distances = start_distances(&a.out, &rows)?;
+    if !distances.is_empty() {
+        write("start_distances.csv", start_distances_csv(&distances))?;
+    }
     for path in plot_sweep(&a.out, &spec, &rows)? {
         println!("wrote {}", path.display());
     }

@@ -528,6 +528,66 @@ pub struct Maze {
     rng: rand_pcg::Pcg64Mcg,
 }
 
+/// Breadth-first distances (in cells) from the goal disc over a 40 × 40 grid of free cell
+/// centres, 4-connected: the scripted demonstration's map and [`Maze::distance_to_goal`].
+struct PathGrid {
+    dist: Vec<usize>,
+}
+
+impl PathGrid {
+    const N: usize = 40;
+
+    fn new(layout: &Layout) -> Self {
+        let n = Self::N;
+        let free: Vec<bool> = (0..n * n)
+            .map(|k| layout.is_free(Self::centre(k)))
+            .collect();
+        let near_goal = |k: usize| {
+            let c = Self::centre(k);
+            let (dx, dy) = (c[0] - layout.goal[0], c[1] - layout.goal[1]);
+            (dx * dx + dy * dy).sqrt() <= layout.goal_radius
+        };
+        let mut dist = vec![usize::MAX; n * n];
+        let mut queue = std::collections::VecDeque::new();
+        for k in (0..n * n).filter(|&k| free[k] && near_goal(k)) {
+            dist[k] = 0;
+            queue.push_back(k);
+        }
+        while let Some(k) = queue.pop_front() {
+            for m in Self::neighbours(k) {
+                if free[m] && dist[m] == usize::MAX {
+                    dist[m] = dist[k] + 1;
+                    queue.push_back(m);
+                }
+            }
+        }
+        Self { dist }
+    }
+
+    fn centre(k: usize) -> [f32; 2] {
+        let cell = 1.0 / Self::N as f32;
+        [
+            ((k % Self::N) as f32 + 0.5) * cell,
+            ((k / Self::N) as f32 + 0.5) * cell,
+        ]
+    }
+
+    fn cell_of(p: [f32; 2]) -> usize {
+        let idx = |v: f32| ((v * Self::N as f32) as usize).min(Self::N - 1);
+        idx(p[1]) * Self::N + idx(p[0])
+    }
+
+    fn neighbours(k: usize) -> impl Iterator<Item = usize> {
+        let n = Self::N as i64;
+        let (i, j) = ((k % Self::N) as i64, (k / Self::N) as i64);
+        [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)]
+            .into_iter()
+            .map(move |(di, dj)| (i + di, j + dj))
+            .filter(move |&(a, b)| (0..n).contains(&a) && (0..n).contains(&b))
+            .map(move |(a, b)| (b * n + a) as usize)
+    }
+}
+
 impl Maze {
     /// A maze at its start, RNG seeded with 0.
     pub fn new(config: MazeConfig) -> Result<Self, MazeConfigError> {
@@ -570,60 +630,24 @@ impl Maze {
     /// (one full step) ahead. `None` when the layout leaves no such path or the script does not
     /// reach the goal within the horizon. Runs on a copy: `self` is untouched.
     pub fn scripted_demonstration(&self) -> Option<Vec<Vec<f32>>> {
-        const N: usize = 40;
-        let layout = &self.config.layout;
-        let cell = 1.0 / N as f32;
-        let centre = |k: usize| [((k % N) as f32 + 0.5) * cell, ((k / N) as f32 + 0.5) * cell];
-        let free: Vec<bool> = (0..N * N).map(|k| layout.is_free(centre(k))).collect();
-        let near_goal = |k: usize| {
-            let c = centre(k);
-            let (dx, dy) = (c[0] - layout.goal[0], c[1] - layout.goal[1]);
-            (dx * dx + dy * dy).sqrt() <= layout.goal_radius
-        };
-        let neighbours = |k: usize| {
-            let (i, j) = ((k % N) as i64, (k / N) as i64);
-            [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)]
-                .into_iter()
-                .map(move |(di, dj)| (i + di, j + dj))
-                .filter(|&(a, b)| (0..N as i64).contains(&a) && (0..N as i64).contains(&b))
-                .map(|(a, b)| b as usize * N + a as usize)
-        };
-        let mut dist = vec![usize::MAX; N * N];
-        let mut queue = std::collections::VecDeque::new();
-        for k in (0..N * N).filter(|&k| free[k] && near_goal(k)) {
-            dist[k] = 0;
-            queue.push_back(k);
-        }
-        while let Some(k) = queue.pop_front() {
-            for n in neighbours(k) {
-                if free[n] && dist[n] == usize::MAX {
-                    dist[n] = dist[k] + 1;
-                    queue.push_back(n);
-                }
-            }
-        }
-        let cell_of = |p: [f32; 2]| {
-            let idx = |v: f32| ((v / cell) as usize).min(N - 1);
-            idx(p[1]) * N + idx(p[0])
-        };
+        let dist = PathGrid::new(&self.config.layout).dist;
         let mut maze = self.clone();
         maze.reset(None);
         let mut states = vec![maze.generator_state()];
         loop {
             let p = maze.position();
-            let here = cell_of(p);
+            let here = PathGrid::cell_of(p);
             if dist[here] == usize::MAX {
                 return None;
             }
             // Head for the centre two cells down the shortest path (one full step away).
             let descend = |k: usize| {
-                neighbours(k)
+                PathGrid::neighbours(k)
                     .filter(|&n| dist[n] < dist[k])
                     .min_by_key(|&n| dist[n])
                     .unwrap_or(k)
             };
-            let next = descend(descend(here));
-            let target = centre(next);
+            let target = PathGrid::centre(descend(descend(here)));
             let s = self.config.step_size;
             let out = maze
                 .step(&[(target[0] - p[0]) / s, (target[1] - p[1]) / s])
@@ -636,6 +660,20 @@ impl Maze {
                 return None;
             }
         }
+    }
+
+    /// The length of the shortest path from `p` to the goal disc through free space, in
+    /// field units, measured on the 40 × 40 grid of free cell centres the scripted policy
+    /// uses (so within about one cell, 0.025, of the true geodesic distance); `None` when `p`
+    /// lies outside the field, in a wall's cell or where no path leads to the goal. Used to
+    /// measure how far generated start states lie from the goal (the paper's reversing).
+    pub fn distance_to_goal(&self, p: [f32; 2]) -> Option<f32> {
+        if !(0.0..=1.0).contains(&p[0]) || !(0.0..=1.0).contains(&p[1]) {
+            return None;
+        }
+        let grid = PathGrid::new(&self.config.layout);
+        let d = grid.dist[PathGrid::cell_of(p)];
+        (d != usize::MAX).then(|| d as f32 / PathGrid::N as f32)
     }
 
     /// The settings.
@@ -858,6 +896,26 @@ mod tests {
         })
         .unwrap();
         assert_eq!(maze.scripted_demonstration(), None);
+    }
+
+    #[test]
+    fn distance_to_goal_follows_the_corridors() {
+        let maze = Maze::default();
+        let at_goal = maze.distance_to_goal(maze.config().layout.goal).unwrap();
+        assert!(at_goal < 0.03, "{at_goal}");
+        // From the start the route runs 0.25 right, 0.45 down, 0.6 right, then down to
+        // within 0.1 of the goal: about 1.5, far more than the straight line (about 1.13).
+        let start = maze.distance_to_goal(maze.config().layout.start).unwrap();
+        assert!((1.35..1.65).contains(&start), "{start}");
+        assert_eq!(maze.distance_to_goal([0.1, 0.7]), None, "inside a wall");
+        assert_eq!(maze.distance_to_goal([1.5, 0.5]), None, "outside the field");
+        // Distances grow along the demonstration, read backwards.
+        let demo = maze.scripted_demonstration().unwrap();
+        let d: Vec<f32> = demo
+            .iter()
+            .map(|s| maze.distance_to_goal([s[0], s[1]]).unwrap())
+            .collect();
+        assert!(d.windows(2).all(|w| w[1] <= w[0] + 0.03), "{d:?}");
     }
 
     #[test]
