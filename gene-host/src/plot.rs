@@ -7,14 +7,18 @@ use std::path::Path;
 
 use crate::env::render::{Canvas, RenderError, Rgb};
 
-/// Series colours, cycled.
-pub const PALETTE: [Rgb; 6] = [
+/// Series colours (matplotlib's tab10), cycled.
+pub const PALETTE: [Rgb; 10] = [
     [31, 119, 180],
     [214, 39, 40],
     [44, 160, 44],
     [255, 127, 14],
     [148, 103, 189],
     [23, 190, 207],
+    [140, 86, 75],
+    [227, 119, 194],
+    [127, 127, 127],
+    [188, 189, 34],
 ];
 
 /// An RGB raster image, `(0, 0)` at the top left.
@@ -267,7 +271,7 @@ impl Chart {
                             py(m + b).max(top as f32) as i64,
                             py(m - b).min(bottom as f32) as i64,
                         );
-                        img.fill(xx, ya, xx + 1, yb + 1, c, 0.2);
+                        img.fill(xx, ya, xx + 1, yb + 1, c, 0.15);
                     }
                 }
             }
@@ -283,9 +287,13 @@ impl Chart {
                 let (cx, cy) = (px(s.points[0][0]) as i64, py(s.points[0][1]) as i64);
                 img.fill(cx - 2, cy - 2, cx + 3, cy + 3, c, 1.0);
             }
-            // Legend, top right inside the plot area.
+        }
+        // Legend, top right inside the plot area, over every series and band.
+        for (k, s) in self.series.iter().enumerate() {
+            let c = PALETTE[k % PALETTE.len()];
             let ly = top + 6 + 12 * k as i64;
             let lx = right - 8 - Image::text_width(&s.label, 1) - 18;
+            img.fill(lx - 2, ly - 1, right - 6, ly + 10, [255, 255, 255], 0.8);
             img.fill(lx, ly + 3, lx + 12, ly + 5, c, 1.0);
             img.text(lx + 16, ly, &s.label, 1, black);
         }
