@@ -28,10 +28,15 @@
 //! velocity (2), own position (2), landmark positions relative to the agent (2N), other
 //! agents' positions relative to the agent (2(N−1)), in agent order. `state()` is their
 //! concatenation (PettingZoo's `state()`), agent by agent.
+//!
+//! The observation and the task's reward rule are also pure functions of a state and a
+//! landmark set ([`observations_of`], [`team_outcome`]; [`agents_from_observations`] reads the
+//! state back): the env itself uses them, and HER (`crate::rl::her`) uses them through
+//! [`HindsightGoals`] to replay an episode as if the landmarks had been elsewhere.
 
 use super::{
-    ActionError, BoxSpace, InvalidState, ParallelEnv, ParallelStep, StartStates, check_finite,
-    clamp_unit_action, seeded_rng, uniform_signed,
+    ActionError, BoxSpace, GoalOutcome, HindsightGoals, InvalidState, ParallelEnv, ParallelStep,
+    StartStates, check_finite, clamp_unit_action, seeded_rng, uniform_signed,
 };
 use thiserror::Error;
 
@@ -103,8 +108,98 @@ pub enum CoopNavConfigError {
     ZeroHorizon,
 }
 
-/// Agent positions and velocities.
-type Agents = (Vec<[f32; 2]>, Vec<[f32; 2]>);
+/// Agent positions and velocities, in agent order.
+pub type Agents = (Vec<[f32; 2]>, Vec<[f32; 2]>);
+
+/// Appends agent `i`'s observation of the state `(pos, vel)` under `landmarks`: own velocity,
+/// own position, landmarks relative to it, other agents relative to it. The one
+/// implementation of the observation; callers check that `i < pos.len() == vel.len()`.
+fn write_observation_of(
+    i: usize,
+    pos: &[[f32; 2]],
+    vel: &[[f32; 2]],
+    landmarks: &[[f32; 2]],
+    out: &mut Vec<f32>,
+) {
+    let p = pos[i];
+    out.extend_from_slice(&vel[i]);
+    out.extend_from_slice(&p);
+    for l in landmarks {
+        out.extend_from_slice(&[l[0] - p[0], l[1] - p[1]]);
+    }
+    for (j, q) in pos.iter().enumerate() {
+        if j != i {
+            out.extend_from_slice(&[q[0] - p[0], q[1] - p[1]]);
+        }
+    }
+}
+
+/// Every agent's observation of the state with agent positions `pos` and velocities `vel`
+/// when the landmarks are `landmarks`: what [`CoopNav`] observes, for any landmark set.
+/// Errors: [`InvalidState::WrongLength`] when `pos` and `vel` differ in length (counted in
+/// values, 2 per agent).
+pub fn observations_of(
+    pos: &[[f32; 2]],
+    vel: &[[f32; 2]],
+    landmarks: &[[f32; 2]],
+) -> Result<Vec<Vec<f32>>, InvalidState> {
+    if vel.len() != pos.len() {
+        return Err(InvalidState::WrongLength {
+            expected: 2 * pos.len(),
+            got: 2 * vel.len(),
+        });
+    }
+    let dim = 2 * (landmarks.len() + pos.len() + 1);
+    Ok((0..pos.len())
+        .map(|i| {
+            let mut o = Vec::with_capacity(dim);
+            write_observation_of(i, pos, vel, landmarks, &mut o);
+            o
+        })
+        .collect())
+}
+
+/// Whether every landmark has an agent centre closer than [`OCCUPY_RADIUS`] (vacuously true
+/// for no landmarks). One agent may occupy several landmarks, as in the paper's rule.
+pub fn every_landmark_occupied(pos: &[[f32; 2]], landmarks: &[[f32; 2]]) -> bool {
+    landmarks.iter().all(|l| {
+        pos.iter().any(|p| {
+            let (dx, dy) = (p[0] - l[0], p[1] - l[1]);
+            dx * dx + dy * dy < OCCUPY_RADIUS * OCCUPY_RADIUS
+        })
+    })
+}
+
+/// The task's rule for a state reached by a step: `(reward to every agent, terminated)`,
+/// `(1, true)` when every landmark is occupied, else `(0, false)`.
+pub fn team_outcome(pos: &[[f32; 2]], landmarks: &[[f32; 2]]) -> (f32, bool) {
+    let terminated = every_landmark_occupied(pos, landmarks);
+    (if terminated { 1.0 } else { 0.0 }, terminated)
+}
+
+/// The agents' positions and velocities read back from their observations (each agent's
+/// own velocity and position, its first four values; the relative parts are not read).
+/// Errors: [`InvalidState::WrongLength`] unless every observation has `4N + 2` values for
+/// `N = obs.len()` agents (an observation of this env), [`InvalidState::NonFinite`] for a
+/// NaN or infinite value read (its index in the concatenated observations).
+pub fn agents_from_observations(obs: &[Vec<f32>]) -> Result<Agents, InvalidState> {
+    let d = 4 * obs.len() + 2;
+    let (mut pos, mut vel) = (Vec::with_capacity(obs.len()), Vec::with_capacity(obs.len()));
+    for (i, o) in obs.iter().enumerate() {
+        if o.len() != d {
+            return Err(InvalidState::WrongLength {
+                expected: d,
+                got: o.len(),
+            });
+        }
+        if let Some(k) = o[..4].iter().position(|v| !v.is_finite()) {
+            return Err(InvalidState::NonFinite { index: i * d + k });
+        }
+        vel.push([o[0], o[1]]);
+        pos.push([o[2], o[3]]);
+    }
+    Ok((pos, vel))
+}
 
 /// The Cooperative Navigation env (PettingZoo parallel API through [`ParallelEnv`]).
 #[derive(Debug, Clone)]
@@ -194,12 +289,7 @@ impl CoopNav {
 
     /// Whether every landmark has an agent within [`OCCUPY_RADIUS`].
     pub fn all_occupied(&self) -> bool {
-        self.landmarks().iter().all(|l| {
-            self.pos.iter().any(|p| {
-                let (dx, dy) = (p[0] - l[0], p[1] - l[1]);
-                dx * dx + dy * dy < OCCUPY_RADIUS * OCCUPY_RADIUS
-            })
-        })
+        every_landmark_occupied(&self.pos, self.landmarks())
     }
 
     /// Checks positions (in the field, no two coincident) and velocities (finite).
@@ -299,17 +389,7 @@ impl CoopNav {
     }
 
     fn write_observation(&self, i: usize, out: &mut Vec<f32>) {
-        let p = self.pos[i];
-        out.extend_from_slice(&self.vel[i]);
-        out.extend_from_slice(&p);
-        for l in self.landmarks() {
-            out.extend_from_slice(&[l[0] - p[0], l[1] - p[1]]);
-        }
-        for (j, q) in self.pos.iter().enumerate() {
-            if j != i {
-                out.extend_from_slice(&[q[0] - p[0], q[1] - p[1]]);
-            }
-        }
+        write_observation_of(i, &self.pos, &self.vel, self.landmarks(), out);
     }
 
     /// Parses a `state()` vector into positions and velocities, checking that its relative
@@ -490,10 +570,9 @@ impl ParallelEnv for CoopNav {
             }
         }
         self.steps += 1;
-        let terminated = self.all_occupied();
+        let (reward, terminated) = team_outcome(&self.pos, self.landmarks());
         let truncated = !terminated && self.steps >= self.config.horizon;
         self.done = terminated || truncated;
-        let reward = if terminated { 1.0 } else { 0.0 };
         Ok(ParallelStep {
             observations: self.observations(),
             rewards: vec![reward; n],
@@ -503,9 +582,74 @@ impl ParallelEnv for CoopNav {
     }
 }
 
+/// Reads a flat `[x0, y0, x1, y1, ...]` goal of `n` points.
+fn goal_points(goal: &[f32], n: usize) -> Result<Vec<[f32; 2]>, InvalidState> {
+    check_finite(goal, 2 * n)?;
+    Ok(goal.chunks_exact(2).map(|c| [c[0], c[1]]).collect())
+}
+
+/// The goal is the landmark set `[x0, y0, ...]` (landmark `j` at `(x_j, y_j)`); the goal a
+/// state achieves is the agents' positions in agent order (so landmark `j` goes where agent
+/// `j` is). Rewards follow [`team_outcome`], observations [`observations_of`].
+impl HindsightGoals for CoopNav {
+    fn goal_dim(&self) -> usize {
+        2 * self.config.num_agents
+    }
+
+    fn desired_goal(&self) -> Vec<f32> {
+        self.landmarks().iter().flatten().copied().collect()
+    }
+
+    /// Errors: [`InvalidState::WrongLength`] for a wrong agent count or observation length,
+    /// [`InvalidState::NonFinite`] for a NaN or infinite position or velocity.
+    fn achieved_goal(&self, observations: &[Vec<f32>]) -> Result<Vec<f32>, InvalidState> {
+        let (pos, _) = self.agents_of(observations)?;
+        Ok(pos.iter().flatten().copied().collect())
+    }
+
+    /// Errors: as [`HindsightGoals::achieved_goal`], and for a goal of the wrong length or
+    /// with a non-finite value.
+    fn observations_for_goal(
+        &self,
+        observations: &[Vec<f32>],
+        goal: &[f32],
+    ) -> Result<Vec<Vec<f32>>, InvalidState> {
+        let (pos, vel) = self.agents_of(observations)?;
+        let landmarks = goal_points(goal, self.config.num_agents)?;
+        observations_of(&pos, &vel, &landmarks)
+    }
+
+    /// Errors: [`InvalidState::WrongLength`] or [`InvalidState::NonFinite`] for either input.
+    fn goal_outcome(&self, achieved: &[f32], goal: &[f32]) -> Result<GoalOutcome, InvalidState> {
+        let n = self.config.num_agents;
+        let pos = goal_points(achieved, n)?;
+        let landmarks = goal_points(goal, n)?;
+        let (reward, terminated) = team_outcome(&pos, &landmarks);
+        Ok(GoalOutcome {
+            rewards: vec![reward; n],
+            terminated,
+        })
+    }
+}
+
+impl CoopNav {
+    /// [`agents_from_observations`] for this env's agent count.
+    fn agents_of(&self, observations: &[Vec<f32>]) -> Result<Agents, InvalidState> {
+        let n = self.config.num_agents;
+        if observations.len() != n {
+            return Err(InvalidState::WrongLength {
+                expected: n * self.obs_dim(),
+                got: observations.iter().map(Vec::len).sum(),
+            });
+        }
+        agents_from_observations(observations)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::env::HindsightGoals;
 
     fn env(n: usize) -> CoopNav {
         CoopNav::new(CoopNavConfig {
@@ -749,6 +893,126 @@ mod tests {
             Err(ActionError::NonFinite { index: 1 })
         ));
         assert_eq!(e.state(), before);
+    }
+
+    #[test]
+    fn observations_of_a_state_match_the_envs_own_for_its_landmarks() {
+        let mut rng = seeded_rng(5);
+        for n in 2..=4 {
+            let mut e = env(n);
+            e.reset(Some(1));
+            for _ in 0..20 {
+                let acts: Vec<Vec<f32>> = (0..n)
+                    .map(|_| vec![uniform_signed(&mut rng), uniform_signed(&mut rng)])
+                    .collect();
+                let out = e.step(&acts).unwrap();
+                let bits = |o: &[Vec<f32>]| -> Vec<u32> {
+                    o.iter().flatten().map(|v| v.to_bits()).collect()
+                };
+                let own = observations_of(e.positions(), e.velocities(), e.landmarks()).unwrap();
+                assert_eq!(bits(&own), bits(&out.observations), "n = {n}");
+                let (pos, vel) = agents_from_observations(&out.observations).unwrap();
+                assert_eq!((&pos[..], &vel[..]), (e.positions(), e.velocities()));
+                assert_eq!(
+                    e.achieved_goal(&out.observations).unwrap(),
+                    e.generator_state()
+                );
+                let same = e
+                    .observations_for_goal(&out.observations, &e.desired_goal())
+                    .unwrap();
+                assert_eq!(bits(&same), bits(&out.observations), "n = {n}");
+            }
+        }
+        // Other landmarks: only the relative landmark block changes, by the landmark shift.
+        let e = env(2);
+        let obs = e.observations();
+        let moved = e
+            .observations_for_goal(&obs, &[0.5, 0.0, 0.25, 1.0])
+            .unwrap();
+        let p = e.positions()[1];
+        assert_eq!(moved[1][..4], obs[1][..4]);
+        assert_eq!(moved[1][4..8], [0.5 - p[0], -p[1], 0.25 - p[0], 1.0 - p[1]]);
+        assert_eq!(moved[1][8..], obs[1][8..]);
+    }
+
+    #[test]
+    fn team_outcome_is_the_rule_step_rewards_by_for_any_landmarks() {
+        let mut e = env(3);
+        e.reset(Some(0));
+        loop {
+            let out = e.step(&e.scripted_actions()).unwrap();
+            let (reward, terminated) = team_outcome(e.positions(), e.landmarks());
+            assert_eq!(
+                (vec![reward; 3], vec![terminated; 3]),
+                (out.rewards, out.terminations)
+            );
+            let achieved = e.generator_state();
+            let outcome = e.goal_outcome(&achieved, &e.desired_goal()).unwrap();
+            assert_eq!(
+                (outcome.rewards[0], outcome.terminated),
+                (reward, terminated)
+            );
+            if terminated || out.truncations[0] {
+                assert!(terminated, "the script solves N = 3");
+                break;
+            }
+        }
+        // Any state achieves its own positions as a goal; just inside the radius 0.1 counts,
+        // just outside does not.
+        let pos = [[0.3, 0.3], [0.6, 0.2], [0.4, 0.9]];
+        assert_eq!(team_outcome(&pos, &pos), (1.0, true));
+        let near = [[0.3, 0.399], [0.6, 0.2], [0.4, 0.9]];
+        assert_eq!(team_outcome(&pos, &near), (1.0, true));
+        let far = [[0.3, 0.401], [0.6, 0.2], [0.4, 0.9]];
+        assert_eq!(team_outcome(&pos, &far), (0.0, false));
+        // One agent may hold two landmarks that lie within the radius of it.
+        let two = [[0.3, 0.3], [0.3, 0.35], [0.4, 0.9]];
+        assert!(every_landmark_occupied(&pos, &two));
+    }
+
+    #[test]
+    fn goal_functions_refuse_bad_lengths_and_values_with_typed_errors() {
+        let e = env(2);
+        let obs = e.observations();
+        let goal = e.desired_goal();
+        assert_eq!(
+            observations_of(&[[0.0; 2]; 2], &[[0.0; 2]; 3], &CORNERS),
+            Err(InvalidState::WrongLength {
+                expected: 4,
+                got: 6
+            })
+        );
+        assert_eq!(
+            e.achieved_goal(&obs[..1]),
+            Err(InvalidState::WrongLength {
+                expected: 20,
+                got: 10
+            })
+        );
+        let mut short = obs.clone();
+        short[1].pop();
+        assert_eq!(
+            e.achieved_goal(&short),
+            Err(InvalidState::WrongLength {
+                expected: 10,
+                got: 9
+            })
+        );
+        let mut nan = obs.clone();
+        nan[1][3] = f32::NAN;
+        assert_eq!(
+            e.observations_for_goal(&nan, &goal),
+            Err(InvalidState::NonFinite { index: 13 })
+        );
+        assert!(matches!(
+            e.observations_for_goal(&obs, &goal[..3]),
+            Err(InvalidState::WrongLength { .. })
+        ));
+        assert!(matches!(
+            e.goal_outcome(&goal, &[0.0, f32::INFINITY, 1.0, 0.0]),
+            Err(InvalidState::NonFinite { index: 1 })
+        ));
+        assert!(e.goal_outcome(&goal[..2], &goal).is_err());
     }
 
     #[test]

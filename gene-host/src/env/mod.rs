@@ -240,6 +240,39 @@ pub trait ParallelEnv: StartStates {
     fn step(&mut self, actions: &[Vec<f32>]) -> Result<ParallelStep, ActionError>;
 }
 
+/// The task's verdict on a state for a goal: per-agent rewards and whether the episode would
+/// end in success there.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GoalOutcome {
+    /// Per-agent rewards.
+    pub rewards: Vec<f32>,
+    /// The task would end in success at that state (never bootstrapped).
+    pub terminated: bool,
+}
+
+/// What hindsight relabelling (HER, `crate::rl::her`) sees of a multi-agent env whose task is
+/// to reach a goal: the goal achieved in a state, read from the agents' observations; the
+/// observations the same state gives under another goal; and the task's reward rule for an
+/// achieved goal and a goal (as Gymnasium-Robotics' `GoalEnv.compute_reward` and
+/// `compute_terminated`). Goals are flat vectors of [`HindsightGoals::goal_dim`] values.
+pub trait HindsightGoals {
+    /// Number of values in a goal.
+    fn goal_dim(&self) -> usize;
+    /// The task's own goal.
+    fn desired_goal(&self) -> Vec<f32>;
+    /// The goal the state seen in `observations` (one per agent) achieves.
+    fn achieved_goal(&self, observations: &[Vec<f32>]) -> Result<Vec<f32>, InvalidState>;
+    /// The observations of the state seen in `observations` had the task's goal been `goal`.
+    fn observations_for_goal(
+        &self,
+        observations: &[Vec<f32>],
+        goal: &[f32],
+    ) -> Result<Vec<Vec<f32>>, InvalidState>;
+    /// The task's rule for a state reached by a step that achieves `achieved`, had the goal
+    /// been `goal`.
+    fn goal_outcome(&self, achieved: &[f32], goal: &[f32]) -> Result<GoalOutcome, InvalidState>;
+}
+
 /// Checks an action's length and finiteness, then clamps it into `[-1, 1]` per component.
 pub(crate) fn clamp_unit_action<const D: usize>(action: &[f32]) -> Result<[f32; D], ActionError> {
     if action.len() != D {
