@@ -32,7 +32,7 @@ use nalgebra::DMatrix;
 use rand_core::RngCore;
 
 use super::replay::{Batch, ReplayBuffer, Transition};
-use super::{MultiAgent, RlError, UpdateStats};
+use super::{MultiAgent, OffPolicyMultiAgent, RlError, UpdateStats};
 use crate::env::ParallelEnv;
 use crate::nn::{
     Activation, Adam, AdamConfig, Init, Mlp, NnError, Workspace, clip_grad_norm, grad_norm,
@@ -529,7 +529,8 @@ impl Maddpg {
         &self.replay
     }
 
-    /// The replay buffer, mutable: HER relabels or adds transitions here.
+    /// The replay buffer, mutable (HER adds its transitions through
+    /// [`OffPolicyMultiAgent::store_transition`] instead).
     pub fn replay_mut(&mut self) -> &mut ReplayBuffer {
         &mut self.replay
     }
@@ -840,6 +841,14 @@ impl MultiAgent for Maddpg {
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError> {
         self.observe_impl(rewards, next_obs, terminated, truncated, rng)
+    }
+}
+
+/// HER's hook: a relabelled transition goes straight into the replay buffer (no environment
+/// step is counted, no update runs; the next scheduled update may sample it).
+impl OffPolicyMultiAgent for Maddpg {
+    fn store_transition(&mut self, transition: Transition<'_>) -> Result<(), RlError> {
+        self.replay.push(transition).map(|_| ())
     }
 }
 

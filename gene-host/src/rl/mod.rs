@@ -5,10 +5,12 @@
 //! Learners know environments only through observations, actions and rewards, and know
 //! nothing of GENE: the experiment runner drives them through [`Agent`] / [`MultiAgent`],
 //! one call per environment step. Start-state methods change where episodes begin, not this
-//! interface. (RND adds an intrinsic reward to what the runner passes in; HER relabels
-//! MADDPG's replay — both hook in at the learner, see their files.)
+//! interface. (RND adds an intrinsic reward to what the runner passes in, [`rnd::Rnd`]; HER
+//! adds relabelled transitions to MADDPG's replay through [`OffPolicyMultiAgent`],
+//! [`her::Her`] — both hook in at the learner.)
 
 pub mod common;
+pub mod her;
 pub mod maddpg;
 pub mod ppo;
 pub mod replay;
@@ -95,4 +97,15 @@ pub trait MultiAgent {
         truncated: bool,
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError>;
+}
+
+/// A multi-agent learner with a replay buffer that takes transitions it did not act in: the
+/// one hook HER ([`her::Her`]) needs. Storing is not an environment step, so it moves no
+/// update schedule (but the stored transitions count in the buffer's size, e.g. towards a
+/// warm-up threshold on it).
+pub trait OffPolicyMultiAgent: MultiAgent {
+    /// Stores `transition` in the replay buffer, where the next updates may sample it.
+    /// Errors: [`RlError::BadInput`] for a wrong width or a non-finite value (nothing is
+    /// stored then).
+    fn store_transition(&mut self, transition: replay::Transition<'_>) -> Result<(), RlError>;
 }

@@ -15,9 +15,9 @@
 //! | `truncated`  | 1                   | the episode was cut by the time limit (bootstrapped)    |
 //!
 //! A slot's joint observation is contiguous, so a gathered batch is directly a column-major
-//! matrix with one sample per column ([`crate::nn`]'s layout). HER relabels in place through
-//! [`ReplayBuffer::transition_mut`] on the slots [`ReplayBuffer::push`] returned, or pushes
-//! relabelled copies.
+//! matrix with one sample per column ([`crate::nn`]'s layout). HER ([`super::her`]) pushes
+//! relabelled copies next to the real transitions; [`ReplayBuffer::transition_mut`] edits a
+//! stored transition in place.
 
 use nalgebra::DMatrix;
 use rand_core::RngCore;
