@@ -589,9 +589,15 @@ mod tests {
         spec.loop_config.max_episodes = 3;
         let result = execute(&spec, &mut |_, _, _| {}).unwrap();
         assert!(result.outcome.episodes.iter().all(|e| !e.generated_start));
+        // HER changes MADDPG's replay, not the start.
+        let mut spec = RunSpec::new(EnvKind::CoopNav { agents: 2 }, MethodKind::Her, 3);
+        spec.loop_config.max_episodes = 3;
+        let result = execute(&spec, &mut |_, _, _| {}).unwrap();
+        assert!(result.outcome.episodes.iter().all(|e| !e.generated_start));
         for spec in [
             RunSpec::new(EnvKind::MazeAnt, MethodKind::Demonstration, 0),
             RunSpec::new(EnvKind::CoopNav { agents: 2 }, MethodKind::Rnd, 0),
+            RunSpec::new(EnvKind::Maze, MethodKind::Her, 0),
         ] {
             assert!(matches!(
                 execute(&spec, &mut |_, _, _| {}),
@@ -658,6 +664,9 @@ pub enum MethodKind {
     /// Random Network Distillation: an intrinsic reward for the learner, starts unchanged
     /// (single-agent tasks).
     Rnd,
+    /// Hindsight Experience Replay, "final" strategy: MADDPG's replay also gets each episode
+    /// relabelled with its final positions as the landmarks (Cooperative Navigation).
+    Her,
 }
 
 impl MethodKind {
@@ -672,12 +681,14 @@ impl MethodKind {
             MethodKind::Demonstration => "demonstration",
             MethodKind::Rcg => "rcg",
             MethodKind::Rnd => "rnd",
+            MethodKind::Her => "her",
         }
     }
 
-    /// Whether the method changes start states, and so takes `p` (all but `none` and `rnd`).
+    /// Whether the method changes start states, and so takes `p` (all but `none`, `rnd`
+    /// and `her`).
     pub fn uses_p(&self) -> bool {
-        !matches!(self, MethodKind::None | MethodKind::Rnd)
+        !matches!(self, MethodKind::None | MethodKind::Rnd | MethodKind::Her)
     }
 }
 
@@ -1107,7 +1118,7 @@ impl Starts {
         };
         match spec.method {
             MethodKind::Gene | MethodKind::GeneE => out.gene = build_gene(spec, dim, valid)?,
-            MethodKind::None | MethodKind::Rnd => {}
+            MethodKind::None | MethodKind::Rnd | MethodKind::Her => {}
             MethodKind::Rcg => {
                 out.other = Box::new(rcg(RcgConfig {
                     p: spec.p,
@@ -1162,6 +1173,7 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
     use crate::env::coop_nav::{CoopNav, CoopNavConfig};
     use crate::env::maze::Maze;
     use crate::env::maze_ant::MazeAnt;
+    use crate::rl::her::Her;
     use crate::rl::maddpg::{Maddpg, MaddpgConfig};
     use crate::rl::ppo::{Ppo, PpoConfig};
     use crate::rl::rnd::{Rnd, RndConfig};
@@ -1206,6 +1218,11 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
             if spec.method == MethodKind::Rnd {
                 agent = Box::new(Rnd::new(agent, obs, RndConfig::default(), &mut rng)?);
             }
+            if spec.method == MethodKind::Her {
+                return Err(RunError::Unsupported(
+                    "her relabels MADDPG's replay: coop-nav only".into(),
+                ));
+            }
             let demo = demonstration.take();
             let env_kind = spec.env;
             let mut starts = Starts::build(
@@ -1246,7 +1263,7 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
                 action_dim: env.action_space().dim(),
                 ..Default::default()
             };
-            let mut agent = Maddpg::new(maddpg, &mut rng)?;
+            let agent = Maddpg::new(maddpg, &mut rng)?;
             if spec.method == MethodKind::Rnd {
                 return Err(RunError::Unsupported(
                     "rnd needs a single-agent learner (maze, maze-ant)".into(),
@@ -1269,10 +1286,14 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
                     )?)
                 },
             )?;
-            (
-                runner.run_multi(&mut env, &mut agent, starts.strategy(), &mut rng)?,
-                starts,
-            )
+            let outcome = if spec.method == MethodKind::Her {
+                let mut her = Her::new(agent, env.clone());
+                runner.run_multi(&mut env, &mut her, starts.strategy(), &mut rng)?
+            } else {
+                let mut agent = agent;
+                runner.run_multi(&mut env, &mut agent, starts.strategy(), &mut rng)?
+            };
+            (outcome, starts)
         }
     };
     let (refits, refusal_rate) = match &starts.gene {

@@ -3,7 +3,7 @@
 //! scheduler and summarised together), then a summary CSV and the paper's figures.
 //!
 //! A run's directory is `{env}__{method}__{seed}` plus `__p{p}` for methods that take `p`
-//! (every method but `none` and `rnd`); a directory that already holds a `result.json` is not run again,
+//! (every method but `none`, `rnd` and `her`); a directory that already holds a `result.json` is not run again,
 //! so an interrupted sweep resumes where it stopped.
 
 use std::path::{Path, PathBuf};
@@ -44,7 +44,7 @@ pub struct SweepRun {
 
 impl SweepSpec {
     /// Every run, in a fixed order (environment, method, p, seed). Methods that do not take
-    /// `p` (`none`, `rnd`) run once per seed.
+    /// `p` (`none`, `rnd`, `her`) run once per seed.
     pub fn runs(&self) -> Vec<SweepRun> {
         let mut out = Vec::new();
         for &env in &self.envs {

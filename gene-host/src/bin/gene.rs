@@ -56,6 +56,7 @@ enum MethodArg {
     Demonstration,
     Rcg,
     Rnd,
+    Her,
 }
 
 #[derive(clap::Args)]
@@ -100,7 +101,7 @@ struct SweepArgs {
     /// Seeds 0..N.
     #[arg(long, default_value_t = 5)]
     seeds: u64,
-    /// Values of p, comma-separated (ignored by `none` and `rnd`).
+    /// Values of p, comma-separated (ignored by `none`, `rnd` and `her`).
     #[arg(long, value_delimiter = ',', default_value = "0.8")]
     p: Vec<f64>,
     /// Agent counts for Cooperative Navigation, comma-separated.
@@ -153,6 +154,7 @@ fn method_kind(method: MethodArg) -> MethodKind {
         MethodArg::Demonstration => MethodKind::Demonstration,
         MethodArg::Rcg => MethodKind::Rcg,
         MethodArg::Rnd => MethodKind::Rnd,
+        MethodArg::Her => MethodKind::Her,
     }
 }
 
