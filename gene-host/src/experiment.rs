@@ -589,6 +589,10 @@ mod tests {
         spec.loop_config.max_episodes = 3;
         let result = execute(&spec, &mut |_, _, _| {}).unwrap();
         assert!(result.outcome.episodes.iter().all(|e| !e.generated_start));
+        assert_eq!(
+            RunSpec::new(EnvKind::MazeAnt, MethodKind::GeneHighDim, 0).k,
+            5
+        );
         // HER changes MADDPG's replay, not the start.
         let mut spec = RunSpec::new(EnvKind::CoopNav { agents: 2 }, MethodKind::Her, 3);
         spec.loop_config.max_episodes = 3;
@@ -598,6 +602,8 @@ mod tests {
             RunSpec::new(EnvKind::MazeAnt, MethodKind::Demonstration, 0),
             RunSpec::new(EnvKind::CoopNav { agents: 2 }, MethodKind::Rnd, 0),
             RunSpec::new(EnvKind::Maze, MethodKind::Her, 0),
+            RunSpec::new(EnvKind::Maze, MethodKind::GeneHighDim, 0),
+            RunSpec::new(EnvKind::CoopNav { agents: 2 }, MethodKind::GeneHighDim, 0),
         ] {
             assert!(matches!(
                 execute(&spec, &mut |_, _, _| {}),
@@ -650,6 +656,9 @@ pub enum MethodKind {
     Gene,
     /// GENE_e, `f = f0`.
     GeneE,
+    /// "GENE w/ high-dim" (Maze Ant): GENE on the full 29-component state, `k = 5` by
+    /// default.
+    GeneHighDim,
     /// The base learner alone.
     None,
     /// Uniform valid states of the generator slice's unit box.
@@ -675,6 +684,7 @@ impl MethodKind {
         match self {
             MethodKind::Gene => "gene",
             MethodKind::GeneE => "gene-e",
+            MethodKind::GeneHighDim => "gene-high-dim",
             MethodKind::None => "none",
             MethodKind::Uniform => "uniform",
             MethodKind::History => "history",
@@ -703,7 +713,7 @@ pub struct RunSpec {
     pub seed: u64,
     /// Probability of a generated start (default 0.8).
     pub p: f64,
-    /// GENE's encoding dimension (default 1).
+    /// GENE's encoding dimension (default 1; 5 for `gene-high-dim`, paper Table 3).
     pub k: usize,
     /// Loop settings (budget, evaluation, solved criterion).
     pub loop_config: LoopConfig,
@@ -722,7 +732,11 @@ impl RunSpec {
             method,
             seed,
             p: 0.8,
-            k: 1,
+            k: if method == MethodKind::GeneHighDim {
+                5
+            } else {
+                1
+            },
             loop_config: LoopConfig {
                 max_episodes,
                 ..LoopConfig::default()
@@ -1064,7 +1078,7 @@ fn build_gene(
     valid: impl FnMut(&[f32]) -> bool + Send + 'static,
 ) -> Result<Option<crate::starts::Gene>, RunError> {
     let mode = match spec.method {
-        MethodKind::Gene => gene_core::Mode::Gene,
+        MethodKind::Gene | MethodKind::GeneHighDim => gene_core::Mode::Gene,
         MethodKind::GeneE => gene_core::Mode::GeneE,
         _ => return Ok(None),
     };
@@ -1117,7 +1131,9 @@ impl Starts {
             demonstration: None,
         };
         match spec.method {
-            MethodKind::Gene | MethodKind::GeneE => out.gene = build_gene(spec, dim, valid)?,
+            MethodKind::Gene | MethodKind::GeneE | MethodKind::GeneHighDim => {
+                out.gene = build_gene(spec, dim, valid)?
+            }
             MethodKind::None | MethodKind::Rnd | MethodKind::Her => {}
             MethodKind::Rcg => {
                 out.other = Box::new(rcg(RcgConfig {
@@ -1172,7 +1188,7 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
     use crate::env::StartStates;
     use crate::env::coop_nav::{CoopNav, CoopNavConfig};
     use crate::env::maze::Maze;
-    use crate::env::maze_ant::MazeAnt;
+    use crate::env::maze_ant::{GeneratorSlice, MazeAnt, MazeAntConfig};
     use crate::rl::her::Her;
     use crate::rl::maddpg::{Maddpg, MaddpgConfig};
     use crate::rl::ppo::{Ppo, PpoConfig};
@@ -1183,7 +1199,10 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
 
     let mut rng = rand_pcg::Pcg64::seed_from_u64(spec.seed);
     let period = spec.env.period();
-    let gene_on = matches!(spec.method, MethodKind::Gene | MethodKind::GeneE);
+    let gene_on = matches!(
+        spec.method,
+        MethodKind::Gene | MethodKind::GeneE | MethodKind::GeneHighDim
+    );
     let mut runner = Runner::new(spec.loop_config);
     runner.on_episode = Box::new(move |record, outcome| {
         progress(
@@ -1203,12 +1222,27 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
                     let demo = maze.scripted_demonstration();
                     (Box::new(maze), Box::new(Maze::default()), demo)
                 }
-                _ => (
-                    Box::new(MazeAnt::new(Default::default()).map_err(|e| bad_env(&e))?),
-                    Box::new(MazeAnt::new(Default::default()).map_err(|e| bad_env(&e))?),
-                    None,
-                ),
+                _ => {
+                    let config = MazeAntConfig {
+                        generator: if spec.method == MethodKind::GeneHighDim {
+                            GeneratorSlice::Full
+                        } else {
+                            GeneratorSlice::Position
+                        },
+                        ..Default::default()
+                    };
+                    (
+                        Box::new(MazeAnt::new(config.clone()).map_err(|e| bad_env(&e))?),
+                        Box::new(MazeAnt::new(config).map_err(|e| bad_env(&e))?),
+                        None,
+                    )
+                }
             };
+            if spec.method == MethodKind::GeneHighDim && spec.env != EnvKind::MazeAnt {
+                return Err(RunError::Unsupported(
+                    "gene-high-dim generates full Maze Ant states: maze-ant only".into(),
+                ));
+            }
             env.reset(Some(spec.seed));
             let (obs, act) = (env.observation_space().dim(), env.action_space().dim());
             let mut agent: Box<dyn Agent> = match spec.env {
@@ -1264,10 +1298,18 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
                 ..Default::default()
             };
             let agent = Maddpg::new(maddpg, &mut rng)?;
-            if spec.method == MethodKind::Rnd {
-                return Err(RunError::Unsupported(
-                    "rnd needs a single-agent learner (maze, maze-ant)".into(),
-                ));
+            match spec.method {
+                MethodKind::Rnd => {
+                    return Err(RunError::Unsupported(
+                        "rnd needs a single-agent learner (maze, maze-ant)".into(),
+                    ));
+                }
+                MethodKind::GeneHighDim => {
+                    return Err(RunError::Unsupported(
+                        "gene-high-dim generates full Maze Ant states: maze-ant only".into(),
+                    ));
+                }
+                _ => {}
             }
             let demo = checker.scripted_demonstration();
             // RCG's goal: every agent on its landmark.

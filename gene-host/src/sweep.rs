@@ -29,8 +29,8 @@ pub struct SweepSpec {
     pub ps: Vec<f64>,
     /// Training-episode budget per run (`None`: each environment's default).
     pub max_episodes: Option<usize>,
-    /// GENE's encoding dimension.
-    pub k: usize,
+    /// GENE's encoding dimension (`None`: each method's default, see [`RunSpec::new`]).
+    pub k: Option<usize>,
 }
 
 /// One run of a sweep: its directory name and spec.
@@ -57,7 +57,9 @@ impl SweepSpec {
                 for p in ps {
                     for seed in 0..self.seeds {
                         let mut spec = RunSpec::new(env, method, seed);
-                        spec.k = self.k;
+                        if let Some(k) = self.k {
+                            spec.k = k;
+                        }
                         if let Some(n) = self.max_episodes {
                             spec.loop_config.max_episodes = n;
                         }
@@ -657,7 +659,7 @@ mod tests {
             seeds: 2,
             ps: vec![0.4, 0.8],
             max_episodes: Some(3),
-            k: 1,
+            k: None,
         }
     }
 

@@ -50,6 +50,7 @@ enum EnvArg {
 enum MethodArg {
     Gene,
     GeneE,
+    GeneHighDim,
     None,
     Uniform,
     History,
@@ -79,9 +80,9 @@ struct RunArgs {
     /// Training-episode budget (default: the environment's).
     #[arg(long)]
     max_episodes: Option<usize>,
-    /// Encoding dimension k of GENE's VAE.
-    #[arg(long, default_value_t = 1)]
-    k: usize,
+    /// Encoding dimension k of GENE's VAE (default: 1; 5 for gene-high-dim).
+    #[arg(long)]
+    k: Option<usize>,
     /// Output directory (default: runs/{env}__{method}__{seed}).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -110,9 +111,9 @@ struct SweepArgs {
     /// Training-episode budget per run (default: the environment's).
     #[arg(long)]
     max_episodes: Option<usize>,
-    /// Encoding dimension k of GENE's VAE.
-    #[arg(long, default_value_t = 1)]
-    k: usize,
+    /// Encoding dimension k of GENE's VAE (default: 1; 5 for gene-high-dim).
+    #[arg(long)]
+    k: Option<usize>,
     /// Parallel runs (default: the number of cores).
     #[arg(long)]
     jobs: Option<usize>,
@@ -148,6 +149,7 @@ fn method_kind(method: MethodArg) -> MethodKind {
     match method {
         MethodArg::Gene => MethodKind::Gene,
         MethodArg::GeneE => MethodKind::GeneE,
+        MethodArg::GeneHighDim => MethodKind::GeneHighDim,
         MethodArg::None => MethodKind::None,
         MethodArg::Uniform => MethodKind::Uniform,
         MethodArg::History => MethodKind::History,
@@ -249,7 +251,9 @@ fn run(a: RunArgs) -> Result<()> {
     let method = method_kind(a.method);
     let mut spec = RunSpec::new(env, method, a.seed);
     spec.p = a.p;
-    spec.k = a.k;
+    if let Some(k) = a.k {
+        spec.k = k;
+    }
     if let Some(n) = a.max_episodes {
         spec.loop_config.max_episodes = n;
     }
