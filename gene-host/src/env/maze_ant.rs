@@ -709,11 +709,18 @@ impl StartStates for MazeAnt {
     }
 
     fn is_valid_generator_state(&self, slice: &[f32]) -> bool {
-        slice.len() == self.generator_dim() && self.is_valid_state(slice)
+        slice.len() == self.generator_dim()
+            && match self.config.generator {
+                GeneratorSlice::Position => self.is_valid_state(slice),
+                GeneratorSlice::Full => {
+                    project_generated(slice).is_some_and(|s| self.is_valid_state(&s))
+                }
+            }
     }
 
     /// With [`GeneratorSlice::Position`], `(x, y)` normalised in the default posture at rest;
-    /// with [`GeneratorSlice::Full`], the full state.
+    /// with [`GeneratorSlice::Full`], the full state after [`project_generated`] (a generated
+    /// state's quaternion is never exactly unit, nor its joints exactly within their ranges).
     fn set_generator_state(&mut self, slice: &[f32]) -> Result<(), InvalidState> {
         match self.config.generator {
             GeneratorSlice::Position => {
@@ -722,10 +729,43 @@ impl StartStates for MazeAnt {
             }
             GeneratorSlice::Full => {
                 check_finite(slice, STATE_DIM)?;
-                self.set_state(slice)
+                let s = project_generated(slice).ok_or(InvalidState::NotUnitQuaternion {
+                    norm: quaternion_norm(slice),
+                })?;
+                self.set_state(&s)
             }
         }
     }
+}
+
+fn quaternion_norm(state: &[f32]) -> f32 {
+    state[3..7].iter().map(|v| v * v).sum::<f32>().sqrt()
+}
+
+/// A generated full state made a state the ant can be put in: the torso quaternion scaled
+/// to unit length and the joint angles clamped into their ranges (plus the tolerance real
+/// states get, so a real state passes unchanged; a decoder's output is
+/// never exactly unit, nor exactly within the limits). Everything else — torso outside the
+/// field or touching a wall, below the floor — is left for the validity check to refuse, as
+/// the paper's "unreasonable" states. `None` for a wrong length, non-finite values or a
+/// quaternion too short to have a direction (norm below 0.1).
+pub fn project_generated(state: &[f32]) -> Option<Vec<f32>> {
+    if state.len() != STATE_DIM || state.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let norm = quaternion_norm(state);
+    if norm < 0.1 {
+        return None;
+    }
+    let mut s = state.to_vec();
+    for v in &mut s[3..7] {
+        *v /= norm;
+    }
+    for (j, v) in s[7..7 + NUM_JOINTS].iter_mut().enumerate() {
+        let [lo, hi] = if j % 2 == 0 { HIP_RANGE } else { ANKLE_RANGE };
+        *v = v.clamp(lo - JOINT_LIMIT_TOLERANCE, hi + JOINT_LIMIT_TOLERANCE);
+    }
+    Some(s)
 }
 
 impl Env for MazeAnt {
@@ -1017,6 +1057,29 @@ mod tests {
         full.set_generator_state(&s).unwrap();
         let back = full.generator_state();
         assert!(back.iter().zip(&s).all(|(a, b)| (a - b).abs() < 1e-4));
+        // A generated full state: quaternion 10% long, a hip 0.2 rad past its limit. The full
+        // state itself is refused; as a generated one it is projected and accepted.
+        let mut g = s.clone();
+        for v in &mut g[3..7] {
+            *v *= 1.1;
+        }
+        g[7] = HIP_RANGE[1] + 0.2;
+        assert!(!full.is_valid_state(&g));
+        assert!(full.is_valid_generator_state(&g));
+        full.set_generator_state(&g).unwrap();
+        let set = full.state();
+        assert!((quaternion_norm(&set) - 1.0).abs() < 1e-4);
+        assert!(set[7] <= HIP_RANGE[1] + JOINT_LIMIT_TOLERANCE + 1e-4);
+        // What projection cannot mend stays refused: outside the field, no rotation at all.
+        let mut outside = g.clone();
+        outside[0] = 1.5;
+        let mut no_rotation = g.clone();
+        no_rotation[3..7].fill(0.0);
+        for bad in [outside, no_rotation] {
+            assert!(!full.is_valid_generator_state(&bad));
+            assert!(full.set_generator_state(&bad).is_err());
+        }
+        assert_eq!(full.state(), set, "refused states change nothing");
     }
 
     #[test]
