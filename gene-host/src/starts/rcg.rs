@@ -978,7 +978,7 @@ mod tests {
         ] {
             assert!(
                 matches!(
-                    Rcg::new(&[0.05, 0.55], maze(), bad),
+                    Rcg::new(&Maze::default().config().layout.goal, maze(), bad),
                     Err(StartError::InvalidConfig(_))
                 ),
                 "{bad:?}"
@@ -1000,7 +1000,7 @@ mod tests {
             Rcg::new(&[0.5, 0.7], maze(), ok),
             Err(StartError::InvalidConfig(_))
         ));
-        let mut rcg = Rcg::new(&[0.05, 0.55], maze(), ok).unwrap();
+        let mut rcg = Rcg::new(&Maze::default().config().layout.goal, maze(), ok).unwrap();
         assert!(rcg.observe(&[f32::INFINITY, 0.0]).is_err());
         assert!(rcg.observe(&[0.1, 0.2, 0.3]).is_err());
         assert!(rcg.observe(&[0.1, 0.2]).is_ok());
