@@ -333,7 +333,8 @@ fn eval_curve(dir: &Path, budget: usize) -> Result<Vec<f64>, OutputError> {
     Ok(ys)
 }
 
-/// Writes the sweep's figures into `out` and returns their paths:
+/// Writes the sweep's figures into `out` (`distances`: [`start_distances`] of the same rows) and
+/// returns their paths:
 /// - `episodes_vs_p_{env}.png` (paper Fig. 5): episodes to solve (mean ± std, unsolved runs at
 ///   the budget) against `p`, one line per method (`none` drawn flat), when several `p`;
 /// - `learning_curves_{env}.png` (Figs. 7, 9): evaluation success from the initial state
@@ -347,6 +348,7 @@ pub fn plot_sweep(
     out: &Path,
     spec: &SweepSpec,
     rows: &[SummaryRow],
+    distances: &[StartDistance],
 ) -> Result<Vec<PathBuf>, OutputError> {
     let mut written = Vec::new();
     let methods: Vec<&str> = spec.methods.iter().map(|m| m.name()).collect();
@@ -357,42 +359,39 @@ pub fn plot_sweep(
         .map(|m| m.name())
         .collect();
     let fixed = |m: &str| fixed.contains(&m);
-    let censored = |f: &dyn Fn(&SummaryRow) -> bool| -> (f64, f64) {
-        mean_std(
-            &rows
-                .iter()
-                .filter(|r| f(r))
-                .map(|r| r.censored_episodes())
-                .collect::<Vec<_>>(),
-        )
+    // Per method, episodes to solve (unsolved = budget, mean ± std) at each `x` over the
+    // runs that `select(run, method, x)` picks; methods without runs are left out.
+    let censored_series = |xs: &[f64], select: &dyn Fn(&SummaryRow, &str, f64) -> bool| {
+        methods
+            .iter()
+            .map(|&m| {
+                let (points, band): (Vec<[f64; 2]>, Vec<f64>) = xs
+                    .iter()
+                    .filter_map(|&x| {
+                        let episodes: Vec<f64> = rows
+                            .iter()
+                            .filter(|r| select(r, m, x))
+                            .map(|r| r.censored_episodes())
+                            .collect();
+                        let (mean, std) = mean_std(&episodes);
+                        mean.is_finite().then_some(([x, mean], std))
+                    })
+                    .unzip();
+                Series {
+                    label: m.to_string(),
+                    points,
+                    band: Some(band),
+                }
+            })
+            .filter(|s| !s.points.is_empty())
+            .collect::<Vec<_>>()
     };
     if spec.ps.len() > 1 {
         for &env in &spec.envs {
             let (name, agents) = env_key(env);
-            let series = methods
-                .iter()
-                .map(|&m| {
-                    let (points, band): (Vec<[f64; 2]>, Vec<f64>) = spec
-                        .ps
-                        .iter()
-                        .filter_map(|&p| {
-                            let (mean, std) = censored(&|r| {
-                                r.env == name
-                                    && r.agents == agents
-                                    && r.method == m
-                                    && (fixed(m) || r.p == p)
-                            });
-                            mean.is_finite().then_some(([p, mean], std))
-                        })
-                        .unzip();
-                    Series {
-                        label: m.to_string(),
-                        points,
-                        band: Some(band),
-                    }
-                })
-                .filter(|s| !s.points.is_empty())
-                .collect();
+            let series = censored_series(&spec.ps, &|r, m, p| {
+                r.env == name && r.agents == agents && r.method == m && (fixed(m) || r.p == p)
+            });
             let chart = Chart {
                 title: format!("{} episodes to solve (unsolved = budget)", env_label(env)),
                 x_label: "p".into(),
@@ -463,7 +462,6 @@ pub fn plot_sweep(
         written.push(path);
     }
     // Fig. 4 as a number: where GENE's generated starts lie, refit by refit.
-    let distances = start_distances(out, rows)?;
     for method in ["gene", "gene-e"] {
         let series: Vec<Series> = rows
             .iter()
@@ -507,29 +505,13 @@ pub fn plot_sweep(
         })
         .collect();
     if counts.len() > 1 {
-        let series = methods
-            .iter()
-            .map(|&m| {
-                let (points, band): (Vec<[f64; 2]>, Vec<f64>) = counts
-                    .iter()
-                    .filter_map(|&n| {
-                        let (mean, std) = censored(&|r| {
-                            r.env == "coop-nav"
-                                && r.agents == n
-                                && r.method == m
-                                && (fixed(m) || r.p == p_main)
-                        });
-                        mean.is_finite().then_some(([n as f64, mean], std))
-                    })
-                    .unzip();
-                Series {
-                    label: m.to_string(),
-                    points,
-                    band: Some(band),
-                }
-            })
-            .filter(|s| !s.points.is_empty())
-            .collect();
+        let counts: Vec<f64> = counts.iter().map(|&n| n as f64).collect();
+        let series = censored_series(&counts, &|r, m, n| {
+            r.env == "coop-nav"
+                && r.agents as f64 == n
+                && r.method == m
+                && (fixed(m) || r.p == p_main)
+        });
         let chart = Chart {
             title: "Cooperative Navigation episodes to solve (unsolved = budget)".into(),
             x_label: "agents".into(),
@@ -711,7 +693,8 @@ mod tests {
         let csv = summary_csv(&rows);
         assert_eq!(csv.lines().count(), runs.len() + 1);
         assert!(summary_table(&rows).contains("| maze | 1 | gene | 0.8 | 0 / 2 |"));
-        let figures = plot_sweep(&dir, &spec(), &rows).unwrap();
+        let distances = start_distances(&dir, &rows).unwrap();
+        let figures = plot_sweep(&dir, &spec(), &rows, &distances).unwrap();
         assert_eq!(figures.len(), 2);
         assert!(figures.iter().all(|f| f.exists()));
         std::fs::remove_dir_all(&dir).unwrap();

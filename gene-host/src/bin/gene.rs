@@ -236,7 +236,7 @@ fn sweep(a: SweepArgs) -> Result<()> {
     if !distances.is_empty() {
         write("start_distances.csv", start_distances_csv(&distances))?;
     }
-    for path in plot_sweep(&a.out, &spec, &rows)? {
+    for path in plot_sweep(&a.out, &spec, &rows, &distances)? {
         println!("wrote {}", path.display());
     }
     print!("{}", summary_table(&rows));

@@ -68,7 +68,7 @@ use rand_core::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
 
 use super::{Reservoir, Start, StartError, StartStrategy, check_state};
-use crate::env::{BoxSpace, Env, ParallelEnv};
+use crate::env::{BoxSpace, Env, ParallelEnv, StartStates};
 
 /// The environment dynamics RCG's Brownian walks need, in the generator slice.
 pub trait RandomWalk {
@@ -137,21 +137,12 @@ impl<E: Env + ?Sized> RandomWalk for EnvWalk<E> {
         rng: &mut dyn RngCore,
         visited: &mut Vec<Vec<f32>>,
     ) -> Result<(), StartError> {
-        self.env.set_generator_state(from)?;
         let mut action = Vec::with_capacity(self.action_space.dim());
-        for _ in 0..steps {
+        walk_from(self.env.as_mut(), from, steps, visited, |env| {
             uniform_action(&self.action_space, rng, &mut action);
-            let step = self.env.step(&action)?;
-            visited.push(self.env.generator_state());
-            if step.terminated || step.truncated {
-                // RCG's walks ignore the goal and the time limit: go on from where it stopped.
-                let here = self.env.state();
-                if self.env.set_state(&here).is_err() {
-                    break;
-                }
-            }
-        }
-        Ok(())
+            let step = env.step(&action)?;
+            Ok(step.terminated || step.truncated)
+        })
     }
 }
 
@@ -188,24 +179,40 @@ impl<E: ParallelEnv + ?Sized> RandomWalk for ParallelEnvWalk<E> {
         rng: &mut dyn RngCore,
         visited: &mut Vec<Vec<f32>>,
     ) -> Result<(), StartError> {
-        self.env.set_generator_state(from)?;
         let mut actions = vec![Vec::with_capacity(self.action_space.dim()); self.env.num_agents()];
-        for _ in 0..steps {
+        walk_from(self.env.as_mut(), from, steps, visited, |env| {
             for a in &mut actions {
                 uniform_action(&self.action_space, rng, a);
             }
-            let step = self.env.step(&actions)?;
-            visited.push(self.env.generator_state());
+            let step = env.step(&actions)?;
             let over = |flags: &[bool]| flags.iter().any(|&f| f);
-            if over(&step.terminations) || over(&step.truncations) {
-                let here = self.env.state();
-                if self.env.set_state(&here).is_err() {
-                    break;
-                }
+            Ok(over(&step.terminations) || over(&step.truncations))
+        })
+    }
+}
+
+/// The walk both walkers share: from `from`, `steps` random steps (`step` takes one and says
+/// whether the episode ended), each state visited recorded. RCG's walks ignore the goal and
+/// the time limit: an ended episode goes on from where it stopped.
+fn walk_from<E: StartStates + ?Sized>(
+    env: &mut E,
+    from: &[f32],
+    steps: usize,
+    visited: &mut Vec<Vec<f32>>,
+    mut step: impl FnMut(&mut E) -> Result<bool, StartError>,
+) -> Result<(), StartError> {
+    env.set_generator_state(from)?;
+    for _ in 0..steps {
+        let ended = step(env)?;
+        visited.push(env.generator_state());
+        if ended {
+            let here = env.state();
+            if env.set_state(&here).is_err() {
+                break;
             }
         }
-        Ok(())
     }
+    Ok(())
 }
 
 /// RCG settings. Defaults: the GENE paper where it speaks (`R_min`, `R_max`, `p`), RCG's code
