@@ -695,6 +695,27 @@ impl MethodKind {
         }
     }
 
+    /// Why the method cannot run on `env`, when it cannot: RND needs a single-agent learner,
+    /// HER relabels MADDPG's replay, the high-dim mode generates Maze Ant states, and Maze
+    /// Ant has no scripted demonstration (no scripted gait walks its route in time).
+    pub fn unsupported_on(&self, env: EnvKind) -> Option<&'static str> {
+        match (self, env) {
+            (MethodKind::Rnd, EnvKind::CoopNav { .. }) => {
+                Some("rnd needs a single-agent learner (maze, maze-ant)")
+            }
+            (MethodKind::Her, EnvKind::Maze | EnvKind::MazeAnt) => {
+                Some("her relabels MADDPG's replay: coop-nav only")
+            }
+            (MethodKind::GeneHighDim, EnvKind::Maze | EnvKind::CoopNav { .. }) => {
+                Some("gene-high-dim generates full Maze Ant states: maze-ant only")
+            }
+            (MethodKind::Demonstration, EnvKind::MazeAnt) => {
+                Some("no scripted demonstration for maze-ant")
+            }
+            _ => None,
+        }
+    }
+
     /// Whether the method changes start states, and so takes `p` (all but `none`, `rnd`
     /// and `her`).
     pub fn uses_p(&self) -> bool {
@@ -1099,13 +1120,6 @@ fn build_gene(
     ))
 }
 
-/// A single-agent run's environment, its validity checker and its scripted demonstration.
-type SingleAgentSetup = (
-    Box<dyn Env>,
-    Box<dyn crate::env::StartStates + Send>,
-    Option<Vec<Vec<f32>>>,
-);
-
 /// The start-state method of a run: GENE (kept by type for its refit reports) or a baseline.
 struct Starts {
     gene: Option<crate::starts::Gene>,
@@ -1197,6 +1211,9 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
     use crate::starts::{EnvWalk, ParallelEnvWalk, Rcg};
     use rand_core::SeedableRng;
 
+    if let Some(why) = spec.method.unsupported_on(spec.env) {
+        return Err(RunError::Unsupported(why.into()));
+    }
     let mut rng = rand_pcg::Pcg64::seed_from_u64(spec.seed);
     let period = spec.env.period();
     let gene_on = matches!(
@@ -1214,14 +1231,8 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
     let bad_env = |e: &dyn std::fmt::Display| RunError::Env(e.to_string());
     let (outcome, mut starts) = match spec.env {
         EnvKind::Maze | EnvKind::MazeAnt => {
-            // The Maze has a scripted demonstration; Maze Ant has none yet (no scripted gait
-            // walks the route within its horizon).
-            let (mut env, checker, mut demonstration): SingleAgentSetup = match spec.env {
-                EnvKind::Maze => {
-                    let maze = Maze::default();
-                    let demo = maze.scripted_demonstration();
-                    (Box::new(maze), Box::new(Maze::default()), demo)
-                }
+            let (mut env, checker): (Box<dyn Env>, Box<dyn StartStates + Send>) = match spec.env {
+                EnvKind::Maze => (Box::new(Maze::default()), Box::new(Maze::default())),
                 _ => {
                     let config = MazeAntConfig {
                         generator: if spec.method == MethodKind::GeneHighDim {
@@ -1234,15 +1245,9 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
                     (
                         Box::new(MazeAnt::new(config.clone()).map_err(|e| bad_env(&e))?),
                         Box::new(MazeAnt::new(config).map_err(|e| bad_env(&e))?),
-                        None,
                     )
                 }
             };
-            if spec.method == MethodKind::GeneHighDim && spec.env != EnvKind::MazeAnt {
-                return Err(RunError::Unsupported(
-                    "gene-high-dim generates full Maze Ant states: maze-ant only".into(),
-                ));
-            }
             env.reset(Some(spec.seed));
             let (obs, act) = (env.observation_space().dim(), env.action_space().dim());
             let mut agent: Box<dyn Agent> = match spec.env {
@@ -1252,18 +1257,13 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
             if spec.method == MethodKind::Rnd {
                 agent = Box::new(Rnd::new(agent, obs, RndConfig::default(), &mut rng)?);
             }
-            if spec.method == MethodKind::Her {
-                return Err(RunError::Unsupported(
-                    "her relabels MADDPG's replay: coop-nav only".into(),
-                ));
-            }
-            let demo = demonstration.take();
             let env_kind = spec.env;
             let mut starts = Starts::build(
                 spec,
                 env.generator_dim(),
                 move |s| checker.is_valid_generator_state(s),
-                || demo,
+                // Maze Ant has none (refused above).
+                || Maze::default().scripted_demonstration(),
                 |config| {
                     let (goal, walker): (Vec<f32>, Box<dyn Env + Send>) = match env_kind {
                         EnvKind::Maze => {
@@ -1298,29 +1298,15 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
                 ..Default::default()
             };
             let agent = Maddpg::new(maddpg, &mut rng)?;
-            match spec.method {
-                MethodKind::Rnd => {
-                    return Err(RunError::Unsupported(
-                        "rnd needs a single-agent learner (maze, maze-ant)".into(),
-                    ));
-                }
-                MethodKind::GeneHighDim => {
-                    return Err(RunError::Unsupported(
-                        "gene-high-dim generates full Maze Ant states: maze-ant only".into(),
-                    ));
-                }
-                _ => {}
-            }
-            let demo = checker.scripted_demonstration();
-            // RCG's goal: every agent on its landmark.
-            let goal: Vec<f32> = checker.landmarks().iter().flatten().copied().collect();
-            let walker = CoopNav::new(checker.config().clone()).map_err(|e| bad_env(&e))?;
             let mut starts = Starts::build(
                 spec,
                 env.generator_dim(),
                 move |s| checker.is_valid_generator_state(s),
-                || demo,
+                || env.scripted_demonstration(),
                 |config| {
+                    // RCG's goal: every agent on its landmark.
+                    let goal: Vec<f32> = env.landmarks().iter().flatten().copied().collect();
+                    let walker = CoopNav::new(env.config().clone()).map_err(|e| bad_env(&e))?;
                     Ok(Rcg::new(
                         &goal,
                         ParallelEnvWalk::new(Box::new(walker)),
