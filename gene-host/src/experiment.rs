@@ -556,6 +556,15 @@ mod tests {
     }
 
     #[test]
+    fn method_names_are_the_cli_values_and_the_serialised_names() {
+        use clap::ValueEnum;
+        for m in MethodKind::value_variants() {
+            assert_eq!(m.to_possible_value().unwrap().get_name(), m.name());
+            assert_eq!(serde_json::to_value(m).unwrap(), m.name());
+        }
+    }
+
+    #[test]
     fn every_baseline_runs_end_to_end_and_demonstration_keeps_its_trajectory() {
         for env in [EnvKind::Maze, EnvKind::CoopNav { agents: 2 }] {
             for method in [
@@ -648,8 +657,9 @@ impl EnvKind {
     }
 }
 
-/// Start-state methods the runner builds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+/// Start-state methods the runner builds (also the CLI's `--method` values, by
+/// [`MethodKind::name`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum MethodKind {
     /// GENE, `f = |f0 − f1|`.

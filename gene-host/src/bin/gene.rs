@@ -46,20 +46,6 @@ enum EnvArg {
     CoopNav,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-enum MethodArg {
-    Gene,
-    GeneE,
-    GeneHighDim,
-    None,
-    Uniform,
-    History,
-    Demonstration,
-    Rcg,
-    Rnd,
-    Her,
-}
-
 #[derive(clap::Args)]
 struct RunArgs {
     /// Environment (its base learner: maze PPO, maze-ant TRPO, coop-nav MADDPG).
@@ -67,7 +53,7 @@ struct RunArgs {
     env: EnvArg,
     /// Start-state method.
     #[arg(long, value_enum, default_value = "gene")]
-    method: MethodArg,
+    method: MethodKind,
     /// Probability of starting from a generated state.
     #[arg(long, default_value_t = 0.8)]
     p: f64,
@@ -98,7 +84,7 @@ struct SweepArgs {
     env: EnvArg,
     /// Start-state methods, comma-separated.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "gene,none")]
-    methods: Vec<MethodArg>,
+    methods: Vec<MethodKind>,
     /// Seeds 0..N.
     #[arg(long, default_value_t = 5)]
     seeds: u64,
@@ -145,21 +131,6 @@ fn env_kind(env: EnvArg, agents: usize) -> EnvKind {
     }
 }
 
-fn method_kind(method: MethodArg) -> MethodKind {
-    match method {
-        MethodArg::Gene => MethodKind::Gene,
-        MethodArg::GeneE => MethodKind::GeneE,
-        MethodArg::GeneHighDim => MethodKind::GeneHighDim,
-        MethodArg::None => MethodKind::None,
-        MethodArg::Uniform => MethodKind::Uniform,
-        MethodArg::History => MethodKind::History,
-        MethodArg::Demonstration => MethodKind::Demonstration,
-        MethodArg::Rcg => MethodKind::Rcg,
-        MethodArg::Rnd => MethodKind::Rnd,
-        MethodArg::Her => MethodKind::Her,
-    }
-}
-
 fn sweep(a: SweepArgs) -> Result<()> {
     use gene_host::sweep::{
         SweepSpec, plot_sweep, run_all, start_distances, start_distances_csv, summarize,
@@ -180,7 +151,7 @@ fn sweep(a: SweepArgs) -> Result<()> {
     };
     let spec = SweepSpec {
         envs,
-        methods: a.methods.iter().map(|&m| method_kind(m)).collect(),
+        methods: a.methods.clone(),
         seeds: a.seeds,
         ps: a.p.clone(),
         max_episodes: a.max_episodes,
@@ -248,7 +219,7 @@ fn sweep(a: SweepArgs) -> Result<()> {
 
 fn run(a: RunArgs) -> Result<()> {
     let env = env_kind(a.env, a.agents);
-    let method = method_kind(a.method);
+    let method = a.method;
     let mut spec = RunSpec::new(env, method, a.seed);
     spec.p = a.p;
     if let Some(k) = a.k {
