@@ -906,33 +906,59 @@ pub fn write_results(
     )
 }
 
+/// One line of a run's `curve.csv` (see [`curve_csv`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct CurveRow {
+    pub(crate) episode: f64,
+    pub(crate) success: f64,
+    pub(crate) generated: f64,
+    /// The evaluation's success, when one ran after this episode.
+    pub(crate) eval: Option<f64>,
+}
+
+/// Reads `dir/curve.csv`.
+pub(crate) fn read_curve(dir: &std::path::Path) -> Result<Vec<CurveRow>, OutputError> {
+    let path = dir.join("curve.csv");
+    let text = read_file(&path)?;
+    let bad = |message: &str| OutputError::Format {
+        path: path.clone(),
+        message: message.to_string(),
+    };
+    let mut rows = Vec::new();
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != 5 {
+            return Err(bad("expected 5 columns"));
+        }
+        let num = |s: &str| s.parse::<f64>().map_err(|_| bad("not a number"));
+        rows.push(CurveRow {
+            episode: num(f[0])?,
+            success: num(f[1])?,
+            generated: num(f[2])?,
+            eval: if f[3].is_empty() {
+                None
+            } else {
+                Some(num(f[3])?)
+            },
+        });
+    }
+    Ok(rows)
+}
+
 /// Draw a run directory's figures: `learning_curve.png` and, when GENE refitted,
 /// `generated_starts.png` (paper Fig. 4: generated start states over the top view and
 /// `f0`, `f1`, `f` over the encoding space at up to four refits). Returns the files written.
 pub fn plot_run(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>, OutputError> {
     use crate::plot::{Chart, Image, Series, moving_average};
     let mut written = Vec::new();
-    let curve_path = dir.join("curve.csv");
-    let curve = read_file(&curve_path)?;
-    let bad = |message: &str| OutputError::Format {
-        path: curve_path.clone(),
-        message: message.to_string(),
-    };
-    let (mut episode, mut success, mut generated, mut eval) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    for line in curve.lines().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 5 {
-            return Err(bad("expected 5 columns"));
-        }
-        let num = |s: &str| s.parse::<f64>().map_err(|_| bad("not a number"));
-        episode.push(num(f[0])?);
-        success.push(num(f[1])?);
-        generated.push(num(f[2])?);
-        if !f[3].is_empty() {
-            eval.push([num(f[0])?, num(f[3])?]);
-        }
-    }
+    let curve = read_curve(dir)?;
+    let episode: Vec<f64> = curve.iter().map(|r| r.episode).collect();
+    let success: Vec<f64> = curve.iter().map(|r| r.success).collect();
+    let generated: Vec<f64> = curve.iter().map(|r| r.generated).collect();
+    let eval: Vec<[f64; 2]> = curve
+        .iter()
+        .filter_map(|r| r.eval.map(|e| [r.episode, e]))
+        .collect();
     let window = (episode.len() / 20).clamp(1, 100);
     let smooth = |xs: &[f64]| -> Vec<[f64; 2]> {
         episode

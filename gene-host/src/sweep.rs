@@ -12,7 +12,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use crate::experiment::{
-    EnvKind, MethodKind, OutputError, RunError, RunSpec, execute, read_file, write_results,
+    EnvKind, MethodKind, OutputError, RunError, RunSpec, execute, read_curve, read_file,
+    write_results,
 };
 use crate::plot::{Chart, Series, moving_average};
 
@@ -315,20 +316,12 @@ pub fn summary_table(rows: &[SummaryRow]) -> String {
 /// Per-episode evaluation success of one run (`curve.csv`), extended to `budget` episodes:
 /// after a run stopped because it was solved, its evaluations count as successes.
 fn eval_curve(dir: &Path, budget: usize) -> Result<Vec<f64>, OutputError> {
-    let path = dir.join("curve.csv");
-    let text = read_file(&path)?;
-    let mut ys = Vec::with_capacity(budget);
-    for line in text.lines().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 5 {
-            return Err(OutputError::Format {
-                path: path.clone(),
-                message: "expected 5 columns".into(),
-            });
-        }
-        ys.push(if f[3] == "1" { 1.0 } else { 0.0 });
-    }
-    let solved_tail = text.lines().count() > 1 && ys.len() < budget;
+    let curve = read_curve(dir)?;
+    let mut ys: Vec<f64> = curve
+        .iter()
+        .map(|r| if r.eval == Some(1.0) { 1.0 } else { 0.0 })
+        .collect();
+    let solved_tail = !curve.is_empty() && ys.len() < budget;
     ys.resize(budget, if solved_tail { 1.0 } else { 0.0 });
     Ok(ys)
 }
