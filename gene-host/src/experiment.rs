@@ -71,6 +71,9 @@ pub struct EpisodeRecord {
     pub eval_success: Option<bool>,
     /// Environment steps it took.
     pub steps: usize,
+    /// The evaluation episode's gait standard deviation ([`Env::gait_std`], Maze Ant; paper
+    /// Fig. 8), if an evaluation ran and the env has a gait.
+    pub eval_gait_std: Option<f32>,
 }
 
 /// Wall time split as in paper Table 1.
@@ -234,13 +237,13 @@ impl<'a> Runner<'a> {
             let clock = Instant::now();
             starts.end_episode(success)?;
             TimeSplit::add(&mut out.time.generator_s, clock.elapsed());
-            let eval_success = if episode % self.config.eval_every == 0 {
+            let (eval_success, eval_gait_std) = if episode % self.config.eval_every == 0 {
                 let clock = Instant::now();
                 let ok = task.evaluate(rng)?;
                 TimeSplit::add(&mut out.time.interaction_s, clock.elapsed());
-                Some(ok)
+                (Some(ok), task.gait_std())
             } else {
-                None
+                (None, None)
             };
             let record = EpisodeRecord {
                 episode,
@@ -248,6 +251,7 @@ impl<'a> Runner<'a> {
                 generated_start: generated,
                 eval_success,
                 steps,
+                eval_gait_std,
             };
             if self.finish_episode(&mut out, record, &mut streak) {
                 break;
@@ -277,6 +281,8 @@ trait Episodes {
     fn learn(&mut self, step: &StepOutcome, rng: &mut dyn RngCore) -> Result<(), RunError>;
     /// One deterministic episode from the initial state; whether it succeeded.
     fn evaluate(&mut self, rng: &mut dyn RngCore) -> Result<bool, RunError>;
+    /// The gait standard deviation of the episode just run ([`Env::gait_std`]).
+    fn gait_std(&self) -> Option<f32>;
 }
 
 struct Single<'a> {
@@ -321,6 +327,9 @@ impl Episodes for Single<'_> {
     fn evaluate(&mut self, rng: &mut dyn RngCore) -> Result<bool, RunError> {
         evaluate_single(self.env, self.agent, rng)
     }
+    fn gait_std(&self) -> Option<f32> {
+        self.env.gait_std()
+    }
 }
 
 struct Multi<'a> {
@@ -364,6 +373,9 @@ impl Episodes for Multi<'_> {
     }
     fn evaluate(&mut self, rng: &mut dyn RngCore) -> Result<bool, RunError> {
         evaluate_multi(self.env, self.agent, rng)
+    }
+    fn gait_std(&self) -> Option<f32> {
+        None
     }
 }
 
@@ -411,22 +423,25 @@ pub fn evaluate_multi(
     }
 }
 
-/// `curve.csv`: one row per training episode.
+/// `curve.csv`: one row per training episode (`eval_success` and `eval_gait_std` empty when
+/// no evaluation ran or the env has no gait).
 pub fn curve_csv(episodes: &[EpisodeRecord]) -> String {
-    let mut s = String::from("episode,success,generated_start,eval_success,steps\n");
+    let mut s = String::from("episode,success,generated_start,eval_success,steps,eval_gait_std\n");
     for e in episodes {
         let eval = match e.eval_success {
             Some(true) => "1",
             Some(false) => "0",
             None => "",
         };
+        let gait = e.eval_gait_std.map(|g| g.to_string()).unwrap_or_default();
         s.push_str(&format!(
-            "{},{},{},{},{}\n",
+            "{},{},{},{},{},{}\n",
             e.episode,
             u8::from(e.success),
             u8::from(e.generated_start),
             eval,
-            e.steps
+            e.steps,
+            gait
         ));
     }
     s
@@ -593,6 +608,20 @@ mod tests {
                 assert!(result.refits.is_empty() && result.refusal_rate.is_none());
             }
         }
+        // Goal GAN sets goals (the generator slice of its goal-conditioned view) on every
+        // episode at p = 1; the evaluations run on the target goal, and Maze has no gait.
+        let mut spec = RunSpec::new(EnvKind::Maze, MethodKind::GoalGan, 3);
+        spec.p = 1.0;
+        spec.loop_config.max_episodes = 4;
+        let result = execute(&spec, &mut |_, _, _| {}).unwrap();
+        assert!(result.outcome.episodes.iter().all(|e| e.generated_start));
+        assert!(
+            result
+                .outcome
+                .episodes
+                .iter()
+                .all(|e| e.eval_success.is_some() && e.eval_gait_std.is_none())
+        );
         // RND changes the reward, not the start.
         let mut spec = RunSpec::new(EnvKind::Maze, MethodKind::Rnd, 3);
         spec.loop_config.max_episodes = 3;
@@ -613,6 +642,7 @@ mod tests {
             RunSpec::new(EnvKind::Maze, MethodKind::Her, 0),
             RunSpec::new(EnvKind::Maze, MethodKind::GeneHighDim, 0),
             RunSpec::new(EnvKind::CoopNav { agents: 2 }, MethodKind::GeneHighDim, 0),
+            RunSpec::new(EnvKind::CoopNav { agents: 2 }, MethodKind::GoalGan, 0),
         ] {
             assert!(matches!(
                 execute(&spec, &mut |_, _, _| {}),
@@ -686,6 +716,9 @@ pub enum MethodKind {
     /// Hindsight Experience Replay, "final" strategy: MADDPG's replay also gets each episode
     /// relabelled with its final positions as the landmarks (Cooperative Navigation).
     Her,
+    /// Goal GAN: a goal-conditioned learner trained on goals of intermediate difficulty from
+    /// an LSGAN, evaluated on the target goal (Maze Ant, also Maze).
+    GoalGan,
 }
 
 impl MethodKind {
@@ -702,6 +735,7 @@ impl MethodKind {
             MethodKind::Rcg => "rcg",
             MethodKind::Rnd => "rnd",
             MethodKind::Her => "her",
+            MethodKind::GoalGan => "goal-gan",
         }
     }
 
@@ -721,6 +755,9 @@ impl MethodKind {
             }
             (MethodKind::Demonstration, EnvKind::MazeAnt) => {
                 Some("no scripted demonstration for maze-ant")
+            }
+            (MethodKind::GoalGan, EnvKind::CoopNav { .. }) => {
+                Some("goal-gan moves the single goal of maze and maze-ant")
             }
             _ => None,
         }
@@ -914,9 +951,11 @@ pub(crate) struct CurveRow {
     pub(crate) generated: f64,
     /// The evaluation's success, when one ran after this episode.
     pub(crate) eval: Option<f64>,
+    /// The evaluation's gait standard deviation, when there is one.
+    pub(crate) eval_gait_std: Option<f64>,
 }
 
-/// Reads `dir/curve.csv`.
+/// Reads `dir/curve.csv` (also the five-column form written before `eval_gait_std`).
 pub(crate) fn read_curve(dir: &std::path::Path) -> Result<Vec<CurveRow>, OutputError> {
     let path = dir.join("curve.csv");
     let text = read_file(&path)?;
@@ -927,19 +966,20 @@ pub(crate) fn read_curve(dir: &std::path::Path) -> Result<Vec<CurveRow>, OutputE
     let mut rows = Vec::new();
     for line in text.lines().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 5 {
-            return Err(bad("expected 5 columns"));
+        if f.len() != 5 && f.len() != 6 {
+            return Err(bad("expected 5 or 6 columns"));
         }
         let num = |s: &str| s.parse::<f64>().map_err(|_| bad("not a number"));
+        let optional = |s: Option<&&str>| match s {
+            Some(s) if !s.is_empty() => num(s).map(Some),
+            _ => Ok(None),
+        };
         rows.push(CurveRow {
             episode: num(f[0])?,
             success: num(f[1])?,
             generated: num(f[2])?,
-            eval: if f[3].is_empty() {
-                None
-            } else {
-                Some(num(f[3])?)
-            },
+            eval: optional(f.get(3))?,
+            eval_gait_std: optional(f.get(5))?,
         });
     }
     Ok(rows)
@@ -1174,7 +1214,10 @@ impl Starts {
         demonstration: impl FnOnce() -> Option<Vec<Vec<f32>>>,
         rcg: impl FnOnce(crate::starts::RcgConfig) -> Result<crate::starts::Rcg, RunError>,
     ) -> Result<Self, RunError> {
-        use crate::starts::{Demonstration, GeneConfig, History, InitialOnly, RcgConfig, Uniform};
+        use crate::starts::{
+            Demonstration, GeneConfig, GoalGan, GoalGanConfig, History, InitialOnly, RcgConfig,
+            Uniform,
+        };
         let mut out = Self {
             gene: None,
             other: Box::new(InitialOnly),
@@ -1191,6 +1234,20 @@ impl Starts {
                     seed: spec.seed ^ 0x5263_6700,
                     ..RcgConfig::default()
                 })?)
+            }
+            MethodKind::GoalGan => {
+                // The generator slice is the goal; `valid` picks the pretraining set's goals
+                // (where the agent could stand).
+                out.other = Box::new(GoalGan::new(
+                    vec![0.0; dim],
+                    vec![1.0; dim],
+                    GoalGanConfig {
+                        p: spec.p,
+                        seed: spec.seed ^ 0x6741_4e00,
+                        ..GoalGanConfig::default()
+                    },
+                    valid,
+                )?)
             }
             MethodKind::Uniform => {
                 out.other = Box::new(Uniform::new(
@@ -1235,10 +1292,11 @@ impl Starts {
 /// and the start-state method, train until solved or out of budget. Every random choice
 /// comes from `spec.seed`.
 pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult, RunError> {
-    use crate::env::StartStates;
     use crate::env::coop_nav::{CoopNav, CoopNavConfig};
+    use crate::env::goal_conditioned::GoalConditioned;
     use crate::env::maze::Maze;
     use crate::env::maze_ant::{GeneratorSlice, MazeAnt, MazeAntConfig};
+    use crate::env::{MovableGoal, StartStates};
     use crate::rl::her::Her;
     use crate::rl::maddpg::{Maddpg, MaddpgConfig};
     use crate::rl::ppo::{Ppo, PpoConfig};
@@ -1265,10 +1323,22 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
         )
     });
     let bad_env = |e: &dyn std::fmt::Display| RunError::Env(e.to_string());
+    // Goal GAN's learner sees the goal, and its method sets it.
+    fn goal_view<E: Env + MovableGoal + 'static>(env: E, goal_gan: bool) -> Box<dyn Env> {
+        if goal_gan {
+            Box::new(GoalConditioned::new(env))
+        } else {
+            Box::new(env)
+        }
+    }
+    let goal_gan = spec.method == MethodKind::GoalGan;
     let (outcome, mut starts) = match spec.env {
         EnvKind::Maze | EnvKind::MazeAnt => {
             let (mut env, checker): (Box<dyn Env>, Box<dyn StartStates + Send>) = match spec.env {
-                EnvKind::Maze => (Box::new(Maze::default()), Box::new(Maze::default())),
+                EnvKind::Maze => (
+                    goal_view(Maze::default(), goal_gan),
+                    Box::new(Maze::default()),
+                ),
                 _ => {
                     let config = MazeAntConfig {
                         generator: if spec.method == MethodKind::GeneHighDim {
@@ -1279,7 +1349,10 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
                         ..Default::default()
                     };
                     (
-                        Box::new(MazeAnt::new(config.clone()).map_err(|e| bad_env(&e))?),
+                        goal_view(
+                            MazeAnt::new(config.clone()).map_err(|e| bad_env(&e))?,
+                            goal_gan,
+                        ),
                         Box::new(MazeAnt::new(config).map_err(|e| bad_env(&e))?),
                     )
                 }

@@ -333,6 +333,8 @@ fn eval_curve(dir: &Path, budget: usize) -> Result<Vec<f64>, OutputError> {
 /// - `learning_curves_{env}.png` (Figs. 7, 9): evaluation success from the initial state
 ///   (moving average over 100 episodes), mean ± std over seeds, per method at the swept `p`
 ///   nearest 0.8 (the paper's);
+/// - `gait_std_{env}.png` (Fig. 8), for envs with a gait (Maze Ant): the standard deviation
+///   of the gait in the evaluation episodes (moving average over 50), mean ± std over seeds;
 /// - `episodes_vs_agents.png` (Fig. 10): episodes to solve against the agent count, when
 ///   several counts were swept;
 /// - `start_distance_maze_{gene,gene-e}.png` (Fig. 4 as a number): per seed, the median
@@ -404,7 +406,12 @@ pub fn plot_sweep(
         .copied()
         .min_by(|a, b| (a - 0.8).abs().total_cmp(&(b - 0.8).abs()))
         .unwrap_or(0.8);
-    for &env in &spec.envs {
+    // Per method at `p_main`, the mean ± std over seeds of a per-episode curve that `curve`
+    // reads from a run directory (given the budget); at each episode over the runs whose
+    // curves reach it. Methods without data are left out.
+    let curve_series = |env: EnvKind,
+                        curve: &dyn Fn(&Path, usize) -> Result<Vec<f64>, OutputError>|
+     -> Result<Vec<Series>, OutputError> {
         let (name, agents) = env_key(env);
         let mut series = Vec::new();
         for &m in &methods {
@@ -422,21 +429,33 @@ pub fn plot_sweep(
             };
             let curves = runs
                 .iter()
-                .map(|r| eval_curve(&out.join(&r.dir), budget).map(|c| moving_average(&c, 100)))
+                .map(|r| curve(&out.join(&r.dir), budget))
                 .collect::<Result<Vec<_>, _>>()?;
             let stride = (budget / 200).max(1);
             let (mut points, mut band) = (Vec::new(), Vec::new());
             for e in (0..budget).step_by(stride) {
-                let (mean, std) = mean_std(&curves.iter().map(|c| c[e]).collect::<Vec<_>>());
+                let at: Vec<f64> = curves.iter().filter_map(|c| c.get(e).copied()).collect();
+                if at.is_empty() {
+                    continue;
+                }
+                let (mean, std) = mean_std(&at);
                 points.push([(e + 1) as f64, mean]);
                 band.push(std);
             }
-            series.push(Series {
-                label: m.to_string(),
-                points,
-                band: Some(band),
-            });
+            if !points.is_empty() {
+                series.push(Series {
+                    label: m.to_string(),
+                    points,
+                    band: Some(band),
+                });
+            }
         }
+        Ok(series)
+    };
+    for &env in &spec.envs {
+        let series = curve_series(env, &|dir, budget| {
+            eval_curve(dir, budget).map(|c| moving_average(&c, 100))
+        })?;
         if series.is_empty() {
             continue;
         }
@@ -451,6 +470,36 @@ pub fn plot_sweep(
             y_range: Some([0.0, 1.0]),
         };
         let path = out.join(format!("learning_curves_{}.png", env_file(env)));
+        chart.write_png(&path, 720, 420)?;
+        written.push(path);
+        // Fig. 8: the gait's standard deviation in the evaluation episodes, where the env has
+        // a gait.
+        let series = curve_series(env, &|dir, _| {
+            // One value per training episode: the latest evaluation's (none before the first).
+            let mut last = None;
+            let gait: Vec<f64> = read_curve(dir)?
+                .iter()
+                .filter_map(|r| {
+                    last = r.eval_gait_std.or(last);
+                    last
+                })
+                .collect();
+            Ok(moving_average(&gait, 50))
+        })?;
+        if series.is_empty() {
+            continue;
+        }
+        let chart = Chart {
+            title: format!(
+                "{} gait std in evaluation episodes (moving average over 50, mean +/- std over seeds)",
+                env_label(env)
+            ),
+            x_label: "training episodes".into(),
+            y_label: "gait std".into(),
+            series,
+            y_range: None,
+        };
+        let path = out.join(format!("gait_std_{}.png", env_file(env)));
         chart.write_png(&path, 720, 420)?;
         written.push(path);
     }

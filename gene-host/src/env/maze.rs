@@ -14,8 +14,8 @@
 //! [`Layout::serpentine`] and [`Layout::s_maze`] are built in.
 
 use super::{
-    ActionError, BoxSpace, Env, InvalidState, StartStates, Step, check_finite, clamp_unit_action,
-    seeded_rng, uniform_signed,
+    ActionError, BoxSpace, Env, InvalidState, MovableGoal, StartStates, Step, check_finite,
+    clamp_unit_action, seeded_rng, uniform_signed,
 };
 use thiserror::Error;
 
@@ -817,6 +817,20 @@ impl Env for Maze {
             terminated,
             truncated,
         })
+    }
+}
+
+impl MovableGoal for Maze {
+    fn goal(&self) -> [f32; 2] {
+        self.config.layout.goal
+    }
+
+    /// Moves the goal disc's centre (its radius stays); a goal inside a wall is allowed, it
+    /// is reached within the radius or not at all.
+    fn set_goal(&mut self, goal: [f32; 2]) -> Result<(), InvalidState> {
+        super::check_goal(goal)?;
+        self.config.layout.goal = goal;
+        Ok(())
     }
 }
 

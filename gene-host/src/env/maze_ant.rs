@@ -38,11 +38,17 @@
 //! ankles 45°, feet 1 cm above the floor) at rest; so does `set_generator_state` in the default
 //! [`GeneratorSlice::Position`] mode. Every `set_state` builds a fresh rapier world, so the
 //! future of a set state does not depend on what the env did before.
+//!
+//! Gait (paper Fig. 8, "the standard deviation of the ant gait (the ant torso, e.g., the
+//! joints' positions and orientations, in an episode)"): [`Env::gait_std`] is the population
+//! standard deviation over the episode's states so far (its start included) of each of the
+//! first [`GAIT_DIM`] observation components (torso height, quaternion, joint angles), averaged
+//! over them. A steady crawl keeps it small; falling, flipping or flailing make it large.
 
 use super::maze::Rect;
 use super::{
-    ActionError, BoxSpace, Env, InvalidState, StartStates, Step, check_finite, clamp_unit_action,
-    seeded_rng, uniform_signed,
+    ActionError, BoxSpace, Env, InvalidState, MovableGoal, StartStates, Step, check_finite,
+    clamp_unit_action, seeded_rng, uniform_signed,
 };
 use rapier3d::prelude::*;
 
@@ -50,6 +56,8 @@ use rapier3d::prelude::*;
 pub const STATE_DIM: usize = 29;
 /// Number of actuated joints.
 pub const NUM_JOINTS: usize = 8;
+/// Observation components the gait statistic covers: torso height, quaternion, joint angles.
+pub const GAIT_DIM: usize = 5 + NUM_JOINTS;
 /// Torso sphere radius (m).
 pub const TORSO_RADIUS: f32 = 0.25;
 /// Limb capsule radius (m).
@@ -206,6 +214,47 @@ pub struct MazeAnt {
     steps: usize,
     done: bool,
     rng: rand_pcg::Pcg64Mcg,
+    gait: Gait,
+}
+
+/// Welford accumulators of the gait components over the current episode.
+#[derive(Debug, Clone, Copy)]
+struct Gait {
+    n: u64,
+    mean: [f64; GAIT_DIM],
+    m2: [f64; GAIT_DIM],
+}
+
+impl Gait {
+    const EMPTY: Self = Self {
+        n: 0,
+        mean: [0.0; GAIT_DIM],
+        m2: [0.0; GAIT_DIM],
+    };
+
+    fn push(&mut self, obs: &[f32]) {
+        self.n += 1;
+        let n = self.n as f64;
+        for ((m, m2), &x) in self.mean.iter_mut().zip(&mut self.m2).zip(obs) {
+            let x = f64::from(x);
+            let d = x - *m;
+            *m += d / n;
+            *m2 += d * (x - *m);
+        }
+    }
+
+    fn std(&self) -> f32 {
+        if self.n == 0 {
+            return 0.0;
+        }
+        let n = self.n as f64;
+        (self
+            .m2
+            .iter()
+            .map(|m2| (m2 / n).max(0.0).sqrt())
+            .sum::<f64>()
+            / GAIT_DIM as f64) as f32
+    }
 }
 
 impl core::fmt::Debug for MazeAnt {
@@ -322,6 +371,7 @@ impl MazeAnt {
             steps: 0,
             done: false,
             rng: seeded_rng(0),
+            gait: Gait::EMPTY,
             config,
         };
         let s = ant.default_posture(ant.config.start);
@@ -662,6 +712,8 @@ impl MazeAnt {
         self.build(s);
         self.steps = 0;
         self.done = false;
+        self.gait = Gait::EMPTY;
+        self.gait.push(&self.observation()[..GAIT_DIM]);
     }
 }
 
@@ -861,12 +913,30 @@ impl Env for MazeAnt {
         let terminated = (x - g[0]).powi(2) + (y - g[1]).powi(2) < r * r;
         let truncated = !terminated && self.steps >= self.config.horizon;
         self.done = terminated || truncated;
+        let observation = self.observation();
+        self.gait.push(&observation[..GAIT_DIM]);
         Ok(Step {
-            observation: self.observation(),
+            observation,
             reward: if terminated { 1.0 } else { 0.0 },
             terminated,
             truncated,
         })
+    }
+
+    fn gait_std(&self) -> Option<f32> {
+        Some(self.gait.std())
+    }
+}
+
+impl MovableGoal for MazeAnt {
+    fn goal(&self) -> [f32; 2] {
+        self.config.goal
+    }
+
+    fn set_goal(&mut self, goal: [f32; 2]) -> Result<(), InvalidState> {
+        super::check_goal(goal)?;
+        self.config.goal = goal;
+        Ok(())
     }
 }
 
@@ -1094,6 +1164,43 @@ mod tests {
         let out = ant.step(&[0.0; NUM_JOINTS]).unwrap();
         assert!(!out.terminated);
         assert_eq!(out.reward, 0.0);
+    }
+
+    #[test]
+    fn a_moved_goal_is_where_the_episode_succeeds_and_bad_goals_are_refused() {
+        let mut ant = MazeAnt::default();
+        ant.set_goal([0.125, 0.78]).unwrap();
+        ant.reset(Some(0));
+        let out = ant.step(&[0.0; NUM_JOINTS]).unwrap();
+        assert!(out.terminated && out.reward == 1.0);
+        for bad in [[f32::NAN, 0.5], [0.5, 1.01], [-0.2, 0.5]] {
+            assert!(ant.set_goal(bad).is_err());
+            assert_eq!(ant.goal(), [0.125, 0.78]);
+        }
+    }
+
+    #[test]
+    fn gait_std_is_zero_at_the_start_and_grows_when_the_ant_flails() {
+        let mut ant = MazeAnt::default();
+        ant.reset(Some(0));
+        assert_eq!(ant.gait_std(), Some(0.0));
+        // Idle: the ant only sags into its rest posture (hips to their limit, ankles down).
+        for _ in 0..50 {
+            ant.step(&[0.0; NUM_JOINTS]).unwrap();
+        }
+        let idle = ant.gait_std().unwrap();
+        let mut rng = seeded_rng(4);
+        ant.reset(None);
+        for _ in 0..50 {
+            ant.step(&random_action(&mut rng)).unwrap();
+        }
+        let random = ant.gait_std().unwrap();
+        // Measured: 0.072 idle, 0.233 under random torques.
+        assert!(idle.is_finite() && idle > 0.0 && idle < 0.1, "idle {idle}");
+        assert!(random > 2.0 * idle, "{random} vs {idle} idle");
+        // A new episode starts a new statistic.
+        ant.set_generator_state(&[0.125, 0.5]).unwrap();
+        assert_eq!(ant.gait_std(), Some(0.0));
     }
 
     #[test]

@@ -12,6 +12,7 @@
 //! `reset(None)` keeps drawing from the current stream (Gymnasium's convention).
 
 pub mod coop_nav;
+pub mod goal_conditioned;
 pub mod maze;
 pub mod maze_ant;
 pub mod render;
@@ -218,6 +219,34 @@ pub trait Env: StartStates {
     fn observation(&self) -> Vec<f32>;
     /// Advances one step; a refused action changes nothing.
     fn step(&mut self, action: &[f32]) -> Result<Step, ActionError>;
+    /// For envs with a body, the standard deviation of its gait over the current episode so
+    /// far (Maze Ant, paper Fig. 8; see `maze_ant`); `None` (the default) for the others.
+    fn gait_std(&self) -> Option<f32> {
+        None
+    }
+}
+
+/// A single-goal env whose goal can be moved: what a goal curriculum (Goal GAN, through
+/// [`goal_conditioned::GoalConditioned`]) needs. Goals are normalised `(x, y)` positions.
+pub trait MovableGoal {
+    /// The current goal.
+    fn goal(&self) -> [f32; 2];
+    /// Moves the goal; it holds from the next step on. Refused (goal unchanged) when a
+    /// component is not finite or lies outside `[0, 1]`.
+    fn set_goal(&mut self, goal: [f32; 2]) -> Result<(), InvalidState>;
+}
+
+/// Checks that a goal is finite and inside the `[0,1]^2` field.
+pub(crate) fn check_goal(goal: [f32; 2]) -> Result<(), InvalidState> {
+    check_finite(&goal, 2)?;
+    if goal.iter().all(|v| (0.0..=1.0).contains(v)) {
+        Ok(())
+    } else {
+        Err(InvalidState::OutsideField {
+            x: goal[0],
+            y: goal[1],
+        })
+    }
 }
 
 /// A multi-agent environment, shaped like PettingZoo's parallel API.

@@ -1,4 +1,4 @@
-//! Start-state methods: where each training episode begins. GENE and the baselines share the
+//! Start-state methods: where each training episode begins (for Goal GAN, with which goal). GENE and the baselines share the
 //! one small [`StartStrategy`] trait, so each method is one file and the experiment runner
 //! drives them all the same way. (RND and HER change the learner, not the start, and hook in
 //! there instead.) [`Rcg`] also needs the environment's dynamics for its random walks: it takes
@@ -8,12 +8,14 @@ use rand_core::RngCore;
 
 pub mod demonstration;
 pub mod gene;
+pub mod goal_gan;
 pub mod history;
 pub mod rcg;
 pub mod uniform;
 
 pub use demonstration::Demonstration;
 pub use gene::{Gene, GeneConfig, HIDDEN, MAX_STATE_DIM, RefitReport, StageTimes};
+pub use goal_gan::{GoalGan, GoalGanConfig};
 pub use history::History;
 pub use rcg::{EnvWalk, ParallelEnvWalk, RandomWalk, Rcg, RcgConfig, RoundReport};
 pub use uniform::Uniform;
@@ -60,6 +62,9 @@ pub enum StartError {
     /// The environment refused an action (a random walk's step).
     #[error("environment refused an action: {0}")]
     Action(#[from] crate::env::ActionError),
+    /// A network (Goal GAN's) failed.
+    #[error("network: {0}")]
+    Nn(#[from] crate::nn::NnError),
 }
 
 /// What every start-state method does: watch the states of the current episode, learn from its
