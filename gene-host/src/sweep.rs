@@ -338,7 +338,10 @@ fn eval_curve(dir: &Path, budget: usize) -> Result<Vec<f64>, OutputError> {
 /// - `episodes_vs_agents.png` (Fig. 10): episodes to solve against the agent count, when
 ///   several counts were swept;
 /// - `start_distance_maze_{gene,gene-e}.png` (Fig. 4 as a number): per seed, the median
-///   shortest-path distance to the goal of each refit's generated starts.
+///   shortest-path distance to the goal of each refit's generated starts;
+/// - `generated_starts_{env}_{method}.png` (Figs. 4 and 6) for GENE's variants: the
+///   generated starts and `f0`, `f1`, `f` at four refits of the lowest seed's run
+///   ([`crate::experiment::plot_run`]).
 pub fn plot_sweep(
     out: &Path,
     spec: &SweepSpec,
@@ -537,6 +540,31 @@ pub fn plot_sweep(
         let path = out.join(format!("start_distance_maze_{method}.png"));
         chart.write_png(&path, 720, 420)?;
         written.push(path);
+    }
+    // Figs. 4 and 6: GENE's generated starts and f0, f1, f at four refits, from the run of
+    // the lowest seed at `p_main` (`gene plot` draws the same for any run).
+    for &env in &spec.envs {
+        let (name, agents) = env_key(env);
+        for method in ["gene", "gene-e", "gene-high-dim"] {
+            let Some(run) = rows
+                .iter()
+                .filter(|r| {
+                    r.env == name && r.agents == agents && r.method == method && r.p == p_main
+                })
+                .min_by_key(|r| r.seed)
+            else {
+                continue;
+            };
+            let drawn = crate::experiment::plot_run(&out.join(&run.dir))?;
+            if let Some(figure) = drawn.iter().find(|f| f.ends_with("generated_starts.png")) {
+                let path = out.join(format!("generated_starts_{}_{method}.png", env_file(env)));
+                std::fs::copy(figure, &path).map_err(|source| OutputError::Io {
+                    path: path.clone(),
+                    source,
+                })?;
+                written.push(path);
+            }
+        }
     }
     let counts: Vec<usize> = spec
         .envs

@@ -1,0 +1,19 @@
+#!/bin/sh
+# Reruns the three sweeps behind README's claims table ("The paper's claims, rerun") and
+# rewrites results/{maze,coop-nav,maze-ant}: summary.csv, summary.md and the figures. Run from
+# the repository root. Runs already done (a result.json in their directory) are skipped, so an
+# interrupted run resumes. About 75 min with 2 jobs on a 2-core machine.
+#   JOBS=N   parallel runs (default: all cores)
+#   GENE=... the gene binary (default: built here in release mode)
+set -eu
+if [ -z "${GENE:-}" ]; then
+    cargo build --release -q -p gene-host --bin gene
+    GENE=target/release/gene
+fi
+JOBS=${JOBS:-$(nproc)}
+"$GENE" sweep --env maze --methods gene,gene-e,uniform,history,demonstration,rcg,rnd,none \
+    --seeds 5 --p 0.2,0.4,0.6,0.8,1.0 --jobs "$JOBS" --out results/maze
+"$GENE" sweep --env coop-nav --agents 2,3,4 --methods gene,uniform,rcg,demonstration,her,none \
+    --seeds 5 --p 0.8 --jobs "$JOBS" --out results/coop-nav
+"$GENE" sweep --env maze-ant --methods gene,gene-high-dim,uniform,rcg,goal-gan,none \
+    --seeds 5 --p 0.8 --max-episodes 500 --jobs "$JOBS" --out results/maze-ant
