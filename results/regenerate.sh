@@ -11,7 +11,7 @@ if [ -z "${GENE:-}" ]; then
     GENE=target/release/gene
 fi
 JOBS=${JOBS:-$(nproc)}
-"$GENE" sweep --env maze --methods gene,gene-e,uniform,history,demonstration,rcg,rnd,none \
+"$GENE" sweep --env maze --methods gene,gene-e,uniform,history,demonstration,rcg,rnd,goal-gan,none \
     --seeds 5 --p 0.2,0.4,0.6,0.8,1.0 --jobs "$JOBS" --out results/maze
 "$GENE" sweep --env coop-nav --agents 2,3,4 --methods gene,uniform,rcg,demonstration,her,none \
     --seeds 5 --p 0.8 --jobs "$JOBS" --out results/coop-nav

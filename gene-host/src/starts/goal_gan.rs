@@ -284,8 +284,10 @@ impl GoalGan {
             ));
         }
         let labels = vec![true; pretrain.len()];
-        for _ in 0..gan.config.pretrain_steps {
-            gan.gan_step(&pretrain, &labels)?;
+        if !pretrain.is_empty() {
+            for _ in 0..gan.config.pretrain_steps {
+                gan.gan_step(&pretrain, &labels)?;
+            }
         }
         gan.new_iteration()?;
         Ok(gan)
@@ -708,6 +710,12 @@ mod tests {
             assert!(GoalGan::new(vec![0.0; 2], vec![1.0; 2], c, |_| true).is_err());
         }
         assert!(GoalGan::new(vec![0.0; 2], vec![1.0; 2], small(0), |_| false).is_err());
+        // No pretraining set: nothing to pretrain on, and that is not an error.
+        let none = GoalGanConfig {
+            pretrain_goals: 0,
+            ..small(0)
+        };
+        assert!(GoalGan::new(vec![0.0; 2], vec![1.0; 2], none, |_| true).is_ok());
         assert!(GoalGan::new(vec![1.0; 2], vec![1.0; 2], small(0), |_| true).is_err());
     }
 }
