@@ -1201,6 +1201,8 @@ struct Starts {
     gene: Option<crate::starts::Gene>,
     other: Box<dyn StartStrategy>,
     demonstration: Option<Vec<Vec<f32>>>,
+    /// Time building it took (Goal GAN's pretraining, mostly), seconds: generator time.
+    build_s: f64,
 }
 
 impl Starts {
@@ -1218,10 +1220,12 @@ impl Starts {
             Demonstration, GeneConfig, GoalGan, GoalGanConfig, History, InitialOnly, RcgConfig,
             Uniform,
         };
+        let clock = Instant::now();
         let mut out = Self {
             gene: None,
             other: Box::new(InitialOnly),
             demonstration: None,
+            build_s: 0.0,
         };
         match spec.method {
             MethodKind::Gene | MethodKind::GeneE | MethodKind::GeneHighDim => {
@@ -1277,6 +1281,7 @@ impl Starts {
                 out.demonstration = Some(demo);
             }
         }
+        out.build_s = clock.elapsed().as_secs_f64();
         Ok(out)
     }
 
@@ -1332,7 +1337,7 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
         }
     }
     let goal_gan = spec.method == MethodKind::GoalGan;
-    let (outcome, mut starts) = match spec.env {
+    let (mut outcome, mut starts) = match spec.env {
         EnvKind::Maze | EnvKind::MazeAnt => {
             let (mut env, checker): (Box<dyn Env>, Box<dyn StartStates + Send>) = match spec.env {
                 EnvKind::Maze => (
@@ -1433,6 +1438,7 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
             (outcome, starts)
         }
     };
+    outcome.time.generator_s += starts.build_s;
     let (refits, refusal_rate) = match &starts.gene {
         Some(g) => (g.refits().to_vec(), Some(g.refusal_rate())),
         None => (Vec::new(), None),

@@ -313,6 +313,9 @@ pub fn summary_table(rows: &[SummaryRow]) -> String {
     s
 }
 
+/// Reads one per-episode curve from a run directory, given the sweep's budget.
+type CurveReader<'a> = dyn Fn(&Path, usize) -> Result<Vec<f64>, OutputError> + 'a;
+
 /// Per-episode evaluation success of one run (`curve.csv`), extended to `budget` episodes:
 /// after a run stopped because it was solved, its evaluations count as successes.
 fn eval_curve(dir: &Path, budget: usize) -> Result<Vec<f64>, OutputError> {
@@ -412,49 +415,48 @@ pub fn plot_sweep(
     // Per method at `p_main`, the mean ± std over seeds of a per-episode curve that `curve`
     // reads from a run directory (given the budget); at each episode over the runs whose
     // curves reach it. Methods without data are left out.
-    let curve_series = |env: EnvKind,
-                        curve: &dyn Fn(&Path, usize) -> Result<Vec<f64>, OutputError>|
-     -> Result<Vec<Series>, OutputError> {
-        let (name, agents) = env_key(env);
-        let mut series = Vec::new();
-        for &m in &methods {
-            let runs: Vec<&SummaryRow> = rows
-                .iter()
-                .filter(|r| {
-                    r.env == name
-                        && r.agents == agents
-                        && r.method == m
-                        && (fixed(m) || r.p == p_main)
-                })
-                .collect();
-            let Some(budget) = runs.iter().map(|r| r.budget).max() else {
-                continue;
-            };
-            let curves = runs
-                .iter()
-                .map(|r| curve(&out.join(&r.dir), budget))
-                .collect::<Result<Vec<_>, _>>()?;
-            let stride = (budget / 200).max(1);
-            let (mut points, mut band) = (Vec::new(), Vec::new());
-            for e in (0..budget).step_by(stride) {
-                let at: Vec<f64> = curves.iter().filter_map(|c| c.get(e).copied()).collect();
-                if at.is_empty() {
+    let curve_series =
+        |env: EnvKind, curve: &CurveReader<'_>| -> Result<Vec<Series>, OutputError> {
+            let (name, agents) = env_key(env);
+            let mut series = Vec::new();
+            for &m in &methods {
+                let runs: Vec<&SummaryRow> = rows
+                    .iter()
+                    .filter(|r| {
+                        r.env == name
+                            && r.agents == agents
+                            && r.method == m
+                            && (fixed(m) || r.p == p_main)
+                    })
+                    .collect();
+                let Some(budget) = runs.iter().map(|r| r.budget).max() else {
                     continue;
+                };
+                let curves = runs
+                    .iter()
+                    .map(|r| curve(&out.join(&r.dir), budget))
+                    .collect::<Result<Vec<_>, _>>()?;
+                let stride = (budget / 200).max(1);
+                let (mut points, mut band) = (Vec::new(), Vec::new());
+                for e in (0..budget).step_by(stride) {
+                    let at: Vec<f64> = curves.iter().filter_map(|c| c.get(e).copied()).collect();
+                    if at.is_empty() {
+                        continue;
+                    }
+                    let (mean, std) = mean_std(&at);
+                    points.push([(e + 1) as f64, mean]);
+                    band.push(std);
                 }
-                let (mean, std) = mean_std(&at);
-                points.push([(e + 1) as f64, mean]);
-                band.push(std);
+                if !points.is_empty() {
+                    series.push(Series {
+                        label: m.to_string(),
+                        points,
+                        band: Some(band),
+                    });
+                }
             }
-            if !points.is_empty() {
-                series.push(Series {
-                    label: m.to_string(),
-                    points,
-                    band: Some(band),
-                });
-            }
-        }
-        Ok(series)
-    };
+            Ok(series)
+        };
     for &env in &spec.envs {
         let series = curve_series(env, &|dir, budget| {
             eval_curve(dir, budget).map(|c| moving_average(&c, 100))
