@@ -606,6 +606,8 @@ mod tests {
                     method == MethodKind::Demonstration
                 );
                 assert!(result.refits.is_empty() && result.refusal_rate.is_none());
+                // RCG reports its rounds (none finished yet in 4 episodes); the others nothing.
+                assert_eq!(result.method_report.is_array(), method == MethodKind::Rcg);
             }
         }
         // Goal GAN sets goals (the generator slice of its goal-conditioned view) on every
@@ -622,6 +624,7 @@ mod tests {
                 .iter()
                 .all(|e| e.eval_success.is_some() && e.eval_gait_std.is_none())
         );
+        assert!(result.method_report.is_array());
         // RND changes the reward, not the start.
         let mut spec = RunSpec::new(EnvKind::Maze, MethodKind::Rnd, 3);
         spec.loop_config.max_episodes = 3;
@@ -834,6 +837,9 @@ pub struct RunResult {
     pub refusal_rate: Option<f64>,
     /// The Demonstration baseline's trajectory (generator states), when it ran.
     pub demonstration: Option<Vec<Vec<f32>>>,
+    /// The start method's own record ([`StartStrategy::report`]: Goal GAN's iterations, RCG's
+    /// rounds), `null` for the others.
+    pub method_report: serde_json::Value,
 }
 
 /// Errors of writing or reading a run directory.
@@ -876,7 +882,8 @@ pub(crate) fn read_file(path: &std::path::Path) -> Result<String, OutputError> {
 }
 
 /// Write `result.json` (the whole spec, `solved`, `episodes_to_solve`, wall time, the Table 1
-/// time split, the refusal rate, one summary per refit), `curve.csv` (per episode: success,
+/// time split, the refusal rate, one summary per refit, the start method's own record as
+/// `method_report`), `curve.csv` (per episode: success,
 /// started from a generated state, evaluation success) and `refits.json` (generated starts and
 /// density profiles per refit, for `gene plot`) into `dir`.
 pub fn write_results(
@@ -915,6 +922,7 @@ pub fn write_results(
         "time_split_share": {"interaction": share(o.time.interaction_s), "rl_update": share(o.time.rl_update_s),
                               "generator": share(o.time.generator_s)},
         "refused_starts": o.refused_starts,
+        "method_report": result.method_report,
         "generator_refusal_rate": result.refusal_rate,
         "refits": refits,
     });
@@ -1447,6 +1455,7 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
         outcome,
         refits,
         refusal_rate,
+        method_report: starts.strategy().report(),
         demonstration: starts.demonstration.take(),
     })
 }

@@ -155,6 +155,8 @@ struct Trial {
 pub struct IterationReport {
     /// 1-based iteration.
     pub iteration: usize,
+    /// Episodes ended (target-goal ones included) when it closed.
+    pub episode: u64,
     /// Goals labelled good (success rate in `[r_min, r_max]`).
     pub good: usize,
     /// Goals that were always reached.
@@ -188,6 +190,8 @@ pub struct GoalGan {
     running: Option<usize>,
     /// Whether the running episode's first observed state was checked.
     checked: bool,
+    /// Episodes ended so far.
+    episodes: u64,
     old: Reservoir,
     reports: Vec<IterationReport>,
 }
@@ -265,6 +269,7 @@ impl GoalGan {
             slot: 0,
             running: None,
             checked: false,
+            episodes: 0,
             old: Reservoir::new(dim, config.old_goal_capacity),
             reports: Vec::new(),
             center,
@@ -485,6 +490,7 @@ impl GoalGan {
         }
         self.reports.push(IterationReport {
             iteration: self.reports.len() + 1,
+            episode: self.episodes,
             good: labels.iter().filter(|&&g| g).count(),
             mastered: self
                 .trials
@@ -519,6 +525,7 @@ impl StartStrategy for GoalGan {
     }
 
     fn end_episode(&mut self, success: bool) -> Result<(), StartError> {
+        self.episodes += 1;
         let Some(i) = self.running.take() else {
             return Ok(());
         };
@@ -529,6 +536,18 @@ impl StartStrategy for GoalGan {
             self.finish_iteration()?;
         }
         Ok(())
+    }
+
+    /// One line per iteration: goals, good ones, always-reached ones, the last LSGAN losses.
+    fn report(&self) -> serde_json::Value {
+        self.reports
+            .iter()
+            .map(|r| {
+                serde_json::json!({"iteration": r.iteration, "episode": r.episode, "goals": r.goals,
+                    "good": r.good, "mastered": r.mastered,
+                    "discriminator_loss": r.discriminator_loss, "generator_loss": r.generator_loss})
+            })
+            .collect()
     }
 
     fn next_start(&mut self, rng: &mut dyn RngCore) -> Start {
@@ -670,6 +689,10 @@ mod tests {
         assert_eq!(gan.reports().len(), 1);
         let r = gan.reports()[0];
         assert_eq!((r.goals, r.good, r.mastered), (n, n.div_ceil(2), 0));
+        assert_eq!(r.episode, (n * per) as u64);
+        let report = gan.report();
+        assert_eq!(report[0]["good"], n.div_ceil(2));
+        assert_eq!(report[0]["episode"], n * per);
         // Interleaved: the same n goals in the same order, `per` times.
         for k in n..n * per {
             assert_eq!(handed[k], handed[k % n]);

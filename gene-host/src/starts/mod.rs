@@ -78,6 +78,11 @@ pub trait StartStrategy {
     fn end_episode(&mut self, success: bool) -> Result<(), StartError>;
     /// Where the next episode starts.
     fn next_start(&mut self, rng: &mut dyn RngCore) -> Start;
+    /// What the method decided over the run so far, for `result.json` (Goal GAN's iterations,
+    /// RCG's rounds); `null` for methods with nothing to say (the default).
+    fn report(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
 }
 
 /// A uniform reservoir of states with a runtime capacity and dimension (Vitter's algorithm R,

@@ -571,6 +571,17 @@ impl StartStrategy for Rcg {
         "rcg"
     }
 
+    /// One line per round: walk length, starts kept as good, too hard, too easy.
+    fn report(&self) -> serde_json::Value {
+        self.rounds
+            .iter()
+            .map(|r| {
+                serde_json::json!({"round": r.round, "episode": r.episode, "walk_steps": r.walk_steps,
+                    "starts": r.probes.len(), "good": r.good, "too_hard": r.too_hard, "too_easy": r.too_easy})
+            })
+            .collect()
+    }
+
     fn observe(&mut self, state: &[f32]) -> Result<(), StartError> {
         check_state(state, self.dim)
     }
