@@ -544,6 +544,51 @@ mod tests {
     }
 
     #[test]
+    fn curve_csv_round_trips_and_the_older_five_column_form_still_reads() {
+        let dir = std::env::temp_dir().join(format!("gene-curve-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let records = [
+            EpisodeRecord {
+                episode: 1,
+                success: false,
+                generated_start: true,
+                eval_success: Some(false),
+                steps: 50,
+                eval_gait_std: Some(0.25),
+            },
+            EpisodeRecord {
+                episode: 2,
+                success: true,
+                generated_start: false,
+                eval_success: None,
+                steps: 7,
+                eval_gait_std: None,
+            },
+        ];
+        std::fs::write(dir.join("curve.csv"), curve_csv(&records)).unwrap();
+        let rows = read_curve(&dir).unwrap();
+        assert_eq!(rows.len(), 2);
+        assert_eq!(
+            (rows[0].generated, rows[0].eval, rows[0].eval_gait_std),
+            (1.0, Some(0.0), Some(0.25))
+        );
+        assert_eq!(
+            (rows[1].success, rows[1].eval, rows[1].eval_gait_std),
+            (1.0, None, None)
+        );
+        // Written before the gait column existed.
+        let old = "episode,success,generated_start,eval_success,steps\n1,0,1,1,50\n";
+        std::fs::write(dir.join("curve.csv"), old).unwrap();
+        let rows = read_curve(&dir).unwrap();
+        assert_eq!((rows[0].eval, rows[0].eval_gait_std), (Some(1.0), None));
+        for bad in ["h\n1,0,1\n", "h\n1,0,x,1,50,\n"] {
+            std::fs::write(dir.join("curve.csv"), bad).unwrap();
+            assert!(matches!(read_curve(&dir), Err(OutputError::Format { .. })));
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn a_policy_that_never_succeeds_uses_the_whole_budget() {
         let mut env = Maze::serpentine_for_tests(crate::env::maze::WallContact::Slide);
         let mut agent = scripted(true);

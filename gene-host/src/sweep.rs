@@ -773,6 +773,39 @@ mod tests {
     }
 
     #[test]
+    fn the_gait_figure_is_drawn_for_maze_ant_only() {
+        let dir = std::env::temp_dir().join(format!("gene-sweep-ant-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let spec = SweepSpec {
+            envs: vec![EnvKind::MazeAnt],
+            methods: vec![MethodKind::None],
+            seeds: 1,
+            ps: vec![0.8],
+            max_episodes: Some(2),
+            k: None,
+        };
+        let runs = spec.runs();
+        assert!(run_all(&runs, &dir, 1, (0, 1), &|_, _| {}).is_empty());
+        let rows = summarize(&runs, &dir);
+        let figures = plot_sweep(&dir, &spec, &rows, &[]).unwrap();
+        let names: Vec<String> = figures
+            .iter()
+            .map(|f| f.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(
+            names,
+            ["learning_curves_maze-ant.png", "gait_std_maze-ant.png"]
+        );
+        let curve = read_curve(&dir.join(&runs[0].dir)).unwrap();
+        assert!(
+            curve
+                .iter()
+                .all(|r| r.eval_gait_std.is_some_and(|g| g > 0.0))
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn mean_std_is_the_sample_estimate() {
         let (m, s) = mean_std(&[1.0, 2.0, 3.0, 4.0]);
         assert_eq!(m, 2.5);
