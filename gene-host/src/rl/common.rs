@@ -39,6 +39,15 @@ pub fn relu_mlp(
     Ok(net)
 }
 
+/// Checks that a reward is finite.
+pub fn check_reward(reward: f32) -> Result<(), RlError> {
+    if reward.is_finite() {
+        Ok(())
+    } else {
+        Err(RlError::BadInput(format!("reward {reward} is not finite")))
+    }
+}
+
 /// Checks that `x` has `expected` finite components.
 pub fn check_vector(what: &str, x: &[f32], expected: usize) -> Result<(), RlError> {
     if x.len() != expected {

@@ -12,9 +12,9 @@ use nalgebra::DMatrix;
 use rand_core::RngCore;
 
 use super::common::{
-    GaussianPolicy, HALF_LN_TWO_PI, PendingStep, RolloutBuffer, RunningMeanStd, check_vector,
-    clip_unit, columns, forward, gae, gather, gaussian_entropy, normalize, permutation, relu_mlp,
-    squash_unit,
+    GaussianPolicy, HALF_LN_TWO_PI, PendingStep, RolloutBuffer, RunningMeanStd, check_reward,
+    check_vector, clip_unit, columns, forward, gae, gather, gaussian_entropy, normalize,
+    permutation, relu_mlp, squash_unit,
 };
 use super::{Agent, RlError, UpdateStats};
 use crate::nn::{Adam, AdamConfig, Mlp, NnError, Workspace, clip_grad_norm, clip_grad_norm_many};
@@ -617,9 +617,7 @@ impl Agent for Ppo {
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError> {
         let pending = self.pending.take()?;
-        if !reward.is_finite() {
-            return Err(RlError::BadInput(format!("reward {reward} is not finite")));
-        }
+        check_reward(reward)?;
         check_vector("next observation", next_obs, self.policy.obs_dim())?;
         self.buffer
             .push(&pending, reward, next_obs, (terminated, truncated));

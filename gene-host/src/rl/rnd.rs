@@ -43,7 +43,9 @@
 use nalgebra::DMatrix;
 use rand_core::RngCore;
 
-use super::common::{RunningMeanStd, check_vector, columns, gather, permutation, relu_mlp};
+use super::common::{
+    RunningMeanStd, check_reward, check_vector, columns, gather, permutation, relu_mlp,
+};
 use super::{Agent, RlError, UpdateStats};
 use crate::nn::{Adam, AdamConfig, Mlp, NnError, Workspace};
 
@@ -425,9 +427,7 @@ impl<A: Agent> Agent for Rnd<A> {
         truncated: bool,
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError> {
-        if !reward.is_finite() {
-            return Err(RlError::BadInput(format!("reward {reward} is not finite")));
-        }
+        check_reward(reward)?;
         check_vector("next observation", next_obs, self.bonus.obs_dim)?;
         let (raw, intrinsic) = self.bonus.peek(next_obs)?;
         let shaped = reward + self.bonus.config.coef * intrinsic;

@@ -17,9 +17,9 @@ use nalgebra::DMatrix;
 use rand_core::RngCore;
 
 use super::common::{
-    GaussianPolicy, Pending, PendingStep, RolloutBuffer, RunningMeanStd, check_vector, clip_unit,
-    columns, forward, gae, gather, gaussian_entropy, mean_batch_kl, normalize, permutation,
-    relu_mlp,
+    GaussianPolicy, Pending, PendingStep, RolloutBuffer, RunningMeanStd, check_reward,
+    check_vector, clip_unit, columns, forward, gae, gather, gaussian_entropy, mean_batch_kl,
+    normalize, permutation, relu_mlp,
 };
 use super::{Agent, RlError, UpdateStats};
 use crate::nn::{Adam, AdamConfig, Mlp, NnError, Workspace};
@@ -525,9 +525,7 @@ impl Agent for Trpo {
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError> {
         let pending = self.pending.take()?;
-        if !reward.is_finite() {
-            return Err(RlError::BadInput(format!("reward {reward} is not finite")));
-        }
+        check_reward(reward)?;
         check_vector("next observation", next_obs, self.policy.obs_dim())?;
         self.buffer
             .push(&pending, reward, next_obs, (terminated, truncated));
