@@ -288,11 +288,9 @@ impl GoalGan {
                 "no valid goal found in the goal box for pretraining",
             ));
         }
-        let labels = vec![true; pretrain.len()];
         if !pretrain.is_empty() {
-            for _ in 0..gan.config.pretrain_steps {
-                gan.gan_step(&pretrain, &labels)?;
-            }
+            let steps = gan.config.pretrain_steps;
+            gan.train_box(&pretrain, &vec![true; pretrain.len()], steps)?;
         }
         gan.new_iteration()?;
         Ok(gan)
@@ -348,9 +346,20 @@ impl GoalGan {
             check_state(g, self.dim())?;
         }
         let t: Vec<Vec<f32>> = goals.iter().map(|g| self.box_from_goal(g)).collect();
+        self.train_box(&t, good, steps)
+    }
+
+    /// `steps` LSGAN steps on non-empty labelled goals in box coordinates; the last step's
+    /// losses (0 for no steps).
+    fn train_box(
+        &mut self,
+        t: &[Vec<f32>],
+        good: &[bool],
+        steps: usize,
+    ) -> Result<(f64, f64), StartError> {
         let mut losses = (0.0, 0.0);
         for _ in 0..steps {
-            losses = self.gan_step(&t, good)?;
+            losses = self.gan_step(t, good)?;
         }
         Ok(losses)
     }
@@ -481,10 +490,7 @@ impl GoalGan {
             .map(|tr| self.is_good(tr.successes as f64 / tr.episodes as f64))
             .collect();
         let t: Vec<Vec<f32>> = self.trials.iter().map(|tr| tr.t.clone()).collect();
-        let mut losses = (0.0, 0.0);
-        for _ in 0..self.config.gan_steps {
-            losses = self.gan_step(&t, &labels)?;
-        }
+        let losses = self.train_box(&t, &labels, self.config.gan_steps)?;
         for tr in &t {
             self.old.push(tr, &mut self.rng);
         }
