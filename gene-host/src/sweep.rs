@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use crate::experiment::{
-    EnvKind, MethodKind, OutputError, RunError, RunSpec, execute, read_curve, read_file,
+    CurveRow, EnvKind, MethodKind, OutputError, RunError, RunSpec, execute, read_curve, read_file,
     write_results,
 };
 use crate::plot::{Chart, Series, moving_average};
@@ -313,20 +313,16 @@ pub fn summary_table(rows: &[SummaryRow]) -> String {
     s
 }
 
-/// Reads one per-episode curve from a run directory, given the sweep's budget.
-type CurveReader<'a> = dyn Fn(&Path, usize) -> Result<Vec<f64>, OutputError> + 'a;
-
 /// Per-episode evaluation success of one run (`curve.csv`), extended to `budget` episodes:
 /// after a run stopped because it was solved, its evaluations count as successes.
-fn eval_curve(dir: &Path, budget: usize) -> Result<Vec<f64>, OutputError> {
-    let curve = read_curve(dir)?;
+fn eval_curve(curve: &[CurveRow], budget: usize) -> Vec<f64> {
     let mut ys: Vec<f64> = curve
         .iter()
         .map(|r| if r.eval == Some(1.0) { 1.0 } else { 0.0 })
         .collect();
     let solved_tail = !curve.is_empty() && ys.len() < budget;
     ys.resize(budget, if solved_tail { 1.0 } else { 0.0 });
-    Ok(ys)
+    ys
 }
 
 /// Writes the sweep's figures into `out` (`distances`: [`start_distances`] of the same rows) and
@@ -412,33 +408,40 @@ pub fn plot_sweep(
         .copied()
         .min_by(|a, b| (a - 0.8).abs().total_cmp(&(b - 0.8).abs()))
         .unwrap_or(0.8);
-    // Per method at `p_main`, the mean ± std over seeds of a per-episode curve that `curve`
-    // reads from a run directory (given the budget); at each episode over the runs whose
-    // curves reach it. Methods without data are left out.
-    let curve_series =
-        |env: EnvKind, curve: &CurveReader<'_>| -> Result<Vec<Series>, OutputError> {
-            let (name, agents) = env_key(env);
+    for &env in &spec.envs {
+        let (name, agents) = env_key(env);
+        // Per method at `p_main`: the budget and each run's `curve.csv`, read once for both
+        // figures.
+        let mut runs_of = Vec::new();
+        for &m in &methods {
+            let runs: Vec<&SummaryRow> = rows
+                .iter()
+                .filter(|r| {
+                    r.env == name
+                        && r.agents == agents
+                        && r.method == m
+                        && (fixed(m) || r.p == p_main)
+                })
+                .collect();
+            let Some(budget) = runs.iter().map(|r| r.budget).max() else {
+                continue;
+            };
+            let curves = runs
+                .iter()
+                .map(|r| read_curve(&out.join(&r.dir)))
+                .collect::<Result<Vec<_>, _>>()?;
+            runs_of.push((m, budget, curves));
+        }
+        // Per method, the mean ± std over seeds of the per-episode values `curve` takes from
+        // a run's curve (given the budget); at each episode over the runs whose values reach
+        // it. Methods without values are left out.
+        let curve_series = |curve: &dyn Fn(&[CurveRow], usize) -> Vec<f64>| -> Vec<Series> {
             let mut series = Vec::new();
-            for &m in &methods {
-                let runs: Vec<&SummaryRow> = rows
-                    .iter()
-                    .filter(|r| {
-                        r.env == name
-                            && r.agents == agents
-                            && r.method == m
-                            && (fixed(m) || r.p == p_main)
-                    })
-                    .collect();
-                let Some(budget) = runs.iter().map(|r| r.budget).max() else {
-                    continue;
-                };
-                let curves = runs
-                    .iter()
-                    .map(|r| curve(&out.join(&r.dir), budget))
-                    .collect::<Result<Vec<_>, _>>()?;
+            for (m, budget, runs) in &runs_of {
+                let curves: Vec<Vec<f64>> = runs.iter().map(|c| curve(c, *budget)).collect();
                 let stride = (budget / 200).max(1);
                 let (mut points, mut band) = (Vec::new(), Vec::new());
-                for e in (0..budget).step_by(stride) {
+                for e in (0..*budget).step_by(stride) {
                     let at: Vec<f64> = curves.iter().filter_map(|c| c.get(e).copied()).collect();
                     if at.is_empty() {
                         continue;
@@ -455,12 +458,9 @@ pub fn plot_sweep(
                     });
                 }
             }
-            Ok(series)
+            series
         };
-    for &env in &spec.envs {
-        let series = curve_series(env, &|dir, budget| {
-            eval_curve(dir, budget).map(|c| moving_average(&c, 100))
-        })?;
+        let series = curve_series(&|curve, budget| moving_average(&eval_curve(curve, budget), 100));
         if series.is_empty() {
             continue;
         }
@@ -479,18 +479,18 @@ pub fn plot_sweep(
         written.push(path);
         // Fig. 8: the gait's standard deviation in the evaluation episodes, where the env has
         // a gait.
-        let series = curve_series(env, &|dir, _| {
+        let series = curve_series(&|curve, _| {
             // One value per training episode: the latest evaluation's (none before the first).
             let mut last = None;
-            let gait: Vec<f64> = read_curve(dir)?
+            let gait: Vec<f64> = curve
                 .iter()
                 .filter_map(|r| {
                     last = r.eval_gait_std.or(last);
                     last
                 })
                 .collect();
-            Ok(moving_average(&gait, 50))
-        })?;
+            moving_average(&gait, 50)
+        });
         if series.is_empty() {
             continue;
         }
