@@ -163,6 +163,8 @@ pub struct SummaryRow {
     pub time_share: [f64; 3],
     /// Share of generated states the environment refused (GENE only).
     pub refusal_rate: Option<f64>,
+    /// GENE's `|B1|` at each refit, in order (empty for the other methods).
+    pub refit_successful: Vec<usize>,
 }
 
 impl SummaryRow {
@@ -208,6 +210,12 @@ impl SummaryRow {
                 num(&share["generator"], "time_split_share")?,
             ],
             refusal_rate: v["generator_refusal_rate"].as_f64(),
+            refit_successful: v["refits"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .map(|r| r["successful"].as_u64().unwrap_or(0) as usize)
+                .collect(),
         })
     }
 
@@ -636,9 +644,6 @@ pub fn start_distances(out: &Path, rows: &[SummaryRow]) -> Result<Vec<StartDista
         };
         let detail: serde_json::Value =
             serde_json::from_str(&text).map_err(|e| bad(&format!("not JSON: {e}")))?;
-        let summary: serde_json::Value =
-            serde_json::from_str(&read_file(&dir.join("result.json"))?)
-                .map_err(|e| bad(&format!("result.json: {e}")))?;
         let refits = detail["refits"].as_array().ok_or_else(|| bad("refits"))?;
         for (i, refit) in refits.iter().enumerate() {
             let mut d: Vec<f64> = refit["starts"]
@@ -659,7 +664,7 @@ pub fn start_distances(out: &Path, rows: &[SummaryRow]) -> Result<Vec<StartDista
                 dir: r.dir.clone(),
                 refit: refit["refit"].as_u64().unwrap_or(i as u64 + 1) as usize,
                 episode: refit["episode"].as_u64().unwrap_or(0) as usize,
-                successful: summary["refits"][i]["successful"].as_u64().unwrap_or(0) as usize,
+                successful: r.refit_successful.get(i).copied().unwrap_or(0),
                 median_distance: d[d.len() / 2],
                 start_distance,
             });
