@@ -12,8 +12,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use crate::experiment::{
-    CurveRow, EnvKind, MethodKind, OutputError, RunError, RunSpec, execute, read_curve, read_file,
-    write_results,
+    CurveRow, EnvKind, MethodKind, OutputError, RefitsRecord, RunError, RunRecord, RunSpec,
+    execute, read_curve, write_results,
 };
 use crate::plot::{Chart, Series, moving_average};
 
@@ -168,54 +168,27 @@ pub struct SummaryRow {
 }
 
 impl SummaryRow {
-    /// Reads `dir/result.json`.
+    /// Reads `dir/result.json` ([`RunRecord`]).
     pub fn read(dir: &Path) -> Result<Self, OutputError> {
-        let path = dir.join("result.json");
-        let text = read_file(&path)?;
-        let bad = |message: &str| OutputError::Format {
-            path: path.clone(),
-            message: message.to_string(),
-        };
-        let v: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| bad(&format!("not JSON: {e}")))?;
-        let config = &v["config"];
-        let num = |x: &serde_json::Value, what: &str| x.as_f64().ok_or_else(|| bad(what));
-        let share = &v["time_split_share"];
+        let r = RunRecord::read(dir)?;
+        let share = r.time_split_share;
         Ok(Self {
             dir: dir
                 .file_name()
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_default(),
-            env: config["env"]["name"]
-                .as_str()
-                .ok_or_else(|| bad("config.env.name"))?
-                .to_string(),
-            agents: config["env"]["agents"].as_u64().unwrap_or(1) as usize,
-            method: config["method"]
-                .as_str()
-                .ok_or_else(|| bad("config.method"))?
-                .to_string(),
-            p: num(&config["p"], "config.p")?,
-            seed: config["seed"].as_u64().ok_or_else(|| bad("config.seed"))?,
-            solved: v["solved"].as_bool().ok_or_else(|| bad("solved"))?,
-            episodes_to_solve: v["episodes_to_solve"].as_u64().map(|n| n as usize),
-            budget: config["loop_config"]["max_episodes"]
-                .as_u64()
-                .ok_or_else(|| bad("config.loop_config.max_episodes"))?
-                as usize,
-            wall_time_s: num(&v["wall_time_s"], "wall_time_s")?,
-            time_share: [
-                num(&share["interaction"], "time_split_share")?,
-                num(&share["rl_update"], "time_split_share")?,
-                num(&share["generator"], "time_split_share")?,
-            ],
-            refusal_rate: v["generator_refusal_rate"].as_f64(),
-            refit_successful: v["refits"]
-                .as_array()
-                .into_iter()
-                .flatten()
-                .map(|r| r["successful"].as_u64().unwrap_or(0) as usize)
-                .collect(),
+            env: r.config.env.name().to_string(),
+            agents: r.config.env.agents().unwrap_or(1),
+            method: r.config.method.name().to_string(),
+            p: r.config.p,
+            seed: r.config.seed,
+            solved: r.solved,
+            episodes_to_solve: r.episodes_to_solve,
+            budget: r.config.loop_config.max_episodes,
+            wall_time_s: r.wall_time_s,
+            time_share: [share.interaction, share.rl_update, share.generator],
+            refusal_rate: r.generator_refusal_rate,
+            refit_successful: r.refits.iter().map(|f| f.successful).collect(),
         })
     }
 
@@ -393,18 +366,18 @@ pub fn plot_sweep(
     };
     if spec.ps.len() > 1 {
         for &env in &spec.envs {
-            let (name, agents) = env_key(env);
+            let (name, agents) = (env.name(), env.agents().unwrap_or(1));
             let series = censored_series(&spec.ps, &|r, m, p| {
                 r.env == name && r.agents == agents && r.method == m && (fixed(m) || r.p == p)
             });
             let chart = Chart {
-                title: format!("{} episodes to solve (unsolved = budget)", env_label(env)),
+                title: format!("{} episodes to solve (unsolved = budget)", env.label()),
                 x_label: "p".into(),
                 y_label: "episodes".into(),
                 series,
                 y_range: None,
             };
-            let path = out.join(format!("episodes_vs_p_{}.png", env_file(env)));
+            let path = out.join(format!("episodes_vs_p_{}.png", env.file_name()));
             chart.write_png(&path, 720, 420)?;
             written.push(path);
         }
@@ -417,7 +390,7 @@ pub fn plot_sweep(
         .min_by(|a, b| (a - 0.8).abs().total_cmp(&(b - 0.8).abs()))
         .unwrap_or(0.8);
     for &env in &spec.envs {
-        let (name, agents) = env_key(env);
+        let (name, agents) = (env.name(), env.agents().unwrap_or(1));
         // Per method at `p_main`: the budget and each run's `curve.csv`, read once for both
         // figures.
         let mut runs_of = Vec::new();
@@ -475,14 +448,14 @@ pub fn plot_sweep(
         let chart = Chart {
             title: format!(
                 "{} evaluation success (p = {p_main}, mean +/- std over seeds)",
-                env_label(env)
+                env.label()
             ),
             x_label: "training episodes".into(),
             y_label: "success".into(),
             series,
             y_range: Some([0.0, 1.0]),
         };
-        let path = out.join(format!("learning_curves_{}.png", env_file(env)));
+        let path = out.join(format!("learning_curves_{}.png", env.file_name()));
         chart.write_png(&path, 720, 420)?;
         written.push(path);
         // Fig. 8: the gait's standard deviation in the evaluation episodes, where the env has
@@ -505,14 +478,14 @@ pub fn plot_sweep(
         let chart = Chart {
             title: format!(
                 "{} gait std in evaluation episodes (moving average over 50, mean +/- std over seeds)",
-                env_label(env)
+                env.label()
             ),
             x_label: "training episodes".into(),
             y_label: "gait std".into(),
             series,
             y_range: None,
         };
-        let path = out.join(format!("gait_std_{}.png", env_file(env)));
+        let path = out.join(format!("gait_std_{}.png", env.file_name()));
         chart.write_png(&path, 720, 420)?;
         written.push(path);
     }
@@ -554,7 +527,7 @@ pub fn plot_sweep(
     // Figs. 4 and 6: GENE's generated starts and f0, f1, f at four refits, from the run of
     // the lowest seed at `p_main` (`gene plot` draws the same for any run).
     for &env in &spec.envs {
-        let (name, agents) = env_key(env);
+        let (name, agents) = (env.name(), env.agents().unwrap_or(1));
         for method in ["gene", "gene-e", "gene-high-dim"] {
             let Some(run) = rows
                 .iter()
@@ -567,7 +540,7 @@ pub fn plot_sweep(
             };
             let drawn = crate::experiment::plot_run(&out.join(&run.dir))?;
             if let Some(figure) = drawn.iter().find(|f| f.ends_with("generated_starts.png")) {
-                let path = out.join(format!("generated_starts_{}_{method}.png", env_file(env)));
+                let path = out.join(format!("generated_starts_{}_{method}.png", env.file_name()));
                 std::fs::copy(figure, &path).map_err(|source| OutputError::Io {
                     path: path.clone(),
                     source,
@@ -579,10 +552,8 @@ pub fn plot_sweep(
     let counts: Vec<usize> = spec
         .envs
         .iter()
-        .filter_map(|e| match e {
-            EnvKind::CoopNav { agents } => Some(*agents),
-            _ => None,
-        })
+        .filter(|e| e.name() == "coop-nav")
+        .filter_map(|e| e.agents())
         .collect();
     if counts.len() > 1 {
         let counts: Vec<f64> = counts.iter().map(|&n| n as f64).collect();
@@ -636,24 +607,17 @@ pub fn start_distances(out: &Path, rows: &[SummaryRow]) -> Result<Vec<StartDista
     let mut result = Vec::new();
     for r in rows.iter().filter(|r| r.env == "maze") {
         let dir = out.join(&r.dir);
-        let path = dir.join("refits.json");
-        let Ok(text) = read_file(&path) else { continue };
-        let bad = |message: &str| OutputError::Format {
-            path: path.clone(),
-            message: message.to_string(),
-        };
-        let detail: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| bad(&format!("not JSON: {e}")))?;
-        let refits = detail["refits"].as_array().ok_or_else(|| bad("refits"))?;
-        for (i, refit) in refits.iter().enumerate() {
-            let mut d: Vec<f64> = refit["starts"]
-                .as_array()
-                .ok_or_else(|| bad("starts"))?
+        if !dir.join("refits.json").exists() {
+            continue;
+        }
+        let detail = RefitsRecord::read(&dir)?;
+        for (i, refit) in detail.refits.iter().enumerate() {
+            let mut d: Vec<f64> = refit
+                .starts
                 .iter()
-                .filter_map(|s| {
-                    let x = s.get(0)?.as_f64()? as f32;
-                    let y = s.get(1)?.as_f64()? as f32;
-                    maze.distance_to_goal([x, y]).map(f64::from)
+                .filter_map(|s| match s[..] {
+                    [x, y, ..] => maze.distance_to_goal([x, y]).map(f64::from),
+                    _ => None,
                 })
                 .collect();
             if d.is_empty() {
@@ -662,8 +626,8 @@ pub fn start_distances(out: &Path, rows: &[SummaryRow]) -> Result<Vec<StartDista
             d.sort_by(f64::total_cmp);
             result.push(StartDistance {
                 dir: r.dir.clone(),
-                refit: refit["refit"].as_u64().unwrap_or(i as u64 + 1) as usize,
-                episode: refit["episode"].as_u64().unwrap_or(0) as usize,
+                refit: refit.refit,
+                episode: refit.episode as usize,
                 successful: r.refit_successful.get(i).copied().unwrap_or(0),
                 median_distance: d[d.len() / 2],
                 start_distance,
@@ -685,35 +649,13 @@ pub fn start_distances_csv(rows: &[StartDistance]) -> String {
     s
 }
 
-fn env_key(env: EnvKind) -> (&'static str, usize) {
-    match env {
-        EnvKind::CoopNav { agents } => ("coop-nav", agents),
-        other => (other.name(), 1),
-    }
-}
-
-fn env_label(env: EnvKind) -> String {
-    match env {
-        EnvKind::Maze => "Maze".into(),
-        EnvKind::MazeAnt => "Maze Ant".into(),
-        EnvKind::CoopNav { agents } => format!("Coop. Nav. N = {agents}"),
-    }
-}
-
-fn env_file(env: EnvKind) -> String {
-    match env {
-        EnvKind::CoopNav { agents } => format!("coop-nav-{agents}"),
-        other => other.name().to_string(),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn spec() -> SweepSpec {
         SweepSpec {
-            envs: vec![EnvKind::Maze],
+            envs: vec![EnvKind::maze()],
             methods: vec![MethodKind::Gene, MethodKind::None],
             seeds: 2,
             ps: vec![0.4, 0.8],
@@ -782,7 +724,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("gene-sweep-ant-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let spec = SweepSpec {
-            envs: vec![EnvKind::MazeAnt],
+            envs: vec![EnvKind::maze_ant()],
             methods: vec![MethodKind::None],
             seeds: 1,
             ps: vec![0.8],

@@ -5,7 +5,7 @@ use gene_host::experiment::{EnvKind, MethodKind, RunResult, RunSpec, execute};
 
 fn run(seed: u64) -> RunResult {
     // Cooperative Navigation, 2 agents: GENE refits after episode 400 (T = 400).
-    let mut spec = RunSpec::new(EnvKind::CoopNav { agents: 2 }, MethodKind::Gene, seed);
+    let mut spec = RunSpec::new(EnvKind::coop_nav(2), MethodKind::Gene, seed);
     spec.loop_config.max_episodes = 420;
     spec.loop_config.stop_when_solved = false;
     execute(&spec, &mut |_, _, _| {}).expect("the run completes")

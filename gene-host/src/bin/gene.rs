@@ -11,8 +11,8 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use clap::{Parser, Subcommand, ValueEnum};
-use gene_host::experiment::{self, EnvKind, MethodKind, RunSpec};
+use clap::{Parser, Subcommand};
+use gene_host::experiment::{self, EnvEntry, EnvKind, MethodKind, RunSpec, registry};
 
 #[derive(Parser)]
 #[command(
@@ -39,18 +39,21 @@ enum Command {
     },
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-enum EnvArg {
-    Maze,
-    MazeAnt,
-    CoopNav,
+/// `--env`: a name of the environment registry.
+fn env_arg(name: &str) -> Result<&'static EnvEntry, String> {
+    registry::lookup(name).map_err(|e| e.to_string())
+}
+
+/// The environment of `entry` with `agents` (for a multi-agent one; its default if `None`).
+fn env_kind(entry: &'static EnvEntry, agents: Option<usize>) -> Result<EnvKind> {
+    Ok(EnvKind::new(entry.name, agents)?)
 }
 
 #[derive(clap::Args)]
 struct RunArgs {
     /// Environment (its base learner: maze PPO, maze-ant TRPO, coop-nav MADDPG).
-    #[arg(long, value_enum)]
-    env: EnvArg,
+    #[arg(long, value_parser = env_arg)]
+    env: &'static EnvEntry,
     /// Start-state method.
     #[arg(long, value_enum, default_value = "gene")]
     method: MethodKind,
@@ -60,9 +63,9 @@ struct RunArgs {
     /// Seed of everything random in the run.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Agents (Cooperative Navigation, 2..=4).
-    #[arg(long, default_value_t = 2)]
-    agents: usize,
+    /// Agents (Cooperative Navigation, 2..=4; default 2).
+    #[arg(long)]
+    agents: Option<usize>,
     /// Training-episode budget (default: the environment's).
     #[arg(long)]
     max_episodes: Option<usize>,
@@ -80,8 +83,8 @@ struct RunArgs {
 #[derive(clap::Args)]
 struct SweepArgs {
     /// Environment (its base learner: maze PPO, maze-ant TRPO, coop-nav MADDPG).
-    #[arg(long, value_enum)]
-    env: EnvArg,
+    #[arg(long, value_parser = env_arg)]
+    env: &'static EnvEntry,
     /// Start-state methods, comma-separated.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "gene,none")]
     methods: Vec<MethodKind>,
@@ -91,9 +94,9 @@ struct SweepArgs {
     /// Values of p, comma-separated (ignored by `none`, `rnd` and `her`).
     #[arg(long, value_delimiter = ',', default_value = "0.8")]
     p: Vec<f64>,
-    /// Agent counts for Cooperative Navigation, comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "2")]
-    agents: Vec<usize>,
+    /// Agent counts for Cooperative Navigation, comma-separated (default 2).
+    #[arg(long, value_delimiter = ',')]
+    agents: Option<Vec<usize>>,
     /// Training-episode budget per run (default: the environment's).
     #[arg(long)]
     max_episodes: Option<usize>,
@@ -123,14 +126,6 @@ fn main() -> Result<()> {
     }
 }
 
-fn env_kind(env: EnvArg, agents: usize) -> EnvKind {
-    match env {
-        EnvArg::Maze => EnvKind::Maze,
-        EnvArg::MazeAnt => EnvKind::MazeAnt,
-        EnvArg::CoopNav => EnvKind::CoopNav { agents },
-    }
-}
-
 fn sweep(a: SweepArgs) -> Result<()> {
     use gene_host::sweep::{
         SweepSpec, plot_sweep, run_all, start_distances, start_distances_csv, summarize,
@@ -145,9 +140,12 @@ fn sweep(a: SweepArgs) -> Result<()> {
     if a.p.iter().any(|p| !(0.0..=1.0).contains(p)) {
         bail!("--p values must lie in [0, 1]");
     }
-    let envs = match a.env {
-        EnvArg::CoopNav => a.agents.iter().map(|&n| env_kind(a.env, n)).collect(),
-        other => vec![env_kind(other, 0)],
+    let envs = match &a.agents {
+        Some(counts) => counts
+            .iter()
+            .map(|&n| env_kind(a.env, Some(n)))
+            .collect::<Result<Vec<_>>>()?,
+        None => vec![env_kind(a.env, None)?],
     };
     let spec = SweepSpec {
         envs,
@@ -218,7 +216,7 @@ fn sweep(a: SweepArgs) -> Result<()> {
 }
 
 fn run(a: RunArgs) -> Result<()> {
-    let env = env_kind(a.env, a.agents);
+    let env = env_kind(a.env, a.agents)?;
     let method = a.method;
     let mut spec = RunSpec::new(env, method, a.seed);
     spec.p = a.p;

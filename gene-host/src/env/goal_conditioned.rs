@@ -14,7 +14,9 @@
 //!
 //! Rewards and termination are the inner env's, at the current goal.
 
-use super::{ActionError, BoxSpace, Env, InvalidState, MovableGoal, StartStates, Step};
+use super::{
+    ActionError, BoxSpace, Env, EpisodeMetrics, InvalidState, MovableGoal, StartStates, Step,
+};
 
 /// An env whose goal is part of the observation and is what start-state methods set.
 #[derive(Debug, Clone)]
@@ -144,7 +146,9 @@ impl<E: Env + MovableGoal> Env for GoalConditioned<E> {
         step.observation = self.with_goal(std::mem::take(&mut step.observation));
         Ok(step)
     }
+}
 
+impl<E: EpisodeMetrics> EpisodeMetrics for GoalConditioned<E> {
     fn gait_std(&self) -> Option<f32> {
         self.inner.gait_std()
     }

@@ -14,8 +14,8 @@
 //! [`Layout::serpentine`] and [`Layout::s_maze`] are built in.
 
 use super::{
-    ActionError, BoxSpace, Env, InvalidState, MovableGoal, StartStates, Step, check_finite,
-    clamp_unit_action, seeded_rng, uniform_signed,
+    ActionError, BoxSpace, Env, EpisodeMetrics, InvalidState, MovableGoal, StartStates, Step,
+    check_finite, clamp_unit_action, seeded_rng, uniform_signed,
 };
 use thiserror::Error;
 
@@ -746,6 +746,9 @@ impl StartStates for Maze {
         self.set_state(slice)
     }
 }
+
+/// No body, no gait.
+impl EpisodeMetrics for Maze {}
 
 impl Env for Maze {
     fn observation_space(&self) -> BoxSpace {

@@ -40,15 +40,15 @@
 //! future of a set state does not depend on what the env did before.
 //!
 //! Gait (paper Fig. 8, "the standard deviation of the ant gait (the ant torso, e.g., the
-//! joints' positions and orientations, in an episode)"): [`Env::gait_std`] is the population
+//! joints' positions and orientations, in an episode)"): [`EpisodeMetrics::gait_std`] is the population
 //! standard deviation over the episode's states so far (its start included) of each of the
 //! first [`GAIT_DIM`] observation components (torso height, quaternion, joint angles), averaged
 //! over them. A steady crawl keeps it small; falling, flipping or flailing make it large.
 
 use super::maze::Rect;
 use super::{
-    ActionError, BoxSpace, Env, InvalidState, MovableGoal, StartStates, Step, check_finite,
-    clamp_unit_action, seeded_rng, uniform_signed,
+    ActionError, BoxSpace, Env, EpisodeMetrics, InvalidState, MovableGoal, StartStates, Step,
+    check_finite, clamp_unit_action, seeded_rng, uniform_signed,
 };
 use rapier3d::prelude::*;
 
@@ -922,7 +922,9 @@ impl Env for MazeAnt {
             truncated,
         })
     }
+}
 
+impl EpisodeMetrics for MazeAnt {
     fn gait_std(&self) -> Option<f32> {
         Some(self.gait.std())
     }

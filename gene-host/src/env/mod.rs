@@ -219,12 +219,23 @@ pub trait Env: StartStates {
     fn observation(&self) -> Vec<f32>;
     /// Advances one step; a refused action changes nothing.
     fn step(&mut self, action: &[f32]) -> Result<Step, ActionError>;
+}
+
+/// Measurements of the current episode that an env takes beside its reward, for the paper's
+/// figures. Apart from [`Env`]: learners never see them, only the experiment runner records
+/// them.
+pub trait EpisodeMetrics {
     /// For envs with a body, the standard deviation of its gait over the current episode so
     /// far (Maze Ant, paper Fig. 8; see `maze_ant`); `None` (the default) for the others.
     fn gait_std(&self) -> Option<f32> {
         None
     }
 }
+
+/// A single-agent env with its episode metrics: what the experiment runner trains on.
+pub trait MeasuredEnv: Env + EpisodeMetrics {}
+
+impl<T: Env + EpisodeMetrics + ?Sized> MeasuredEnv for T {}
 
 /// A single-goal env whose goal can be moved: what a goal curriculum (Goal GAN, through
 /// [`goal_conditioned::GoalConditioned`]) needs. Goals are normalised `(x, y)` positions.

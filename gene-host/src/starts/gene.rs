@@ -542,6 +542,14 @@ fn density_profile<const K: usize>(
 }
 
 impl StartStrategy for Gene {
+    fn refits(&self) -> &[RefitReport] {
+        Gene::refits(self)
+    }
+
+    fn refusal_rate(&self) -> Option<f64> {
+        Some(Gene::refusal_rate(self))
+    }
+
     fn name(&self) -> &'static str {
         match self.config.mode {
             Mode::Gene => "gene",

@@ -151,7 +151,8 @@ struct Trial {
 }
 
 /// What one iteration found.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct IterationReport {
     /// 1-based iteration.
     pub iteration: usize,
@@ -545,15 +546,8 @@ impl StartStrategy for GoalGan {
     }
 
     /// One line per iteration: goals, good ones, always-reached ones, the last LSGAN losses.
-    fn report(&self) -> serde_json::Value {
-        self.reports
-            .iter()
-            .map(|r| {
-                serde_json::json!({"iteration": r.iteration, "episode": r.episode, "goals": r.goals,
-                    "good": r.good, "mastered": r.mastered,
-                    "discriminator_loss": r.discriminator_loss, "generator_loss": r.generator_loss})
-            })
-            .collect()
+    fn report(&self) -> super::MethodReport {
+        super::MethodReport::GoalGan(self.reports.clone())
     }
 
     fn next_start(&mut self, rng: &mut dyn RngCore) -> Start {
@@ -696,9 +690,7 @@ mod tests {
         let r = gan.reports()[0];
         assert_eq!((r.goals, r.good, r.mastered), (n, n.div_ceil(2), 0));
         assert_eq!(r.episode, (n * per) as u64);
-        let report = gan.report();
-        assert_eq!(report[0]["good"], n.div_ceil(2));
-        assert_eq!(report[0]["episode"], n * per);
+        assert_eq!(gan.report(), crate::starts::MethodReport::GoalGan(vec![r]));
         // Interleaved: the same n goals in the same order, `per` times.
         for k in n..n * per {
             assert_eq!(handed[k], handed[k % n]);

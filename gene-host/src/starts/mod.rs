@@ -15,9 +15,9 @@ pub mod uniform;
 
 pub use demonstration::Demonstration;
 pub use gene::{Gene, GeneConfig, HIDDEN, MAX_STATE_DIM, RefitReport, StageTimes};
-pub use goal_gan::{GoalGan, GoalGanConfig};
+pub use goal_gan::{GoalGan, GoalGanConfig, IterationReport};
 pub use history::History;
-pub use rcg::{EnvWalk, ParallelEnvWalk, RandomWalk, Rcg, RcgConfig, RoundReport};
+pub use rcg::{EnvWalk, ParallelEnvWalk, RandomWalk, Rcg, RcgConfig, RoundReport, RoundSummary};
 pub use uniform::Uniform;
 
 /// Where the next episode starts.
@@ -79,10 +79,34 @@ pub trait StartStrategy {
     /// Where the next episode starts.
     fn next_start(&mut self, rng: &mut dyn RngCore) -> Start;
     /// What the method decided over the run so far, for `result.json` (Goal GAN's iterations,
-    /// RCG's rounds); `null` for methods with nothing to say (the default).
-    fn report(&self) -> serde_json::Value {
-        serde_json::Value::Null
+    /// RCG's rounds); [`MethodReport::None`] for methods with nothing to say (the default).
+    fn report(&self) -> MethodReport {
+        MethodReport::None
     }
+    /// The generator's refits so far (GENE's; empty, the default, for the other methods).
+    fn refits(&self) -> &[RefitReport] {
+        &[]
+    }
+    /// Share of generated states the environment refused (GENE's; `None`, the default, for
+    /// methods that do not generate states).
+    fn refusal_rate(&self) -> Option<f64> {
+        None
+    }
+}
+
+/// A start method's own record of what it decided, as `result.json` holds it
+/// (`{"kind": "rcg", "entries": [...]}`).
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", content = "entries", rename_all = "kebab-case")]
+#[non_exhaustive]
+pub enum MethodReport {
+    /// Nothing to report.
+    #[default]
+    None,
+    /// Goal GAN: one line per iteration.
+    GoalGan(Vec<goal_gan::IterationReport>),
+    /// RCG: one line per round.
+    Rcg(Vec<rcg::RoundSummary>),
 }
 
 /// A uniform reservoir of states with a runtime capacity and dimension (Vitter's algorithm R,

@@ -341,6 +341,40 @@ pub enum Seeds {
     Kept,
 }
 
+/// A finished round as `result.json` holds it: its counts, without the probes themselves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoundSummary {
+    /// 1 for the first round.
+    pub round: usize,
+    /// Episodes ended when the round closed.
+    pub episode: u64,
+    /// Random actions per walk that built this round.
+    pub walk_steps: usize,
+    /// Starts of the round.
+    pub starts: usize,
+    /// Starts with success rate in `[R_min, R_max]`.
+    pub good: usize,
+    /// Starts below `R_min`.
+    pub too_hard: usize,
+    /// Starts above `R_max`.
+    pub too_easy: usize,
+}
+
+impl From<&RoundReport> for RoundSummary {
+    fn from(r: &RoundReport) -> Self {
+        Self {
+            round: r.round,
+            episode: r.episode,
+            walk_steps: r.walk_steps,
+            starts: r.probes.len(),
+            good: r.good,
+            too_hard: r.too_hard,
+            too_easy: r.too_easy,
+        }
+    }
+}
+
 /// What one finished round saw and decided.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RoundReport {
@@ -572,14 +606,8 @@ impl StartStrategy for Rcg {
     }
 
     /// One line per round: walk length, starts kept as good, too hard, too easy.
-    fn report(&self) -> serde_json::Value {
-        self.rounds
-            .iter()
-            .map(|r| {
-                serde_json::json!({"round": r.round, "episode": r.episode, "walk_steps": r.walk_steps,
-                    "starts": r.probes.len(), "good": r.good, "too_hard": r.too_hard, "too_easy": r.too_easy})
-            })
-            .collect()
+    fn report(&self) -> super::MethodReport {
+        super::MethodReport::Rcg(self.rounds.iter().map(RoundSummary::from).collect())
     }
 
     fn observe(&mut self, state: &[f32]) -> Result<(), StartError> {
