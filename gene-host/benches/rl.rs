@@ -35,7 +35,9 @@ fn one_update(
 ) -> (f64, f64) {
     let mut obs: Vec<f32> = (0..obs_dim).map(|_| uniform01(rng) as f32).collect();
     for t in 0..batch {
-        agent.act(&obs, true, rng);
+        agent
+            .act(&obs, true, rng)
+            .expect("synthetic observations are valid");
         let next: Vec<f32> = (0..obs_dim).map(|_| uniform01(rng) as f32).collect();
         let reward = if uniform01(rng) < 0.05 { 1.0 } else { 0.0 };
         let (terminated, truncated) = (reward > 0.0, (t + 1) % 50 == 0);

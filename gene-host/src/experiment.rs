@@ -306,7 +306,7 @@ impl Episodes for Single<'_> {
         self.env.generator_state()
     }
     fn act_and_step(&mut self, rng: &mut dyn RngCore) -> Result<StepOutcome, RunError> {
-        let action = self.agent.act(&self.obs, true, rng);
+        let action = self.agent.act(&self.obs, true, rng)?;
         let step = self
             .env
             .step(&action)
@@ -353,7 +353,7 @@ impl Episodes for Multi<'_> {
         self.env.generator_state()
     }
     fn act_and_step(&mut self, rng: &mut dyn RngCore) -> Result<StepOutcome, RunError> {
-        let actions = self.agent.act(&self.obs, true, rng);
+        let actions = self.agent.act(&self.obs, true, rng)?;
         let step = self
             .env
             .step(&actions)
@@ -387,7 +387,7 @@ pub fn evaluate_single(
 ) -> Result<bool, RunError> {
     let mut obs = env.reset(None);
     loop {
-        let action = agent.act(&obs, false, rng);
+        let action = agent.act(&obs, false, rng)?;
         let step = env
             .step(&action)
             .map_err(|e| RunError::Env(e.to_string()))?;
@@ -409,7 +409,7 @@ pub fn evaluate_multi(
 ) -> Result<bool, RunError> {
     let mut obs = env.reset(None);
     loop {
-        let actions = agent.act(&obs, false, rng);
+        let actions = agent.act(&obs, false, rng)?;
         let step = env
             .step(&actions)
             .map_err(|e| RunError::Env(e.to_string()))?;
@@ -466,9 +466,9 @@ mod tests {
     }
 
     impl Agent for Scripted {
-        fn act(&mut self, obs: &[f32], _explore: bool, _rng: &mut dyn RngCore) -> Vec<f32> {
+        fn act(&mut self, obs: &[f32], _: bool, _: &mut dyn RngCore) -> Result<Vec<f32>, RlError> {
             if self.still {
-                return vec![0.0, 0.0];
+                return Ok(vec![0.0, 0.0]);
             }
             let at = |w: &[f32; 2]| (obs[0] - w[0]).abs() < 1e-3 && (obs[1] - w[1]).abs() < 1e-3;
             if obs[1] > 0.9 && obs[0] < 0.1 {
@@ -478,7 +478,7 @@ mod tests {
                 self.next += 1;
             }
             let w = self.waypoints[self.next];
-            vec![(w[0] - obs[0]) / 0.05, (w[1] - obs[1]) / 0.05]
+            Ok(vec![(w[0] - obs[0]) / 0.05, (w[1] - obs[1]) / 0.05])
         }
         fn observe(
             &mut self,
@@ -613,6 +613,91 @@ mod tests {
                 .iter()
                 .all(|e| !e.success && e.steps == env.horizon())
         );
+    }
+
+    /// The serpentine maze, but the observation of its second reset, the first evaluation's
+    /// start (evaluating after every episode), has a NaN.
+    struct NanAtFirstEvaluation(Maze, usize);
+
+    impl crate::env::StartStates for NanAtFirstEvaluation {
+        fn state_dim(&self) -> usize {
+            self.0.state_dim()
+        }
+        fn state(&self) -> Vec<f32> {
+            self.0.state()
+        }
+        fn is_valid_state(&self, state: &[f32]) -> bool {
+            self.0.is_valid_state(state)
+        }
+        fn set_state(&mut self, state: &[f32]) -> Result<(), crate::env::InvalidState> {
+            self.0.set_state(state)
+        }
+        fn generator_dim(&self) -> usize {
+            self.0.generator_dim()
+        }
+        fn generator_state(&self) -> Vec<f32> {
+            self.0.generator_state()
+        }
+        fn is_valid_generator_state(&self, slice: &[f32]) -> bool {
+            self.0.is_valid_generator_state(slice)
+        }
+        fn set_generator_state(&mut self, slice: &[f32]) -> Result<(), crate::env::InvalidState> {
+            self.0.set_generator_state(slice)
+        }
+    }
+
+    impl Env for NanAtFirstEvaluation {
+        fn observation_space(&self) -> crate::env::BoxSpace {
+            self.0.observation_space()
+        }
+        fn action_space(&self) -> crate::env::BoxSpace {
+            self.0.action_space()
+        }
+        fn horizon(&self) -> usize {
+            self.0.horizon()
+        }
+        fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
+            self.1 += 1;
+            let mut obs = self.0.reset(seed);
+            if self.1 == 2 {
+                obs[0] = f32::NAN;
+            }
+            obs
+        }
+        fn observation(&self) -> Vec<f32> {
+            self.0.observation()
+        }
+        fn step(&mut self, action: &[f32]) -> Result<crate::env::Step, crate::env::ActionError> {
+            self.0.step(action)
+        }
+    }
+
+    #[test]
+    fn a_nan_observation_in_an_evaluation_fails_the_run() {
+        // A learner used to answer it with a zero action, and the run went on.
+        let maze = Maze::serpentine_for_tests(crate::env::maze::WallContact::Slide);
+        let mut env = NanAtFirstEvaluation(maze, 0);
+        let mut rng = Pcg64::seed_from_u64(0);
+        let config = crate::rl::ppo::PpoConfig::default();
+        let mut agent = crate::rl::ppo::Ppo::new(2, 2, config, &mut rng).unwrap();
+        let result = Runner::new(LoopConfig::default()).run_single(
+            &mut env,
+            &mut agent,
+            &mut InitialOnly,
+            &mut rng,
+        );
+        assert!(
+            matches!(
+                result,
+                Err(RunError::Rl(RlError::NonFinite {
+                    what: "observation",
+                    agent: None,
+                    index: 0
+                }))
+            ),
+            "{result:?}"
+        );
+        assert_eq!(env.1, 2, "the first evaluation failed");
     }
 
     #[test]

@@ -1,8 +1,8 @@
 //! Pieces PPO and TRPO share, written once: the diagonal Gaussian policy (mean from an MLP,
 //! state-independent learned log-std), its log-density, entropy and KL, generalised advantage
 //! estimation (Schulman et al., 2016), running observation statistics, advantage
-//! normalisation, the on-policy rollout buffer, the pending-transition bookkeeping of
-//! [`crate::rl::Agent`], and a soft (Polyak) target update for off-policy learners.
+//! normalisation, the on-policy rollout buffer, the pending transition of
+//! [`crate::rl::Agent`], input checks, and a soft (Polyak) target update for off-policy learners.
 
 use nalgebra::DMatrix;
 use rand_core::RngCore;
@@ -39,29 +39,36 @@ pub fn relu_mlp(
     Ok(net)
 }
 
-/// Checks that a reward is finite.
+/// Checks that a reward is finite ([`RlError::NonFinite`], value 0, otherwise).
 pub fn check_reward(reward: f32) -> Result<(), RlError> {
-    if reward.is_finite() {
-        Ok(())
-    } else {
-        Err(RlError::BadInput(format!("reward {reward} is not finite")))
-    }
+    check_vector("reward", &[reward], 1)
 }
 
-/// Checks that `x` has `expected` finite components.
-pub fn check_vector(what: &str, x: &[f32], expected: usize) -> Result<(), RlError> {
+/// Checks that `x` has `expected` finite components: [`RlError::WrongLength`], then
+/// [`RlError::NonFinite`] at the first bad one, named `what`.
+pub fn check_vector(what: &'static str, x: &[f32], expected: usize) -> Result<(), RlError> {
+    check_agent_vector(what, None, x, expected)
+}
+
+/// [`check_vector`] for a vector of one agent (`Some(i)`) of a multi-agent learner.
+pub fn check_agent_vector(
+    what: &'static str,
+    agent: Option<usize>,
+    x: &[f32],
+    expected: usize,
+) -> Result<(), RlError> {
     if x.len() != expected {
-        return Err(RlError::BadInput(format!(
-            "{what} has {} components, expected {expected}",
-            x.len()
-        )));
+        return Err(RlError::WrongLength {
+            what,
+            agent,
+            expected,
+            got: x.len(),
+        });
     }
-    if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-        return Err(RlError::BadInput(format!(
-            "{what} component {i} is not finite"
-        )));
+    match x.iter().position(|v| !v.is_finite()) {
+        Some(index) => Err(RlError::NonFinite { what, agent, index }),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 /// `n` samples of `dim` values each, stored sample after sample, as a `dim × n` matrix
@@ -223,6 +230,36 @@ impl GaussianPolicy {
         let lp = gaussian_log_prob(&action, &mean, &self.log_std);
         Ok((action, lp, mean))
     }
+}
+
+/// [`crate::rl::Agent::act`] of a Gaussian-policy learner (PPO, TRPO) up to the map into the
+/// action space: checks `obs` (nothing is drawn or changed when it is refused), normalises it
+/// by `obs_stats`, and gives a sample, which `pending` keeps for the following `observe`, when
+/// `explore`, the mean otherwise.
+pub fn gaussian_act(
+    policy: &GaussianPolicy,
+    obs_stats: Option<&RunningMeanStd>,
+    obs: &[f32],
+    explore: bool,
+    ws: &mut Workspace<f32>,
+    rng: &mut dyn RngCore,
+    pending: &mut Option<Pending>,
+) -> Result<Vec<f32>, RlError> {
+    check_vector("observation", obs, policy.obs_dim())?;
+    let mut x = obs.to_vec();
+    if let Some(stats) = obs_stats {
+        stats.normalize(&mut x);
+    }
+    if !explore {
+        return Ok(forward(&policy.mean, &columns(&x, x.len()), ws)?.to_vec());
+    }
+    let (action, log_prob, _) = policy.sample(&x, ws, rng)?;
+    *pending = Some(Pending {
+        obs: obs.to_vec(),
+        action: action.clone(),
+        log_prob,
+    });
+    Ok(action)
 }
 
 /// `tanh` of every component: the squashed-Gaussian action (`a = tanh(u)`, `u` the Gaussian
@@ -440,32 +477,6 @@ pub struct Pending {
     pub log_prob: f64,
 }
 
-/// The last explored `act`'s outcome: a transition waiting for its reward, or the error of a
-/// bad observation, reported by the next `observe` (`act` cannot return errors).
-#[derive(Debug, Clone, Default, PartialEq)]
-pub enum PendingStep {
-    /// Nothing was acted on since the last `observe`.
-    #[default]
-    None,
-    /// A transition waiting for its reward.
-    Ready(Pending),
-    /// `act` got a bad observation (it returned a zero action).
-    Failed(String),
-}
-
-impl PendingStep {
-    /// Takes the pending transition, or the error `observe` must return.
-    pub fn take(&mut self) -> Result<Pending, RlError> {
-        match std::mem::take(self) {
-            PendingStep::Ready(p) => Ok(p),
-            PendingStep::Failed(msg) => Err(RlError::BadInput(msg)),
-            PendingStep::None => Err(RlError::BadInput(
-                "observe without a preceding explored act".into(),
-            )),
-        }
-    }
-}
-
 /// A random permutation of `0..n` drawn from `rng` (Fisher–Yates).
 pub fn permutation(n: usize, rng: &mut dyn RngCore) -> Vec<usize> {
     let mut idx: Vec<usize> = (0..n).collect();
@@ -494,8 +505,10 @@ pub(crate) mod testenv {
     use rand_core::RngCore;
     use rand_pcg::Pcg64Mcg;
 
+    use crate::env::ParallelEnv;
+    use crate::env::coop_nav::{CoopNav, CoopNavConfig};
     use crate::nn::uniform01;
-    use crate::rl::{Agent, RlError, UpdateStats};
+    use crate::rl::{Agent, MultiAgent, RlError, UpdateStats};
 
     /// A point in `[-1, 1]^dim` starting uniformly at random; each step moves it by
     /// `0.1·clamp(a, −1, 1)`. Reward `−‖p‖` (the target is the origin); terminated within 0.1
@@ -559,7 +572,7 @@ pub(crate) mod testenv {
         };
         let mut ret = 0.0;
         for _ in 0..steps {
-            let a = agent.act(&obs, true, rng);
+            let a = agent.act(&obs, true, rng)?;
             let (next, r, term, trunc) = env.step(&a);
             ret += f64::from(r);
             if let Some(s) = agent.observe(r, &next, term, trunc, rng)? {
@@ -574,6 +587,153 @@ pub(crate) mod testenv {
             };
         }
         Ok((returns, stats))
+    }
+
+    /// `got` is the error `want`: the same variant with the same message, so with the same
+    /// fields (`RlError` is not `PartialEq`, as the network errors inside it are not).
+    pub(crate) fn assert_error(got: &RlError, want: &RlError) {
+        assert_eq!(
+            std::mem::discriminant(got),
+            std::mem::discriminant(want),
+            "{got} is not {want}"
+        );
+        assert_eq!(got.to_string(), want.to_string());
+    }
+
+    fn bits(v: &[f32]) -> Vec<u32> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    /// Observations a learner must refuse in place of `obs` (of `agent`, for a multi-agent
+    /// learner), each with its error: one value short, one too many, a NaN last, an infinity
+    /// first.
+    fn refused(obs: &[f32], agent: Option<usize>) -> Vec<(Vec<f32>, RlError)> {
+        let (d, what) = (obs.len(), "observation");
+        let length = |got| RlError::WrongLength {
+            what,
+            agent,
+            expected: d,
+            got,
+        };
+        let value = |index| RlError::NonFinite { what, agent, index };
+        let (mut nan, mut inf) = (obs.to_vec(), obs.to_vec());
+        nan[d - 1] = f32::NAN;
+        inf[0] = f32::INFINITY;
+        vec![
+            (obs[..d - 1].to_vec(), length(d - 1)),
+            ([obs, &[0.5]].concat(), length(d + 1)),
+            (nan, value(d - 1)),
+            (inf, value(0)),
+        ]
+    }
+
+    /// [`refused`] for a multi-agent learner: one agent too few or too many, and the last
+    /// agent's observation refused as a single agent's would be.
+    fn refused_multi(obs: &[Vec<f32>]) -> Vec<(Vec<Vec<f32>>, RlError)> {
+        let n = obs.len();
+        let list = |got| RlError::WrongLength {
+            what: "observation list (one per agent)",
+            agent: None,
+            expected: n,
+            got,
+        };
+        let mut out = vec![
+            (obs[..n - 1].to_vec(), list(n - 1)),
+            ([obs, &obs[..1]].concat(), list(n + 1)),
+        ];
+        for (bad, e) in refused(&obs[n - 1], Some(n - 1)) {
+            let mut o = obs.to_vec();
+            o[n - 1] = bad;
+            out.push((o, e));
+        }
+        out
+    }
+
+    /// Drives `a` and `b`, two learners made alike, through `steps` steps of a point task
+    /// (`dim` components) with generators of the same seed, and offers `b` every observation
+    /// of [`refused`], exploring and not, before each explored act and between it and its
+    /// observe. Each must be refused with its typed error, and `b` must go on exactly as `a`,
+    /// which never saw them: the same actions to the bit (greedy ones too) and the same update
+    /// stats. Returns the number of updates.
+    pub(crate) fn assert_refusals_change_nothing(
+        a: &mut dyn Agent,
+        b: &mut dyn Agent,
+        dim: usize,
+        steps: usize,
+    ) -> usize {
+        let (mut rng_a, mut rng_b) = (Pcg64Mcg::new(21), Pcg64Mcg::new(21));
+        let offer = |b: &mut dyn Agent, obs: &[f32], rng: &mut Pcg64Mcg| {
+            for (bad, want) in refused(obs, None) {
+                for explore in [true, false] {
+                    assert_error(&b.act(&bad, explore, rng).unwrap_err(), &want);
+                }
+            }
+        };
+        let mut env = PointEnv::new(dim, 30, 2);
+        let (mut obs, mut updates) = (env.reset(), 0);
+        for _ in 0..steps {
+            offer(b, &obs, &mut rng_b);
+            let action = a.act(&obs, true, &mut rng_a).unwrap();
+            assert_eq!(bits(&action), bits(&b.act(&obs, true, &mut rng_b).unwrap()));
+            offer(b, &obs, &mut rng_b);
+            let (next, r, term, trunc) = env.step(&action);
+            let stats = a.observe(r, &next, term, trunc, &mut rng_a).unwrap();
+            assert_eq!(stats, b.observe(r, &next, term, trunc, &mut rng_b).unwrap());
+            updates += usize::from(stats.is_some());
+            let greedy = a.act(&next, false, &mut rng_a).unwrap();
+            assert_eq!(
+                bits(&greedy),
+                bits(&b.act(&next, false, &mut rng_b).unwrap())
+            );
+            obs = if term || trunc { env.reset() } else { next };
+        }
+        updates
+    }
+
+    /// [`assert_refusals_change_nothing`] for multi-agent learners, on Cooperative Navigation
+    /// with `n` agents and the observations of [`refused_multi`].
+    pub(crate) fn assert_multi_refusals_change_nothing(
+        a: &mut dyn MultiAgent,
+        b: &mut dyn MultiAgent,
+        n: usize,
+        steps: usize,
+    ) -> usize {
+        let (mut rng_a, mut rng_b) = (Pcg64Mcg::new(21), Pcg64Mcg::new(21));
+        let offer = |b: &mut dyn MultiAgent, obs: &[Vec<f32>], rng: &mut Pcg64Mcg| {
+            for (bad, want) in refused_multi(obs) {
+                for explore in [true, false] {
+                    assert_error(&b.act(&bad, explore, rng).unwrap_err(), &want);
+                }
+            }
+        };
+        let config = CoopNavConfig {
+            num_agents: n,
+            ..CoopNavConfig::default()
+        };
+        let mut env = CoopNav::new(config).unwrap();
+        let (mut obs, mut updates) = (env.reset(Some(2)), 0);
+        for _ in 0..steps {
+            offer(b, &obs, &mut rng_b);
+            let actions = a.act(&obs, true, &mut rng_a).unwrap();
+            let twin = b.act(&obs, true, &mut rng_b).unwrap();
+            assert_eq!(bits(&actions.concat()), bits(&twin.concat()));
+            offer(b, &obs, &mut rng_b);
+            let step = env.step(&actions).unwrap();
+            let (next, r) = (&step.observations, &step.rewards);
+            let (term, trunc) = (step.terminations[0], step.truncations[0]);
+            let stats = a.observe(r, next, term, trunc, &mut rng_a).unwrap();
+            assert_eq!(stats, b.observe(r, next, term, trunc, &mut rng_b).unwrap());
+            updates += usize::from(stats.is_some());
+            let greedy = a.act(next, false, &mut rng_a).unwrap();
+            let twin = b.act(next, false, &mut rng_b).unwrap();
+            assert_eq!(bits(&greedy.concat()), bits(&twin.concat()));
+            obs = if term || trunc {
+                env.reset(None)
+            } else {
+                step.observations
+            };
+        }
+        updates
     }
 
     /// Mean return over `episodes` episodes of `policy` (which sees the observation).

@@ -207,13 +207,19 @@ impl<M: OffPolicyMultiAgent, G: HindsightGoals> Her<M, G> {
 }
 
 impl<M: OffPolicyMultiAgent, G: HindsightGoals> MultiAgent for Her<M, G> {
-    /// The learner's action; an explored one is remembered for the next `observe`.
-    fn act(&mut self, obs: &[Vec<f32>], explore: bool, rng: &mut dyn RngCore) -> Vec<Vec<f32>> {
-        let actions = self.inner.act(obs, explore, rng);
+    /// The learner's action; an explored one is remembered for the next `observe`. An
+    /// observation the learner refuses is its error, and nothing is remembered.
+    fn act(
+        &mut self,
+        obs: &[Vec<f32>],
+        explore: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Vec<Vec<f32>>, RlError> {
+        let actions = self.inner.act(obs, explore, rng)?;
         if explore {
             self.pending = Some((obs.to_vec(), actions.concat()));
         }
-        actions
+        Ok(actions)
     }
 
     /// The learner observes first; an error of it is returned and nothing is recorded (the
@@ -259,6 +265,7 @@ mod tests {
     use super::*;
     use crate::env::ParallelEnv;
     use crate::env::coop_nav::{Agents, CoopNav, CoopNavConfig, observations_of, team_outcome};
+    use crate::rl::common::testenv::assert_multi_refusals_change_nothing;
     use crate::rl::maddpg::{Maddpg, MaddpgConfig};
 
     fn coop_nav(n: usize) -> CoopNav {
@@ -295,7 +302,12 @@ mod tests {
     }
 
     impl MultiAgent for Scripted {
-        fn act(&mut self, obs: &[Vec<f32>], explore: bool, _: &mut dyn RngCore) -> Vec<Vec<f32>> {
+        fn act(
+            &mut self,
+            obs: &[Vec<f32>],
+            explore: bool,
+            _: &mut dyn RngCore,
+        ) -> Result<Vec<Vec<f32>>, RlError> {
             let n = obs.len();
             let actions: Vec<Vec<f32>> = (0..n)
                 .map(|i| {
@@ -310,7 +322,7 @@ mod tests {
             if explore {
                 self.pending = Some((obs.concat(), actions.concat()));
             }
-            actions
+            Ok(actions)
         }
 
         fn observe(
@@ -321,10 +333,7 @@ mod tests {
             truncated: bool,
             _: &mut dyn RngCore,
         ) -> Result<Option<UpdateStats>, RlError> {
-            let (obs, actions) = self
-                .pending
-                .take()
-                .ok_or(RlError::BadInput("no act".into()))?;
+            let (obs, actions) = self.pending.take().ok_or(RlError::NoExploredAct)?;
             self.real.push((
                 obs,
                 actions,
@@ -359,7 +368,7 @@ mod tests {
         let mut obs = env.reset(None);
         let mut states = vec![(env.positions().to_vec(), env.velocities().to_vec())];
         loop {
-            let actions = agent.act(&obs, true, rng);
+            let actions = agent.act(&obs, true, rng).unwrap();
             let step = env.step(&actions).unwrap();
             states.push((env.positions().to_vec(), env.velocities().to_vec()));
             let (term, trunc) = (step.terminations[0], step.truncations[0]);
@@ -448,15 +457,20 @@ mod tests {
         // of the corners, and the relabelled episode again ends in a success.
         struct Solver(Scripted, CoopNav);
         impl MultiAgent for Solver {
-            fn act(&mut self, obs: &[Vec<f32>], e: bool, rng: &mut dyn RngCore) -> Vec<Vec<f32>> {
-                self.0.act(obs, e, rng);
+            fn act(
+                &mut self,
+                obs: &[Vec<f32>],
+                e: bool,
+                rng: &mut dyn RngCore,
+            ) -> Result<Vec<Vec<f32>>, RlError> {
+                self.0.act(obs, e, rng)?;
                 let (pos, vel) = crate::env::coop_nav::agents_from_observations(obs).unwrap();
                 self.1.set_agents(&pos, &vel).unwrap();
                 let actions = self.1.scripted_actions();
                 if let Some(p) = self.0.pending.as_mut() {
                     p.1 = actions.concat();
                 }
-                actions
+                Ok(actions)
             }
             fn observe(
                 &mut self,
@@ -601,14 +615,18 @@ mod tests {
         // Goal rules of a 3-agent env for a 2-agent task: refused at the episode's end.
         let mut her = Her::new(learner, coop_nav(3));
         let obs = env.reset(Some(5));
-        let actions = her.act(&obs, true, &mut rng);
+        let actions = her.act(&obs, true, &mut rng).unwrap();
         let step = env.step(&actions).unwrap();
         // A refused next observation is the learner's error; nothing is recorded.
         let mut nan = step.observations.clone();
         nan[0][1] = f32::NAN;
         assert!(matches!(
             her.observe(&step.rewards, &nan, false, false, &mut rng),
-            Err(RlError::BadInput(_))
+            Err(RlError::NonFinite {
+                what: "next observation",
+                agent: Some(0),
+                index: 1
+            })
         ));
         assert_eq!((her.episode_len(), her.inner().replay().len()), (0, 0));
         // The corrected observe is taken; ending the episode there fails in the relabelling.
@@ -623,7 +641,25 @@ mod tests {
         assert_eq!((her.relabelled(), her.episode_len()), (0, 0));
         assert_eq!(her.relabel_final().unwrap(), Vec::new());
         // Evaluation records nothing.
-        her.act(&obs, false, &mut rng);
+        her.act(&obs, false, &mut rng).unwrap();
         assert!(her.pending.is_none());
+    }
+
+    #[test]
+    fn a_refused_observation_is_a_typed_error_that_changes_nothing() {
+        // 150 steps: three episodes relabelled; an update every 10 steps once the replay,
+        // relabelled transitions counted, holds 100 (here from step 60).
+        let make = || {
+            let learner = Maddpg::new(small_maddpg(2, 100), &mut Pcg64Mcg::new(8)).unwrap();
+            Her::new(learner, coop_nav(2))
+        };
+        let (mut a, mut b) = (make(), make());
+        assert_eq!(
+            assert_multi_refusals_change_nothing(&mut a, &mut b, 2, 150),
+            10
+        );
+        assert_eq!(a.relabelled(), b.relabelled());
+        assert!(a.relabelled() > 0);
+        assert_eq!(replay_rows(a.inner()), replay_rows(b.inner()));
     }
 }

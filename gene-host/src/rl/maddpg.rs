@@ -31,6 +31,7 @@
 use nalgebra::DMatrix;
 use rand_core::RngCore;
 
+use super::common::check_agent_vector;
 use super::replay::{Batch, ReplayBuffer, Transition};
 use super::{MultiAgent, OffPolicyMultiAgent, RlError, UpdateStats};
 use crate::env::ParallelEnv;
@@ -470,8 +471,6 @@ pub struct Maddpg {
     agents: Vec<AgentNets>,
     replay: ReplayBuffer,
     pending: Option<Pending>,
-    /// An error of the last `act` (which cannot return one), handed back by `observe`.
-    act_error: Option<String>,
     env_steps: u64,
     updates: u64,
     slots: Vec<usize>,
@@ -505,7 +504,6 @@ impl Maddpg {
             agents,
             replay,
             pending: None,
-            act_error: None,
             env_steps: 0,
             updates: 0,
             slots: Vec::new(),
@@ -562,63 +560,27 @@ impl Maddpg {
         self.updates
     }
 
-    /// Checks per-agent observations: the agent count, each length, finiteness.
-    fn check_obs(&self, what: &str, obs: &[Vec<f32>]) -> Result<(), RlError> {
+    /// Checks per-agent observations: the agent count (a wrong one is a wrong length of the
+    /// `list`), each agent's length and finiteness (`what`, with the agent).
+    fn check_obs(
+        &self,
+        what: &'static str,
+        list: &'static str,
+        obs: &[Vec<f32>],
+    ) -> Result<(), RlError> {
         let c = &self.config;
         if obs.len() != c.num_agents {
-            return Err(RlError::BadInput(format!(
-                "{what}: {} agents, expected {}",
-                obs.len(),
-                c.num_agents
-            )));
-        }
-        for (i, o) in obs.iter().enumerate() {
-            if o.len() != c.obs_dim {
-                return Err(RlError::BadInput(format!(
-                    "{what} of agent {i}: {} values, expected {}",
-                    o.len(),
-                    c.obs_dim
-                )));
-            }
-            if let Some(k) = o.iter().position(|v| !v.is_finite()) {
-                return Err(RlError::BadInput(format!(
-                    "{what} of agent {i}: value {k} is NaN or infinite"
-                )));
-            }
-        }
-        Ok(())
-    }
-
-    /// [`MultiAgent::act`] with bad input as an error: `tanh(μ_i(o_i))` per agent, plus
-    /// `N(0, σ²)` noise clipped to `[-1, 1]` when `explore` (which also remembers the
-    /// observation and action for the next [`MultiAgent::observe`]).
-    pub fn try_act(
-        &mut self,
-        obs: &[Vec<f32>],
-        explore: bool,
-        rng: &mut dyn RngCore,
-    ) -> Result<Vec<Vec<f32>>, RlError> {
-        self.check_obs("observation", obs)?;
-        let mut actions = Vec::with_capacity(obs.len());
-        for (agent, o) in self.agents.iter_mut().zip(obs) {
-            self.act_in.as_mut_slice().copy_from_slice(o);
-            let u = agent.actor.forward(&self.act_in, &mut agent.actor_ws)?;
-            actions.push(u.iter().map(|u| u.tanh()).collect::<Vec<f32>>());
-        }
-        if explore {
-            let mut noise = vec![0.0f32; self.config.joint_action()];
-            let mut rng = rng;
-            crate::nn::fill_standard_normal(&mut rng, &mut noise);
-            let sigma = self.config.exploration_noise as f32;
-            for (a, z) in actions.iter_mut().flatten().zip(&noise) {
-                *a = (*a + sigma * z).clamp(-1.0, 1.0);
-            }
-            self.pending = Some(Pending {
-                obs: obs.iter().flatten().copied().collect(),
-                actions: actions.iter().flatten().copied().collect(),
+            return Err(RlError::WrongLength {
+                what: list,
+                agent: None,
+                expected: c.num_agents,
+                got: obs.len(),
             });
         }
-        Ok(actions)
+        for (i, o) in obs.iter().enumerate() {
+            check_agent_vector(what, Some(i), o, c.obs_dim)?;
+        }
+        Ok(())
     }
 
     /// One update (steps 1–5 of the module docs) on a batch drawn from `rng`, regardless of
@@ -783,15 +745,12 @@ impl Maddpg {
         truncated: bool,
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError> {
-        if let Some(msg) = self.act_error.take() {
-            self.pending = None;
-            return Err(RlError::BadInput(format!("the last act failed: {msg}")));
-        }
-        self.check_obs("next observation", next_obs)?;
-        let pending = self
-            .pending
-            .take()
-            .ok_or_else(|| RlError::BadInput("observe without a preceding explored act".into()))?;
+        self.check_obs(
+            "next observation",
+            "next observation list (one per agent)",
+            next_obs,
+        )?;
+        let pending = self.pending.take().ok_or(RlError::NoExploredAct)?;
         let next: Vec<f32> = next_obs.iter().flatten().copied().collect();
         let pushed = self.replay.push(Transition {
             obs: &pending.obs,
@@ -817,19 +776,35 @@ impl Maddpg {
 }
 
 impl MultiAgent for Maddpg {
-    /// As [`Maddpg::try_act`]; on bad input (which this signature cannot return) it gives
-    /// zero actions and the next `observe` returns the error.
-    fn act(&mut self, obs: &[Vec<f32>], explore: bool, rng: &mut dyn RngCore) -> Vec<Vec<f32>> {
-        match self.try_act(obs, explore, rng) {
-            Ok(actions) => actions,
-            Err(e) => {
-                if explore {
-                    self.act_error = Some(e.to_string());
-                    self.pending = None;
-                }
-                vec![vec![0.0; self.config.action_dim]; self.config.num_agents]
-            }
+    /// `tanh(μ_i(o_i))` per agent, plus `N(0, σ²)` noise clipped to `[-1, 1]` when `explore`
+    /// (which also remembers the observation and action for the next `observe`).
+    fn act(
+        &mut self,
+        obs: &[Vec<f32>],
+        explore: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Vec<Vec<f32>>, RlError> {
+        self.check_obs("observation", "observation list (one per agent)", obs)?;
+        let mut actions = Vec::with_capacity(obs.len());
+        for (agent, o) in self.agents.iter_mut().zip(obs) {
+            self.act_in.as_mut_slice().copy_from_slice(o);
+            let u = agent.actor.forward(&self.act_in, &mut agent.actor_ws)?;
+            actions.push(u.iter().map(|u| u.tanh()).collect::<Vec<f32>>());
         }
+        if explore {
+            let mut noise = vec![0.0f32; self.config.joint_action()];
+            let mut rng = rng;
+            crate::nn::fill_standard_normal(&mut rng, &mut noise);
+            let sigma = self.config.exploration_noise as f32;
+            for (a, z) in actions.iter_mut().flatten().zip(&noise) {
+                *a = (*a + sigma * z).clamp(-1.0, 1.0);
+            }
+            self.pending = Some(Pending {
+                obs: obs.iter().flatten().copied().collect(),
+                actions: actions.iter().flatten().copied().collect(),
+            });
+        }
+        Ok(actions)
     }
 
     fn observe(
@@ -859,6 +834,7 @@ mod tests {
     use super::*;
     use crate::env::coop_nav::{CoopNav, CoopNavConfig};
     use crate::nn::{standard_normal, uniform01};
+    use crate::rl::common::testenv::assert_multi_refusals_change_nothing;
 
     /// A small learner for `n` agents with `obs_dim` observations.
     fn small_config(n: usize, obs_dim: usize) -> MaddpgConfig {
@@ -1048,7 +1024,7 @@ mod tests {
             let mut obs = env.reset(Some(seed));
             let mut updates = 0;
             for _ in 0..600 {
-                let actions = learner.act(&obs, true, &mut rng);
+                let actions = learner.act(&obs, true, &mut rng).unwrap();
                 let step = env.step(&actions).unwrap();
                 let (term, trunc) = (step.terminations[0], step.truncations[0]);
                 let stats = learner
@@ -1129,25 +1105,46 @@ mod tests {
         let good = vec![vec![0.1f32; 3]; 2];
         assert!(matches!(
             learner.observe(&[0.0, 0.0], &good, false, false, &mut rng),
-            Err(RlError::BadInput(_))
+            Err(RlError::NoExploredAct)
         ));
-        for bad in [
-            vec![vec![0.1f32; 3]; 3],
-            vec![vec![0.1f32; 3], vec![0.1; 2]],
-            vec![vec![0.1f32; 3], vec![0.1, f32::NAN, 0.0]],
-        ] {
+        for explore in [true, false] {
             assert!(matches!(
-                learner.try_act(&bad, true, &mut rng),
-                Err(RlError::BadInput(_))
+                learner.act(
+                    &[vec![0.1; 3], vec![0.1; 3], vec![0.1; 3]],
+                    explore,
+                    &mut rng
+                ),
+                Err(RlError::WrongLength {
+                    what: "observation list (one per agent)",
+                    agent: None,
+                    expected: 2,
+                    got: 3
+                })
             ));
-            // Through the trait: zero actions now, the error at the next observe.
-            assert_eq!(learner.act(&bad, true, &mut rng), vec![vec![0.0; 2]; 2]);
             assert!(matches!(
-                learner.observe(&[0.0, 0.0], &good, false, false, &mut rng),
-                Err(RlError::BadInput(_))
+                learner.act(&[vec![0.1; 3], vec![0.1; 2]], explore, &mut rng),
+                Err(RlError::WrongLength {
+                    what: "observation",
+                    agent: Some(1),
+                    expected: 3,
+                    got: 2
+                })
+            ));
+            assert!(matches!(
+                learner.act(&[vec![0.1; 3], vec![0.1, f32::NAN, 0.0]], explore, &mut rng),
+                Err(RlError::NonFinite {
+                    what: "observation",
+                    agent: Some(1),
+                    index: 1
+                })
             ));
         }
-        let actions = learner.act(&good, true, &mut rng);
+        // A refused act leaves nothing to observe.
+        assert!(matches!(
+            learner.observe(&[0.0, 0.0], &good, false, false, &mut rng),
+            Err(RlError::NoExploredAct)
+        ));
+        let actions = learner.act(&good, true, &mut rng).unwrap();
         assert!(actions.iter().flatten().all(|a| (-1.0..=1.0).contains(a)));
         for (rewards, next) in [
             (vec![0.0, f32::NAN], good.clone()),
@@ -1157,7 +1154,7 @@ mod tests {
         ] {
             assert!(matches!(
                 learner.observe(&rewards, &next, false, false, &mut rng),
-                Err(RlError::BadInput(_))
+                Err(RlError::WrongLength { .. } | RlError::NonFinite { .. })
             ));
         }
         assert!(learner.replay().is_empty());
@@ -1311,7 +1308,7 @@ mod tests {
                 })
                 .collect()
         });
-        let untrained = evaluate(|o| learner.act(o, false, &mut eval_rng));
+        let untrained = evaluate(|o| learner.act(o, false, &mut eval_rng).unwrap());
         let mut env = Reach {
             pos: [[0.0; 2]; 2],
             steps: 0,
@@ -1322,7 +1319,7 @@ mod tests {
             let mut obs = env.reset(&mut rng);
             let mut ret = 0.0;
             loop {
-                let actions = learner.act(&obs, true, &mut rng);
+                let actions = learner.act(&obs, true, &mut rng).unwrap();
                 let (r, next, truncated) = env.step(&actions);
                 ret += r.iter().sum::<f32>() / 2.0;
                 learner
@@ -1335,7 +1332,7 @@ mod tests {
             }
             returns.push(ret);
         }
-        let trained = evaluate(|o| learner.act(o, false, &mut eval_rng));
+        let trained = evaluate(|o| learner.act(o, false, &mut eval_rng).unwrap());
         let last: f32 = returns[episodes - 20..].iter().sum::<f32>() / 20.0;
         println!(
             "reach: random {random:.2}, untrained {untrained:.2}, last 20 training episodes \
@@ -1350,5 +1347,20 @@ mod tests {
              trained (greedy) {trained:.2}, after {} updates",
             learner.updates()
         );
+    }
+
+    #[test]
+    fn a_refused_observation_is_a_typed_error_that_changes_nothing() {
+        let make = || {
+            let config = MaddpgConfig {
+                learning_starts: 100,
+                ..small_config(2, 10)
+            };
+            Maddpg::new(config, &mut Pcg64Mcg::new(8)).unwrap()
+        };
+        let (mut a, mut b) = (make(), make());
+        let updates = assert_multi_refusals_change_nothing(&mut a, &mut b, 2, 150);
+        assert_eq!(updates, 6, "updates at steps 100, 110, ..., 150");
+        assert_eq!(all_bits(&a), all_bits(&b));
     }
 }

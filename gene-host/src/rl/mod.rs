@@ -23,7 +23,33 @@ use rand_core::RngCore;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum RlError {
-    /// An observation, action or reward had the wrong length or a non-finite value.
+    /// A vector (an observation, a reward list, a batch) has the wrong length.
+    #[error("{what}{} has length {got}, expected {expected}", of_agent(.agent))]
+    WrongLength {
+        /// What it is, e.g. `"observation"`, `"next observation"`.
+        what: &'static str,
+        /// The agent it belongs to, for a multi-agent learner's per-agent vectors.
+        agent: Option<usize>,
+        /// The length the learner was built for.
+        expected: usize,
+        /// The length given.
+        got: usize,
+    },
+    /// A value is NaN or infinite.
+    #[error("value {index} of the {what}{} is NaN or infinite", of_agent(.agent))]
+    NonFinite {
+        /// What it is, e.g. `"observation"`, `"reward"` (a scalar is its value 0).
+        what: &'static str,
+        /// The agent it belongs to, for a multi-agent learner's per-agent vectors.
+        agent: Option<usize>,
+        /// Index of the first offending value.
+        index: usize,
+    },
+    /// `observe` was called with no explored `act` before it (or its transition was taken).
+    #[error("observe without a preceding explored act")]
+    NoExploredAct,
+    /// Another input the learner cannot take in its state (an empty buffer to update from,
+    /// mismatched parameter sets, goal rules that refuse a state).
     #[error("bad input: {0}")]
     BadInput(String),
     /// A setting is out of range.
@@ -35,6 +61,11 @@ pub enum RlError {
     /// An update produced non-finite parameters (it was rolled back).
     #[error("update diverged: {0}")]
     Diverged(&'static str),
+}
+
+/// `" of agent i"` for a per-agent vector, nothing otherwise (for [`RlError`]'s messages).
+fn of_agent(agent: &Option<usize>) -> String {
+    agent.map(|i| format!(" of agent {i}")).unwrap_or_default()
 }
 
 /// Statistics of one learner update, with stable keys for logs (`losses/...`, `charts/...`).
@@ -50,7 +81,15 @@ pub struct UpdateStats {
 pub trait Agent {
     /// The action for `obs`: sampled from the policy when `explore`, its mean/mode otherwise
     /// (evaluation). Calls with `explore = false` record nothing.
-    fn act(&mut self, obs: &[f32], explore: bool, rng: &mut dyn RngCore) -> Vec<f32>;
+    /// Errors: [`RlError::WrongLength`] or [`RlError::NonFinite`] for a bad observation,
+    /// checked before anything else, so that a refused call draws nothing from `rng` and
+    /// changes nothing (an earlier explored act stays the one the next `observe` completes).
+    fn act(
+        &mut self,
+        obs: &[f32],
+        explore: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Vec<f32>, RlError>;
     /// The outcome of the last explored `act`: reward (binary reward plus any intrinsic
     /// bonus), the next observation, and the two end flags (never merged: a truncated
     /// episode is bootstrapped, a terminated one is not). Returns the stats of an update if
@@ -67,7 +106,12 @@ pub trait Agent {
 
 /// A boxed learner is a learner (so wrappers such as [`rnd::Rnd`] take a `Box<dyn Agent>`).
 impl<A: Agent + ?Sized> Agent for Box<A> {
-    fn act(&mut self, obs: &[f32], explore: bool, rng: &mut dyn RngCore) -> Vec<f32> {
+    fn act(
+        &mut self,
+        obs: &[f32],
+        explore: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Vec<f32>, RlError> {
         (**self).act(obs, explore, rng)
     }
     fn observe(
@@ -86,7 +130,13 @@ impl<A: Agent + ?Sized> Agent for Box<A> {
 /// action per agent. Centralised critics see all agents' observations and actions.
 pub trait MultiAgent {
     /// Actions for every agent; noisy when `explore`, deterministic otherwise.
-    fn act(&mut self, obs: &[Vec<f32>], explore: bool, rng: &mut dyn RngCore) -> Vec<Vec<f32>>;
+    /// Errors: as [`Agent::act`] (the agent count, each agent's length, finiteness).
+    fn act(
+        &mut self,
+        obs: &[Vec<f32>],
+        explore: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Vec<Vec<f32>>, RlError>;
     /// The outcome of the last explored `act` (per-agent rewards, next observations, the
     /// episode's end flags). Returns update stats when an update ran.
     fn observe(
@@ -105,7 +155,6 @@ pub trait MultiAgent {
 /// warm-up threshold on it).
 pub trait OffPolicyMultiAgent: MultiAgent {
     /// Stores `transition` in the replay buffer, where the next updates may sample it.
-    /// Errors: [`RlError::BadInput`] for a wrong width or a non-finite value (nothing is
-    /// stored then).
+    /// Errors: [`RlError::WrongLength`] or [`RlError::NonFinite`] (nothing is stored then).
     fn store_transition(&mut self, transition: replay::Transition<'_>) -> Result<(), RlError>;
 }

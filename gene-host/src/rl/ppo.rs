@@ -12,9 +12,9 @@ use nalgebra::DMatrix;
 use rand_core::RngCore;
 
 use super::common::{
-    GaussianPolicy, HALF_LN_TWO_PI, PendingStep, RolloutBuffer, RunningMeanStd, check_reward,
-    check_vector, clip_unit, columns, forward, gae, gather, gaussian_entropy, normalize,
-    permutation, relu_mlp, squash_unit,
+    GaussianPolicy, HALF_LN_TWO_PI, Pending, RolloutBuffer, RunningMeanStd, check_reward,
+    check_vector, clip_unit, columns, forward, gae, gather, gaussian_act, gaussian_entropy,
+    normalize, permutation, relu_mlp, squash_unit,
 };
 use super::{Agent, RlError, UpdateStats};
 use crate::nn::{Adam, AdamConfig, Mlp, NnError, Workspace, clip_grad_norm, clip_grad_norm_many};
@@ -165,7 +165,7 @@ pub struct Ppo {
     critic_adam: Adam<f32>,
     obs_stats: Option<RunningMeanStd>,
     buffer: RolloutBuffer,
-    pending: PendingStep,
+    pending: Option<Pending>,
     updates: u64,
     actor_ws: Workspace<f32>,
     critic_ws: Workspace<f32>,
@@ -207,7 +207,7 @@ impl Ppo {
             critic_adam: adam(config.critic_lr, critic.num_params())?,
             obs_stats: config.normalize_obs.then(|| RunningMeanStd::new(obs_dim)),
             buffer: RolloutBuffer::new(obs_dim, act_dim, config.batch),
-            pending: PendingStep::None,
+            pending: None,
             updates: 0,
             actor_ws: Workspace::new(),
             critic_ws: Workspace::new(),
@@ -240,38 +240,6 @@ impl Ppo {
     /// Updates run so far.
     pub fn updates(&self) -> u64 {
         self.updates
-    }
-
-    fn normalized(&self, obs: &[f32]) -> Vec<f32> {
-        let mut x = obs.to_vec();
-        if let Some(stats) = &self.obs_stats {
-            stats.normalize(&mut x);
-        }
-        x
-    }
-
-    /// [`Agent::act`] with errors: a bad observation is [`RlError::BadInput`].
-    pub fn try_act(
-        &mut self,
-        obs: &[f32],
-        explore: bool,
-        rng: &mut dyn RngCore,
-    ) -> Result<Vec<f32>, RlError> {
-        check_vector("observation", obs, self.policy.obs_dim())?;
-        let x = self.normalized(obs);
-        if explore {
-            let (action, log_prob, _) = self.policy.sample(&x, &mut self.actor_ws, rng)?;
-            let out = to_env(self.config.squash_actions, &action);
-            self.pending = PendingStep::Ready(super::common::Pending {
-                obs: obs.to_vec(),
-                action,
-                log_prob,
-            });
-            Ok(out)
-        } else {
-            let mean = forward(&self.policy.mean, &columns(&x, x.len()), &mut self.actor_ws)?;
-            Ok(to_env(self.config.squash_actions, mean))
-        }
     }
 
     /// Runs one update on the buffered transitions (however many there are) and empties the
@@ -594,18 +562,22 @@ impl CriticPass<'_> {
 }
 
 impl Agent for Ppo {
-    /// A bad observation returns a zero action; when `explore`, the following `observe`
-    /// reports it as [`RlError::BadInput`].
-    fn act(&mut self, obs: &[f32], explore: bool, rng: &mut dyn RngCore) -> Vec<f32> {
-        match self.try_act(obs, explore, rng) {
-            Ok(a) => a,
-            Err(e) => {
-                if explore {
-                    self.pending = PendingStep::Failed(e.to_string());
-                }
-                vec![0.0; self.policy.act_dim()]
-            }
-        }
+    fn act(
+        &mut self,
+        obs: &[f32],
+        explore: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Vec<f32>, RlError> {
+        let u = gaussian_act(
+            &self.policy,
+            self.obs_stats.as_ref(),
+            obs,
+            explore,
+            &mut self.actor_ws,
+            rng,
+            &mut self.pending,
+        )?;
+        Ok(to_env(self.config.squash_actions, &u))
     }
 
     fn observe(
@@ -616,7 +588,7 @@ impl Agent for Ppo {
         truncated: bool,
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError> {
-        let pending = self.pending.take()?;
+        let pending = self.pending.take().ok_or(RlError::NoExploredAct)?;
         check_reward(reward)?;
         check_vector("next observation", next_obs, self.policy.obs_dim())?;
         self.buffer
@@ -634,7 +606,9 @@ mod tests {
     use rand_pcg::Pcg64Mcg;
 
     use super::*;
-    use crate::rl::common::testenv::{PointEnv, evaluate, random_return, train};
+    use crate::rl::common::testenv::{
+        PointEnv, assert_refusals_change_nothing, evaluate, random_return, train,
+    };
 
     #[test]
     fn ppo_learns_to_reach_the_target_on_a_2d_point_task() {
@@ -643,14 +617,14 @@ mod tests {
         let mut agent = Ppo::new(dim, dim, PpoConfig::default(), &mut rng).unwrap();
         let mut env = PointEnv::new(dim, horizon, 5);
         let before = evaluate(&mut PointEnv::new(dim, horizon, 99), 50, |o| {
-            agent.act(o, false, &mut Pcg64Mcg::new(0))
+            agent.act(o, false, &mut Pcg64Mcg::new(0)).unwrap()
         });
         let (returns, stats) = train(&mut agent, &mut env, 16_000, &mut rng).unwrap();
         assert_eq!(stats.len(), 80);
         let last: f64 = returns[returns.len() - 50..].iter().sum::<f64>() / 50.0;
         let random = random_return(dim, horizon, 200, 99);
         let after = evaluate(&mut PointEnv::new(dim, horizon, 99), 50, |o| {
-            agent.act(o, false, &mut Pcg64Mcg::new(0))
+            agent.act(o, false, &mut Pcg64Mcg::new(0)).unwrap()
         });
         eprintln!(
             "ppo point2d: random {random:.2}, untrained mean {before:.2}, last-50 training \
@@ -682,7 +656,7 @@ mod tests {
             );
             for t in 0..config.batch {
                 let obs = [t as f32 / 200.0, 0.5];
-                agent.try_act(&obs, true, &mut rng).unwrap();
+                agent.act(&obs, true, &mut rng).unwrap();
                 let last = t + 1 == config.batch;
                 agent.observe(0.0, &obs, false, last, &mut rng).unwrap();
             }
@@ -714,7 +688,7 @@ mod tests {
             let mut agent = Ppo::new(1, 1, config, &mut rng).unwrap();
             let mut lowest_log_std = f32::INFINITY;
             for _ in 0..12_000 {
-                let a = agent.try_act(&[0.5], true, &mut rng).unwrap();
+                let a = agent.act(&[0.5], true, &mut rng).unwrap();
                 agent.observe(a[0], &[0.5], true, false, &mut rng).unwrap();
                 lowest_log_std = lowest_log_std.min(agent.policy().log_std[0]);
             }
@@ -771,29 +745,32 @@ mod tests {
             ..Default::default()
         };
         let mut agent = Ppo::new(2, 2, config, &mut rng).unwrap();
-        // Wrong observation length: a zero action, then observe reports it.
-        assert_eq!(agent.act(&[0.0], true, &mut rng), vec![0.0, 0.0]);
+        // Observing needs an explored act; a bad reward or next observation is refused.
         assert!(matches!(
             agent.observe(0.0, &[0.0, 0.0], false, false, &mut rng),
-            Err(RlError::BadInput(_))
+            Err(RlError::NoExploredAct)
         ));
-        assert!(agent.try_act(&[f32::NAN, 0.0], true, &mut rng).is_err());
-        agent.act(&[0.0, 0.0], true, &mut rng);
+        agent.act(&[0.0, 0.0], true, &mut rng).unwrap();
         assert!(matches!(
             agent.observe(f32::NAN, &[0.0, 0.0], false, false, &mut rng),
-            Err(RlError::BadInput(_))
+            Err(RlError::NonFinite { what: "reward", .. })
         ));
-        agent.act(&[0.0, 0.0], true, &mut rng);
+        agent.act(&[0.0, 0.0], true, &mut rng).unwrap();
         assert!(matches!(
             agent.observe(0.0, &[0.0, 0.0, 1.0], false, false, &mut rng),
-            Err(RlError::BadInput(_))
+            Err(RlError::WrongLength {
+                what: "next observation",
+                expected: 2,
+                got: 3,
+                ..
+            })
         ));
         assert_eq!(agent.buffered(), 0);
         // Rewards at f32::MAX overflow the returns: rolled back, nothing changed.
         let before = (agent.policy().clone(), agent.critic().clone());
         let mut last = Ok(None);
         for _ in 0..20 {
-            agent.act(&[0.1, 0.2], true, &mut rng);
+            agent.act(&[0.1, 0.2], true, &mut rng).unwrap();
             last = agent.observe(f32::MAX, &[0.1, 0.2], false, false, &mut rng);
         }
         assert!(matches!(last, Err(RlError::Diverged(_))), "{last:?}");
@@ -811,5 +788,16 @@ mod tests {
             )
             .is_err()
         );
+    }
+
+    #[test]
+    fn a_refused_observation_is_a_typed_error_that_changes_nothing() {
+        let config = PpoConfig {
+            batch: 20,
+            ..Default::default()
+        };
+        let make = || Ppo::new(2, 2, config.clone(), &mut Pcg64Mcg::new(8)).unwrap();
+        let (mut a, mut b) = (make(), make());
+        assert_eq!(assert_refusals_change_nothing(&mut a, &mut b, 2, 70), 3);
     }
 }

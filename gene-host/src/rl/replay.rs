@@ -23,6 +23,7 @@ use nalgebra::DMatrix;
 use rand_core::RngCore;
 
 use super::RlError;
+use super::common::check_vector;
 use crate::nn::uniform_index;
 
 /// One transition of all agents, borrowed (see the module docs for the layout).
@@ -124,22 +125,6 @@ pub struct ReplayBuffer {
     pushed: u64,
 }
 
-fn check_len(what: &str, got: usize, expected: usize) -> Result<(), RlError> {
-    if got != expected {
-        return Err(RlError::BadInput(format!(
-            "{what}: expected {expected} values, got {got}"
-        )));
-    }
-    Ok(())
-}
-
-fn check_finite(what: &str, values: &[f32]) -> Result<(), RlError> {
-    match values.iter().position(|v| !v.is_finite()) {
-        Some(i) => Err(RlError::BadInput(format!("{what} {i} is NaN or infinite"))),
-        None => Ok(()),
-    }
-}
-
 impl ReplayBuffer {
     /// An empty buffer of `capacity` slots for `num_agents` agents with `obs_width` joint
     /// observation values and `action_width` joint action values per transition.
@@ -215,17 +200,12 @@ impl ReplayBuffer {
     }
 
     /// Stores a transition, overwriting the oldest one when full; returns its slot.
-    /// Errors: [`RlError::BadInput`] for a wrong length or a non-finite value (nothing is
-    /// stored then).
+    /// Errors: [`RlError::WrongLength`] or [`RlError::NonFinite`] (nothing is stored then).
     pub fn push(&mut self, t: Transition<'_>) -> Result<usize, RlError> {
-        check_len("replay observation", t.obs.len(), self.obs_width)?;
-        check_len("replay next observation", t.next_obs.len(), self.obs_width)?;
-        check_len("replay action", t.actions.len(), self.action_width)?;
-        check_len("replay rewards", t.rewards.len(), self.num_agents)?;
-        check_finite("replay observation value", t.obs)?;
-        check_finite("replay next observation value", t.next_obs)?;
-        check_finite("replay action value", t.actions)?;
-        check_finite("replay reward", t.rewards)?;
+        check_vector("replay observation", t.obs, self.obs_width)?;
+        check_vector("replay next observation", t.next_obs, self.obs_width)?;
+        check_vector("replay action", t.actions, self.action_width)?;
+        check_vector("replay rewards", t.rewards, self.num_agents)?;
         let slot = self.next;
         if self.len() < self.capacity {
             self.obs.extend_from_slice(t.obs);
@@ -469,9 +449,31 @@ mod tests {
             next_obs: &[0.0, f32::INFINITY, 0.0],
             ..ok
         };
-        for t in [short, nan, inf] {
-            assert!(matches!(buf.push(t), Err(RlError::BadInput(_))));
-        }
+        assert!(matches!(
+            buf.push(short),
+            Err(RlError::WrongLength {
+                what: "replay observation",
+                expected: 3,
+                got: 2,
+                ..
+            })
+        ));
+        assert!(matches!(
+            buf.push(nan),
+            Err(RlError::NonFinite {
+                what: "replay rewards",
+                index: 1,
+                ..
+            })
+        ));
+        assert!(matches!(
+            buf.push(inf),
+            Err(RlError::NonFinite {
+                what: "replay next observation",
+                index: 1,
+                ..
+            })
+        ));
         assert!(buf.is_empty());
         buf.push(ok).unwrap();
         assert!(matches!(

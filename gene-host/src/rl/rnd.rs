@@ -241,10 +241,12 @@ impl RndBonus {
                 obs.len()
             )));
         }
-        if let Some(i) = obs.iter().position(|v| !v.is_finite()) {
-            return Err(RlError::BadInput(format!(
-                "observation value {i} is not finite"
-            )));
+        if let Some(index) = obs.iter().position(|v| !v.is_finite()) {
+            return Err(RlError::NonFinite {
+                what: "observation batch",
+                agent: None,
+                index,
+            });
         }
         let mut x = obs.to_vec();
         if self.config.normalize_obs {
@@ -410,7 +412,12 @@ impl<A: Agent> Rnd<A> {
 }
 
 impl<A: Agent> Agent for Rnd<A> {
-    fn act(&mut self, obs: &[f32], explore: bool, rng: &mut dyn RngCore) -> Vec<f32> {
+    fn act(
+        &mut self,
+        obs: &[f32],
+        explore: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Vec<f32>, RlError> {
         self.inner.act(obs, explore, rng)
     }
 
@@ -450,6 +457,8 @@ mod tests {
     use rand_pcg::Pcg64Mcg;
 
     use super::*;
+    use crate::rl::common::testenv::assert_refusals_change_nothing;
+    use crate::rl::ppo::{Ppo, PpoConfig};
 
     /// An inner learner that records what it is given.
     #[derive(Debug, Default)]
@@ -460,8 +469,8 @@ mod tests {
     }
 
     impl Agent for Recorder {
-        fn act(&mut self, _obs: &[f32], _explore: bool, _rng: &mut dyn RngCore) -> Vec<f32> {
-            vec![0.0, 0.0]
+        fn act(&mut self, _: &[f32], _: bool, _: &mut dyn RngCore) -> Result<Vec<f32>, RlError> {
+            Ok(vec![0.0, 0.0])
         }
         fn observe(
             &mut self,
@@ -499,7 +508,7 @@ mod tests {
         );
         let mut updates = 0;
         for _ in 0..8000 {
-            rnd.act(&seen, true, &mut rng);
+            rnd.act(&seen, true, &mut rng).unwrap();
             if let Some(stats) = rnd.observe(0.0, &seen, false, false, &mut rng).unwrap() {
                 assert_eq!(stats.values[0].0, "losses/rnd_predictor");
                 updates += 1;
@@ -546,7 +555,7 @@ mod tests {
         let mut before = None;
         for _ in 0..20_000 {
             let obs = seen.map(|v| v + gene_core::rng::uniform_f32(&mut visits, -0.05, 0.05));
-            rnd.act(&obs, true, &mut rng);
+            rnd.act(&obs, true, &mut rng).unwrap();
             rnd.observe(0.0, &obs, false, false, &mut rng).unwrap();
             // Measured once the first update has set the observation statistics.
             if rnd.bonus().updates() == 1 && before.is_none() {
@@ -612,7 +621,7 @@ mod tests {
         ] {
             assert!(matches!(
                 rnd.observe(reward, &obs, false, false, &mut rng),
-                Err(RlError::BadInput(_))
+                Err(RlError::NonFinite { .. } | RlError::WrongLength { .. })
             ));
         }
         assert!(
@@ -715,7 +724,31 @@ mod tests {
         let mut rng = Pcg64Mcg::new(6);
         let inner: Box<dyn Agent> = Box::new(Recorder::default());
         let mut rnd = Rnd::new(inner, 2, RndConfig::default(), &mut rng).unwrap();
-        assert_eq!(rnd.act(&[0.5, 0.5], true, &mut rng), vec![0.0, 0.0]);
+        assert_eq!(
+            rnd.act(&[0.5, 0.5], true, &mut rng).unwrap(),
+            vec![0.0, 0.0]
+        );
         assert!(rnd.observe(1.0, &[0.5, 0.5], true, false, &mut rng).is_ok());
+    }
+
+    #[test]
+    fn a_refused_observation_is_a_typed_error_that_changes_nothing() {
+        // The inner learner refuses it; neither it nor the bonus changes.
+        let make = || {
+            let mut rng = Pcg64Mcg::new(8);
+            let ppo_config = PpoConfig {
+                batch: 20,
+                ..Default::default()
+            };
+            let ppo = Ppo::new(2, 2, ppo_config, &mut rng).unwrap();
+            let rnd_config = RndConfig {
+                update_every: 25,
+                ..RndConfig::default()
+            };
+            Rnd::new(ppo, 2, rnd_config, &mut rng).unwrap()
+        };
+        let (mut a, mut b) = (make(), make());
+        assert_eq!(assert_refusals_change_nothing(&mut a, &mut b, 2, 70), 5);
+        assert_eq!((a.bonus().updates(), b.bonus().updates()), (2, 2));
     }
 }

@@ -17,9 +17,9 @@ use nalgebra::DMatrix;
 use rand_core::RngCore;
 
 use super::common::{
-    GaussianPolicy, Pending, PendingStep, RolloutBuffer, RunningMeanStd, check_reward,
-    check_vector, clip_unit, columns, forward, gae, gather, gaussian_entropy, mean_batch_kl,
-    normalize, permutation, relu_mlp,
+    GaussianPolicy, Pending, RolloutBuffer, RunningMeanStd, check_reward, check_vector, clip_unit,
+    columns, forward, gae, gather, gaussian_act, gaussian_entropy, mean_batch_kl, normalize,
+    permutation, relu_mlp,
 };
 use super::{Agent, RlError, UpdateStats};
 use crate::nn::{Adam, AdamConfig, Mlp, NnError, Workspace};
@@ -134,11 +134,12 @@ pub fn fisher_vector_product(
 ) -> Result<Vec<f64>, RlError> {
     let (pm, ad, n) = (policy.mean.num_params(), policy.act_dim(), obs.ncols());
     if v.len() != pm + ad {
-        return Err(RlError::BadInput(format!(
-            "Fisher-vector product direction has {} components, expected {}",
-            v.len(),
-            pm + ad
-        )));
+        return Err(RlError::WrongLength {
+            what: "Fisher-vector product direction",
+            agent: None,
+            expected: pm + ad,
+            got: v.len(),
+        });
     }
     let v_mean: Vec<f32> = v[..pm].iter().map(|&x| x as f32).collect();
     let jv = policy.mean.jvp(obs, &v_mean, ws)?;
@@ -224,7 +225,7 @@ pub struct Trpo {
     critic_adam: Adam<f32>,
     obs_stats: Option<RunningMeanStd>,
     buffer: RolloutBuffer,
-    pending: PendingStep,
+    pending: Option<Pending>,
     updates: u64,
     actor_ws: Workspace<f32>,
     critic_ws: Workspace<f32>,
@@ -258,7 +259,7 @@ impl Trpo {
             )?,
             obs_stats: config.normalize_obs.then(|| RunningMeanStd::new(obs_dim)),
             buffer: RolloutBuffer::new(obs_dim, act_dim, config.batch),
-            pending: PendingStep::None,
+            pending: None,
             updates: 0,
             actor_ws: Workspace::new(),
             critic_ws: Workspace::new(),
@@ -301,30 +302,6 @@ impl Trpo {
             stats.normalize(&mut x);
         }
         x
-    }
-
-    /// [`Agent::act`] with errors: a bad observation is [`RlError::BadInput`].
-    pub fn try_act(
-        &mut self,
-        obs: &[f32],
-        explore: bool,
-        rng: &mut dyn RngCore,
-    ) -> Result<Vec<f32>, RlError> {
-        check_vector("observation", obs, self.policy.obs_dim())?;
-        let x = self.normalized(obs);
-        if explore {
-            let (action, log_prob, _) = self.policy.sample(&x, &mut self.actor_ws, rng)?;
-            let out = clip_unit(&action);
-            self.pending = PendingStep::Ready(Pending {
-                obs: obs.to_vec(),
-                action,
-                log_prob,
-            });
-            Ok(out)
-        } else {
-            let mean = forward(&self.policy.mean, &columns(&x, x.len()), &mut self.actor_ws)?;
-            Ok(clip_unit(mean))
-        }
     }
 
     /// Runs one update on the buffered transitions (however many there are) and empties the
@@ -502,18 +479,22 @@ impl Trpo {
 }
 
 impl Agent for Trpo {
-    /// A bad observation returns a zero action; when `explore`, the following `observe`
-    /// reports it as [`RlError::BadInput`].
-    fn act(&mut self, obs: &[f32], explore: bool, rng: &mut dyn RngCore) -> Vec<f32> {
-        match self.try_act(obs, explore, rng) {
-            Ok(a) => a,
-            Err(e) => {
-                if explore {
-                    self.pending = PendingStep::Failed(e.to_string());
-                }
-                vec![0.0; self.policy.act_dim()]
-            }
-        }
+    fn act(
+        &mut self,
+        obs: &[f32],
+        explore: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Vec<f32>, RlError> {
+        let u = gaussian_act(
+            &self.policy,
+            self.obs_stats.as_ref(),
+            obs,
+            explore,
+            &mut self.actor_ws,
+            rng,
+            &mut self.pending,
+        )?;
+        Ok(clip_unit(&u))
     }
 
     fn observe(
@@ -524,7 +505,7 @@ impl Agent for Trpo {
         truncated: bool,
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError> {
-        let pending = self.pending.take()?;
+        let pending = self.pending.take().ok_or(RlError::NoExploredAct)?;
         check_reward(reward)?;
         check_vector("next observation", next_obs, self.policy.obs_dim())?;
         self.buffer
@@ -543,7 +524,9 @@ mod tests {
 
     use super::*;
     use crate::rl::common::gaussian_kl;
-    use crate::rl::common::testenv::{PointEnv, evaluate, random_return, train};
+    use crate::rl::common::testenv::{
+        PointEnv, assert_refusals_change_nothing, evaluate, random_return, train,
+    };
 
     #[test]
     fn fisher_vector_product_matches_the_explicit_fisher_matrix() {
@@ -692,7 +675,7 @@ mod tests {
         }
         let last: f64 = returns[returns.len() - 50..].iter().sum::<f64>() / 50.0;
         let after = evaluate(&mut PointEnv::new(dim, horizon, 99), 50, |o| {
-            agent.act(o, false, &mut Pcg64Mcg::new(0))
+            agent.act(o, false, &mut Pcg64Mcg::new(0)).unwrap()
         });
         let max = kls.iter().copied().fold(0.0, f64::max);
         eprintln!(
@@ -727,20 +710,19 @@ mod tests {
             ..Default::default()
         };
         let mut agent = Trpo::new(2, 2, config, &mut rng).unwrap();
-        assert_eq!(agent.act(&[0.0, 0.0, 0.0], true, &mut rng), vec![0.0, 0.0]);
         assert!(matches!(
             agent.observe(0.0, &[0.0, 0.0], false, false, &mut rng),
-            Err(RlError::BadInput(_))
+            Err(RlError::NoExploredAct)
         ));
-        agent.act(&[0.0, 0.0], true, &mut rng);
+        agent.act(&[0.0, 0.0], true, &mut rng).unwrap();
         assert!(matches!(
             agent.observe(f32::INFINITY, &[0.0, 0.0], false, false, &mut rng),
-            Err(RlError::BadInput(_))
+            Err(RlError::NonFinite { what: "reward", .. })
         ));
         let before = (agent.policy().clone(), agent.critic().clone());
         let mut last = Ok(None);
         for _ in 0..10 {
-            agent.act(&[0.3, 0.1], true, &mut rng);
+            agent.act(&[0.3, 0.1], true, &mut rng).unwrap();
             last = agent.observe(f32::MAX, &[0.3, 0.1], false, false, &mut rng);
         }
         assert!(matches!(last, Err(RlError::Diverged(_))), "{last:?}");
@@ -757,5 +739,16 @@ mod tests {
             )
             .is_err()
         );
+    }
+
+    #[test]
+    fn a_refused_observation_is_a_typed_error_that_changes_nothing() {
+        let config = TrpoConfig {
+            batch: 20,
+            ..Default::default()
+        };
+        let make = || Trpo::new(2, 2, config.clone(), &mut Pcg64Mcg::new(8)).unwrap();
+        let (mut a, mut b) = (make(), make());
+        assert_eq!(assert_refusals_change_nothing(&mut a, &mut b, 2, 70), 3);
     }
 }
