@@ -2,17 +2,19 @@
 # Build the C tests of gene's C ABI without sanitizers and run them once under valgrind
 # (memcheck, leak check). Exits non-zero on any test failure, memory error or definite leak.
 #
-# The staticlib comes from `cargo test --workspace --no-run`, the same build the README's test
-# command then reuses, so CI pays for no extra compilation.
+# The staticlib is gene-ffi's own test build (`cargo test -p gene-ffi --no-run`, the profile
+# `cargo test` uses): gene-host without its `lab` feature, so no environments, physics or CLI are
+# compiled to test the C API.
 # Needs: a C compiler and valgrind (`apt-get install -y valgrind`).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
-cargo test --workspace --no-run
+# The path cargo reports for this build's staticlib (fresh or rebuilt), not just the newest
+# libgene_ffi*.a, which may come from a workspace build with the lab.
+lib="$(cargo test -p gene-ffi --no-run --message-format=json |
+    grep -o '"[^"]*/libgene_ffi[^"/]*\.a"' | tr -d '"' | tail -n 1)"
+[ -n "$lib" ] || { echo "cargo test -p gene-ffi --no-run reported no libgene_ffi*.a" >&2; exit 1; }
 target_dir="$(cargo metadata --format-version 1 --no-deps | sed -n 's/.*"target_directory":"\([^"]*\)".*/\1/p')"
-# `ls` exits 2 when one of the globs matches nothing; that is fine as long as one matches.
-lib="$( (ls -t "$target_dir"/debug/libgene_ffi*.a "$target_dir"/debug/deps/libgene_ffi*.a 2>/dev/null || true) | head -n 1)"
-[ -n "$lib" ] || { echo "no libgene_ffi*.a under $target_dir/debug" >&2; exit 1; }
 
 out="$target_dir/debug/gene-ffi-client-tests"
 mkdir -p "$out"

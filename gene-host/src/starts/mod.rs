@@ -10,6 +10,7 @@ pub mod demonstration;
 pub mod gene;
 pub mod goal_gan;
 pub mod history;
+#[cfg(feature = "lab")]
 pub mod rcg;
 pub mod uniform;
 
@@ -17,6 +18,7 @@ pub use demonstration::Demonstration;
 pub use gene::{Gene, GeneConfig, HIDDEN, MAX_STATE_DIM, RefitReport, StageTimes};
 pub use goal_gan::{GoalGan, GoalGanConfig};
 pub use history::History;
+#[cfg(feature = "lab")]
 pub use rcg::{EnvWalk, ParallelEnvWalk, RandomWalk, Rcg, RcgConfig, RoundReport};
 pub use uniform::Uniform;
 
@@ -57,9 +59,11 @@ pub enum StartError {
     #[error("generator: {0}")]
     Core(#[from] gene_core::Error),
     /// The environment refused a state (e.g. a random walk's starting point).
+    #[cfg(feature = "lab")]
     #[error("environment refused a state: {0}")]
     Refused(#[from] crate::env::InvalidState),
     /// The environment refused an action (a random walk's step).
+    #[cfg(feature = "lab")]
     #[error("environment refused an action: {0}")]
     Action(#[from] crate::env::ActionError),
     /// A network (Goal GAN's) failed.

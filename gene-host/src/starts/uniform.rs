@@ -101,12 +101,15 @@ impl StartStrategy for Uniform {
 #[cfg(test)]
 mod tests {
     use super::*;
+    #[cfg(feature = "lab")]
     use crate::env::StartStates;
+    #[cfg(feature = "lab")]
     use crate::env::maze::{Layout, Maze, MazeConfig};
     use rand_core::SeedableRng;
     use rand_pcg::Pcg64;
 
     #[test]
+    #[cfg(feature = "lab")]
     fn uniform_never_yields_an_invalid_state_and_covers_the_free_space() {
         // The U maze: each quadrant of the field holds a good share of its free space.
         let u_maze = || {
