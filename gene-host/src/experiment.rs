@@ -1038,11 +1038,14 @@ pub(crate) fn read_curve(dir: &std::path::Path) -> Result<Vec<CurveRow>, OutputE
     Ok(rows)
 }
 
-/// Draw a run directory's figures: `learning_curve.png` and, when GENE refitted,
-/// `generated_starts.png` (paper Fig. 4: generated start states over the top view and
+/// Draw a run directory's figures, each as `.png` and `.svg`: `learning_curve` and, when GENE
+/// refitted, `generated_starts` (paper Fig. 4: generated start states over the top view and
 /// `f0`, `f1`, `f` over the encoding space at up to four refits). Returns the files written.
 pub fn plot_run(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>, OutputError> {
-    use crate::plot::{Chart, Image, Series, moving_average};
+    use crate::env::render::{Overlay, Scene, render};
+    use crate::plot::{
+        Bounds, Chart, Panel, Panels, Series, density_chart, moving_average, write_figure,
+    };
     let mut written = Vec::new();
     let curve = read_curve(dir)?;
     let episode: Vec<f64> = curve.iter().map(|r| r.episode).collect();
@@ -1091,10 +1094,9 @@ pub fn plot_run(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>, Output
             },
         ],
         y_range: Some([0.0, 1.0]),
+        y_bounds: Bounds::RATE,
     };
-    let path = dir.join("learning_curve.png");
-    chart.write_png(&path, 720, 420)?;
-    written.push(path);
+    written.extend(chart.write(&dir.join("learning_curve"), 720, 420)?);
 
     let refits_path = dir.join("refits.json");
     let detail: serde_json::Value =
@@ -1106,12 +1108,21 @@ pub fn plot_run(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>, Output
     if refits.is_empty() {
         return Ok(written);
     }
-    let env: EnvKind = match detail["env"]["name"].as_str() {
-        Some("maze") => EnvKind::Maze,
-        Some("maze-ant") => EnvKind::MazeAnt,
-        Some("coop-nav") => EnvKind::CoopNav {
-            agents: detail["env"]["agents"].as_u64().unwrap_or(2) as usize,
-        },
+    let scene: Box<dyn Scene> = match detail["env"]["name"].as_str() {
+        Some("maze") => Box::new(crate::env::maze::Maze::default()),
+        Some("maze-ant") => Box::new(crate::env::maze_ant::MazeAnt::default()),
+        Some("coop-nav") => {
+            let config = crate::env::coop_nav::CoopNavConfig {
+                num_agents: detail["env"]["agents"].as_u64().unwrap_or(2) as usize,
+                ..Default::default()
+            };
+            let nav =
+                crate::env::coop_nav::CoopNav::new(config).map_err(|e| OutputError::Format {
+                    path: refits_path.clone(),
+                    message: e.to_string(),
+                })?;
+            Box::new(nav)
+        }
         _ => {
             return Err(OutputError::Format {
                 path: refits_path,
@@ -1127,54 +1138,17 @@ pub fn plot_run(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>, Output
         v.dedup();
         v
     };
-    let (cell, chart_h) = (300u32, 240u32);
-    let mut img = Image::new(cell * picks.len() as u32, cell + chart_h + 24);
-    for (col, &i) in picks.iter().enumerate() {
+    let cell = 300;
+    let mut panels = Vec::with_capacity(picks.len());
+    for &i in &picks {
         let r = &refits[i];
-        let heat: Vec<[f32; 2]> = r["starts"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .filter_map(|s| s.as_array())
-            .flat_map(|s| {
-                let v: Vec<f32> = s
-                    .iter()
-                    .filter_map(|x| x.as_f64())
-                    .map(|x| x as f32)
-                    .collect();
-                v.chunks_exact(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>()
-            })
-            .collect();
-        let overlay = crate::env::render::Overlay {
+        let heat = start_points(&r["starts"]);
+        let overlay = Overlay {
             heat: &heat,
             bins: 30,
             size: cell,
             ..Default::default()
         };
-        let canvas = match env {
-            EnvKind::Maze => {
-                crate::env::render::render(&crate::env::maze::Maze::default(), &overlay)?
-            }
-            EnvKind::MazeAnt => {
-                crate::env::render::render(&crate::env::maze_ant::MazeAnt::default(), &overlay)?
-            }
-            EnvKind::CoopNav { agents } => {
-                let config = crate::env::coop_nav::CoopNavConfig {
-                    num_agents: agents,
-                    ..Default::default()
-                };
-                let nav = crate::env::coop_nav::CoopNav::new(config).map_err(|e| {
-                    OutputError::Format {
-                        path: refits_path.clone(),
-                        message: e.to_string(),
-                    }
-                })?;
-                crate::env::render::render(&nav, &overlay)?
-            }
-        };
-        img.blit(&canvas, (col as u32 * cell) as i64, 20);
-        let label = format!("refit {} (episode {})", r["refit"], r["episode"]);
-        img.text((col as u32 * cell) as i64 + 8, 4, &label, 1, [0, 0, 0]);
         let profile: Vec<[f64; 4]> = r["profile"]
             .as_array()
             .into_iter()
@@ -1189,32 +1163,38 @@ pub fn plot_run(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>, Output
                 ])
             })
             .collect();
-        if !profile.is_empty() {
-            let series = |label: &str, j: usize| Series {
-                label: label.into(),
-                points: profile.iter().map(|p| [p[0], p[j]]).collect(),
-                band: None,
-            };
-            let chart = Chart {
-                title: String::new(),
-                x_label: "encoding z".into(),
-                y_label: "density".into(),
-                series: vec![series("f0", 1), series("f1", 2), series("f", 3)],
-                y_range: None,
-            };
-            chart.draw(
-                &mut img,
-                (col as u32 * cell) as i64,
-                (cell + 24) as i64,
-                cell as i64,
-                chart_h as i64,
-            );
-        }
+        panels.push(Panel {
+            title: format!("refit {} (episode {})", r["refit"], r["episode"]),
+            top_view: render(scene.as_ref(), &overlay)?,
+            chart: (!profile.is_empty()).then(|| density_chart(&profile)),
+        });
     }
-    let path = dir.join("generated_starts.png");
-    img.write_png(&path)?;
-    written.push(path);
+    let figure = Panels {
+        panels,
+        cell,
+        chart_height: 240,
+    };
+    written.extend(write_figure(&figure, &dir.join("generated_starts"))?);
     Ok(written)
+}
+
+/// The 2-D points of a refit's generated start states (`refits.json`'s `starts`) for the
+/// heatmap: each state's components taken in pairs (exact for the Maze's 2-D states).
+fn start_points(starts: &serde_json::Value) -> Vec<[f32; 2]> {
+    starts
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|s| s.as_array())
+        .flat_map(|s| {
+            let v: Vec<f32> = s
+                .iter()
+                .filter_map(|x| x.as_f64())
+                .map(|x| x as f32)
+                .collect();
+            v.chunks_exact(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>()
+        })
+        .collect()
 }
 
 /// A progress callback: each training episode's record, the run so far, and GENE's refits.

@@ -15,7 +15,7 @@ use crate::experiment::{
     CurveRow, EnvKind, MethodKind, OutputError, RunError, RunSpec, execute, read_curve, read_file,
     write_results,
 };
-use crate::plot::{Chart, Series, moving_average};
+use crate::plot::{Bounds, Chart, Series, moving_average};
 
 /// What to sweep.
 #[derive(Debug, Clone, PartialEq)]
@@ -333,20 +333,20 @@ fn eval_curve(curve: &[CurveRow], budget: usize) -> Vec<f64> {
     ys
 }
 
-/// Writes the sweep's figures into `out` (`distances`: [`start_distances`] of the same rows) and
-/// returns their paths:
-/// - `episodes_vs_p_{env}.png` (paper Fig. 5): episodes to solve (mean ± std, unsolved runs at
+/// Writes the sweep's figures into `out` (`distances`: [`start_distances`] of the same rows),
+/// each as `{name}.png` and `{name}.svg`, and returns their paths (the PNG then the SVG):
+/// - `episodes_vs_p_{env}` (paper Fig. 5): episodes to solve (mean ± std, unsolved runs at
 ///   the budget) against `p`, one line per method (`none` drawn flat), when several `p`;
-/// - `learning_curves_{env}.png` (Figs. 7, 9): evaluation success from the initial state
+/// - `learning_curves_{env}` (Figs. 7, 9): evaluation success from the initial state
 ///   (moving average over 100 episodes), mean ± std over seeds, per method at the swept `p`
 ///   nearest 0.8 (the paper's);
-/// - `gait_std_{env}.png` (Fig. 8), for envs with a gait (Maze Ant): the standard deviation
+/// - `gait_std_{env}` (Fig. 8), for envs with a gait (Maze Ant): the standard deviation
 ///   of the gait in the evaluation episodes (moving average over 50), mean ± std over seeds;
-/// - `episodes_vs_agents.png` (Fig. 10): episodes to solve against the agent count, when
+/// - `episodes_vs_agents` (Fig. 10): episodes to solve against the agent count, when
 ///   several counts were swept;
-/// - `start_distance_maze_{gene,gene-e}.png` (Fig. 4 as a number): per seed, the median
+/// - `start_distance_maze_{gene,gene-e}` (Fig. 4 as a number): per seed, the median
 ///   shortest-path distance to the goal of each refit's generated starts;
-/// - `generated_starts_{env}_{method}.png` (Figs. 4 and 6) for GENE's variants: the
+/// - `generated_starts_{env}_{method}` (Figs. 4 and 6) for GENE's variants: the
 ///   generated starts and `f0`, `f1`, `f` at four refits of the lowest seed's run
 ///   ([`crate::experiment::plot_run`]).
 pub fn plot_sweep(
@@ -364,49 +364,65 @@ pub fn plot_sweep(
         .map(|m| m.name())
         .collect();
     let fixed = |m: &str| fixed.contains(&m);
-    // Per method, episodes to solve (unsolved = budget, mean ± std) at each `x` over the
-    // runs that `select(run, method, x)` picks; methods without runs are left out.
-    let censored_series = |xs: &[f64], select: &dyn Fn(&SummaryRow, &str, f64) -> bool| {
-        methods
-            .iter()
-            .map(|&m| {
-                let (points, band): (Vec<[f64; 2]>, Vec<f64>) = xs
-                    .iter()
-                    .filter_map(|&x| {
-                        let episodes: Vec<f64> = rows
-                            .iter()
-                            .filter(|r| select(r, m, x))
-                            .map(|r| r.censored_episodes())
-                            .collect();
-                        let (mean, std) = mean_std(&episodes);
-                        mean.is_finite().then_some(([x, mean], std))
-                    })
-                    .unzip();
-                Series {
-                    label: m.to_string(),
-                    points,
-                    band: Some(band),
-                }
-            })
-            .filter(|s| !s.points.is_empty())
-            .collect::<Vec<_>>()
-    };
-    if spec.ps.len() > 1 {
-        for &env in &spec.envs {
-            let (name, agents) = env_key(env);
-            let series = censored_series(&spec.ps, &|r, m, p| {
-                r.env == name && r.agents == agents && r.method == m && (fixed(m) || r.p == p)
-            });
-            let chart = Chart {
-                title: format!("{} episodes to solve (unsolved = budget)", env_label(env)),
-                x_label: "p".into(),
+    // The chart of episodes to solve (unsolved = budget, mean ± std) against `x`, one series
+    // per method over the runs that `select(run, method, x)` picks (methods without runs are
+    // left out); never below 0 nor above the largest budget.
+    let censored_chart =
+        |title: String,
+         x_label: &str,
+         xs: &[f64],
+         select: &dyn Fn(&SummaryRow, &str, f64) -> bool| {
+            let budget = rows
+                .iter()
+                .filter(|r| methods.iter().any(|&m| xs.iter().any(|&x| select(r, m, x))))
+                .map(|r| r.budget)
+                .max()
+                .unwrap_or(0);
+            let series = methods
+                .iter()
+                .map(|&m| {
+                    let (points, band): (Vec<[f64; 2]>, Vec<f64>) = xs
+                        .iter()
+                        .filter_map(|&x| {
+                            let episodes: Vec<f64> = rows
+                                .iter()
+                                .filter(|r| select(r, m, x))
+                                .map(|r| r.censored_episodes())
+                                .collect();
+                            let (mean, std) = mean_std(&episodes);
+                            mean.is_finite().then_some(([x, mean], std))
+                        })
+                        .unzip();
+                    Series {
+                        label: m.to_string(),
+                        points,
+                        band: Some(band),
+                    }
+                })
+                .filter(|s| !s.points.is_empty())
+                .collect();
+            Chart {
+                title,
+                x_label: x_label.into(),
                 y_label: "episodes".into(),
                 series,
                 y_range: None,
-            };
-            let path = out.join(format!("episodes_vs_p_{}.png", env_file(env)));
-            chart.write_png(&path, 720, 420)?;
-            written.push(path);
+                y_bounds: Bounds::up_to(budget as f64),
+            }
+        };
+    if spec.ps.len() > 1 {
+        for &env in &spec.envs {
+            let (name, agents) = env_key(env);
+            let chart = censored_chart(
+                format!("{} episodes to solve (unsolved = budget)", env_label(env)),
+                "p",
+                &spec.ps,
+                &|r, m, p| {
+                    r.env == name && r.agents == agents && r.method == m && (fixed(m) || r.p == p)
+                },
+            );
+            let stem = out.join(format!("episodes_vs_p_{}", env_file(env)));
+            written.extend(chart.write(&stem, 720, 420)?);
         }
     }
     // The paper's p = 0.8, or the swept value nearest to it.
@@ -474,17 +490,17 @@ pub fn plot_sweep(
         }
         let chart = Chart {
             title: format!(
-                "{} evaluation success (p = {p_main}, mean +/- std over seeds)",
+                "{} evaluation success (p = {p_main}, mean ± std over seeds)",
                 env_label(env)
             ),
             x_label: "training episodes".into(),
             y_label: "success".into(),
             series,
             y_range: Some([0.0, 1.0]),
+            y_bounds: Bounds::RATE,
         };
-        let path = out.join(format!("learning_curves_{}.png", env_file(env)));
-        chart.write_png(&path, 720, 420)?;
-        written.push(path);
+        let stem = out.join(format!("learning_curves_{}", env_file(env)));
+        written.extend(chart.write(&stem, 720, 420)?);
         // Fig. 8: the gait's standard deviation in the evaluation episodes, where the env has
         // a gait.
         let series = curve_series(&|curve, _| {
@@ -504,17 +520,17 @@ pub fn plot_sweep(
         }
         let chart = Chart {
             title: format!(
-                "{} gait std in evaluation episodes (moving average over 50, mean +/- std over seeds)",
+                "{} gait std in evaluation episodes (moving average over 50, mean ± std over seeds)",
                 env_label(env)
             ),
             x_label: "training episodes".into(),
             y_label: "gait std".into(),
             series,
             y_range: None,
+            y_bounds: Bounds::NON_NEGATIVE,
         };
-        let path = out.join(format!("gait_std_{}.png", env_file(env)));
-        chart.write_png(&path, 720, 420)?;
-        written.push(path);
+        let stem = out.join(format!("gait_std_{}", env_file(env)));
+        written.extend(chart.write(&stem, 720, 420)?);
     }
     // Fig. 4 as a number: where GENE's generated starts lie, refit by refit.
     for method in ["gene", "gene-e"] {
@@ -546,10 +562,10 @@ pub fn plot_sweep(
             y_label: "distance".into(),
             series,
             y_range: Some([0.0, (start * 1.2).max(0.1)]),
+            y_bounds: Bounds::NON_NEGATIVE,
         };
-        let path = out.join(format!("start_distance_maze_{method}.png"));
-        chart.write_png(&path, 720, 420)?;
-        written.push(path);
+        let stem = out.join(format!("start_distance_maze_{method}"));
+        written.extend(chart.write(&stem, 720, 420)?);
     }
     // Figs. 4 and 6: GENE's generated starts and f0, f1, f at four refits, from the run of
     // the lowest seed at `p_main` (`gene plot` draws the same for any run).
@@ -566,8 +582,15 @@ pub fn plot_sweep(
                 continue;
             };
             let drawn = crate::experiment::plot_run(&out.join(&run.dir))?;
-            if let Some(figure) = drawn.iter().find(|f| f.ends_with("generated_starts.png")) {
-                let path = out.join(format!("generated_starts_{}_{method}.png", env_file(env)));
+            for figure in drawn
+                .iter()
+                .filter(|f| f.file_stem().is_some_and(|s| s == "generated_starts"))
+            {
+                let mut name = format!("generated_starts_{}_{method}", env_file(env));
+                if let Some(ext) = figure.extension().and_then(|e| e.to_str()) {
+                    name = format!("{name}.{ext}");
+                }
+                let path = out.join(name);
                 std::fs::copy(figure, &path).map_err(|source| OutputError::Io {
                     path: path.clone(),
                     source,
@@ -586,22 +609,18 @@ pub fn plot_sweep(
         .collect();
     if counts.len() > 1 {
         let counts: Vec<f64> = counts.iter().map(|&n| n as f64).collect();
-        let series = censored_series(&counts, &|r, m, n| {
-            r.env == "coop-nav"
-                && r.agents as f64 == n
-                && r.method == m
-                && (fixed(m) || r.p == p_main)
-        });
-        let chart = Chart {
-            title: "Cooperative Navigation episodes to solve (unsolved = budget)".into(),
-            x_label: "agents".into(),
-            y_label: "episodes".into(),
-            series,
-            y_range: None,
-        };
-        let path = out.join("episodes_vs_agents.png");
-        chart.write_png(&path, 720, 420)?;
-        written.push(path);
+        let chart = censored_chart(
+            "Cooperative Navigation episodes to solve (unsolved = budget)".into(),
+            "agents",
+            &counts,
+            &|r, m, n| {
+                r.env == "coop-nav"
+                    && r.agents as f64 == n
+                    && r.method == m
+                    && (fixed(m) || r.p == p_main)
+            },
+        );
+        written.extend(chart.write(&out.join("episodes_vs_agents"), 720, 420)?);
     }
     Ok(written)
 }
@@ -772,7 +791,8 @@ mod tests {
         assert!(summary_table(&rows).contains("| maze | 1 | gene | 0.8 | 0 / 2 |"));
         let distances = start_distances(&dir, &rows).unwrap();
         let figures = plot_sweep(&dir, &spec(), &rows, &distances).unwrap();
-        assert_eq!(figures.len(), 2);
+        // The learning curves and episodes against p, each as PNG and SVG.
+        assert_eq!(figures.len(), 4);
         assert!(figures.iter().all(|f| f.exists()));
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -799,7 +819,12 @@ mod tests {
             .collect();
         assert_eq!(
             names,
-            ["learning_curves_maze-ant.png", "gait_std_maze-ant.png"]
+            [
+                "learning_curves_maze-ant.png",
+                "learning_curves_maze-ant.svg",
+                "gait_std_maze-ant.png",
+                "gait_std_maze-ant.svg"
+            ]
         );
         let curve = read_curve(&dir.join(&runs[0].dir)).unwrap();
         assert!(

@@ -1,12 +1,17 @@
-//! Top-view PNG rendering of the `[0,1]^2` field shared by the three envs: walls, start, goal,
-//! agents and landmarks ([`Scene`]), trajectories as polylines, and a heatmap of a set of 2-D
-//! states (binned counts, viridis-like colour map) under the walls. The paper's Fig. 3b/4/5
-//! style pictures are drawn with [`render_png`].
+//! Top views of the `[0,1]^2` field shared by the three envs: walls, start, goal, agents and
+//! landmarks ([`Scene`]), trajectories as polylines, and a heatmap of a set of 2-D states
+//! (binned counts, viridis-like colour map) under the walls. A [`Canvas`] records these as
+//! shapes in field coordinates and draws them with `plotters` on any backend, alone
+//! ([`write_top_view`]: PNG and SVG) or as a panel of a larger figure ([`crate::plot::Panels`],
+//! paper Fig. 3b/4/5 style pictures).
 
 use super::coop_nav::{AGENT_RADIUS, CoopNav, OCCUPY_RADIUS};
 use super::maze::{Maze, Rect};
 use super::maze_ant::{LIMB_RADIUS, MazeAnt};
-use std::path::Path;
+use crate::plot::{Figure, Layout};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
 use thiserror::Error;
 
 /// An RGB colour.
@@ -26,39 +31,93 @@ pub const AGENTS: [Rgb; 4] = [
     [20, 170, 170],
 ];
 
-/// A rendering failure.
+/// A failure to draw or write a figure (top view or chart).
 #[derive(Debug, Error)]
 pub enum RenderError {
-    /// The canvas size is zero or larger than 8192 pixels.
+    /// The canvas or figure size is zero or larger than 8192 pixels.
     #[error("canvas size must be 1..=8192 pixels, got {0}")]
     BadSize(u32),
     /// The heatmap bin count is zero or larger than the canvas.
     #[error("heatmap bins must be 1..=canvas size, got {0}")]
     BadBins(usize),
+    /// The embedded font did not load.
+    #[error("the embedded font did not load")]
+    Font,
+    /// plotters failed to draw.
+    #[error("drawing: {0}")]
+    Draw(String),
     /// PNG encoding failed.
     #[error("PNG encoding: {0}")]
     Encode(#[from] png::EncodingError),
     /// Writing the file failed.
-    #[error("writing the PNG: {0}")]
+    #[error("writing a figure: {0}")]
     Io(#[from] std::io::Error),
 }
 
-/// A square RGB image of the `[0,1]^2` field, `y` pointing up.
-#[derive(Debug, Clone)]
+impl<E: std::error::Error + Send + Sync> From<DrawingAreaErrorKind<E>> for RenderError {
+    fn from(e: DrawingAreaErrorKind<E>) -> Self {
+        Self::Draw(e.to_string())
+    }
+}
+
+/// One shape of a top view, in field coordinates (`y` up).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Shape {
+    /// A filled rectangle.
+    Rect {
+        /// Where.
+        rect: Rect,
+        /// Fill colour.
+        colour: Rgb,
+    },
+    /// A filled disc of field radius `radius`, at least one pixel.
+    Disc {
+        /// Centre.
+        centre: [f32; 2],
+        /// Field radius.
+        radius: f32,
+        /// Fill colour.
+        colour: Rgb,
+    },
+    /// A circle outline of field radius `radius`, `width` canvas pixels thick.
+    Ring {
+        /// Centre.
+        centre: [f32; 2],
+        /// Field radius.
+        radius: f32,
+        /// Thickness in canvas pixels.
+        width: f32,
+        /// Stroke colour.
+        colour: Rgb,
+    },
+    /// A polyline through field points, `width` canvas pixels thick.
+    Polyline {
+        /// The points, in order.
+        points: Vec<[f32; 2]>,
+        /// Thickness in canvas pixels.
+        width: f32,
+        /// Stroke colour.
+        colour: Rgb,
+    },
+}
+
+/// A top view of the `[0,1]^2` field as `size × size` pixels: the shapes drawn on it, in order.
+/// Pixel measures (line widths) are in canvas pixels and scale with the area it is drawn on.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Canvas {
     size: u32,
-    pixels: Vec<Rgb>,
+    shapes: Vec<Shape>,
 }
 
 impl Canvas {
-    /// A white canvas of `size × size` pixels (1..=8192).
+    /// An empty (white) canvas of `size × size` pixels (1..=8192).
     pub fn new(size: u32) -> Result<Self, RenderError> {
         if size == 0 || size > 8192 {
             return Err(RenderError::BadSize(size));
         }
         Ok(Self {
             size,
-            pixels: vec![[255; 3]; (size * size) as usize],
+            shapes: Vec::new(),
         })
     }
 
@@ -67,89 +126,47 @@ impl Canvas {
         self.size
     }
 
-    /// The pixel at column `x`, row `y` (row 0 at the top), if inside.
-    pub fn pixel(&self, x: u32, y: u32) -> Option<Rgb> {
-        (x < self.size && y < self.size).then(|| self.pixels[(y * self.size + x) as usize])
-    }
-
-    /// Field point → pixel coordinates (fractional; row 0 at the top).
-    fn to_px(&self, p: [f32; 2]) -> [f32; 2] {
-        let s = self.size as f32;
-        [p[0] * s, (1.0 - p[1]) * s]
-    }
-
-    fn blend(&mut self, x: i64, y: i64, c: Rgb, alpha: f32) {
-        if x < 0 || y < 0 || x >= self.size as i64 || y >= self.size as i64 {
-            return;
-        }
-        let px = &mut self.pixels[(y as u64 * self.size as u64 + x as u64) as usize];
-        for k in 0..3 {
-            px[k] = (px[k] as f32 * (1.0 - alpha) + c[k] as f32 * alpha).round() as u8;
-        }
+    /// The shapes drawn so far, in order.
+    pub fn shapes(&self) -> &[Shape] {
+        &self.shapes
     }
 
     /// Fills a field rectangle.
-    pub fn fill_rect(&mut self, r: Rect, c: Rgb) {
-        let a = self.to_px([r.x0, r.y1]);
-        let b = self.to_px([r.x1, r.y0]);
-        for y in a[1].round() as i64..b[1].round() as i64 {
-            for x in a[0].round() as i64..b[0].round() as i64 {
-                self.blend(x, y, c, 1.0);
-            }
-        }
+    pub fn fill_rect(&mut self, rect: Rect, colour: Rgb) {
+        self.shapes.push(Shape::Rect { rect, colour });
     }
 
     /// Fills a disc of field radius `r` (at least one pixel).
-    pub fn disc(&mut self, centre: [f32; 2], r: f32, c: Rgb) {
-        self.annulus(centre, 0.0, r, c);
+    pub fn disc(&mut self, centre: [f32; 2], r: f32, colour: Rgb) {
+        self.shapes.push(Shape::Disc {
+            centre,
+            radius: r,
+            colour,
+        });
     }
 
     /// Draws a circle outline of field radius `r`, `width` pixels thick.
-    pub fn ring(&mut self, centre: [f32; 2], r: f32, width: f32, c: Rgb) {
-        let rp = r * self.size as f32;
-        let inner = ((rp - width).max(0.0)) / self.size as f32;
-        self.annulus(centre, inner, r, c);
-    }
-
-    fn annulus(&mut self, centre: [f32; 2], r_in: f32, r_out: f32, c: Rgb) {
-        let p = self.to_px(centre);
-        let s = self.size as f32;
-        let (ri, ro) = (r_in * s, (r_out * s).max(1.0));
-        let (x0, x1) = ((p[0] - ro).floor() as i64, (p[0] + ro).ceil() as i64);
-        let (y0, y1) = ((p[1] - ro).floor() as i64, (p[1] + ro).ceil() as i64);
-        for y in y0..=y1 {
-            for x in x0..=x1 {
-                let (dx, dy) = (x as f32 + 0.5 - p[0], y as f32 + 0.5 - p[1]);
-                let d = (dx * dx + dy * dy).sqrt();
-                if d <= ro && d >= ri {
-                    self.blend(x, y, c, 1.0);
-                }
-            }
-        }
+    pub fn ring(&mut self, centre: [f32; 2], r: f32, width: f32, colour: Rgb) {
+        self.shapes.push(Shape::Ring {
+            centre,
+            radius: r,
+            width,
+            colour,
+        });
     }
 
     /// Draws a polyline through field points, `width` pixels thick.
-    pub fn polyline(&mut self, points: &[[f32; 2]], width: f32, c: Rgb) {
-        let half = (width / 2.0).max(0.5);
-        for w in points.windows(2) {
-            let (a, b) = (self.to_px(w[0]), self.to_px(w[1]));
-            let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
-            let n = (len * 2.0).ceil().max(1.0) as usize;
-            for i in 0..=n {
-                let t = i as f32 / n as f32;
-                let (x, y) = (a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]));
-                for yy in (y - half).round() as i64..=(y + half).round() as i64 - 1 {
-                    for xx in (x - half).round() as i64..=(x + half).round() as i64 - 1 {
-                        self.blend(xx, yy, c, 1.0);
-                    }
-                }
-            }
-        }
+    pub fn polyline(&mut self, points: &[[f32; 2]], width: f32, colour: Rgb) {
+        self.shapes.push(Shape::Polyline {
+            points: points.to_vec(),
+            width,
+            colour,
+        });
     }
 
     /// Overlays binned counts of `states` (points in `[0,1]^2`; others are skipped) on a
-    /// `bins × bins` grid, coloured by [`colour_map`] of count / max count; empty bins are left
-    /// as they are. Returns the largest bin count.
+    /// `bins × bins` grid, coloured by [`colour_map`] of count / max count at opacity `alpha`
+    /// over white (so draw it first); empty bins are left out. Returns the largest bin count.
     pub fn heatmap(
         &mut self,
         states: &[[f32; 2]],
@@ -161,43 +178,88 @@ impl Canvas {
         }
         let counts = bin_counts(states, bins);
         let max = counts.iter().copied().max().unwrap_or(0);
-        if max == 0 {
-            return Ok(0);
-        }
-        let s = self.size as usize;
-        for py in 0..s {
-            // Row 0 is the top of the field.
-            let by = bins - 1 - (py * bins / s);
-            for px in 0..s {
-                let bx = px * bins / s;
-                let n = counts[by * bins + bx];
-                if n > 0 {
-                    let c = colour_map(n as f32 / max as f32);
-                    self.blend(px as i64, py as i64, c, alpha);
-                }
-            }
+        let side = 1.0 / bins as f32;
+        for (i, &n) in counts.iter().enumerate().filter(|(_, n)| **n > 0) {
+            let (bx, by) = ((i % bins) as f32, (i / bins) as f32);
+            let c = colour_map(n as f32 / max as f32);
+            let colour = c.map(|v| (255.0 + alpha * (f32::from(v) - 255.0)).round() as u8);
+            self.fill_rect(
+                Rect {
+                    x0: bx * side,
+                    y0: by * side,
+                    x1: (bx + 1.0) * side,
+                    y1: (by + 1.0) * side,
+                },
+                colour,
+            );
         }
         Ok(max)
     }
 
-    /// The image encoded as an 8-bit RGB PNG.
-    pub fn encode_png(&self) -> Result<Vec<u8>, RenderError> {
-        let mut out = Vec::new();
-        {
-            let mut enc = png::Encoder::new(&mut out, self.size, self.size);
-            enc.set_color(png::ColorType::Rgb);
-            enc.set_depth(png::BitDepth::Eight);
-            let mut w = enc.write_header()?;
-            let data: Vec<u8> = self.pixels.iter().flatten().copied().collect();
-            w.write_image_data(&data)?;
+    /// Draws the shapes onto `area` (the field fills it; background not filled), pixel
+    /// measures scaled by the area's width over [`Canvas::size`].
+    pub fn draw_on<DB: DrawingBackend>(
+        &self,
+        area: &DrawingArea<DB, Shift>,
+    ) -> Result<(), RenderError> {
+        let (w, h) = area.dim_in_pixel();
+        let (w, h) = (w as f32, h as f32);
+        let k = w / self.size as f32;
+        let at = |p: [f32; 2]| ((p[0] * w).round() as i32, ((1.0 - p[1]) * h).round() as i32);
+        let rgb = |c: Rgb| RGBColor(c[0], c[1], c[2]);
+        let stroke = |width: f32| (width * k).round().max(1.0) as u32;
+        for shape in &self.shapes {
+            match shape {
+                Shape::Rect { rect, colour } => {
+                    let corners = [at([rect.x0, rect.y1]), at([rect.x1, rect.y0])];
+                    area.draw(&Rectangle::new(corners, rgb(*colour).filled()))?
+                }
+                Shape::Disc {
+                    centre,
+                    radius,
+                    colour,
+                } => area.draw(&Circle::new(
+                    at(*centre),
+                    (radius * w).round().max(1.0) as i32,
+                    rgb(*colour).filled(),
+                ))?,
+                Shape::Ring {
+                    centre,
+                    radius,
+                    width,
+                    colour,
+                } => area.draw(&Circle::new(
+                    at(*centre),
+                    // The outline inside the radius, as a disc's edge.
+                    ((radius * w) - (width * k) / 2.0).round().max(1.0) as i32,
+                    rgb(*colour).stroke_width(stroke(*width)),
+                ))?,
+                Shape::Polyline {
+                    points,
+                    width,
+                    colour,
+                } => area.draw(&PathElement::new(
+                    points.iter().map(|&p| at(p)).collect::<Vec<_>>(),
+                    rgb(*colour).stroke_width(stroke(*width)),
+                ))?,
+            }
         }
-        Ok(out)
+        Ok(())
+    }
+}
+
+impl Figure for Canvas {
+    fn size(&self) -> (u32, u32) {
+        (self.size, self.size)
     }
 
-    /// Writes the image as a PNG file.
-    pub fn write_png(&self, path: &Path) -> Result<(), RenderError> {
-        std::fs::write(path, self.encode_png()?)?;
-        Ok(())
+    fn draw<DB: DrawingBackend>(
+        &self,
+        area: &DrawingArea<DB, Shift>,
+        _scale: u32,
+    ) -> Result<Layout, RenderError> {
+        self.draw_on(area)?;
+        Ok(Layout::default())
     }
 }
 
@@ -335,13 +397,13 @@ pub fn render(scene: &dyn Scene, overlay: &Overlay<'_>) -> Result<Canvas, Render
     Ok(canvas)
 }
 
-/// [`render`]s and writes the PNG to `path`.
-pub fn render_png(
+/// [`render`]s and writes `{stem}.png` and `{stem}.svg`; returns both paths.
+pub fn write_top_view(
     scene: &dyn Scene,
     overlay: &Overlay<'_>,
-    path: &Path,
-) -> Result<(), RenderError> {
-    render(scene, overlay)?.write_png(path)
+    stem: &Path,
+) -> Result<Vec<PathBuf>, RenderError> {
+    crate::plot::write_figure(&render(scene, overlay)?, stem)
 }
 
 #[cfg(test)]
@@ -350,8 +412,10 @@ mod tests {
     use crate::env::coop_nav::CoopNavConfig;
     use crate::env::{Env, ParallelEnv};
 
+    use crate::plot::Raster;
+
     #[test]
-    fn maze_png_with_trajectory_and_heatmap_is_written_with_a_valid_header() {
+    fn maze_top_view_is_written_as_png_and_svg_with_walls_heat_and_free_space() {
         // The serpentine layout: its row-1 wall is what the pixel checks below look at.
         let mut maze = Maze::serpentine_for_tests(crate::env::maze::WallContact::Slide);
         maze.reset(None);
@@ -365,22 +429,24 @@ mod tests {
             .collect();
         let dir = std::env::temp_dir().join(format!("gene-render-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("maze.png");
         let overlay = Overlay {
             trajectories: &[traj],
             heat: &heat,
             bins: 20,
             size: 200,
         };
-        render_png(&maze, &overlay, &path).unwrap();
-        let bytes = std::fs::read(&path).unwrap();
+        let written = write_top_view(&maze, &overlay, &dir.join("maze")).unwrap();
+        assert_eq!(written, [dir.join("maze.png"), dir.join("maze.svg")]);
+        let bytes = std::fs::read(&written[0]).unwrap();
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
         // IHDR: width and height, big-endian, at bytes 16..24.
         assert_eq!(&bytes[16..24], &[0, 0, 0, 200, 0, 0, 0, 200]);
-        assert!(bytes.len() > 500, "{} bytes", bytes.len());
+        let svg = std::fs::read_to_string(&written[1]).unwrap();
+        assert!(svg.starts_with("<svg"), "{}", &svg[..40]);
+        assert!(svg.contains("fill=\"#3C3C3C\""), "a wall-coloured shape");
         std::fs::remove_dir_all(&dir).unwrap();
 
-        let c = render(&maze, &overlay).unwrap();
+        let c = Raster::draw(&render(&maze, &overlay).unwrap()).unwrap();
         // A wall pixel (row 1 wall spans y ∈ [0.8, 0.9], x ∈ [0, 0.7]) is wall-coloured.
         assert_eq!(c.pixel(60, 30), Some(WALL));
         // An empty free pixel is white; a pixel of the binned corridor is coloured.
@@ -392,7 +458,7 @@ mod tests {
     fn coop_nav_renders_agents_in_their_colours() {
         let mut e = CoopNav::new(CoopNavConfig::default()).unwrap();
         e.reset(None);
-        let c = render(&e, &Overlay::default()).unwrap();
+        let c = Raster::draw(&render(&e, &Overlay::default()).unwrap()).unwrap();
         let p = e.positions()[2];
         let px = (p[0] * 512.0) as u32;
         let py = ((1.0 - p[1]) * 512.0) as u32;
@@ -404,7 +470,7 @@ mod tests {
     fn maze_ant_renders_the_u_maze_and_the_torso() {
         let mut ant = MazeAnt::default();
         ant.reset(None);
-        let c = render(&ant, &Overlay::default()).unwrap();
+        let c = Raster::draw(&render(&ant, &Overlay::default()).unwrap()).unwrap();
         // The wall hanging from the top edge: x ∈ [0.25, 0.75], y ∈ [0.25, 1].
         assert_eq!(c.pixel(256, 100), Some(WALL));
         assert_eq!(
