@@ -348,22 +348,43 @@ const MARKED_POINTS: usize = 20;
 impl Chart {
     /// The x range drawn: the data's, padded for markers.
     pub fn x_extent(&self) -> [f64; 2] {
-        let (lo, hi) = self
-            .series
-            .iter()
-            .flat_map(Series::finite)
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (x, _)| {
-                (lo.min(x), hi.max(x))
-            });
-        if !lo.is_finite() {
+        let Some([lo, hi]) = self.x_data_range() else {
             return [0.0, 1.0];
-        }
+        };
         if hi - lo < 1e-12 {
             return [lo - 0.5, hi + 0.5];
         }
         let marked = self.series.iter().any(|s| s.points.len() <= MARKED_POINTS);
         let pad = if marked { 0.03 * (hi - lo) } else { 0.0 };
         [lo - pad, hi + pad]
+    }
+
+    /// The least and greatest x of the finite points, if any.
+    fn x_data_range(&self) -> Option<[f64; 2]> {
+        let xs = self.series.iter().flat_map(Series::finite).map(|(x, _)| x);
+        xs.fold(None, |r, x| match r {
+            None => Some([x, x]),
+            Some([lo, hi]) => Some([lo.min(x), hi.max(x)]),
+        })
+    }
+
+    /// How many x ticks to ask for: one per value when every x is one of a few whole numbers
+    /// (agent counts), else up to eight.
+    fn x_ticks(&self) -> usize {
+        let whole = |x: f64| x.fract() == 0.0;
+        match self.x_data_range() {
+            Some([lo, hi])
+                if hi - lo <= 10.0
+                    && self
+                        .series
+                        .iter()
+                        .flat_map(Series::finite)
+                        .all(|(x, _)| whole(x)) =>
+            {
+                (hi - lo) as usize + 1
+            }
+            _ => 8,
+        }
     }
 
     /// The y range drawn: [`Chart::y_range`], else the data and the clipped bands, padded by
@@ -472,7 +493,7 @@ impl Chart {
             .light_line_style(TRANSPARENT)
             .axis_style(RGBColor(90, 90, 90).stroke_width(px.u(1)))
             .set_all_tick_mark_size(px.i(4))
-            .x_labels(8)
+            .x_labels(self.x_ticks())
             .y_labels(6)
             .x_label_formatter(&|v| tick_label(*v))
             .y_label_formatter(&|v| tick_label(*v))
@@ -1067,6 +1088,13 @@ mod tests {
         assert_eq!(tick_label(200.0), "200");
         assert_eq!(tick_label(2.5), "2.5");
         assert_eq!(tick_label(4000.0), "4000");
+        // Agent counts 2, 3, 4 get a tick each; p values up to eight.
+        let mut chart = episodes_chart(None);
+        assert_eq!(chart.x_ticks(), 8);
+        for s in &mut chart.series {
+            s.points = vec![[2.0, 1.0], [3.0, 2.0], [4.0, 3.0]];
+        }
+        assert_eq!(chart.x_ticks(), 3);
     }
 
     #[test]
