@@ -6,11 +6,14 @@ use std::path::{Path, PathBuf};
 
 use super::record::{OutputError, RefitsRecord, read_curve};
 
-/// Draw a run directory's figures: `learning_curve.png` and, when GENE refitted,
-/// `generated_starts.png` (paper Fig. 4: generated start states over the top view and
+/// Draw a run directory's figures, each as `.png` and `.svg`: `learning_curve` and, when GENE
+/// refitted, `generated_starts` (paper Fig. 4: generated start states over the top view and
 /// `f0`, `f1`, `f` over the encoding space at up to four refits). Returns the files written.
 pub fn plot_run(dir: &Path) -> Result<Vec<PathBuf>, OutputError> {
-    use crate::plot::{Chart, Image, Series, moving_average};
+    use crate::env::render::{Overlay, render};
+    use crate::plot::{
+        Bounds, Chart, Panel, Panels, Series, density_chart, moving_average, write_figure,
+    };
     let mut written = Vec::new();
     let curve = read_curve(dir)?;
     let episode: Vec<f64> = curve.iter().map(|r| r.episode).collect();
@@ -59,17 +62,20 @@ pub fn plot_run(dir: &Path) -> Result<Vec<PathBuf>, OutputError> {
             },
         ],
         y_range: Some([0.0, 1.0]),
+        y_bounds: Bounds::RATE,
     };
-    let path = dir.join("learning_curve.png");
-    chart.write_png(&path, 720, 420)?;
-    written.push(path);
+    written.extend(chart.write(&dir.join("learning_curve"), 720, 420)?);
 
     let detail = RefitsRecord::read(dir)?;
     let refits = &detail.refits;
     if refits.is_empty() {
         return Ok(written);
     }
-    let env = detail.env;
+    let env = detail.env.entry();
+    let scene = (env.scene)(detail.env).map_err(|e| OutputError::Format {
+        path: dir.join("refits.json"),
+        message: e.to_string(),
+    })?;
     let picks: Vec<usize> = {
         let n = refits.len();
         let mut v: Vec<usize> = (0..4.min(n))
@@ -78,54 +84,31 @@ pub fn plot_run(dir: &Path) -> Result<Vec<PathBuf>, OutputError> {
         v.dedup();
         v
     };
-    let (cell, chart_h) = (300u32, 240u32);
-    let mut img = Image::new(cell * picks.len() as u32, cell + chart_h + 24);
-    for (col, &i) in picks.iter().enumerate() {
+    let cell = 300;
+    let mut panels = Vec::with_capacity(picks.len());
+    for &i in &picks {
         let r = &refits[i];
-        let heat: Vec<[f32; 2]> = r
-            .starts
-            .iter()
-            .flat_map(|s| (env.entry().positions)(s))
-            .collect();
-        let overlay = crate::env::render::Overlay {
+        // Where the bodies of each generated state lie (the torso's (x, y) of a full Maze
+        // Ant state, every agent of a Cooperative Navigation one).
+        let heat: Vec<[f32; 2]> = r.starts.iter().flat_map(|s| (env.positions)(s)).collect();
+        let overlay = Overlay {
             heat: &heat,
             bins: 30,
             size: cell,
             ..Default::default()
         };
-        let scene = (env.entry().scene)(env).map_err(|e| OutputError::Format {
-            path: dir.join("refits.json"),
-            message: e.to_string(),
-        })?;
-        let canvas = crate::env::render::render(scene.as_ref(), &overlay)?;
-        img.blit(&canvas, (col as u32 * cell) as i64, 20);
-        let label = format!("refit {} (episode {})", r.refit, r.episode);
-        img.text((col as u32 * cell) as i64 + 8, 4, &label, 1, [0, 0, 0]);
         let profile: Vec<[f64; 4]> = r.profile.iter().map(|p| p.map(f64::from)).collect();
-        if !profile.is_empty() {
-            let series = |label: &str, j: usize| Series {
-                label: label.into(),
-                points: profile.iter().map(|p| [p[0], p[j]]).collect(),
-                band: None,
-            };
-            let chart = Chart {
-                title: String::new(),
-                x_label: "encoding z".into(),
-                y_label: "density".into(),
-                series: vec![series("f0", 1), series("f1", 2), series("f", 3)],
-                y_range: None,
-            };
-            chart.draw(
-                &mut img,
-                (col as u32 * cell) as i64,
-                (cell + 24) as i64,
-                cell as i64,
-                chart_h as i64,
-            );
-        }
+        panels.push(Panel {
+            title: format!("refit {} (episode {})", r.refit, r.episode),
+            top_view: render(scene.as_ref(), &overlay)?,
+            chart: (!profile.is_empty()).then(|| density_chart(&profile)),
+        });
     }
-    let path = dir.join("generated_starts.png");
-    img.write_png(&path)?;
-    written.push(path);
+    let figure = Panels {
+        panels,
+        cell,
+        chart_height: 240,
+    };
+    written.extend(write_figure(&figure, &dir.join("generated_starts"))?);
     Ok(written)
 }
