@@ -386,6 +386,40 @@ fn leading_position(state: &[f32]) -> Vec<[f32; 2]> {
     }
 }
 
+/// A base learner for observations and actions of the given sizes, drawing from `rng`.
+type MakeLearner = fn(usize, usize, &mut Pcg64) -> Result<Box<dyn Agent>, RunError>;
+
+/// A single-agent task: `env` (behind Goal GAN's goal view when the run asks for it) reset
+/// with the run's seed, its learner (with RND's bonus when asked), `copy` for the validity
+/// check, and RCG walking back from `goal` on a walker copy made by `walker`.
+fn single_agent_task<E: MeasuredEnv + MovableGoal + StartStates + Send + 'static>(
+    env: E,
+    copy: E,
+    learner: MakeLearner,
+    spec: &RunSpec,
+    rng: &mut Pcg64,
+    demonstration: DemonstrationFn,
+    walker: fn() -> Result<E, RunError>,
+) -> Result<Task, RunError> {
+    let mut env = goal_view(env, spec);
+    env.reset(Some(spec.seed));
+    let (obs, act) = (env.observation_space().dim(), env.action_space().dim());
+    let base = learner(obs, act, rng)?;
+    Ok(Task {
+        learner: Learner::Single {
+            agent: with_bonus(base, obs, spec, rng)?,
+            env,
+        },
+        valid: checker(copy),
+        demonstration,
+        rcg: Box::new(move |config| {
+            let walker = walker()?;
+            let goal = walker.goal();
+            Ok(Rcg::new(&goal, EnvWalk::new(Box::new(walker)), config)?)
+        }),
+    })
+}
+
 /// Maze (paper Fig. 3a) with PPO, `T = 200`, 4,000 episodes.
 pub static MAZE: EnvEntry = EnvEntry {
     name: "maze",
@@ -401,23 +435,15 @@ pub static MAZE: EnvEntry = EnvEntry {
         relabelling: false,
     },
     build: |spec, rng| {
-        let mut env = goal_view(Maze::default(), spec);
-        env.reset(Some(spec.seed));
-        let (obs, act) = (env.observation_space().dim(), env.action_space().dim());
-        let base = Box::new(Ppo::new(obs, act, PpoConfig::default(), rng)?);
-        Ok(Task {
-            learner: Learner::Single {
-                agent: with_bonus(base, obs, spec, rng)?,
-                env,
-            },
-            valid: checker(Maze::default()),
-            demonstration: Box::new(|| Maze::default().scripted_demonstration()),
-            rcg: Box::new(|config| {
-                let maze = Maze::default();
-                let goal = maze.config().layout.goal;
-                Ok(Rcg::new(&goal, EnvWalk::new(Box::new(maze)), config)?)
-            }),
-        })
+        single_agent_task(
+            Maze::default(),
+            Maze::default(),
+            |obs, act, rng| Ok(Box::new(Ppo::new(obs, act, PpoConfig::default(), rng)?)),
+            spec,
+            rng,
+            Box::new(|| Maze::default().scripted_demonstration()),
+            || Ok(Maze::default()),
+        )
     },
     scene: |_| Ok(Box::new(Maze::default())),
     positions: leading_position,
@@ -447,25 +473,17 @@ pub static MAZE_ANT: EnvEntry = EnvEntry {
             },
             ..Default::default()
         };
-        let mut env = goal_view(MazeAnt::new(config.clone()).map_err(env_error)?, spec);
-        let copy = MazeAnt::new(config).map_err(env_error)?;
-        env.reset(Some(spec.seed));
-        let (obs, act) = (env.observation_space().dim(), env.action_space().dim());
-        let base = Box::new(Trpo::new(obs, act, TrpoConfig::default(), rng)?);
-        Ok(Task {
-            learner: Learner::Single {
-                agent: with_bonus(base, obs, spec, rng)?,
-                env,
-            },
-            valid: checker(copy),
+        single_agent_task(
+            MazeAnt::new(config.clone()).map_err(env_error)?,
+            MazeAnt::new(config).map_err(env_error)?,
+            |obs, act, rng| Ok(Box::new(Trpo::new(obs, act, TrpoConfig::default(), rng)?)),
+            spec,
+            rng,
             // No scripted gait walks the route within the horizon.
-            demonstration: Box::new(|| None),
-            rcg: Box::new(|config| {
-                let ant = MazeAnt::new(Default::default()).map_err(env_error)?;
-                let goal = ant.config().goal;
-                Ok(Rcg::new(&goal, EnvWalk::new(Box::new(ant)), config)?)
-            }),
-        })
+            Box::new(|| None),
+            // RCG walks the torso position (the default slice).
+            || MazeAnt::new(Default::default()).map_err(env_error),
+        )
     },
     scene: |_| Ok(Box::new(MazeAnt::default())),
     positions: leading_position,
