@@ -610,6 +610,18 @@ impl Maze {
         })
     }
 
+    /// Waypoints along the serpentine layout's corridors from its start to its goal.
+    #[cfg(test)]
+    pub(crate) const SERPENTINE_ROUTE: [[f32; 2]; 7] = [
+        [0.85, 0.95],
+        [0.85, 0.75],
+        [0.15, 0.75],
+        [0.15, 0.55],
+        [0.85, 0.55],
+        [0.85, 0.35],
+        [0.05, 0.35],
+    ];
+
     /// Tests' maze: the serpentine layout, horizon 200, default settings otherwise, `wall_contact` as
     /// given (the scripted paths and pixel checks of several modules' tests are laid out on it).
     #[cfg(test)]
@@ -953,16 +965,8 @@ mod tests {
     fn serpentine_layout_is_solved_by_a_scripted_path_within_70_percent_of_the_horizon() {
         let mut maze = Maze::serpentine_for_tests(WallContact::Slide);
         maze.reset(Some(0));
-        let path = [
-            [0.85, 0.95],
-            [0.85, 0.75],
-            [0.15, 0.75],
-            [0.15, 0.55],
-            [0.85, 0.55],
-            [0.85, 0.35],
-            [0.05, 0.35],
-        ];
-        let steps = follow(&mut maze, &path).expect("scripted path reaches the goal");
+        let steps =
+            follow(&mut maze, &Maze::SERPENTINE_ROUTE).expect("scripted path reaches the goal");
         assert!(
             steps as f32 <= 0.7 * maze.horizon() as f32,
             "{steps} steps of {}",

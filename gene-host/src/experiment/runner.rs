@@ -497,17 +497,8 @@ mod tests {
     }
 
     fn scripted(still: bool) -> Scripted {
-        let waypoints = vec![
-            [0.85, 0.95],
-            [0.85, 0.75],
-            [0.15, 0.75],
-            [0.15, 0.55],
-            [0.85, 0.55],
-            [0.85, 0.35],
-            [0.05, 0.35],
-        ];
         Scripted {
-            waypoints,
+            waypoints: Maze::SERPENTINE_ROUTE.to_vec(),
             next: 0,
             still,
             observed: 0,
