@@ -7,7 +7,7 @@
 
 use std::time::Instant;
 
-use gene_host::nn::uniform01;
+use gene_core::rng::unit_f64;
 use gene_host::rl::Agent;
 use gene_host::rl::ppo::{Ppo, PpoConfig};
 use gene_host::rl::trpo::{Trpo, TrpoConfig};
@@ -33,11 +33,11 @@ fn one_update(
     batch: usize,
     rng: &mut Pcg64Mcg,
 ) -> (f64, f64) {
-    let mut obs: Vec<f32> = (0..obs_dim).map(|_| uniform01(rng) as f32).collect();
+    let mut obs: Vec<f32> = (0..obs_dim).map(|_| unit_f64(rng) as f32).collect();
     for t in 0..batch {
         agent.act(&obs, true, rng);
-        let next: Vec<f32> = (0..obs_dim).map(|_| uniform01(rng) as f32).collect();
-        let reward = if uniform01(rng) < 0.05 { 1.0 } else { 0.0 };
+        let next: Vec<f32> = (0..obs_dim).map(|_| unit_f64(rng) as f32).collect();
+        let reward = if unit_f64(rng) < 0.05 { 1.0 } else { 0.0 };
         let (terminated, truncated) = (reward > 0.0, (t + 1) % 50 == 0);
         let (start, cpu_start) = (Instant::now(), thread_cpu_ns());
         let stats = agent

@@ -4,7 +4,7 @@
 
 use std::time::Instant;
 
-use gene_host::nn::uniform01;
+use gene_core::rng::unit_f64;
 use gene_host::vae::{HostVae, VaeConfig};
 use rand_core::SeedableRng;
 use rand_pcg::Pcg64Mcg;
@@ -13,7 +13,7 @@ use rand_pcg::Pcg64Mcg;
 fn maze_states(n: usize, rng: &mut Pcg64Mcg) -> Vec<Vec<f32>> {
     let mut out = Vec::with_capacity(n);
     while out.len() < n {
-        let (x, y) = (uniform01(rng), uniform01(rng));
+        let (x, y) = (unit_f64(rng), unit_f64(rng));
         if !(0.2..=0.8).contains(&x) || y < 0.2 || ((0.4..0.6).contains(&x) && y < 0.6) {
             out.push(vec![x as f32, y as f32]);
         }
@@ -25,7 +25,7 @@ fn maze_states(n: usize, rng: &mut Pcg64Mcg) -> Vec<Vec<f32>> {
 fn high_dim_states(n: usize, rng: &mut Pcg64Mcg) -> Vec<Vec<f32>> {
     (0..n)
         .map(|_| {
-            let f: Vec<f64> = (0..5).map(|_| uniform01(rng)).collect();
+            let f: Vec<f64> = (0..5).map(|_| unit_f64(rng)).collect();
             (0..37)
                 .map(|d| (3.0 * f[d % 5] + d as f64 * 0.1 * f[(d + 2) % 5]).sin() as f32)
                 .collect()

@@ -748,7 +748,8 @@ mod tests {
     use rand_pcg::Pcg64Mcg;
 
     use super::*;
-    use crate::nn::{standard_normal, uniform01};
+    use crate::nn::standard_normal;
+    use gene_core::rng::unit_f64;
 
     /// `n` states uniform over a maze-like region of `[0, 1]²`: a U of corridors 0.2 wide
     /// (left, bottom and right walls of the square) with a dead-end spur into the middle.
@@ -758,7 +759,7 @@ mod tests {
         };
         let mut out = Vec::with_capacity(n);
         while out.len() < n {
-            let (x, y) = (uniform01(rng), uniform01(rng));
+            let (x, y) = (unit_f64(rng), unit_f64(rng));
             if inside(x, y) {
                 out.push([x as f32, y as f32]);
             }
@@ -770,7 +771,7 @@ mod tests {
     fn high_dim_states(n: usize, rng: &mut Pcg64Mcg) -> Vec<Vec<f32>> {
         (0..n)
             .map(|_| {
-                let f: Vec<f64> = (0..5).map(|_| uniform01(rng)).collect();
+                let f: Vec<f64> = (0..5).map(|_| unit_f64(rng)).collect();
                 (0..37)
                     .map(|d| {
                         let a = f[d % 5];
@@ -873,7 +874,7 @@ mod tests {
         };
         let enc = perturbed(&[s, 6, 5, 2 * k], &mut rng);
         let dec = perturbed(&[k, 5, 6, s], &mut rng);
-        let x = DMatrix::from_fn(s, b, |_, _| uniform01(&mut rng));
+        let x = DMatrix::from_fn(s, b, |_, _| unit_f64(&mut rng));
         let eps: Vec<f64> = (0..k * b).map(|_| standard_normal(&mut rng)).collect();
         for beta in [1.0, 0.001] {
             let mut step = MinibatchStep::new();

@@ -562,7 +562,7 @@ impl<T: Real> Mlp<T> {
             let with_bias = if init == Init::Torch { fan_out } else { 0 };
             let layer = &mut params[offsets[l]..offsets[l] + fan_in * fan_out + with_bias];
             for p in layer {
-                *p = nalgebra::convert(a * (2.0 * super::uniform01(rng) - 1.0));
+                *p = nalgebra::convert(a * (2.0 * gene_core::rng::unit_f64(rng) - 1.0));
             }
         }
         Ok(Self {

@@ -1,10 +1,13 @@
 //! Neural-network training by hand over nalgebra: batched MLPs with backward passes and
-//! forward-mode JVPs ([`mlp`]), Adam and gradient-norm clipping ([`adam`]), and the small
-//! random-number helpers they share. Every random draw comes from an RNG the caller passes in.
+//! forward-mode JVPs ([`mlp`]), Adam and gradient-norm clipping ([`adam`]), Polyak averaging of
+//! target networks ([`soft_update`]), and the small random-number helpers they share (uniform
+//! draws are gene-core's `rng::unit_f64`). Every random draw comes from an RNG the caller
+//! passes in.
 
 pub mod adam;
 pub mod mlp;
 
+use gene_core::rng::unit_f64;
 use rand_core::RngCore;
 
 pub use adam::{Adam, AdamConfig, clip_grad_norm, clip_grad_norm_many, grad_norm};
@@ -71,10 +74,27 @@ pub enum NnError {
     Io(#[from] std::io::Error),
 }
 
-/// A uniform draw from `[0, 1)` with 53 random bits.
-#[inline]
-pub fn uniform01(rng: &mut impl RngCore) -> f64 {
-    (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+/// `target ← τ·source + (1 − τ)·target`, element by element (Polyak averaging of DDPG/MADDPG
+/// target networks). Errors: [`NnError::DimensionMismatch`] for different lengths,
+/// [`NnError::InvalidHyperparameter`] for τ outside `[0, 1]`; `target` is then unchanged.
+pub fn soft_update(target: &mut [f32], source: &[f32], tau: f32) -> Result<(), NnError> {
+    if target.len() != source.len() {
+        return Err(NnError::DimensionMismatch {
+            what: "soft update source parameters",
+            expected: target.len(),
+            got: source.len(),
+        });
+    }
+    if !(0.0..=1.0).contains(&tau) {
+        return Err(NnError::InvalidHyperparameter(
+            "soft update tau must be in [0, 1]",
+        ));
+    }
+    let keep = 1.0 - tau;
+    for (t, &s) in target.iter_mut().zip(source) {
+        *t = tau * s + keep * *t;
+    }
+    Ok(())
 }
 
 /// A standard normal draw (one of a [`normal_pair`]).
@@ -90,8 +110,8 @@ pub fn standard_normal(rng: &mut impl RngCore) -> f64 {
 #[inline]
 pub fn normal_pair(rng: &mut impl RngCore) -> (f64, f64) {
     for _ in 0..64 {
-        let u = 2.0 * uniform01(rng) - 1.0;
-        let v = 2.0 * uniform01(rng) - 1.0;
+        let u = 2.0 * unit_f64(rng) - 1.0;
+        let v = 2.0 * unit_f64(rng) - 1.0;
         let s = u * u + v * v;
         if s > 0.0 && s < 1.0 {
             let f = (-2.0 * s.ln() / s).sqrt();
@@ -99,8 +119,8 @@ pub fn normal_pair(rng: &mut impl RngCore) -> (f64, f64) {
         }
     }
     // 1 − u ∈ (0, 1], so the logarithm is finite.
-    let r = (-2.0 * (1.0 - uniform01(rng)).ln()).sqrt();
-    let (sin, cos) = (std::f64::consts::TAU * uniform01(rng)).sin_cos();
+    let r = (-2.0 * (1.0 - unit_f64(rng)).ln()).sqrt();
+    let (sin, cos) = (std::f64::consts::TAU * unit_f64(rng)).sin_cos();
     (r * cos, r * sin)
 }
 
@@ -153,5 +173,31 @@ mod tests {
         v.sort_unstable();
         assert_eq!(v, (0..100).collect::<Vec<_>>());
         assert!((0..1000).all(|_| uniform_index(&mut rng, 7) < 7));
+    }
+
+    #[test]
+    fn soft_update_is_polyak_averaging() {
+        let mut target = [1.0f32, -2.0, 4.0];
+        let source = [3.0f32, 2.0, 0.0];
+        soft_update(&mut target, &source, 0.25).unwrap();
+        // 0.25·s + 0.75·t: [0.75 + 0.75, 0.5 − 1.5, 0 + 3].
+        assert_eq!(target, [1.5, -1.0, 3.0]);
+        soft_update(&mut target, &source, 1.0).unwrap();
+        assert_eq!(target, source);
+        let before = target;
+        soft_update(&mut target, &[9.0; 3], 0.0).unwrap();
+        assert_eq!(target, before);
+        let mut t = [0.0f32, 10.0];
+        soft_update(&mut t, &[10.0, 0.0], 0.1).unwrap();
+        assert_eq!(t, [1.0, 9.0]);
+        assert!(matches!(
+            soft_update(&mut target, &[0.0; 2], 0.5),
+            Err(NnError::DimensionMismatch { .. })
+        ));
+        assert!(matches!(
+            soft_update(&mut target, &source, 1.5),
+            Err(NnError::InvalidHyperparameter(_))
+        ));
+        assert_eq!(target, before);
     }
 }

@@ -481,21 +481,14 @@ pub fn gather(src: &[f32], dim: usize, idx: &[usize], dst: &mut Vec<f32>) {
     }
 }
 
-/// Polyak averaging `target ← τ·source + (1 − τ)·target` (DDPG/MADDPG target networks).
-pub fn soft_update(target: &mut [f32], source: &[f32], tau: f32) {
-    for (t, &s) in target.iter_mut().zip(source) {
-        *t = tau * s + (1.0 - tau) * *t;
-    }
-}
-
 /// A dense-reward "go to the target" task for the learners' tests, and a driver loop.
 #[cfg(test)]
 pub(crate) mod testenv {
     use rand_core::RngCore;
     use rand_pcg::Pcg64Mcg;
 
-    use crate::nn::uniform01;
     use crate::rl::{Agent, RlError, UpdateStats};
+    use gene_core::rng::unit_f64;
 
     /// A point in `[-1, 1]^dim` starting uniformly at random; each step moves it by
     /// `0.1·clamp(a, −1, 1)`. Reward `−‖p‖` (the target is the origin); terminated within 0.1
@@ -522,7 +515,7 @@ pub(crate) mod testenv {
 
         pub(crate) fn reset(&mut self) -> Vec<f32> {
             for p in &mut self.pos {
-                *p = (2.0 * uniform01(&mut self.rng) - 1.0) as f32;
+                *p = (2.0 * unit_f64(&mut self.rng) - 1.0) as f32;
             }
             self.t = 0;
             self.done = false;
@@ -603,7 +596,7 @@ pub(crate) mod testenv {
         let mut rng = Pcg64Mcg::new(u128::from(seed) + 77);
         evaluate(&mut env, episodes, |_| {
             (0..dim)
-                .map(|_| (2.0 * uniform01(&mut rng) - 1.0) as f32)
+                .map(|_| (2.0 * unit_f64(&mut rng) - 1.0) as f32)
                 .collect()
         })
     }
@@ -692,8 +685,5 @@ mod tests {
         normalize(&mut a);
         assert!(a.iter().sum::<f32>().abs() < 1e-6);
         assert!((a.iter().map(|v| v * v).sum::<f32>() / 4.0 - 1.0).abs() < 1e-5);
-        let mut t = [0.0f32, 10.0];
-        soft_update(&mut t, &[10.0, 0.0], 0.1);
-        assert_eq!(t, [1.0, 9.0]);
     }
 }

@@ -36,6 +36,7 @@ use super::{MultiAgent, OffPolicyMultiAgent, RlError, UpdateStats};
 use crate::env::ParallelEnv;
 use crate::nn::{
     Activation, Adam, AdamConfig, Init, Mlp, NnError, Workspace, clip_grad_norm, grad_norm,
+    soft_update,
 };
 
 /// MADDPG settings. Defaults: paper Table 3 (Cooperative Navigation) and MPE's MADDPG.
@@ -175,26 +176,6 @@ impl MaddpgConfig {
     fn joint_action(&self) -> usize {
         self.num_agents * self.action_dim
     }
-}
-
-/// `target ← τ·source + (1 − τ)·target`, element by element (Polyak averaging).
-/// Errors: [`RlError::BadInput`] for different lengths or τ outside `[0, 1]`.
-pub fn soft_update(target: &mut [f32], source: &[f32], tau: f32) -> Result<(), RlError> {
-    if target.len() != source.len() {
-        return Err(RlError::BadInput(format!(
-            "soft update of {} parameters from {}",
-            target.len(),
-            source.len()
-        )));
-    }
-    if !(0.0..=1.0).contains(&tau) {
-        return Err(RlError::BadInput(format!("tau {tau} is outside [0, 1]")));
-    }
-    let keep = 1.0 - tau;
-    for (t, &s) in target.iter_mut().zip(source) {
-        *t = tau * s + keep * *t;
-    }
-    Ok(())
 }
 
 /// Clips every parameter tensor of `net` (each weight matrix, each bias) to norm `max_norm`
@@ -445,7 +426,11 @@ impl AgentNets {
     /// Step 5: both targets move towards the current networks.
     fn soft_update_targets(&mut self, tau: f32) -> Result<(), RlError> {
         soft_update(self.target_actor.params_mut(), self.actor.params(), tau)?;
-        soft_update(self.target_critic.params_mut(), self.critic.params(), tau)
+        Ok(soft_update(
+            self.target_critic.params_mut(),
+            self.critic.params(),
+            tau,
+        )?)
     }
 }
 
@@ -858,7 +843,8 @@ mod tests {
 
     use super::*;
     use crate::env::coop_nav::{CoopNav, CoopNavConfig};
-    use crate::nn::{standard_normal, uniform01};
+    use crate::nn::standard_normal;
+    use gene_core::rng::unit_f64;
 
     /// A small learner for `n` agents with `obs_dim` observations.
     fn small_config(n: usize, obs_dim: usize) -> MaddpgConfig {
@@ -959,25 +945,6 @@ mod tests {
 
     #[test]
     fn soft_update_is_polyak_averaging() {
-        let mut target = [1.0f32, -2.0, 4.0];
-        let source = [3.0f32, 2.0, 0.0];
-        soft_update(&mut target, &source, 0.25).unwrap();
-        // 0.25·s + 0.75·t: [0.75 + 0.75, 0.5 − 1.5, 0 + 3].
-        assert_eq!(target, [1.5, -1.0, 3.0]);
-        soft_update(&mut target, &source, 1.0).unwrap();
-        assert_eq!(target, source);
-        let before = target;
-        soft_update(&mut target, &[9.0; 3], 0.0).unwrap();
-        assert_eq!(target, before);
-        assert!(matches!(
-            soft_update(&mut target, &[0.0; 2], 0.5),
-            Err(RlError::BadInput(_))
-        ));
-        assert!(matches!(
-            soft_update(&mut target, &source, 1.5),
-            Err(RlError::BadInput(_))
-        ));
-
         // In the learner: after one update each target is τ·(new) + (1 − τ)·(old target).
         let mut rng = Pcg64Mcg::new(3);
         let mut learner = Maddpg::new(small_config(2, 4), &mut rng).unwrap();
@@ -1226,7 +1193,7 @@ mod tests {
     impl Reach {
         fn reset(&mut self, rng: &mut Pcg64Mcg) -> Vec<Vec<f32>> {
             for p in &mut self.pos {
-                *p = [uniform01(rng) as f32, uniform01(rng) as f32];
+                *p = [unit_f64(rng) as f32, unit_f64(rng) as f32];
             }
             self.steps = 0;
             self.obs()
@@ -1306,7 +1273,7 @@ mod tests {
             (0..2)
                 .map(|_| {
                     (0..2)
-                        .map(|_| 2.0 * uniform01(&mut eval_rng) as f32 - 1.0)
+                        .map(|_| 2.0 * unit_f64(&mut eval_rng) as f32 - 1.0)
                         .collect()
                 })
                 .collect()

@@ -553,10 +553,10 @@ mod tests {
         policy.log_std = vec![-0.3, 0.4];
         // Make the mean layer non-trivial (its init is scaled down to 0.01).
         for p in policy.mean.params_mut() {
-            *p += 0.3 * (2.0 * crate::nn::uniform01(&mut rng) as f32 - 1.0);
+            *p += 0.3 * (2.0 * gene_core::rng::unit_f64(&mut rng) as f32 - 1.0);
         }
         let obs: Vec<f32> = (0..od * n)
-            .map(|_| (2.0 * crate::nn::uniform01(&mut rng) - 1.0) as f32)
+            .map(|_| (2.0 * gene_core::rng::unit_f64(&mut rng) - 1.0) as f32)
             .collect();
         let x = columns(&obs, od);
         let (pm, np) = (policy.mean.num_params(), policy.num_params());
@@ -584,7 +584,7 @@ mod tests {
             fisher[j * np + j] = 2.0;
         }
         let v: Vec<f64> = (0..np)
-            .map(|_| 2.0 * crate::nn::uniform01(&mut rng) - 1.0)
+            .map(|_| 2.0 * gene_core::rng::unit_f64(&mut rng) - 1.0)
             .collect();
         let damping = 0.1;
         let got = fisher_vector_product(&policy, &x, &v, damping, &mut ws).unwrap();
