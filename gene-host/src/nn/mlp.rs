@@ -14,11 +14,9 @@
 //! allocating.
 
 use std::any::Any;
-use std::path::Path;
 
 use nalgebra::{DMatrixView, DMatrixViewMut, Dyn, Matrix, MatrixView, Storage};
 use rand_core::RngCore;
-use serde::{Deserialize, Serialize};
 
 pub use gene_core::Activation;
 
@@ -27,10 +25,6 @@ use super::{NnError, Real};
 /// A matrix view with run-time row and column strides (used for row-major weights and
 /// transposed activations).
 pub type StridedView<'a, T> = MatrixView<'a, T, Dyn, Dyn, Dyn, Dyn>;
-
-/// The current version of the JSON parameter format written by [`Mlp::to_json`].
-pub const MLP_FORMAT_VERSION: u32 = 1;
-const MLP_FORMAT_NAME: &str = "gene-mlp";
 
 /// Weight initialisation. Biases start at zero except for [`Init::Torch`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -929,88 +923,6 @@ impl<T: Real> Mlp<T> {
         let out = self.output_dim();
         Ok(DMatrixView::from_slice(&ws.tangent[cur][..out * n], out, n))
     }
-
-    /// The parameters as versioned JSON (`{"format": "gene-mlp", "version": 1, ...}`), values
-    /// written as `f64` so `f32` parameters round-trip exactly.
-    pub fn to_json(&self) -> String {
-        let file = MlpFile {
-            format: MLP_FORMAT_NAME.to_owned(),
-            version: MLP_FORMAT_VERSION,
-            sizes: self.sizes.clone(),
-            activations: self
-                .activations
-                .iter()
-                .map(|a| activation_name(*a).to_owned())
-                .collect(),
-            params: self
-                .params
-                .iter()
-                .map(|p| p.to_subset().unwrap_or(f64::NAN))
-                .collect(),
-        };
-        // Serialising plain numbers, strings and vectors cannot fail.
-        serde_json::to_string(&file).unwrap_or_default()
-    }
-
-    /// Parse [`Mlp::to_json`] output. Errors: [`NnError::Json`], [`NnError::WrongFormat`],
-    /// [`NnError::UnsupportedVersion`], [`NnError::UnknownActivation`], and the shape and
-    /// finiteness errors of [`Mlp::from_params`] (a value outside `T`'s range is non-finite).
-    pub fn from_json(json: &str) -> Result<Self, NnError> {
-        let file: MlpFile = serde_json::from_str(json)?;
-        if file.format != MLP_FORMAT_NAME {
-            return Err(NnError::WrongFormat(file.format));
-        }
-        if file.version != MLP_FORMAT_VERSION {
-            return Err(NnError::UnsupportedVersion {
-                supported: MLP_FORMAT_VERSION,
-                found: file.version,
-            });
-        }
-        let activations = file
-            .activations
-            .iter()
-            .map(|a| activation_from_name(a))
-            .collect::<Result<Vec<_>, _>>()?;
-        let params = file.params.iter().map(|&p| nalgebra::convert(p)).collect();
-        Self::from_params(&file.sizes, &activations, params)
-    }
-
-    /// Write [`Mlp::to_json`] to a file.
-    pub fn save(&self, path: impl AsRef<Path>) -> Result<(), NnError> {
-        std::fs::write(path, self.to_json())?;
-        Ok(())
-    }
-
-    /// Read a file written by [`Mlp::save`].
-    pub fn load(path: impl AsRef<Path>) -> Result<Self, NnError> {
-        Self::from_json(&std::fs::read_to_string(path)?)
-    }
-}
-
-#[derive(Serialize, Deserialize)]
-struct MlpFile {
-    format: String,
-    version: u32,
-    sizes: Vec<usize>,
-    activations: Vec<String>,
-    params: Vec<f64>,
-}
-
-fn activation_name(a: Activation) -> &'static str {
-    match a {
-        Activation::Identity => "identity",
-        Activation::Relu => "relu",
-        Activation::Tanh => "tanh",
-    }
-}
-
-fn activation_from_name(name: &str) -> Result<Activation, NnError> {
-    match name {
-        "identity" => Ok(Activation::Identity),
-        "relu" => Ok(Activation::Relu),
-        "tanh" => Ok(Activation::Tanh),
-        other => Err(NnError::UnknownActivation(other.to_owned())),
-    }
 }
 
 #[cfg(test)]
@@ -1340,55 +1252,6 @@ mod tests {
         assert!(net.layer(1).is_none() && net.layer_range(1).is_none());
         assert_eq!(w[(1, 0)], -3.0);
         assert_eq!(b, &[0.5, 1.0, -2.0]);
-    }
-
-    #[test]
-    fn json_round_trips_exactly_and_rejects_corrupt_files() {
-        let mut rng = Pcg64Mcg::new(5);
-        let acts = [Activation::Tanh, Activation::Relu, Activation::Identity];
-        let net = Mlp::<f32>::new(&[3, 5, 4, 2], &acts, Init::Auto, &mut rng).unwrap();
-        let json = net.to_json();
-        assert_eq!(Mlp::<f32>::from_json(&json).unwrap(), net);
-        let dir = std::env::temp_dir().join(format!("gene-mlp-test-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("net.json");
-        net.save(&path).unwrap();
-        assert_eq!(Mlp::<f32>::load(&path).unwrap(), net);
-        std::fs::remove_dir_all(&dir).unwrap();
-        assert!(matches!(
-            Mlp::<f32>::load(dir.join("missing")),
-            Err(NnError::Io(_))
-        ));
-        assert!(matches!(
-            Mlp::<f32>::from_json(&json[..json.len() / 2]),
-            Err(NnError::Json(_))
-        ));
-        assert!(matches!(
-            Mlp::<f32>::from_json(&json.replace("\"version\":1", "\"version\":9")),
-            Err(NnError::UnsupportedVersion {
-                found: 9,
-                supported: 1
-            })
-        ));
-        assert!(matches!(
-            Mlp::<f32>::from_json(&json.replace("gene-mlp", "other")),
-            Err(NnError::WrongFormat(_))
-        ));
-        assert!(matches!(
-            Mlp::<f32>::from_json(&json.replace("\"tanh\"", "\"gelu\"")),
-            Err(NnError::UnknownActivation(_))
-        ));
-        assert!(matches!(
-            Mlp::<f32>::from_json(&json.replace("[3,5,4,2]", "[3,5,4,3]")),
-            Err(NnError::DimensionMismatch { .. })
-        ));
-        let first = f64::from(net.params()[0]);
-        let out_of_range = json.replacen(&format!("[{first}"), "[1e300", 1);
-        assert_ne!(out_of_range, json);
-        assert!(matches!(
-            Mlp::<f32>::from_json(&out_of_range),
-            Err(NnError::NonFinite { index: 0, .. })
-        ));
     }
 
     #[test]

@@ -11,7 +11,7 @@ use gene_core::rng::unit_f64;
 use rand_core::RngCore;
 
 pub use adam::{Adam, AdamConfig, clip_grad_norm, clip_grad_norm_many, grad_norm};
-pub use mlp::{Activation, Init, MLP_FORMAT_VERSION, Mlp, StridedView, Workspace, activate, dot};
+pub use mlp::{Activation, Init, Mlp, StridedView, Workspace, activate, dot};
 
 /// The scalars the networks run on: `f32` for training, `f64` for finite-difference tests.
 pub trait Real: nalgebra::RealField + Copy {}
@@ -52,26 +52,6 @@ pub enum NnError {
     /// An optimiser or clipping hyperparameter out of range.
     #[error("invalid hyperparameter: {0}")]
     InvalidHyperparameter(&'static str),
-    /// The saved parameters are not valid JSON of the expected structure.
-    #[error("malformed parameter file: {0}")]
-    Json(#[from] serde_json::Error),
-    /// The file is JSON but not a `gene-mlp` parameter file.
-    #[error("not a gene-mlp parameter file (format {0:?})")]
-    WrongFormat(String),
-    /// The parameter file was written by an unsupported format version.
-    #[error("unsupported gene-mlp format version {found} (this build reads {supported})")]
-    UnsupportedVersion {
-        /// The version this build reads.
-        supported: u32,
-        /// The version in the file.
-        found: u32,
-    },
-    /// An activation name this build does not know.
-    #[error("unknown activation {0:?}")]
-    UnknownActivation(String),
-    /// Reading or writing a parameter file failed.
-    #[error("parameter file I/O: {0}")]
-    Io(#[from] std::io::Error),
 }
 
 /// `target ← τ·source + (1 − τ)·target`, element by element (Polyak averaging of DDPG/MADDPG
