@@ -592,7 +592,7 @@ gene_result gene_sampler_config_default(size_t count, gene_sampler_config *out);
 /**
  * Check a model blob completely (magic, version, length, checksum, shapes, values) and write
  * what it holds into `*out`. Errors: the `GENE_RESULT_MODEL_*` codes. Uses up to one loaded
- * model of stack (about 26 KiB for a state size above 16; see `gene_sampler_workspace_size`).
+ * model of stack (about 26 KiB for a state size above 32; see `gene_sampler_workspace_size`).
  * Thread-safe.
  *
  * # Safety
@@ -606,13 +606,13 @@ gene_result gene_model_info_get(const uint8_t *model, size_t model_len, gene_mod
  * Only the model's header is read here (`gene_sampler_generate` checks the whole blob).
  *
  * The workspace holds, each region padded to its alignment: the loaded model
- * (`4·(67·S + 98·k + 2178)` bytes, for the compiled state size `S` = 4, 16 or 64 that holds the
- * model's: 10,176 bytes for `S` = 4, `k` = 1; 29,000 for `S` = 64, `k` = 8), the failed and
+ * (`4·(67·S + 98·k + 2178)` bytes, for the compiled state size `S` = 2, 4, 8, 16, 32 or 64 that
+ * holds the model's: 9,640 bytes for `S` = 2, `k` = 1; 29,000 for `S` = 64, `k` = 8), the failed and
  * successful states padded to `S` floats (`4·S` bytes each), their encodings (`4·(k + 1)` bytes
  * each), two KDE grids (`8·kde_grid_nodes` bytes each, `k = 1` only), `|Z|` candidates and
  * scores (`4·(k + 1)` bytes each) and `count` staged output states (`4·S` bytes each). For
- * example a 2-component state (compiled 4), `k` = 1, 2,000 + 2,000 states, `count` 200 and
- * `|Z|` = 2,000: 125,414 bytes (test `workspace_example_in_the_docs`).
+ * example a 2-component state (compiled 2), `k` = 1, 2,000 + 2,000 states, `count` 200 and
+ * `|Z|` = 2,000: 91,278 bytes (test `workspace_example_in_the_docs`).
  * Thread-safe; no heap.
  *
  * # Safety

@@ -15,6 +15,7 @@
 //! | [`sampling`] | 6–7 | candidates in the widened box, rejection sampling on `|f0 − f1|` |
 //! | [`generator`] | 1–8 | [`StartStateGenerator`]: buffers in, `T` start states out |
 //! | [`model`] | – | the versioned postcard model format |
+//! | [`shape`] | – | the compiled shapes for run-time state sizes, and [`shape::dispatch`] to them |
 //!
 //! ```
 //! use gene_core::{GeneratorConfig, Normaliser, StartStateGenerator, Vae};
@@ -72,6 +73,7 @@ pub mod model;
 pub mod nn;
 pub mod rng;
 pub mod sampling;
+pub mod shape;
 pub mod vae;
 
 pub use buffer::{FailedStates, Pushed, StateBuffer, SuccessfulStates};

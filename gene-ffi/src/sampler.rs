@@ -2,13 +2,15 @@
 //! fit the KDEs on state buffers the caller fills, and generate `T` start states, all inside one
 //! workspace buffer the caller owns (gene-core's [`generate`] over a borrowed [`Workspace`]).
 //!
-//! The model is loaded into a compiled shape: state sizes up to 4, 16 or 64 (the blob's state
-//! size is embedded exactly, zero padded, in the smallest that fits), `k` = 1..=8, hidden sizes
+//! The model is loaded into a compiled shape, gene-core's (`gene_core::shape`, the table the
+//! online generator uses too): state sizes up to 2, 4, 8, 16, 32 or 64 (the blob's state size
+//! is embedded exactly, zero padded, in the smallest that fits), `k` = 1..=8, hidden sizes
 //! 32, 32. The loaded model, the padded states and every scratch array live in the workspace;
 //! `gene_sampler_workspace_size` gives its size.
 
 use gene_core::kde::{Bandwidth, Encoded};
 use gene_core::model::peek_header;
+use gene_core::shape::{AtShape, UnsupportedShape};
 use gene_core::{GenerationReport, GeneratorConfig, Model, Workspace};
 use rand_core::SeedableRng;
 use rand_pcg::Pcg64;
@@ -20,6 +22,12 @@ use crate::result::{check_null, fail, fail_core, ffi_boundary, gene_result, slic
 pub const GENE_SAMPLER_MAX_STATE_DIM: usize = 64;
 /// Largest encoding dimension `k` the inference path loads.
 pub const GENE_SAMPLER_MAX_LATENT_DIM: usize = 8;
+
+// The C constants are literals (cbindgen writes them out); they are gene-core's limits.
+const _: () = assert!(
+    GENE_SAMPLER_MAX_STATE_DIM == gene_core::shape::MAX_STATE_DIM
+        && GENE_SAMPLER_MAX_LATENT_DIM == gene_core::shape::MAX_LATENT_DIM
+);
 
 /// Settings of one inference-only generation. Fill it with `gene_sampler_config_default`.
 #[repr(C)]
@@ -132,31 +140,24 @@ impl<const K: usize> From<GenerationReport<K>> for gene_sampler_report {
     }
 }
 
-/// Call `$f::<SC, K>($args)` for the compiled shape that holds `$state_dim`, `$k`.
-macro_rules! dispatch {
-    ($f:ident, $state_dim:expr, $k:expr, $($args:expr),*) => {
-        dispatch!(@k $f, $state_dim, $k, [$($args),*], [1, 2, 3, 4, 5, 6, 7, 8])
-    };
-    (@k $f:ident, $s:expr, $k:expr, $args:tt, [$($kk:literal),*]) => {
-        match $k {
-            $($kk => dispatch!(@s $f, $s, $kk, $args),)*
-            k => Err(fail(
-                gene_result::ModelShapeMismatch,
-                format_args!("model latent_dim {k} is outside 1..=8"),
-            )),
-        }
-    };
-    (@s $f:ident, $s:expr, $kk:literal, [$($args:expr),*]) => {
-        match $s {
-            1..=4 => $f::<4, $kk>($($args),*),
-            5..=16 => $f::<16, $kk>($($args),*),
-            17..=64 => $f::<64, $kk>($($args),*),
-            s => Err(fail(
-                gene_result::ModelShapeMismatch,
-                format_args!("model state_dim {s} is outside 1..=64"),
-            )),
-        }
-    };
+/// Run `f` at the compiled shape (gene-core's) that holds a model of `state_dim` components
+/// and `k` encoding dimensions; a shape with none is `GENE_RESULT_MODEL_SHAPE_MISMATCH`.
+fn dispatch<T, F: AtShape<Output = Result<T, gene_result>>>(
+    state_dim: usize,
+    k: usize,
+    f: F,
+) -> Result<T, gene_result> {
+    gene_core::shape::dispatch(state_dim, k, f).unwrap_or_else(|e| {
+        Err(fail(
+            gene_result::ModelShapeMismatch,
+            match e {
+                UnsupportedShape::LatentDim(k) => {
+                    format!("model latent_dim {k} is outside 1..=8")
+                }
+                _ => format!("model state_dim {state_dim} is outside 1..=64"),
+            },
+        ))
+    })
 }
 
 /// The header's shapes, checked against what this build loads.
@@ -376,19 +377,47 @@ fn generate_in<const SC: usize, const K: usize>(
     Ok(report.into())
 }
 
-fn info_in<const SC: usize, const K: usize>(blob: &[u8]) -> Result<gene_model_info, gene_result> {
-    let (model, state_dim) = Model::<SC, K, 32, 32>::from_blob_embedded(blob).map_err(fail_core)?;
-    Ok(gene_model_info {
-        state_dim,
-        latent_dim: K,
-        hidden: [32, 32],
-        bandwidth: model.bandwidth.get(),
-    })
+impl AtShape for Job<'_> {
+    type Output = Result<gene_sampler_report, gene_result>;
+    fn at<const SC: usize, const K: usize>(self) -> Self::Output {
+        generate_in::<SC, K>(self)
+    }
+}
+
+/// What a blob holds, read by loading it completely at its compiled shape.
+struct Info<'a>(&'a [u8]);
+
+impl AtShape for Info<'_> {
+    type Output = Result<gene_model_info, gene_result>;
+    fn at<const SC: usize, const K: usize>(self) -> Self::Output {
+        let (model, state_dim) =
+            Model::<SC, K, 32, 32>::from_blob_embedded(self.0).map_err(fail_core)?;
+        Ok(gene_model_info {
+            state_dim,
+            latent_dim: K,
+            hidden: [32, 32],
+            bandwidth: model.bandwidth.get(),
+        })
+    }
+}
+
+/// The workspace bytes of a generation at the compiled shape.
+struct WorkspaceSize<'a> {
+    n0: usize,
+    n1: usize,
+    cfg: &'a gene_sampler_config,
+}
+
+impl AtShape for WorkspaceSize<'_> {
+    type Output = Result<usize, gene_result>;
+    fn at<const SC: usize, const K: usize>(self) -> Self::Output {
+        workspace_len::<SC, K>(self.n0, self.n1, self.cfg)
+    }
 }
 
 /// Check a model blob completely (magic, version, length, checksum, shapes, values) and write
 /// what it holds into `*out`. Errors: the `GENE_RESULT_MODEL_*` codes. Uses up to one loaded
-/// model of stack (about 26 KiB for a state size above 16; see `gene_sampler_workspace_size`).
+/// model of stack (about 26 KiB for a state size above 32; see `gene_sampler_workspace_size`).
 /// Thread-safe.
 ///
 /// # Safety
@@ -406,7 +435,7 @@ pub unsafe extern "C" fn gene_model_info_get(
             Ok(b) => b,
             Err(code) => return code,
         };
-        let info = match shapes(blob).and_then(|(s, k)| dispatch!(info_in, s, k, blob)) {
+        let info = match shapes(blob).and_then(|(s, k)| dispatch(s, k, Info(blob))) {
             Ok(i) => i,
             Err(code) => return code,
         };
@@ -421,13 +450,13 @@ pub unsafe extern "C" fn gene_model_info_get(
 /// Only the model's header is read here (`gene_sampler_generate` checks the whole blob).
 ///
 /// The workspace holds, each region padded to its alignment: the loaded model
-/// (`4·(67·S + 98·k + 2178)` bytes, for the compiled state size `S` = 4, 16 or 64 that holds the
-/// model's: 10,176 bytes for `S` = 4, `k` = 1; 29,000 for `S` = 64, `k` = 8), the failed and
+/// (`4·(67·S + 98·k + 2178)` bytes, for the compiled state size `S` = 2, 4, 8, 16, 32 or 64 that
+/// holds the model's: 9,640 bytes for `S` = 2, `k` = 1; 29,000 for `S` = 64, `k` = 8), the failed and
 /// successful states padded to `S` floats (`4·S` bytes each), their encodings (`4·(k + 1)` bytes
 /// each), two KDE grids (`8·kde_grid_nodes` bytes each, `k = 1` only), `|Z|` candidates and
 /// scores (`4·(k + 1)` bytes each) and `count` staged output states (`4·S` bytes each). For
-/// example a 2-component state (compiled 4), `k` = 1, 2,000 + 2,000 states, `count` 200 and
-/// `|Z|` = 2,000: 125,414 bytes (test `workspace_example_in_the_docs`).
+/// example a 2-component state (compiled 2), `k` = 1, 2,000 + 2,000 states, `count` 200 and
+/// `|Z|` = 2,000: 91,278 bytes (test `workspace_example_in_the_docs`).
 /// Thread-safe; no heap.
 ///
 /// # Safety
@@ -451,8 +480,14 @@ pub unsafe extern "C" fn gene_sampler_workspace_size(
         };
         // SAFETY: non-NULL, points to a config (caller's contract); read by copy.
         let cfg = unsafe { cfg.read() };
-        let size = shapes(blob)
-            .and_then(|(s, k)| dispatch!(workspace_len, s, k, n_failed, n_successful, &cfg));
+        let size = shapes(blob).and_then(|(s, k)| {
+            let size = WorkspaceSize {
+                n0: n_failed,
+                n1: n_successful,
+                cfg: &cfg,
+            };
+            dispatch(s, k, size)
+        });
         match size {
             Ok(size) => {
                 // SAFETY: non-NULL (checked), valid for a write.
@@ -562,7 +597,7 @@ pub unsafe extern "C" fn gene_sampler_generate(
             workspace,
             out,
         };
-        match dispatch!(generate_in, s, k, job) {
+        match dispatch(s, k, job) {
             Ok(r) => {
                 if !report.is_null() {
                     // SAFETY: non-NULL, valid for a write (caller's contract).
@@ -585,8 +620,11 @@ mod tests {
         fn doc<const S: usize, const K: usize>() -> usize {
             4 * (67 * S + 98 * K + 2178)
         }
+        assert_eq!(size_of::<Model<2, 1, 32, 32>>(), doc::<2, 1>());
+        assert_eq!(size_of::<Model<2, 1, 32, 32>>(), 9_640);
         assert_eq!(size_of::<Model<4, 1, 32, 32>>(), doc::<4, 1>());
-        assert_eq!(size_of::<Model<4, 1, 32, 32>>(), 10_176);
+        // gene_model_info_get's stack: "about 26 KiB for a state size above 32".
+        assert_eq!(size_of::<Model<64, 1, 32, 32>>(), 26_256);
         assert_eq!(size_of::<Model<16, 3, 32, 32>>(), doc::<16, 3>());
         assert_eq!(size_of::<Model<64, 8, 32, 32>>(), doc::<64, 8>());
         assert_eq!(size_of::<Model<64, 8, 32, 32>>(), 29_000);
@@ -605,6 +643,6 @@ mod tests {
             output: 0,
             seed: 0,
         };
-        assert_eq!(workspace_len::<4, 1>(2000, 2000, &cfg).unwrap(), 125_414);
+        assert_eq!(workspace_len::<2, 1>(2000, 2000, &cfg).unwrap(), 91_278);
     }
 }

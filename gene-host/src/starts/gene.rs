@@ -50,6 +50,7 @@
 use std::time::{Duration, Instant};
 
 use gene_core::kde::{Bandwidth, Encoded, Kde};
+use gene_core::shape::{AtShape, UnsupportedShape};
 use gene_core::{GeneratorConfig, Mode, Model, Output, Stage, Vae, Workspace};
 use rand_core::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
@@ -57,8 +58,8 @@ use rand_pcg::Pcg64;
 use super::{Reservoir, Start, StartError, StartStrategy, check_state};
 use crate::vae::{HostVae, VaeConfig};
 
-/// Largest state the GENE loop handles (components).
-pub const MAX_STATE_DIM: usize = 64;
+/// Largest state the GENE loop handles (components): gene-core's largest compiled shape.
+pub const MAX_STATE_DIM: usize = gene_core::shape::MAX_STATE_DIM;
 /// Hidden sizes of the VAE the loop trains and exports (paper Table 3: 32, 32).
 pub const HIDDEN: [usize; 2] = [32, 32];
 
@@ -302,29 +303,29 @@ impl Gene {
         let training: Vec<&[f32]> = self.failed.iter().chain(self.successful.iter()).collect();
         let (host_vae, train) = HostVae::train(&training, &self.config.vae, &mut self.rng)?;
         let train_time = clock.elapsed();
-        let k = self.config.vae.latent_dim;
-        let class = [2, 4, 8, 16, 32, 64]
-            .into_iter()
-            .find(|&c| c >= self.state_dim)
-            .unwrap_or(MAX_STATE_DIM);
-        macro_rules! run {
-            ($($k:literal),*; $($s:literal),*) => {
-                run!(@k [$($k),*] [$($s),*])
-            };
-            (@k [$($k:literal),*] $ss:tt) => {
-                match k {
-                    $($k => run!(@s $k $ss),)*
-                    _ => return Err(StartError::InvalidConfig("vae.latent_dim k must be in 1..=8")),
-                }
-            };
-            (@s $k:literal [$($s:literal),*]) => {
-                match class {
-                    $($s => self.generate::<$s, $k>(&host_vae)?,)*
-                    _ => return Err(StartError::InvalidConfig("state_dim must be in 1..=64")),
-                }
-            };
+        let (dim, k) = (self.state_dim, self.config.vae.latent_dim);
+        /// [`Gene::generate`] at the compiled shape of the run's state size and `k`.
+        struct Generate<'a> {
+            gene: &'a mut Gene,
+            host_vae: &'a HostVae,
         }
-        let (starts, model, mut report) = run!(1, 2, 3, 4, 5, 6, 7, 8; 2, 4, 8, 16, 32, 64);
+        impl AtShape for Generate<'_> {
+            type Output = Result<Generated, StartError>;
+            fn at<const S: usize, const K: usize>(self) -> Self::Output {
+                self.gene.generate::<S, K>(self.host_vae)
+            }
+        }
+        let generate = Generate {
+            gene: self,
+            host_vae: &host_vae,
+        };
+        let (starts, model, mut report) =
+            gene_core::shape::dispatch(dim, k, generate).map_err(|e| match e {
+                UnsupportedShape::LatentDim(_) => {
+                    StartError::InvalidConfig("vae.latent_dim k must be in 1..=8")
+                }
+                _ => StartError::InvalidConfig("state_dim must be in 1..=64"),
+            })??;
         report.times.train = train_time;
         report.reconstruction_mse = train.reconstruction_mse;
         self.model = Some(model);
