@@ -14,7 +14,7 @@ use rand_core::RngCore;
 use crate::buffer::{Pushed, StateBuffer};
 use crate::error::{Error, Result};
 use crate::kde::{Bandwidth, Encoded, Kde};
-use crate::sampling::{draw_candidates, rejection_sample};
+use crate::sampling::{CandidateBox, draw_candidates, rejection_sample};
 use crate::vae::{Normaliser, Vae};
 
 /// Which score rejection sampling keeps low.
@@ -26,6 +26,24 @@ pub enum Mode {
     Gene = 0,
     /// GENE_e (the paper's ablation): `f = f0`, novelty only.
     GeneE = 1,
+}
+
+impl Mode {
+    /// The score `f` at a point where `B0`'s density is `f0` and `B1`'s is `f1`: `|f0 − f1|`
+    /// for GENE, `f0` for GENE_e.
+    #[inline]
+    pub fn score(self, f0: f64, f1: f64) -> f64 {
+        match self {
+            Mode::Gene => (f0 - f1).abs(),
+            Mode::GeneE => f0,
+        }
+    }
+
+    /// Whether [`Mode::score`] depends on `f1`, the successful states' density.
+    #[inline]
+    pub fn needs_successful_density(self) -> bool {
+        self == Mode::Gene
+    }
 }
 
 /// What a generated start state is.
@@ -47,7 +65,7 @@ pub struct GeneratorConfig {
     pub bandwidth: Bandwidth,
     /// Envelope slack `ε` of rejection sampling, `M = (1 + ε)·max f` (default 0.1).
     pub epsilon: f32,
-    /// Number of candidates `|Z|`; 0 means `10·T` (default 0).
+    /// Number of candidates `|Z|`; 0 means `10·T` (default 0; see [`candidate_count`]).
     pub candidates: usize,
     /// Draw budget of rejection sampling per requested state (default 1,000).
     pub max_tries_per_state: usize,
@@ -67,6 +85,19 @@ impl Default for GeneratorConfig {
             mode: Mode::Gene,
             output: Output::Decoded,
         }
+    }
+}
+
+/// Candidates per requested start state when the configured `|Z|` is 0 (DESIGN step 6: `10·T`).
+pub const DEFAULT_CANDIDATES_PER_STATE: usize = 10;
+
+/// `|Z|` for `t` requested start states: `configured` ([`GeneratorConfig::candidates`]), or
+/// [`DEFAULT_CANDIDATES_PER_STATE`]` · t` when that is 0 (saturating at `usize::MAX`).
+pub const fn candidate_count(configured: usize, t: usize) -> usize {
+    if configured == 0 {
+        t.saturating_mul(DEFAULT_CANDIDATES_PER_STATE)
+    } else {
+        configured
     }
 }
 
@@ -274,6 +305,108 @@ pub struct Workspace<'a, const K: usize> {
     pub scores: &'a mut [f32],
 }
 
+/// How many elements each buffer of a [`Workspace`] needs for one generation
+/// ([`Workspace::lens`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WorkspaceLens {
+    /// [`Workspace::failed_encodings`]: one per failed state, `|B0|`.
+    pub failed_encodings: usize,
+    /// [`Workspace::successful_encodings`]: one per successful state, `|B1|`.
+    pub successful_encodings: usize,
+    /// Nodes of each KDE grid, [`Workspace::failed_grid`] and [`Workspace::successful_grid`]:
+    /// the nodes asked for when `K = 1`, else 0 (only 1-D encodings are interpolated).
+    pub grid: usize,
+    /// [`Workspace::candidates`] and as many [`Workspace::scores`]: `|Z|`.
+    pub candidates: usize,
+}
+
+impl<const K: usize> Workspace<'_, K> {
+    /// The buffer lengths for `n_failed` and `n_successful` buffered states, `candidates`
+    /// (`|Z|`, see [`candidate_count`]) and `grid_nodes` nodes per KDE grid (used when `K = 1`).
+    pub const fn lens(
+        n_failed: usize,
+        n_successful: usize,
+        candidates: usize,
+        grid_nodes: usize,
+    ) -> WorkspaceLens {
+        WorkspaceLens {
+            failed_encodings: n_failed,
+            successful_encodings: n_successful,
+            grid: if K == 1 { grid_nodes } else { 0 },
+            candidates,
+        }
+    }
+}
+
+/// `f0` and `f1` of one generation (DESIGN step 5): a KDE of each buffer's encodings, `None`
+/// while that buffer is empty (its density is then 0).
+#[derive(Debug)]
+pub struct Densities<'a, const K: usize> {
+    /// `f0`, the KDE of `B0`'s encodings.
+    pub failed: Option<Kde<'a, K>>,
+    /// `f1`, the KDE of `B1`'s encodings.
+    pub successful: Option<Kde<'a, K>>,
+}
+
+impl<'a, const K: usize> Densities<'a, K> {
+    /// Fit a KDE of bandwidth `h` on each non-empty set of encodings (reordered in place; the
+    /// grids as for [`Kde::fit`]). Errors: those of [`Kde::fit`].
+    pub fn fit(
+        failed: &'a mut [Encoded<K>],
+        failed_grid: &'a mut [f64],
+        successful: &'a mut [Encoded<K>],
+        successful_grid: &'a mut [f64],
+        h: Bandwidth,
+    ) -> Result<Self> {
+        Ok(Self {
+            failed: fit_optional(failed, failed_grid, h)?,
+            successful: fit_optional(successful, successful_grid, h)?,
+        })
+    }
+
+    /// `f0(z)`, the density of the failed states' encodings at `z`; 0 while `B0` is empty.
+    pub fn failed_density(&self, z: &[f32; K]) -> f64 {
+        self.failed.as_ref().map_or(0.0, |k| k.density(z))
+    }
+
+    /// `f1(z)`, the density of the successful states' encodings at `z`; 0 while `B1` is empty.
+    pub fn successful_density(&self, z: &[f32; K]) -> f64 {
+        self.successful.as_ref().map_or(0.0, |k| k.density(z))
+    }
+
+    /// The score `f(z)` of `mode` ([`Mode::score`]); `f1` is evaluated only if the mode uses it.
+    pub fn score(&self, mode: Mode, z: &[f32; K]) -> f64 {
+        // f0, f1: the failed and successful densities at z.
+        let f1 = if mode.needs_successful_density() {
+            self.successful_density(z)
+        } else {
+            0.0
+        };
+        mode.score(self.failed_density(z), f1)
+    }
+
+    /// Component-wise minimum and maximum over the encodings of both buffers (`±inf` when
+    /// both are empty).
+    pub fn encoding_bounds(&self) -> ([f32; K], [f32; K]) {
+        let mut lo = [f32::INFINITY; K];
+        let mut hi = [f32::NEG_INFINITY; K];
+        for kde in self.failed.iter().chain(self.successful.iter()) {
+            let (l, u) = kde.bounds();
+            for d in 0..K {
+                lo[d] = lo[d].min(l[d]);
+                hi[d] = hi[d].max(u[d]);
+            }
+        }
+        (lo, hi)
+    }
+
+    /// The candidate box (DESIGN step 6): [`Densities::encoding_bounds`] widened by `3h`.
+    pub fn candidate_box(&self, h: Bandwidth) -> CandidateBox<K> {
+        let (lo, hi) = self.encoding_bounds();
+        CandidateBox::around(&lo, &hi, h)
+    }
+}
+
 /// DESIGN steps 4–8: encode `failed` (`B0`) and `successful` (`B1`) with `vae`, fit `f0` and
 /// `f1`, draw `|Z|` candidates, keep `t` by rejection sampling and write their decoded (or
 /// nearest buffered) states to `out[..t]`.
@@ -358,11 +491,7 @@ pub fn generate_observed<
             capacity: out.len(),
         });
     }
-    let nz = if config.candidates == 0 {
-        t.saturating_mul(10)
-    } else {
-        config.candidates
-    };
+    let nz = candidate_count(config.candidates, t);
     let room = workspace.candidates.len().min(workspace.scores.len());
     if nz > room {
         return Err(Error::InsufficientStorage {
@@ -400,28 +529,21 @@ pub fn generate_observed<
     encode_all(vae, failed, &mut failed_encodings[..n0])?;
     encode_all(vae, successful, &mut successful_encodings[..n1])?;
     on_stage(Stage::Encoded);
-    let kde0 = fit_optional(&mut failed_encodings[..n0], failed_grid, h)?;
-    let kde1 = fit_optional(&mut successful_encodings[..n1], successful_grid, h)?;
+    let densities = Densities::fit(
+        &mut failed_encodings[..n0],
+        failed_grid,
+        &mut successful_encodings[..n1],
+        successful_grid,
+        h,
+    )?;
     on_stage(Stage::KdeFitted);
-    let mut lo = [f32::INFINITY; K];
-    let mut hi = [f32::NEG_INFINITY; K];
-    for kde in kde0.iter().chain(kde1.iter()) {
-        let (l, u) = kde.bounds();
-        for d in 0..K {
-            lo[d] = lo[d].min(l[d]);
-            hi[d] = hi[d].max(u[d]);
-        }
-    }
+    let (lo, hi) = densities.encoding_bounds();
     let candidates = &mut candidates[..nz];
-    draw_candidates(&lo, &hi, 3.0 * h.get(), candidates, rng);
+    draw_candidates(&CandidateBox::around(&lo, &hi, h), candidates, rng);
     let scores = &mut scores[..nz];
     let mut max_score = 0.0f64;
     for (z, s) in candidates.iter().zip(scores.iter_mut()) {
-        let f0 = kde0.as_ref().map_or(0.0, |k| k.density(z));
-        let f = match config.mode {
-            Mode::Gene => (f0 - kde1.as_ref().map_or(0.0, |k| k.density(z))).abs(),
-            Mode::GeneE => f0,
-        };
+        let f = densities.score(config.mode, z);
         max_score = max_score.max(f);
         *s = f as f32;
     }
@@ -440,8 +562,8 @@ pub fn generate_observed<
             out[written] = match config.output {
                 Output::Decoded => vae.decode(z),
                 Output::NearestBuffered => {
-                    let a = kde0.as_ref().map(|k| k.nearest(z));
-                    let b = kde1.as_ref().map(|k| k.nearest(z));
+                    let a = densities.failed.as_ref().map(|k| k.nearest(z));
+                    let b = densities.successful.as_ref().map(|k| k.nearest(z));
                     match (a, b) {
                         (Some((e0, d0)), Some((e1, d1))) => {
                             if d0 <= d1 {
@@ -609,6 +731,47 @@ mod tests {
         let inside_b1 = enrichment(0.7, 0.95);
         assert!(crossing > 1.5, "crossing enrichment {crossing}");
         assert!(inside_b1 < 0.4, "B1 interior enrichment {inside_b1}");
+    }
+
+    #[test]
+    fn score_candidate_count_and_workspace_lens_by_hand() {
+        assert_eq!(Mode::Gene.score(0.25, 1.0), 0.75);
+        assert_eq!(Mode::GeneE.score(0.25, 1.0), 0.25);
+        assert!(Mode::Gene.needs_successful_density() && !Mode::GeneE.needs_successful_density());
+        assert_eq!(candidate_count(0, 200), 2000);
+        assert_eq!(candidate_count(0, usize::MAX), usize::MAX);
+        assert_eq!(candidate_count(7, 200), 7);
+        let one = Workspace::<1>::lens(3, 4, 2000, 512);
+        assert_eq!(
+            one,
+            WorkspaceLens {
+                failed_encodings: 3,
+                successful_encodings: 4,
+                grid: 512,
+                candidates: 2000
+            }
+        );
+        assert_eq!(Workspace::<2>::lens(3, 4, 2000, 512).grid, 0);
+    }
+
+    /// The densities, box and scores a generation uses, read back through [`Densities`].
+    #[test]
+    fn densities_give_the_box_and_the_scores() {
+        let h = Bandwidth::DEFAULT;
+        let mut e0 = [0.45f32, 1.0].map(|z| Encoded { z: [z], source: 0 });
+        let mut e1 = [0.5f32].map(|z| Encoded { z: [z], source: 0 });
+        let d = Densities::fit(&mut e0, &mut [], &mut e1, &mut [], h).unwrap();
+        assert_eq!(d.encoding_bounds(), ([0.45], [1.0]));
+        let b = d.candidate_box(h);
+        assert_eq!((b.lo, b.hi), ([0.45 - 3.0 * 0.05], [1.0 + 3.0 * 0.05]));
+        let z = [0.5];
+        let (f0, f1) = (d.failed_density(&z), d.successful_density(&z));
+        assert!(f1 > f0 && f0 > 0.0);
+        assert_eq!(d.score(Mode::Gene, &z), (f0 - f1).abs());
+        assert_eq!(d.score(Mode::GeneE, &z), f0);
+        let mut none: [Encoded<1>; 0] = [];
+        let only0 = Densities::fit(&mut e0, &mut [], &mut none, &mut [], h).unwrap();
+        assert!(only0.successful.is_none() && only0.successful_density(&z) == 0.0);
     }
 
     #[test]

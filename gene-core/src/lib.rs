@@ -13,7 +13,7 @@
 //! | [`vae`], [`nn`] | 2–4 | normaliser, dense layers, the VAE encoder (μ, log σ²) and decoder |
 //! | [`kde`] | 5 | Gaussian KDE, `k = 1..=8`, exact to `1e-6 · max f` |
 //! | [`sampling`] | 6–7 | candidates in the widened box, rejection sampling on `|f0 − f1|` |
-//! | [`generator`] | 1–8 | [`StartStateGenerator`]: buffers in, `T` start states out |
+//! | [`generator`] | 1–8 | [`StartStateGenerator`]: buffers in, `T` start states out; [`Densities`] and [`Mode::score`] |
 //! | [`model`] | – | the versioned postcard model format |
 //! | [`shape`] | – | the compiled shapes for run-time state sizes, and [`shape::dispatch`] to them |
 //!
@@ -79,10 +79,12 @@ pub mod vae;
 pub use buffer::{FailedStates, Pushed, StateBuffer, SuccessfulStates};
 pub use error::{Error, Result};
 pub use generator::{
-    GenerationReport, GeneratorConfig, Mode, Output, Stage, StartStateGenerator, Workspace,
-    generate, generate_observed,
+    DEFAULT_CANDIDATES_PER_STATE, Densities, GenerationReport, GeneratorConfig, Mode, Output,
+    Stage, StartStateGenerator, Workspace, WorkspaceLens, candidate_count, generate,
+    generate_observed,
 };
 pub use kde::{Bandwidth, Encoded, Kde};
 pub use model::Model;
 pub use nn::{Activation, Dense, Mlp};
+pub use sampling::CandidateBox;
 pub use vae::{Encoder, Normaliser, Vae};

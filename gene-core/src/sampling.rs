@@ -9,19 +9,43 @@
 use rand_core::RngCore;
 
 use crate::error::{Error, Result};
+use crate::kde::Bandwidth;
 use crate::rng;
 
-/// Fill `out` with points uniform in `[lo − pad, hi + pad)` per axis.
+/// How far the candidate box reaches past the encodings on each side, in bandwidths (`3h`).
+pub const BOX_MARGIN_BANDWIDTHS: f32 = 3.0;
+
+/// The box candidates are drawn in: the axis-aligned box bounding all encodings, widened by
+/// `3h` on each side ([`CandidateBox::around`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CandidateBox<const K: usize> {
+    /// Lower corner.
+    pub lo: [f32; K],
+    /// Upper corner.
+    pub hi: [f32; K],
+}
+
+impl<const K: usize> CandidateBox<K> {
+    /// The box around encodings whose component-wise minimum is `lo` and maximum `hi`, widened
+    /// by [`BOX_MARGIN_BANDWIDTHS`]` · h` on each side.
+    pub fn around(lo: &[f32; K], hi: &[f32; K], h: Bandwidth) -> Self {
+        let margin = BOX_MARGIN_BANDWIDTHS * h.get();
+        Self {
+            lo: core::array::from_fn(|d| lo[d] - margin),
+            hi: core::array::from_fn(|d| hi[d] + margin),
+        }
+    }
+}
+
+/// Fill `out` with points uniform in the box, `[lo, hi)` per axis.
 pub fn draw_candidates<const K: usize, R: RngCore + ?Sized>(
-    lo: &[f32; K],
-    hi: &[f32; K],
-    pad: f32,
+    within: &CandidateBox<K>,
     out: &mut [[f32; K]],
     rng: &mut R,
 ) {
     for z in out.iter_mut() {
         for d in 0..K {
-            z[d] = rng::uniform_f32(rng, lo[d] - pad, hi[d] + pad);
+            z[d] = rng::uniform_f32(rng, within.lo[d], within.hi[d]);
         }
     }
 }
@@ -154,12 +178,20 @@ mod tests {
     fn candidates_fill_the_widened_box() {
         let mut rng = Pcg64::seed_from_u64(3);
         let mut z = [[0.0f32; 2]; 2000];
-        draw_candidates(&[0.0, 1.0], &[1.0, 1.0], 0.15, &mut z, &mut rng);
+        // h = 0.125: the margin 3h = 0.375 is exact in f32.
+        let h = Bandwidth::new(0.125).unwrap();
+        let within = CandidateBox::around(&[0.0, 1.0], &[1.0, 1.0], h);
+        let expected = CandidateBox {
+            lo: [-0.375, 0.625],
+            hi: [1.375, 1.375],
+        };
+        assert_eq!(within, expected);
+        draw_candidates(&within, &mut z, &mut rng);
         for p in &z {
-            assert!((-0.15..1.15).contains(&p[0]) && (0.85..1.15).contains(&p[1]));
+            assert!((-0.375..1.375).contains(&p[0]) && (0.625..1.375).contains(&p[1]));
         }
         let min0 = z.iter().map(|p| p[0]).fold(f32::INFINITY, f32::min);
         let max1 = z.iter().map(|p| p[1]).fold(f32::NEG_INFINITY, f32::max);
-        assert!(min0 < -0.14 && max1 > 1.14);
+        assert!(min0 < -0.37 && max1 > 1.37);
     }
 }

@@ -11,7 +11,9 @@
 use gene_core::kde::{Bandwidth, Encoded};
 use gene_core::model::peek_header;
 use gene_core::shape::{AtShape, UnsupportedShape};
-use gene_core::{GenerationReport, GeneratorConfig, Model, Workspace};
+use gene_core::{
+    GenerationReport, GeneratorConfig, Model, Workspace, WorkspaceLens, candidate_count,
+};
 use rand_core::SeedableRng;
 use rand_pcg::Pcg64;
 
@@ -181,13 +183,15 @@ fn region<T>(n: usize) -> Option<usize> {
         .checked_add(align_of::<T>() - 1)
 }
 
-/// Candidates drawn for `cfg`.
-fn candidates(cfg: &gene_sampler_config) -> Option<usize> {
-    if cfg.candidates == 0 {
-        cfg.count.checked_mul(10)
-    } else {
-        Some(cfg.candidates)
-    }
+/// gene-core's buffer lengths of one generation for `cfg` (`|Z|` saturates at `usize::MAX`,
+/// which no workspace holds).
+fn lens<const K: usize>(n0: usize, n1: usize, cfg: &gene_sampler_config) -> WorkspaceLens {
+    Workspace::<K>::lens(
+        n0,
+        n1,
+        candidate_count(cfg.candidates, cfg.count),
+        cfg.kde_grid_nodes,
+    )
 }
 
 /// Workspace bytes for shape `SC`, `K` (see `gene_sampler_workspace_size`).
@@ -196,18 +200,17 @@ fn workspace_len<const SC: usize, const K: usize>(
     n1: usize,
     cfg: &gene_sampler_config,
 ) -> Result<usize, gene_result> {
-    let nz = candidates(cfg);
-    let grid = if K == 1 { cfg.kde_grid_nodes } else { 0 };
+    let lens = lens::<K>(n0, n1, cfg);
     let parts = [
         region::<Model<SC, K, 32, 32>>(1),
         region::<[f32; SC]>(n0),
         region::<[f32; SC]>(n1),
-        region::<Encoded<K>>(n0),
-        region::<Encoded<K>>(n1),
-        region::<f64>(grid),
-        region::<f64>(grid),
-        nz.and_then(region::<[f32; K]>),
-        nz.and_then(region::<f32>),
+        region::<Encoded<K>>(lens.failed_encodings),
+        region::<Encoded<K>>(lens.successful_encodings),
+        region::<f64>(lens.grid),
+        region::<f64>(lens.grid),
+        region::<[f32; K]>(lens.candidates),
+        region::<f32>(lens.candidates),
         region::<[f32; SC]>(cfg.count),
     ];
     parts
@@ -345,8 +348,7 @@ fn generate_in<const SC: usize, const K: usize>(
         },
         output: output_mode(cfg.output)?,
     };
-    let nz = candidates(cfg).unwrap_or(usize::MAX);
-    let grid = if K == 1 { cfg.kde_grid_nodes } else { 0 };
+    let lens = lens::<K>(n0, n1, cfg);
     let mut carve = Carver {
         rest: job.workspace,
     };
@@ -357,12 +359,18 @@ fn generate_in<const SC: usize, const K: usize>(
     pad_into(job.failed, dim, failed, "failed")?;
     pad_into(job.successful, dim, successful, "successful")?;
     let ws = Workspace {
-        failed_encodings: carve.zeroed::<Encoded<K>>(n0).ok_or_else(short)?,
-        successful_encodings: carve.zeroed::<Encoded<K>>(n1).ok_or_else(short)?,
-        failed_grid: carve.zeroed::<f64>(grid).ok_or_else(short)?,
-        successful_grid: carve.zeroed::<f64>(grid).ok_or_else(short)?,
-        candidates: carve.zeroed::<[f32; K]>(nz).ok_or_else(short)?,
-        scores: carve.zeroed::<f32>(nz).ok_or_else(short)?,
+        failed_encodings: carve
+            .zeroed::<Encoded<K>>(lens.failed_encodings)
+            .ok_or_else(short)?,
+        successful_encodings: carve
+            .zeroed::<Encoded<K>>(lens.successful_encodings)
+            .ok_or_else(short)?,
+        failed_grid: carve.zeroed::<f64>(lens.grid).ok_or_else(short)?,
+        successful_grid: carve.zeroed::<f64>(lens.grid).ok_or_else(short)?,
+        candidates: carve
+            .zeroed::<[f32; K]>(lens.candidates)
+            .ok_or_else(short)?,
+        scores: carve.zeroed::<f32>(lens.candidates).ok_or_else(short)?,
     };
     let staged = carve.zeroed::<[f32; SC]>(cfg.count).ok_or_else(short)?;
     let mut rng = Pcg64::seed_from_u64(cfg.seed);

@@ -49,9 +49,11 @@
 
 use std::time::{Duration, Instant};
 
-use gene_core::kde::{Bandwidth, Encoded, Kde};
+use gene_core::kde::{Bandwidth, Encoded};
 use gene_core::shape::{AtShape, UnsupportedShape};
-use gene_core::{GeneratorConfig, Mode, Model, Output, Stage, Vae, Workspace};
+use gene_core::{
+    Densities, GeneratorConfig, Mode, Model, Output, Stage, Vae, Workspace, candidate_count,
+};
 use rand_core::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
 
@@ -372,30 +374,22 @@ impl Gene {
                 .collect()
         };
         let (failed, successful) = (pad(&self.failed), pad(&self.successful));
-        let nz = if gen_config.candidates == 0 {
-            10 * t
-        } else {
-            gen_config.candidates
-        };
-        let mut enc0 = vec![
-            Encoded {
-                z: [0.0; K],
-                source: 0
-            };
-            failed.len()
-        ];
-        let mut enc1 = vec![
-            Encoded {
-                z: [0.0; K],
-                source: 0
-            };
-            successful.len()
-        ];
         // Room for an encoding range of 2,730 bandwidths at h/24 spacing; wider takes the tree.
-        let grid_len = if K == 1 { 1 << 16 } else { 0 };
-        let (mut grid0, mut grid1) = (vec![0.0; grid_len], vec![0.0; grid_len]);
-        let mut candidates = vec![[0.0; K]; nz];
-        let mut scores = vec![0.0; nz];
+        let lens = Workspace::<K>::lens(
+            failed.len(),
+            successful.len(),
+            candidate_count(gen_config.candidates, t),
+            1 << 16,
+        );
+        let unset = Encoded {
+            z: [0.0; K],
+            source: 0,
+        };
+        let mut enc0 = vec![unset; lens.failed_encodings];
+        let mut enc1 = vec![unset; lens.successful_encodings];
+        let (mut grid0, mut grid1) = (vec![0.0; lens.grid], vec![0.0; lens.grid]);
+        let mut candidates = vec![[0.0; K]; lens.candidates];
+        let mut scores = vec![0.0; lens.candidates];
         let mut out = vec![[0.0; SC]; t];
 
         let mut times = StageTimes::default();
@@ -500,44 +494,28 @@ impl Gene {
     }
 }
 
-/// `[z, f0, f1, f]` at 200 points across the box of the encodings widened by `3h` (1-D
-/// encodings), from the encodings a generation left in its workspace.
+/// `[z, f0, f1, f]` at 200 points across the candidate box (1-D encodings), from the encodings
+/// a generation left in its workspace.
 fn density_profile<const K: usize>(
     enc0: &mut [Encoded<K>],
     enc1: &mut [Encoded<K>],
     h: Bandwidth,
     mode: Mode,
 ) -> Result<Vec<[f32; 4]>, StartError> {
-    fn fit<const K: usize>(
-        e: &mut [Encoded<K>],
-        h: Bandwidth,
-    ) -> gene_core::Result<Option<Kde<'_, K>>> {
-        if e.is_empty() {
-            Ok(None)
-        } else {
-            Kde::fit(e, &mut [], h).map(Some)
-        }
-    }
-    let (kde0, kde1) = (fit(enc0, h)?, fit(enc1, h)?);
-    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-    for k in kde0.iter().chain(kde1.iter()) {
-        let (l, u) = k.bounds();
-        lo = lo.min(l[0]);
-        hi = hi.max(u[0]);
-    }
-    let (lo, hi) = (lo - 3.0 * h.get(), hi + 3.0 * h.get());
+    let densities = Densities::fit(enc0, &mut [], enc1, &mut [], h)?;
+    let within = densities.candidate_box(h);
+    let (lo, hi) = (within.lo[0], within.hi[0]);
     Ok((0..200)
         .map(|i| {
             let z = lo + (hi - lo) * i as f32 / 199.0;
             let mut q = [0.0; K];
             q[0] = z;
-            let f0 = kde0.as_ref().map_or(0.0, |k| k.density(&q));
-            let f1 = kde1.as_ref().map_or(0.0, |k| k.density(&q));
-            let f = match mode {
-                Mode::Gene => (f0 - f1).abs(),
-                Mode::GeneE => f0,
-            };
-            [z, f0 as f32, f1 as f32, f as f32]
+            // f0, f1: the failed and successful densities at z (paper Fig. 4).
+            let (f0, f1) = (
+                densities.failed_density(&q),
+                densities.successful_density(&q),
+            );
+            [z, f0 as f32, f1 as f32, mode.score(f0, f1) as f32]
         })
         .collect())
 }
