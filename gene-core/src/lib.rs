@@ -87,4 +87,4 @@ pub use kde::{Bandwidth, Encoded, Kde};
 pub use model::Model;
 pub use nn::{Activation, Dense, Mlp};
 pub use sampling::CandidateBox;
-pub use vae::{Encoder, Normaliser, Vae};
+pub use vae::{Encoder, Normaliser, Vae, fit_min_max, normalise_into};

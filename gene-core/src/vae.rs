@@ -33,36 +33,24 @@ impl<const S: usize> Normaliser<S> {
 
     /// Fit on `states`: min and range per component. A constant component gets scale 1 so that
     /// the map stays invertible. Errors: [`Error::EmptyBuffers`] for no states,
-    /// [`Error::NonFiniteState`] for a non-finite one.
+    /// [`Error::NonFiniteState`] for a non-finite one. [`fit_min_max`] is the same fit for a
+    /// run-time number of components.
     pub fn fit<'a>(states: impl IntoIterator<Item = &'a [f32; S]>) -> Result<Self> {
-        let mut lo = [f32::INFINITY; S];
-        let mut hi = [f32::NEG_INFINITY; S];
-        let mut any = false;
-        for s in states {
-            check_finite(s)?;
-            any = true;
-            for d in 0..S {
-                lo[d] = lo[d].min(s[d]);
-                hi[d] = hi[d].max(s[d]);
-            }
-        }
-        if !any {
-            return Err(Error::EmptyBuffers);
-        }
-        let mut scale = [1.0; S];
-        for d in 0..S {
-            let r = hi[d] - lo[d];
-            if r.is_finite() && r > f32::EPSILON * lo[d].abs().max(1.0) {
-                scale[d] = r;
-            }
-        }
-        Ok(Self { lo, scale })
+        let mut n = Self::identity();
+        fit_min_max(
+            states.into_iter().map(|s| s.as_slice()),
+            &mut n.lo,
+            &mut n.scale,
+        )?;
+        Ok(n)
     }
 
     /// `(s − lo) / scale`.
     #[inline]
     pub fn normalise(&self, s: &[f32; S]) -> SVector<f32, S> {
-        SVector::from_fn(|d, _| (s[d] - self.lo[d]) / self.scale[d])
+        let mut x = SVector::<f32, S>::zeros();
+        normalise_into(&self.lo, &self.scale, s, x.as_mut_slice());
+        x
     }
 
     /// `x · scale + lo`.
@@ -74,6 +62,68 @@ impl<const S: usize> Normaliser<S> {
     pub(crate) fn is_valid(&self) -> bool {
         self.lo.iter().all(|v| v.is_finite())
             && self.scale.iter().all(|v| v.is_finite() && *v > 0.0)
+    }
+}
+
+/// [`Normaliser::fit`] for states of a run-time number of components, into storage the caller
+/// owns: `lo` receives the component-wise minimum and `scale` the range (1 for a component
+/// that never varied), bit for bit what the const-size fit gives. Every state and `scale` must
+/// be as long as `lo`.
+///
+/// Errors: [`Error::DimensionMismatch`] for a state or `scale` of another length,
+/// [`Error::NonFiniteState`] for a non-finite state, [`Error::EmptyBuffers`] for no states.
+/// On error `lo` and `scale` hold unspecified values.
+pub fn fit_min_max<'a>(
+    states: impl IntoIterator<Item = &'a [f32]>,
+    lo: &mut [f32],
+    scale: &mut [f32],
+) -> Result<()> {
+    let dim = lo.len();
+    if scale.len() != dim {
+        return Err(Error::DimensionMismatch {
+            expected: dim,
+            got: scale.len(),
+        });
+    }
+    // `scale` holds the running maximum until the end.
+    let hi = scale;
+    lo.fill(f32::INFINITY);
+    hi.fill(f32::NEG_INFINITY);
+    let mut any = false;
+    for s in states {
+        if s.len() != dim {
+            return Err(Error::DimensionMismatch {
+                expected: dim,
+                got: s.len(),
+            });
+        }
+        check_finite(s)?;
+        any = true;
+        for d in 0..dim {
+            lo[d] = lo[d].min(s[d]);
+            hi[d] = hi[d].max(s[d]);
+        }
+    }
+    if !any {
+        return Err(Error::EmptyBuffers);
+    }
+    for d in 0..dim {
+        let r = hi[d] - lo[d];
+        hi[d] = if r.is_finite() && r > f32::EPSILON * lo[d].abs().max(1.0) {
+            r
+        } else {
+            1.0
+        };
+    }
+    Ok(())
+}
+
+/// The map of [`Normaliser::normalise`], `(s − lo) / scale`, for a run-time number of
+/// components: `out[d] = (s[d] − lo[d]) / scale[d]` for every `d` of the shortest of the four.
+#[inline]
+pub fn normalise_into(lo: &[f32], scale: &[f32], s: &[f32], out: &mut [f32]) {
+    for (((o, &x), &l), &c) in out.iter_mut().zip(s).zip(lo).zip(scale) {
+        *o = (x - l) / c;
     }
 }
 
@@ -295,6 +345,42 @@ mod tests {
         assert_eq!(
             Normaliser::<3>::fit(bad.iter()),
             Err(Error::NonFiniteState { index: 1 })
+        );
+    }
+
+    /// The run-time fit is the const-size one, constant components and errors included.
+    #[test]
+    fn slice_fit_matches_the_const_fit() {
+        let states = [[1.0, 5.0, 2.0], [3.0, -5.0, 2.0], [2.0, 0.0, 2.0]];
+        let (mut lo, mut scale) = ([0.0f32; 3], [0.0f32; 3]);
+        fit_min_max(states.iter().map(|s| s.as_slice()), &mut lo, &mut scale).unwrap();
+        let n = Normaliser::<3>::fit(states.iter()).unwrap();
+        assert_eq!((lo, scale), (n.lo, n.scale));
+        let mut x = [0.0f32; 3];
+        normalise_into(&lo, &scale, &states[1], &mut x);
+        assert_eq!(x.as_slice(), n.normalise(&states[1]).as_slice());
+        let short: [&[f32]; 2] = [&[1.0, 2.0, 3.0], &[1.0, 2.0]];
+        assert_eq!(
+            fit_min_max(short, &mut lo, &mut scale),
+            Err(Error::DimensionMismatch {
+                expected: 3,
+                got: 2
+            })
+        );
+        assert_eq!(
+            fit_min_max([&[1.0f32, 2.0, 3.0][..]], &mut lo, &mut scale[..2]),
+            Err(Error::DimensionMismatch {
+                expected: 3,
+                got: 2
+            })
+        );
+        assert_eq!(
+            fit_min_max([&[1.0f32, f32::INFINITY, 3.0][..]], &mut lo, &mut scale),
+            Err(Error::NonFiniteState { index: 1 })
+        );
+        assert_eq!(
+            fit_min_max(core::iter::empty(), &mut lo, &mut scale),
+            Err(Error::EmptyBuffers)
         );
     }
 

@@ -1,8 +1,9 @@
 //! Training of GENE's VAE (DESIGN step 3, paper Table 3) and its export to `gene_core::Vae`.
 //!
 //! Encoder `S → H1 → H2 → (μ, log σ²) ∈ R^k × R^k`, decoder `k → H1 → H2 → S`, ReLU hidden
-//! layers, linear outputs; inputs are states min–max normalised to `[0, 1]^S` exactly as
-//! `gene_core::Normaliser::fit` does. Per minibatch of `B` normalised states the loss is
+//! layers, linear outputs; inputs are states min–max normalised to `[0, 1]^S` by gene-core's
+//! own fit and map (`gene_core::fit_min_max`, `gene_core::normalise_into`), so the exported
+//! normaliser is gene-core's to the bit. Per minibatch of `B` normalised states the loss is
 //!
 //! `L = (1/B) Σ_b [ Σ_d (x̂_bd − x_bd)² + β · ½ Σ_j (μ_bj² + σ_bj² − log σ_bj² − 1) ]`,
 //!
@@ -10,10 +11,10 @@
 //! plus `β`·KL(q(z|x) ‖ N(0, I)) summed over the `k` latent dimensions, both averaged over the
 //! batch, with `z = μ + exp(½ log σ²)·ε`, `ε ~ N(0, I)` from the caller's RNG.
 //!
-//! Host trains, core infers: GENE's generation (encode the buffers, KDE, decode) runs on the
-//! `gene_core::Vae` from [`HostVae::to_core`]. The batched [`HostVae::encode_mean`] and
-//! [`HostVae::decode`] are the training network's own forward pass, for reports and host-side
-//! diagnostics, not a second generation path.
+//! Host trains, core infers: every use of a trained VAE (GENE's generation: encode the
+//! buffers, KDE, decode) runs on the `gene_core::Vae` from [`HostVae::to_core`] (or
+//! `gene_core::Vae::from_embedded_params` with [`HostVae::core_params`]); the host's forward
+//! pass serves training and the after-training report only.
 
 use std::time::{Duration, Instant};
 
@@ -192,69 +193,6 @@ impl VaeConfig {
     }
 }
 
-/// Per-component min–max scaling to `[0, 1]^S` for a run-time `S`, computed exactly as
-/// `gene_core::Normaliser::fit` (same `f32` operations, so the exported normaliser is equal).
-#[derive(Debug, Clone, PartialEq)]
-pub struct MinMax {
-    /// Component-wise minimum.
-    pub lo: Vec<f32>,
-    /// Component-wise range; 1 for a component that never varied.
-    pub scale: Vec<f32>,
-}
-
-impl MinMax {
-    /// Fit on states already checked to be non-empty, equally long and finite.
-    fn fit<X: AsRef<[f32]>>(states: &[X]) -> Self {
-        let dim = states[0].as_ref().len();
-        let mut lo = vec![f32::INFINITY; dim];
-        let mut hi = vec![f32::NEG_INFINITY; dim];
-        for s in states {
-            let s = &s.as_ref()[..dim];
-            for d in 0..dim {
-                lo[d] = lo[d].min(s[d]);
-                hi[d] = hi[d].max(s[d]);
-            }
-        }
-        let scale = lo
-            .iter()
-            .zip(&hi)
-            .map(|(&l, &h)| {
-                let r = h - l;
-                if r.is_finite() && r > f32::EPSILON * l.abs().max(1.0) {
-                    r
-                } else {
-                    1.0
-                }
-            })
-            .collect();
-        Self { lo, scale }
-    }
-
-    /// `(s − lo) / scale` into `out` (all of length `S`); a division, exactly as gene-core.
-    fn normalise_into(&self, s: &[f32], out: &mut [f32]) {
-        let dim = out.len();
-        let (s, lo, scale) = (&s[..dim], &self.lo[..dim], &self.scale[..dim]);
-        for d in 0..dim {
-            out[d] = (s[d] - lo[d]) / scale[d];
-        }
-    }
-
-    /// As a `gene_core::Normaliser` of const dimension `S`.
-    pub fn to_core<const S: usize>(&self) -> Result<gene_core::Normaliser<S>, VaeError> {
-        if self.lo.len() != S {
-            return Err(VaeError::ShapeMismatch {
-                what: "state_dim",
-                expected: S,
-                got: self.lo.len(),
-            });
-        }
-        Ok(gene_core::Normaliser {
-            lo: core::array::from_fn(|d| self.lo[d]),
-            scale: core::array::from_fn(|d| self.scale[d]),
-        })
-    }
-}
-
 /// What one training run did, for DESIGN's after-refit report.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrainReport {
@@ -278,12 +216,13 @@ pub struct TrainReport {
     pub train_time: Duration,
 }
 
-/// A VAE as trained on the host: the normaliser fitted on its training set, the encoder
-/// (one MLP `S → H1 → H2 → 2k` whose output rows `0..k` are `μ` and `k..2k` are `log σ²`)
-/// and the decoder `k → H1 → H2 → S`.
+/// A VAE as trained on the host: the normaliser fitted on its training set (component-wise
+/// minimum `lo` and range `scale`), the encoder (one MLP `S → H1 → H2 → 2k` whose output rows
+/// `0..k` are `μ` and `k..2k` are `log σ²`) and the decoder `k → H1 → H2 → S`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HostVae {
-    normaliser: MinMax,
+    lo: Vec<f32>,
+    scale: Vec<f32>,
     encoder: Mlp<f32>,
     decoder: Mlp<f32>,
     latent_dim: usize,
@@ -459,11 +398,12 @@ impl HostVae {
         let (k, [h1, h2]) = (config.latent_dim, config.hidden);
         let n = states.len();
 
-        let normaliser = MinMax::fit(states);
+        let (mut lo, mut scale) = (vec![0.0f32; dim], vec![0.0f32; dim]);
+        gene_core::fit_min_max(states.iter().map(AsRef::as_ref), &mut lo, &mut scale)?;
         // One contiguous, normalised copy: minibatches gather from it without pointer chasing.
         let mut data = vec![0.0f32; dim * n];
         for (s, col) in states.iter().zip(data.chunks_exact_mut(dim)) {
-            normaliser.normalise_into(s.as_ref(), col);
+            gene_core::normalise_into(&lo, &scale, s.as_ref(), col);
         }
 
         let relu2 = [Activation::Relu, Activation::Relu, Activation::Identity];
@@ -527,7 +467,8 @@ impl HostVae {
         }
 
         let vae = Self {
-            normaliser,
+            lo,
+            scale,
             encoder,
             decoder,
             latent_dim: k,
@@ -545,16 +486,6 @@ impl HostVae {
             train_time: started.elapsed(),
         };
         Ok((vae, report))
-    }
-
-    /// Normalise a chunk of checked states into an `S × m` matrix.
-    fn normalised<X: AsRef<[f32]>>(&self, chunk: &[X]) -> DMatrix<f32> {
-        let dim = self.state_dim();
-        let mut x = DMatrix::<f32>::zeros(dim, chunk.len());
-        for (col, s) in x.as_mut_slice().chunks_exact_mut(dim).zip(chunk) {
-            self.normaliser.normalise_into(s.as_ref(), col);
-        }
-        x
     }
 
     /// Reconstruction MSE, mean KL and per-dimension min / max of `μ` over normalised data
@@ -631,9 +562,16 @@ impl HostVae {
         [self.encoder.sizes()[1], self.encoder.sizes()[2]]
     }
 
-    /// The normaliser fitted on the training set.
-    pub fn normaliser(&self) -> &MinMax {
-        &self.normaliser
+    /// Component-wise minimum of the training set: the normaliser's `lo`
+    /// (`gene_core::Normaliser::lo`).
+    pub fn normaliser_lo(&self) -> &[f32] {
+        &self.lo
+    }
+
+    /// Component-wise range of the training set, 1 for a component that never varied: the
+    /// normaliser's `scale` (`gene_core::Normaliser::scale`).
+    pub fn normaliser_scale(&self) -> &[f32] {
+        &self.scale
     }
 
     /// The encoder network (`S → H1 → H2 → 2k`, rows `0..k` of its output are `μ`).
@@ -646,54 +584,10 @@ impl HostVae {
         &self.decoder
     }
 
-    /// Encodings `μ(normalise(s))` of a batch of raw states, as a `k × N` matrix (column `n`
-    /// is state `n`). Host-side diagnostics; generation uses [`HostVae::to_core`].
-    pub fn encode_mean<X: AsRef<[f32]>>(&self, states: &[X]) -> Result<DMatrix<f32>, VaeError> {
-        let dim = check_states(states)?;
-        if dim != self.state_dim() {
-            return Err(VaeError::ShapeMismatch {
-                what: "state_dim",
-                expected: self.state_dim(),
-                got: dim,
-            });
-        }
-        let mut out = DMatrix::<f32>::zeros(self.latent_dim, states.len());
-        let mut ws = Workspace::new();
-        let mut kl = 0.0;
-        for (c, chunk) in states.chunks(EVAL_CHUNK).enumerate() {
-            let x = self.normalised(chunk);
-            let mu = self.mean_of(&x, &mut ws, &mut kl);
-            out.columns_mut(c * EVAL_CHUNK, chunk.len()).copy_from(&mu);
-        }
-        Ok(out)
-    }
-
-    /// Decoded, denormalised states `denormalise(decoder(z))` of encodings `z` (`k × N`), as
-    /// an `S × N` matrix. Errors on a wrong row count, no columns or a non-finite encoding.
-    pub fn decode(&self, z: &DMatrix<f32>) -> Result<DMatrix<f32>, VaeError> {
-        if let Some(component) = z.iter().position(|v| !v.is_finite()) {
-            return Err(VaeError::NonFiniteState {
-                sample: component / z.nrows().max(1),
-                component: component % z.nrows().max(1),
-            });
-        }
-        let mut ws = Workspace::new();
-        let mut x = self.decoder.forward(z, &mut ws)?.clone_owned();
-        for col in x.as_mut_slice().chunks_exact_mut(self.state_dim()) {
-            for ((v, &l), &s) in col
-                .iter_mut()
-                .zip(&self.normaliser.lo)
-                .zip(&self.normaliser.scale)
-            {
-                *v = *v * s + l;
-            }
-        }
-        Ok(x)
-    }
-
     /// All network parameters in gene-core's order (`gene_core::Vae::from_params`): encoder
     /// `l1`, `l2`, `mu`, `log_var`, then decoder `l1`, `l2`, `l3`; each layer row-major
-    /// weights then bias. Pair with [`HostVae::normaliser`] to build a core VAE of any shape.
+    /// weights then bias. Pair with [`HostVae::normaliser_lo`] and [`HostVae::normaliser_scale`]
+    /// to build a core VAE of any shape (`gene_core::Vae::from_embedded_params`).
     pub fn core_params(&self) -> Vec<f32> {
         let k = self.latent_dim;
         let h2 = self.encoder.sizes()[2];
@@ -735,8 +629,10 @@ impl HostVae {
                 });
             }
         }
-        Ok(gene_core::Vae::from_params(
-            self.normaliser.to_core()?,
+        Ok(gene_core::Vae::from_embedded_params(
+            S,
+            &self.lo,
+            &self.scale,
             &self.core_params(),
         )?)
     }
@@ -1018,41 +914,78 @@ mod tests {
             })
         ));
         assert!(matches!(
-            vae.encode_mean(&[[0.0f32; 3]]),
+            vae.to_core::<3, 1, 32, 32>(),
             Err(VaeError::ShapeMismatch {
                 what: "state_dim",
                 ..
             })
         ));
-        assert!(matches!(
-            vae.decode(&DMatrix::from_element(1, 1, f32::INFINITY)),
-            Err(VaeError::NonFiniteState { .. })
-        ));
-        assert!(matches!(
-            vae.decode(&DMatrix::zeros(2, 1)),
-            Err(VaeError::Nn(NnError::DimensionMismatch { .. }))
-        ));
+        // Inference is gene-core's: it refuses a non-finite state with its typed error.
+        let core = vae.to_core::<2, 1, 32, 32>().unwrap();
+        assert_eq!(
+            core.encode(&[0.0, f32::INFINITY]),
+            Err(gene_core::Error::NonFiniteState { index: 1 })
+        );
     }
 
+    /// The normaliser a training run fits and exports is gene-core's `Normaliser::fit`.
     #[test]
     fn normaliser_matches_gene_core_bit_for_bit() {
         let mut rng = Pcg64Mcg::new(4);
+        let cfg = VaeConfig {
+            epochs: 1,
+            batch_size: 300,
+            ..VaeConfig::default()
+        };
         let states = maze_states(300, &mut rng);
-        let host = MinMax::fit(&states).to_core::<2>().unwrap();
+        let (vae, _) = HostVae::train(&states, &cfg, &mut rng).unwrap();
+        let fitted = gene_core::Normaliser::<2>::fit(states.iter()).unwrap();
+        assert_eq!(vae.to_core::<2, 1, 32, 32>().unwrap().normaliser, fitted);
         assert_eq!(
-            host,
-            gene_core::Normaliser::<2>::fit(states.iter()).unwrap()
+            (vae.normaliser_lo(), vae.normaliser_scale()),
+            (&fitted.lo[..], &fitted.scale[..])
         );
         let hd: Vec<[f32; 37]> = high_dim_states(300, &mut rng)
             .iter()
             .map(|s| core::array::from_fn(|d| if d == 7 { 3.0 } else { s[d] }))
             .collect();
-        let host = MinMax::fit(&hd).to_core::<37>().unwrap();
+        let (vae, _) = HostVae::train(&hd, &cfg, &mut rng).unwrap();
+        let host = vae.to_core::<37, 1, 32, 32>().unwrap().normaliser;
         assert_eq!(host, gene_core::Normaliser::<37>::fit(hd.iter()).unwrap());
         assert_eq!(host.scale[7], 1.0); // constant component
     }
 
-    /// Host forward pass and gene-core inference agree on the same trained weights.
+    /// The training network's own forward pass over `states`, in the chunks the report's
+    /// evaluation uses: `μ` (`k × N`) and the decoded `decoder(μ)` (`S × N`, normalised units).
+    fn training_forward<X: AsRef<[f32]>>(
+        vae: &HostVae,
+        states: &[X],
+    ) -> (DMatrix<f32>, DMatrix<f32>) {
+        let (dim, k, n) = (vae.state_dim(), vae.latent_dim(), states.len());
+        let (mut mu, mut decoded) = (DMatrix::zeros(k, n), DMatrix::zeros(dim, n));
+        let mut ws = Workspace::new();
+        for (c, chunk) in states.chunks(EVAL_CHUNK).enumerate() {
+            let mut x = DMatrix::<f32>::zeros(dim, chunk.len());
+            for (col, s) in x.as_mut_slice().chunks_exact_mut(dim).zip(chunk) {
+                let (lo, scale) = (vae.normaliser_lo(), vae.normaliser_scale());
+                gene_core::normalise_into(lo, scale, s.as_ref(), col);
+            }
+            let out = vae
+                .encoder()
+                .forward(&x, &mut ws)
+                .unwrap()
+                .rows(0, k)
+                .clone_owned();
+            let x_hat = vae.decoder().forward(&out, &mut ws).unwrap().clone_owned();
+            mu.columns_mut(c * EVAL_CHUNK, chunk.len()).copy_from(&out);
+            decoded
+                .columns_mut(c * EVAL_CHUNK, chunk.len())
+                .copy_from(&x_hat);
+        }
+        (mu, decoded)
+    }
+
+    /// gene-core inference on the exported weights agrees with the network the host trained.
     fn check_parity<const S: usize, const K: usize>(states: &[[f32; S]], rng: &mut Pcg64Mcg) {
         let cfg = VaeConfig {
             latent_dim: K,
@@ -1069,9 +1002,8 @@ mod tests {
             n += 1;
         });
         assert_eq!(n, gene_core::Vae::<S, K, 32, 32>::PARAMS);
-        let mu = vae.encode_mean(states).unwrap();
-        let decoded = vae.decode(&mu).unwrap();
-        let (lo, scale) = (&vae.normaliser().lo, &vae.normaliser().scale);
+        let (mu, decoded) = training_forward(&vae, states);
+        let (lo, scale) = (vae.normaliser_lo(), vae.normaliser_scale());
         let (mut worst_encode, mut worst_decode) = (0.0f32, 0.0f32);
         for (j, s) in states.iter().enumerate() {
             let e = core.encode(s).unwrap();
@@ -1081,7 +1013,7 @@ mod tests {
             // Decode the same encoding on both sides; compare in normalised units.
             let z: [f32; K] = core::array::from_fn(|i| mu[(i, j)]);
             for (i, &v) in core.decode(&z).iter().enumerate() {
-                let (a, b) = ((v - lo[i]) / scale[i], (decoded[(i, j)] - lo[i]) / scale[i]);
+                let (a, b) = ((v - lo[i]) / scale[i], decoded[(i, j)]);
                 worst_decode = worst_decode.max((a - b).abs());
             }
         }
@@ -1114,11 +1046,20 @@ mod tests {
         };
         let (vae, report) = HostVae::train(&states, &cfg, &mut rng).unwrap();
         assert_eq!((report.samples, report.epochs, report.steps), (1000, 2, 20));
-        let mu = vae.encode_mean(&states).unwrap();
+        let (mu, _) = training_forward(&vae, &states);
+        let core = vae.to_core::<2, 2, 32, 32>().unwrap();
+        let encodings: Vec<[f32; 2]> = states.iter().map(|s| core.encode(s).unwrap()).collect();
         for d in 0..2 {
             let row = mu.row(d);
             let spread = row.max() - row.min();
             assert_eq!(report.encoding_spread[d], spread);
+            // gene-core's encodings, which the KDE sees, span the same within the parity bound.
+            let (lo, hi) = encodings
+                .iter()
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, u), e| {
+                    (l.min(e[d]), u.max(e[d]))
+                });
+            assert!((hi - lo - spread).abs() < 2e-5, "{} vs {spread}", hi - lo);
             assert_eq!(report.spread_in_bandwidths[d], spread / KDE_BANDWIDTH);
         }
         assert!(report.reconstruction_mse.is_finite() && report.mean_kl >= 0.0);

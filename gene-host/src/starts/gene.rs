@@ -348,11 +348,10 @@ impl Gene {
         let dim = self.state_dim;
         let [h1, h2] = HIDDEN;
         debug_assert_eq!((h1, h2), (32, 32));
-        let normaliser = host_vae.normaliser();
         let vae = Vae::<SC, K, 32, 32>::from_embedded_params(
             dim,
-            &normaliser.lo,
-            &normaliser.scale,
+            host_vae.normaliser_lo(),
+            host_vae.normaliser_scale(),
             &host_vae.core_params(),
         )?;
         let t = self.config.period;
