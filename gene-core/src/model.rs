@@ -46,7 +46,8 @@ pub struct Header {
     pub hidden2: u32,
     /// 0: per-component min–max to `[0, 1]`.
     pub normaliser: u8,
-    /// KDE bandwidth `h`.
+    /// KDE bandwidth `h`, as stored: loading checks it into [`Model::bandwidth`], a
+    /// [`Bandwidth`] (a bad one is [`Error::MalformedModel`], after the checksum).
     pub bandwidth: f32,
 }
 

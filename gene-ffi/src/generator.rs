@@ -4,8 +4,9 @@
 
 use std::ffi::c_void;
 
+use gene_core::kde::Bandwidth;
 use gene_core::{Mode, Output};
-use gene_host::starts::{Gene, GeneConfig, MAX_STATE_DIM, Start, StartStrategy};
+use gene_host::starts::{Gene, GeneConfig, MAX_STATE_DIM, Start, StartError, StartStrategy};
 use gene_host::vae::VaeConfig;
 use rand_core::SeedableRng;
 use rand_pcg::Pcg64;
@@ -95,12 +96,15 @@ impl gene_config {
         if !self.p.is_finite() {
             return Err(invalid("p must be in [0, 1]"));
         }
+        // The loop's own error (code and message) for a bad bandwidth, as when it checked it.
+        let bandwidth =
+            Bandwidth::new(self.bandwidth).map_err(|e| fail_start(&StartError::Core(e)))?;
         Ok(GeneConfig {
             period: self.period,
             p: self.p,
             mode,
             output,
-            bandwidth: self.bandwidth,
+            bandwidth,
             epsilon: self.epsilon,
             candidates: self.candidates,
             buffer_capacity: self.buffer_capacity,
@@ -157,7 +161,7 @@ pub unsafe extern "C" fn gene_config_default(
             period: d.period,
             p: d.p,
             latent_dim: d.vae.latent_dim,
-            bandwidth: d.bandwidth,
+            bandwidth: d.bandwidth.get(),
             epsilon: d.epsilon,
             candidates: d.candidates,
             buffer_capacity: d.buffer_capacity,

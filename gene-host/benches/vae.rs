@@ -4,6 +4,7 @@
 
 use std::time::Instant;
 
+use gene_core::kde::Bandwidth;
 use gene_core::rng::unit_f64;
 use gene_host::vae::{HostVae, VaeConfig};
 use rand_core::SeedableRng;
@@ -83,7 +84,7 @@ fn main() {
                 "median_ms": times[repeats / 2],
                 "min_ms": times[0],
                 "reconstruction_mse": report.reconstruction_mse,
-                "spread_in_bandwidths": report.spread_in_bandwidths,
+                "spread_in_bandwidths": report.spread_in_bandwidths(Bandwidth::DEFAULT),
             });
             println!("{line}");
         }

@@ -18,6 +18,7 @@
 
 use std::time::{Duration, Instant};
 
+use gene_core::kde::Bandwidth;
 use nalgebra::DMatrix;
 use rand_core::RngCore;
 
@@ -25,9 +26,6 @@ use crate::nn::{
     Activation, Adam, AdamConfig, Init, Mlp, NnError, Real, Workspace, clip_grad_norm_many, dot,
     fill_standard_normal, shuffle,
 };
-
-/// DESIGN's KDE bandwidth `h`, the unit in which encoding spreads are reported.
-pub const KDE_BANDWIDTH: f32 = 0.05;
 
 /// Samples per forward pass when encoding a whole data set (small enough that the activations
 /// stay in cache; larger chunks were slower, mostly page faults on fresh buffers).
@@ -204,8 +202,6 @@ pub struct TrainReport {
     pub mean_kl: f32,
     /// `max − min` of `μ` over the training set, per latent dimension.
     pub encoding_spread: Vec<f32>,
-    /// [`TrainReport::encoding_spread`] divided by the KDE bandwidth [`KDE_BANDWIDTH`].
-    pub spread_in_bandwidths: Vec<f32>,
     /// Number of training states.
     pub samples: usize,
     /// Epochs run.
@@ -214,6 +210,14 @@ pub struct TrainReport {
     pub steps: usize,
     /// Wall time of training and the final evaluation pass (measured only, never used).
     pub train_time: Duration,
+}
+
+impl TrainReport {
+    /// [`TrainReport::encoding_spread`] in units of the KDE bandwidth `h` the encodings will
+    /// be used with: near 1 means the KDE sees one blob (posterior collapse).
+    pub fn spread_in_bandwidths(&self, h: Bandwidth) -> Vec<f32> {
+        self.encoding_spread.iter().map(|s| s / h.get()).collect()
+    }
 }
 
 /// A VAE as trained on the host: the normaliser fitted on its training set (component-wise
@@ -478,7 +482,6 @@ impl HostVae {
         let report = TrainReport {
             reconstruction_mse,
             mean_kl,
-            spread_in_bandwidths: encoding_spread.iter().map(|s| s / KDE_BANDWIDTH).collect(),
             encoding_spread,
             samples: n,
             epochs: config.epochs,
@@ -706,8 +709,8 @@ mod tests {
             assert_eq!(default.steps, 3 * 10_000usize.div_ceil(16));
             assert_eq!(reference.steps, 3 * 10_000usize.div_ceil(256));
             let (d, r) = (
-                default.spread_in_bandwidths[0],
-                reference.spread_in_bandwidths[0],
+                default.spread_in_bandwidths(Bandwidth::DEFAULT)[0],
+                reference.spread_in_bandwidths(Bandwidth::DEFAULT)[0],
             );
             assert!(d >= 10.0, "seed {seed}: default spread {d} bandwidths");
             assert!(
@@ -1049,6 +1052,7 @@ mod tests {
         let (mu, _) = training_forward(&vae, &states);
         let core = vae.to_core::<2, 2, 32, 32>().unwrap();
         let encodings: Vec<[f32; 2]> = states.iter().map(|s| core.encode(s).unwrap()).collect();
+        let h = Bandwidth::new(0.2).unwrap();
         for d in 0..2 {
             let row = mu.row(d);
             let spread = row.max() - row.min();
@@ -1060,7 +1064,12 @@ mod tests {
                     (l.min(e[d]), u.max(e[d]))
                 });
             assert!((hi - lo - spread).abs() < 2e-5, "{} vs {spread}", hi - lo);
-            assert_eq!(report.spread_in_bandwidths[d], spread / KDE_BANDWIDTH);
+            // In the bandwidth given, not a fixed one.
+            assert_eq!(report.spread_in_bandwidths(h)[d], spread / 0.2);
+            assert_eq!(
+                report.spread_in_bandwidths(Bandwidth::DEFAULT)[d],
+                spread / 0.05
+            );
         }
         assert!(report.reconstruction_mse.is_finite() && report.mean_kl >= 0.0);
     }

@@ -76,8 +76,8 @@ pub struct GeneConfig {
     pub mode: Mode,
     /// Decoded states or nearest buffered states (default decoded).
     pub output: Output,
-    /// KDE bandwidth `h` (default 0.05).
-    pub bandwidth: f32,
+    /// KDE bandwidth `h`, in encoding units (default 0.05).
+    pub bandwidth: Bandwidth,
     /// Rejection-sampling envelope slack `ε` (default 0.1).
     pub epsilon: f32,
     /// `|Z|`, candidates per refit; 0 means `10·T` (default 0).
@@ -102,7 +102,7 @@ impl Default for GeneConfig {
             p: 0.8,
             mode: Mode::Gene,
             output: Output::Decoded,
-            bandwidth: 0.05,
+            bandwidth: Bandwidth::DEFAULT,
             epsilon: 0.1,
             candidates: 0,
             buffer_capacity: 20_000,
@@ -225,7 +225,6 @@ impl Gene {
         if config.vae.hidden != HIDDEN {
             return Err(StartError::InvalidConfig("vae.hidden must be [32, 32]"));
         }
-        Bandwidth::new(config.bandwidth)?;
         if !(config.epsilon.is_finite() && config.epsilon >= 0.0) {
             return Err(StartError::InvalidConfig("epsilon must be finite and >= 0"));
         }
@@ -356,7 +355,7 @@ impl Gene {
         )?;
         let t = self.config.period;
         let gen_config = GeneratorConfig {
-            bandwidth: Bandwidth::new(self.config.bandwidth)?,
+            bandwidth: self.config.bandwidth,
             epsilon: self.config.epsilon,
             candidates: self.config.candidates,
             max_tries_per_state: self.config.max_tries_per_state,
