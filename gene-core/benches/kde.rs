@@ -9,6 +9,7 @@ use std::time::Instant;
 
 use gene_core::kde::{Bandwidth, Encoded, Kde, naive_density};
 use gene_core::rng::unit_f64;
+use gene_core::sampling::{CandidateBox, draw_candidates};
 use rand_core::SeedableRng;
 use rand_pcg::Pcg64;
 
@@ -32,19 +33,16 @@ fn case<const K: usize>(name: &str, n: usize, queries: usize, grid_len: usize, s
         })
         .collect();
     let h = Bandwidth::DEFAULT;
-    let w = 3.0 * h.get();
     let lo: [f32; K] =
-        core::array::from_fn(|d| points.iter().map(|p| p.z[d]).fold(f32::INFINITY, f32::min) - w);
+        core::array::from_fn(|d| points.iter().map(|p| p.z[d]).fold(f32::INFINITY, f32::min));
     let hi: [f32; K] = core::array::from_fn(|d| {
         points
             .iter()
             .map(|p| p.z[d])
             .fold(f32::NEG_INFINITY, f32::max)
-            + w
     });
-    let zs: Vec<[f32; K]> = (0..queries)
-        .map(|_| core::array::from_fn(|d| lo[d] + (hi[d] - lo[d]) * unit_f64(&mut rng) as f32))
-        .collect();
+    let mut zs = vec![[0.0f32; K]; queries];
+    draw_candidates(&CandidateBox::around(&lo, &hi, h), &mut zs, &mut rng);
 
     let mut out = vec![0.0; queries];
     let mut grid = vec![0.0; grid_len];
