@@ -49,16 +49,19 @@
 
 use std::time::{Duration, Instant};
 
-use gene_core::kde::{Bandwidth, Encoded, Kde};
-use gene_core::{GeneratorConfig, Mode, Model, Output, Stage, Vae, Workspace};
+use gene_core::kde::{Bandwidth, Encoded};
+use gene_core::shape::{AtShape, UnsupportedShape};
+use gene_core::{
+    Densities, GeneratorConfig, Mode, Model, Output, Stage, Vae, Workspace, candidate_count,
+};
 use rand_core::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
 
 use super::{Reservoir, Start, StartError, StartStrategy, check_state};
 use crate::vae::{HostVae, VaeConfig};
 
-/// Largest state the GENE loop handles (components).
-pub const MAX_STATE_DIM: usize = 64;
+/// Largest state the GENE loop handles (components): gene-core's largest compiled shape.
+pub const MAX_STATE_DIM: usize = gene_core::shape::MAX_STATE_DIM;
 /// Hidden sizes of the VAE the loop trains and exports (paper Table 3: 32, 32).
 pub const HIDDEN: [usize; 2] = [32, 32];
 
@@ -73,8 +76,8 @@ pub struct GeneConfig {
     pub mode: Mode,
     /// Decoded states or nearest buffered states (default decoded).
     pub output: Output,
-    /// KDE bandwidth `h` (default 0.05).
-    pub bandwidth: f32,
+    /// KDE bandwidth `h`, in encoding units (default 0.05).
+    pub bandwidth: Bandwidth,
     /// Rejection-sampling envelope slack `ε` (default 0.1).
     pub epsilon: f32,
     /// `|Z|`, candidates per refit; 0 means `10·T` (default 0).
@@ -99,7 +102,7 @@ impl Default for GeneConfig {
             p: 0.8,
             mode: Mode::Gene,
             output: Output::Decoded,
-            bandwidth: 0.05,
+            bandwidth: Bandwidth::DEFAULT,
             epsilon: 0.1,
             candidates: 0,
             buffer_capacity: 20_000,
@@ -222,7 +225,6 @@ impl Gene {
         if config.vae.hidden != HIDDEN {
             return Err(StartError::InvalidConfig("vae.hidden must be [32, 32]"));
         }
-        Bandwidth::new(config.bandwidth)?;
         if !(config.epsilon.is_finite() && config.epsilon >= 0.0) {
             return Err(StartError::InvalidConfig("epsilon must be finite and >= 0"));
         }
@@ -302,29 +304,29 @@ impl Gene {
         let training: Vec<&[f32]> = self.failed.iter().chain(self.successful.iter()).collect();
         let (host_vae, train) = HostVae::train(&training, &self.config.vae, &mut self.rng)?;
         let train_time = clock.elapsed();
-        let k = self.config.vae.latent_dim;
-        let class = [2, 4, 8, 16, 32, 64]
-            .into_iter()
-            .find(|&c| c >= self.state_dim)
-            .unwrap_or(MAX_STATE_DIM);
-        macro_rules! run {
-            ($($k:literal),*; $($s:literal),*) => {
-                run!(@k [$($k),*] [$($s),*])
-            };
-            (@k [$($k:literal),*] $ss:tt) => {
-                match k {
-                    $($k => run!(@s $k $ss),)*
-                    _ => return Err(StartError::InvalidConfig("vae.latent_dim k must be in 1..=8")),
-                }
-            };
-            (@s $k:literal [$($s:literal),*]) => {
-                match class {
-                    $($s => self.generate::<$s, $k>(&host_vae)?,)*
-                    _ => return Err(StartError::InvalidConfig("state_dim must be in 1..=64")),
-                }
-            };
+        let (dim, k) = (self.state_dim, self.config.vae.latent_dim);
+        /// [`Gene::generate`] at the compiled shape of the run's state size and `k`.
+        struct Generate<'a> {
+            gene: &'a mut Gene,
+            host_vae: &'a HostVae,
         }
-        let (starts, model, mut report) = run!(1, 2, 3, 4, 5, 6, 7, 8; 2, 4, 8, 16, 32, 64);
+        impl AtShape for Generate<'_> {
+            type Output = Result<Generated, StartError>;
+            fn at<const S: usize, const K: usize>(self) -> Self::Output {
+                self.gene.generate::<S, K>(self.host_vae)
+            }
+        }
+        let generate = Generate {
+            gene: self,
+            host_vae: &host_vae,
+        };
+        let (starts, model, mut report) =
+            gene_core::shape::dispatch(dim, k, generate).map_err(|e| match e {
+                UnsupportedShape::LatentDim(_) => {
+                    StartError::InvalidConfig("vae.latent_dim k must be in 1..=8")
+                }
+                _ => StartError::InvalidConfig("state_dim must be in 1..=64"),
+            })??;
         report.times.train = train_time;
         report.reconstruction_mse = train.reconstruction_mse;
         self.model = Some(model);
@@ -345,16 +347,15 @@ impl Gene {
         let dim = self.state_dim;
         let [h1, h2] = HIDDEN;
         debug_assert_eq!((h1, h2), (32, 32));
-        let normaliser = host_vae.normaliser();
         let vae = Vae::<SC, K, 32, 32>::from_embedded_params(
             dim,
-            &normaliser.lo,
-            &normaliser.scale,
+            host_vae.normaliser_lo(),
+            host_vae.normaliser_scale(),
             &host_vae.core_params(),
         )?;
         let t = self.config.period;
         let gen_config = GeneratorConfig {
-            bandwidth: Bandwidth::new(self.config.bandwidth)?,
+            bandwidth: self.config.bandwidth,
             epsilon: self.config.epsilon,
             candidates: self.config.candidates,
             max_tries_per_state: self.config.max_tries_per_state,
@@ -371,30 +372,22 @@ impl Gene {
                 .collect()
         };
         let (failed, successful) = (pad(&self.failed), pad(&self.successful));
-        let nz = if gen_config.candidates == 0 {
-            10 * t
-        } else {
-            gen_config.candidates
-        };
-        let mut enc0 = vec![
-            Encoded {
-                z: [0.0; K],
-                source: 0
-            };
-            failed.len()
-        ];
-        let mut enc1 = vec![
-            Encoded {
-                z: [0.0; K],
-                source: 0
-            };
-            successful.len()
-        ];
         // Room for an encoding range of 2,730 bandwidths at h/24 spacing; wider takes the tree.
-        let grid_len = if K == 1 { 1 << 16 } else { 0 };
-        let (mut grid0, mut grid1) = (vec![0.0; grid_len], vec![0.0; grid_len]);
-        let mut candidates = vec![[0.0; K]; nz];
-        let mut scores = vec![0.0; nz];
+        let lens = Workspace::<K>::lens(
+            failed.len(),
+            successful.len(),
+            candidate_count(gen_config.candidates, t),
+            1 << 16,
+        );
+        let unset = Encoded {
+            z: [0.0; K],
+            source: 0,
+        };
+        let mut enc0 = vec![unset; lens.failed_encodings];
+        let mut enc1 = vec![unset; lens.successful_encodings];
+        let (mut grid0, mut grid1) = (vec![0.0; lens.grid], vec![0.0; lens.grid]);
+        let mut candidates = vec![[0.0; K]; lens.candidates];
+        let mut scores = vec![0.0; lens.candidates];
         let mut out = vec![[0.0; SC]; t];
 
         let mut times = StageTimes::default();
@@ -499,44 +492,28 @@ impl Gene {
     }
 }
 
-/// `[z, f0, f1, f]` at 200 points across the box of the encodings widened by `3h` (1-D
-/// encodings), from the encodings a generation left in its workspace.
+/// `[z, f0, f1, f]` at 200 points across the candidate box (1-D encodings), from the encodings
+/// a generation left in its workspace.
 fn density_profile<const K: usize>(
     enc0: &mut [Encoded<K>],
     enc1: &mut [Encoded<K>],
     h: Bandwidth,
     mode: Mode,
 ) -> Result<Vec<[f32; 4]>, StartError> {
-    fn fit<const K: usize>(
-        e: &mut [Encoded<K>],
-        h: Bandwidth,
-    ) -> gene_core::Result<Option<Kde<'_, K>>> {
-        if e.is_empty() {
-            Ok(None)
-        } else {
-            Kde::fit(e, &mut [], h).map(Some)
-        }
-    }
-    let (kde0, kde1) = (fit(enc0, h)?, fit(enc1, h)?);
-    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-    for k in kde0.iter().chain(kde1.iter()) {
-        let (l, u) = k.bounds();
-        lo = lo.min(l[0]);
-        hi = hi.max(u[0]);
-    }
-    let (lo, hi) = (lo - 3.0 * h.get(), hi + 3.0 * h.get());
+    let densities = Densities::fit(enc0, &mut [], enc1, &mut [], h)?;
+    let within = densities.candidate_box(h);
+    let (lo, hi) = (within.lo[0], within.hi[0]);
     Ok((0..200)
         .map(|i| {
             let z = lo + (hi - lo) * i as f32 / 199.0;
             let mut q = [0.0; K];
             q[0] = z;
-            let f0 = kde0.as_ref().map_or(0.0, |k| k.density(&q));
-            let f1 = kde1.as_ref().map_or(0.0, |k| k.density(&q));
-            let f = match mode {
-                Mode::Gene => (f0 - f1).abs(),
-                Mode::GeneE => f0,
-            };
-            [z, f0 as f32, f1 as f32, f as f32]
+            // f0, f1: the failed and successful densities at z (paper Fig. 4).
+            let (f0, f1) = (
+                densities.failed_density(&q),
+                densities.successful_density(&q),
+            );
+            [z, f0 as f32, f1 as f32, mode.score(f0, f1) as f32]
         })
         .collect())
 }
