@@ -50,75 +50,6 @@ pub struct TimeShare {
     pub generator: f64,
 }
 
-/// Seconds of each stage of a GENE refit.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct StageSeconds {
-    /// VAE training.
-    pub train: f64,
-    /// Encoding the buffers.
-    pub encode: f64,
-    /// Fitting both KDEs.
-    pub kde: f64,
-    /// Drawing and scoring candidates.
-    pub score: f64,
-    /// Rejection sampling, decoding and validity checks.
-    pub sample: f64,
-}
-
-/// One GENE refit in `result.json` (its start states and profile are in `refits.json`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RefitSummary {
-    /// 1 for the first refit.
-    pub refit: usize,
-    /// Episodes ended when it ran.
-    pub episode: u64,
-    /// `|B0|`.
-    pub failed: usize,
-    /// `|B1|`.
-    pub successful: usize,
-    /// VAE reconstruction error on the training set (normalised units).
-    pub reconstruction_mse: f32,
-    /// Largest per-axis extent of the encodings, in bandwidths.
-    pub spread_in_bandwidths: f32,
-    /// Rejection-sampling draws.
-    pub tries: usize,
-    /// Decoded states the validity check refused.
-    pub refused: usize,
-    /// Decoded states checked.
-    pub checked: usize,
-    /// Refused states replaced by nearest buffered states.
-    pub replaced_by_nearest: usize,
-    /// Stage times.
-    pub times_s: StageSeconds,
-}
-
-impl From<&RefitReport> for RefitSummary {
-    fn from(r: &RefitReport) -> Self {
-        let secs = |d: Duration| d.as_secs_f64();
-        Self {
-            refit: r.refit,
-            episode: r.episode,
-            failed: r.failed,
-            successful: r.successful,
-            reconstruction_mse: r.reconstruction_mse,
-            spread_in_bandwidths: r.spread_in_bandwidths,
-            tries: r.tries,
-            refused: r.refused,
-            checked: r.checked,
-            replaced_by_nearest: r.replaced_by_nearest,
-            times_s: StageSeconds {
-                train: secs(r.times.train),
-                encode: secs(r.times.encode),
-                kde: secs(r.times.kde),
-                score: secs(r.times.score),
-                sample: secs(r.times.sample),
-            },
-        }
-    }
-}
-
 /// `result.json`: everything a run was and did, but the per-episode curve.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -147,8 +78,8 @@ pub struct RunRecord {
     pub refused_starts: usize,
     /// Share of GENE's decoded states the environment refused.
     pub generator_refusal_rate: Option<f64>,
-    /// One summary per GENE refit.
-    pub refits: Vec<RefitSummary>,
+    /// One summary per GENE refit (its starts and profile are in `refits.json`).
+    pub refits: Vec<RefitReport>,
     /// The start method's own record.
     pub method_report: MethodReport,
 }
@@ -176,7 +107,15 @@ impl RunRecord {
             },
             refused_starts: o.refused_starts,
             generator_refusal_rate: result.refusal_rate,
-            refits: result.refits.iter().map(RefitSummary::from).collect(),
+            refits: result
+                .refits
+                .iter()
+                .map(|r| RefitReport {
+                    starts: Vec::new(),
+                    profile: Vec::new(),
+                    ..r.clone()
+                })
+                .collect(),
             method_report: result.method_report.clone(),
         }
     }
@@ -468,8 +407,26 @@ mod tests {
                 refused_starts: 2,
                 train_steps: 12,
             },
-            refits: Vec::new(),
-            refusal_rate: None,
+            refits: vec![RefitReport {
+                refit: 1,
+                episode: 400,
+                failed: 3,
+                successful: 1,
+                reconstruction_mse: 0.25,
+                spread_in_bandwidths: 12.5,
+                tries: 40,
+                refused: 2,
+                checked: 22,
+                replaced_by_nearest: 0,
+                starts: vec![vec![0.5; 6]; 20],
+                profile: Vec::new(),
+                times: crate::starts::StageTimes {
+                    train: Duration::from_millis(12),
+                    sample: Duration::from_micros(250),
+                    ..Default::default()
+                },
+            }],
+            refusal_rate: Some(0.1),
             demonstration: None,
             method_report: MethodReport::Rcg(vec![crate::starts::RoundSummary {
                 round: 1,
@@ -492,6 +449,14 @@ mod tests {
             (spec.env, 0.75)
         );
         assert_eq!(record.method_report, result.method_report);
+        // The summary holds the refit's counts and times; its starts are in refits.json.
+        let summary = &record.refits[0];
+        assert_eq!((summary.tries, summary.times), (40, result.refits[0].times));
+        assert!(summary.starts.is_empty());
+        assert_eq!(
+            RefitsRecord::read(&dir).unwrap().refits[0].starts,
+            result.refits[0].starts
+        );
         // No temporary file is left beside the records.
         let names: Vec<String> = std::fs::read_dir(&dir)
             .unwrap()

@@ -114,8 +114,10 @@ impl Default for GeneConfig {
     }
 }
 
-/// Wall time of each stage of one refit (measured only; never affects a result).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// Wall time of each stage of one refit (measured only; never affects a result). Serialised
+/// as seconds (`{"train": 0.012, ...}`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(into = "StageSeconds", from = "StageSeconds")]
 pub struct StageTimes {
     /// VAE training.
     pub train: Duration,
@@ -129,6 +131,44 @@ pub struct StageTimes {
     pub sample: Duration,
 }
 
+/// [`StageTimes`] in seconds, as records hold it.
+#[derive(Clone, Copy, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StageSeconds {
+    train: f64,
+    encode: f64,
+    kde: f64,
+    score: f64,
+    sample: f64,
+}
+
+impl From<StageTimes> for StageSeconds {
+    fn from(t: StageTimes) -> Self {
+        let s = |d: Duration| d.as_secs_f64();
+        Self {
+            train: s(t.train),
+            encode: s(t.encode),
+            kde: s(t.kde),
+            score: s(t.score),
+            sample: s(t.sample),
+        }
+    }
+}
+
+impl From<StageSeconds> for StageTimes {
+    fn from(t: StageSeconds) -> Self {
+        // A record's negative or non-finite seconds read as zero: times never affect results.
+        let d = |x: f64| Duration::try_from_secs_f64(x).unwrap_or_default();
+        Self {
+            train: d(t.train),
+            encode: d(t.encode),
+            kde: d(t.kde),
+            score: d(t.score),
+            sample: d(t.sample),
+        }
+    }
+}
+
 impl StageTimes {
     /// Sum of all stages.
     pub fn total(&self) -> Duration {
@@ -136,8 +176,11 @@ impl StageTimes {
     }
 }
 
-/// What one refit saw and did (DESIGN's per-refit report).
-#[derive(Debug, Clone, PartialEq)]
+/// What one refit saw and did (DESIGN's per-refit report). Serialised as the summary that
+/// `result.json` holds: everything but the generated starts and the density profile (which
+/// `refits.json` holds; they read back empty).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RefitReport {
     /// 1 for the first refit.
     pub refit: usize,
@@ -160,11 +203,14 @@ pub struct RefitReport {
     /// Refused states finally replaced by nearest buffered states.
     pub replaced_by_nearest: usize,
     /// The start states generated (`T`, fewer only if even buffered states were refused).
+    #[serde(skip)]
     pub starts: Vec<Vec<f32>>,
     /// For `k = 1`: `[z, f0(z), f1(z), f(z)]` at 200 points across the candidate box (paper
     /// Fig. 4's density curves); empty for `k > 1`.
+    #[serde(skip)]
     pub profile: Vec<[f32; 4]>,
     /// Time of each stage.
+    #[serde(rename = "times_s")]
     pub times: StageTimes,
 }
 
