@@ -32,7 +32,8 @@ enum Command {
     /// Run methods × seeds × p (× agent counts) in parallel, one directory per run, then write
     /// summary.csv, summary.md and the sweep's figures.
     Sweep(SweepArgs),
-    /// Draw a run's figures (learning curve; for the Maze, generated starts and f0/f1/f).
+    /// Draw a run's figures as PNG and SVG (learning curve; when GENE refitted, generated starts
+    /// and f0/f1/f).
     Plot {
         /// A directory written by `gene run`.
         dir: PathBuf,
