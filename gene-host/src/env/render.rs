@@ -218,22 +218,42 @@ impl Canvas {
                     centre,
                     radius,
                     colour,
-                } => area.draw(&Circle::new(
-                    at(*centre),
-                    (radius * w).round().max(1.0) as i32,
-                    rgb(*colour).filled(),
-                ))?,
+                } => {
+                    // Clipped to the field: corners' discs must not spill into a neighbour.
+                    let r = (radius * w).max(1.0);
+                    let inside = |(x, y): (i32, i32)| (x.clamp(0, w as i32), y.clamp(0, h as i32));
+                    let outline: Vec<(i32, i32)> = circle_points(at(*centre), r)
+                        .into_iter()
+                        .map(inside)
+                        .collect();
+                    area.draw(&Polygon::new(outline, rgb(*colour).filled()))?
+                }
                 Shape::Ring {
                     centre,
                     radius,
                     width,
                     colour,
-                } => area.draw(&Circle::new(
-                    at(*centre),
-                    // The outline inside the radius, as a disc's edge.
-                    ((radius * w) - (width * k) / 2.0).round().max(1.0) as i32,
-                    rgb(*colour).stroke_width(stroke(*width)),
-                ))?,
+                } => {
+                    // The outline inside the radius, as a disc's edge, clipped to the field:
+                    // drawn as the runs of its points that lie inside.
+                    let r = ((radius * w) - (width * k) / 2.0).max(1.0);
+                    let style = rgb(*colour).stroke_width(stroke(*width));
+                    let inside = |&(x, y): &(i32, i32)| {
+                        (0..=w as i32).contains(&x) && (0..=h as i32).contains(&y)
+                    };
+                    let points = circle_points(at(*centre), r);
+                    let mut run = Vec::new();
+                    for p in points.iter().chain(points.first()) {
+                        if inside(p) {
+                            run.push(*p);
+                        } else if !run.is_empty() {
+                            area.draw(&PathElement::new(std::mem::take(&mut run), style))?;
+                        }
+                    }
+                    if !run.is_empty() {
+                        area.draw(&PathElement::new(run, style))?;
+                    }
+                }
                 Shape::Polyline {
                     points,
                     width,
@@ -246,6 +266,21 @@ impl Canvas {
         }
         Ok(())
     }
+}
+
+/// Points around a circle of `r` pixels about `centre`, close enough that the polygon looks
+/// round (one per 2 pixels of arc, at least 24).
+fn circle_points(centre: (i32, i32), r: f32) -> Vec<(i32, i32)> {
+    let n = ((std::f32::consts::TAU * r / 2.0).ceil() as usize).clamp(24, 720);
+    (0..n)
+        .map(|i| {
+            let a = std::f32::consts::TAU * i as f32 / n as f32;
+            (
+                centre.0 + (r * a.cos()).round() as i32,
+                centre.1 + (r * a.sin()).round() as i32,
+            )
+        })
+        .collect()
 }
 
 impl Figure for Canvas {
