@@ -73,8 +73,9 @@ pub enum VaeError {
         /// Size of the trained VAE.
         got: usize,
     },
-    /// The loss became NaN or infinite at optimiser step `step` (1-based).
-    #[error("training diverged (non-finite loss) at step {step}")]
+    /// The loss became NaN or infinite at optimiser step `step` (1-based), or training ended
+    /// with a non-finite weight or reconstruction error (`step` is then the last step).
+    #[error("training diverged (non-finite loss or weights) at step {step}")]
     Diverged {
         /// The step whose loss was non-finite.
         step: usize,
@@ -87,6 +88,17 @@ pub enum VaeError {
     Core(#[from] gene_core::Error),
 }
 
+/// Largest Adam step size [`VaeConfig::validate`] accepts.
+pub const MAX_LEARNING_RATE: f64 = 1.0;
+/// Largest `epochs` [`VaeConfig::validate`] accepts.
+pub const MAX_EPOCHS: usize = 1_000;
+/// Largest `batch_size` [`VaeConfig::validate`] accepts (a minibatch holds `S·B` floats).
+pub const MAX_BATCH_SIZE: usize = 65_536;
+/// Largest hidden size [`VaeConfig::validate`] accepts.
+pub const MAX_HIDDEN: usize = 4_096;
+/// Largest KL weight `β` [`VaeConfig::validate`] accepts.
+pub const MAX_KL_WEIGHT: f32 = 1e3;
+
 /// VAE training hyperparameters. There is no seed here: [`HostVae::train`] draws the
 /// initial weights, the epoch shuffles and the reparameterisation noise, in that order, from
 /// the RNG it is given, which the caller seeds from the run's seed.
@@ -96,21 +108,21 @@ pub struct VaeConfig {
     pub latent_dim: usize,
     /// Hidden sizes `H1`, `H2` of encoder and decoder (default: 32, 32, paper).
     pub hidden: [usize; 2],
-    /// Adam step size (default: 1e-3; the paper's Table 3 says 1e-4). With 1e-4 and 3 epochs
+    /// Adam step size, in (0, [`MAX_LEARNING_RATE`]] (default: 1e-3; the paper's Table 3 says 1e-4). With 1e-4 and 3 epochs
     /// the VAE is under-trained on the few thousand states a GENE period buffers: in the
     /// `gene-host` demo (four refits of 3,000–6,000 states, four seeds) reconstruction MSE
     /// ranged 0.002–0.05 at 1e-4 and was 0.0002–0.0004 at 1e-3 on every refit, and refused
     /// (off-corridor) decoded states fell accordingly. [`VaeConfig::reference`] keeps 1e-4.
     pub learning_rate: f64,
-    /// Passes over the training set (default: 3, paper Table 3).
+    /// Passes over the training set, 1..=[`MAX_EPOCHS`] (default: 3, paper Table 3).
     pub epochs: usize,
-    /// States per Adam step (default: 16). Not in the paper. With 3 epochs the
+    /// States per Adam step, 1..=[`MAX_BATCH_SIZE`] (default: 16). Not in the paper. With 3 epochs the
     /// number of steps, `3·⌈N/B⌉`, decides whether the VAE learns anything: at `B = 256` the
     /// encodings of 10,000 maze states stay one to three KDE bandwidths wide (posterior
     /// collapse, as in DESIGN's PyTorch run), at `B = 16` they span fifty to eighty (measured
     /// over ten seeds). `B = 8` reconstructs a little better at twice the training time.
     pub batch_size: usize,
-    /// Weight `β` of the KL term (default: 0.001, the GENE authors' later code; 1 is the plain
+    /// Weight `β` of the KL term, 0..=[`MAX_KL_WEIGHT`] (default: 0.001, the GENE authors' later code; 1 is the plain
     /// ELBO). At 3 epochs it matters little next to the batch size: spreads measured at
     /// `β = 0.01` and `0.0001` (batch 8, ten seeds) were within 15% of those at `0.001`, while
     /// `β = 1` collapses to one or two bandwidths.
@@ -158,24 +170,29 @@ impl VaeConfig {
         }
     }
 
-    fn validate(&self) -> Result<(), VaeError> {
+    /// Check every setting against its documented range ([`VaeError::InvalidConfig`] names the
+    /// first one out of range). [`HostVae::train`] calls it.
+    pub fn validate(&self) -> Result<(), VaeError> {
         if self.latent_dim == 0 {
             return Err(VaeError::InvalidConfig("latent_dim must be ≥ 1"));
         }
         if self.hidden.contains(&0) {
             return Err(VaeError::InvalidConfig("hidden sizes must be ≥ 1"));
         }
-        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
-            return Err(VaeError::InvalidConfig("learning_rate must be > 0"));
+        if self.hidden.iter().any(|&h| h > MAX_HIDDEN) {
+            return Err(VaeError::InvalidConfig("hidden sizes must be ≤ 4096"));
         }
-        if self.epochs == 0 {
-            return Err(VaeError::InvalidConfig("epochs must be ≥ 1"));
+        if !(self.learning_rate > 0.0 && self.learning_rate <= MAX_LEARNING_RATE) {
+            return Err(VaeError::InvalidConfig("learning_rate must be in (0, 1]"));
         }
-        if self.batch_size == 0 {
-            return Err(VaeError::InvalidConfig("batch_size must be ≥ 1"));
+        if !(1..=MAX_EPOCHS).contains(&self.epochs) {
+            return Err(VaeError::InvalidConfig("epochs must be in 1..=1000"));
         }
-        if !(self.kl_weight.is_finite() && self.kl_weight >= 0.0) {
-            return Err(VaeError::InvalidConfig("kl_weight must be ≥ 0"));
+        if !(1..=MAX_BATCH_SIZE).contains(&self.batch_size) {
+            return Err(VaeError::InvalidConfig("batch_size must be in 1..=65536"));
+        }
+        if !(0.0..=MAX_KL_WEIGHT).contains(&self.kl_weight) {
+            return Err(VaeError::InvalidConfig("kl_weight must be in [0, 1e3]"));
         }
         if let Some(lv) = self.initial_log_var
             && !lv.is_finite()
@@ -470,6 +487,11 @@ impl HostVae {
             }
         }
 
+        // A last step can blow the weights up after a finite loss: export nothing non-finite.
+        let finite = |m: &Mlp<f32>| m.params().iter().all(|w| w.is_finite());
+        if !(finite(&encoder) && finite(&decoder)) {
+            return Err(VaeError::Diverged { step: steps });
+        }
         let vae = Self {
             lo,
             scale,
@@ -478,6 +500,9 @@ impl HostVae {
             latent_dim: k,
         };
         let (reconstruction_mse, mean_kl, lo, hi) = vae.evaluate(&data);
+        if !(reconstruction_mse.is_finite() && lo.iter().chain(&hi).all(|v| v.is_finite())) {
+            return Err(VaeError::Diverged { step: steps });
+        }
         let encoding_spread: Vec<f32> = lo.iter().zip(&hi).map(|(l, h)| h - l).collect();
         let report = TrainReport {
             reconstruction_mse,
@@ -879,6 +904,39 @@ mod tests {
                 batch_size: 0,
                 ..cfg
             },
+            // Issue 15: out of the documented ranges, not accepted and run.
+            VaeConfig {
+                learning_rate: 1e300,
+                ..cfg
+            },
+            VaeConfig {
+                learning_rate: 1.0 + 1e-9,
+                ..cfg
+            },
+            VaeConfig {
+                epochs: usize::MAX,
+                ..cfg
+            },
+            VaeConfig {
+                epochs: MAX_EPOCHS + 1,
+                ..cfg
+            },
+            VaeConfig {
+                batch_size: usize::MAX,
+                ..cfg
+            },
+            VaeConfig {
+                batch_size: MAX_BATCH_SIZE + 1,
+                ..cfg
+            },
+            VaeConfig {
+                hidden: [MAX_HIDDEN + 1, 32],
+                ..cfg
+            },
+            VaeConfig {
+                kl_weight: f32::INFINITY,
+                ..cfg
+            },
             VaeConfig {
                 kl_weight: -1.0,
                 ..cfg
@@ -896,9 +954,9 @@ mod tests {
                 "{bad:?}"
             );
         }
-        // A learning rate this large blows the loss up: a typed error, not NaN weights.
+        // The largest learning rate accepted blows training up: a typed error, not NaN weights.
         let wild = VaeConfig {
-            learning_rate: 1e30,
+            learning_rate: MAX_LEARNING_RATE,
             epochs: 20,
             batch_size: 1,
             ..cfg

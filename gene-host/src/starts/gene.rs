@@ -58,17 +58,39 @@ use rand_core::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
 
 use super::{Reservoir, Start, StartError, StartStrategy, check_state};
-use crate::vae::{HostVae, VaeConfig};
+use crate::vae::{HostVae, VaeConfig, VaeError};
 
 /// Largest state the GENE loop handles (components): gene-core's largest compiled shape.
 pub const MAX_STATE_DIM: usize = gene_core::shape::MAX_STATE_DIM;
 /// Hidden sizes of the VAE the loop trains and exports (paper Table 3: 32, 32).
 pub const HIDDEN: [usize; 2] = [32, 32];
 
+/// Largest `period` (`T`) [`Gene::new`] accepts: a refit holds `T` starts and, by default,
+/// `10·T` candidates.
+pub const MAX_PERIOD: usize = 100_000;
+/// Largest `candidates` (`|Z|`) [`Gene::new`] accepts (a refit allocates about `4·(k + 1)`
+/// bytes per candidate: 36 MB at `k = 8`).
+pub const MAX_CANDIDATES: usize = 1_000_000;
+/// Largest `buffer_capacity` [`Gene::new`] accepts (each buffer holds up to this many states of
+/// `4·state_dim` bytes: 256 MB per buffer at 64 components).
+pub const MAX_BUFFER_CAPACITY: usize = 1_000_000;
+/// Largest `max_tries_per_state` [`Gene::new`] accepts.
+pub const MAX_TRIES_PER_STATE: usize = 100_000;
+/// Largest draw budget of one generation round, `period · max_tries_per_state`.
+pub const MAX_TRIES_PER_ROUND: usize = 100_000_000;
+/// Largest `replacement_rounds` [`Gene::new`] accepts.
+pub const MAX_REPLACEMENT_ROUNDS: usize = 100;
+/// Bandwidths `h` [`Gene::new`] accepts, in encoding units (encodings of a trained VAE span a
+/// few units; below `1e-6` the KDE is a sum of spikes, above `1e3` it is flat).
+pub const BANDWIDTH_RANGE: core::ops::RangeInclusive<f32> = 1e-6..=1e3;
+/// Largest envelope slack `ε` [`Gene::new`] accepts (at `1e9` acceptance is blind to density).
+pub const MAX_EPSILON: f32 = 1e9;
+
 /// Settings of the GENE loop. Defaults follow paper Table 3 (Maze) and DESIGN.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GeneConfig {
-    /// `T`: episodes between refits, and states generated per refit (default 200, Maze).
+    /// `T`: episodes between refits, and states generated per refit, 1..=[`MAX_PERIOD`]
+    /// (default 200, Maze).
     pub period: usize,
     /// `p`: probability of starting from a generated state (default 0.8).
     pub p: f64,
@@ -76,18 +98,20 @@ pub struct GeneConfig {
     pub mode: Mode,
     /// Decoded states or nearest buffered states (default decoded).
     pub output: Output,
-    /// KDE bandwidth `h`, in encoding units (default 0.05).
+    /// KDE bandwidth `h`, in encoding units, in [`BANDWIDTH_RANGE`] (default 0.05).
     pub bandwidth: Bandwidth,
-    /// Rejection-sampling envelope slack `ε` (default 0.1).
+    /// Rejection-sampling envelope slack `ε`, 0..=[`MAX_EPSILON`] (default 0.1).
     pub epsilon: f32,
-    /// `|Z|`, candidates per refit; 0 means `10·T` (default 0).
+    /// `|Z|`, candidates per refit, 0..=[`MAX_CANDIDATES`]; 0 means `10·T` (default 0).
     pub candidates: usize,
-    /// States held per buffer, `B0` and `B1` each (default 20,000); past it, a uniform sample.
+    /// States held per buffer, `B0` and `B1` each, 1..=[`MAX_BUFFER_CAPACITY`] (default
+    /// 20,000); past it, a uniform sample.
     pub buffer_capacity: usize,
-    /// Rejection-sampling draws allowed per generated state (default 1,000).
+    /// Rejection-sampling draws allowed per generated state, 1..=[`MAX_TRIES_PER_STATE`], and
+    /// `period · max_tries_per_state` at most [`MAX_TRIES_PER_ROUND`] (default 1,000).
     pub max_tries_per_state: usize,
     /// Rounds of fresh draws to replace refused states before falling back to nearest
-    /// buffered states (default 10).
+    /// buffered states, 0..=[`MAX_REPLACEMENT_ROUNDS`] (default 10).
     pub replacement_rounds: usize,
     /// VAE training settings; `latent_dim` is `k` (1..=8), `hidden` must be [`HIDDEN`].
     pub vae: VaeConfig,
@@ -111,6 +135,54 @@ impl Default for GeneConfig {
             vae: VaeConfig::default(),
             seed: 0,
         }
+    }
+}
+
+impl GeneConfig {
+    /// Check every setting against its documented range (the `MAX_*` constants,
+    /// [`BANDWIDTH_RANGE`] and [`VaeConfig::validate`]), so that no caller's number sizes an
+    /// allocation or a loop unchecked; [`StartError::InvalidConfig`] names the first one out of
+    /// range. [`Gene::new`] calls it.
+    pub fn validate(&self) -> Result<(), StartError> {
+        let invalid = |what| Err(StartError::InvalidConfig(what));
+        if !(1..=MAX_PERIOD).contains(&self.period) {
+            return invalid("period T must be in 1..=100000");
+        }
+        if !(0.0..=1.0).contains(&self.p) {
+            return invalid("p must be in [0, 1]");
+        }
+        if !BANDWIDTH_RANGE.contains(&self.bandwidth.get()) {
+            return invalid("bandwidth must be in [1e-6, 1e3]");
+        }
+        if !(0.0..=MAX_EPSILON).contains(&self.epsilon) {
+            return invalid("epsilon must be in [0, 1e9]");
+        }
+        if self.candidates > MAX_CANDIDATES {
+            return invalid("candidates must be in 0..=1000000");
+        }
+        if !(1..=MAX_BUFFER_CAPACITY).contains(&self.buffer_capacity) {
+            return invalid("buffer_capacity must be in 1..=1000000");
+        }
+        if !(1..=MAX_TRIES_PER_STATE).contains(&self.max_tries_per_state) {
+            return invalid("max_tries_per_state must be in 1..=100000");
+        }
+        // Both factors are bounded above, so the product cannot overflow.
+        if self.period * self.max_tries_per_state > MAX_TRIES_PER_ROUND {
+            return invalid("period * max_tries_per_state must be at most 100000000");
+        }
+        if self.replacement_rounds > MAX_REPLACEMENT_ROUNDS {
+            return invalid("replacement_rounds must be in 0..=100");
+        }
+        if !(1..=8).contains(&self.vae.latent_dim) {
+            return invalid("vae.latent_dim k must be in 1..=8");
+        }
+        if self.vae.hidden != HIDDEN {
+            return invalid("vae.hidden must be [32, 32]");
+        }
+        self.vae.validate().map_err(|e| match e {
+            VaeError::InvalidConfig(what) => StartError::InvalidConfig(what),
+            other => StartError::Vae(other),
+        })
     }
 }
 
@@ -254,26 +326,7 @@ impl Gene {
         if state_dim == 0 || state_dim > MAX_STATE_DIM {
             return Err(StartError::InvalidConfig("state_dim must be in 1..=64"));
         }
-        if config.period == 0 {
-            return Err(StartError::InvalidConfig("period T must be > 0"));
-        }
-        if !(0.0..=1.0).contains(&config.p) {
-            return Err(StartError::InvalidConfig("p must be in [0, 1]"));
-        }
-        if config.buffer_capacity == 0 {
-            return Err(StartError::InvalidConfig("buffer_capacity must be > 0"));
-        }
-        if !(1..=8).contains(&config.vae.latent_dim) {
-            return Err(StartError::InvalidConfig(
-                "vae.latent_dim k must be in 1..=8",
-            ));
-        }
-        if config.vae.hidden != HIDDEN {
-            return Err(StartError::InvalidConfig("vae.hidden must be [32, 32]"));
-        }
-        if !(config.epsilon.is_finite() && config.epsilon >= 0.0) {
-            return Err(StartError::InvalidConfig("epsilon must be finite and >= 0"));
-        }
+        config.validate()?;
         Ok(Self {
             state_dim,
             config,
@@ -440,7 +493,8 @@ impl Gene {
         let mut valid: Vec<Vec<f32>> = Vec::with_capacity(t);
         let (mut refused, mut checked, mut tries, mut spread) = (0, 0, 0, 0.0);
         let mut replaced_by_nearest = 0;
-        for round in 0..=self.config.replacement_rounds + 1 {
+        // `replacement_rounds` is validated (at most 100); saturating all the same.
+        for round in 0..=self.config.replacement_rounds.saturating_add(1) {
             let missing = t - valid.len();
             if missing == 0 {
                 break;
@@ -887,5 +941,151 @@ mod tests {
             ..config(0)
         };
         assert!(Gene::new(2, bad_k).is_err());
+    }
+
+    /// Issue 15: every setting is range-checked before anything is allocated or looped over
+    /// by it (these values aborted, panicked, wrapped or ran for minutes).
+    #[test]
+    fn issue_15_out_of_range_settings_are_invalid_config() {
+        let vae = |v: VaeConfig| GeneConfig {
+            vae: v,
+            ..config(0)
+        };
+        let d = VaeConfig::default();
+        let bad = [
+            GeneConfig {
+                period: MAX_PERIOD + 1,
+                ..config(0)
+            },
+            GeneConfig {
+                candidates: 1 << 40,
+                ..config(0)
+            },
+            GeneConfig {
+                candidates: usize::MAX,
+                ..config(0)
+            },
+            GeneConfig {
+                buffer_capacity: MAX_BUFFER_CAPACITY + 1,
+                ..config(0)
+            },
+            GeneConfig {
+                max_tries_per_state: 0,
+                ..config(0)
+            },
+            GeneConfig {
+                max_tries_per_state: usize::MAX,
+                ..config(0)
+            },
+            GeneConfig {
+                period: MAX_PERIOD,
+                max_tries_per_state: MAX_TRIES_PER_STATE,
+                ..config(0)
+            },
+            GeneConfig {
+                replacement_rounds: usize::MAX,
+                ..config(0)
+            },
+            GeneConfig {
+                replacement_rounds: usize::MAX - 1,
+                ..config(0)
+            },
+            GeneConfig {
+                replacement_rounds: MAX_REPLACEMENT_ROUNDS + 1,
+                ..config(0)
+            },
+            GeneConfig {
+                bandwidth: Bandwidth::new(1e-45).unwrap(),
+                ..config(0)
+            },
+            GeneConfig {
+                bandwidth: Bandwidth::new(1e4).unwrap(),
+                ..config(0)
+            },
+            GeneConfig {
+                epsilon: 1e10,
+                ..config(0)
+            },
+            vae(VaeConfig {
+                learning_rate: 1e300,
+                ..d
+            }),
+            vae(VaeConfig {
+                epochs: usize::MAX,
+                ..d
+            }),
+            vae(VaeConfig {
+                batch_size: usize::MAX,
+                ..d
+            }),
+        ];
+        for cfg in bad {
+            assert!(
+                matches!(cfg.validate(), Err(StartError::InvalidConfig(_))),
+                "{cfg:?}"
+            );
+            assert!(
+                matches!(Gene::new(2, cfg), Err(StartError::InvalidConfig(_))),
+                "{cfg:?}"
+            );
+        }
+        // The bounds themselves are accepted.
+        let edge = GeneConfig {
+            period: MAX_PERIOD,
+            candidates: MAX_CANDIDATES,
+            buffer_capacity: MAX_BUFFER_CAPACITY,
+            max_tries_per_state: MAX_TRIES_PER_ROUND / MAX_PERIOD,
+            replacement_rounds: MAX_REPLACEMENT_ROUNDS,
+            bandwidth: Bandwidth::new(*BANDWIDTH_RANGE.start()).unwrap(),
+            epsilon: MAX_EPSILON,
+            vae: VaeConfig {
+                learning_rate: crate::vae::MAX_LEARNING_RATE,
+                epochs: crate::vae::MAX_EPOCHS,
+                batch_size: crate::vae::MAX_BATCH_SIZE,
+                ..d
+            },
+            ..config(0)
+        };
+        assert!(edge.validate().is_ok(), "{:?}", edge.validate());
+        assert!(GeneConfig::default().validate().is_ok());
+    }
+
+    /// Issue 15: a learning rate that blows training up is reported as divergence (not as a
+    /// non-finite state), the episode is kept and the loop stays usable.
+    #[test]
+    fn issue_15_diverged_training_is_its_own_error() {
+        let mut gene = Gene::new(
+            2,
+            GeneConfig {
+                period: 30,
+                buffer_capacity: 2000,
+                vae: VaeConfig {
+                    learning_rate: crate::vae::MAX_LEARNING_RATE,
+                    batch_size: 4,
+                    ..VaeConfig::default()
+                },
+                ..config(1)
+            },
+        )
+        .unwrap();
+        // The C tests' episodes: the diagonal of [0, 1]², every third successful.
+        let mut rng = Pcg64::seed_from_u64(9);
+        let mut last = Ok(());
+        for e in 0..30 {
+            let success = e % 3 == 0;
+            for _ in 0..30 {
+                let u = (rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32;
+                let x = if success { 0.5 + 0.5 * u } else { 0.6 * u };
+                gene.observe(&[x, x]).unwrap();
+            }
+            last = gene.end_episode(success);
+        }
+        assert!(
+            matches!(last, Err(StartError::Vae(VaeError::Diverged { .. }))),
+            "{last:?}"
+        );
+        assert_eq!(gene.episodes(), 30);
+        assert!(gene.refits().is_empty() && gene.model_blob().is_none());
+        gene.observe(&[0.0, 0.0]).unwrap();
     }
 }
