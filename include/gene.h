@@ -135,6 +135,17 @@ enum gene_result
    * An error this version of the C ABI has no code for (a newer gene-core error).
    */
   GENE_RESULT_INTERNAL = 18,
+  /**
+   * VAE training diverged during a refit: the loss, a weight or the reconstruction error
+   * became NaN or infinite (typically a learning rate too large for the data). The episode
+   * was still recorded, the previous starts are kept and the next period retries.
+   */
+  GENE_RESULT_TRAINING_DIVERGED = 19,
+  /**
+   * A function was called on a generator handle while another call on the same handle was
+   * still running (from inside its validity callback): nothing was done.
+   */
+  GENE_RESULT_REENTRANT_CALL = 20,
 };
 #ifndef __cplusplus
 #if __STDC_VERSION__ >= 202311L
@@ -151,6 +162,11 @@ typedef uint32_t gene_result;
  * Thread safety: not thread-safe; calls on one handle must not overlap. A handle may be moved
  * to another thread between calls (if its validity callback's `user` data allows that).
  * Different handles are independent.
+ *
+ * Re-entrancy: a `gene_generator_*` call on a handle made while another call on the same handle
+ * is running (from its validity callback) returns `GENE_RESULT_REENTRANT_CALL` and changes
+ * nothing; the running call then completes normally. `gene_generator_free` made that way does
+ * nothing.
  */
 typedef struct gene_generator gene_generator;
 
@@ -164,7 +180,8 @@ typedef struct {
    */
   size_t state_dim;
   /**
-   * `T`: episodes between refits, and start states generated per refit (default 200).
+   * `T`: episodes between refits, and start states generated per refit, 1..=100,000
+   * (default 200).
    */
   size_t period;
   /**
@@ -176,28 +193,31 @@ typedef struct {
    */
   size_t latent_dim;
   /**
-   * KDE bandwidth `h`, in encoding units, > 0 (default 0.05).
+   * KDE bandwidth `h`, in encoding units, in [1e-6, 1e3] (default 0.05).
    */
   float bandwidth;
   /**
-   * Rejection-sampling envelope slack `ε`, `M = (1 + ε)·max f`, ≥ 0 (default 0.1).
+   * Rejection-sampling envelope slack `ε`, `M = (1 + ε)·max f`, in [0, 1e9] (default 0.1).
    */
   float epsilon;
   /**
-   * `|Z|`, candidate encodings per refit; 0 means `10·T` (default 0).
+   * `|Z|`, candidate encodings per refit, 0..=1,000,000 (a refit allocates `4·(k + 1)` bytes
+   * per candidate, 36 MB at most); 0 means `10·T` (default 0).
    */
   size_t candidates;
   /**
-   * States held per buffer (`B0` and `B1` each); past it a uniform sample (default 20,000).
+   * States held per buffer (`B0` and `B1` each), 1..=1,000,000 (`4·state_dim` bytes per
+   * state, 256 MB per buffer at most); past it a uniform sample (default 20,000).
    */
   size_t buffer_capacity;
   /**
-   * Rejection-sampling draws allowed per generated state (default 1,000).
+   * Rejection-sampling draws allowed per generated state, 1..=100,000, and
+   * `period · max_tries_per_state` at most 100,000,000 (default 1,000).
    */
   size_t max_tries_per_state;
   /**
    * Rounds of fresh draws replacing states the validity callback refused, before falling
-   * back to the nearest buffered states (default 10).
+   * back to the nearest buffered states, 0..=100 (default 10).
    */
   size_t replacement_rounds;
   /**
@@ -214,19 +234,20 @@ typedef struct {
    */
   uint32_t output;
   /**
-   * VAE Adam learning rate, > 0 (default 1e-3).
+   * VAE Adam learning rate, in (0, 1] (default 1e-3). Too large a rate for the data makes a
+   * refit return `GENE_RESULT_TRAINING_DIVERGED`.
    */
   double vae_learning_rate;
   /**
-   * VAE passes over the buffered states per refit, ≥ 1 (default 3).
+   * VAE passes over the buffered states per refit, 1..=1,000 (default 3).
    */
   size_t vae_epochs;
   /**
-   * VAE states per Adam step, ≥ 1 (default 16).
+   * VAE states per Adam step, 1..=65,536 (default 16).
    */
   size_t vae_batch_size;
   /**
-   * Weight `β` of the VAE's KL term, ≥ 0 (default 0.001).
+   * Weight `β` of the VAE's KL term, in [0, 1e3] (default 0.001).
    */
   float vae_kl_weight;
 } gene_config;
@@ -337,28 +358,29 @@ typedef struct {
  */
 typedef struct {
   /**
-   * `T`: start states to generate, ≥ 1.
+   * `T`: start states to generate, 1..=1,000,000.
    */
   size_t count;
   /**
-   * KDE bandwidth `h`; 0 means the model's own (default 0).
+   * KDE bandwidth `h`, in [1e-6, 1e3]; 0 means the model's own (default 0).
    */
   float bandwidth;
   /**
-   * Rejection-sampling envelope slack `ε`, ≥ 0 (default 0.1).
+   * Rejection-sampling envelope slack `ε`, in [0, 1e9] (default 0.1).
    */
   float epsilon;
   /**
-   * `|Z|`, candidate encodings; 0 means `10·count` (default 0).
+   * `|Z|`, candidate encodings, 0..=10,000,000; 0 means `10·count` (default 0).
    */
   size_t candidates;
   /**
-   * Rejection-sampling draws allowed per generated state (default 1,000).
+   * Rejection-sampling draws allowed per generated state, 1..=100,000, and
+   * `count · max_tries_per_state` at most 1,000,000,000 (default 1,000).
    */
   size_t max_tries_per_state;
   /**
-   * Nodes of each KDE's interpolation grid when `k = 1` (8 bytes each, two grids); 0 uses the
-   * exact tree for every query (default 0). A grid too short for the encodings' range is not
+   * Nodes of each KDE's interpolation grid when `k = 1` (8 bytes each, two grids),
+   * 0..=1,048,576; 0 uses the exact tree for every query (default 0). A grid too short for the encodings' range is not
    * an error: the tree is used.
    */
   size_t kde_grid_nodes;
@@ -480,7 +502,8 @@ void gene_generator_free(gene_generator *g);
  * NULL is `GENE_RESULT_NULL_ARGUMENT`.
  *
  * The callback runs on the thread that calls `gene_generator_end_episode`, only inside that
- * call; it must not call back into this handle.
+ * call. Calls it makes on this same handle return `GENE_RESULT_REENTRANT_CALL` and do nothing
+ * (`gene_generator_free` does nothing); other handles may be used freely.
  *
  * # Safety
  * `g` must be a live handle; `valid` must be safe to call with `user` until the handle is freed
@@ -582,7 +605,7 @@ gene_result gene_last_error_message(char *buf, size_t len, size_t *written);
 
 /**
  * Write the default inference settings for `count` start states into `*out`.
- * `GENE_RESULT_INVALID_ARGUMENT` for `count` 0. Thread-safe.
+ * `GENE_RESULT_INVALID_ARGUMENT` for `count` outside 1..=1,000,000. Thread-safe.
  *
  * # Safety
  * `out` must be valid for a write of one `gene_sampler_config`.

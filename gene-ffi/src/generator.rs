@@ -2,7 +2,9 @@
 //! simulator reports states and episode outcomes; every `T` episodes the handle trains a VAE on
 //! the host and generates `T` start states.
 
+use std::cell::UnsafeCell;
 use std::ffi::c_void;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use gene_core::kde::Bandwidth;
 use gene_core::{Mode, Output};
@@ -31,24 +33,28 @@ pub const GENE_OUTPUT_NEAREST_BUFFERED: u32 = 1;
 pub struct gene_config {
     /// Components of a state, 1..=64 (the simulator's generator slice).
     pub state_dim: usize,
-    /// `T`: episodes between refits, and start states generated per refit (default 200).
+    /// `T`: episodes between refits, and start states generated per refit, 1..=100,000
+    /// (default 200).
     pub period: usize,
     /// `p`: probability that `gene_generator_next_start` gives a generated state (default 0.8).
     pub p: f64,
     /// `k`: dimension of the VAE's encodings, 1..=8 (default 1).
     pub latent_dim: usize,
-    /// KDE bandwidth `h`, in encoding units, > 0 (default 0.05).
+    /// KDE bandwidth `h`, in encoding units, in [1e-6, 1e3] (default 0.05).
     pub bandwidth: f32,
-    /// Rejection-sampling envelope slack `ε`, `M = (1 + ε)·max f`, ≥ 0 (default 0.1).
+    /// Rejection-sampling envelope slack `ε`, `M = (1 + ε)·max f`, in [0, 1e9] (default 0.1).
     pub epsilon: f32,
-    /// `|Z|`, candidate encodings per refit; 0 means `10·T` (default 0).
+    /// `|Z|`, candidate encodings per refit, 0..=1,000,000 (a refit allocates `4·(k + 1)` bytes
+    /// per candidate, 36 MB at most); 0 means `10·T` (default 0).
     pub candidates: usize,
-    /// States held per buffer (`B0` and `B1` each); past it a uniform sample (default 20,000).
+    /// States held per buffer (`B0` and `B1` each), 1..=1,000,000 (`4·state_dim` bytes per
+    /// state, 256 MB per buffer at most); past it a uniform sample (default 20,000).
     pub buffer_capacity: usize,
-    /// Rejection-sampling draws allowed per generated state (default 1,000).
+    /// Rejection-sampling draws allowed per generated state, 1..=100,000, and
+    /// `period · max_tries_per_state` at most 100,000,000 (default 1,000).
     pub max_tries_per_state: usize,
     /// Rounds of fresh draws replacing states the validity callback refused, before falling
-    /// back to the nearest buffered states (default 10).
+    /// back to the nearest buffered states, 0..=100 (default 10).
     pub replacement_rounds: usize,
     /// Seed of all randomness of the handle (buffers, VAE training, generation, the `p` coin).
     /// The same seed and the same calls give bit-identical starts (default 0).
@@ -57,13 +63,14 @@ pub struct gene_config {
     pub mode: u32,
     /// `GENE_OUTPUT_DECODED` or `GENE_OUTPUT_NEAREST_BUFFERED` (default decoded).
     pub output: u32,
-    /// VAE Adam learning rate, > 0 (default 1e-3).
+    /// VAE Adam learning rate, in (0, 1] (default 1e-3). Too large a rate for the data makes a
+    /// refit return `GENE_RESULT_TRAINING_DIVERGED`.
     pub vae_learning_rate: f64,
-    /// VAE passes over the buffered states per refit, ≥ 1 (default 3).
+    /// VAE passes over the buffered states per refit, 1..=1,000 (default 3).
     pub vae_epochs: usize,
-    /// VAE states per Adam step, ≥ 1 (default 16).
+    /// VAE states per Adam step, 1..=65,536 (default 16).
     pub vae_batch_size: usize,
-    /// Weight `β` of the VAE's KL term, ≥ 0 (default 0.001).
+    /// Weight `β` of the VAE's KL term, in [0, 1e3] (default 0.001).
     pub vae_kl_weight: f32,
 }
 
@@ -187,6 +194,11 @@ pub unsafe extern "C" fn gene_config_default(
 /// Thread safety: not thread-safe; calls on one handle must not overlap. A handle may be moved
 /// to another thread between calls (if its validity callback's `user` data allows that).
 /// Different handles are independent.
+///
+/// Re-entrancy: a `gene_generator_*` call on a handle made while another call on the same handle
+/// is running (from its validity callback) returns `GENE_RESULT_REENTRANT_CALL` and changes
+/// nothing; the running call then completes normally. `gene_generator_free` made that way does
+/// nothing.
 #[allow(non_camel_case_types)]
 pub struct gene_generator {
     _private: [u8; 0],
@@ -241,18 +253,73 @@ impl Generator {
 /// A distinct stream for the `p` coin, so it does not replay the loop's own draws.
 const COIN_STREAM: u64 = 0x9E37_79B9_7F4A_7C15;
 
-/// # Safety
-/// `g` must be NULL or a live handle from `gene_generator_new`.
-unsafe fn generator_ref<'a>(g: *const gene_generator) -> &'a Generator {
-    // SAFETY: the caller's contract; every handle is a `Box<Generator>` cast.
-    unsafe { &*g.cast::<Generator>() }
+/// What the opaque handle points to: the generator, and the flag that refuses a call made while
+/// another call on the same handle runs (from its validity callback), so that no two `&mut`
+/// to one generator ever exist.
+struct Handle {
+    /// Set while a call on the handle runs. Only ever touched through `&Handle`.
+    busy: AtomicBool,
+    /// Reached only through an [`Entered`], i.e. while `busy` is held.
+    generator: UnsafeCell<Generator>,
 }
 
+/// A running call's exclusive access to its handle; clears `busy` when dropped, also on an
+/// early return or a panic caught by `ffi_boundary!`.
+struct Entered<'a> {
+    handle: &'a Handle,
+}
+
+impl Entered<'_> {
+    fn get(&self) -> &Generator {
+        // SAFETY: `busy` is held by this `Entered`, so no other reference to the generator is
+        // live (every access goes through an `Entered`).
+        unsafe { &*self.handle.generator.get() }
+    }
+
+    fn get_mut(&mut self) -> &mut Generator {
+        // SAFETY: as in `get`, and `&mut self` makes this the only borrow from this `Entered`.
+        unsafe { &mut *self.handle.generator.get() }
+    }
+}
+
+impl Drop for Entered<'_> {
+    fn drop(&mut self) {
+        self.handle.busy.store(false, Ordering::Release);
+    }
+}
+
+/// Begin a call on `g`: `GENE_RESULT_REENTRANT_CALL` (and nothing done) if a call on it is
+/// already running.
+///
 /// # Safety
-/// As [`generator_ref`], and no other reference to the handle is live.
-unsafe fn generator_mut<'a>(g: *mut gene_generator) -> &'a mut Generator {
-    // SAFETY: as above, exclusive by the caller's contract (no overlapping calls).
-    unsafe { &mut *g.cast::<Generator>() }
+/// `g` must be non-NULL and a live handle from `gene_generator_new`.
+unsafe fn enter<'a>(g: *const gene_generator) -> Result<Entered<'a>, gene_result> {
+    // SAFETY: the caller's contract; every handle is a `Box<Handle>` cast. Only a shared
+    // reference is made: the generator inside is behind an `UnsafeCell`.
+    let handle = unsafe { &*g.cast::<Handle>() };
+    if handle
+        .busy
+        .compare_exchange(false, true, Ordering::Acquire, Ordering::Relaxed)
+        .is_err()
+    {
+        return Err(fail(
+            gene_result::ReentrantCall,
+            "another call on this generator is running (a validity callback called back into \
+             its own handle); nothing was done",
+        ));
+    }
+    Ok(Entered { handle })
+}
+
+/// `enter(g)` as a statement: binds the guard or returns the error code.
+macro_rules! enter_or_return {
+    ($g:ident) => {
+        // SAFETY: `$g` is non-NULL (checked before) and live (the caller's contract).
+        match unsafe { enter($g) } {
+            Ok(entered) => entered,
+            Err(code) => return code,
+        }
+    };
 }
 
 /// Create an online generator with the settings `*cfg` and store it in `*out`. Every setting is
@@ -278,9 +345,12 @@ pub unsafe extern "C" fn gene_generator_new(
             Ok(g) => g,
             Err(e) => return fail_start(&e),
         };
-        let g = Box::new(Generator {
-            gene: Some(gene),
-            coin: Pcg64::seed_from_u64(cfg.seed ^ COIN_STREAM),
+        let g = Box::new(Handle {
+            busy: AtomicBool::new(false),
+            generator: UnsafeCell::new(Generator {
+                gene: Some(gene),
+                coin: Pcg64::seed_from_u64(cfg.seed ^ COIN_STREAM),
+            }),
         });
         // SAFETY: non-NULL (checked) and valid for a write.
         unsafe { out.write(Box::into_raw(g).cast()) };
@@ -300,8 +370,14 @@ pub unsafe extern "C" fn gene_generator_free(g: *mut gene_generator) {
     }
     // Dropping cannot unwind into C: a panic in a destructor here would abort instead.
     let _ = std::panic::catch_unwind(|| {
+        // SAFETY: a live handle (caller's contract); only a shared reference, as in `enter`.
+        if unsafe { &*g.cast::<Handle>() }.busy.load(Ordering::Acquire) {
+            // Called from the handle's own validity callback: freeing would pull the
+            // generator from under the running call.
+            return;
+        }
         // SAFETY: a live handle made by `Box::into_raw` in `gene_generator_new`, freed once.
-        drop(unsafe { Box::from_raw(g.cast::<Generator>()) });
+        drop(unsafe { Box::from_raw(g.cast::<Handle>()) });
     });
 }
 
@@ -312,7 +388,8 @@ pub unsafe extern "C" fn gene_generator_free(g: *mut gene_generator) {
 /// NULL is `GENE_RESULT_NULL_ARGUMENT`.
 ///
 /// The callback runs on the thread that calls `gene_generator_end_episode`, only inside that
-/// call; it must not call back into this handle.
+/// call. Calls it makes on this same handle return `GENE_RESULT_REENTRANT_CALL` and do nothing
+/// (`gene_generator_free` does nothing); other handles may be used freely.
 ///
 /// # Safety
 /// `g` must be a live handle; `valid` must be safe to call with `user` until the handle is freed
@@ -328,8 +405,8 @@ pub unsafe extern "C" fn gene_generator_set_validity(
         let Some(valid) = valid else {
             return fail(gene_result::NullArgument, "argument `valid` is NULL");
         };
-        // SAFETY: live handle, no overlapping calls (caller's contract).
-        let gen_ = unsafe { generator_mut(g) };
+        let mut entered = enter_or_return!(g);
+        let gen_ = entered.get_mut();
         let Some(gene) = gen_.gene.take() else {
             return fail(gene_result::Internal, "generator lost its state");
         };
@@ -353,8 +430,8 @@ pub unsafe extern "C" fn gene_generator_observe(
 ) -> gene_result {
     ffi_boundary!({
         check_null!(g, state);
-        // SAFETY: live handle (caller's contract).
-        let gen_ = unsafe { generator_mut(g) };
+        let mut entered = enter_or_return!(g);
+        let gen_ = entered.get_mut();
         // SAFETY: `state` points to `len` floats (caller's contract).
         let state = match unsafe { slice_in(state, len, "state") } {
             Ok(s) => s,
@@ -386,9 +463,8 @@ pub unsafe extern "C" fn gene_generator_end_episode(
 ) -> gene_result {
     ffi_boundary!({
         check_null!(g);
-        // SAFETY: live handle (caller's contract).
-        let gen_ = unsafe { generator_mut(g) };
-        let gene = match gen_.gene_mut() {
+        let mut entered = enter_or_return!(g);
+        let gene = match entered.get_mut().gene_mut() {
             Ok(g) => g,
             Err(code) => return code,
         };
@@ -417,8 +493,8 @@ pub unsafe extern "C" fn gene_generator_next_start(
 ) -> gene_result {
     ffi_boundary!({
         check_null!(g, out, generated);
-        // SAFETY: live handle (caller's contract).
-        let gen_ = unsafe { generator_mut(g) };
+        let mut entered = enter_or_return!(g);
+        let gen_ = entered.get_mut();
         let Some(gene) = gen_.gene.as_mut() else {
             return fail(gene_result::Internal, "generator lost its state");
         };
@@ -468,8 +544,8 @@ pub unsafe extern "C" fn gene_generator_save_model(
 ) -> gene_result {
     ffi_boundary!({
         check_null!(g, written);
-        // SAFETY: live handle (caller's contract).
-        let gene = match unsafe { generator_ref(g) }.gene() {
+        let entered = enter_or_return!(g);
+        let gene = match entered.get().gene() {
             Ok(g) => g,
             Err(code) => return code,
         };
@@ -530,8 +606,8 @@ pub unsafe extern "C" fn gene_generator_stats(
 ) -> gene_result {
     ffi_boundary!({
         check_null!(g, out);
-        // SAFETY: live handle (caller's contract).
-        let gene = match unsafe { generator_ref(g) }.gene() {
+        let entered = enter_or_return!(g);
+        let gene = match entered.get().gene() {
             Ok(g) => g,
             Err(code) => return code,
         };
@@ -600,8 +676,8 @@ pub unsafe extern "C" fn gene_generator_last_refit(
 ) -> gene_result {
     ffi_boundary!({
         check_null!(g, out);
-        // SAFETY: live handle (caller's contract).
-        let gene = match unsafe { generator_ref(g) }.gene() {
+        let entered = enter_or_return!(g);
+        let gene = match entered.get().gene() {
             Ok(g) => g,
             Err(code) => return code,
         };

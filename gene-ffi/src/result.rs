@@ -5,6 +5,7 @@ use std::cell::RefCell;
 use std::ffi::c_char;
 
 use gene_host::starts::StartError;
+use gene_host::vae::VaeError;
 
 /// What a fallible gene function did. `GENE_RESULT_OK` is 0; every other value names one kind of
 /// failure. Values are fixed and never reused: new codes get new numbers.
@@ -56,6 +57,13 @@ pub enum gene_result {
     Panic = 17,
     /// An error this version of the C ABI has no code for (a newer gene-core error).
     Internal = 18,
+    /// VAE training diverged during a refit: the loss, a weight or the reconstruction error
+    /// became NaN or infinite (typically a learning rate too large for the data). The episode
+    /// was still recorded, the previous starts are kept and the next period retries.
+    TrainingDiverged = 19,
+    /// A function was called on a generator handle while another call on the same handle was
+    /// still running (from inside its validity callback): nothing was done.
+    ReentrantCall = 20,
 }
 
 impl gene_result {
@@ -81,11 +89,13 @@ impl gene_result {
             gene_result::TrainingFailed => "GENE_RESULT_TRAINING_FAILED\0",
             gene_result::Panic => "GENE_RESULT_PANIC\0",
             gene_result::Internal => "GENE_RESULT_INTERNAL\0",
+            gene_result::TrainingDiverged => "GENE_RESULT_TRAINING_DIVERGED\0",
+            gene_result::ReentrantCall => "GENE_RESULT_REENTRANT_CALL\0",
         }
     }
 
     /// Every code, in value order (for `gene_result_str` and the tests).
-    pub(crate) const ALL: [gene_result; 19] = [
+    pub(crate) const ALL: [gene_result; 21] = [
         gene_result::Ok,
         gene_result::NullArgument,
         gene_result::InvalidArgument,
@@ -105,6 +115,8 @@ impl gene_result {
         gene_result::TrainingFailed,
         gene_result::Panic,
         gene_result::Internal,
+        gene_result::TrainingDiverged,
+        gene_result::ReentrantCall,
     ];
 }
 
@@ -136,6 +148,7 @@ impl From<&StartError> for gene_result {
             StartError::DimensionMismatch { .. } => gene_result::DimensionMismatch,
             StartError::NonFiniteState { .. } => gene_result::NonFiniteState,
             StartError::InvalidConfig(_) => gene_result::InvalidArgument,
+            StartError::Vae(VaeError::Diverged { .. }) => gene_result::TrainingDiverged,
             StartError::Vae(_) => gene_result::TrainingFailed,
             StartError::Core(c) => (*c).into(),
             _ => gene_result::Internal,

@@ -36,18 +36,19 @@ const _: () = assert!(
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[allow(non_camel_case_types)]
 pub struct gene_sampler_config {
-    /// `T`: start states to generate, ≥ 1.
+    /// `T`: start states to generate, 1..=1,000,000.
     pub count: usize,
-    /// KDE bandwidth `h`; 0 means the model's own (default 0).
+    /// KDE bandwidth `h`, in [1e-6, 1e3]; 0 means the model's own (default 0).
     pub bandwidth: f32,
-    /// Rejection-sampling envelope slack `ε`, ≥ 0 (default 0.1).
+    /// Rejection-sampling envelope slack `ε`, in [0, 1e9] (default 0.1).
     pub epsilon: f32,
-    /// `|Z|`, candidate encodings; 0 means `10·count` (default 0).
+    /// `|Z|`, candidate encodings, 0..=10,000,000; 0 means `10·count` (default 0).
     pub candidates: usize,
-    /// Rejection-sampling draws allowed per generated state (default 1,000).
+    /// Rejection-sampling draws allowed per generated state, 1..=100,000, and
+    /// `count · max_tries_per_state` at most 1,000,000,000 (default 1,000).
     pub max_tries_per_state: usize,
-    /// Nodes of each KDE's interpolation grid when `k = 1` (8 bytes each, two grids); 0 uses the
-    /// exact tree for every query (default 0). A grid too short for the encodings' range is not
+    /// Nodes of each KDE's interpolation grid when `k = 1` (8 bytes each, two grids),
+    /// 0..=1,048,576; 0 uses the exact tree for every query (default 0). A grid too short for the encodings' range is not
     /// an error: the tree is used.
     pub kde_grid_nodes: usize,
     /// `GENE_MODE_GENE` or `GENE_MODE_GENE_E` (default `GENE_MODE_GENE`).
@@ -60,7 +61,7 @@ pub struct gene_sampler_config {
 }
 
 /// Write the default inference settings for `count` start states into `*out`.
-/// `GENE_RESULT_INVALID_ARGUMENT` for `count` 0. Thread-safe.
+/// `GENE_RESULT_INVALID_ARGUMENT` for `count` outside 1..=1,000,000. Thread-safe.
 ///
 /// # Safety
 /// `out` must be valid for a write of one `gene_sampler_config`.
@@ -71,8 +72,8 @@ pub unsafe extern "C" fn gene_sampler_config_default(
 ) -> gene_result {
     ffi_boundary!({
         check_null!(out);
-        if count == 0 {
-            return fail(gene_result::InvalidArgument, "count must be >= 1");
+        if !(1..=MAX_COUNT).contains(&count) {
+            return fail(gene_result::InvalidArgument, "count must be in 1..=1000000");
         }
         let d = GeneratorConfig::default();
         let cfg = gene_sampler_config {
@@ -181,6 +182,46 @@ fn shapes(blob: &[u8]) -> Result<(usize, usize), gene_result> {
 fn region<T>(n: usize) -> Option<usize> {
     n.checked_mul(size_of::<T>())?
         .checked_add(align_of::<T>() - 1)
+}
+
+/// Largest `count`.
+const MAX_COUNT: usize = 1_000_000;
+/// Largest `candidates`.
+const MAX_CANDIDATES: usize = 10_000_000;
+/// Largest `max_tries_per_state`.
+const MAX_TRIES_PER_STATE: usize = 100_000;
+/// Largest draw budget of one call, `count · max_tries_per_state`.
+const MAX_TRIES: usize = 1_000_000_000;
+/// Largest `kde_grid_nodes`.
+const MAX_KDE_GRID_NODES: usize = 1 << 20;
+
+/// Check every field of `cfg` against its documented range, so that no caller's number sizes a
+/// workspace region or a loop unchecked.
+fn check_config(cfg: &gene_sampler_config) -> Result<(), gene_result> {
+    let invalid = |what: &str| Err(fail(gene_result::InvalidArgument, what));
+    if !(1..=MAX_COUNT).contains(&cfg.count) {
+        return invalid("count must be in 1..=1000000");
+    }
+    if !(cfg.bandwidth == 0.0 || (1e-6..=1e3).contains(&cfg.bandwidth)) {
+        return invalid("bandwidth must be 0 (the model's) or in [1e-6, 1e3]");
+    }
+    if !(0.0..=1e9).contains(&cfg.epsilon) {
+        return invalid("epsilon must be in [0, 1e9]");
+    }
+    if cfg.candidates > MAX_CANDIDATES {
+        return invalid("candidates must be in 0..=10000000");
+    }
+    if !(1..=MAX_TRIES_PER_STATE).contains(&cfg.max_tries_per_state) {
+        return invalid("max_tries_per_state must be in 1..=100000");
+    }
+    // Both factors are bounded above, so the product cannot overflow.
+    if cfg.count * cfg.max_tries_per_state > MAX_TRIES {
+        return invalid("count * max_tries_per_state must be at most 1000000000");
+    }
+    if cfg.kde_grid_nodes > MAX_KDE_GRID_NODES {
+        return invalid("kde_grid_nodes must be in 0..=1048576");
+    }
+    Ok(())
 }
 
 /// gene-core's buffer lengths of one generation for `cfg` (`|Z|` saturates at `usize::MAX`,
@@ -488,6 +529,9 @@ pub unsafe extern "C" fn gene_sampler_workspace_size(
         };
         // SAFETY: non-NULL, points to a config (caller's contract); read by copy.
         let cfg = unsafe { cfg.read() };
+        if let Err(code) = check_config(&cfg) {
+            return code;
+        }
         let size = shapes(blob).and_then(|(s, k)| {
             let size = WorkspaceSize {
                 n0: n_failed,
@@ -555,6 +599,9 @@ pub unsafe extern "C" fn gene_sampler_generate(
         check_null!(model, cfg, workspace, out);
         // SAFETY: non-NULL, points to a config (caller's contract); read by copy.
         let cfg = unsafe { cfg.read() };
+        if let Err(code) = check_config(&cfg) {
+            return code;
+        }
         // SAFETY: each pointer points to its length of elements (caller's contract).
         let inputs = unsafe {
             (|| {
@@ -571,9 +618,6 @@ pub unsafe extern "C" fn gene_sampler_generate(
             Ok(x) => x,
             Err(code) => return code,
         };
-        if cfg.count == 0 {
-            return fail(gene_result::InvalidArgument, "count must be >= 1");
-        }
         if state_dim == 0 {
             return fail(gene_result::DimensionMismatch, "state_dim must be >= 1");
         }

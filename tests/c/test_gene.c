@@ -111,6 +111,8 @@ bool test_result_str_names_every_code(void) {
     /* Fixed values: these must never change. */
     CHECK(GENE_RESULT_OK == 0 && GENE_RESULT_NULL_ARGUMENT == 1 && GENE_RESULT_BUFFER_TOO_SMALL == 5);
     CHECK(GENE_RESULT_MODEL_BAD_MAGIC == 10 && GENE_RESULT_PANIC == 17 && GENE_RESULT_INTERNAL == 18);
+    CHECK(GENE_RESULT_TRAINING_DIVERGED == 19 && GENE_RESULT_REENTRANT_CALL == 20);
+    CHECK(strcmp(gene_result_str(GENE_RESULT_REENTRANT_CALL), "GENE_RESULT_REENTRANT_CALL") == 0);
     return true;
 }
 
@@ -179,7 +181,61 @@ bool test_generator_new_refuses_every_bad_setting(void) {
     BAD(vae_epochs, 0);
     BAD(vae_batch_size, 0);
     BAD(vae_kl_weight, -1.0f);
+    /* Issue 15: each of these aborted, panicked, wrapped or ran for minutes. */
+    BAD(candidates, (size_t)1 << 40);
+    BAD(candidates, SIZE_MAX);
+    BAD(candidates, 1000001);
+    BAD(period, 100001);
+    BAD(period, SIZE_MAX);
+    BAD(buffer_capacity, 1000001);
+    BAD(buffer_capacity, SIZE_MAX);
+    BAD(max_tries_per_state, 0);
+    BAD(max_tries_per_state, 100001);
+    BAD(max_tries_per_state, SIZE_MAX);
+    BAD(replacement_rounds, 101);
+    BAD(replacement_rounds, SIZE_MAX - 1);
+    BAD(replacement_rounds, SIZE_MAX);
+    BAD(bandwidth, 1e-45f);
+    BAD(bandwidth, 1e-7f);
+    BAD(bandwidth, 1e4f);
+    BAD(epsilon, 1e10f);
+    BAD(vae_learning_rate, 1e300);
+    BAD(vae_learning_rate, 1.5);
+    BAD(vae_learning_rate, INFINITY);
+    BAD(vae_epochs, 1001);
+    BAD(vae_epochs, SIZE_MAX);
+    BAD(vae_batch_size, 65537);
+    BAD(vae_batch_size, SIZE_MAX);
+    BAD(vae_kl_weight, 1e4f);
+    /* The product period · max_tries_per_state is bounded too. */
+    c = base;
+    c.period = 100000;
+    c.max_tries_per_state = 100000;
+    CHECK_RESULT(gene_generator_new(&c, &g), GENE_RESULT_INVALID_ARGUMENT);
+    CHECK(g == (gene_generator *)(uintptr_t)0x1);
 #undef BAD
+    /* Every bound itself is accepted. */
+    c = base;
+    c.period = 100000;
+    c.candidates = 1000000;
+    c.max_tries_per_state = 1000;
+    c.replacement_rounds = 100;
+    c.bandwidth = 1e-6f;
+    c.epsilon = 1e9f;
+    c.vae_learning_rate = 1.0;
+    c.vae_epochs = 1000;
+    c.vae_batch_size = 65536;
+    c.vae_kl_weight = 1e3f;
+    CHECK_RESULT(gene_generator_new(&c, &g), GENE_RESULT_OK);
+    gene_generator_free(g);
+    g = (gene_generator *)(uintptr_t)0x1;
+    c = base;
+    c.buffer_capacity = 1000000;
+    c.bandwidth = 1e3f;
+    c.max_tries_per_state = 100000;
+    CHECK_RESULT(gene_generator_new(&c, &g), GENE_RESULT_OK);
+    gene_generator_free(g);
+    g = (gene_generator *)(uintptr_t)0x1;
     CHECK_RESULT(gene_generator_new(NULL, &g), GENE_RESULT_NULL_ARGUMENT);
     CHECK_RESULT(gene_generator_new(&base, NULL), GENE_RESULT_NULL_ARGUMENT);
     CHECK(g == (gene_generator *)(uintptr_t)0x1);
@@ -416,6 +472,103 @@ bool test_failed_refit_is_typed_and_the_next_period_retries(void) {
     return true;
 }
 
+/* A validity callback that calls every function on its own handle: each must refuse with
+ * GENE_RESULT_REENTRANT_CALL and change nothing (free must do nothing). */
+struct reenter {
+    gene_generator *g;
+    int calls, wrong;
+};
+
+static bool reenter_everything(const float *state, size_t len, void *user) {
+    struct reenter *r = user;
+    (void)state;
+    (void)len;
+    r->calls++;
+    float s[2] = {0.1f, 0.1f};
+    bool generated = false;
+    gene_stats st;
+    gene_refit_report rep;
+    size_t written = 0;
+    r->wrong += gene_generator_observe(r->g, s, 2) != GENE_RESULT_REENTRANT_CALL;
+    r->wrong += gene_generator_end_episode(r->g, true) != GENE_RESULT_REENTRANT_CALL;
+    r->wrong += gene_generator_next_start(r->g, s, 2, &generated) != GENE_RESULT_REENTRANT_CALL;
+    r->wrong += gene_generator_stats(r->g, &st) != GENE_RESULT_REENTRANT_CALL;
+    r->wrong += gene_generator_last_refit(r->g, &rep) != GENE_RESULT_REENTRANT_CALL;
+    r->wrong += gene_generator_save_model(r->g, NULL, 0, &written) != GENE_RESULT_REENTRANT_CALL;
+    r->wrong += gene_generator_set_validity(r->g, refuse_all, NULL) != GENE_RESULT_REENTRANT_CALL;
+    r->wrong += written != 0 || generated || s[0] != 0.1f;
+    gene_generator_free(r->g); /* does nothing while a call on the handle runs */
+    return true;
+}
+
+bool test_reentrant_calls_from_the_callback_are_refused_and_change_nothing(void) {
+    gene_config cfg = small_config(30, 6);
+    gene_generator *g = NULL;
+    CHECK_RESULT(gene_generator_new(&cfg, &g), GENE_RESULT_OK);
+    struct reenter r = {g, 0, 0};
+    CHECK_RESULT(gene_generator_set_validity(g, reenter_everything, &r), GENE_RESULT_OK);
+    CHECK(run_episodes(g, 30)); /* the outer end_episode of the refit completes with OK */
+    CHECK(r.calls > 0 && r.wrong == 0);
+    gene_stats stats;
+    CHECK_RESULT(gene_generator_stats(g, &stats), GENE_RESULT_OK);
+    /* The callback's end_episode and observe did not count; its set_validity replaced nothing
+     * (refuse_all would have refused every state). */
+    CHECK(stats.episodes == 30 && stats.refits == 1 && stats.refused == 0 && stats.starts == 30);
+    CHECK(stats.failed_buffered == 0 && stats.successful_buffered == 0);
+    /* The handle stays usable, the callback still registered. */
+    int calls = r.calls;
+    CHECK(run_episodes(g, 30));
+    CHECK(r.calls > calls && r.wrong == 0);
+    float s[2];
+    bool generated = false;
+    CHECK_RESULT(gene_generator_next_start(g, s, 2, &generated), GENE_RESULT_OK);
+    gene_generator_free(g);
+    return true;
+}
+
+/* One episode of `run_episodes`; `*last` gets end_episode's result. */
+static bool one_episode(gene_generator *g, int e, gene_result *last) {
+    bool success = e % 3 == 0;
+    for (int i = 0; i < 30; i++) {
+        float x = success ? 0.5f + 0.5f * unit() : 0.6f * unit();
+        float s[2] = {x, x};
+        CHECK_RESULT(gene_generator_observe(g, s, 2), GENE_RESULT_OK);
+    }
+    *last = gene_generator_end_episode(g, success);
+    return true;
+}
+
+bool test_diverged_training_is_its_own_code_and_the_handle_stays_usable(void) {
+    int diverged = 0;
+    /* The largest learning rate accepted diverges on some seeds: find one. */
+    for (uint64_t seed = 0; seed < 16 && diverged == 0; seed++) {
+        gene_config cfg = small_config(30, seed);
+        cfg.vae_learning_rate = 1.0;
+        cfg.vae_batch_size = 4;
+        gene_generator *g = NULL;
+        CHECK_RESULT(gene_generator_new(&cfg, &g), GENE_RESULT_OK);
+        gene_result last = GENE_RESULT_OK;
+        for (int e = 0; e < 30; e++) CHECK(one_episode(g, e, &last));
+        CHECK(last == GENE_RESULT_OK || last == GENE_RESULT_TRAINING_DIVERGED);
+        if (last == GENE_RESULT_TRAINING_DIVERGED) {
+            diverged++;
+            gene_stats stats;
+            CHECK_RESULT(gene_generator_stats(g, &stats), GENE_RESULT_OK);
+            CHECK(stats.episodes == 30 && stats.refits == 0 && stats.starts == 0);
+            size_t written = 0;
+            CHECK_RESULT(gene_generator_save_model(g, NULL, 0, &written), GENE_RESULT_NO_MODEL);
+            /* Usable: the next episodes are recorded and the next period retries. */
+            CHECK(one_episode(g, 0, &last));
+            CHECK(last == GENE_RESULT_OK);
+            CHECK_RESULT(gene_generator_stats(g, &stats), GENE_RESULT_OK);
+            CHECK(stats.episodes == 31);
+        }
+        gene_generator_free(g);
+    }
+    CHECK(diverged > 0);
+    return true;
+}
+
 /* ---------------------------------------------------------------- inference only (no heap) */
 
 /* Failed states on [0, 0.6] of the diagonal, successful ones on [0.5, 1]. */
@@ -553,8 +706,8 @@ bool test_sampler_bad_inputs_get_typed_errors_and_outputs_stay_untouched(void) {
     bad.bandwidth = -0.5f;
     CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, &bad, ws, ws_len, out, COUNT * 2), GENE_RESULT_INVALID_ARGUMENT);
     bad = cfg;
-    bad.max_tries_per_state = 0;
-    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, &bad, ws, ws_len, out, COUNT * 2), GENE_RESULT_TOO_MANY_REJECTIONS);
+    bad.max_tries_per_state = 0; /* outside 1..=100,000 (was TOO_MANY_REJECTIONS at the first draw) */
+    CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, &bad, ws, ws_len, out, COUNT * 2), GENE_RESULT_INVALID_ARGUMENT);
     bad = cfg;
     bad.candidates = 100000; /* more than the workspace was sized for */
     CHECK_RESULT(GEN(blob, blob_len, F, NF * 2, S, NS * 2, 2, &bad, ws, ws_len, out, COUNT * 2), GENE_RESULT_WORKSPACE_TOO_SMALL);
@@ -595,6 +748,59 @@ static size_t blob_stride(void) {
     const char *s = getenv("GENE_C_TESTS_BLOB_STRIDE");
     long v = s ? strtol(s, NULL, 10) : 1;
     return v >= 1 ? (size_t)v : 1;
+}
+
+bool test_sampler_config_out_of_range_is_invalid(void) {
+    size_t blob_len = 0;
+    uint8_t *blob = make_model(&blob_len);
+    CHECK(blob != NULL);
+    gene_sampler_config base, c;
+    CHECK_RESULT(gene_sampler_config_default(COUNT, &base), GENE_RESULT_OK);
+    CHECK_RESULT(gene_sampler_config_default(1000001, &c), GENE_RESULT_INVALID_ARGUMENT);
+    CHECK_RESULT(gene_sampler_config_default(SIZE_MAX, &c), GENE_RESULT_INVALID_ARGUMENT);
+    size_t size = 12345;
+#define BAD(field, value)                                                                      \
+    c = base;                                                                                  \
+    c.field = value;                                                                           \
+    CHECK_RESULT(gene_sampler_workspace_size(blob, blob_len, NF, NS, &c, &size),               \
+                 GENE_RESULT_INVALID_ARGUMENT);                                                \
+    CHECK(size == 12345)
+    BAD(count, 0);
+    BAD(count, 1000001);
+    BAD(count, SIZE_MAX);
+    BAD(bandwidth, 1e-45f);
+    BAD(bandwidth, 1e4f);
+    BAD(bandwidth, NAN);
+    BAD(epsilon, -1.0f);
+    BAD(epsilon, 1e10f);
+    BAD(epsilon, NAN);
+    BAD(candidates, 10000001);
+    BAD(candidates, SIZE_MAX);
+    BAD(max_tries_per_state, 0);
+    BAD(max_tries_per_state, 100001);
+    BAD(max_tries_per_state, SIZE_MAX);
+    BAD(kde_grid_nodes, ((size_t)1 << 20) + 1);
+    BAD(kde_grid_nodes, SIZE_MAX);
+    c = base;
+    c.count = 1000000;
+    c.max_tries_per_state = 1001;
+    CHECK_RESULT(gene_sampler_workspace_size(blob, blob_len, NF, NS, &c, &size),
+                 GENE_RESULT_INVALID_ARGUMENT);
+#undef BAD
+    /* generate checks the same way, before touching anything. */
+    static float failed[NF * 2], successful[NS * 2];
+    fill_states(failed, NF, successful, NS);
+    uint8_t ws[16];
+    float out[COUNT * 2];
+    gene_sampler_report rep;
+    c = base;
+    c.candidates = SIZE_MAX;
+    CHECK_RESULT(gene_sampler_generate(blob, blob_len, failed, NF * 2, successful, NS * 2, 2, &c,
+                                       ws, sizeof ws, out, COUNT * 2, &rep),
+                 GENE_RESULT_INVALID_ARGUMENT);
+    CHECK_RESULT(gene_sampler_workspace_size(blob, blob_len, NF, NS, &base, &size), GENE_RESULT_OK);
+    free(blob);
+    return true;
 }
 
 bool test_every_truncated_and_corrupted_blob_is_refused(void) {
@@ -733,8 +939,11 @@ int main(int argc, char **argv) {
         T(test_validity_callback_refusals_are_counted_and_never_handed_out),
         T(test_same_seed_same_starts_other_seed_other_starts),
         T(test_failed_refit_is_typed_and_the_next_period_retries),
+        T(test_reentrant_calls_from_the_callback_are_refused_and_change_nothing),
+        T(test_diverged_training_is_its_own_code_and_the_handle_stays_usable),
         T(test_sampler_generates_into_caller_storage),
         T(test_sampler_bad_inputs_get_typed_errors_and_outputs_stay_untouched),
+        T(test_sampler_config_out_of_range_is_invalid),
         T(test_every_truncated_and_corrupted_blob_is_refused),
         T(test_sampler_loads_models_of_other_state_sizes_and_k),
     };
