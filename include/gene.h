@@ -380,8 +380,8 @@ typedef struct {
   size_t max_tries_per_state;
   /**
    * Nodes of each KDE's interpolation grid when `k = 1` (8 bytes each, two grids),
-   * 0..=1,048,576; 0 uses the exact tree for every query (default 0). A grid too short for the encodings' range is not
-   * an error: the tree is used.
+   * 0..=1,048,576; 0 uses the exact tree for every query (default 0). A grid too short for the
+   * encodings' range is not an error: the tree is used.
    */
   size_t kde_grid_nodes;
   /**

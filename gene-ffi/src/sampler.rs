@@ -48,8 +48,8 @@ pub struct gene_sampler_config {
     /// `count · max_tries_per_state` at most 1,000,000,000 (default 1,000).
     pub max_tries_per_state: usize,
     /// Nodes of each KDE's interpolation grid when `k = 1` (8 bytes each, two grids),
-    /// 0..=1,048,576; 0 uses the exact tree for every query (default 0). A grid too short for the encodings' range is not
-    /// an error: the tree is used.
+    /// 0..=1,048,576; 0 uses the exact tree for every query (default 0). A grid too short for the
+    /// encodings' range is not an error: the tree is used.
     pub kde_grid_nodes: usize,
     /// `GENE_MODE_GENE` or `GENE_MODE_GENE_E` (default `GENE_MODE_GENE`).
     pub mode: u32,

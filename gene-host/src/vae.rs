@@ -108,24 +108,25 @@ pub struct VaeConfig {
     pub latent_dim: usize,
     /// Hidden sizes `H1`, `H2` of encoder and decoder (default: 32, 32, paper).
     pub hidden: [usize; 2],
-    /// Adam step size, in (0, [`MAX_LEARNING_RATE`]] (default: 1e-3; the paper's Table 3 says 1e-4). With 1e-4 and 3 epochs
-    /// the VAE is under-trained on the few thousand states a GENE period buffers: in the
-    /// `gene-host` demo (four refits of 3,000–6,000 states, four seeds) reconstruction MSE
-    /// ranged 0.002–0.05 at 1e-4 and was 0.0002–0.0004 at 1e-3 on every refit, and refused
-    /// (off-corridor) decoded states fell accordingly. [`VaeConfig::reference`] keeps 1e-4.
+    /// Adam step size, in (0, [`MAX_LEARNING_RATE`]] (default: 1e-3; the paper's Table 3 says
+    /// 1e-4). With 1e-4 and 3 epochs the VAE is under-trained on the few thousand states a GENE
+    /// period buffers: in the `gene-host` demo (four refits of 3,000–6,000 states, four seeds)
+    /// reconstruction MSE ranged 0.002–0.05 at 1e-4 and was 0.0002–0.0004 at 1e-3 on every refit,
+    /// and refused (off-corridor) decoded states fell accordingly. [`VaeConfig::reference`] keeps
+    /// 1e-4.
     pub learning_rate: f64,
     /// Passes over the training set, 1..=[`MAX_EPOCHS`] (default: 3, paper Table 3).
     pub epochs: usize,
-    /// States per Adam step, 1..=[`MAX_BATCH_SIZE`] (default: 16). Not in the paper. With 3 epochs the
-    /// number of steps, `3·⌈N/B⌉`, decides whether the VAE learns anything: at `B = 256` the
-    /// encodings of 10,000 maze states stay one to three KDE bandwidths wide (posterior
-    /// collapse, as in DESIGN's PyTorch run), at `B = 16` they span fifty to eighty (measured
-    /// over ten seeds). `B = 8` reconstructs a little better at twice the training time.
+    /// States per Adam step, 1..=[`MAX_BATCH_SIZE`] (default: 16). Not in the paper. With 3 epochs
+    /// the number of steps, `3·⌈N/B⌉`, decides whether the VAE learns anything: at `B = 256` the
+    /// encodings of 10,000 maze states stay one to three KDE bandwidths wide (posterior collapse,
+    /// as in DESIGN's PyTorch run), at `B = 16` they span fifty to eighty (measured over ten
+    /// seeds). `B = 8` reconstructs a little better at twice the training time.
     pub batch_size: usize,
-    /// Weight `β` of the KL term, 0..=[`MAX_KL_WEIGHT`] (default: 0.001, the GENE authors' later code; 1 is the plain
-    /// ELBO). At 3 epochs it matters little next to the batch size: spreads measured at
-    /// `β = 0.01` and `0.0001` (batch 8, ten seeds) were within 15% of those at `0.001`, while
-    /// `β = 1` collapses to one or two bandwidths.
+    /// Weight `β` of the KL term, 0..=[`MAX_KL_WEIGHT`] (default: 0.001, the GENE authors' later
+    /// code; 1 is the plain ELBO). At 3 epochs it matters little next to the batch size: spreads
+    /// measured at `β = 0.01` and `0.0001` (batch 8, ten seeds) were within 15% of those at
+    /// `0.001`, while `β = 1` collapses to one or two bandwidths.
     pub kl_weight: f32,
     /// Clip the joint gradient norm of encoder and decoder to this value (default: `None`).
     pub max_grad_norm: Option<f32>,
