@@ -143,7 +143,27 @@ mod board {
         }
     }
 
+    /// The FPU's status and control register: bit 24 is flush-to-zero, bit 25 default NaN,
+    /// bits 23:22 the rounding mode (0: to nearest).
+    fn fpscr() -> u32 {
+        let v: u32;
+        // SAFETY: reads FPSCR into a register; the FPU is enabled by cortex-m-rt's reset
+        // handler on this (hard-float) target.
+        unsafe {
+            core::arch::asm!("vmrs {}, fpscr", out(reg) v, options(nomem, nostack));
+        }
+        v
+    }
+
     fn report(out: &mut Lines, m: &Measurements, calibration: u64) -> core::fmt::Result {
+        let f = fpscr();
+        writeln!(
+            out,
+            "measure: FPSCR {f:#010x} after the run: flush-to-zero {}, default NaN {}, rounding mode {}",
+            (f >> 24) & 1,
+            (f >> 25) & 1,
+            (f >> 22) & 3
+        )?;
         writeln!(
             out,
             "measure: calibration loop of {} instructions = {calibration} ticks ({} instructions per tick expected)",
