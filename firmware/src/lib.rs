@@ -385,13 +385,24 @@ pub const TRANSCRIPT_HEADER: &str = "gene-firmware transcript v1";
 /// The last line of a transcript that ran to the end.
 pub const TRANSCRIPT_END: &str = "end of transcript";
 
-/// Run the whole firmware computation on `storage`, writing the transcript to `out` and
-/// reading `clock` (any monotonic counter; the host passes one that returns 0) around each
-/// generation and stage.
+/// The points between the parts of [`run`], where a board can take measurements that must
+/// not fall inside a timed generation (the firmware measures each part's stack use).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// The buffers are filled and both models loaded; the generations are next.
+    ModelsLoaded,
+    /// Every generation is done; the blob refusals are next.
+    GenerationsDone,
+}
+
+/// Run the whole firmware computation on `storage`, writing the transcript to `out`, reading
+/// `clock` (any monotonic counter; the host passes one that returns 0) around each generation
+/// and stage, and calling `on_phase` between the parts ([`Phase`]).
 pub fn run(
     storage: &mut Storage,
     out: &mut dyn Write,
     clock: &mut dyn FnMut() -> u64,
+    on_phase: &mut dyn FnMut(Phase),
 ) -> Result<Measurements, RunError> {
     let mut m = Measurements::default();
     writeln!(out, "{TRANSCRIPT_HEADER}")?;
@@ -449,6 +460,7 @@ pub fn run(
         )?;
     }
 
+    on_phase(Phase::ModelsLoaded);
     for (i, case) in CASES.iter().enumerate() {
         let mut rng = Pcg32::seed_from_u64(fixture.generate_seed.wrapping_add(i as u64));
         let bandwidth = if case.latent_dim == 1 {
@@ -509,6 +521,7 @@ pub fn run(
         write_case(out, case, &config, &report?, starts)?;
     }
 
+    on_phase(Phase::GenerationsDone);
     refusals(storage, out)?;
     writeln!(out, "{TRANSCRIPT_END}")?;
     Ok(m)

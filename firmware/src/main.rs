@@ -6,8 +6,9 @@
 //!
 //! Measurements:
 //! * **stack high-water mark**: at boot every word between the end of the statics and the
-//!   current stack pointer (less 256 bytes) is painted with [`PAINT`]; after the run the
-//!   lowest word that no longer holds it marks the deepest the stack went.
+//!   current stack pointer (less 256 bytes) is painted with `PAINT`; the lowest word that no
+//!   longer holds it marks the deepest the stack went. The mark is taken, and the stack
+//!   repainted, at each [`gene_firmware::Phase`], so each part of the run gets its own.
 //! * **instruction counts**: QEMU runs with `-icount shift=0`, which advances the virtual
 //!   clock by exactly 1 ns per guest instruction; the board's CMSDK dual timer counts that
 //!   clock at 25 MHz, so one tick is 40 instructions. The firmware calibrates this with a
@@ -23,7 +24,7 @@ mod board {
 
     use cortex_m_rt::{ExceptionFrame, entry, exception};
     use cortex_m_semihosting::{debug, hio};
-    use gene_firmware::{CASES, Measurements, Storage, run};
+    use gene_firmware::{CASES, Measurements, Phase, Storage, run};
 
     /// The pattern painted over the unused stack at boot.
     pub(crate) const PAINT: u32 = 0x5afe_57ac;
@@ -155,7 +156,12 @@ mod board {
         v
     }
 
-    fn report(out: &mut Lines, m: &Measurements, calibration: u64) -> core::fmt::Result {
+    fn report(
+        out: &mut Lines,
+        m: &Measurements,
+        calibration: u64,
+        marks: &[usize; 3],
+    ) -> core::fmt::Result {
         let f = fpscr();
         writeln!(
             out,
@@ -188,10 +194,12 @@ mod board {
                 insns(t.stages[2], t.stages[3]),
             )?;
         }
-        let (used, size) = stack_high_water();
+        let (_, size) = stack_high_water();
+        let used = marks.iter().max().copied().unwrap_or(0);
         writeln!(
             out,
-            "measure: stack high-water mark {used} bytes (of {size} reserved)"
+            "measure: stack high-water mark {used} bytes (of {size} reserved): boot to models loaded {}, the generations {}, the blob refusals {}",
+            marks[0], marks[1], marks[2]
         )
     }
 
@@ -215,8 +223,20 @@ mod board {
         // SAFETY: `main` runs once and is the only code that touches `STORAGE`; no interrupt
         // is enabled, so this is the only reference.
         let storage = unsafe { &mut *storage };
-        let status = match run(storage, &mut out, &mut ticks) {
-            Ok(m) => report(&mut out, &m, calibration).map_err(|_| ()),
+        // Stack high-water marks of the three parts: each phase hook scans, then repaints.
+        let mut marks = [0usize; 3];
+        let mut on_phase = |phase: Phase| {
+            let part = match phase {
+                Phase::ModelsLoaded => 0,
+                Phase::GenerationsDone => 1,
+            };
+            marks[part] = stack_high_water().0;
+            paint_stack();
+        };
+        let result = run(storage, &mut out, &mut ticks, &mut on_phase);
+        marks[2] = stack_high_water().0;
+        let status = match result {
+            Ok(m) => report(&mut out, &m, calibration, &marks).map_err(|_| ()),
             Err(e) => {
                 let _ = writeln!(out, "error: {e}");
                 Err(())
@@ -257,7 +277,7 @@ mod board {
 fn main() -> std::process::ExitCode {
     let mut storage = Box::new(gene_firmware::Storage::new());
     let mut transcript = String::new();
-    let result = gene_firmware::run(&mut storage, &mut transcript, &mut || 0);
+    let result = gene_firmware::run(&mut storage, &mut transcript, &mut || 0, &mut |_| {});
     print!("{transcript}");
     match result {
         Ok(_) => std::process::ExitCode::SUCCESS,

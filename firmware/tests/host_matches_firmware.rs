@@ -29,7 +29,7 @@ fn firmware_transcript() -> (PathBuf, String) {
 fn host_transcript() -> String {
     let mut storage = Box::new(Storage::new());
     let mut out = String::new();
-    if let Err(e) = run(&mut storage, &mut out, &mut || 0) {
+    if let Err(e) = run(&mut storage, &mut out, &mut || 0, &mut |_| {}) {
         panic!("the host run failed: {e}\ntranscript so far:\n{out}");
     }
     out
