@@ -1,0 +1,689 @@
+//! Python bindings of gene's online generator: gene-host's [`Gene`] loop (the one the C ABI's
+//! `gene_generator` wraps) as the class `gene.Generator`, its counters and refit reports as
+//! plain frozen objects, and gene's errors as a `gene.GeneError` hierarchy (`ValueError` for
+//! bad arguments). The Python package `gene` (python/gene) re-exports all of it and adds the
+//! Gymnasium wrapper.
+//!
+//! Every call into gene-host runs inside `catch_unwind`: a bug surfaces as
+//! `gene.InternalError`, never as an abort of the interpreter. Refits (inside `end_episode`)
+//! run with the GIL released. The generator sits behind a mutex taken with `try_lock`, so a call
+//! made while another runs (from the validity callback, or from another thread during a refit)
+//! raises `gene.ReentrantCallError` and changes nothing.
+
+use std::panic::{AssertUnwindSafe, catch_unwind, resume_unwind};
+use std::sync::{Arc, Mutex, TryLockError};
+
+use gene_core::kde::Bandwidth;
+use gene_core::{Mode, Output};
+use gene_host::starts::{Gene, GeneConfig, MAX_STATE_DIM, Start, StartError, StartStrategy};
+use gene_host::vae::{VaeConfig, VaeError};
+use numpy::{
+    AllowTypeChange, PyArray1, PyArray2, PyArrayLikeDyn, PyArrayMethods, PyUntypedArrayMethods,
+};
+use pyo3::exceptions::{PyException, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict};
+use rand_core::SeedableRng;
+use rand_pcg::Pcg64;
+
+pyo3::create_exception!(
+    gene,
+    GeneError,
+    PyException,
+    "Base class of gene's errors (bad arguments raise ValueError or TypeError instead)."
+);
+pyo3::create_exception!(
+    gene,
+    TrainingFailedError,
+    GeneError,
+    "VAE training failed during a refit; the episode was recorded, the previous starts are kept \
+     and the next period retries."
+);
+pyo3::create_exception!(
+    gene,
+    TrainingDivergedError,
+    TrainingFailedError,
+    "VAE training diverged during a refit (non-finite loss or weights; typically a learning \
+     rate too large for the data). The episode was recorded, the previous starts are kept and \
+     the next period retries."
+);
+pyo3::create_exception!(
+    gene,
+    TooManyRejectionsError,
+    GeneError,
+    "Rejection sampling ran out of its draw budget (period * max_tries_per_state) during a \
+     refit; the episode was recorded, the previous starts are kept and the next period retries."
+);
+pyo3::create_exception!(
+    gene,
+    NoModelError,
+    GeneError,
+    "No model yet: no refit has completed."
+);
+pyo3::create_exception!(
+    gene,
+    ReentrantCallError,
+    GeneError,
+    "A call on a Generator was made while another call on it was running (from its validity \
+     callback, or from another thread during a refit); nothing was done."
+);
+pyo3::create_exception!(
+    gene,
+    ValidityCallbackError,
+    GeneError,
+    "The validity callable raised (its exception is __cause__) or returned something without a \
+     truth value. The refit it was called from failed as a training failure does: the episode \
+     was recorded, the previous starts are kept and the next period retries."
+);
+pyo3::create_exception!(
+    gene,
+    InternalError,
+    GeneError,
+    "A bug in gene (a Rust panic was caught). Please report it; the Generator is unusable after."
+);
+
+/// `mode=` values of `Generator`.
+const MODES: [(&str, Mode); 2] = [("gene", Mode::Gene), ("gene-e", Mode::GeneE)];
+/// `output=` values of `Generator`.
+const OUTPUTS: [(&str, Output); 2] = [
+    ("decoded", Output::Decoded),
+    ("nearest-buffered", Output::NearestBuffered),
+];
+
+/// A distinct stream for the `p` coin of `next_start` (the C ABI's), so that it does not replay
+/// the loop's own draws.
+const COIN_STREAM: u64 = 0x9E37_79B9_7F4A_7C15;
+
+/// The payload of the unwind that aborts a refit when the validity callable raised; its
+/// exception waits in [`Inner::callback_error`]. `resume_unwind` skips the panic hook, so
+/// nothing is printed.
+struct CallbackRaised;
+
+/// The Python exception for a GENE-loop error.
+fn start_error(e: &StartError) -> PyErr {
+    let msg = e.to_string();
+    match e {
+        StartError::DimensionMismatch { .. }
+        | StartError::NonFiniteState { .. }
+        | StartError::InvalidConfig(_) => PyValueError::new_err(msg),
+        StartError::Vae(VaeError::Diverged { .. }) => TrainingDivergedError::new_err(msg),
+        StartError::Vae(VaeError::InvalidConfig(_)) => PyValueError::new_err(msg),
+        StartError::Vae(_) => TrainingFailedError::new_err(msg),
+        StartError::Core(gene_core::Error::TooManyRejections { .. }) => {
+            TooManyRejectionsError::new_err(msg)
+        }
+        StartError::Core(gene_core::Error::InvalidParameter(_)) => PyValueError::new_err(msg),
+        _ => GeneError::new_err(msg),
+    }
+}
+
+/// The Python exception for a caught panic.
+fn panic_error(payload: &(dyn std::any::Any + Send)) -> PyErr {
+    let what = payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_default();
+    InternalError::new_err(format!("internal panic (a bug in gene): {what}"))
+}
+
+/// `value` as a count in `lo..=hi`, else `ValueError` naming `name`.
+fn count(value: i128, name: &str, lo: usize, hi: usize) -> PyResult<usize> {
+    usize::try_from(value)
+        .ok()
+        .filter(|v| (lo..=hi).contains(v))
+        .ok_or_else(|| PyValueError::new_err(format!("{name} must be in {lo}..={hi}, got {value}")))
+}
+
+/// `value` as a finite float in `lo..=hi`, else `ValueError` naming `name`.
+fn finite(value: f64, name: &str, lo: f64, hi: f64) -> PyResult<f64> {
+    if value.is_finite() && (lo..=hi).contains(&value) {
+        Ok(value)
+    } else {
+        Err(PyValueError::new_err(format!(
+            "{name} must be finite and in [{lo}, {hi}], got {value}"
+        )))
+    }
+}
+
+/// One of `table`'s names, else `ValueError` listing them.
+fn choice<T: Copy>(value: &str, name: &str, table: &[(&str, T)]) -> PyResult<T> {
+    table
+        .iter()
+        .find(|(n, _)| *n == value)
+        .map(|(_, v)| *v)
+        .ok_or_else(|| {
+            let names: Vec<String> = table.iter().map(|(n, _)| format!("{n:?}")).collect();
+            PyValueError::new_err(format!(
+                "{name} must be one of {}, got {value:?}",
+                names.join(", ")
+            ))
+        })
+}
+
+/// The name of a table entry (for `Generator.config`).
+fn name_of<T: PartialEq>(value: T, table: &[(&'static str, T)]) -> &'static str {
+    table
+        .iter()
+        .find(|(_, v)| *v == value)
+        .map_or("?", |(n, _)| n)
+}
+
+/// A state argument as `f32`s: a C-contiguous float32 array is read in place (no copy), any
+/// other array or sequence is converted by NumPy first. `ValueError` unless it is 1-D.
+fn with_state<R>(state: &PyArrayLikeDyn<'_, f32, AllowTypeChange>, f: impl FnOnce(&[f32]) -> R) -> PyResult<R> {
+    if state.ndim() != 1 {
+        return Err(PyValueError::new_err(format!(
+            "state must be 1-D, got an array of shape {:?}",
+            state.shape()
+        )));
+    }
+    Ok(match state.as_slice() {
+        Ok(s) => f(s),
+        // A strided 1-D view (e.g. `a[::2]`): gathered once.
+        Err(_) => f(&state.as_array().iter().copied().collect::<Vec<f32>>()),
+    })
+}
+
+/// What the mutex guards.
+struct Inner {
+    /// `Option` only because `Gene::with_validity` takes the loop by value.
+    gene: Option<Gene>,
+    /// The `p` coin of `next_start`, seeded from the seed.
+    coin: Pcg64,
+    /// The exception of the validity callable that aborted the running refit.
+    callback_error: Arc<Mutex<Option<PyErr>>>,
+    /// Set when a panic (a bug) was caught: the loop's state is then unknown.
+    broken: bool,
+}
+
+impl Inner {
+    fn gene(&self) -> PyResult<&Gene> {
+        match (&self.gene, self.broken) {
+            (Some(g), false) => Ok(g),
+            _ => Err(InternalError::new_err(
+                "this Generator is unusable after an internal error",
+            )),
+        }
+    }
+
+    fn gene_mut(&mut self) -> PyResult<&mut Gene> {
+        match (&mut self.gene, self.broken) {
+            (Some(g), false) => Ok(g),
+            _ => Err(InternalError::new_err(
+                "this Generator is unusable after an internal error",
+            )),
+        }
+    }
+
+    /// Run `f` on the loop; a panic marks the generator broken and becomes `InternalError`.
+    fn guarded<R>(&mut self, f: impl FnOnce(&mut Gene) -> PyResult<R>) -> PyResult<R> {
+        let gene = self.gene_mut()?;
+        match catch_unwind(AssertUnwindSafe(|| f(gene))) {
+            Ok(r) => r,
+            Err(payload) => {
+                self.broken = true;
+                Err(panic_error(&*payload))
+            }
+        }
+    }
+}
+
+/// GENE's online start-state generator (paper Algorithm 1).
+///
+/// During an episode call `observe(state)` with each state; at its end
+/// `end_episode(success)`. Every `period` episodes the generator trains a VAE on the states
+/// seen, and generates `period` start states where failed and successful episodes' state
+/// densities differ; `next_start()` gives one with probability `p`, else `None` (start from
+/// the environment's initial state). Same seed and same calls give the same starts.
+///
+/// Not for concurrent use: a call made while another call on the same generator runs raises
+/// `ReentrantCallError`.
+#[pyclass(frozen, module = "gene", name = "Generator")]
+struct Generator {
+    state_dim: usize,
+    config: GeneConfig,
+    inner: Mutex<Inner>,
+}
+
+impl Generator {
+    /// Exclusive access, or `ReentrantCallError` if a call is running.
+    fn enter(&self) -> PyResult<std::sync::MutexGuard<'_, Inner>> {
+        match self.inner.try_lock() {
+            Ok(g) => Ok(g),
+            // A panic is always caught inside the lock; poisoning cannot happen, but if it did
+            // the state would be whatever the panic left.
+            Err(TryLockError::Poisoned(p)) => {
+                let mut g = p.into_inner();
+                g.broken = true;
+                Ok(g)
+            }
+            Err(TryLockError::WouldBlock) => Err(ReentrantCallError::new_err(
+                "another call on this Generator is running (its validity callback called back \
+                 into it, or another thread is using it); nothing was done",
+            )),
+        }
+    }
+}
+
+#[pymethods]
+impl Generator {
+    /// Create a generator for states of `state_dim` components (1..=64). Defaults follow the
+    /// paper (Table 3, Maze) and gene's design; every setting is range-checked (ValueError).
+    #[new]
+    #[pyo3(signature = (
+        state_dim, period = 200, p = 0.8, latent_dim = 1, seed = 0, *,
+        mode = "gene", output = "decoded", bandwidth = 0.05, epsilon = 0.1, candidates = 0,
+        buffer_capacity = 20_000, max_tries_per_state = 1000, replacement_rounds = 10,
+        vae_learning_rate = 1e-3, vae_epochs = 3, vae_batch_size = 16, vae_kl_weight = 1e-3,
+    ))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        state_dim: i128,
+        period: i128,
+        p: f64,
+        latent_dim: i128,
+        seed: i128,
+        mode: &str,
+        output: &str,
+        bandwidth: f64,
+        epsilon: f64,
+        candidates: i128,
+        buffer_capacity: i128,
+        max_tries_per_state: i128,
+        replacement_rounds: i128,
+        vae_learning_rate: f64,
+        vae_epochs: i128,
+        vae_batch_size: i128,
+        vae_kl_weight: f64,
+    ) -> PyResult<Self> {
+        use gene_host::starts::gene as g;
+        use gene_host::vae as v;
+        let state_dim = count(state_dim, "state_dim", 1, MAX_STATE_DIM)?;
+        let seed = u64::try_from(seed).map_err(|_| {
+            PyValueError::new_err(format!("seed must be in 0..=2**64 - 1, got {seed}"))
+        })?;
+        let bandwidth = finite(
+            bandwidth,
+            "bandwidth",
+            f64::from(*g::BANDWIDTH_RANGE.start()),
+            f64::from(*g::BANDWIDTH_RANGE.end()),
+        )? as f32;
+        let config = GeneConfig {
+            period: count(period, "period", 1, g::MAX_PERIOD)?,
+            p: finite(p, "p", 0.0, 1.0)?,
+            mode: choice(mode, "mode", &MODES)?,
+            output: choice(output, "output", &OUTPUTS)?,
+            bandwidth: Bandwidth::new(bandwidth).map_err(|e| PyValueError::new_err(e.to_string()))?,
+            epsilon: finite(epsilon, "epsilon", 0.0, f64::from(g::MAX_EPSILON))? as f32,
+            candidates: count(candidates, "candidates", 0, g::MAX_CANDIDATES)?,
+            buffer_capacity: count(buffer_capacity, "buffer_capacity", 1, g::MAX_BUFFER_CAPACITY)?,
+            max_tries_per_state: count(
+                max_tries_per_state,
+                "max_tries_per_state",
+                1,
+                g::MAX_TRIES_PER_STATE,
+            )?,
+            replacement_rounds: count(
+                replacement_rounds,
+                "replacement_rounds",
+                0,
+                g::MAX_REPLACEMENT_ROUNDS,
+            )?,
+            vae: VaeConfig {
+                latent_dim: count(latent_dim, "latent_dim", 1, 8)?,
+                learning_rate: finite(vae_learning_rate, "vae_learning_rate", 0.0, v::MAX_LEARNING_RATE)
+                    .and_then(|lr| {
+                        if lr > 0.0 {
+                            Ok(lr)
+                        } else {
+                            Err(PyValueError::new_err("vae_learning_rate must be > 0"))
+                        }
+                    })?,
+                epochs: count(vae_epochs, "vae_epochs", 1, v::MAX_EPOCHS)?,
+                batch_size: count(vae_batch_size, "vae_batch_size", 1, v::MAX_BATCH_SIZE)?,
+                kl_weight: finite(vae_kl_weight, "vae_kl_weight", 0.0, f64::from(v::MAX_KL_WEIGHT))?
+                    as f32,
+                ..VaeConfig::default()
+            },
+            seed,
+        };
+        // The loop's own checks too (the product bound `period * max_tries_per_state`, ...).
+        let gene = Gene::new(state_dim, config).map_err(|e| start_error(&e))?;
+        Ok(Self {
+            state_dim,
+            config,
+            inner: Mutex::new(Inner {
+                gene: Some(gene),
+                coin: Pcg64::seed_from_u64(seed ^ COIN_STREAM),
+                callback_error: Arc::new(Mutex::new(None)),
+                broken: false,
+            }),
+        })
+    }
+
+    /// Components of a state.
+    #[getter]
+    fn state_dim(&self) -> usize {
+        self.state_dim
+    }
+
+    /// The settings, as a dict of the constructor's keyword arguments.
+    #[getter]
+    fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let c = &self.config;
+        let d = PyDict::new(py);
+        d.set_item("state_dim", self.state_dim)?;
+        d.set_item("period", c.period)?;
+        d.set_item("p", c.p)?;
+        d.set_item("latent_dim", c.vae.latent_dim)?;
+        d.set_item("seed", c.seed)?;
+        d.set_item("mode", name_of(c.mode, &MODES))?;
+        d.set_item("output", name_of(c.output, &OUTPUTS))?;
+        d.set_item("bandwidth", f64::from(c.bandwidth.get()))?;
+        d.set_item("epsilon", f64::from(c.epsilon))?;
+        d.set_item("candidates", c.candidates)?;
+        d.set_item("buffer_capacity", c.buffer_capacity)?;
+        d.set_item("max_tries_per_state", c.max_tries_per_state)?;
+        d.set_item("replacement_rounds", c.replacement_rounds)?;
+        d.set_item("vae_learning_rate", c.vae.learning_rate)?;
+        d.set_item("vae_epochs", c.vae.epochs)?;
+        d.set_item("vae_batch_size", c.vae.batch_size)?;
+        d.set_item("vae_kl_weight", f64::from(c.vae.kl_weight))?;
+        Ok(d)
+    }
+
+    /// Record one state of the current episode: `state_dim` finite numbers (a float32
+    /// C-contiguous array is read without a copy). ValueError for another length or shape, or
+    /// NaN/inf; a refused state changes nothing.
+    fn observe(&self, state: PyArrayLikeDyn<'_, f32, AllowTypeChange>) -> PyResult<()> {
+        let mut inner = self.enter()?;
+        with_state(&state, |s| {
+            inner.guarded(|gene| gene.observe(s).map_err(|e| start_error(&e)))
+        })?
+    }
+
+    /// End the current episode; `success` when it reached the goal. Every `period`-th episode
+    /// this refits (trains the VAE, generates `period` starts, calls the validity callable on
+    /// each decoded state) with the GIL released. A failed refit raises (TrainingFailedError,
+    /// TrainingDivergedError, TooManyRejectionsError, ValidityCallbackError) after the episode
+    /// was recorded; the previous starts are kept and the next period retries.
+    fn end_episode(&self, py: Python<'_>, success: bool) -> PyResult<()> {
+        let mut inner = self.enter()?;
+        let slot = Arc::clone(&inner.callback_error);
+        let inner = &mut *inner;
+        let result = py.detach(|| {
+            let gene = inner.gene_mut()?;
+            match catch_unwind(AssertUnwindSafe(|| gene.end_episode(success))) {
+                Ok(r) => Ok(r.map_err(|e| start_error(&e))),
+                Err(payload) => {
+                    if payload.is::<CallbackRaised>() {
+                        Ok(Err(ValidityCallbackError::new_err(
+                            "the validity callable raised; the refit was abandoned",
+                        )))
+                    } else {
+                        inner.broken = true;
+                        Err(panic_error(&*payload))
+                    }
+                }
+            }
+        })?;
+        let taken = slot.lock().map(|mut s| s.take()).unwrap_or(None);
+        match (result, taken) {
+            (Err(err), Some(cause)) if err.is_instance_of::<ValidityCallbackError>(py) => {
+                let err = ValidityCallbackError::new_err(format!(
+                    "the validity callable raised {cause}; the refit was abandoned (the \
+                     episode was recorded, the previous starts are kept)"
+                ));
+                err.set_cause(py, Some(cause));
+                Err(err)
+            }
+            (r, _) => r,
+        }
+    }
+
+    /// Where the next episode starts: with probability `p` (once a refit produced starts) the
+    /// next generated state, a new float32 array of `state_dim` values; else None (the
+    /// environment's own initial state). The coin is seeded from `seed`.
+    fn next_start<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArray1<f32>>>> {
+        let mut inner = self.enter()?;
+        let inner = &mut *inner;
+        let coin = &mut inner.coin;
+        let start = match (&mut inner.gene, inner.broken) {
+            (Some(gene), false) => catch_unwind(AssertUnwindSafe(|| gene.next_start(coin)))
+                .map_err(|p| panic_error(&*p))?,
+            _ => return Err(InternalError::new_err("this Generator is unusable after an internal error")),
+        };
+        Ok(match start {
+            // The Vec's buffer becomes the array's: no copy.
+            Start::Generated(s) => Some(PyArray1::from_vec(py, s)),
+            Start::Initial => None,
+        })
+    }
+
+    /// Check every decoded start state with `valid(state: np.ndarray) -> bool` (the
+    /// environment's validity check: False inside a wall, outside the arena). Refused states
+    /// are counted (`stats.refusal_rate`) and replaced. It runs inside `end_episode`; calls it
+    /// makes on this generator raise ReentrantCallError; if it raises, `end_episode` raises
+    /// ValidityCallbackError from it. Replaces any earlier callable. TypeError if not callable.
+    fn set_validity(&self, valid: Bound<'_, PyAny>) -> PyResult<()> {
+        if !valid.is_callable() {
+            return Err(PyTypeError::new_err(format!(
+                "valid must be callable, got {}",
+                valid.get_type().name()?
+            )));
+        }
+        let mut inner = self.enter()?;
+        let slot = Arc::clone(&inner.callback_error);
+        let callable: Py<PyAny> = valid.unbind();
+        let check = move |s: &[f32]| -> bool {
+            let verdict = Python::attach(|py| -> PyResult<bool> {
+                let state = PyArray1::from_slice(py, s);
+                callable.bind(py).call1((state,))?.is_truthy()
+            });
+            match verdict {
+                Ok(ok) => ok,
+                Err(e) => {
+                    if let Ok(mut s) = slot.lock() {
+                        *s = Some(e);
+                    }
+                    // Abandon the refit: the loop keeps its buffers and previous starts, as
+                    // after a training failure (its state is only committed once generation
+                    // returns). Caught in `end_episode`.
+                    resume_unwind(Box::new(CallbackRaised))
+                }
+            }
+        };
+        let Some(gene) = inner.gene.take() else {
+            return Err(InternalError::new_err("this Generator is unusable after an internal error"));
+        };
+        inner.gene = Some(gene.with_validity(check));
+        Ok(())
+    }
+
+    /// The model of the last refit (gene-core's versioned blob: normaliser, VAE, bandwidth), as
+    /// bytes; gene's C sampler API loads it, on a host or a microcontroller. NoModelError before
+    /// the first refit.
+    fn save_model<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+        let inner = self.enter()?;
+        match inner.gene()?.model_blob() {
+            Some(blob) => Ok(PyBytes::new(py, blob)),
+            None => Err(NoModelError::new_err("no model yet: no refit has completed")),
+        }
+    }
+
+    /// The start states of the current period, a new float32 array of shape
+    /// `(n, state_dim)` (`n` = 0 before the first refit).
+    #[getter]
+    fn starts<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let inner = self.enter()?;
+        let starts = inner.gene()?.starts();
+        let flat: Vec<f32> = starts.iter().flatten().copied().collect();
+        PyArray1::from_vec(py, flat).reshape([starts.len(), self.state_dim])
+    }
+
+    /// Counters over the generator's whole life.
+    #[getter]
+    fn stats(&self) -> PyResult<Stats> {
+        let inner = self.enter()?;
+        let gene = inner.gene()?;
+        let (refused, checked) = gene.refits().iter().fold((0u64, 0u64), |(r, c), x| {
+            (r + x.refused as u64, c + x.checked as u64)
+        });
+        let (b0, b1) = gene.buffered();
+        Ok(Stats {
+            episodes: gene.episodes(),
+            refits: gene.refits().len() as u64,
+            refused,
+            checked,
+            refusal_rate: gene.refusal_rate(),
+            failed_buffered: b0 as u64,
+            successful_buffered: b1 as u64,
+            starts: gene.starts().len() as u64,
+        })
+    }
+
+    /// What the last refit saw and did; None before the first refit.
+    #[getter]
+    fn last_refit(&self) -> PyResult<Option<RefitReport>> {
+        let inner = self.enter()?;
+        Ok(inner.gene()?.refits().last().map(|r| RefitReport {
+            refit: r.refit as u64,
+            episode: r.episode,
+            failed: r.failed as u64,
+            successful: r.successful as u64,
+            reconstruction_mse: f64::from(r.reconstruction_mse),
+            spread_in_bandwidths: f64::from(r.spread_in_bandwidths),
+            tries: r.tries as u64,
+            refused: r.refused as u64,
+            checked: r.checked as u64,
+            replaced_by_nearest: r.replaced_by_nearest as u64,
+            starts: r.starts.len() as u64,
+            train_seconds: r.times.train.as_secs_f64(),
+            total_seconds: r.times.total().as_secs_f64(),
+        }))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Generator(state_dim={}, period={}, p={}, latent_dim={}, seed={})",
+            self.state_dim, self.config.period, self.config.p, self.config.vae.latent_dim,
+            self.config.seed
+        )
+    }
+}
+
+/// Counters of a Generator over its whole life (a snapshot; read-only attributes).
+#[pyclass(frozen, get_all, eq, module = "gene", name = "Stats")]
+#[derive(Debug, Clone, PartialEq)]
+struct Stats {
+    /// Episodes ended.
+    episodes: u64,
+    /// Refits completed.
+    refits: u64,
+    /// Decoded states the validity callable refused, over all refits.
+    refused: u64,
+    /// Decoded states checked by the validity callable (refused included), over all refits.
+    checked: u64,
+    /// `refused / checked` (0 when nothing was checked).
+    refusal_rate: f64,
+    /// States in B0 (failed episodes) now.
+    failed_buffered: u64,
+    /// States in B1 (successful episodes) now.
+    successful_buffered: u64,
+    /// Start states of the current period (what `next_start` cycles through).
+    starts: u64,
+}
+
+#[pymethods]
+impl Stats {
+    fn __repr__(&self) -> String {
+        format!(
+            "Stats(episodes={}, refits={}, refused={}, checked={}, refusal_rate={}, \
+             failed_buffered={}, successful_buffered={}, starts={})",
+            self.episodes,
+            self.refits,
+            self.refused,
+            self.checked,
+            self.refusal_rate,
+            self.failed_buffered,
+            self.successful_buffered,
+            self.starts
+        )
+    }
+}
+
+/// What one refit saw and did (a snapshot; read-only attributes).
+#[pyclass(frozen, get_all, eq, module = "gene", name = "RefitReport")]
+#[derive(Debug, Clone, PartialEq)]
+struct RefitReport {
+    /// 1 for the first refit.
+    refit: u64,
+    /// Episodes ended when it ran.
+    episode: u64,
+    /// |B0|, states of failed episodes trained on.
+    failed: u64,
+    /// |B1|, states of successful episodes trained on.
+    successful: u64,
+    /// VAE reconstruction error on the training states (normalised units).
+    reconstruction_mse: f64,
+    /// Largest per-axis extent of the encodings, in bandwidths (near 1: posterior collapse).
+    spread_in_bandwidths: f64,
+    /// Rejection-sampling draws.
+    tries: u64,
+    /// Decoded states the validity callable refused.
+    refused: u64,
+    /// Decoded states checked (refused included).
+    checked: u64,
+    /// Refused states finally replaced by nearest buffered states.
+    replaced_by_nearest: u64,
+    /// Start states generated (`period`, fewer only if even buffered states were refused).
+    starts: u64,
+    /// Wall time of VAE training, in seconds (measured only; never affects a result).
+    train_seconds: f64,
+    /// Wall time of the whole refit, in seconds (measured only).
+    total_seconds: f64,
+}
+
+#[pymethods]
+impl RefitReport {
+    fn __repr__(&self) -> String {
+        format!(
+            "RefitReport(refit={}, episode={}, failed={}, successful={}, \
+             reconstruction_mse={}, spread_in_bandwidths={}, tries={}, refused={}, checked={}, \
+             replaced_by_nearest={}, starts={}, train_seconds={}, total_seconds={})",
+            self.refit,
+            self.episode,
+            self.failed,
+            self.successful,
+            self.reconstruction_mse,
+            self.spread_in_bandwidths,
+            self.tries,
+            self.refused,
+            self.checked,
+            self.replaced_by_nearest,
+            self.starts,
+            self.train_seconds,
+            self.total_seconds
+        )
+    }
+}
+
+/// The compiled part of the `gene` package.
+#[pymodule]
+fn _gene(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    let py = m.py();
+    m.add_class::<Generator>()?;
+    m.add_class::<Stats>()?;
+    m.add_class::<RefitReport>()?;
+    m.add("GeneError", py.get_type::<GeneError>())?;
+    m.add("TrainingFailedError", py.get_type::<TrainingFailedError>())?;
+    m.add("TrainingDivergedError", py.get_type::<TrainingDivergedError>())?;
+    m.add("TooManyRejectionsError", py.get_type::<TooManyRejectionsError>())?;
+    m.add("NoModelError", py.get_type::<NoModelError>())?;
+    m.add("ReentrantCallError", py.get_type::<ReentrantCallError>())?;
+    m.add("ValidityCallbackError", py.get_type::<ValidityCallbackError>())?;
+    m.add("InternalError", py.get_type::<InternalError>())?;
+    m.add("MAX_STATE_DIM", MAX_STATE_DIM)?;
+    Ok(())
+}
