@@ -185,6 +185,36 @@ fn with_state<R>(state: &PyArrayLikeDyn<'_, f32, AllowTypeChange>, f: impl FnOnc
     })
 }
 
+/// `config` as the dict of `Generator`'s keyword arguments.
+fn config_dict<'py>(py: Python<'py>, state_dim: usize, c: &GeneConfig) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("state_dim", state_dim)?;
+    d.set_item("period", c.period)?;
+    d.set_item("p", c.p)?;
+    d.set_item("latent_dim", c.vae.latent_dim)?;
+    d.set_item("seed", c.seed)?;
+    d.set_item("mode", name_of(c.mode, &MODES))?;
+    d.set_item("output", name_of(c.output, &OUTPUTS))?;
+    d.set_item("bandwidth", f64::from(c.bandwidth.get()))?;
+    d.set_item("epsilon", f64::from(c.epsilon))?;
+    d.set_item("candidates", c.candidates)?;
+    d.set_item("buffer_capacity", c.buffer_capacity)?;
+    d.set_item("max_tries_per_state", c.max_tries_per_state)?;
+    d.set_item("replacement_rounds", c.replacement_rounds)?;
+    d.set_item("vae_learning_rate", c.vae.learning_rate)?;
+    d.set_item("vae_epochs", c.vae.epochs)?;
+    d.set_item("vae_batch_size", c.vae.batch_size)?;
+    d.set_item("vae_kl_weight", f64::from(c.vae.kl_weight))?;
+    Ok(d)
+}
+
+/// gene-host's default settings (`GeneConfig::default()`) as `Generator`'s keyword arguments,
+/// so that a test can check the Python signature's defaults against them.
+#[pyfunction]
+fn _host_defaults(py: Python<'_>, state_dim: usize) -> PyResult<Bound<'_, PyDict>> {
+    config_dict(py, state_dim, &GeneConfig::default())
+}
+
 /// What the mutex guards.
 struct Inner {
     /// `Option` only because `Gene::with_validity` takes the loop by value.
@@ -371,26 +401,7 @@ impl Generator {
     /// The settings, as a dict of the constructor's keyword arguments.
     #[getter]
     fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let c = &self.config;
-        let d = PyDict::new(py);
-        d.set_item("state_dim", self.state_dim)?;
-        d.set_item("period", c.period)?;
-        d.set_item("p", c.p)?;
-        d.set_item("latent_dim", c.vae.latent_dim)?;
-        d.set_item("seed", c.seed)?;
-        d.set_item("mode", name_of(c.mode, &MODES))?;
-        d.set_item("output", name_of(c.output, &OUTPUTS))?;
-        d.set_item("bandwidth", f64::from(c.bandwidth.get()))?;
-        d.set_item("epsilon", f64::from(c.epsilon))?;
-        d.set_item("candidates", c.candidates)?;
-        d.set_item("buffer_capacity", c.buffer_capacity)?;
-        d.set_item("max_tries_per_state", c.max_tries_per_state)?;
-        d.set_item("replacement_rounds", c.replacement_rounds)?;
-        d.set_item("vae_learning_rate", c.vae.learning_rate)?;
-        d.set_item("vae_epochs", c.vae.epochs)?;
-        d.set_item("vae_batch_size", c.vae.batch_size)?;
-        d.set_item("vae_kl_weight", f64::from(c.vae.kl_weight))?;
-        Ok(d)
+        config_dict(py, self.state_dim, &self.config)
     }
 
     /// Record one state of the current episode: `state_dim` finite numbers (a float32
@@ -676,6 +687,7 @@ fn _gene(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Generator>()?;
     m.add_class::<Stats>()?;
     m.add_class::<RefitReport>()?;
+    m.add_function(wrap_pyfunction!(_host_defaults, m)?)?;
     m.add("GeneError", py.get_type::<GeneError>())?;
     m.add("TrainingFailedError", py.get_type::<TrainingFailedError>())?;
     m.add("TrainingDivergedError", py.get_type::<TrainingDivergedError>())?;

@@ -1,0 +1,389 @@
+"""gene.Generator: the online loop through Python, its errors, determinism, the validity
+callable (raising, re-entrant) and the GIL released during refits."""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+import pytest
+
+import gene
+
+# The constructor's documented defaults (gene/_gene.pyi, README), checked against `config`.
+DEFAULTS = {
+    "period": 200,
+    "p": 0.8,
+    "latent_dim": 1,
+    "seed": 0,
+    "mode": "gene",
+    "output": "decoded",
+    "bandwidth": 0.05,
+    "epsilon": 0.1,
+    "candidates": 0,
+    "buffer_capacity": 20000,
+    "max_tries_per_state": 1000,
+    "replacement_rounds": 10,
+    "vae_learning_rate": 1e-3,
+    "vae_epochs": 3,
+    "vae_batch_size": 16,
+    "vae_kl_weight": 1e-3,
+}
+
+
+def walk(g: gene.Generator, episodes: int, seed: int, steps: int = 30) -> None:
+    """Random walks on [0, 1]^2 from (0.1, 0.1) (or the generated start); success when
+    x + y > 1.4 (the gene-host doc example, in Python)."""
+    rng = np.random.default_rng(seed)
+    for _ in range(episodes):
+        s = g.next_start()
+        s = np.array([0.1, 0.1], np.float32) if s is None else s
+        success = False
+        for _ in range(steps):
+            s = np.clip(s + 0.1 * (rng.random(2) - 0.5), 0.0, 1.0).astype(np.float32)
+            g.observe(s)
+            if s.sum() > 1.4:
+                success = True
+                break
+        g.end_episode(success)
+
+
+def test_defaults_are_the_documented_ones_and_gene_hosts():
+    from gene._gene import _host_defaults
+
+    config = gene.Generator(3).config
+    assert config == _host_defaults(3)
+    assert config.pop("state_dim") == 3
+    assert config.keys() == DEFAULTS.keys()
+    for k, v in DEFAULTS.items():
+        assert config[k] == (v if isinstance(v, str) else pytest.approx(v, rel=1e-6)), k
+
+
+def test_a_run_refits_every_period_and_reports():
+    g = gene.Generator(2, period=20, seed=1)
+    assert g.last_refit is None and g.starts.shape == (0, 2)
+    assert g.next_start() is None  # no starts before the first refit
+    walk(g, 60, seed=0)
+    stats = g.stats
+    assert (stats.episodes, stats.refits, stats.starts) == (60, 3, 20)
+    # The buffers are cleared by a refit: the 60th episode refit, so nothing is buffered now.
+    assert (stats.failed_buffered, stats.successful_buffered) == (0, 0)
+    r = g.last_refit
+    assert (r.refit, r.episode, r.starts) == (3, 60, 20)
+    assert r.failed + r.successful > 0
+    assert math.isfinite(r.reconstruction_mse) and r.spread_in_bandwidths > 0
+    assert r.tries >= r.starts
+    starts = g.starts
+    assert starts.dtype == np.float32 and starts.shape == (20, 2)
+    assert np.isfinite(starts).all()
+    blob = g.save_model()
+    assert isinstance(blob, bytes) and blob[:4] == b"GENE"
+    assert "refits=3" in repr(stats) and "refit=3" in repr(r)
+
+
+def test_next_start_follows_p():
+    always = gene.Generator(2, period=10, p=1.0)
+    never = gene.Generator(2, period=10, p=0.0)
+    for g in (always, never):
+        walk(g, 10, seed=3)
+    starts = always.starts
+    got = [always.next_start() for _ in range(25)]
+    assert all(s is not None and s.dtype == np.float32 and s.shape == (2,) for s in got)
+    # It cycles through the period's starts in order.
+    np.testing.assert_array_equal(np.stack(got[:10]), starts)
+    np.testing.assert_array_equal(got[10], starts[0])
+    assert all(never.next_start() is None for _ in range(25))
+
+
+def test_same_seed_same_starts_other_seed_other_starts():
+    def run(seed: int):
+        g = gene.Generator(2, period=15, seed=seed)
+        walk(g, 45, seed=7)
+        return g.starts, g.save_model(), [g.next_start() for _ in range(30)]
+
+    a, b, c = run(5), run(5), run(6)
+    np.testing.assert_array_equal(a[0], b[0])
+    assert a[1] == b[1]
+    assert all((x is None and y is None) or np.array_equal(x, y) for x, y in zip(a[2], b[2]))
+    assert not np.array_equal(a[0], c[0])
+
+
+def test_float64_lists_and_strided_views_observe_the_same_values():
+    states = np.random.default_rng(0).random((40, 2)).astype(np.float32)
+
+    def run(convert):
+        g = gene.Generator(2, period=4, seed=2)
+        for i, s in enumerate(states):
+            g.observe(convert(s))
+            if i % 10 == 9:
+                g.end_episode(i % 20 == 19)
+        return g.save_model()
+
+    base = run(lambda s: s)
+    assert run(lambda s: s.astype(np.float64)) == base
+    assert run(lambda s: [float(v) for v in s]) == base
+    # A strided view (every other element of a longer array).
+    assert run(lambda s: np.repeat(s, 2)[::2]) == base
+    # A read-only array is fine (read, never written).
+    def readonly(s):
+        s = s.copy()
+        s.flags.writeable = False
+        return s
+    assert run(readonly) == base
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"state_dim": 0},
+        {"state_dim": 65},
+        {"state_dim": -1},
+        {"period": 0},
+        {"period": 100_001},
+        {"p": -0.1},
+        {"p": 1.5},
+        {"p": float("nan")},
+        {"p": float("inf")},
+        {"latent_dim": 0},
+        {"latent_dim": 9},
+        {"seed": -1},
+        {"seed": 2**64},
+        {"mode": "ppo"},
+        {"output": "best"},
+        {"bandwidth": 0.0},
+        {"bandwidth": 1e4},
+        {"bandwidth": float("nan")},
+        {"epsilon": -1.0},
+        {"epsilon": float("inf")},
+        {"candidates": -1},
+        {"candidates": 1_000_001},
+        {"buffer_capacity": 0},
+        {"max_tries_per_state": 0},
+        {"period": 100_000, "max_tries_per_state": 100_000},
+        {"replacement_rounds": 101},
+        {"vae_learning_rate": 0.0},
+        {"vae_learning_rate": 2.0},
+        {"vae_learning_rate": float("nan")},
+        {"vae_epochs": 0},
+        {"vae_batch_size": 0},
+        {"vae_kl_weight": -1.0},
+        {"vae_kl_weight": float("nan")},
+    ],
+)
+def test_bad_settings_raise_value_error(kwargs):
+    kwargs = {"state_dim": 2, **kwargs}
+    state_dim = kwargs.pop("state_dim")
+    with pytest.raises(ValueError):
+        gene.Generator(state_dim, **kwargs)
+
+
+@pytest.mark.parametrize(
+    "kwargs", [{"period": 2.5}, {"p": "0.5"}, {"mode": 1}, {"seed": 1.0}, {"nonsense": 1}]
+)
+def test_settings_of_the_wrong_type_raise_type_error(kwargs):
+    with pytest.raises(TypeError):
+        gene.Generator(2, **kwargs)
+
+
+@pytest.mark.parametrize(
+    "state",
+    [
+        [0.5],
+        [0.5, 0.5, 0.5],
+        [],
+        [[0.5, 0.5]],
+        np.zeros((2, 2), np.float32),
+        [float("nan"), 0.5],
+        [0.5, float("inf")],
+        np.array([1e39, 0.5]),  # finite in float64, inf in float32
+        ["a", "b"],
+        None,
+    ],
+)
+@pytest.mark.filterwarnings("ignore:overflow encountered in cast")
+def test_bad_states_raise_value_error_and_record_nothing(state):
+    g = gene.Generator(2, period=1)
+    with pytest.raises(ValueError):
+        g.observe(state)
+    g.observe([0.5, 0.5])
+    g.end_episode(False)
+    assert g.last_refit.failed == 1  # only the good state
+
+
+def test_other_bad_arguments():
+    g = gene.Generator(2)
+    with pytest.raises(TypeError):
+        g.set_validity(3)
+    with pytest.raises(TypeError):
+        g.end_episode("yes")
+    with pytest.raises(gene.NoModelError):
+        g.save_model()
+
+
+def test_error_hierarchy():
+    for e in (
+        gene.TrainingFailedError,
+        gene.TooManyRejectionsError,
+        gene.NoModelError,
+        gene.ReentrantCallError,
+        gene.ValidityCallbackError,
+        gene.InternalError,
+    ):
+        assert issubclass(e, gene.GeneError) and e.__module__ == "gene"
+    assert issubclass(gene.TrainingDivergedError, gene.TrainingFailedError)
+    assert issubclass(gene.GeneError, Exception) and not issubclass(gene.GeneError, ValueError)
+
+
+def test_a_diverging_vae_raises_training_diverged_and_the_next_period_retries():
+    # The largest learning rate accepted diverges on some seeds (as in gene's C test): find one.
+    diverged = 0
+    for seed in range(16):
+        g = gene.Generator(2, period=30, seed=seed, vae_learning_rate=1.0, vae_batch_size=4)
+        rng = np.random.default_rng(seed)
+
+        def episode(e: int) -> None:
+            success = e % 3 == 0
+            for _ in range(30):
+                x = 0.5 + 0.5 * rng.random() if success else 0.6 * rng.random()
+                g.observe([x, x])
+            g.end_episode(success)
+
+        for e in range(29):
+            episode(e)
+        try:
+            episode(29)
+        except gene.TrainingDivergedError:
+            diverged += 1
+            stats = g.stats
+            assert (stats.episodes, stats.refits, stats.starts) == (30, 0, 0)
+            with pytest.raises(gene.NoModelError):
+                g.save_model()
+            episode(0)  # usable: recorded, no refit due
+            assert g.stats.episodes == 31
+            break
+    assert diverged == 1
+
+
+def test_too_many_rejections_is_typed():
+    # One draw allowed per state and epsilon 0 (M = max f, so the top candidate is always
+    # rejected): the budget runs out.
+    g = gene.Generator(2, period=10, max_tries_per_state=1, epsilon=0.0, seed=0)
+    with pytest.raises(gene.TooManyRejectionsError):
+        walk(g, 10, seed=0)
+    assert g.stats.refits == 0 and g.stats.episodes == 10
+
+
+def test_validity_refusals_are_counted_and_replaced():
+    g = gene.Generator(2, period=20, seed=4)
+    seen = []
+
+    def valid(state):
+        assert state.dtype == np.float32 and state.shape == (2,)
+        seen.append(state.copy())
+        return bool(state[0] < state[1])
+
+    g.set_validity(valid)
+    walk(g, 20, seed=1)
+    r = g.last_refit
+    assert r.checked >= r.starts == 20 and r.refused > 0
+    # Decoded states are counted; the fallback's buffered states are checked uncounted.
+    assert r.checked <= len(seen)
+    assert (g.starts[:, 0] < g.starts[:, 1]).all()
+    assert g.stats.refusal_rate == pytest.approx(r.refused / r.checked)
+
+
+class Boom(Exception):
+    pass
+
+
+def test_a_raising_validity_callable_fails_the_refit_cleanly():
+    g = gene.Generator(2, period=10, seed=0)
+    walk(g, 10, seed=0)
+    before = g.starts
+    calls = []
+
+    def valid(state):
+        calls.append(1)
+        raise Boom("no")
+
+    g.set_validity(valid)
+    with pytest.raises(gene.ValidityCallbackError) as info:
+        walk(g, 10, seed=1)
+    assert isinstance(info.value.__cause__, Boom)
+    assert len(calls) == 1  # abandoned at the first raise
+    stats = g.stats
+    assert (stats.episodes, stats.refits) == (20, 1)
+    assert stats.failed_buffered + stats.successful_buffered > 0  # kept for the retry
+    np.testing.assert_array_equal(g.starts, before)
+    # A callable without a truth value is a failure of the same kind.
+    g.set_validity(lambda s: np.array([True, False]))
+    with pytest.raises(gene.ValidityCallbackError) as info:
+        walk(g, 10, seed=2)
+    assert isinstance(info.value.__cause__, ValueError)
+    # The next period retries with a working callable.
+    g.set_validity(lambda s: True)
+    walk(g, 10, seed=3)
+    assert g.stats.refits == 2 and g.last_refit.episode == 40
+
+
+def test_a_reentrant_call_from_the_callback_is_refused_and_changes_nothing():
+    g = gene.Generator(2, period=10, seed=0)
+    errors = []
+
+    def valid(state):
+        for call in (
+            lambda: g.observe(state),
+            lambda: g.end_episode(True),
+            lambda: g.next_start(),
+            lambda: g.stats,
+            lambda: g.set_validity(lambda s: True),
+        ):
+            try:
+                call()
+            except gene.ReentrantCallError as e:
+                errors.append(e)
+        return True
+
+    g.set_validity(valid)
+    walk(g, 10, seed=0)
+    assert len(errors) == 5 * g.last_refit.checked
+    reference = gene.Generator(2, period=10, seed=0)
+    reference.set_validity(lambda s: True)
+    walk(reference, 10, seed=0)
+    np.testing.assert_array_equal(g.starts, reference.starts)
+    assert g.stats == reference.stats
+
+
+def test_the_gil_is_released_during_a_refit():
+    # A refit long enough to be seen from another thread: many epochs over many states.
+    g = gene.Generator(4, period=1, vae_epochs=100, seed=0)
+    rng = np.random.default_rng(0)
+    for s in rng.random((2000, 4)):
+        g.observe(s)
+    started = threading.Event()
+    done: list[BaseException | None] = []
+
+    def refit():
+        started.set()
+        try:
+            g.end_episode(False)
+            done.append(None)
+        except BaseException as e:  # reported below
+            done.append(e)
+
+    t = threading.Thread(target=refit)
+    t.start()
+    started.wait()
+    busy = 0
+    while t.is_alive():
+        # Python runs here while the other thread is inside the refit only if the refit
+        # released the GIL; the generator itself is busy meanwhile.
+        try:
+            g.stats
+        except gene.ReentrantCallError:
+            busy += 1
+    t.join()
+    assert done == [None]
+    assert busy > 0
+    assert g.stats.refits == 1
