@@ -171,7 +171,10 @@ fn name_of<T: PartialEq>(value: T, table: &[(&'static str, T)]) -> &'static str 
 
 /// A state argument as `f32`s: a C-contiguous float32 array is read in place (no copy), any
 /// other array or sequence is converted by NumPy first. `ValueError` unless it is 1-D.
-fn with_state<R>(state: &PyArrayLikeDyn<'_, f32, AllowTypeChange>, f: impl FnOnce(&[f32]) -> R) -> PyResult<R> {
+fn with_state<R>(
+    state: &PyArrayLikeDyn<'_, f32, AllowTypeChange>,
+    f: impl FnOnce(&[f32]) -> R,
+) -> PyResult<R> {
     if state.ndim() != 1 {
         return Err(PyValueError::new_err(format!(
             "state must be 1-D, got an array of shape {:?}",
@@ -186,7 +189,11 @@ fn with_state<R>(state: &PyArrayLikeDyn<'_, f32, AllowTypeChange>, f: impl FnOnc
 }
 
 /// `config` as the dict of `Generator`'s keyword arguments.
-fn config_dict<'py>(py: Python<'py>, state_dim: usize, c: &GeneConfig) -> PyResult<Bound<'py, PyDict>> {
+fn config_dict<'py>(
+    py: Python<'py>,
+    state_dim: usize,
+    c: &GeneConfig,
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("state_dim", state_dim)?;
     d.set_item("period", c.period)?;
@@ -344,10 +351,16 @@ impl Generator {
             p: finite(p, "p", 0.0, 1.0)?,
             mode: choice(mode, "mode", &MODES)?,
             output: choice(output, "output", &OUTPUTS)?,
-            bandwidth: Bandwidth::new(bandwidth).map_err(|e| PyValueError::new_err(e.to_string()))?,
+            bandwidth: Bandwidth::new(bandwidth)
+                .map_err(|e| PyValueError::new_err(e.to_string()))?,
             epsilon: finite(epsilon, "epsilon", 0.0, f64::from(g::MAX_EPSILON))? as f32,
             candidates: count(candidates, "candidates", 0, g::MAX_CANDIDATES)?,
-            buffer_capacity: count(buffer_capacity, "buffer_capacity", 1, g::MAX_BUFFER_CAPACITY)?,
+            buffer_capacity: count(
+                buffer_capacity,
+                "buffer_capacity",
+                1,
+                g::MAX_BUFFER_CAPACITY,
+            )?,
             max_tries_per_state: count(
                 max_tries_per_state,
                 "max_tries_per_state",
@@ -362,18 +375,27 @@ impl Generator {
             )?,
             vae: VaeConfig {
                 latent_dim: count(latent_dim, "latent_dim", 1, 8)?,
-                learning_rate: finite(vae_learning_rate, "vae_learning_rate", 0.0, v::MAX_LEARNING_RATE)
-                    .and_then(|lr| {
-                        if lr > 0.0 {
-                            Ok(lr)
-                        } else {
-                            Err(PyValueError::new_err("vae_learning_rate must be > 0"))
-                        }
-                    })?,
+                learning_rate: finite(
+                    vae_learning_rate,
+                    "vae_learning_rate",
+                    0.0,
+                    v::MAX_LEARNING_RATE,
+                )
+                .and_then(|lr| {
+                    if lr > 0.0 {
+                        Ok(lr)
+                    } else {
+                        Err(PyValueError::new_err("vae_learning_rate must be > 0"))
+                    }
+                })?,
                 epochs: count(vae_epochs, "vae_epochs", 1, v::MAX_EPOCHS)?,
                 batch_size: count(vae_batch_size, "vae_batch_size", 1, v::MAX_BATCH_SIZE)?,
-                kl_weight: finite(vae_kl_weight, "vae_kl_weight", 0.0, f64::from(v::MAX_KL_WEIGHT))?
-                    as f32,
+                kl_weight: finite(
+                    vae_kl_weight,
+                    "vae_kl_weight",
+                    0.0,
+                    f64::from(v::MAX_KL_WEIGHT),
+                )? as f32,
                 ..VaeConfig::default()
             },
             seed,
@@ -463,7 +485,11 @@ impl Generator {
         let start = match (&mut inner.gene, inner.broken) {
             (Some(gene), false) => catch_unwind(AssertUnwindSafe(|| gene.next_start(coin)))
                 .map_err(|p| panic_error(&*p))?,
-            _ => return Err(InternalError::new_err("this Generator is unusable after an internal error")),
+            _ => {
+                return Err(InternalError::new_err(
+                    "this Generator is unusable after an internal error",
+                ));
+            }
         };
         Ok(match start {
             // The Vec's buffer becomes the array's: no copy.
@@ -506,7 +532,9 @@ impl Generator {
             }
         };
         let Some(gene) = inner.gene.take() else {
-            return Err(InternalError::new_err("this Generator is unusable after an internal error"));
+            return Err(InternalError::new_err(
+                "this Generator is unusable after an internal error",
+            ));
         };
         inner.gene = Some(gene.with_validity(check));
         Ok(())
@@ -519,7 +547,9 @@ impl Generator {
         let inner = self.enter()?;
         match inner.gene()?.model_blob() {
             Some(blob) => Ok(PyBytes::new(py, blob)),
-            None => Err(NoModelError::new_err("no model yet: no refit has completed")),
+            None => Err(NoModelError::new_err(
+                "no model yet: no refit has completed",
+            )),
         }
     }
 
@@ -578,7 +608,10 @@ impl Generator {
     fn __repr__(&self) -> String {
         format!(
             "Generator(state_dim={}, period={}, p={}, latent_dim={}, seed={})",
-            self.state_dim, self.config.period, self.config.p, self.config.vae.latent_dim,
+            self.state_dim,
+            self.config.period,
+            self.config.p,
+            self.config.vae.latent_dim,
             self.config.seed
         )
     }
@@ -690,11 +723,20 @@ fn _gene(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(_host_defaults, m)?)?;
     m.add("GeneError", py.get_type::<GeneError>())?;
     m.add("TrainingFailedError", py.get_type::<TrainingFailedError>())?;
-    m.add("TrainingDivergedError", py.get_type::<TrainingDivergedError>())?;
-    m.add("TooManyRejectionsError", py.get_type::<TooManyRejectionsError>())?;
+    m.add(
+        "TrainingDivergedError",
+        py.get_type::<TrainingDivergedError>(),
+    )?;
+    m.add(
+        "TooManyRejectionsError",
+        py.get_type::<TooManyRejectionsError>(),
+    )?;
     m.add("NoModelError", py.get_type::<NoModelError>())?;
     m.add("ReentrantCallError", py.get_type::<ReentrantCallError>())?;
-    m.add("ValidityCallbackError", py.get_type::<ValidityCallbackError>())?;
+    m.add(
+        "ValidityCallbackError",
+        py.get_type::<ValidityCallbackError>(),
+    )?;
     m.add("InternalError", py.get_type::<InternalError>())?;
     m.add("MAX_STATE_DIM", MAX_STATE_DIM)?;
     Ok(())

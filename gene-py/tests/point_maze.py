@@ -139,3 +139,11 @@ def q_learning(env: gymnasium.Env, maze: PointMaze, episodes: int, seed: int) ->
         if episode % 10 == 0 and solved():
             return episode
     return None
+
+
+def free(state: Any) -> bool:
+    """The maze's validity check (the layout is fixed, so any instance's answer)."""
+    return _LAYOUT.free(state)
+
+
+_LAYOUT = PointMaze()

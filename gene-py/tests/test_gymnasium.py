@@ -17,7 +17,7 @@ from gymnasium.utils.passive_env_checker import (
 
 import gene
 from gene.gymnasium import GeneStartWrapper
-from point_maze import PointMaze, get_state, q_learning, set_state
+from point_maze import PointMaze, free, get_state, q_learning, set_state
 
 
 def wrap(maze: PointMaze | None = None, **kwargs) -> GeneStartWrapper:
@@ -54,6 +54,27 @@ def test_passes_gymnasiums_env_checker():
             GeneStartWrapper(inner, get_state, set_state, valid=maze.free)
         )
         check_env(outer, skip_render_check=True)
+        # A registered env: gymnasium.make's stack, and the checker's rebuild from env.spec.
+        gymnasium.register("gene-test/PointMaze-v0", entry_point=PointMaze, max_episode_steps=60)
+        try:
+            env = GeneStartWrapper(
+                gymnasium.make("gene-test/PointMaze-v0"), get_state, set_state, valid=free, period=50
+            )
+            check_env(env, skip_render_check=True)
+            rebuilt = env.spec.make()
+            assert isinstance(rebuilt, GeneStartWrapper) and rebuilt.generator is None
+            rebuilt.reset(seed=0)
+            assert rebuilt.generator.config["period"] == 50
+            # A given generator is rebuilt as a new one with its settings.
+            g = gene.Generator(2, period=7, seed=3)
+            env = GeneStartWrapper(
+                gymnasium.make("gene-test/PointMaze-v0"), get_state, set_state, generator=g
+            )
+            rebuilt = env.spec.make()
+            rebuilt.reset()
+            assert rebuilt.generator is not g and rebuilt.generator.config == g.config
+        finally:
+            del gymnasium.registry["gene-test/PointMaze-v0"]
 
 
 def test_a_trained_wrapper_still_gives_valid_observations():
