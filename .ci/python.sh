@@ -17,7 +17,7 @@ wheels="$CARGO_TARGET_DIR/wheels"
 rm -rf "$venv" "$wheels"
 python3 -m venv "$venv" ||
     { apt-get update && apt-get install -y python3-venv && python3 -m venv "$venv"; }
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check maturin numpy gymnasium pytest
+"$venv/bin/python" -m pip install --quiet --disable-pip-version-check maturin numpy gymnasium pytest mypy
 # PyO3's build script asks this interpreter for its version and ABI.
 export PYO3_PYTHON="$venv/bin/python"
 
@@ -34,4 +34,7 @@ import gene, sys
 assert "site-packages" in gene.__file__, f"gene imported from {gene.__file__}, not the wheel"
 print(f"gene from {gene.__file__} (Python {sys.version.split()[0]})")
 PY
+# The stubs against the compiled module, and the Python sources against the stubs.
+"$venv/bin/python" -m mypy.stubtest gene._gene
+"$venv/bin/python" -m mypy --strict --cache-dir "$CARGO_TARGET_DIR/mypy-cache" -p gene
 "$venv/bin/python" -m pytest -q -p no:cacheprovider .

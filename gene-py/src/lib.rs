@@ -71,9 +71,10 @@ pyo3::create_exception!(
     gene,
     ValidityCallbackError,
     GeneError,
-    "The validity callable raised (its exception is __cause__) or returned something without a \
-     truth value. The refit it was called from failed as a training failure does: the episode \
-     was recorded, the previous starts are kept and the next period retries."
+    "The validity callable raised an Exception (it is __cause__), e.g. from the truth value of \
+     what it returned. The refit it was called from failed as a training failure does: the \
+     episode was recorded, the previous starts are kept and the next period retries. (A \
+     KeyboardInterrupt or other BaseException propagates as it is.)"
 );
 pyo3::create_exception!(
     gene,
@@ -463,6 +464,13 @@ impl Generator {
         })?;
         let taken = slot.lock().map(|mut s| s.take()).unwrap_or(None);
         match (result, taken) {
+            // KeyboardInterrupt, SystemExit and the like pass through as they are.
+            (Err(err), Some(cause))
+                if err.is_instance_of::<ValidityCallbackError>(py)
+                    && !cause.is_instance_of::<PyException>(py) =>
+            {
+                Err(cause)
+            }
             (Err(err), Some(cause)) if err.is_instance_of::<ValidityCallbackError>(py) => {
                 let err = ValidityCallbackError::new_err(format!(
                     "the validity callable raised {cause}; the refit was abandoned (the \

@@ -147,3 +147,30 @@ def free(state: Any) -> bool:
 
 
 _LAYOUT = PointMaze()
+
+
+if __name__ == "__main__":
+    # Episodes until the greedy policy solves the maze, per seed, with GENE's starts (p = 0.8)
+    # and from the initial state only (p = 0), as in test_gymnasium.py:
+    #   python tests/point_maze.py --seeds 20 --budget 1500 [--output decoded]
+    import argparse
+
+    from gene.gymnasium import GeneStartWrapper
+
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--budget", type=int, default=1500)
+    parser.add_argument("--period", type=int, default=25)
+    parser.add_argument("--output", default="nearest-buffered")
+    parser.add_argument("--p", type=float, nargs="+", default=[0.8, 0.0])
+    args = parser.parse_args()
+    for p in args.p:
+        solved = []
+        for seed in range(args.seeds):
+            maze = PointMaze()
+            env = GeneStartWrapper(
+                maze, get_state, set_state, valid=maze.free, period=args.period, p=p,
+                output=args.output,
+            )
+            solved.append(q_learning(env, maze, args.budget, seed))
+        print(f"p = {p}: episodes to solve per seed (None: not within {args.budget}): {solved}")

@@ -321,10 +321,18 @@ def test_a_raising_validity_callable_fails_the_refit_cleanly():
     with pytest.raises(gene.ValidityCallbackError) as info:
         walk(g, 10, seed=2)
     assert isinstance(info.value.__cause__, ValueError)
+    # A KeyboardInterrupt (not an Exception) passes through as it is, the refit abandoned too.
+    def interrupt(state):
+        raise KeyboardInterrupt
+
+    g.set_validity(interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        walk(g, 10, seed=2)
+    assert g.stats.refits == 1
     # The next period retries with a working callable.
     g.set_validity(lambda s: True)
     walk(g, 10, seed=3)
-    assert g.stats.refits == 2 and g.last_refit.episode == 40
+    assert g.stats.refits == 2 and g.last_refit.episode == 50
 
 
 def test_a_reentrant_call_from_the_callback_is_refused_and_changes_nothing():

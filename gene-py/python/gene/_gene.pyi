@@ -1,12 +1,31 @@
 """Type stubs of gene's compiled module (gene-py/src/lib.rs); import from ``gene``."""
 
-from typing import Callable, Literal, final
+from typing import Callable, Literal, Self, final
 
 import numpy as np
 import numpy.typing as npt
 
+__all__ = [
+    "GeneError",
+    "Generator",
+    "InternalError",
+    "MAX_STATE_DIM",
+    "NoModelError",
+    "ReentrantCallError",
+    "RefitReport",
+    "Stats",
+    "TooManyRejectionsError",
+    "TrainingDivergedError",
+    "TrainingFailedError",
+    "ValidityCallbackError",
+    "_host_defaults",
+]
+
 MAX_STATE_DIM: int
 """Largest number of state components a Generator handles (64)."""
+
+def _host_defaults(state_dim: int) -> dict[str, int | float | str]:
+    """gene-host's default settings as Generator's keyword arguments (for the tests)."""
 
 class GeneError(Exception):
     """Base class of gene's errors (bad arguments raise ValueError or TypeError instead)."""
@@ -32,9 +51,9 @@ class ReentrantCallError(GeneError):
     or from another thread during a refit); nothing was done."""
 
 class ValidityCallbackError(GeneError):
-    """The validity callable raised (its exception is ``__cause__``). The refit failed as a
+    """The validity callable raised an Exception (it is ``__cause__``). The refit failed as a
     training failure does: the episode was recorded, the previous starts are kept and the next
-    period retries."""
+    period retries. (A KeyboardInterrupt or other BaseException propagates as it is.)"""
 
 class InternalError(GeneError):
     """A bug in gene (a Rust panic was caught). The Generator is unusable after it."""
@@ -123,8 +142,8 @@ class Generator:
     made while another runs raises ReentrantCallError.
     """
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         state_dim: int,
         period: int = 200,
         p: float = 0.8,
@@ -143,7 +162,7 @@ class Generator:
         vae_epochs: int = 3,
         vae_batch_size: int = 16,
         vae_kl_weight: float = 1e-3,
-    ) -> None:
+    ) -> Self:
         """A generator for states of ``state_dim`` components (1..=64).
 
         Args:
@@ -206,7 +225,9 @@ class Generator:
         environment's own initial state)."""
     def set_validity(self, valid: Callable[[npt.NDArray[np.float32]], bool]) -> None:
         """Check every decoded start state with ``valid(state) -> bool``; refused states are
-        counted and replaced. It runs inside ``end_episode``.
+        counted and replaced. It runs inside ``end_episode``; calls it makes on this generator
+        raise ReentrantCallError; if it raises, ``end_episode`` raises ValidityCallbackError
+        from it (a KeyboardInterrupt propagates as it is).
 
         Raises:
             TypeError: ``valid`` is not callable.

@@ -106,10 +106,12 @@ class GeneStartWrapper(
             **saved,
         )
         super().__init__(env)
-        for name, f in (("get_state", get_state), ("set_state", set_state)):
+        required: dict[str, object] = {"get_state": get_state, "set_state": set_state}
+        optional: dict[str, object] = {"success": success, "valid": valid}
+        for name, f in required.items():
             if not callable(f):
                 raise TypeError(f"{name} must be callable, got {type(f).__name__}")
-        for name, f in (("success", success), ("valid", valid)):
+        for name, f in optional.items():
             if f is not None and not callable(f):
                 raise TypeError(f"{name} must be callable or None, got {type(f).__name__}")
         if generator is not None:
