@@ -3,7 +3,7 @@
 The maze is a snake-shaped corridor on a 10 x 7 grid of 0.1-wide cells in the plane: the agent
 is a point, an action moves it 0.1 along one axis, a move into a wall or off the field is
 refused. Reward 1 and ``terminated`` on reaching the goal cell, else 0; ``truncated`` after
-``horizon`` steps. The shortest path from the start (top left) to the goal (bottom left) is 31
+``horizon`` steps. The shortest path from the start (top left) to the goal (bottom left) is 42
 moves, so a random walk of 60 steps essentially never reaches it.
 """
 
@@ -165,12 +165,23 @@ if __name__ == "__main__":
     parser.add_argument("--p", type=float, nargs="+", default=[0.8, 0.0])
     args = parser.parse_args()
     for p in args.p:
-        solved = []
+        solved, reached, refusal = [], 0, []
         for seed in range(args.seeds):
             maze = PointMaze()
+            successes = [0]
+
+            def success(obs: Any, reward: Any, terminated: bool, truncated: bool, info: Any) -> bool:
+                successes[0] += terminated
+                return terminated
+
             env = GeneStartWrapper(
-                maze, get_state, set_state, valid=maze.free, period=args.period, p=p,
+                maze, get_state, set_state, success, valid=maze.free, period=args.period, p=p,
                 output=args.output,
             )
             solved.append(q_learning(env, maze, args.budget, seed))
+            reached += successes[0] > 0
+            assert env.generator is not None
+            refusal.append(env.generator.stats.refusal_rate)
         print(f"p = {p}: episodes to solve per seed (None: not within {args.budget}): {solved}")
+        print(f"  runs that reached the goal while training: {reached} / {args.seeds}")
+        print(f"  refusal rate of decoded states: {min(refusal):.2f} to {max(refusal):.2f}")

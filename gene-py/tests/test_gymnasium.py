@@ -212,13 +212,43 @@ def test_generated_starts_make_the_sparse_maze_solvable():
     from the initial state only, no run reached the goal once in 1,500 episodes."""
     budget, seed = 1200, 0
     gene_maze, plain_maze = PointMaze(), PointMaze()
+    reached = []
+
+    def success(obs, reward, terminated, truncated, info):
+        reached.append(terminated)
+        return terminated
+
     with_gene = wrap(gene_maze, period=25, p=0.8, output="nearest-buffered")
-    initial_only = wrap(plain_maze, period=25, p=0.0, output="nearest-buffered")
+    initial_only = GeneStartWrapper(
+        plain_maze, get_state, set_state, success, valid=plain_maze.free,
+        period=25, p=0.0, output="nearest-buffered",
+    )
     solved_at = q_learning(with_gene, gene_maze, budget, seed)
     assert solved_at is not None, "GENE's starts did not make the maze solvable"
     assert with_gene.generator.stats.refits >= solved_at // 25 - 1
     assert q_learning(initial_only, plain_maze, budget, seed) is None
     # Nor did the initial-only run ever reach the goal while training.
-    assert initial_only.generator.stats.successful_buffered == 0
+    assert len(reached) == budget and not any(reached)
     # Its generator did run (refits on failed episodes only); it just never set a start.
     assert initial_only.generator.stats.refits == budget // 25
+
+
+def test_the_maze_is_as_documented():
+    # Breadth-first search over the maze's own dynamics: the shortest path is 42 moves, longer
+    # than a 60-step random walk reaches (the initial-only run above never reached the goal).
+    maze = PointMaze()
+    maze.reset(seed=0)
+    frontier, seen, depth = [maze.start], {maze.start}, 0
+    while frontier and maze.goal not in {(round(x, 2), round(y, 2)) for x, y in frontier}:
+        nxt = []
+        for x, y in frontier:
+            for a in range(4):
+                maze.set_state(np.array((x, y), np.float32))
+                obs, *_ = maze.step(a)
+                s = (round(float(obs[0]), 2), round(float(obs[1]), 2))
+                if s not in seen:
+                    seen.add(s)
+                    nxt.append(s)
+        frontier, depth = nxt, depth + 1
+    assert depth == 42
+    assert len(seen) == 10 * 4 + 3  # four open rows and three one-cell gaps
