@@ -22,6 +22,12 @@ python3 -m venv "$venv" ||
 export PYO3_PYTHON="$venv/bin/python"
 
 cargo fmt --manifest-path gene-py/Cargo.toml --check
+# gene-host without its `lab` (as for gene-ffi): none of the lab's crates may reach the wheel.
+lab_only='rapier3d|clap|anyhow|indicatif|png|font8x8|plotters'
+if cargo tree --manifest-path gene-py/Cargo.toml -e normal --prefix none | grep -E "^($lab_only) v"; then
+    echo "gene-py depends on the lab crates above: keep gene-host's default features off" >&2
+    exit 1
+fi
 cargo clippy --manifest-path gene-py/Cargo.toml --all-targets -- -D warnings
 
 (cd gene-py && "$venv/bin/maturin" build --release --interpreter "$venv/bin/python" --out "$wheels")
