@@ -20,7 +20,9 @@ use gene_host::vae::{VaeConfig, VaeError};
 use numpy::{
     AllowTypeChange, PyArray1, PyArray2, PyArrayLikeDyn, PyArrayMethods, PyUntypedArrayMethods,
 };
+use pyo3::PyTraverseError;
 use pyo3::exceptions::{PyException, PyTypeError, PyValueError};
+use pyo3::gc::PyVisit;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 use rand_core::SeedableRng;
@@ -223,6 +225,11 @@ fn _host_defaults(py: Python<'_>, state_dim: usize) -> PyResult<Bound<'_, PyDict
     config_dict(py, state_dim, &GeneConfig::default())
 }
 
+/// Lock `m`, also after a panic elsewhere poisoned it (what it guards is a plain value).
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 /// What the mutex guards.
 struct Inner {
     /// `Option` only because `Gene::with_validity` takes the loop by value.
@@ -282,6 +289,10 @@ struct Generator {
     state_dim: usize,
     config: GeneConfig,
     inner: Mutex<Inner>,
+    /// The validity callable, read by the loop's validity closure at each call. Held here,
+    /// outside the loop, so that Python's garbage collector sees it (`__traverse__`) and can
+    /// break a cycle through it (`__clear__`), e.g. a callable that refers to its generator.
+    validity: Arc<Mutex<Option<Py<PyAny>>>>,
 }
 
 impl Generator {
@@ -412,6 +423,7 @@ impl Generator {
                 callback_error: Arc::new(Mutex::new(None)),
                 broken: false,
             }),
+            validity: Arc::new(Mutex::new(None)),
         })
     }
 
@@ -462,7 +474,7 @@ impl Generator {
                 }
             }
         })?;
-        let taken = slot.lock().map(|mut s| s.take()).unwrap_or(None);
+        let taken = lock(&slot).take();
         match (result, taken) {
             // KeyboardInterrupt, SystemExit and the like pass through as they are.
             (Err(err), Some(cause))
@@ -520,18 +532,24 @@ impl Generator {
         }
         let mut inner = self.enter()?;
         let slot = Arc::clone(&inner.callback_error);
-        let callable: Py<PyAny> = valid.unbind();
+        let callable = Arc::clone(&self.validity);
         let check = move |s: &[f32]| -> bool {
             let verdict = Python::attach(|py| -> PyResult<bool> {
-                let state = PyArray1::from_slice(py, s);
-                callable.bind(py).call1((state,))?.is_truthy()
+                // A reference of its own: the lock is not held while Python runs.
+                let valid = lock(&callable).as_ref().map(|f| f.clone_ref(py));
+                match valid {
+                    Some(valid) => valid
+                        .bind(py)
+                        .call1((PyArray1::from_slice(py, s),))?
+                        .is_truthy(),
+                    // Cleared by the garbage collector (the generator is being destroyed).
+                    None => Ok(true),
+                }
             });
             match verdict {
                 Ok(ok) => ok,
                 Err(e) => {
-                    if let Ok(mut s) = slot.lock() {
-                        *s = Some(e);
-                    }
+                    *lock(&slot) = Some(e);
                     // Abandon the refit: the loop keeps its buffers and previous starts, as
                     // after a training failure (its state is only committed once generation
                     // returns). Caught in `end_episode`.
@@ -539,6 +557,7 @@ impl Generator {
                 }
             }
         };
+        *lock(&self.validity) = Some(valid.unbind());
         let Some(gene) = inner.gene.take() else {
             return Err(InternalError::new_err(
                 "this Generator is unusable after an internal error",
@@ -611,6 +630,19 @@ impl Generator {
             train_seconds: r.times.train.as_secs_f64(),
             total_seconds: r.times.total().as_secs_f64(),
         }))
+    }
+
+    fn __traverse__(&self, visit: PyVisit<'_>) -> Result<(), PyTraverseError> {
+        // Never blocks: a callable being replaced right now is visited next time.
+        if let Ok(valid) = self.validity.try_lock() {
+            visit.call(&*valid)?;
+        }
+        Ok(())
+    }
+
+    fn __clear__(&self) {
+        let valid = lock(&self.validity).take();
+        drop(valid);
     }
 
     fn __repr__(&self) -> String {

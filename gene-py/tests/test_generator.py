@@ -395,3 +395,23 @@ def test_the_gil_is_released_during_a_refit():
     assert done == [None]
     assert busy > 0
     assert g.stats.refits == 1
+
+
+def test_a_validity_callable_that_refers_to_its_generator_is_collected():
+    import gc
+    import weakref
+
+    def make() -> weakref.ref:
+        g = gene.Generator(2, period=5)
+
+        def valid(state):  # refers to g: a cycle g -> valid -> g
+            return g.state_dim == 2
+
+        g.set_validity(valid)
+        walk(g, 5, seed=0)
+        assert g.stats.checked > 0
+        return weakref.ref(valid)
+
+    ref = make()
+    gc.collect()
+    assert ref() is None
