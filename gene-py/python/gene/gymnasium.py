@@ -74,8 +74,8 @@ class GeneStartWrapper(
     arguments, so ``env.spec.make()`` rebuilds it, with a new generator of the same settings.
 
     A refit that fails (``gene.TrainingFailedError`` and the other ``gene.GeneError``\\s)
-    raises from the ``step`` that ended the episode, after the episode was recorded; the
-    wrapper stays usable.
+    raises from the ``step`` that ended the episode (or the ``reset`` that cut it short), after
+    the episode was recorded; the wrapper stays usable.
     """
 
     def __init__(
