@@ -3,22 +3,55 @@
 //! scheduler and summarised together), then a summary CSV and the paper's figures.
 //!
 //! A run's directory is `{env}__{method}__{seed}` plus `__p{p}` for methods that take `p`
-//! (every method but `none`, `rnd` and `her`); a directory that already holds a `result.json` is not run again,
-//! so an interrupted sweep resumes where it stopped.
+//! (every method but `none`, `rnd` and `her`).
+//!
+//! # Resuming, and many writers
+//! - A run is done when its directory holds a complete record
+//!   ([`RunRecord::read_verified`]: `result.json`, written last, lists every other file with
+//!   its size and digest). A run without one is run (again) from scratch.
+//! - A run whose `result.json` was made with other settings (any field of its [`RunSpec`]:
+//!   budget, `p`, `k`, loop settings, ...) is never reused nor overwritten: [`prepare`]
+//!   refuses the sweep with [`SweepError::OtherSettings`], naming the run and the field.
+//! - Each run writes only its own directory, under an exclusive lock on `{dir}/lock`
+//!   ([`std::fs::File::try_lock`], `flock(2)`: released by the kernel when its process dies,
+//!   so a killed run never blocks a resume). A run locked by another process is skipped
+//!   ([`RunStatus::Busy`]), so two processes (two array tasks, a resubmitted job, a local
+//!   sweep beside a cluster's) never run the same run at once. Shards partition the runs in any
+//!   case (`index % N == I`).
+//! - `sweep.json` records the sweep's [`SweepSpec`], so `gene sweep --summarise DIR` knows
+//!   which runs belong to it; [`summarize`] builds the summary from the complete runs and lists
+//!   the missing ones.
+//! - `summary.csv` holds only what the settings and seeds determine (byte for byte the same
+//!   however the runs were scheduled, interrupted and resumed); the measured wall times and
+//!   time shares are in `timings.csv` and `summary.md`.
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
+use serde::{Deserialize, Serialize};
+
+use crate::experiment::record::{is_temporary, write_file};
 use crate::experiment::{
     CurveRow, EnvKind, MethodKind, OutputError, RefitsRecord, RunError, RunRecord, RunSpec,
     execute, read_curve, write_results,
 };
 use crate::plot::{Bounds, Chart, Series, moving_average};
 
+/// The largest sweep [`SweepSpec::validate`] accepts, in runs (a guard against a typo such as
+/// `--seeds 5000000000` allocating the list of runs).
+pub const MAX_RUNS: usize = 100_000;
+
+/// The file in a sweep's output directory that records its [`SweepSpec`].
+pub const SWEEP_FILE: &str = "sweep.json";
+
+/// The version of [`SWEEP_FILE`] this build writes and reads.
+pub const SWEEP_VERSION: u32 = 1;
+
 /// What to sweep.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SweepSpec {
     /// The environments (one per agent count for Cooperative Navigation).
     pub envs: Vec<EnvKind>,
@@ -43,9 +76,165 @@ pub struct SweepRun {
     pub spec: RunSpec,
 }
 
+/// A setting that no run could use, found before anything is written.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum SpecError {
+    /// `p` outside `[0, 1]` (or NaN).
+    #[error("p = {0} is outside [0, 1]")]
+    P(f64),
+    /// An encoding dimension GENE cannot have.
+    #[error("k = {0} is outside 1..={max}", max = gene_core::shape::MAX_LATENT_DIM)]
+    K(usize),
+    /// A budget of no episodes.
+    #[error("a budget of 0 training episodes runs nothing (max-episodes must be at least 1)")]
+    NoEpisodes,
+    /// A sweep of no seeds.
+    #[error("a sweep of 0 seeds runs nothing (seeds must be at least 1)")]
+    NoSeeds,
+    /// An empty list.
+    #[error("no {0} to sweep")]
+    Empty(&'static str),
+    /// A value listed twice: two runs would share one directory.
+    #[error("{what} `{value}` is listed twice (its runs would share one directory)")]
+    Twice {
+        /// Which list.
+        what: &'static str,
+        /// The value.
+        value: String,
+    },
+    /// More runs than [`MAX_RUNS`].
+    #[error("{0} runs: more than {MAX_RUNS}")]
+    TooMany(u128),
+    /// A method the environment cannot run.
+    #[error("{0}")]
+    Unsupported(String),
+    /// A Slurm option (see [`SlurmOptions`]) Slurm would not take.
+    #[error("{0}")]
+    Slurm(String),
+}
+
+/// Errors of a sweep's bookkeeping (the runs' own errors are reported per run).
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SweepError {
+    /// A setting no run could use.
+    #[error(transparent)]
+    Spec(#[from] SpecError),
+    /// A run directory holds a run made with other settings than this sweep's.
+    #[error(
+        "{}: made with {field} = {found}, this sweep has {field} = {wanted}; \
+         use another output directory, or delete that run's directory to run it again",
+        dir.display()
+    )]
+    OtherSettings {
+        /// The run's directory.
+        dir: PathBuf,
+        /// The first setting that differs (`loop_config.max_episodes`, `p`, `k`, ...).
+        field: String,
+        /// Its value in the run's `result.json`.
+        found: String,
+        /// Its value in this sweep.
+        wanted: String,
+    },
+    /// Reading or writing records.
+    #[error(transparent)]
+    Output(#[from] OutputError),
+}
+
+/// Checks the settings of one run: `p` in `[0, 1]`, `k` in `1..=8`, a budget of at least one
+/// episode, a method the environment can run.
+pub fn check_run_spec(spec: &RunSpec) -> Result<(), SpecError> {
+    if !(0.0..=1.0).contains(&spec.p) {
+        return Err(SpecError::P(spec.p));
+    }
+    if !(1..=gene_core::shape::MAX_LATENT_DIM).contains(&spec.k) {
+        return Err(SpecError::K(spec.k));
+    }
+    if spec.loop_config.max_episodes == 0 {
+        return Err(SpecError::NoEpisodes);
+    }
+    if let Some(why) = spec.method.unsupported_on(spec.env) {
+        return Err(SpecError::Unsupported(why));
+    }
+    Ok(())
+}
+
+/// The first element of `xs` that appears twice, if any.
+fn repeated<T: PartialEq>(xs: &[T]) -> Option<&T> {
+    xs.iter()
+        .enumerate()
+        .find(|(i, x)| xs[..*i].contains(x))
+        .map(|(_, x)| x)
+}
+
 impl SweepSpec {
+    /// Checks the sweep before anything runs or is written: at least one environment, method,
+    /// seed and (when a method takes it) `p`, none listed twice, at most [`MAX_RUNS`] runs, and
+    /// every run's settings ([`check_run_spec`]).
+    pub fn validate(&self) -> Result<(), SpecError> {
+        if self.envs.is_empty() {
+            return Err(SpecError::Empty("environments"));
+        }
+        if self.methods.is_empty() {
+            return Err(SpecError::Empty("methods"));
+        }
+        if self.seeds == 0 {
+            return Err(SpecError::NoSeeds);
+        }
+        let takes_p = self.methods.iter().any(|m| m.uses_p());
+        if takes_p && self.ps.is_empty() {
+            return Err(SpecError::Empty("values of p"));
+        }
+        if let Some(e) = repeated(&self.envs) {
+            let value = match e.agents() {
+                Some(n) => format!("{} with {n} agents", e.name()),
+                None => e.name().to_string(),
+            };
+            return Err(SpecError::Twice {
+                what: "environment",
+                value,
+            });
+        }
+        if let Some(m) = repeated(&self.methods) {
+            return Err(SpecError::Twice {
+                what: "method",
+                value: m.name().to_string(),
+            });
+        }
+        if let Some(p) = self.ps.iter().find(|p| !(0.0..=1.0).contains(*p)) {
+            return Err(SpecError::P(*p));
+        }
+        if takes_p && let Some(p) = repeated(&self.ps) {
+            return Err(SpecError::Twice {
+                what: "p",
+                value: p.to_string(),
+            });
+        }
+        if self.max_episodes == Some(0) {
+            return Err(SpecError::NoEpisodes);
+        }
+        if let Some(k) = self
+            .k
+            .filter(|k| !(1..=gene_core::shape::MAX_LATENT_DIM).contains(k))
+        {
+            return Err(SpecError::K(k));
+        }
+        let per_seed: u128 = self
+            .methods
+            .iter()
+            .map(|m| if m.uses_p() { self.ps.len() as u128 } else { 1 })
+            .sum();
+        let runs = per_seed * self.envs.len() as u128 * u128::from(self.seeds);
+        if runs > MAX_RUNS as u128 {
+            return Err(SpecError::TooMany(runs));
+        }
+        self.runs().iter().try_for_each(|r| check_run_spec(&r.spec))
+    }
+
     /// Every run, in a fixed order (environment, method, p, seed). Methods that do not take
-    /// `p` (`none`, `rnd`, `her`) run once per seed.
+    /// `p` (`none`, `rnd`, `her`) run once per seed. Call [`SweepSpec::validate`] first: the
+    /// list of an unchecked spec can be too long to hold.
     pub fn runs(&self) -> Vec<SweepRun> {
         let mut out = Vec::new();
         for &env in &self.envs {
@@ -81,29 +270,214 @@ impl SweepSpec {
         }
         out
     }
+
+    /// The `gene sweep` arguments that give this sweep (`--env ... --k K`, without `--out`,
+    /// `--jobs` or `--shard`).
+    pub fn cli_args(&self) -> Vec<String> {
+        let join = |xs: Vec<String>| xs.join(",");
+        let mut a = vec!["--env".to_string(), self.envs[0].name().to_string()];
+        let agents: Vec<String> = self
+            .envs
+            .iter()
+            .filter_map(|e| e.agents().map(|n| n.to_string()))
+            .collect();
+        if !agents.is_empty() {
+            a.extend(["--agents".into(), join(agents)]);
+        }
+        let methods = self.methods.iter().map(|m| m.name().to_string()).collect();
+        a.extend(["--methods".into(), join(methods)]);
+        a.extend(["--seeds".into(), self.seeds.to_string()]);
+        if !self.ps.is_empty() {
+            a.extend([
+                "--p".into(),
+                join(self.ps.iter().map(|p| p.to_string()).collect()),
+            ]);
+        }
+        if let Some(n) = self.max_episodes {
+            a.extend(["--max-episodes".into(), n.to_string()]);
+        }
+        if let Some(k) = self.k {
+            a.extend(["--k".into(), k.to_string()]);
+        }
+        a
+    }
 }
 
-/// Runs `runs` (those of shard `shard.0` of `shard.1`: index `% shard.1 == shard.0`) on
-/// `jobs` threads, writing each into `out/{dir}`; skips directories that already hold a
-/// `result.json`. `done` is called after each run (from worker threads) with its directory
-/// and outcome. Returns the runs that failed, with their errors.
+/// `sweep.json`: the sweep a directory holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SweepRecord {
+    /// [`SWEEP_VERSION`].
+    version: u32,
+    /// What was swept.
+    spec: SweepSpec,
+}
+
+/// Reads `out/sweep.json`: the sweep last prepared in `out`.
+pub fn read_sweep(out: &Path) -> Result<SweepSpec, OutputError> {
+    let path = out.join(SWEEP_FILE);
+    let text = crate::experiment::record::read_file(&path)?;
+    let record: SweepRecord = serde_json::from_str(&text).map_err(|e| OutputError::Format {
+        path: path.clone(),
+        message: format!(
+            "{} sweep record: {e}",
+            if e.is_eof() { "truncated" } else { "malformed" }
+        ),
+    })?;
+    if record.version != SWEEP_VERSION {
+        return Err(OutputError::Format {
+            path,
+            message: format!(
+                "field `version`: {}, this build reads {SWEEP_VERSION}",
+                record.version
+            ),
+        });
+    }
+    Ok(record.spec)
+}
+
+/// The first field (a dotted path such as `loop_config.max_episodes`) where `found` and
+/// `wanted` differ, with both values; `None` when they are equal.
+fn first_difference(
+    found: &serde_json::Value,
+    wanted: &serde_json::Value,
+    at: &str,
+) -> Option<(String, String, String)> {
+    use serde_json::Value;
+    match (found, wanted) {
+        (Value::Object(f), Value::Object(w)) => {
+            let keys = w.keys().chain(f.keys().filter(|k| !w.contains_key(*k)));
+            for key in keys {
+                let path = if at.is_empty() {
+                    key.clone()
+                } else {
+                    format!("{at}.{key}")
+                };
+                let (fv, wv) = (
+                    f.get(key).unwrap_or(&Value::Null),
+                    w.get(key).unwrap_or(&Value::Null),
+                );
+                if let Some(d) = first_difference(fv, wv, &path) {
+                    return Some(d);
+                }
+            }
+            None
+        }
+        _ if found == wanted => None,
+        _ => Some((at.to_string(), found.to_string(), wanted.to_string())),
+    }
+}
+
+/// The state of one run's directory.
+#[derive(Debug)]
+pub enum RunState {
+    /// No `result.json`: never run, or interrupted.
+    Missing,
+    /// A `result.json` of this run's settings that is not a complete run (another version,
+    /// cut or changed files): to be run again.
+    Incomplete(OutputError),
+    /// A complete run of these settings.
+    Complete(Box<RunRecord>),
+}
+
+/// What `dir` holds of `spec`'s run; [`SweepError::OtherSettings`] if its `result.json` was made
+/// with other settings.
+pub fn run_state(dir: &Path, spec: &RunSpec) -> Result<RunState, SweepError> {
+    let record = match RunRecord::read(dir) {
+        Ok(r) => r,
+        Err(OutputError::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => {
+            return Ok(RunState::Missing);
+        }
+        Err(e) => return Ok(RunState::Incomplete(e)),
+    };
+    if record.config != *spec {
+        let value = |s: &RunSpec| serde_json::to_value(s).unwrap_or_default();
+        let (field, found, wanted) = first_difference(&value(&record.config), &value(spec), "")
+            .unwrap_or_else(|| {
+                (
+                    "config".into(),
+                    format!("{:?}", record.config),
+                    format!("{spec:?}"),
+                )
+            });
+        return Err(SweepError::OtherSettings {
+            dir: dir.to_path_buf(),
+            field,
+            found,
+            wanted,
+        });
+    }
+    Ok(match record.verify(dir) {
+        Ok(()) => RunState::Complete(Box::new(record)),
+        Err(e) => RunState::Incomplete(e),
+    })
+}
+
+/// Gets `out` ready for `spec`'s runs: checks the spec, refuses if any run's directory holds
+/// a run of other settings ([`SweepError::OtherSettings`]), and writes `out/sweep.json`.
+/// Runs nothing.
+pub fn prepare(out: &Path, spec: &SweepSpec) -> Result<Vec<SweepRun>, SweepError> {
+    spec.validate()?;
+    let runs = spec.runs();
+    for run in &runs {
+        run_state(&out.join(&run.dir), &run.spec)?;
+    }
+    std::fs::create_dir_all(out).map_err(|source| OutputError::Io {
+        path: out.to_path_buf(),
+        source,
+    })?;
+    let record = SweepRecord {
+        version: SWEEP_VERSION,
+        spec: spec.clone(),
+    };
+    let json = serde_json::to_vec_pretty(&record).expect("a sweep spec always serialises");
+    write_file(&out.join(SWEEP_FILE), &json)?;
+    Ok(runs)
+}
+
+/// What [`run_all`] did with one run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunStatus {
+    /// Trained and written now.
+    Ran {
+        /// Whether it solved its task.
+        solved: bool,
+    },
+    /// Already complete: read back, not run.
+    Done {
+        /// Whether it solved its task.
+        solved: bool,
+    },
+    /// Another process holds its lock (it is running there): skipped.
+    Busy,
+}
+
+/// The indices of `runs` that shard `shard.0` of `shard.1` runs (`index % shard.1 == shard.0`).
+pub fn shard_of(runs: &[SweepRun], shard: (usize, usize)) -> Vec<&SweepRun> {
+    runs.iter()
+        .enumerate()
+        .filter(|(i, _)| shard.1 > 0 && i % shard.1 == shard.0)
+        .map(|(_, r)| r)
+        .collect()
+}
+
+/// Runs `runs` (those of shard `shard.0` of `shard.1`, see [`shard_of`]) on `jobs` threads
+/// (at most one per run), writing each into `out/{dir}` under its lock; complete runs are read
+/// back, not run, and runs locked by another process skipped (see the module docs). `done` is
+/// called after each run (from worker threads) with its directory and outcome. Returns the
+/// runs that failed, with their errors.
 pub fn run_all(
     runs: &[SweepRun],
     out: &Path,
     jobs: usize,
     shard: (usize, usize),
-    done: &(dyn Fn(&SweepRun, &Result<bool, String>) + Sync),
+    done: &(dyn Fn(&SweepRun, &Result<RunStatus, String>) + Sync),
 ) -> Vec<(String, String)> {
-    let mine: Vec<&SweepRun> = runs
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| shard.1 > 0 && i % shard.1 == shard.0)
-        .map(|(_, r)| r)
-        .collect();
+    let mine = shard_of(runs, shard);
     let next = AtomicUsize::new(0);
     let failures = Mutex::new(Vec::new());
     std::thread::scope(|scope| {
-        for _ in 0..jobs.max(1) {
+        for _ in 0..jobs.clamp(1, mine.len().max(1)) {
             scope.spawn(|| {
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
@@ -120,23 +494,55 @@ pub fn run_all(
             });
         }
     });
-    failures.into_inner().unwrap_or_else(|p| p.into_inner())
+    let mut failures = failures.into_inner().unwrap_or_else(|p| p.into_inner());
+    failures.sort();
+    failures
 }
 
-/// One run into `out/{dir}`: `Ok(solved)`; an existing `result.json` is read, not rerun.
-fn run_one(run: &SweepRun, out: &Path) -> Result<bool, String> {
+/// The lock file of a run directory (see the module docs).
+pub const LOCK_FILE: &str = "lock";
+
+/// One run into `out/{dir}`, under its lock.
+fn run_one(run: &SweepRun, out: &Path) -> Result<RunStatus, String> {
     let dir = out.join(&run.dir);
-    if let Ok(row) = SummaryRow::read(&dir) {
-        return Ok(row.solved);
+    let at = |e: std::io::Error| format!("{}: {e}", dir.display());
+    std::fs::create_dir_all(&dir).map_err(at)?;
+    let lock = std::fs::File::options()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(dir.join(LOCK_FILE))
+        .map_err(at)?;
+    match lock.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => return Ok(RunStatus::Busy),
+        Err(std::fs::TryLockError::Error(e)) => return Err(at(e)),
     }
-    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    match run_state(&dir, &run.spec).map_err(|e| e.to_string())? {
+        RunState::Complete(record) => {
+            return Ok(RunStatus::Done {
+                solved: record.solved,
+            });
+        }
+        RunState::Missing | RunState::Incomplete(_) => {}
+    }
+    // Temporary files of a writer that was killed (we hold the lock: it is gone).
+    for entry in std::fs::read_dir(&dir).map_err(at)? {
+        let entry = entry.map_err(at)?;
+        if is_temporary(&entry.file_name().to_string_lossy()) {
+            std::fs::remove_file(entry.path()).map_err(at)?;
+        }
+    }
     let started = Instant::now();
     let result = execute(&run.spec, &mut |_, _, _| {}).map_err(|e: RunError| e.to_string())?;
     write_results(&dir, &run.spec, &result, started.elapsed()).map_err(|e| e.to_string())?;
-    Ok(result.outcome.episodes_to_solve.is_some())
+    drop(lock);
+    Ok(RunStatus::Ran {
+        solved: result.outcome.episodes_to_solve.is_some(),
+    })
 }
 
-/// One line of `summary.csv`, read back from a run's `result.json`.
+/// One line of `summary.csv` (and of `timings.csv`), from a run's `result.json`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SummaryRow {
     /// The run's directory name.
@@ -168,15 +574,11 @@ pub struct SummaryRow {
 }
 
 impl SummaryRow {
-    /// Reads `dir/result.json` ([`RunRecord`]).
-    pub fn read(dir: &Path) -> Result<Self, OutputError> {
-        let r = RunRecord::read(dir)?;
+    /// The row of the run in directory `dir` (its name) with record `r`.
+    pub fn new(dir: &str, r: &RunRecord) -> Self {
         let share = r.time_split_share;
-        Ok(Self {
-            dir: dir
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default(),
+        Self {
+            dir: dir.to_string(),
             env: r.config.env.name().to_string(),
             agents: r.config.env.agents().unwrap_or(1),
             method: r.config.method.name().to_string(),
@@ -189,7 +591,17 @@ impl SummaryRow {
             time_share: [share.interaction, share.rl_update, share.generator],
             refusal_rate: r.generator_refusal_rate,
             refit_successful: r.refits.iter().map(|f| f.successful).collect(),
-        })
+        }
+    }
+
+    /// Reads the complete run in `dir` ([`RunRecord::read_verified`]).
+    pub fn read(dir: &Path) -> Result<Self, OutputError> {
+        let r = RunRecord::read_verified(dir)?;
+        let name = dir
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        Ok(Self::new(&name, &r))
     }
 
     /// Episodes to solve, an unsolved run counting as its whole budget (a lower bound).
@@ -198,24 +610,44 @@ impl SummaryRow {
     }
 }
 
-/// The rows of every run of `runs` that has a `result.json` under `out` (missing ones are
-/// skipped: a shard's summary covers what has run).
-pub fn summarize(runs: &[SweepRun], out: &Path) -> Vec<SummaryRow> {
-    runs.iter()
-        .filter_map(|r| SummaryRow::read(&out.join(&r.dir)).ok())
-        .collect()
+/// A sweep's complete runs, and the ones it lacks.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Summary {
+    /// One row per complete run, in the sweep's order.
+    pub rows: Vec<SummaryRow>,
+    /// The directories of the runs without a `result.json` (not run yet, running, or
+    /// interrupted), in the sweep's order.
+    pub missing: Vec<String>,
 }
 
-/// `summary.csv`: one line per run.
+/// The summary of `runs` under `out`: every complete run's row, and the runs without a
+/// `result.json` as missing. A `result.json` that is there but wrong (garbage, cut, another
+/// version, files that differ from it, other settings) is an error naming the file and field:
+/// a summary never silently leaves out a run it has a record of.
+pub fn summarize(runs: &[SweepRun], out: &Path) -> Result<Summary, SweepError> {
+    let mut summary = Summary {
+        rows: Vec::new(),
+        missing: Vec::new(),
+    };
+    for run in runs {
+        match run_state(&out.join(&run.dir), &run.spec)? {
+            RunState::Missing => summary.missing.push(run.dir.clone()),
+            RunState::Incomplete(e) => return Err(e.into()),
+            RunState::Complete(record) => summary.rows.push(SummaryRow::new(&run.dir, &record)),
+        }
+    }
+    Ok(summary)
+}
+
+/// `summary.csv`: one line per run, only what the settings and seeds determine (see
+/// [`timings_csv`] for the wall times).
 pub fn summary_csv(rows: &[SummaryRow]) -> String {
-    let mut s = String::from(
-        "dir,env,agents,method,p,seed,solved,episodes_to_solve,budget,wall_time_s,\
-         interaction_share,rl_update_share,generator_share,refusal_rate\n",
-    );
+    let mut s =
+        String::from("dir,env,agents,method,p,seed,solved,episodes_to_solve,budget,refusal_rate\n");
     for r in rows {
         let opt = |x: Option<String>| x.unwrap_or_default();
         s += &format!(
-            "{},{},{},{},{},{},{},{},{},{:.3},{:.4},{:.4},{:.4},{}\n",
+            "{},{},{},{},{},{},{},{},{},{}\n",
             r.dir,
             r.env,
             r.agents,
@@ -225,14 +657,59 @@ pub fn summary_csv(rows: &[SummaryRow]) -> String {
             u8::from(r.solved),
             opt(r.episodes_to_solve.map(|n| n.to_string())),
             r.budget,
-            r.wall_time_s,
-            r.time_share[0],
-            r.time_share[1],
-            r.time_share[2],
             opt(r.refusal_rate.map(|x| format!("{x:.4}"))),
         );
     }
     s
+}
+
+/// `timings.csv`: per run, the measured wall time and the shares of interaction, RL updates
+/// and the generator (paper Table 1); these vary from machine to machine and run to run.
+pub fn timings_csv(rows: &[SummaryRow]) -> String {
+    let mut s = String::from("dir,wall_time_s,interaction_share,rl_update_share,generator_share\n");
+    for r in rows {
+        s += &format!(
+            "{},{:.3},{:.4},{:.4},{:.4}\n",
+            r.dir, r.wall_time_s, r.time_share[0], r.time_share[1], r.time_share[2],
+        );
+    }
+    s
+}
+
+/// Writes `summary`'s files into `out` (each atomically): `summary.csv`, `timings.csv`,
+/// `summary.md` (with the missing runs listed under the table), on the Maze
+/// `start_distances.csv`, and the figures of [`plot_sweep`]. Returns what it wrote.
+pub fn write_summary(
+    out: &Path,
+    spec: &SweepSpec,
+    summary: &Summary,
+) -> Result<Vec<PathBuf>, OutputError> {
+    let rows = &summary.rows;
+    let mut written = Vec::new();
+    let mut write = |name: &str, text: String| {
+        let path = out.join(name);
+        write_file(&path, text.as_bytes())?;
+        written.push(path);
+        Ok::<_, OutputError>(())
+    };
+    write("summary.csv", summary_csv(rows))?;
+    write("timings.csv", timings_csv(rows))?;
+    let mut table = summary_table(rows);
+    if !summary.missing.is_empty() {
+        table += &format!(
+            "\n{} of {} runs missing (no complete record yet): {}\n",
+            summary.missing.len(),
+            summary.missing.len() + rows.len(),
+            summary.missing.join(", ")
+        );
+    }
+    write("summary.md", table)?;
+    let distances = start_distances(out, rows)?;
+    if !distances.is_empty() {
+        write("start_distances.csv", start_distances_csv(&distances))?;
+    }
+    written.extend(plot_sweep(out, spec, rows, &distances)?);
+    Ok(written)
 }
 
 /// Mean and sample standard deviation (0 for fewer than two values).
@@ -668,6 +1145,145 @@ pub fn start_distances_csv(rows: &[StartDistance]) -> String {
     s
 }
 
+/// The `sbatch` settings of [`slurm_script`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SlurmOptions {
+    /// Array tasks, one shard each (`--shard $SLURM_ARRAY_TASK_ID/tasks`); at most the number
+    /// of runs.
+    pub tasks: usize,
+    /// CPUs per task (`--cpus-per-task`); each task runs this many runs at once (`--jobs`).
+    pub cpus_per_task: usize,
+    /// Time limit per task in one of Slurm's forms (`MM`, `MM:SS`, `HH:MM:SS`, `D-HH`,
+    /// `D-HH:MM`, `D-HH:MM:SS`).
+    pub time: String,
+    /// `--output` of each task: a path, with Slurm's `%A` (array job) and `%a` (task).
+    pub output: PathBuf,
+    /// `--partition`, if not the cluster's default.
+    pub partition: Option<String>,
+    /// `--job-name`.
+    pub job_name: String,
+}
+
+/// Whether `t` is a Slurm time limit (`MM`, `MM:SS`, `HH:MM:SS`, `D-HH`, `D-HH:MM`,
+/// `D-HH:MM:SS`) that is not zero.
+fn is_slurm_time(t: &str) -> bool {
+    let digits = |s: &str| !s.is_empty() && s.len() <= 6 && s.bytes().all(|b| b.is_ascii_digit());
+    let (days, rest) = match t.split_once('-') {
+        Some((d, rest)) => (Some(d), rest),
+        None => (None, t),
+    };
+    let parts: Vec<&str> = rest.split(':').collect();
+    let shape = match days {
+        Some(d) => digits(d) && (1..=3).contains(&parts.len()),
+        None => (1..=3).contains(&parts.len()),
+    };
+    shape && parts.iter().all(|p| digits(p)) && t.bytes().any(|b| b.is_ascii_digit() && b != b'0')
+}
+
+/// `s` quoted for a POSIX shell.
+fn shell_quote(s: &str) -> String {
+    format!("'{}'", s.replace('\'', r"'\''"))
+}
+
+/// An `sbatch` job-array script for `spec`'s runs into `out` (an absolute path on a
+/// filesystem every node sees), run with the `gene` binary at `gene`: task `I` of `tasks`
+/// runs `gene sweep ... --shard I/tasks --jobs $SLURM_CPUS_PER_TASK --out out --quiet`.
+/// Options given to `sbatch` on its command line override the script's.
+pub fn slurm_script(
+    gene: &Path,
+    out: &Path,
+    spec: &SweepSpec,
+    o: &SlurmOptions,
+) -> Result<String, SpecError> {
+    let bad = |m: String| Err(SpecError::Slurm(m));
+    spec.validate()?;
+    let runs = spec.runs().len();
+    if o.tasks == 0 || o.tasks > runs {
+        return bad(format!(
+            "--tasks {}: a sweep of {runs} runs takes 1..={runs} array tasks",
+            o.tasks
+        ));
+    }
+    if !(1..=4096).contains(&o.cpus_per_task) {
+        return bad(format!(
+            "--cpus-per-task {}: expected 1..=4096",
+            o.cpus_per_task
+        ));
+    }
+    if !is_slurm_time(&o.time) {
+        return bad(format!(
+            "--time `{}`: expected a non-zero Slurm time limit (MM, MM:SS, HH:MM:SS, D-HH, D-HH:MM or D-HH:MM:SS)",
+            o.time
+        ));
+    }
+    let plain = |s: &str| {
+        !s.is_empty()
+            && s.bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b"_.-".contains(&b))
+    };
+    if !plain(&o.job_name) {
+        return bad(format!(
+            "--job-name `{}`: use letters, digits, `_`, `.` and `-`",
+            o.job_name
+        ));
+    }
+    if let Some(p) = o.partition.as_deref().filter(|p| !plain(p)) {
+        return bad(format!(
+            "--partition `{p}`: use letters, digits, `_`, `.` and `-`"
+        ));
+    }
+    // `#SBATCH` lines are not parsed by a shell: paths there must not need quoting.
+    let path_text = |what: &str, p: &Path| match p.to_str() {
+        Some(s)
+            if p.is_absolute()
+                && !s
+                    .bytes()
+                    .any(|b| b.is_ascii_whitespace() || b.is_ascii_control())
+                && !s.contains(['"', '\'', '\\']) =>
+        {
+            Ok(s.to_string())
+        }
+        _ => Err(SpecError::Slurm(format!(
+            "{what} `{}`: give an absolute path without spaces, quotes or control characters",
+            p.display()
+        ))),
+    };
+    let output = path_text("--slurm-output", &o.output)?;
+    let out_text = path_text("--out", out)?;
+    let gene_text = path_text("the gene binary", gene)?;
+    let mut s = format!(
+        "#!/bin/bash\n\
+         # A Slurm job array written by `gene sweep --emit slurm`: task I of {tasks} runs shard\n\
+         # I/{tasks} of the sweep into {out_text}; when every task has finished, summarise with\n\
+         #   {gene_text} sweep --summarise {out_text}\n\
+         #SBATCH --job-name={name}\n\
+         #SBATCH --array=0-{last}\n\
+         #SBATCH --nodes=1\n\
+         #SBATCH --ntasks=1\n\
+         #SBATCH --cpus-per-task={cpus}\n\
+         #SBATCH --time={time}\n\
+         #SBATCH --output={output}\n",
+        tasks = o.tasks,
+        name = o.job_name,
+        last = o.tasks - 1,
+        cpus = o.cpus_per_task,
+        time = o.time,
+    );
+    if let Some(p) = &o.partition {
+        s += &format!("#SBATCH --partition={p}\n");
+    }
+    let args: Vec<String> = spec.cli_args().iter().map(|a| shell_quote(a)).collect();
+    s += &format!(
+        "set -eu\n\
+         exec {gene} sweep {args} --out {out} \\\n    \
+         --shard \"$SLURM_ARRAY_TASK_ID/{tasks}\" --jobs \"${{SLURM_CPUS_PER_TASK:-1}}\" --quiet\n",
+        gene = shell_quote(&gene_text),
+        args = args.join(" "),
+        out = shell_quote(&out_text),
+        tasks = o.tasks,
+    );
+    Ok(s)
+}
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -681,6 +1297,26 @@ mod tests {
             max_episodes: Some(3),
             k: None,
         }
+    }
+
+    fn temp_dir(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("gene-sweep-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        dir
+    }
+
+    /// Runs `runs` under `out` on one thread; the status of each, by directory.
+    fn statuses(runs: &[SweepRun], out: &Path) -> Vec<(String, RunStatus)> {
+        let seen = Mutex::new(Vec::new());
+        let failures = run_all(runs, out, 1, (0, 1), &|r, res| {
+            seen.lock()
+                .unwrap()
+                .push((r.dir.clone(), res.clone().unwrap()));
+        });
+        assert!(failures.is_empty(), "{failures:?}");
+        let mut seen = seen.into_inner().unwrap();
+        seen.sort_by(|a, b| a.0.cmp(&b.0));
+        seen
     }
 
     #[test]
@@ -703,13 +1339,89 @@ mod tests {
     }
 
     #[test]
+    fn a_spec_no_run_could_use_is_refused_before_anything_is_written() {
+        let with = |f: &dyn Fn(&mut SweepSpec)| {
+            let mut s = spec();
+            f(&mut s);
+            s.validate()
+        };
+        assert_eq!(with(&|_| {}), Ok(()));
+        assert_eq!(with(&|s| s.seeds = 0), Err(SpecError::NoSeeds));
+        assert_eq!(
+            with(&|s| s.max_episodes = Some(0)),
+            Err(SpecError::NoEpisodes)
+        );
+        assert_eq!(with(&|s| s.ps = vec![0.8, 1.5]), Err(SpecError::P(1.5)));
+        assert!(matches!(
+            with(&|s| s.ps = vec![f64::NAN]),
+            Err(SpecError::P(_))
+        ));
+        assert_eq!(with(&|s| s.k = Some(0)), Err(SpecError::K(0)));
+        assert_eq!(with(&|s| s.k = Some(9)), Err(SpecError::K(9)));
+        assert_eq!(
+            with(&|s| s.methods = vec![]),
+            Err(SpecError::Empty("methods"))
+        );
+        assert_eq!(
+            with(&|s| s.ps = vec![0.4, 0.4]),
+            Err(SpecError::Twice {
+                what: "p",
+                value: "0.4".into()
+            })
+        );
+        // `none` takes no p: its list may be empty or repeat.
+        assert_eq!(
+            with(&|s| {
+                s.methods = vec![MethodKind::None];
+                s.ps = vec![];
+            }),
+            Ok(())
+        );
+        assert!(matches!(
+            with(&|s| s.methods = vec![MethodKind::None, MethodKind::None]),
+            Err(SpecError::Twice { what: "method", .. })
+        ));
+        assert!(matches!(
+            with(&|s| s.envs = vec![EnvKind::coop_nav(2), EnvKind::coop_nav(2)]),
+            Err(SpecError::Twice {
+                what: "environment",
+                ..
+            })
+        ));
+        assert_eq!(
+            with(&|s| s.seeds = u64::MAX),
+            Err(SpecError::TooMany(u128::from(u64::MAX) * 3))
+        );
+        assert!(matches!(
+            with(&|s| s.envs = vec![EnvKind::maze_ant()]),
+            Ok(())
+        ));
+        assert!(matches!(
+            with(&|s| {
+                s.envs = vec![EnvKind::maze_ant()];
+                s.methods = vec![MethodKind::Demonstration];
+            }),
+            Err(SpecError::Unsupported(_))
+        ));
+        // Nothing was created for a refused spec.
+        let dir = temp_dir("refused");
+        let mut bad = spec();
+        bad.seeds = 0;
+        assert!(matches!(prepare(&dir, &bad), Err(SweepError::Spec(_))));
+        assert!(!dir.exists());
+    }
+
+    #[test]
     fn shards_partition_the_runs_and_a_finished_run_is_not_rerun() {
-        let dir = std::env::temp_dir().join(format!("gene-sweep-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let runs = spec().runs();
+        let dir = temp_dir("shards");
+        let runs = prepare(&dir, &spec()).unwrap();
+        assert_eq!(read_sweep(&dir).unwrap(), spec());
         let seen = Mutex::new(Vec::new());
-        let record = |r: &SweepRun, res: &Result<bool, String>| {
-            assert!(res.is_ok(), "{res:?}");
+        let record = |r: &SweepRun, res: &Result<RunStatus, String>| {
+            assert!(
+                matches!(res, Ok(RunStatus::Ran { solved: false })),
+                "{res:?}"
+            );
             seen.lock().unwrap().push(r.dir.clone());
         };
         for shard in 0..2 {
@@ -720,29 +1432,212 @@ mod tests {
         let mut all: Vec<String> = runs.iter().map(|r| r.dir.clone()).collect();
         all.sort();
         assert_eq!(seen, all, "every run exactly once over the two shards");
-        let rows = summarize(&runs, &dir);
+        let summary = summarize(&runs, &dir).unwrap();
+        assert!(summary.missing.is_empty());
+        let rows = &summary.rows;
         assert_eq!(rows.len(), runs.len());
         assert!(rows.iter().all(|r| r.budget == 3 && !r.solved));
         // Rerunning reads the results back instead of training again.
         let before = std::fs::read(dir.join(&runs[0].dir).join("result.json")).unwrap();
-        assert!(run_all(&runs, &dir, 1, (0, 1), &|_, _| {}).is_empty());
+        let again = statuses(&runs, &dir);
+        assert!(
+            again
+                .iter()
+                .all(|(_, s)| *s == RunStatus::Done { solved: false })
+        );
         let after = std::fs::read(dir.join(&runs[0].dir).join("result.json")).unwrap();
         assert_eq!(before, after);
-        let csv = summary_csv(&rows);
+        let csv = summary_csv(rows);
         assert_eq!(csv.lines().count(), runs.len() + 1);
-        assert!(summary_table(&rows).contains("| maze | 1 | gene | 0.8 | 0 / 2 |"));
-        let distances = start_distances(&dir, &rows).unwrap();
-        let figures = plot_sweep(&dir, &spec(), &rows, &distances).unwrap();
-        // The learning curves and episodes against p, each as PNG and SVG.
-        assert_eq!(figures.len(), 4);
-        assert!(figures.iter().all(|f| f.exists()));
+        assert_eq!(
+            csv.lines().nth(3),
+            Some("maze__gene__0__p0.8,maze,1,gene,0.8,0,0,,3,0.0000")
+        );
+        assert_eq!(timings_csv(rows).lines().count(), runs.len() + 1);
+        assert!(summary_table(rows).contains("| maze | 1 | gene | 0.8 | 0 / 2 |"));
+        let written = write_summary(&dir, &spec(), &summary).unwrap();
+        let names: Vec<String> = written
+            .iter()
+            .map(|f| f.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        // The tables, then the learning curves and episodes against p, each as PNG and SVG.
+        assert_eq!(names.len(), 3 + 4, "{names:?}");
+        assert_eq!(names[..3], ["summary.csv", "timings.csv", "summary.md"]);
+        assert!(written.iter().all(|f| f.exists()));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
+    fn a_run_of_other_settings_is_refused_naming_the_run_and_the_field() {
+        let dir = temp_dir("other");
+        let runs = prepare(&dir, &spec()).unwrap();
+        statuses(&runs[..1], &dir);
+        let mut longer = spec();
+        longer.max_episodes = Some(4);
+        let e = prepare(&dir, &longer).unwrap_err();
+        let m = e.to_string();
+        assert!(
+            matches!(&e, SweepError::OtherSettings { field, found, wanted, .. }
+                if field == "loop_config.max_episodes" && found == "3" && wanted == "4"),
+            "{m}"
+        );
+        assert!(m.contains("maze__gene__0__p0.4"), "{m}");
+        // The sweep file still describes the runs that are there.
+        assert_eq!(read_sweep(&dir).unwrap(), spec());
+        // The summary of a sweep of other settings is refused the same way.
+        let e = summarize(&longer.runs(), &dir).unwrap_err();
+        assert!(matches!(e, SweepError::OtherSettings { .. }), "{e}");
+        let mut k = spec();
+        k.k = Some(2);
+        let e = prepare(&dir, &k).unwrap_err();
+        assert!(
+            matches!(&e, SweepError::OtherSettings { field, .. } if field == "k"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn an_incomplete_run_is_run_again_and_a_missing_one_is_listed() {
+        let dir = temp_dir("incomplete");
+        let runs = prepare(&dir, &spec()).unwrap();
+        statuses(&runs, &dir);
+        let run_dir = |i: usize| dir.join(&runs[i].dir);
+        // Run 1 lost its marker (killed while being rewritten): missing, and listed.
+        std::fs::remove_file(run_dir(1).join("result.json")).unwrap();
+        let summary = summarize(&runs, &dir).unwrap();
+        assert_eq!(summary.missing, [runs[1].dir.clone()]);
+        assert_eq!(summary.rows.len(), runs.len() - 1);
+        let written = write_summary(&dir, &spec(), &summary).unwrap();
+        let md = std::fs::read_to_string(&written[2]).unwrap();
+        assert!(
+            md.contains("1 of 6 runs missing (no complete record yet): maze__gene__1__p0.4"),
+            "{md}"
+        );
+        // Run 2's curve.csv is cut under a whole result.json: the summary refuses it by name.
+        let curve = run_dir(2).join("curve.csv");
+        let text = std::fs::read(&curve).unwrap();
+        std::fs::write(&curve, &text[..text.len() - 5]).unwrap();
+        let e = summarize(&runs, &dir).unwrap_err();
+        let m = e.to_string();
+        assert!(
+            m.contains(&curve.display().to_string()) && m.contains("bytes"),
+            "{m}"
+        );
+        assert!(matches!(
+            run_state(&run_dir(2), &runs[2].spec),
+            Ok(RunState::Incomplete(OutputError::Incomplete { .. }))
+        ));
+        // A temporary file of a killed writer.
+        std::fs::write(run_dir(2).join("refits.json.tmp.1.0"), "{").unwrap();
+        // Resuming runs those two again, and only those.
+        let ran: Vec<String> = statuses(&runs, &dir)
+            .into_iter()
+            .filter(|(_, s)| matches!(s, RunStatus::Ran { .. }))
+            .map(|(d, _)| d)
+            .collect();
+        assert_eq!(ran, [runs[2].dir.clone(), runs[1].dir.clone()]);
+        assert!(!run_dir(2).join("refits.json.tmp.1.0").exists());
+        let summary = summarize(&runs, &dir).unwrap();
+        assert!(summary.missing.is_empty());
+        assert_eq!(std::fs::read(&curve).unwrap(), text);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_run_locked_by_another_process_is_skipped_and_two_sweeps_never_run_one_run_twice() {
+        let dir = temp_dir("locks");
+        let runs = prepare(&dir, &spec()).unwrap();
+        // Another writer holds run 0's lock.
+        let held = dir.join(&runs[0].dir);
+        std::fs::create_dir_all(&held).unwrap();
+        let lock = std::fs::File::create(held.join(LOCK_FILE)).unwrap();
+        lock.lock().unwrap();
+        let first = statuses(&runs[..2], &dir);
+        assert_eq!(first[0], (runs[0].dir.clone(), RunStatus::Busy));
+        assert!(matches!(first[1].1, RunStatus::Ran { .. }));
+        assert!(!held.join("result.json").exists());
+        drop(lock);
+        assert!(matches!(
+            statuses(&runs[..1], &dir)[0].1,
+            RunStatus::Ran { .. }
+        ));
+        // Two sweeps of the same runs at once, in two threads (each run opens its own lock
+        // file, as two processes would): every run is trained exactly once between them.
+        let ran = Mutex::new(Vec::new());
+        let record = |r: &SweepRun, res: &Result<RunStatus, String>| {
+            if let Ok(RunStatus::Ran { .. }) = res {
+                ran.lock().unwrap().push(r.dir.clone());
+            }
+        };
+        std::thread::scope(|s| {
+            for _ in 0..2 {
+                s.spawn(|| assert!(run_all(&runs, &dir, 2, (0, 1), &record).is_empty()));
+            }
+        });
+        let mut ran = ran.into_inner().unwrap();
+        ran.sort();
+        let mut rest: Vec<String> = runs[2..].iter().map(|r| r.dir.clone()).collect();
+        rest.sort();
+        assert_eq!(ran, rest);
+        assert!(summarize(&runs, &dir).unwrap().missing.is_empty());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_slurm_script_runs_one_shard_per_array_task() {
+        let options = SlurmOptions {
+            tasks: 4,
+            cpus_per_task: 2,
+            time: "0:10:00".into(),
+            output: "/shared/sweep/slurm/%A_%a.out".into(),
+            partition: Some("debug".into()),
+            job_name: "gene-sweep".into(),
+        };
+        let gene = Path::new("/opt/gene/bin/gene");
+        let out = Path::new("/shared/sweep");
+        let script = slurm_script(gene, out, &spec(), &options).unwrap();
+        for line in [
+            "#SBATCH --array=0-3",
+            "#SBATCH --cpus-per-task=2",
+            "#SBATCH --time=0:10:00",
+            "#SBATCH --output=/shared/sweep/slurm/%A_%a.out",
+            "#SBATCH --partition=debug",
+            "exec '/opt/gene/bin/gene' sweep '--env' 'maze' '--methods' 'gene,none' '--seeds' '2' '--p' '0.4,0.8' '--max-episodes' '3' --out '/shared/sweep' \\",
+            "    --shard \"$SLURM_ARRAY_TASK_ID/4\" --jobs \"${SLURM_CPUS_PER_TASK:-1}\" --quiet",
+        ] {
+            assert!(script.lines().any(|l| l == line), "{line}\n{script}");
+        }
+        assert!(script.starts_with("#!/bin/bash\n"));
+        let refused = |f: &dyn Fn(&mut SlurmOptions)| {
+            let mut o = options.clone();
+            f(&mut o);
+            slurm_script(gene, out, &spec(), &o)
+                .unwrap_err()
+                .to_string()
+        };
+        assert!(refused(&|o| o.tasks = 7).contains("1..=6"));
+        assert!(refused(&|o| o.tasks = 0).contains("--tasks 0"));
+        assert!(refused(&|o| o.cpus_per_task = 0).contains("--cpus-per-task"));
+        for time in ["", "0", "0:00:00", "1:2:3:4", "1h", "-5", "1-", "x-1:00"] {
+            assert!(
+                refused(&|o| o.time = time.into()).contains("--time"),
+                "{time}"
+            );
+        }
+        for time in ["30", "30:00", "1:00:00", "2-0", "2-12:00", "2-12:00:00"] {
+            assert!(is_slurm_time(time), "{time}");
+        }
+        assert!(refused(&|o| o.output = "/a b/%a.out".into()).contains("--slurm-output"));
+        assert!(refused(&|o| o.output = "rel/%a.out".into()).contains("absolute"));
+        assert!(refused(&|o| o.partition = Some("a;b".into())).contains("--partition"));
+        assert!(refused(&|o| o.job_name = "x\ny".into()).contains("--job-name"));
+        assert_eq!(shell_quote("it's"), r"'it'\''s'");
+    }
+
+    #[test]
     fn the_gait_figure_is_drawn_for_maze_ant_only() {
-        let dir = std::env::temp_dir().join(format!("gene-sweep-ant-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let dir = temp_dir("ant");
         let spec = SweepSpec {
             envs: vec![EnvKind::maze_ant()],
             methods: vec![MethodKind::None],
@@ -751,9 +1646,9 @@ mod tests {
             max_episodes: Some(2),
             k: None,
         };
-        let runs = spec.runs();
+        let runs = prepare(&dir, &spec).unwrap();
         assert!(run_all(&runs, &dir, 1, (0, 1), &|_, _| {}).is_empty());
-        let rows = summarize(&runs, &dir);
+        let rows = summarize(&runs, &dir).unwrap().rows;
         let figures = plot_sweep(&dir, &spec, &rows, &[]).unwrap();
         let names: Vec<String> = figures
             .iter()

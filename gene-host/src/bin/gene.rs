@@ -5,7 +5,11 @@
 //! gene run --env maze --method gene --p 0.8 --seed 0 --out runs/maze__gene__0
 //! gene plot runs/maze__gene__0
 //! gene sweep --env maze --methods gene,none --seeds 5 --p 0.4,0.8 --jobs 2 --out runs/sweep
+//! gene sweep --env maze --methods gene,none --seeds 5 --out /shared/sweep --emit slurm --tasks 4 --time 1:00:00
+//! gene sweep --summarise /shared/sweep
 //! ```
+//!
+//! Every flag is checked before anything is created or written.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -30,8 +34,9 @@ enum Command {
     /// Train one base learner on one environment with one start-state method.
     Run(RunArgs),
     /// Run methods × seeds × p (× agent counts) in parallel, one directory per run, then write
-    /// summary.csv, summary.md and the sweep's figures.
-    Sweep(SweepArgs),
+    /// summary.csv, timings.csv, summary.md and the sweep's figures; or write a Slurm job
+    /// array that runs them (--emit slurm), or only summarise (--summarise DIR).
+    Sweep(Box<SweepArgs>),
     /// Draw a run's figures as PNG and SVG (learning curve; when GENE refitted, generated starts
     /// and f0/f1/f).
     Plot {
@@ -58,7 +63,7 @@ struct RunArgs {
     /// Start-state method.
     #[arg(long, value_enum, default_value = "gene")]
     method: MethodKind,
-    /// Probability of starting from a generated state.
+    /// Probability of starting from a generated state, in [0, 1].
     #[arg(long, default_value_t = 0.8)]
     p: f64,
     /// Seed of everything random in the run.
@@ -67,10 +72,10 @@ struct RunArgs {
     /// Agents (Cooperative Navigation, 2..=4; default 2).
     #[arg(long)]
     agents: Option<usize>,
-    /// Training-episode budget (default: the environment's).
+    /// Training-episode budget, at least 1 (default: the environment's).
     #[arg(long)]
     max_episodes: Option<usize>,
-    /// Encoding dimension k of GENE's VAE (default: 1; 5 for gene-high-dim).
+    /// Encoding dimension k of GENE's VAE, 1..=8 (default: 1; 5 for gene-high-dim).
     #[arg(long)]
     k: Option<usize>,
     /// Output directory (default: runs/{env}__{method}__{seed}).
@@ -81,91 +86,157 @@ struct RunArgs {
     quiet: bool,
 }
 
+/// What `--emit` writes.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Emit {
+    /// An `sbatch` job-array script, `{out}/sweep.sbatch`.
+    Slurm,
+}
+
 #[derive(clap::Args)]
 struct SweepArgs {
     /// Environment (its base learner: maze PPO, maze-ant TRPO, coop-nav MADDPG).
-    #[arg(long, value_parser = env_arg)]
-    env: &'static EnvEntry,
+    #[arg(long, value_parser = env_arg, required_unless_present = "summarise")]
+    env: Option<&'static EnvEntry>,
     /// Start-state methods, comma-separated.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "gene,none")]
     methods: Vec<MethodKind>,
-    /// Seeds 0..N.
+    /// Seeds 0..N (N >= 1).
     #[arg(long, default_value_t = 5)]
     seeds: u64,
-    /// Values of p, comma-separated (ignored by `none`, `rnd` and `her`).
+    /// Values of p, comma-separated, each in [0, 1] (ignored by `none`, `rnd` and `her`).
     #[arg(long, value_delimiter = ',', default_value = "0.8")]
     p: Vec<f64>,
     /// Agent counts for Cooperative Navigation, comma-separated (default 2).
     #[arg(long, value_delimiter = ',')]
     agents: Option<Vec<usize>>,
-    /// Training-episode budget per run (default: the environment's).
+    /// Training-episode budget per run, at least 1 (default: the environment's).
     #[arg(long)]
     max_episodes: Option<usize>,
-    /// Encoding dimension k of GENE's VAE (default: 1; 5 for gene-high-dim).
+    /// Encoding dimension k of GENE's VAE, 1..=8 (default: 1; 5 for gene-high-dim).
     #[arg(long)]
     k: Option<usize>,
-    /// Parallel runs (default: the number of cores).
+    /// Parallel runs, at least 1 (default: the number of cores).
     #[arg(long)]
     jobs: Option<usize>,
-    /// Run only shard I of N (`I/N`, runs with index % N == I), e.g. one per batch job; the
-    /// summary then covers every run already present under --out.
-    #[arg(long, default_value = "0/1")]
+    /// Run only shard I of N (`I/N`, runs with index % N == I), e.g. one per batch job. With
+    /// N > 1 no summary is written: run `gene sweep --summarise DIR` when every shard is done.
+    #[arg(long, default_value = "0/1", conflicts_with = "emit")]
     shard: String,
     /// Output directory (one subdirectory per run).
     #[arg(long, default_value = "runs/sweep")]
     out: PathBuf,
-    /// No progress bar.
+    /// No progress bar (one line per finished run instead).
     #[arg(long)]
     quiet: bool,
+    /// Run nothing: write summary.csv, timings.csv, summary.md and the figures of the sweep in
+    /// DIR (its sweep.json) from the runs that are complete, and list the missing ones.
+    #[arg(long, visible_alias = "summarize", value_name = "DIR", conflicts_with_all = [
+        "env", "methods", "seeds", "p", "agents", "max_episodes", "k", "jobs", "shard", "out", "emit",
+    ])]
+    summarise: Option<PathBuf>,
+    /// Run nothing: write a batch script that runs the sweep as a job array (`slurm`:
+    /// `{out}/sweep.sbatch`, one array task per shard; submit it with `sbatch`).
+    #[arg(long, value_enum)]
+    emit: Option<Emit>,
+    /// With --emit: array tasks (default: one per run).
+    #[arg(long, requires = "emit")]
+    tasks: Option<usize>,
+    /// With --emit: CPUs per array task, and so runs at once per task.
+    #[arg(long, requires = "emit", default_value_t = 1)]
+    cpus_per_task: usize,
+    /// With --emit: time limit per array task (Slurm's MM, HH:MM:SS, D-HH:MM, ...).
+    #[arg(long, requires = "emit", required_if_eq("emit", "slurm"))]
+    time: Option<String>,
+    /// With --emit: each task's log (default: {out}/slurm/%A_%a.out; %A array job, %a task).
+    #[arg(long, requires = "emit")]
+    slurm_output: Option<PathBuf>,
+    /// With --emit: the Slurm partition (default: the cluster's).
+    #[arg(long, requires = "emit")]
+    partition: Option<String>,
+    /// With --emit: the job's name.
+    #[arg(long, requires = "emit", default_value = "gene-sweep")]
+    job_name: String,
 }
 
 fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Run(a) => run(a),
-        Command::Sweep(a) => sweep(a),
+        Command::Sweep(a) => sweep(*a),
         Command::Plot { dir } => plot(&dir),
     }
 }
 
 fn sweep(a: SweepArgs) -> Result<()> {
     use gene_host::sweep::{
-        SweepSpec, plot_sweep, run_all, start_distances, start_distances_csv, summarize,
-        summary_csv, summary_table,
+        RunStatus, SlurmOptions, prepare, read_sweep, run_all, shard_of, slurm_script, summarize,
+        summary_table,
     };
+    if let Some(dir) = &a.summarise {
+        let spec = read_sweep(dir)
+            .with_context(|| format!("{} is not a sweep's directory", dir.display()))?;
+        return summarise(dir, &spec);
+    }
+    let spec = sweep_spec(&a)?;
     let shard = a
         .shard
         .split_once('/')
         .and_then(|(i, n)| Some((i.parse::<usize>().ok()?, n.parse::<usize>().ok()?)))
         .filter(|&(i, n)| n > 0 && i < n)
         .with_context(|| format!("--shard {}: expected I/N with 0 <= I < N", a.shard))?;
-    if a.p.iter().any(|p| !(0.0..=1.0).contains(p)) {
-        bail!("--p values must lie in [0, 1]");
+    if a.jobs == Some(0) {
+        bail!("--jobs 0: at least one run must run at a time");
     }
-    let envs = match &a.agents {
-        Some(counts) => counts
-            .iter()
-            .map(|&n| env_kind(a.env, Some(n)))
-            .collect::<Result<Vec<_>>>()?,
-        None => vec![env_kind(a.env, None)?],
-    };
-    let spec = SweepSpec {
-        envs,
-        methods: a.methods.clone(),
-        seeds: a.seeds,
-        ps: a.p.clone(),
-        max_episodes: a.max_episodes,
-        k: a.k,
-    };
-    let runs = spec.runs();
+    if let Some(Emit::Slurm) = a.emit {
+        // Checked before `prepare` creates anything; the paths it writes are absolute.
+        let out =
+            std::path::absolute(&a.out).with_context(|| format!("--out {}", a.out.display()))?;
+        let gene = std::env::current_exe().context("finding the gene binary")?;
+        let output = match &a.slurm_output {
+            Some(p) => {
+                std::path::absolute(p).with_context(|| format!("--slurm-output {}", p.display()))?
+            }
+            None => out.join("slurm").join("%A_%a.out"),
+        };
+        let options = SlurmOptions {
+            tasks: a.tasks.unwrap_or(spec.runs().len()),
+            cpus_per_task: a.cpus_per_task,
+            time: a.time.clone().unwrap_or_default(),
+            output: output.clone(),
+            partition: a.partition.clone(),
+            job_name: a.job_name.clone(),
+        };
+        let script = slurm_script(&gene, &out, &spec, &options)?;
+        prepare(&out, &spec)?;
+        // Slurm does not create the directory of a task's log.
+        if let Some(logs) = output
+            .parent()
+            .filter(|p| !p.to_string_lossy().contains('%'))
+        {
+            std::fs::create_dir_all(logs)
+                .with_context(|| format!("creating {}", logs.display()))?;
+        }
+        let path = out.join("sweep.sbatch");
+        std::fs::write(&path, script).with_context(|| format!("writing {}", path.display()))?;
+        println!(
+            "wrote {} ({} runs in {} array tasks); submit it with
+  sbatch {}
+and when every task has finished
+  {} sweep --summarise {}",
+            path.display(),
+            spec.runs().len(),
+            options.tasks,
+            path.display(),
+            gene.display(),
+            out.display()
+        );
+        return Ok(());
+    }
+    let runs = prepare(&a.out, &spec)?;
     let jobs = a
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let mine = runs
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| i % shard.1 == shard.0)
-        .count();
+    let mine = shard_of(&runs, shard).len();
     let bar = indicatif::ProgressBar::new(mine as u64);
     if a.quiet {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
@@ -178,9 +249,29 @@ fn sweep(a: SweepArgs) -> Result<()> {
         .progress_chars("=> "),
     );
     let solved = std::sync::atomic::AtomicUsize::new(0);
+    let busy = std::sync::Mutex::new(Vec::new());
     let failures = run_all(&runs, &a.out, jobs, shard, &|run, result| {
-        if matches!(result, Ok(true)) {
+        let what = match result {
+            Ok(RunStatus::Ran { solved }) => format!("ran ({})", solved_word(*solved)),
+            Ok(RunStatus::Done { solved }) => format!("already done ({})", solved_word(*solved)),
+            Ok(RunStatus::Busy) => {
+                busy.lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .push(run.dir.clone());
+                "running in another process: skipped".into()
+            }
+            Err(_) => "failed".into(),
+        };
+        if matches!(
+            result,
+            Ok(RunStatus::Ran { solved: true } | RunStatus::Done { solved: true })
+        ) {
             solved.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
+        if a.quiet {
+            // From worker threads: a closed stdout must not panic one.
+            use std::io::Write;
+            let _ = writeln!(std::io::stdout().lock(), "{}: {what}", run.dir);
         }
         bar.inc(1);
         bar.set_message(format!(
@@ -193,25 +284,82 @@ fn sweep(a: SweepArgs) -> Result<()> {
     for (dir, e) in &failures {
         eprintln!("{dir}: failed: {e}");
     }
-    let rows = summarize(&runs, &a.out);
-    let write = |name: &str, text: String| {
-        let path = a.out.join(name);
-        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
-        println!("wrote {}", path.display());
-        anyhow::Ok(())
-    };
-    write("summary.csv", summary_csv(&rows))?;
-    write("summary.md", summary_table(&rows))?;
-    let distances = start_distances(&a.out, &rows)?;
-    if !distances.is_empty() {
-        write("start_distances.csv", start_distances_csv(&distances))?;
+    let busy = busy.into_inner().unwrap_or_else(|p| p.into_inner());
+    if !busy.is_empty() {
+        eprintln!(
+            "{} runs were running in another process: {}",
+            busy.len(),
+            busy.join(", ")
+        );
     }
-    for path in plot_sweep(&a.out, &spec, &rows, &distances)? {
-        println!("wrote {}", path.display());
+    if shard.1 > 1 {
+        println!(
+            "shard {}/{}: {mine} runs; when every shard is done: gene sweep --summarise {}",
+            shard.0,
+            shard.1,
+            a.out.display()
+        );
+    } else {
+        let summary = summarize(&runs, &a.out)?;
+        for path in gene_host::sweep::write_summary(&a.out, &spec, &summary)? {
+            println!("wrote {}", path.display());
+        }
+        print!("{}", summary_table(&summary.rows));
     }
-    print!("{}", summary_table(&rows));
     if !failures.is_empty() {
         bail!("{} of {} runs failed", failures.len(), mine);
+    }
+    Ok(())
+}
+
+/// The sweep that `a` asks for, checked ([`SweepSpec::validate`]).
+fn sweep_spec(a: &SweepArgs) -> Result<gene_host::sweep::SweepSpec> {
+    let entry = a.env.context("--env is required")?;
+    let envs = match &a.agents {
+        Some(counts) => counts
+            .iter()
+            .map(|&n| env_kind(entry, Some(n)))
+            .collect::<Result<Vec<_>>>()?,
+        None => vec![env_kind(entry, None)?],
+    };
+    let spec = gene_host::sweep::SweepSpec {
+        envs,
+        methods: a.methods.clone(),
+        seeds: a.seeds,
+        ps: a.p.clone(),
+        max_episodes: a.max_episodes,
+        k: a.k,
+    };
+    spec.validate()?;
+    Ok(spec)
+}
+
+fn solved_word(solved: bool) -> &'static str {
+    if solved { "solved" } else { "not solved" }
+}
+
+/// `gene sweep --summarise DIR`.
+fn summarise(dir: &Path, spec: &gene_host::sweep::SweepSpec) -> Result<()> {
+    use gene_host::sweep::{summarize, summary_table, write_summary};
+    spec.validate()
+        .with_context(|| format!("{}", dir.join(gene_host::sweep::SWEEP_FILE).display()))?;
+    let runs = spec.runs();
+    let summary = summarize(&runs, dir)?;
+    for path in write_summary(dir, spec, &summary)? {
+        println!("wrote {}", path.display());
+    }
+    print!("{}", summary_table(&summary.rows));
+    if summary.missing.is_empty() {
+        println!("all {} runs complete", runs.len());
+    } else {
+        eprintln!(
+            "{} of {} runs missing (no complete record yet):",
+            summary.missing.len(),
+            runs.len()
+        );
+        for dir in &summary.missing {
+            eprintln!("  {dir}");
+        }
     }
     Ok(())
 }
@@ -227,6 +375,8 @@ fn run(a: RunArgs) -> Result<()> {
     if let Some(n) = a.max_episodes {
         spec.loop_config.max_episodes = n;
     }
+    // Every setting is checked before `--out` is created.
+    gene_host::sweep::check_run_spec(&spec)?;
     let out = a
         .out
         .unwrap_or_else(|| PathBuf::from("runs").join(spec.name()));
@@ -282,14 +432,81 @@ fn run(a: RunArgs) -> Result<()> {
 }
 
 fn plot(dir: &Path) -> Result<()> {
-    if !dir.join("result.json").exists() {
-        bail!(
-            "{} has no result.json: give a directory written by `gene run`",
+    // The whole record is read and checked (result.json typed, every file it lists with its
+    // size and digest, curve.csv and refits.json parsed) before any figure is written.
+    experiment::RunRecord::read_verified(dir).with_context(|| {
+        format!(
+            "{} is not a complete run directory written by `gene run`",
             dir.display()
-        );
-    }
+        )
+    })?;
     for written in experiment::plot_run(dir)? {
         println!("wrote {}", written.display());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sweep_args(args: &[&str]) -> SweepArgs {
+        let cli = Cli::try_parse_from([&["gene", "sweep"], args].concat()).unwrap();
+        match cli.command {
+            Command::Sweep(a) => *a,
+            _ => unreachable!("parsed a sweep"),
+        }
+    }
+
+    #[test]
+    fn the_arguments_a_sweep_writes_into_its_batch_script_give_the_same_sweep() {
+        for args in [
+            &[
+                "--env",
+                "maze",
+                "--methods",
+                "gene,none",
+                "--seeds",
+                "2",
+                "--max-episodes",
+                "300",
+            ][..],
+            &[
+                "--env",
+                "coop-nav",
+                "--agents",
+                "2,3",
+                "--methods",
+                "gene,her",
+                "--p",
+                "0.4,0.8",
+            ],
+            &[
+                "--env",
+                "maze-ant",
+                "--methods",
+                "gene-high-dim",
+                "--k",
+                "3",
+                "--seeds",
+                "1",
+            ],
+        ] {
+            let spec = sweep_spec(&sweep_args(args)).unwrap();
+            let again: Vec<String> = spec.cli_args();
+            let again: Vec<&str> = again.iter().map(String::as_str).collect();
+            assert_eq!(sweep_spec(&sweep_args(&again)).unwrap(), spec, "{again:?}");
+        }
+    }
+
+    #[test]
+    fn summarise_takes_no_other_sweep_flag_and_emit_needs_a_time_limit() {
+        let parse = |args: &[&str]| Cli::try_parse_from([&["gene", "sweep"], args].concat());
+        assert!(parse(&["--summarise", "d"]).is_ok());
+        assert!(parse(&["--summarise", "d", "--seeds", "2"]).is_err());
+        assert!(parse(&["--env", "maze", "--emit", "slurm"]).is_err());
+        assert!(parse(&["--env", "maze", "--emit", "slurm", "--time", "10"]).is_ok());
+        assert!(parse(&["--env", "maze", "--tasks", "2"]).is_err());
+        assert!(parse(&["--methods", "gene"]).is_err());
+    }
 }

@@ -5,8 +5,14 @@
 //! episode. Both JSON records carry [`RECORD_VERSION`]; reading one that is truncated, lacks a
 //! field or has another version fails with an error naming the file and what is wrong.
 //!
-//! Every file is written to a temporary name and renamed into place, and `result.json`, the
-//! file a sweep takes as "this run is done", is written last.
+//! # Completeness
+//! `result.json` is the run's completeness marker. [`write_results`] first removes an old
+//! `result.json`, then writes every other file, each to a temporary name renamed into place,
+//! and last `result.json`, which lists each of those files with its size and FNV-1a 64 digest
+//! ([`FileDigest`]). A run is complete when [`RunRecord::read_verified`] accepts it: the record
+//! parses, every listed file is there with that size and digest, `curve.csv` parses with one
+//! row per training episode and `refits.json` with one entry per refit. A kill at any point
+//! leaves either no `result.json` (the run is incomplete) or a complete run.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -20,8 +26,40 @@ use super::{RunSpec, curve_csv};
 use crate::starts::{MethodReport, RefitReport};
 
 /// The version of `result.json` and `refits.json` this build writes and reads (records
-/// before it had no `version` field).
-pub const RECORD_VERSION: u32 = 2;
+/// before version 2 had no `version` field; version 3 added `result.json`'s `files`).
+pub const RECORD_VERSION: u32 = 3;
+
+/// One file of a run directory as [`write_results`] wrote it: `result.json`'s `files` list
+/// these, and a run whose files differ from them is not complete.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FileDigest {
+    /// The file's name in the run directory (`curve.csv`, `refits.json`, `demonstration.csv`).
+    pub name: String,
+    /// Its length in bytes.
+    pub bytes: u64,
+    /// Its FNV-1a 64 digest, 16 lowercase hex digits (catches a file of the right length from
+    /// another attempt; not a defence against tampering).
+    pub fnv1a64: String,
+}
+
+impl FileDigest {
+    /// The digest of `contents`, to be written as `name`.
+    pub fn of(name: &str, contents: &[u8]) -> Self {
+        Self {
+            name: name.to_string(),
+            bytes: contents.len() as u64,
+            fnv1a64: format!("{:016x}", fnv1a64(contents)),
+        }
+    }
+}
+
+/// FNV-1a, 64 bits (Fowler, Noll, Vo): a fast non-cryptographic digest.
+fn fnv1a64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
 
 /// What [`execute`](super::execute) returns: the loop's outcome and, for GENE, its refits.
 #[derive(Debug, Clone, PartialEq)]
@@ -82,6 +120,9 @@ pub struct RunRecord {
     pub refits: Vec<RefitReport>,
     /// The start method's own record.
     pub method_report: MethodReport,
+    /// Every other file of the run as written (the completeness manifest, see the module
+    /// docs); empty in a record not yet written.
+    pub files: Vec<FileDigest>,
 }
 
 impl RunRecord {
@@ -117,12 +158,138 @@ impl RunRecord {
                 })
                 .collect(),
             method_report: result.method_report.clone(),
+            files: Vec::new(),
         }
     }
 
-    /// Reads `dir/result.json`.
+    /// Reads `dir/result.json` (typed, but without looking at the other files; see
+    /// [`RunRecord::read_verified`]).
     pub fn read(dir: &Path) -> Result<Self, OutputError> {
         read_record(&dir.join("result.json"))
+    }
+
+    /// Reads `dir/result.json` and checks that the run is complete ([`RunRecord::verify`]).
+    pub fn read_verified(dir: &Path) -> Result<Self, OutputError> {
+        let record = Self::read(dir)?;
+        record.verify(dir)?;
+        Ok(record)
+    }
+
+    /// Checks that `dir` holds the run this record describes: every file of
+    /// [`files`](Self::files) with its size and digest, `curve.csv` (one row per training
+    /// episode, episodes 1, 2, ...) and `refits.json` (one entry per refit) among them and
+    /// parsing, and the record consistent with itself. The error names the file and what
+    /// differs.
+    pub fn verify(&self, dir: &Path) -> Result<(), OutputError> {
+        let result = dir.join("result.json");
+        let wrong = |path: &Path, message: String| OutputError::Format {
+            path: path.to_path_buf(),
+            message,
+        };
+        if self.name != self.config.name() {
+            return Err(wrong(
+                &result,
+                format!(
+                    "field `name` is `{}` but `config` is of run `{}`",
+                    self.name,
+                    self.config.name()
+                ),
+            ));
+        }
+        if self.solved != self.episodes_to_solve.is_some()
+            || self
+                .episodes_to_solve
+                .is_some_and(|n| n == 0 || n > self.training_episodes)
+        {
+            return Err(wrong(
+                &result,
+                format!(
+                    "fields `solved` ({}) and `episodes_to_solve` ({:?}) disagree with each other or with `training_episodes` ({})",
+                    self.solved, self.episodes_to_solve, self.training_episodes
+                ),
+            ));
+        }
+        for required in ["curve.csv", "refits.json"] {
+            if !self.files.iter().any(|f| f.name == required) {
+                return Err(wrong(
+                    &result,
+                    format!("field `files` does not list `{required}`"),
+                ));
+            }
+        }
+        for f in &self.files {
+            if f.name.is_empty() || f.name.contains(['/', '\\']) || f.name.starts_with('.') {
+                return Err(wrong(
+                    &result,
+                    format!("field `files`: `{}` is not a file name", f.name),
+                ));
+            }
+            let path = dir.join(&f.name);
+            let bytes = std::fs::read(&path).map_err(|source| OutputError::Io {
+                path: path.clone(),
+                source,
+            })?;
+            let found = FileDigest::of(&f.name, &bytes);
+            if found.bytes != f.bytes {
+                return Err(OutputError::Incomplete {
+                    path,
+                    message: format!(
+                        "{} bytes, result.json's `files` records {} (cut, or written by another attempt)",
+                        found.bytes, f.bytes
+                    ),
+                });
+            }
+            if found.fnv1a64 != f.fnv1a64 {
+                return Err(OutputError::Incomplete {
+                    path,
+                    message: format!(
+                        "digest {}, result.json's `files` records {} (changed after the run wrote it)",
+                        found.fnv1a64, f.fnv1a64
+                    ),
+                });
+            }
+        }
+        let curve_path = dir.join("curve.csv");
+        let curve = read_curve(dir)?;
+        if curve.len() != self.training_episodes {
+            return Err(wrong(
+                &curve_path,
+                format!(
+                    "{} rows, result.json's `training_episodes` is {}",
+                    curve.len(),
+                    self.training_episodes
+                ),
+            ));
+        }
+        if let Some((i, row)) = curve
+            .iter()
+            .enumerate()
+            .find(|(i, r)| r.episode != (i + 1) as f64)
+        {
+            return Err(wrong(
+                &curve_path,
+                format!(
+                    "line {}, column `episode`: {} where episode {} belongs",
+                    i + 2,
+                    row.episode,
+                    i + 1
+                ),
+            ));
+        }
+        let refits = RefitsRecord::read(dir)?;
+        if refits.refits.len() != self.refits.len() || refits.env != self.config.env {
+            return Err(wrong(
+                &dir.join("refits.json"),
+                format!(
+                    "{} refits of env `{}`, result.json records {} of `{}`",
+                    refits.refits.len(),
+                    refits.env.file_name(),
+                    self.refits.len(),
+                    self.config.env.file_name()
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -179,6 +346,14 @@ pub enum OutputError {
         /// What is wrong (serde's message names the field and position).
         message: String,
     },
+    /// A file of a run differs from what `result.json` records of it: the run is not complete.
+    #[error("{path}: {message}")]
+    Incomplete {
+        /// The file.
+        path: PathBuf,
+        /// What differs.
+        message: String,
+    },
     /// A record of another version than this build's.
     #[error("{path}: record version {found}, this build reads version {RECORD_VERSION}", found = match .found { Some(v) => v.to_string(), None => "1 (no `version` field)".into() })]
     Version {
@@ -192,18 +367,38 @@ pub enum OutputError {
     Render(#[from] crate::env::render::RenderError),
 }
 
-/// Writes `contents` to `path` through a temporary file in the same directory and a rename,
-/// so a reader never sees a half-written file under the final name.
+/// Writes `contents` to `path` through a temporary file in the same directory (named
+/// `{name}.tmp.{pid}.{n}`, so writers in several processes never share one), flushed to disk
+/// and renamed into place: a reader never sees a half-written file under the final name.
 pub(crate) fn write_file(path: &Path, contents: &[u8]) -> Result<(), OutputError> {
+    use std::io::Write;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static NEXT: AtomicU64 = AtomicU64::new(0);
     let io = |source| OutputError::Io {
         path: path.to_path_buf(),
         source,
     };
     let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
+    tmp.push(format!(
+        ".tmp.{}.{}",
+        std::process::id(),
+        NEXT.fetch_add(1, Ordering::Relaxed)
+    ));
     let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, contents).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
+    let written = std::fs::File::create(&tmp).and_then(|mut f| {
+        f.write_all(contents)?;
+        f.sync_all()
+    });
+    if let Err(e) = written.and_then(|()| std::fs::rename(&tmp, path)) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(io(e));
+    }
+    Ok(())
+}
+
+/// Whether `name` is a temporary file of [`write_file`] (left behind by a killed writer).
+pub(crate) fn is_temporary(name: &str) -> bool {
+    name.contains(".tmp.")
 }
 
 pub(crate) fn read_file(path: &Path) -> Result<String, OutputError> {
@@ -221,6 +416,12 @@ fn read_record<T: DeserializeOwned>(path: &Path) -> Result<T, OutputError> {
         version: Option<u32>,
     }
     let text = read_file(path)?;
+    if text.trim().is_empty() {
+        return Err(OutputError::Format {
+            path: path.to_path_buf(),
+            message: "empty file".into(),
+        });
+    }
     let bad = |e: serde_json::Error| {
         let what = if e.is_eof() { "truncated" } else { "malformed" };
         OutputError::Format {
@@ -248,19 +449,34 @@ fn to_json(value: &impl Serialize, pretty: bool) -> Vec<u8> {
     json.expect("a record always serialises")
 }
 
-/// Writes a run into `dir`: `curve.csv` (per episode: success, started from a generated
-/// state, evaluation success, steps, gait), `demonstration.csv` (the Demonstration baseline's
-/// trajectory), `refits.json` ([`RefitsRecord`]) and, last, `result.json` ([`RunRecord`]).
+/// Writes a run into `dir`: removes an old `result.json`, then writes `curve.csv` (per
+/// episode: success, started from a generated state, evaluation success, steps, gait),
+/// `demonstration.csv` (the Demonstration baseline's trajectory), `refits.json`
+/// ([`RefitsRecord`]) and, last, `result.json` ([`RunRecord`], listing the others with their
+/// digests): until that last rename the directory holds no complete run.
 pub fn write_results(
     dir: &Path,
     spec: &RunSpec,
     result: &RunResult,
     wall: Duration,
 ) -> Result<(), OutputError> {
-    write_file(
-        &dir.join("curve.csv"),
-        curve_csv(&result.outcome.episodes).as_bytes(),
-    )?;
+    let marker = dir.join("result.json");
+    match std::fs::remove_file(&marker) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            return Err(OutputError::Io {
+                path: marker,
+                source: e,
+            });
+        }
+        _ => {}
+    }
+    let mut files = Vec::new();
+    let mut write = |name: &str, contents: &[u8]| {
+        write_file(&dir.join(name), contents)?;
+        files.push(FileDigest::of(name, contents));
+        Ok::<_, OutputError>(())
+    };
+    write("curve.csv", curve_csv(&result.outcome.episodes).as_bytes())?;
     if let Some(demo) = &result.demonstration {
         let csv: String = demo
             .iter()
@@ -269,7 +485,7 @@ pub fn write_results(
                 row.join(",") + "\n"
             })
             .collect();
-        write_file(&dir.join("demonstration.csv"), csv.as_bytes())?;
+        write("demonstration.csv", csv.as_bytes())?;
     }
     let detail = RefitsRecord {
         version: RECORD_VERSION,
@@ -285,9 +501,12 @@ pub fn write_results(
             })
             .collect(),
     };
-    write_file(&dir.join("refits.json"), &to_json(&detail, false))?;
-    let record = RunRecord::new(spec, result, wall);
-    write_file(&dir.join("result.json"), &to_json(&record, true))
+    write("refits.json", &to_json(&detail, false))?;
+    let record = RunRecord {
+        files,
+        ..RunRecord::new(spec, result, wall)
+    };
+    write_file(&marker, &to_json(&record, true))
 }
 
 /// One line of a run's `curve.csv` (see [`curve_csv`]).
@@ -302,32 +521,90 @@ pub(crate) struct CurveRow {
     pub(crate) eval_gait_std: Option<f64>,
 }
 
-/// Reads `dir/curve.csv` (also the five-column form written before `eval_gait_std`).
+/// The header of `curve.csv` ([`curve_csv`]) and of the five-column form written before
+/// `eval_gait_std`.
+const CURVE_HEADERS: [&str; 2] = [
+    "episode,success,generated_start,eval_success,steps,eval_gait_std",
+    "episode,success,generated_start,eval_success,steps",
+];
+
+/// Reads `dir/curve.csv` (also the five-column form written before `eval_gait_std`), typed:
+/// an empty or cut file, another header, a row of another width or a value of the wrong kind
+/// is an error naming the line and column.
 pub(crate) fn read_curve(dir: &Path) -> Result<Vec<CurveRow>, OutputError> {
     let path = dir.join("curve.csv");
     let text = read_file(&path)?;
-    let bad = |message: &str| OutputError::Format {
+    let bad = |message: String| OutputError::Format {
         path: path.clone(),
-        message: message.to_string(),
+        message,
+    };
+    if text.is_empty() {
+        return Err(bad("empty file (not even the header line)".into()));
+    }
+    if !text.ends_with('\n') {
+        return Err(bad(format!(
+            "truncated: line {} has no end of line",
+            text.lines().count()
+        )));
+    }
+    let mut lines = text.lines();
+    let header = lines.next().unwrap_or_default();
+    let Some(columns) = CURVE_HEADERS
+        .iter()
+        .find(|h| **h == header)
+        .map(|h| h.split(',').collect::<Vec<_>>())
+    else {
+        return Err(bad(format!(
+            "line 1: header `{header}`, expected `{}`",
+            CURVE_HEADERS[0]
+        )));
     };
     let mut rows = Vec::new();
-    for line in text.lines().skip(1) {
+    for (i, line) in lines.enumerate() {
+        let n = i + 2;
         let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 5 && f.len() != 6 {
-            return Err(bad("expected 5 or 6 columns"));
+        if f.len() != columns.len() {
+            return Err(bad(format!(
+                "line {n}: {} columns, the header has {}",
+                f.len(),
+                columns.len()
+            )));
         }
-        let num = |s: &str| s.parse::<f64>().map_err(|_| bad("not a number"));
-        let optional = |s: Option<&&str>| match s {
-            Some(s) if !s.is_empty() => num(s).map(Some),
-            _ => Ok(None),
+        let field = |j: usize, what: &str| {
+            bad(format!(
+                "line {n}, column `{}`: `{}` is not {what}",
+                columns[j], f[j]
+            ))
+        };
+        let flag = |j: usize| match f[j] {
+            "0" => Ok(0.0),
+            "1" => Ok(1.0),
+            _ => Err(field(j, "0 or 1")),
+        };
+        let count = |j: usize| {
+            f[j].parse::<u64>()
+                .map(|x| x as f64)
+                .map_err(|_| field(j, "a whole number"))
         };
         rows.push(CurveRow {
-            episode: num(f[0])?,
-            success: num(f[1])?,
-            generated: num(f[2])?,
-            eval: optional(f.get(3))?,
-            eval_gait_std: optional(f.get(5))?,
+            episode: count(0)?,
+            success: flag(1)?,
+            generated: flag(2)?,
+            eval: match f[3] {
+                "" => None,
+                _ => Some(flag(3)?),
+            },
+            eval_gait_std: match f.get(5) {
+                None | Some(&"") => None,
+                Some(s) => Some(
+                    s.parse::<f64>()
+                        .ok()
+                        .filter(|g| g.is_finite() && *g >= 0.0)
+                        .ok_or_else(|| field(5, "a finite number >= 0"))?,
+                ),
+            },
         });
+        count(4)?;
     }
     Ok(rows)
 }
@@ -439,10 +716,15 @@ mod tests {
             }]),
         };
         write_results(&dir, &spec, &result, Duration::from_millis(1500)).unwrap();
-        let record = RunRecord::read(&dir).unwrap();
+        let record = RunRecord::read_verified(&dir).unwrap();
+        let names: Vec<&str> = record.files.iter().map(|f| f.name.as_str()).collect();
+        assert_eq!(names, ["curve.csv", "refits.json"]);
         assert_eq!(
             record,
-            RunRecord::new(&spec, &result, Duration::from_millis(1500))
+            RunRecord {
+                files: record.files.clone(),
+                ..RunRecord::new(&spec, &result, Duration::from_millis(1500))
+            }
         );
         assert_eq!(
             (record.config.env, record.time_split_share.interaction),
@@ -480,18 +762,207 @@ mod tests {
         );
         let (_, m) = message(&text.replace("\"train_steps\"", "\"trainsteps\""));
         assert!(m.contains("train_steps") || m.contains("trainsteps"), "{m}");
-        let (e, m) = message(&text.replace("\"version\": 2", "\"version\": 3"));
+        let (e, m) = message(&text.replace("\"version\": 3", "\"version\": 2"));
         assert!(
-            matches!(e, OutputError::Version { found: Some(3), .. }),
+            matches!(e, OutputError::Version { found: Some(2), .. }),
             "{m}"
         );
-        let (e, m) = message(&text.replace("\"version\": 2,", ""));
+        let (e, m) = message(&text.replace("\"version\": 3,", ""));
         assert!(
             matches!(e, OutputError::Version { found: None, .. }) && m.contains("no `version`"),
             "{m}"
         );
         let (_, m) = message(&text.replace("\"coop-nav\"", "\"coop-walk\""));
         assert!(m.contains("unknown environment `coop-walk`"), "{m}");
+        let (e, m) = message("");
+        assert!(
+            matches!(e, OutputError::Format { .. }) && m.contains("empty"),
+            "{m}"
+        );
+        let (_, m) = message("\u{1}garbage");
+        assert!(m.contains("malformed"), "{m}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A complete run of `spec` in a fresh directory `name`, and its record.
+    fn complete_run(name: &str) -> (PathBuf, RunRecord) {
+        use crate::experiment::{EnvKind, MethodKind, execute};
+        let dir = std::env::temp_dir().join(format!("gene-verify-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut spec = RunSpec::new(EnvKind::maze(), MethodKind::Demonstration, 1);
+        spec.loop_config.max_episodes = 4;
+        let result = execute(&spec, &mut |_, _, _| {}).unwrap();
+        write_results(&dir, &spec, &result, Duration::ZERO).unwrap();
+        let record = RunRecord::read_verified(&dir).unwrap();
+        (dir, record)
+    }
+
+    #[test]
+    fn a_run_is_complete_only_when_every_file_is_as_result_json_records_it() {
+        let (dir, record) = complete_run("files");
+        let names: Vec<&str> = record.files.iter().map(|f| f.name.as_str()).collect();
+        assert_eq!(names, ["curve.csv", "demonstration.csv", "refits.json"]);
+        let original: Vec<(PathBuf, Vec<u8>)> = ["curve.csv", "demonstration.csv", "refits.json"]
+            .iter()
+            .map(|n| (dir.join(n), std::fs::read(dir.join(n)).unwrap()))
+            .collect();
+        let restore = || {
+            for (path, bytes) in &original {
+                std::fs::write(path, bytes).unwrap();
+            }
+        };
+        let refused = |edit: &dyn Fn()| {
+            edit();
+            let e = RunRecord::read_verified(&dir).unwrap_err();
+            restore();
+            RunRecord::read_verified(&dir).unwrap();
+            e
+        };
+        for (path, bytes) in &original {
+            // Cut by one byte: its size is wrong.
+            let e = refused(&|| std::fs::write(path, &bytes[..bytes.len() - 1]).unwrap());
+            assert!(
+                matches!(&e, OutputError::Incomplete { path: p, .. } if p == path),
+                "{e}"
+            );
+            // One byte changed: the same size, another digest.
+            let e = refused(&|| {
+                let mut b = bytes.clone();
+                b[0] ^= 1;
+                std::fs::write(path, b).unwrap();
+            });
+            assert!(e.to_string().contains("digest"), "{e}");
+            // Gone.
+            let e = refused(&|| std::fs::remove_file(path).unwrap());
+            assert!(
+                matches!(&e, OutputError::Io { path: p, .. } if p == path),
+                "{e}"
+            );
+        }
+        // A record that lists no curve, or a file outside the directory, is not complete.
+        let rewrite = |r: &RunRecord| {
+            std::fs::write(dir.join("result.json"), to_json(r, true)).unwrap();
+        };
+        let mut r = record.clone();
+        r.files.retain(|f| f.name != "curve.csv");
+        rewrite(&r);
+        let e = RunRecord::read_verified(&dir).unwrap_err();
+        assert!(e.to_string().contains("does not list `curve.csv`"), "{e}");
+        let mut r = record.clone();
+        r.files[1].name = "../x".into();
+        rewrite(&r);
+        let e = RunRecord::read_verified(&dir).unwrap_err();
+        assert!(e.to_string().contains("not a file name"), "{e}");
+        // A curve one episode short, with a manifest that agrees: the row count is checked.
+        let (curve, bytes) = &original[0];
+        let text = String::from_utf8(bytes.clone()).unwrap();
+        let short: String = text.lines().take(4).map(|l| format!("{l}\n")).collect();
+        std::fs::write(curve, &short).unwrap();
+        let mut r = record.clone();
+        r.files[0] = FileDigest::of("curve.csv", short.as_bytes());
+        rewrite(&r);
+        let e = RunRecord::read_verified(&dir).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("3 rows, result.json's `training_episodes` is 4"),
+            "{e}"
+        );
+        let mut r = record.clone();
+        r.solved = true;
+        rewrite(&r);
+        restore();
+        let e = RunRecord::read_verified(&dir).unwrap_err();
+        assert!(e.to_string().contains("`solved`"), "{e}");
+        // The record as written verifies again.
+        rewrite(&record);
+        RunRecord::read_verified(&dir).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_rewrite_that_fails_halfway_leaves_no_result_json_behind() {
+        let (dir, record) = complete_run("rewrite");
+        // refits.json cannot be replaced (a directory is in its way): the rewrite stops there,
+        // after curve.csv, as a kill would.
+        std::fs::remove_file(dir.join("refits.json")).unwrap();
+        std::fs::create_dir_all(dir.join("refits.json").join("x")).unwrap();
+        let result = RunResult {
+            outcome: RunOutcome {
+                episodes: Vec::new(),
+                episodes_to_solve: None,
+                time: TimeSplit::default(),
+                refused_starts: 0,
+                train_steps: 0,
+            },
+            refits: Vec::new(),
+            refusal_rate: None,
+            demonstration: None,
+            method_report: MethodReport::None,
+        };
+        let e = write_results(&dir, &record.config, &result, Duration::ZERO).unwrap_err();
+        assert!(matches!(e, OutputError::Io { .. }), "{e}");
+        assert!(!dir.join("result.json").exists());
+        assert!(matches!(
+            RunRecord::read_verified(&dir),
+            Err(OutputError::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound
+        ));
+        // Nothing temporary is left of the failed write.
+        let names: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert!(names.iter().all(|n| !is_temporary(n)), "{names:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_cut_empty_or_garbled_curve_is_refused_naming_line_and_column() {
+        let dir = std::env::temp_dir().join(format!("gene-curve-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let header = CURVE_HEADERS[0];
+        for (text, expected) in [
+            ("", "empty file"),
+            ("episode,success", "truncated: line 1 has no end of line"),
+            (
+                &*format!("{header}\n1,0,1,,50,\n2,0,1"),
+                "truncated: line 3",
+            ),
+            ("episode,won\n1,1\n", "line 1: header `episode,won`"),
+            (
+                &*format!("{header}\n1,0,1,,50\n"),
+                "line 2: 5 columns, the header has 6",
+            ),
+            (
+                &*format!("{header}\n1,2,1,,50,\n"),
+                "line 2, column `success`: `2` is not 0 or 1",
+            ),
+            (
+                &*format!("{header}\n1,0,1,x,50,\n"),
+                "line 2, column `eval_success`: `x` is not 0 or 1",
+            ),
+            (
+                &*format!("{header}\n1.5,0,1,,50,\n"),
+                "line 2, column `episode`: `1.5` is not a whole number",
+            ),
+            (
+                &*format!("{header}\n1,0,1,,-3,\n"),
+                "line 2, column `steps`: `-3` is not a whole number",
+            ),
+            (
+                &*format!("{header}\n1,0,1,1,50,NaN\n"),
+                "line 2, column `eval_gait_std`: `NaN` is not a finite number >= 0",
+            ),
+        ] {
+            std::fs::write(dir.join("curve.csv"), text).unwrap();
+            let e = read_curve(&dir).unwrap_err();
+            let m = e.to_string();
+            assert!(
+                matches!(e, OutputError::Format { .. }) && m.contains(expected),
+                "{text:?}: {m}"
+            );
+            assert!(m.starts_with(&dir.join("curve.csv").display().to_string()));
+        }
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
