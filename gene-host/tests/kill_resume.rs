@@ -7,6 +7,7 @@
 //! the completeness marker never stands over files of another or an unfinished attempt.
 //! The kill delays come from a seeded generator, so the schedule is the same on every
 //! machine (what the sweep has reached at each kill still depends on the machine's speed).
+#![cfg(feature = "lab")]
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
