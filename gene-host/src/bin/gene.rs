@@ -116,8 +116,9 @@ struct SweepArgs {
     /// Encoding dimension k of GENE's VAE, 1..=8 (default: 1; 5 for gene-high-dim).
     #[arg(long)]
     k: Option<usize>,
-    /// Parallel runs, at least 1 (default: the number of cores).
-    #[arg(long)]
+    /// Parallel runs, at least 1 (default: the number of cores; with --emit, each task runs
+    /// --cpus-per-task).
+    #[arg(long, conflicts_with = "emit")]
     jobs: Option<usize>,
     /// Run only shard I of N (`I/N`, runs with index % N == I), e.g. one per batch job. With
     /// N > 1 no summary is written: run `gene sweep --summarise DIR` when every shard is done.
