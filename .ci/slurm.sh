@@ -119,9 +119,9 @@ cat "$WORK/slurm/sweep.sbatch"
 timeout 600 sbatch --wait "$WORK/slurm/sweep.sbatch"
 for log in "$WORK"/slurm/out/*.out; do echo "-- $log"; cat "$log"; done
 # Every run was trained by exactly one task.
-ran=$(cat "$WORK"/slurm/out/*.out | grep -c ': ran (' || true)
+ran=$(cat "$WORK"/slurm/out/*.out | grep -cE ': ran( again)? \(' || true)
 runs=$(find "$WORK/local" -mindepth 1 -maxdepth 1 -type d | wc -l)
-if [ "$ran" -ne "$runs" ] || [ "$(cat "$WORK"/slurm/out/*.out | grep ': ran (' | sort | uniq -d)" ]; then
+if [ "$ran" -ne "$runs" ] || [ "$(cat "$WORK"/slurm/out/*.out | grep -E ': ran( again)? \(' | sed 's/:.*//' | sort | uniq -d)" ]; then
     echo "expected each of $runs runs to be run once by the array, got $ran 'ran' lines" >&2
     exit 1
 fi

@@ -436,12 +436,14 @@ pub fn prepare(out: &Path, spec: &SweepSpec) -> Result<Vec<SweepRun>, SweepError
 }
 
 /// What [`run_all`] did with one run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub enum RunStatus {
     /// Trained and written now.
     Ran {
         /// Whether it solved its task.
         solved: bool,
+        /// Why the `result.json` it replaced was not a complete run (`None`: there was none).
+        replaced: Option<String>,
     },
     /// Already complete: read back, not run.
     Done {
@@ -518,14 +520,15 @@ fn run_one(run: &SweepRun, out: &Path) -> Result<RunStatus, String> {
         Err(std::fs::TryLockError::WouldBlock) => return Ok(RunStatus::Busy),
         Err(std::fs::TryLockError::Error(e)) => return Err(at(e)),
     }
-    match run_state(&dir, &run.spec).map_err(|e| e.to_string())? {
+    let replaced = match run_state(&dir, &run.spec).map_err(|e| e.to_string())? {
         RunState::Complete(record) => {
             return Ok(RunStatus::Done {
                 solved: record.solved,
             });
         }
-        RunState::Missing | RunState::Incomplete(_) => {}
-    }
+        RunState::Missing => None,
+        RunState::Incomplete(e) => Some(e.to_string()),
+    };
     // Temporary files of a writer that was killed (we hold the lock: it is gone).
     for entry in std::fs::read_dir(&dir).map_err(at)? {
         let entry = entry.map_err(at)?;
@@ -539,6 +542,7 @@ fn run_one(run: &SweepRun, out: &Path) -> Result<RunStatus, String> {
     drop(lock);
     Ok(RunStatus::Ran {
         solved: result.outcome.episodes_to_solve.is_some(),
+        replaced,
     })
 }
 
@@ -1419,7 +1423,13 @@ mod tests {
         let seen = Mutex::new(Vec::new());
         let record = |r: &SweepRun, res: &Result<RunStatus, String>| {
             assert!(
-                matches!(res, Ok(RunStatus::Ran { solved: false })),
+                matches!(
+                    res,
+                    Ok(RunStatus::Ran {
+                        solved: false,
+                        replaced: None
+                    })
+                ),
                 "{res:?}"
             );
             seen.lock().unwrap().push(r.dir.clone());
@@ -1531,12 +1541,24 @@ mod tests {
         // A temporary file of a killed writer.
         std::fs::write(run_dir(2).join("refits.json.tmp.1.0"), "{").unwrap();
         // Resuming runs those two again, and only those.
-        let ran: Vec<String> = statuses(&runs, &dir)
+        let ran: Vec<(String, Option<String>)> = statuses(&runs, &dir)
             .into_iter()
-            .filter(|(_, s)| matches!(s, RunStatus::Ran { .. }))
-            .map(|(d, _)| d)
+            .filter_map(|(d, s)| match s {
+                RunStatus::Ran { replaced, .. } => Some((d, replaced)),
+                _ => None,
+            })
             .collect();
-        assert_eq!(ran, [runs[2].dir.clone(), runs[1].dir.clone()]);
+        assert_eq!(ran.len(), 2);
+        assert_eq!((&ran[1].0, &ran[1].1), (&runs[1].dir, &None));
+        // The cut run says why its record was replaced.
+        assert_eq!(ran[0].0, runs[2].dir);
+        assert!(
+            ran[0]
+                .1
+                .as_deref()
+                .is_some_and(|why| why.contains("curve.csv")),
+            "{ran:?}"
+        );
         assert!(!run_dir(2).join("refits.json.tmp.1.0").exists());
         let summary = summarize(&runs, &dir).unwrap();
         assert!(summary.missing.is_empty());

@@ -253,7 +253,17 @@ and when every task has finished
     let busy = std::sync::Mutex::new(Vec::new());
     let failures = run_all(&runs, &a.out, jobs, shard, &|run, result| {
         let what = match result {
-            Ok(RunStatus::Ran { solved }) => format!("ran ({})", solved_word(*solved)),
+            Ok(RunStatus::Ran {
+                solved,
+                replaced: None,
+            }) => format!("ran ({})", solved_word(*solved)),
+            Ok(RunStatus::Ran {
+                solved,
+                replaced: Some(why),
+            }) => format!(
+                "ran again ({}), its earlier record was incomplete: {why}",
+                solved_word(*solved)
+            ),
             Ok(RunStatus::Done { solved }) => format!("already done ({})", solved_word(*solved)),
             Ok(RunStatus::Busy) => {
                 busy.lock()
@@ -265,7 +275,7 @@ and when every task has finished
         };
         if matches!(
             result,
-            Ok(RunStatus::Ran { solved: true } | RunStatus::Done { solved: true })
+            Ok(RunStatus::Ran { solved: true, .. } | RunStatus::Done { solved: true })
         ) {
             solved.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         }
