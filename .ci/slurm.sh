@@ -20,7 +20,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-step() { printf '\n== %s ==\n' "$*"; }
+t0=$(date +%s)
+step() { printf '\n== %s (at %s s) ==\n' "$*" "$(($(date +%s) - t0))"; }
 
 step "slurm: install slurm-wlm and munge"
 if ! command -v slurmctld >/dev/null || ! command -v slurmd >/dev/null ||
