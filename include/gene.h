@@ -120,7 +120,8 @@ enum gene_result
    */
   GENE_RESULT_MODEL_SHAPE_MISMATCH = 14,
   /**
-   * The model blob holds invalid values or is not well formed.
+   * The model blob holds invalid values or is not well formed, or (from
+   * `gene_sampler_generate`) its weights, finite, overflow `f32` when it decodes a state.
    */
   GENE_RESULT_MODEL_MALFORMED = 15,
   /**
@@ -137,7 +138,8 @@ enum gene_result
   GENE_RESULT_INTERNAL = 18,
   /**
    * VAE training diverged during a refit: the loss, a weight or the reconstruction error
-   * became NaN or infinite (typically a learning rate too large for the data). The episode
+   * became NaN or infinite, or the trained VAE decoded a start state to NaN or infinity
+   * (typically a learning rate too large for the data). The episode
    * was still recorded, the previous starts are kept and the next period retries.
    */
   GENE_RESULT_TRAINING_DIVERGED = 19,

@@ -212,7 +212,8 @@ mod tests {
     fn reservoir_keeps_each_state_with_probability_n_over_m() {
         const N: usize = 10;
         const M: usize = 50;
-        const TRIALS: usize = 20_000;
+        // Fewer under Miri (about a thousand times slower); the test's level is the same.
+        const TRIALS: usize = if cfg!(miri) { 500 } else { 20_000 };
         let mut rng = Pcg64::seed_from_u64(7);
         let mut kept = [0u32; M];
         let mut b = StateBuffer::<1, N>::new();
@@ -225,7 +226,8 @@ mod tests {
                 kept[s[0] as usize] += 1;
             }
         }
-        // Each count is Binomial(TRIALS, N/M): mean 4000, sd ≈ 56.6. Chi-square over all M
+        // Each count is Binomial(TRIALS, N/M): mean 4000, sd ≈ 56.6 (100 and 8.9 under Miri).
+        // Chi-square over all M
         // items (49 dof; the 0.999 quantile is 85.4).
         let p = N as f64 / M as f64;
         let e = TRIALS as f64 * p;

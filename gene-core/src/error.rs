@@ -64,6 +64,13 @@ pub enum Error {
     ChecksumMismatch,
     /// The model blob is not valid postcard, or holds invalid values (NaN weights, ...).
     MalformedModel,
+    /// The VAE decoded an accepted encoding to a state with NaN or ±inf in component `index`:
+    /// the model's weights (finite, so it loaded) overflow `f32` on the way out. Nothing was
+    /// generated; such a model cannot be used.
+    NonFiniteDecoding {
+        /// The first non-finite component of the decoded state.
+        index: usize,
+    },
     /// The output buffer for a serialised model is too small.
     BufferTooSmall {
         /// Bytes required.
@@ -114,6 +121,11 @@ impl fmt::Display for Error {
             }
             Error::ChecksumMismatch => f.write_str("model blob checksum mismatch (corrupted)"),
             Error::MalformedModel => f.write_str("model blob is malformed"),
+            Error::NonFiniteDecoding { index } => write!(
+                f,
+                "the model decoded a state with a non-finite component {index}: its weights \
+                 overflow f32"
+            ),
             Error::BufferTooSmall { required } => {
                 write!(f, "output buffer too small: {required} bytes required")
             }

@@ -418,6 +418,8 @@ impl<'a, const K: usize> Densities<'a, K> {
 /// [`Error::EmptyBuffers`] when both buffers are empty;
 /// [`Error::NonFiniteState`] for a non-finite state, or one the VAE maps to a non-finite
 /// encoding;
+/// [`Error::NonFiniteDecoding`] when the VAE decodes an accepted encoding to a non-finite
+/// state (weights that overflow `f32`);
 /// [`Error::TooManyRejections`] when the draw budget runs out.
 #[allow(clippy::too_many_arguments)]
 pub fn generate<
@@ -551,6 +553,7 @@ pub fn generate_observed<
 
     let mut written = 0;
     let mut from_successful = 0;
+    let mut non_finite = None;
     let stats = rejection_sample(
         scores,
         config.epsilon,
@@ -583,9 +586,15 @@ pub fn generate_observed<
                     }
                 }
             };
+            if non_finite.is_none() {
+                non_finite = out[written].iter().position(|v| !v.is_finite());
+            }
             written += 1;
         },
     )?;
+    if let Some(index) = non_finite {
+        return Err(Error::NonFiniteDecoding { index });
+    }
     on_stage(Stage::Sampled);
 
     let spread = (0..K)
@@ -657,6 +666,10 @@ mod tests {
 
     type Gen = StartStateGenerator<1, 1, 4096, 4000, 4096>;
 
+    /// States per buffer in the filled generators: fewer under Miri (the interpreter runs
+    /// about a thousand times slower), enough for the same density shapes.
+    const FILL: usize = if cfg!(miri) { 300 } else { 3000 };
+
     fn filled(
         seed: u64,
         failed: impl Fn(f32) -> f32,
@@ -664,8 +677,8 @@ mod tests {
     ) -> Box<Gen> {
         let mut g = Box::new(Gen::new());
         let mut rng = Pcg64::seed_from_u64(seed);
-        for i in 0..3000 {
-            let u = (i as f32 + 0.5) / 3000.0;
+        for i in 0..FILL {
+            let u = (i as f32 + 0.5) / FILL as f32;
             g.push(&[failed(u)], false, &mut rng).unwrap();
             if let Some(s) = successful {
                 g.push(&[s(u)], true, &mut rng).unwrap();
@@ -695,7 +708,7 @@ mod tests {
         let r = g
             .generate(&vae, &GeneratorConfig::default(), 400, &mut out, &mut rng)
             .unwrap();
-        assert_eq!((r.failed, r.successful, r.candidates), (3000, 0, 4000));
+        assert_eq!((r.failed, r.successful, r.candidates), (FILL, 0, 4000));
         let sparse = out.iter().filter(|s| s[0] > 0.5).count() as f64 / 400.0;
         // The sparse half is half the data range; density-blind sampling would put ~40% of the
         // box there. Low-density preference must push well beyond that.
@@ -703,6 +716,30 @@ mod tests {
             sparse > 0.6,
             "only {sparse} of generated states in the sparse region"
         );
+    }
+
+    /// A model whose (finite) decoder weights overflow `f32` is refused with a typed error, not
+    /// passed off as infinite start states (found by the `sampler_generate` fuzz target); its
+    /// nearest buffered states are still finite.
+    #[test]
+    fn a_decoder_that_overflows_is_an_error_not_infinite_states() {
+        let mut g = filled(5, |u| 4.0 * u, None);
+        let mut vae = identity_vae(g.fit_normaliser().unwrap());
+        // Normalised encodings lie in [0, 1]; decoded `z·MAX`, denormalised `·4`: inf for z > 1/4.
+        vae.decoder.l3 = Dense::from_rows(&[[f32::MAX, -f32::MAX]], &[0.0]);
+        let mut out = [[0.0f32; 1]; 200];
+        let mut rng = Pcg64::seed_from_u64(6);
+        let cfg = GeneratorConfig::default();
+        assert_eq!(
+            g.generate(&vae, &cfg, 200, &mut out, &mut rng),
+            Err(Error::NonFiniteDecoding { index: 0 })
+        );
+        let nearest = GeneratorConfig {
+            output: Output::NearestBuffered,
+            ..cfg
+        };
+        g.generate(&vae, &nearest, 200, &mut out, &mut rng).unwrap();
+        assert!(out.iter().all(|s| s[0].is_finite()));
     }
 
     /// B0 and B1 both present: generated states avoid where one dominates and favour balance.
@@ -718,7 +755,7 @@ mod tests {
         let r = g
             .generate(&vae, &GeneratorConfig::default(), 400, &mut out, &mut rng)
             .unwrap();
-        assert_eq!((r.failed, r.successful), (3000, 3000));
+        assert_eq!((r.failed, r.successful), (FILL, FILL));
         // Share of generated states in a window over the window's share of the candidate box
         // [−0.15, 1.15]: 1 is what density-blind sampling gives.
         let enrichment = |a: f32, b: f32| {

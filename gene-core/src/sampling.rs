@@ -119,7 +119,8 @@ mod tests {
     fn accepted_candidates_follow_one_minus_f_over_m() {
         let f: [f32; 10] = [0.0, 0.1, 0.2, 0.5, 1.0, 2.0, 3.0, 4.0, 4.5, 5.0];
         let eps = 0.1f32;
-        let t = 200_000;
+        // Fewer under Miri (about a thousand times slower); tolerances scale with 1/sqrt(t).
+        let t = if cfg!(miri) { 5_000 } else { 200_000 };
         let mut rng = Pcg64::seed_from_u64(42);
         let mut counts = [0u64; 10];
         let stats = rejection_sample(&f, eps, t, usize::MAX, &mut rng, |i| counts[i] += 1).unwrap();
@@ -139,7 +140,8 @@ mod tests {
         assert!(chi2 < 27.88, "chi2 = {chi2}, counts = {counts:?}");
         // Acceptance rate matches mean(1 − f/M).
         let rate = t as f64 / stats.tries as f64;
-        assert!((rate - total / 10.0).abs() < 0.01, "rate {rate}");
+        let tolerance = 0.01 * (200_000.0 / t as f64).sqrt();
+        assert!((rate - total / 10.0).abs() < tolerance, "rate {rate}");
     }
 
     #[test]

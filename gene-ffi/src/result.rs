@@ -49,7 +49,8 @@ pub enum gene_result {
     /// The model's shapes are not supported by this build (state size above 64, hidden sizes
     /// other than 32, 32, encoding dimension outside 1..=8).
     ModelShapeMismatch = 14,
-    /// The model blob holds invalid values or is not well formed.
+    /// The model blob holds invalid values or is not well formed, or (from
+    /// `gene_sampler_generate`) its weights, finite, overflow `f32` when it decodes a state.
     ModelMalformed = 15,
     /// VAE training failed during a refit (the episode was still recorded).
     TrainingFailed = 16,
@@ -58,7 +59,8 @@ pub enum gene_result {
     /// An error this version of the C ABI has no code for (a newer gene-core error).
     Internal = 18,
     /// VAE training diverged during a refit: the loss, a weight or the reconstruction error
-    /// became NaN or infinite (typically a learning rate too large for the data). The episode
+    /// became NaN or infinite, or the trained VAE decoded a start state to NaN or infinity
+    /// (typically a learning rate too large for the data). The episode
     /// was still recorded, the previous starts are kept and the next period retries.
     TrainingDiverged = 19,
     /// A function was called on a generator handle while another call on the same handle was
@@ -135,7 +137,7 @@ impl From<gene_core::Error> for gene_result {
             E::UnsupportedVersion { .. } => gene_result::ModelUnsupportedVersion,
             E::ModelShapeMismatch { .. } => gene_result::ModelShapeMismatch,
             E::ChecksumMismatch => gene_result::ModelChecksumMismatch,
-            E::MalformedModel => gene_result::ModelMalformed,
+            E::MalformedModel | E::NonFiniteDecoding { .. } => gene_result::ModelMalformed,
             E::BufferTooSmall { .. } => gene_result::BufferTooSmall,
             _ => gene_result::Internal,
         }
@@ -150,6 +152,11 @@ impl From<&StartError> for gene_result {
             StartError::InvalidConfig(_) => gene_result::InvalidArgument,
             StartError::Vae(VaeError::Diverged { .. }) => gene_result::TrainingDiverged,
             StartError::Vae(_) => gene_result::TrainingFailed,
+            // The online generator trained this VAE itself: weights that decode to a
+            // non-finite state mean its training went wrong, not a caller's blob.
+            StartError::Core(gene_core::Error::NonFiniteDecoding { .. }) => {
+                gene_result::TrainingDiverged
+            }
             StartError::Core(c) => (*c).into(),
             _ => gene_result::Internal,
         }

@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Fuzzing and Miri on a pinned nightly (issue 15): a short libFuzzer + AddressSanitizer run of
+# each cargo-fuzz target in fuzz/, then Miri over gene-core's buffer, model, sampling and
+# generator tests. Longer fuzz runs: README, "Fuzzing and Miri".
+#   GENE_FUZZ_SECONDS  seconds per target (default 20)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+NIGHTLY=nightly-2026-11-11
+FUZZ_SECONDS="${GENE_FUZZ_SECONDS:-20}"
+
+rustup toolchain list | grep -q "^$NIGHTLY" ||
+    rustup toolchain install "$NIGHTLY" --profile minimal --component miri,rust-src
+rustup component list --toolchain "$NIGHTLY" --installed | grep -q '^miri' ||
+    rustup component add --toolchain "$NIGHTLY" miri rust-src
+command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --version 0.13.2 --locked
+
+echo "-- fuzz targets: build (libFuzzer, ASan, debug assertions)"
+cargo "+$NIGHTLY" fuzz build
+for target in model_decode sampler_generate generator_calls; do
+    echo "-- fuzz $target for ${FUZZ_SECONDS}s"
+    corpus="$(mktemp -d)"
+    log="$corpus.log"
+    # The inputs of earlier findings (fuzz/regressions/<target>) run first, as corpus; any
+    # crash, leak, ASan report or failed oracle exits non-zero and the input is printed.
+    regressions=()
+    [ -d "fuzz/regressions/$target" ] && regressions=("fuzz/regressions/$target")
+    if ! cargo "+$NIGHTLY" fuzz run "$target" "$corpus" "${regressions[@]}" -- \
+        -max_total_time="$FUZZ_SECONDS" -rss_limit_mb=4096 -print_final_stats=1 >"$log" 2>&1; then
+        tail -n 120 "$log"
+        exit 1
+    fi
+    grep -E '^(stat::number_of_executed_units|stat::average_exec_per_sec)' "$log"
+    rm -rf "$corpus" "$log"
+done
+
+echo "-- Miri: gene-core's buffer, model, sampling and generator tests"
+# libm's x86 `sqrt` is inline assembly, which Miri cannot run: the soft-float path instead
+# (correctly rounded either way, so the tests' results do not change).
+cargo "+$NIGHTLY" miri test -p gene-core --features libm/force-soft-floats --lib -- \
+    buffer:: model:: sampling:: generator::
