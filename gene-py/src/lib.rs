@@ -109,7 +109,12 @@ fn start_error(e: &StartError) -> PyErr {
         StartError::DimensionMismatch { .. }
         | StartError::NonFiniteState { .. }
         | StartError::InvalidConfig(_) => PyValueError::new_err(msg),
-        StartError::Vae(VaeError::Diverged { .. }) => TrainingDivergedError::new_err(msg),
+        // Weights the generator trained that decode a start to NaN / inf: training went wrong
+        // (as the C ABI's GENE_RESULT_TRAINING_DIVERGED).
+        StartError::Vae(VaeError::Diverged { .. })
+        | StartError::Core(gene_core::Error::NonFiniteDecoding { .. }) => {
+            TrainingDivergedError::new_err(msg)
+        }
         StartError::Vae(VaeError::InvalidConfig(_)) => PyValueError::new_err(msg),
         StartError::Vae(_) => TrainingFailedError::new_err(msg),
         StartError::Core(gene_core::Error::TooManyRejections { .. }) => {
