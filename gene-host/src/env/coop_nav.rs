@@ -6,14 +6,32 @@
 //! (`penetration = logaddexp(0, −(dist − dist_min)/k)·k`,
 //! `force = CONTACT_FORCE · Δpos/dist · penetration`, `+force` on the first agent, `−force`
 //! on the second), then `vel ← vel·(1 − DAMPING) + force/MASS·DT`, `pos ← pos + vel·DT`.
-//! Landmarks do not collide (as in `simple_spread`); there are no walls.
+//! Landmarks do not collide (as in `simple_spread`).
+//!
+//! The square. The paper puts agents and landmarks "in a square of `[0,1]^2`"; MPE has no
+//! walls. Here the border of the square holds every agent's centre: after integration a
+//! coordinate beyond `0` or `1` is set to the border and the velocity component pointing out
+//! is zeroed (an inelastic wall; the component along the wall is kept, so an agent slides
+//! along it). We chose this over an MPE-style soft wall contact because a soft contact only
+//! balances the forces pushing into it (an agent's own 2.5 and other agents' contact forces,
+//! up to 100 · 0.15 = 15 each), so it bounds nothing under every action, while the clamp
+//! keeps every reachable state in the square by construction, and the square is exactly the
+//! set of valid states: a state with a position outside it is refused
+//! ([`InvalidState::OutsideField`]), for `set_state` and for the generator alike. The test
+//! `no_agent_leaves_the_square_under_any_actions` drives the extremes.
 //!
 //! Scale: MPE's world is `[-1,1]^2`, ours is `[0,1]^2`, half as wide. Lengths are halved: the
 //! agent radius is MPE's 0.15 → [`AGENT_RADIUS`] = 0.075, and the action sensitivity MPE's 5.0
 //! → [`SENSITIVITY`] = 2.5, so an agent's free motion is MPE's at half scale (top speed 1.0
 //! per second, 0.1 per step). Contact force, margin, damping, dt and mass are MPE's own.
-//! Where MPE would divide by a zero distance (coincident agents), the contact force is zero,
-//! and coincident states are refused.
+//! Where MPE would divide by a zero distance (coincident agents, which the border makes
+//! reachable: two agents driven into one corner land on the same point), the contact force
+//! has MPE's magnitude along `+x` for the lower-numbered agent and `−x` for the other.
+//!
+//! Landmarks: the paper places them at the corners of the square and leaves open which
+//! corners `N < 4` landmarks take. We take the first `N` of [`CORNERS`] in order: for `N = 2`
+//! the two adjacent corners `(0,0)` and `(1,0)` (one side of the square, 1 apart; the
+//! diagonal pair would be √2 apart and symmetric about the start), for `N = 3` three corners.
 //!
 //! Start: the paper puts all agents "at the center". With MPE's soft contact and radius 0.075,
 //! agents overlapping at the centre are thrown about 1.2 units apart by the first step (with a
@@ -24,15 +42,22 @@
 //! than two radii apart (circle radius 0.08, 0.092, 0.113 for N = 2, 3, 4), so zero actions
 //! leave them at rest.
 //!
+//! Rewards: the task's reward is binary ([`CoopNavReward::Sparse`], +1 to every agent and the
+//! episode ends when every landmark is occupied). [`CoopNavReward::Dense`] is MPE
+//! `simple_spread`'s shaped reward, offered to check that the base learner learns the task at
+//! all (DESIGN's "learnable" gate): every step each agent gets `−Σ_landmarks min_agents
+//! distance`, minus 1 for every other agent in contact with it, and episodes never terminate.
+//!
 //! Observations per agent are MPE's without the (always zero) communication channel: own
 //! velocity (2), own position (2), landmark positions relative to the agent (2N), other
 //! agents' positions relative to the agent (2(N−1)), in agent order. `state()` is their
 //! concatenation (PettingZoo's `state()`), agent by agent.
 //!
 //! The observation and the task's reward rule are also pure functions of a state and a
-//! landmark set ([`observations_of`], [`team_outcome`]; [`agents_from_observations`] reads the
-//! state back): the env itself uses them, and HER (`crate::rl::her`) uses them through
-//! [`HindsightGoals`] to replay an episode as if the landmarks had been elsewhere.
+//! landmark set ([`observations_of`], [`team_outcome`], [`dense_rewards`];
+//! [`agents_from_observations`] reads the state back): the env itself uses them, and HER
+//! (`crate::rl::her`) uses them through [`HindsightGoals`] to replay an episode as if the
+//! landmarks had been elsewhere.
 
 use super::{
     ActionError, BoxSpace, GoalOutcome, HindsightGoals, InvalidState, ParallelEnv, ParallelStep,
@@ -68,15 +93,26 @@ pub struct CoopNavConfig {
     pub horizon: usize,
     /// Gap between neighbouring agents at the start, beyond contact (default 0.01): agents
     /// start on a circle around `(0.5, 0.5)`, agent `i` at angle `2πi/N`, neighbours
-    /// `2·AGENT_RADIUS + start_gap` apart. Must exceed `−2·AGENT_RADIUS` (no coincident agents).
+    /// `2·AGENT_RADIUS + start_gap` apart. Must exceed `−2·AGENT_RADIUS` (no coincident
+    /// agents) and keep the circle inside the square.
     pub start_gap: f32,
     /// Half-width of a uniform random offset added to each start position at `reset`
     /// (default 0: the paper's fixed initial state).
     pub reset_noise: f32,
-    /// How far outside the field a set start position may lie (default 1: positions in
-    /// `[-1, 2]^2`). MPE has no walls and agents leave `[0,1]^2` freely, so a start there is
-    /// physical; farther ones are refused as unreasonable.
-    pub start_margin: f32,
+    /// The reward (default [`CoopNavReward::Sparse`], the paper's task).
+    pub reward: CoopNavReward,
+}
+
+/// Which reward a [`CoopNav`] gives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CoopNavReward {
+    /// The paper's: +1 to every agent when every landmark is occupied (the episode then
+    /// terminates), else 0.
+    #[default]
+    Sparse,
+    /// MPE `simple_spread`'s, per step: `−Σ_landmarks min_agents distance` to every agent,
+    /// minus 1 per other agent in contact with it ([`dense_rewards`]); never terminates.
+    Dense,
 }
 
 impl Default for CoopNavConfig {
@@ -86,7 +122,7 @@ impl Default for CoopNavConfig {
             horizon: 50,
             start_gap: 0.01,
             reset_noise: 0.0,
-            start_margin: 1.0,
+            reward: CoopNavReward::Sparse,
         }
     }
 }
@@ -97,10 +133,10 @@ pub enum CoopNavConfigError {
     /// `num_agents` is not in `2..=4`.
     #[error("num_agents must be 2..=4 (one landmark per corner), got {0}")]
     AgentCount(usize),
-    /// `start_gap` would make agents coincide, or `reset_noise` or `start_margin` is negative,
-    /// or one of them is not finite.
+    /// `start_gap` would make agents coincide or put the start outside the square, or
+    /// `reset_noise` is negative, or one of them is not finite.
     #[error(
-        "start_gap must exceed -2·AGENT_RADIUS, reset_noise and start_margin be non-negative, all finite"
+        "start_gap must exceed -2·AGENT_RADIUS and keep the start inside [0,1]^2, reset_noise be non-negative, both finite"
     )]
     BadStart,
     /// `horizon` is zero.
@@ -177,6 +213,31 @@ pub fn team_outcome(pos: &[[f32; 2]], landmarks: &[[f32; 2]]) -> (f32, bool) {
     (if terminated { 1.0 } else { 0.0 }, terminated)
 }
 
+/// MPE `simple_spread`'s shaped reward of a state, one per agent: `−Σ_landmarks min_agents
+/// ‖p_agent − landmark‖` (shared), minus 1 for every other agent whose centre is closer than
+/// `2·AGENT_RADIUS` to this one (MPE's `is_collision`; PettingZoo's version, which does not
+/// count an agent as colliding with itself).
+pub fn dense_rewards(pos: &[[f32; 2]], landmarks: &[[f32; 2]]) -> Vec<f32> {
+    let dist = |a: [f32; 2], b: [f32; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+    let cover: f32 = landmarks
+        .iter()
+        .map(|&l| {
+            pos.iter()
+                .map(|&p| dist(p, l))
+                .fold(f32::INFINITY, f32::min)
+        })
+        .filter(|d| d.is_finite())
+        .sum();
+    (0..pos.len())
+        .map(|i| {
+            let contacts = (0..pos.len())
+                .filter(|&j| j != i && dist(pos[i], pos[j]) < 2.0 * AGENT_RADIUS)
+                .count();
+            -cover - contacts as f32
+        })
+        .collect()
+}
+
 /// The agents' positions and velocities read back from their observations (each agent's
 /// own velocity and position, its first four values; the relative parts are not read).
 /// Errors: [`InvalidState::WrongLength`] unless every observation has `4N + 2` values for
@@ -225,10 +286,7 @@ impl CoopNav {
             return Err(CoopNavConfigError::AgentCount(config.num_agents));
         }
         let gap_ok = config.start_gap.is_finite() && config.start_gap > -2.0 * AGENT_RADIUS;
-        let noise_ok = config.reset_noise.is_finite()
-            && config.reset_noise >= 0.0
-            && config.start_margin.is_finite()
-            && config.start_margin >= 0.0;
+        let noise_ok = config.reset_noise.is_finite() && config.reset_noise >= 0.0;
         if !gap_ok || !noise_ok {
             return Err(CoopNavConfigError::BadStart);
         }
@@ -245,6 +303,9 @@ impl CoopNav {
             rng: seeded_rng(0),
         };
         env.pos = env.initial_positions();
+        if !env.pos.iter().flatten().all(|c| (0.0..=1.0).contains(c)) {
+            return Err(CoopNavConfigError::BadStart);
+        }
         Ok(env)
     }
 
@@ -292,7 +353,9 @@ impl CoopNav {
         every_landmark_occupied(&self.pos, self.landmarks())
     }
 
-    /// Checks positions (in the field, no two coincident) and velocities (finite).
+    /// Checks positions (in the square `[0,1]^2`, borders included) and velocities (finite).
+    /// Coincident agents are valid: the border makes them reachable and the contact force
+    /// separates them.
     fn check_agents(&self, pos: &[[f32; 2]], vel: &[[f32; 2]]) -> Result<(), InvalidState> {
         let n = self.config.num_agents;
         for got in [pos.len(), vel.len()] {
@@ -307,12 +370,8 @@ impl CoopNav {
             if let Some(k) = p.iter().chain(v).position(|c| !c.is_finite()) {
                 return Err(InvalidState::NonFinite { index: 4 * i + k });
             }
-            let region = -self.config.start_margin..=1.0 + self.config.start_margin;
-            if !region.contains(&p[0]) || !region.contains(&p[1]) {
+            if !(0.0..=1.0).contains(&p[0]) || !(0.0..=1.0).contains(&p[1]) {
                 return Err(InvalidState::OutsideField { x: p[0], y: p[1] });
-            }
-            if let Some(a) = pos[..i].iter().position(|q| q == p) {
-                return Err(InvalidState::CoincidentAgents { a, b: i });
             }
         }
         Ok(())
@@ -373,8 +432,7 @@ impl CoopNav {
     }
 
     /// Starts a new episode with the given agent positions and velocities; a refused state
-    /// (wrong count, non-finite, farther than `start_margin` outside the field, two agents at
-    /// one point) changes nothing.
+    /// (wrong count, non-finite, a position outside `[0,1]^2`) changes nothing.
     pub fn set_agents(&mut self, pos: &[[f32; 2]], vel: &[[f32; 2]]) -> Result<(), InvalidState> {
         self.check_agents(pos, vel)?;
         self.pos.copy_from_slice(pos);
@@ -480,7 +538,8 @@ impl ParallelEnv for CoopNav {
         self.config.num_agents
     }
 
-    /// Unbounded: agents may leave the field (MPE has no walls) and velocities are not capped.
+    /// Unbounded: positions stay in `[0,1]^2` (relative ones in `[-1,1]^2`), but velocities
+    /// are not capped (contact forces can exceed the agents' own).
     fn observation_space(&self) -> BoxSpace {
         BoxSpace::uniform(self.obs_dim(), f32::NEG_INFINITY, f32::INFINITY)
     }
@@ -506,6 +565,8 @@ impl ParallelEnv for CoopNav {
             for p in &mut pos {
                 for c in p.iter_mut() {
                     *c += self.config.reset_noise * uniform_signed(&mut self.rng);
+                    // The square holds a noisy start too.
+                    *c = c.clamp(0.0, 1.0);
                 }
             }
         }
@@ -552,30 +613,50 @@ impl ParallelEnv for CoopNav {
                     self.pos[a][1] - self.pos[b][1],
                 ];
                 let dist = (delta[0] * delta[0] + delta[1] * delta[1]).sqrt();
-                if dist == 0.0 {
-                    continue;
-                }
-                let k = CONTACT_FORCE * penetration(dist, dist_min) / dist;
+                // MPE's direction Δpos/dist is undefined for coincident agents (two agents
+                // driven into one corner are clamped onto the same point): push them apart
+                // along +x for the first and −x for the second. In the square one of the
+                // two can always move, so they separate.
+                let (dir, dist) = if dist == 0.0 {
+                    ([1.0, 0.0], 0.0)
+                } else {
+                    ([delta[0] / dist, delta[1] / dist], dist)
+                };
+                let k = CONTACT_FORCE * penetration(dist, dist_min);
                 for c in 0..2 {
-                    force[a][c] += k * delta[c];
-                    force[b][c] -= k * delta[c];
+                    force[a][c] += k * dir[c];
+                    force[b][c] -= k * dir[c];
                 }
             }
         }
-        // MPE integrate_state: damp, accelerate, move.
+        // MPE integrate_state: damp, accelerate, move; then the square's border holds the
+        // centre and stops the outward velocity (module docs).
         for ((p, v), f) in self.pos.iter_mut().zip(&mut self.vel).zip(&force) {
             for c in 0..2 {
                 v[c] = v[c] * (1.0 - DAMPING) + f[c] / MASS * DT;
                 p[c] += v[c] * DT;
+                if p[c] < 0.0 {
+                    p[c] = 0.0;
+                    v[c] = v[c].max(0.0);
+                } else if p[c] > 1.0 {
+                    p[c] = 1.0;
+                    v[c] = v[c].min(0.0);
+                }
             }
         }
         self.steps += 1;
-        let (reward, terminated) = team_outcome(&self.pos, self.landmarks());
+        let (rewards, terminated) = match self.config.reward {
+            CoopNavReward::Sparse => {
+                let (reward, terminated) = team_outcome(&self.pos, self.landmarks());
+                (vec![reward; n], terminated)
+            }
+            CoopNavReward::Dense => (dense_rewards(&self.pos, self.landmarks()), false),
+        };
         let truncated = !terminated && self.steps >= self.config.horizon;
         self.done = terminated || truncated;
         Ok(ParallelStep {
             observations: self.observations(),
-            rewards: vec![reward; n],
+            rewards,
             terminations: vec![terminated; n],
             truncations: vec![truncated; n],
         })
@@ -590,7 +671,8 @@ fn goal_points(goal: &[f32], n: usize) -> Result<Vec<[f32; 2]>, InvalidState> {
 
 /// The goal is the landmark set `[x0, y0, ...]` (landmark `j` at `(x_j, y_j)`); the goal a
 /// state achieves is the agents' positions in agent order (so landmark `j` goes where agent
-/// `j` is). Rewards follow [`team_outcome`], observations [`observations_of`].
+/// `j` is). Rewards follow [`team_outcome`] (or [`dense_rewards`] for the dense variant),
+/// observations [`observations_of`].
 impl HindsightGoals for CoopNav {
     fn goal_dim(&self) -> usize {
         2 * self.config.num_agents
@@ -624,10 +706,18 @@ impl HindsightGoals for CoopNav {
         let n = self.config.num_agents;
         let pos = goal_points(achieved, n)?;
         let landmarks = goal_points(goal, n)?;
-        let (reward, terminated) = team_outcome(&pos, &landmarks);
-        Ok(GoalOutcome {
-            rewards: vec![reward; n],
-            terminated,
+        Ok(match self.config.reward {
+            CoopNavReward::Sparse => {
+                let (reward, terminated) = team_outcome(&pos, &landmarks);
+                GoalOutcome {
+                    rewards: vec![reward; n],
+                    terminated,
+                }
+            }
+            CoopNavReward::Dense => GoalOutcome {
+                rewards: dense_rewards(&pos, &landmarks),
+                terminated: false,
+            },
         })
     }
 }
@@ -650,6 +740,7 @@ impl CoopNav {
 mod tests {
     use super::*;
     use crate::env::HindsightGoals;
+    use proptest::prelude::*;
 
     fn env(n: usize) -> CoopNav {
         CoopNav::new(CoopNavConfig {
@@ -749,6 +840,187 @@ mod tests {
         }
     }
 
+    /// Whether every agent's centre is in the square and the env's own state is valid.
+    fn inside(e: &CoopNav) -> bool {
+        e.positions()
+            .iter()
+            .flatten()
+            .all(|c| (0.0..=1.0).contains(c))
+            && e.is_valid_state(&e.state())
+    }
+
+    #[test]
+    fn no_agent_leaves_the_square_under_any_actions() {
+        // Exhaustive extremes: every agent pushes with a constant action from
+        // {-1, 0, 1}^2 for a whole episode, from the start and from a start on the border,
+        // every combination for N = 2, 3 (9^N) and the 9 same-for-all ones plus 2,000
+        // mixed ones for N = 4.
+        let extremes: Vec<[f32; 2]> = [-1.0f32, 0.0, 1.0]
+            .iter()
+            .flat_map(|&x| [-1.0f32, 0.0, 1.0].map(|y| [x, y]))
+            .collect();
+        for n in 2..=4 {
+            let combos: Vec<usize> = if n < 4 {
+                (0..9usize.pow(n as u32)).collect()
+            } else {
+                (0..2000usize).map(|k| k * 3 + k / 7).collect()
+            };
+            let border: Vec<[f32; 2]> =
+                [[0.0, 0.5], [1.0, 1.0], [0.5, 0.0], [0.0, 1.0]][..n].to_vec();
+            for start in [None, Some(border)] {
+                for &code in &combos {
+                    let acts: Vec<Vec<f32>> = (0..n)
+                        .map(|i| extremes[code / 9usize.pow(i as u32) % 9].to_vec())
+                        .collect();
+                    let mut e = env(n);
+                    match &start {
+                        None => {
+                            e.reset(Some(0));
+                        }
+                        Some(pos) => e.set_agents(pos, &vec![[0.0; 2]; n]).unwrap(),
+                    }
+                    for _ in 0..e.horizon() {
+                        let out = e.step(&acts).unwrap();
+                        assert!(inside(&e), "n = {n}, actions {acts:?}: {:?}", e.positions());
+                        if out.terminations[0] {
+                            break;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        #[test]
+        fn random_actions_from_random_states_stay_in_the_square(
+            n in 2usize..=4,
+            start in proptest::collection::vec((0.0f32..=1.0, 0.0f32..=1.0, -3.0f32..3.0, -3.0f32..3.0), 4),
+            actions in proptest::collection::vec(proptest::collection::vec(-1.5f32..1.5, 8), 1..60),
+        ) {
+            let mut e = env(n);
+            let pos: Vec<[f32; 2]> = start[..n].iter().map(|s| [s.0, s.1]).collect();
+            let vel: Vec<[f32; 2]> = start[..n].iter().map(|s| [s.2, s.3]).collect();
+            prop_assume!(e.set_agents(&pos, &vel).is_ok());
+            for a in actions {
+                let acts: Vec<Vec<f32>> = a.chunks_exact(2).take(n).map(<[f32]>::to_vec).collect();
+                match e.step(&acts) {
+                    Ok(_) => {}
+                    Err(ActionError::EpisodeOver) => break,
+                    Err(err) => return Err(TestCaseError::fail(format!("{err}"))),
+                }
+                prop_assert!(inside(&e), "{:?}", e.positions());
+            }
+        }
+    }
+
+    #[test]
+    fn the_border_holds_the_centre_and_stops_only_the_outward_velocity() {
+        // Agent 0 at x = 0.02 moving out at 0.5 per second: v = −0.5·0.75 = −0.375, x would
+        // be 0.02 − 0.0375 < 0: x = 0, vx = 0; y moves on (vy = 0.3·0.75 = 0.225,
+        // y = 0.5 + 0.0225). Agent 1 pushes up into y = 1 at full force: vy = 2.5·0.1 = 0.25,
+        // y = 0.99 + 0.025 > 1: y = 1, vy = 0.
+        let mut e = env(2);
+        e.set_agents(&[[0.02, 0.5], [0.6, 0.99]], &[[-0.5, 0.3], [0.0, 0.0]])
+            .unwrap();
+        e.step(&[vec![0.0, 0.0], vec![0.0, 1.0]]).unwrap();
+        let (p, v) = (e.positions(), e.velocities());
+        assert_eq!((p[0][0], v[0][0]), (0.0, 0.0));
+        assert!(
+            close(v[0][1], 0.225) && close(p[0][1], 0.5225),
+            "{p:?} {v:?}"
+        );
+        assert_eq!((p[1][1], v[1][1]), (1.0, 0.0));
+        assert_eq!((p[1][0], v[1][0]), (0.6, 0.0));
+        // Pulling away from the border: the inward velocity is kept.
+        e.step(&[vec![1.0, 0.0], vec![0.0, -1.0]]).unwrap();
+        let (p, v) = (e.positions(), e.velocities());
+        assert!(close(v[0][0], 0.25) && close(p[0][0], 0.025), "{p:?} {v:?}");
+        assert!(
+            close(v[1][1], -0.25) && close(p[1][1], 0.975),
+            "{p:?} {v:?}"
+        );
+    }
+
+    #[test]
+    fn agents_clamped_onto_one_corner_are_pushed_apart() {
+        // Both at (0,0): penetration(0, 0.15) = 0.15, force 100 · 0.15 = 15 along +x on agent
+        // 0 (v = 1.5, x = 0.15), −x on agent 1 (held by the border at x = 0).
+        let mut e = env(2);
+        e.set_agents(&[[0.0, 0.0], [0.0, 0.0]], &[[0.0; 2]; 2])
+            .unwrap();
+        e.step(&[vec![0.0, 0.0], vec![0.0, 0.0]]).unwrap();
+        let (p, v) = (e.positions(), e.velocities());
+        assert!(close(p[0][0], 0.15) && close(v[0][0], 1.5), "{p:?} {v:?}");
+        assert_eq!((p[1], v[1]), ([0.0, 0.0], [0.0, 0.0]));
+        assert!(e.state().iter().all(|c| c.is_finite()));
+    }
+
+    #[test]
+    fn a_state_outside_the_square_is_refused_with_a_typed_error() {
+        let mut e = env(2);
+        let zero = [[0.0; 2]; 2];
+        for (x, y) in [(1.0001f32, 0.5f32), (0.5, -1e-4), (-0.5, 2.0)] {
+            assert_eq!(
+                e.set_agents(&[[0.3, 0.3], [x, y]], &zero),
+                Err(InvalidState::OutsideField { x, y })
+            );
+            assert_eq!(
+                e.set_generator_state(&[x, y, 0.3, 0.3]),
+                Err(InvalidState::OutsideField { x, y })
+            );
+            assert!(!e.is_valid_generator_state(&[0.3, 0.3, x, y]));
+        }
+        // The border itself is inside.
+        assert!(e.is_valid_generator_state(&[0.0, 0.0, 1.0, 1.0]));
+        e.set_generator_state(&[0.0, 1.0, 1.0, 0.0]).unwrap();
+        assert_eq!(e.positions(), &[[0.0, 1.0], [1.0, 0.0]]);
+        // A config whose start circle leaves the square is refused too.
+        assert_eq!(
+            CoopNav::new(CoopNavConfig {
+                num_agents: 4,
+                start_gap: 0.6,
+                ..CoopNavConfig::default()
+            })
+            .unwrap_err(),
+            CoopNavConfigError::BadStart
+        );
+    }
+
+    #[test]
+    fn dense_reward_is_minus_the_cover_distance_minus_contacts() {
+        // Landmarks (0,0), (1,0), (1,1); agents at (0, 0.3), (0.9, 0), (0.95, 0.05); agents
+        // 1 and 2 are 0.0707 apart (< 0.15: in contact). Nearest agent: (0,0) ← agent 0 at
+        // 0.3; (1,0) ← agent 2 at √0.005; (1,1) ← agent 2 at √(0.05² + 0.95²).
+        let pos = [[0.0, 0.3], [0.9, 0.0], [0.95, 0.05]];
+        let cover = 0.3 + 0.005f32.sqrt() + 0.905f32.sqrt();
+        let r = dense_rewards(&pos, &CORNERS[..3]);
+        assert!(close(r[0], -cover), "{r:?}");
+        assert!(
+            close(r[1], -cover - 1.0) && close(r[2], -cover - 1.0),
+            "{r:?}"
+        );
+        // In the env: the same numbers every step, no termination even when all are occupied.
+        let mut e = CoopNav::new(CoopNavConfig {
+            reward: CoopNavReward::Dense,
+            ..CoopNavConfig::default()
+        })
+        .unwrap();
+        e.set_agents(&[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]], &[[0.0; 2]; 3])
+            .unwrap();
+        let out = e.step(&vec![vec![0.0, 0.0]; 3]).unwrap();
+        assert_eq!(out.rewards, vec![0.0; 3]);
+        assert_eq!(out.terminations, vec![false; 3]);
+        let g = e.generator_state();
+        let outcome = e.goal_outcome(&g, &e.desired_goal()).unwrap();
+        assert_eq!((outcome.rewards, outcome.terminated), (vec![0.0; 3], false));
+        for t in 2..=50 {
+            let out = e.step(&vec![vec![0.0, 0.0]; 3]).unwrap();
+            assert_eq!(out.truncations[0], t == 50);
+        }
+    }
+
     #[test]
     fn time_limit_truncates_at_50_steps() {
         let mut e = env(4);
@@ -837,22 +1109,21 @@ mod tests {
         inconsistent[5] += 0.5; // a relative landmark position
         let mut outside = s.clone();
         outside[2] = 1.5;
+        // Coincident agents are a state (the border makes them reachable).
         let mut coincident = g.clone();
         coincident[2] = g[0];
         coincident[3] = g[1];
-        assert_eq!(
-            other.set_generator_state(&coincident),
-            Err(InvalidState::CoincidentAgents { a: 0, b: 1 })
-        );
+        assert!(other.is_valid_generator_state(&coincident));
         let mut nan = s.clone();
         nan[0] = f32::NAN;
         for (bad, generator) in [
             (inconsistent, false),
             (nan, false),
             (s[..10].to_vec(), false),
-            (coincident, true),
             (vec![0.5, 2.2, 0.1, 0.1, 0.9, 0.9], true),
             (vec![-1.5, 0.5, 0.1, 0.1, 0.9, 0.9], true),
+            (vec![0.5, 1.001, 0.1, 0.1, 0.9, 0.9], true),
+            (vec![0.5, 0.5, -0.001, 0.1, 0.9, 0.9], true),
         ] {
             if generator {
                 assert!(!other.is_valid_generator_state(&bad), "{bad:?}");
