@@ -7,7 +7,9 @@
 //! authors' reference code, openai/maddpg (MPE), and say so per field.
 //!
 //! Reads top to bottom: [`MaddpgConfig`] (defaults = Table 3 + MPE), the per-agent networks,
-//! acting (Gaussian exploration), observing (replay, update schedule), then one update:
+//! acting (exploration noise, [`ExplorationNoise`]: DDPG's Ornstein-Uhlenbeck process by
+//! default, as the GENE paper names for MADDPG, or Gaussian), observing (replay, update
+//! schedule, the noise reset at each episode's end), then one update:
 //!
 //! 1. Draw one batch of `B` transitions uniformly with replacement (shared by all agents, so
 //!    the target actions `a'_j = μ'_j(o'_j)` are computed once: `N` target-actor passes
@@ -32,6 +34,7 @@ use nalgebra::DMatrix;
 use rand_core::RngCore;
 
 use super::common::check_agent_vector;
+use super::noise::{ExplorationNoise, NoiseProcess};
 use super::replay::{Batch, ReplayBuffer, Transition};
 use super::{MultiAgent, OffPolicyMultiAgent, RlError, UpdateStats};
 use crate::env::ParallelEnv;
@@ -68,13 +71,16 @@ pub struct MaddpgConfig {
     /// Environment steps between updates; each update is one gradient step per agent on one
     /// batch (default 50: the paper's "networks are updated every 50 timesteps").
     pub update_every: u64,
-    /// Transitions in the buffer before the first update (default 51 200: MPE's rule
-    /// `batch_size · max_episode_len` with the paper's 50-step episodes).
+    /// Transitions in the buffer before the first update (default 51 200, about 1,024 episodes
+    /// of 50 steps: openai/maddpg's warm-up rule `batch_size · max_episode_len`
+    /// (`train.py`: no update until the buffer holds that many), here with the paper's batch
+    /// and horizon; the paper gives no warm-up).
     pub learning_starts: usize,
-    /// Standard deviation σ of the Gaussian exploration noise added to `μ(o)` before clipping
-    /// to `[-1, 1]` (default 0.1, DDPG/TD3 practice for a unit action box; MPE samples its
-    /// policy distribution instead).
-    pub exploration_noise: f64,
+    /// Noise added to `μ(o)` before clipping to `[-1, 1]` while exploring (default DDPG's
+    /// Ornstein-Uhlenbeck θ 0.15, σ 0.2, dt 1e-2, per action component, reset every episode;
+    /// openai/maddpg samples its policy distribution instead, which has no continuous
+    /// counterpart here).
+    pub exploration: ExplorationNoise,
     /// Per-tensor gradient-norm clip (default 0.5, MPE's `grad_norm_clipping`).
     pub max_grad_norm: f64,
     /// Weight `c` of the actor's `mean(u²)` pre-tanh regulariser (default 1e-3, MPE's `p_reg`).
@@ -100,7 +106,7 @@ impl Default for MaddpgConfig {
             buffer_capacity: 1_000_000,
             update_every: 50,
             learning_starts: 1024 * 50,
-            exploration_noise: 0.1,
+            exploration: ExplorationNoise::default(),
             max_grad_norm: 0.5,
             action_reg: 1e-3,
             threads: 1,
@@ -153,9 +159,7 @@ impl MaddpgConfig {
                 "batch_size, buffer_capacity and update_every must be at least 1",
             ));
         }
-        if !(self.exploration_noise.is_finite() && self.exploration_noise >= 0.0) {
-            return Err(RlError::InvalidConfig("exploration_noise must be >= 0"));
-        }
+        self.exploration.validate()?;
         if !positive(self.max_grad_norm) {
             return Err(RlError::InvalidConfig("max_grad_norm must be > 0"));
         }
@@ -467,6 +471,8 @@ pub struct Maddpg {
     /// The target actors' inputs and workspace (step 1).
     target_obs: DMatrix<f32>,
     target_ws: Workspace<f32>,
+    /// The exploration noise of the joint action.
+    noise: NoiseProcess,
 }
 
 impl Maddpg {
@@ -498,6 +504,7 @@ impl Maddpg {
             act_in: DMatrix::zeros(config.obs_dim, 1),
             target_obs: DMatrix::zeros(0, 0),
             target_ws: Workspace::new(),
+            noise: NoiseProcess::new(config.exploration, config.joint_action())?,
             config,
         })
     }
@@ -751,6 +758,10 @@ impl Maddpg {
             return Err(e);
         }
         self.env_steps += 1;
+        if terminated || truncated {
+            // The next explored act starts a new episode.
+            self.noise.reset();
+        }
         let due = self.env_steps.is_multiple_of(self.config.update_every);
         let warm = self.replay.len() >= self.config.learning_starts.max(1);
         if due && warm {
@@ -761,8 +772,9 @@ impl Maddpg {
 }
 
 impl MultiAgent for Maddpg {
-    /// `tanh(μ_i(o_i))` per agent, plus `N(0, σ²)` noise clipped to `[-1, 1]` when `explore`
-    /// (which also remembers the observation and action for the next `observe`).
+    /// `tanh(μ_i(o_i))` per agent, plus the exploration noise's next value, clipped to
+    /// `[-1, 1]`, when `explore` (which also remembers the observation and action for the next
+    /// `observe`).
     fn act(
         &mut self,
         obs: &[Vec<f32>],
@@ -777,12 +789,9 @@ impl MultiAgent for Maddpg {
             actions.push(u.iter().map(|u| u.tanh()).collect::<Vec<f32>>());
         }
         if explore {
-            let mut noise = vec![0.0f32; self.config.joint_action()];
-            let mut rng = rng;
-            crate::nn::fill_standard_normal(&mut rng, &mut noise);
-            let sigma = self.config.exploration_noise as f32;
-            for (a, z) in actions.iter_mut().flatten().zip(&noise) {
-                *a = (*a + sigma * z).clamp(-1.0, 1.0);
+            let noise = self.noise.sample(rng);
+            for (a, z) in actions.iter_mut().flatten().zip(noise) {
+                *a = (*a + z).clamp(-1.0, 1.0);
             }
             self.pending = Some(Pending {
                 obs: obs.iter().flatten().copied().collect(),
@@ -1042,7 +1051,15 @@ mod tests {
                 ..MaddpgConfig::default()
             },
             MaddpgConfig {
-                exploration_noise: -0.1,
+                exploration: ExplorationNoise::Gaussian { sigma: -0.1 },
+                ..MaddpgConfig::default()
+            },
+            MaddpgConfig {
+                exploration: ExplorationNoise::OrnsteinUhlenbeck {
+                    theta: 0.15,
+                    sigma: 0.2,
+                    dt: 0.0,
+                },
                 ..MaddpgConfig::default()
             },
             MaddpgConfig {
@@ -1135,6 +1152,51 @@ mod tests {
         assert_eq!(learner.replay().len(), 1);
         assert_eq!(learner.env_steps(), 1);
         assert!(learner.actor(2).is_none() && learner.critic(2).is_none());
+    }
+
+    #[test]
+    fn ou_noise_carries_over_steps_and_restarts_with_each_episode() {
+        let mut rng = Pcg64Mcg::new(12);
+        let mut learner = Maddpg::new(small_config(2, 3), &mut rng).unwrap();
+        assert_eq!(learner.config().exploration, ExplorationNoise::default());
+        let obs = vec![vec![0.1f32; 3]; 2];
+        let greedy = learner.act(&obs, false, &mut rng).unwrap().concat();
+        // The same standard normals the learner will draw (nothing else draws before the
+        // warm-up ends).
+        let mut twin = rng.clone();
+        let z: Vec<Vec<f32>> = (0..4)
+            .map(|_| {
+                let mut v = vec![0.0f32; 4];
+                crate::nn::fill_standard_normal(&mut twin, &mut v);
+                v
+            })
+            .collect();
+        let mut offsets = Vec::new();
+        for end in [false, true, false, false] {
+            let explored = learner.act(&obs, true, &mut rng).unwrap().concat();
+            offsets.push(
+                explored
+                    .iter()
+                    .zip(&greedy)
+                    .map(|(a, g)| a - g)
+                    .collect::<Vec<f32>>(),
+            );
+            learner
+                .observe(&[0.0, 0.0], &obs, false, end, &mut rng)
+                .unwrap();
+        }
+        // x ← (1 − θ dt) x + σ √dt z, θ dt = 0.0015, σ √dt = 0.02; the episode ends after the
+        // second step, so the third starts again from 0.
+        let mut x = [0.0f32; 4];
+        for (t, off) in offsets.iter().enumerate() {
+            if t == 2 {
+                x = [0.0; 4];
+            }
+            for k in 0..4 {
+                x[k] = x[k] - 0.0015 * x[k] + 0.02 * z[t][k];
+                assert!((off[k] - x[k]).abs() < 1e-5, "step {t}: {off:?} vs {x:?}");
+            }
+        }
     }
 
     #[test]

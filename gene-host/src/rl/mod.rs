@@ -12,6 +12,7 @@
 pub mod common;
 pub mod her;
 pub mod maddpg;
+pub mod noise;
 pub mod ppo;
 pub mod replay;
 pub mod rnd;
