@@ -5,10 +5,25 @@
 //! Run: `cargo bench -p gene-host --bench maddpg`. The clock only measures; it changes no result.
 //! Besides wall-clock `ms`, each line gives `cpu_ms`, the process CPU time per update (from
 //! `/proc/self/stat`, Linux), which stays meaningful when other jobs load the machine.
+//!
+//! `cargo bench -p gene-host --bench maddpg -- dense [agents=3] [episodes=10000] [seed=0]
+//! [eval_every=250] [noise=ou|gaussian]` instead runs DESIGN's "learnable" gate for
+//! Cooperative Navigation: MADDPG with its defaults (paper Table 3, OU noise) trained on the
+//! dense-reward variant (MPE `simple_spread`'s reward, [`CoopNavReward::Dense`]) from the
+//! paper's initial state, printing the return curve (one JSON line per evaluation: the greedy
+//! policy's return from the initial state, and the mean return of the last training
+//! episodes), beside the return of a uniformly random policy (mean of 200 episodes) and of
+//! the scripted controller; the last line gives how far MADDPG got from random to scripted,
+//! `(R − R_random) / (R_scripted − R_random)`, with `R` the mean of the last four greedy
+//! evaluations. A return is the sum over the episode's 50 steps of the agents' mean reward.
+//! It also prints, for N = 2, 3, 4, the step at which the scripted controller solves the
+//! sparse task (every landmark occupied).
 
 use gene_host::env::ParallelEnv;
-use gene_host::env::coop_nav::{CoopNav, CoopNavConfig};
+use gene_host::env::coop_nav::{CoopNav, CoopNavConfig, CoopNavReward};
+use gene_host::rl::MultiAgent;
 use gene_host::rl::maddpg::{Maddpg, MaddpgConfig};
+use gene_host::rl::noise::ExplorationNoise;
 use gene_host::rl::replay::Transition;
 use rand_core::{RngCore, SeedableRng};
 use std::hint::black_box;
@@ -67,7 +82,158 @@ fn process_cpu_ms() -> Option<f64> {
     Some((utime + stime) * 10.0)
 }
 
+/// One episode of `policy` from the initial state: the sum over steps of the agents' mean
+/// reward, and the step at which the episode terminated (if it did).
+fn episode(
+    env: &mut CoopNav,
+    mut policy: impl FnMut(&CoopNav, &[Vec<f32>]) -> Vec<Vec<f32>>,
+) -> (f64, Option<usize>) {
+    let mut obs = env.reset(None);
+    let mut ret = 0.0f64;
+    loop {
+        let actions = policy(env, &obs);
+        let step = env.step(&actions).expect("valid actions");
+        ret += step.rewards.iter().map(|&r| f64::from(r)).sum::<f64>() / step.rewards.len() as f64;
+        if step.terminations[0] {
+            return (ret, Some(env.steps()));
+        }
+        if step.truncations[0] {
+            return (ret, None);
+        }
+        obs = step.observations;
+    }
+}
+
+/// A `key=value` argument, or `default`.
+fn arg<T: std::str::FromStr>(args: &[String], key: &str, default: T) -> T {
+    args.iter()
+        .find_map(|a| a.strip_prefix(key)?.strip_prefix('=')?.parse().ok())
+        .unwrap_or(default)
+}
+
+/// The dense-reward learnability check (module docs).
+fn dense_check(args: &[String]) {
+    let agents: usize = arg(args, "agents", 3);
+    let episodes: usize = arg(args, "episodes", 10_000);
+    let seed: u64 = arg(args, "seed", 0);
+    let eval_every: usize = arg(args, "eval_every", 250);
+    let noise: String = arg(args, "noise", "ou".to_string());
+
+    // The sparse task is solvable: the scripted controller from the initial state.
+    for n in 2..=4 {
+        let mut env = CoopNav::new(CoopNavConfig {
+            num_agents: n,
+            ..CoopNavConfig::default()
+        })
+        .expect("valid config");
+        let (_, solved_at) = episode(&mut env, |e, _| e.scripted_actions());
+        // How many of the 9^N constant joint actions from {-1, 0, 1}^2 per agent solve the
+        // sparse task from the initial state: the border makes every corner the end of a
+        // saturated push, so a policy that merely saturates can solve it by luck.
+        let extremes = [-1.0f32, 0.0, 1.0];
+        let combos = 9usize.pow(n as u32);
+        let constant_solves = (0..combos)
+            .filter(|&code| {
+                let acts: Vec<Vec<f32>> = (0..n)
+                    .map(|i| {
+                        let c = code / 9usize.pow(i as u32) % 9;
+                        vec![extremes[c / 3], extremes[c % 3]]
+                    })
+                    .collect();
+                episode(&mut env, |_, _| acts.clone()).1.is_some()
+            })
+            .count();
+        println!(
+            "{{\"case\":\"scripted_sparse\",\"agents\":{n},\"horizon\":{},\"solved_at_step\":{},\"constant_actions_solving\":{constant_solves},\"constant_actions\":{combos}}}",
+            env.horizon(),
+            solved_at.map_or("null".to_string(), |s| s.to_string())
+        );
+    }
+
+    let config = CoopNavConfig {
+        num_agents: agents,
+        reward: CoopNavReward::Dense,
+        ..CoopNavConfig::default()
+    };
+    let mut env = CoopNav::new(config).expect("valid config");
+    env.reset(Some(seed));
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+    let (scripted, _) = episode(&mut env, |e, _| e.scripted_actions());
+    let random = (0..200)
+        .map(|_| {
+            episode(&mut env, |_, _| {
+                (0..agents)
+                    .map(|_| vec![action(&mut rng), action(&mut rng)])
+                    .collect()
+            })
+            .0
+        })
+        .sum::<f64>()
+        / 200.0;
+    let exploration = match noise.as_str() {
+        "gaussian" => ExplorationNoise::Gaussian { sigma: 0.1 },
+        _ => ExplorationNoise::default(),
+    };
+    let maddpg = MaddpgConfig {
+        exploration,
+        ..MaddpgConfig::for_env(&env).expect("unit action box")
+    };
+    println!(
+        "{{\"case\":\"dense_baselines\",\"agents\":{agents},\"seed\":{seed},\"random_return\":{random:.3},\"scripted_return\":{scripted:.3},\"noise\":\"{noise}\",\"learning_starts\":{}}}",
+        maddpg.learning_starts
+    );
+    let mut learner = Maddpg::new(maddpg, &mut rng).expect("valid config");
+    let started = Instant::now();
+    let (mut block, mut evals) = (Vec::new(), Vec::new());
+    for ep in 1..=episodes {
+        let mut obs = env.reset(None);
+        let mut ret = 0.0f64;
+        loop {
+            let actions = learner
+                .act(&obs, true, &mut rng)
+                .expect("valid observations");
+            let step = env.step(&actions).expect("valid actions");
+            ret += step.rewards.iter().map(|&r| f64::from(r)).sum::<f64>() / agents as f64;
+            let (term, trunc) = (step.terminations[0], step.truncations[0]);
+            learner
+                .observe(&step.rewards, &step.observations, term, trunc, &mut rng)
+                .expect("finite transition");
+            if term || trunc {
+                break;
+            }
+            obs = step.observations;
+        }
+        block.push(ret);
+        if ep % eval_every == 0 {
+            let (greedy, _) = episode(&mut env, |_, o| {
+                learner.act(o, false, &mut rng).expect("valid observations")
+            });
+            evals.push(greedy);
+            let train = block.iter().sum::<f64>() / block.len() as f64;
+            block.clear();
+            println!(
+                "{{\"case\":\"dense_curve\",\"agents\":{agents},\"episode\":{ep},\"updates\":{},\"greedy_return\":{greedy:.3},\"train_return\":{train:.3},\"fraction\":{:.3},\"s\":{:.1}}}",
+                learner.updates(),
+                (greedy - random) / (scripted - random),
+                started.elapsed().as_secs_f64()
+            );
+        }
+    }
+    let last: Vec<f64> = evals.iter().rev().take(4).copied().collect();
+    let r = last.iter().sum::<f64>() / last.len().max(1) as f64;
+    println!(
+        "{{\"case\":\"dense_result\",\"agents\":{agents},\"seed\":{seed},\"episodes\":{episodes},\"random_return\":{random:.3},\"scripted_return\":{scripted:.3},\"maddpg_return_last4\":{r:.3},\"fraction_of_the_way\":{:.3},\"passes_0.8\":{}}}",
+        (r - random) / (scripted - random),
+        (r - random) / (scripted - random) >= 0.8
+    );
+}
+
 fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.iter().any(|a| a == "dense") {
+        dense_check(&args);
+        return;
+    }
     let min_time = Duration::from_secs(3);
     for threads in [1usize, 2] {
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(0);

@@ -24,8 +24,10 @@ pub struct SweepSpec {
     pub envs: Vec<EnvKind>,
     /// Start-state methods.
     pub methods: Vec<MethodKind>,
-    /// Seeds `0..seeds`.
+    /// Number of seeds: `first_seed..first_seed + seeds`.
     pub seeds: u64,
+    /// The first seed (0 unless a held-out range is swept).
+    pub first_seed: u64,
     /// Values of `p` for the methods that take it.
     pub ps: Vec<f64>,
     /// Training-episode budget per run (`None`: each environment's default).
@@ -56,7 +58,7 @@ impl SweepSpec {
                     self.ps.iter().copied().map(Some).collect()
                 };
                 for p in ps {
-                    for seed in 0..self.seeds {
+                    for seed in self.first_seed..self.first_seed.saturating_add(self.seeds) {
                         let mut spec = RunSpec::new(env, method, seed);
                         if let Some(k) = self.k {
                             spec.k = k;
@@ -677,6 +679,7 @@ mod tests {
             envs: vec![EnvKind::maze()],
             methods: vec![MethodKind::Gene, MethodKind::None],
             seeds: 2,
+            first_seed: 0,
             ps: vec![0.4, 0.8],
             max_episodes: Some(3),
             k: None,
@@ -747,6 +750,7 @@ mod tests {
             envs: vec![EnvKind::maze_ant()],
             methods: vec![MethodKind::None],
             seeds: 1,
+            first_seed: 0,
             ps: vec![0.8],
             max_episodes: Some(2),
             k: None,

@@ -89,9 +89,12 @@ struct SweepArgs {
     /// Start-state methods, comma-separated.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "gene,none")]
     methods: Vec<MethodKind>,
-    /// Seeds 0..N.
+    /// Number of seeds: first-seed..first-seed + N.
     #[arg(long, default_value_t = 5)]
     seeds: u64,
+    /// The first seed (e.g. 1000 for a held-out range).
+    #[arg(long, default_value_t = 0)]
+    first_seed: u64,
     /// Values of p, comma-separated (ignored by `none`, `rnd` and `her`).
     #[arg(long, value_delimiter = ',', default_value = "0.8")]
     p: Vec<f64>,
@@ -152,6 +155,7 @@ fn sweep(a: SweepArgs) -> Result<()> {
         envs,
         methods: a.methods.clone(),
         seeds: a.seeds,
+        first_seed: a.first_seed,
         ps: a.p.clone(),
         max_episodes: a.max_episodes,
         k: a.k,

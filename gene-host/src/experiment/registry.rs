@@ -489,13 +489,18 @@ pub static MAZE_ANT: EnvEntry = EnvEntry {
     positions: leading_position,
 };
 
-/// Cooperative Navigation with MADDPG, `T = 400`, 4,000 episodes, 2..=4 agents (default 2).
+/// Cooperative Navigation in the bounded square with MADDPG (Table 3 settings, DDPG's
+/// Ornstein-Uhlenbeck exploration), `T = 400`, 2..=4 agents (default 2). Budget 3,000
+/// episodes: MADDPG's warm-up takes the first 1,024 (51,200 transitions), the remaining
+/// ~1,976 give as many updates, about twice what MADDPG needed to reach the scripted
+/// controller's return on the dense-reward variant (README, "Cooperative Navigation as the
+/// paper sets it").
 pub static COOP_NAV: EnvEntry = EnvEntry {
     name: "coop-nav",
     label: "Coop. Nav.",
     learner: "MADDPG",
     period: 400,
-    default_budget: 4000,
+    default_budget: 3000,
     agents: Some(AgentCounts {
         default: 2,
         min: 2,

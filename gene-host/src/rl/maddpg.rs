@@ -72,9 +72,9 @@ pub struct MaddpgConfig {
     /// batch (default 50: the paper's "networks are updated every 50 timesteps").
     pub update_every: u64,
     /// Transitions in the buffer before the first update (default 51 200, about 1,024 episodes
-    /// of 50 steps: openai/maddpg's warm-up rule `batch_size · max_episode_len`
-    /// (`train.py`: no update until the buffer holds that many), here with the paper's batch
-    /// and horizon; the paper gives no warm-up).
+    /// of 50 steps: openai/maddpg's warm-up rule, `trainer/maddpg.py`'s
+    /// `max_replay_buffer_len = batch_size * max_episode_len` (no update until the buffer
+    /// holds that many), with the paper's batch and horizon; the paper gives no warm-up).
     pub learning_starts: usize,
     /// Noise added to `μ(o)` before clipping to `[-1, 1]` while exploring (default DDPG's
     /// Ornstein-Uhlenbeck θ 0.15, σ 0.2, dt 1e-2, per action component, reset every episode;
