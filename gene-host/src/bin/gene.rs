@@ -101,9 +101,12 @@ struct SweepArgs {
     /// Start-state methods, comma-separated.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "gene,none")]
     methods: Vec<MethodKind>,
-    /// Seeds 0..N (N >= 1).
+    /// Number of seeds: first-seed..first-seed + N (N >= 1).
     #[arg(long, default_value_t = 5)]
     seeds: u64,
+    /// The first seed (e.g. 1000 for a held-out range).
+    #[arg(long, default_value_t = 0)]
+    first_seed: u64,
     /// Values of p, comma-separated, each in [0, 1] (ignored by `none`, `rnd` and `her`).
     #[arg(long, value_delimiter = ',', default_value = "0.8")]
     p: Vec<f64>,
@@ -133,7 +136,7 @@ struct SweepArgs {
     /// Run nothing: write summary.csv, timings.csv, summary.md and the figures of the sweep in
     /// DIR (its sweep.json) from the runs that are complete, and list the missing ones.
     #[arg(long, visible_alias = "summarize", value_name = "DIR", conflicts_with_all = [
-        "env", "methods", "seeds", "p", "agents", "max_episodes", "k", "jobs", "shard", "out", "emit",
+        "env", "methods", "seeds", "first_seed", "p", "agents", "max_episodes", "k", "jobs", "shard", "out", "emit",
     ])]
     summarise: Option<PathBuf>,
     /// Run nothing: write a batch script that runs the sweep as a job array (`slurm`:
@@ -337,6 +340,7 @@ fn sweep_spec(a: &SweepArgs) -> Result<gene_host::sweep::SweepSpec> {
         envs,
         methods: a.methods.clone(),
         seeds: a.seeds,
+        first_seed: a.first_seed,
         ps: a.p.clone(),
         max_episodes: a.max_episodes,
         k: a.k,
@@ -501,6 +505,16 @@ mod tests {
                 "3",
                 "--seeds",
                 "1",
+            ],
+            &[
+                "--env",
+                "coop-nav",
+                "--agents",
+                "2,3",
+                "--seeds",
+                "5",
+                "--first-seed",
+                "1000",
             ],
         ] {
             let spec = sweep_spec(&sweep_args(args)).unwrap();
