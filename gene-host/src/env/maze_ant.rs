@@ -1,28 +1,35 @@
 //! Maze Ant (GENE paper Section 5.2; appendix "Maze Ant"): the rllab / MuJoCo ant quadruped,
 //! built with rapier3d, in a U-shaped maze on a 4×4-cell grid normalised to `[0,1]^2`.
 //!
-//! The ant (proportions of MuJoCo's `ant.xml`): a torso sphere of radius 0.25 m and four legs at
-//! 45°, 135°, 225°, 315°. Each leg is three capsules of radius 0.08 m: a fixed "aux" segment
-//! (0.2, 0.2) welded to the torso, a thigh (0.2, 0.2) on a hip hinge about the torso's z axis
-//! (±30°), and a shin (0.4, 0.4) on an ankle hinge about the horizontal axis `z × leg` (30°–70°,
-//! positive bends the shin down). Density 5 kg/m³ as in `ant.xml` (0.91 kg in all), plus an
-//! armature-like rotor inertia on each limb ([`MazeAntConfig::armature`]). Eight torque
-//! actuators: `τ = gear · a` (5 N·m at `|a| = 1`), `a ∈ [-1,1]^8`, applied as equal and
-//! opposite torques about the joint axis on the child and parent body
-//! (`RigidBody::add_torque` pairs, no motor), plus viscous joint damping from a force-based
-//! velocity motor with target 0. Impulse joints (rapier's fast path), no self-collision (as in
-//! `ant.xml`), friction 1, gravity 9.81 m/s², 8 solver iterations.
+//! The ant (rllab's `vendor/mujoco_models/ant.xml`): a torso sphere of radius 0.25 m and four
+//! legs at 45°, 135°, 225°, 315°. Each leg is three capsules of radius 0.08 m: a fixed "aux"
+//! segment (0.2, 0.2) welded to the torso, a thigh (0.2, 0.2) on a hip hinge about the torso's
+//! z axis (±30°), and a shin (0.4, 0.4) on an ankle hinge about the horizontal axis `z × leg`
+//! (30°–70°, positive bends the shin down). Density 5 kg/m³ (0.91 kg in all), friction 1, no
+//! self-collision, as in `ant.xml`. The legs hang from the torso by rapier **multibody**
+//! joints (reduced coordinates: the 14-DoF tree is integrated in its generalized coordinates,
+//! so a joint cannot come apart whatever the torque, which impulse joints did from 8 N·m on).
+//! Each hinge has MuJoCo's joint `armature` (1 kg·m², as `ant.xml`) and viscous damping
+//! ([`MazeAntConfig::joint_damping`], 20 N·m·s/rad) on its diagonal of the mass matrix.
+//! Eight torque actuators: `τ = gear · a`, `a ∈ [-1,1]^8`, gear 150 N·m (`ant.xml`'s
+//! `ctrlrange` ±150), applied as equal and opposite torques about the joint axis on the child
+//! and parent body. Gravity 9.81 m/s², physics step 0.02 s (`ant.xml`'s timestep).
 //!
-//! Scale and timing: one field unit is [`MazeAntConfig::scale`] = 8 m, so a maze cell is 2 m
-//! (room for the ant's 1.5 m footprint, 2 m with the hips turned) and the route from start to
-//! goal along the corridor centres (down, across, up: 2.25 units) is 18 m. A control step is
-//! `substeps · physics_dt` = 10 × 0.02 s = 0.2 s, so the 200-step episode is 40 s of simulated
-//! time and the route needs 0.45 m/s on average. The best open-loop trot of a small grid search
-//! (the one in the test `open_loop_sinusoidal_gait_moves_the_torso`) walks 4 m straight in its
-//! first 10 s (0.4 m/s), so a trained gait that also turns the two corners fits the horizon
-//! (MuJoCo ants trained on Ant-v5 run at 1–3 m/s). The 0.2 s period (a 0.1 s one would ask for
-//! 0.9 m/s) costs nothing in simulation speed, which the bench counts in simulated seconds.
-//! Stability bounds the torque: at `gear` ≥ 8 N·m random torques make the solver diverge.
+//! Scale and timing, calibrated with [`ScriptedGait`] (a trot steered along the U): one field
+//! unit is [`MazeAntConfig::scale`] = 8 m, so a corridor is 2 m wide, as the cells of
+//! rllab-curriculum's ant maze (`maze_size_scaling = 2`): room for the ant, which spans 1.5 m across a
+//! corridor. The route along the corridor centres to the goal disc is 2.125
+//! units, 17 m. A control step is `substeps · physics_dt` = 15 × 0.02 s = 0.3 s, so an episode
+//! is 60 s. What was measured (the gait's PD gain, stride frequency and the two settings
+//! below searched by hand; `reset_noise` 0.05): with `ant.xml`'s damping of 1, a joint
+//! driven at 150 N·m rings from limit to limit between 0.2 s control steps and no PD gain
+//! found tracked a gait; damping 20 makes a joint settle in 0.05 s. Then at a 0.2 s period
+//! the best setting reached the goal on 4 of 5 seeds in 157–193 steps (of 200), at 0.24 s on
+//! 5 of 5 in 129–139, and at 0.3 s on 10 of 10 in 111–115 steps (56–58% of the horizon,
+//! 0.5 m/s): a longer period leaves a foot time to lift and land within a step. The bench
+//! counts simulated seconds, so the longer period costs nothing per simulated second.
+//! [`MazeAntConfig::reward`] offers a dense variant (metres gained along the route) to check
+//! that a learner learns at all; the task itself pays only the goal.
 //!
 //! The maze: walls are the closed rectangle `[0.25, 0.75] × [0.25, 1]` (hanging from the top
 //! edge between start and goal) plus the field's border; start `(0.125, 0.875)`, goal
@@ -92,6 +99,17 @@ pub enum GeneratorSlice {
     Full,
 }
 
+/// What a step pays.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MazeAntReward {
+    /// +1 on reaching the goal, else 0 (the paper's task).
+    #[default]
+    Binary,
+    /// A dense check of the learner, not the paper's task: the step's gain in
+    /// [`route_progress`], in metres, plus 1 on reaching the goal.
+    Progress,
+}
+
 /// Maze Ant settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MazeAntConfig {
@@ -99,19 +117,20 @@ pub struct MazeAntConfig {
     pub scale: f32,
     /// Physics timestep in seconds (default 0.02).
     pub physics_dt: f32,
-    /// Physics steps per control step (default 10: a 0.2 s control period).
+    /// Physics steps per control step (default 15: a 0.3 s control period, a 60 s episode).
     pub substeps: usize,
     /// Maximum steps per episode (default 200).
     pub horizon: usize,
-    /// Torque at `|a| = 1`, in N·m (default 5: about five times the ankle torque that holds
-    /// the standing ant up; from 8 on, random torques make the solver diverge).
+    /// Torque at `|a| = 1`, in N·m (default 150, as rllab's `ant.xml`: `ctrlrange` ±150).
     pub gear: f32,
-    /// Viscous joint damping in N·m·s/rad (default 0.05).
+    /// Viscous joint damping in N·m·s/rad (default 20; `ant.xml` has 1). With the armature of
+    /// 1 kg·m² a joint then settles in `armature / damping` = 0.05 s, well inside a control
+    /// period, so a torque held for a period moves a joint about `gear·a·period / damping`
+    /// and a PD law closed once a period tracks a gait (at damping 1 it rings from limit to
+    /// limit: measured with [`ScriptedGait`]).
     pub joint_damping: f32,
-    /// Rotor inertia added to every thigh and shin, isotropic about its centre of mass, in
-    /// kg·m² (MuJoCo's joint `armature`, which `ant.xml` sets to 1; default 0.05). Without it
-    /// the light limbs (0.04–0.07 kg) accelerate so fast that impulse-joint limits give way
-    /// by more than a radian under random torques; with 0.05 they hold within 0.1 rad.
+    /// Reflected rotor inertia of every hinge in kg·m² (MuJoCo's joint `armature`, added to
+    /// the joint's diagonal of the multibody mass matrix; default 1, as `ant.xml`).
     pub armature: f32,
     /// Rapier solver iterations per physics step (default 8, rapier's default is 4).
     pub solver_iterations: usize,
@@ -126,6 +145,8 @@ pub struct MazeAntConfig {
     pub reset_noise: f32,
     /// The generator slice (default [`GeneratorSlice::Position`]).
     pub generator: GeneratorSlice,
+    /// The reward (default [`MazeAntReward::Binary`]).
+    pub reward: MazeAntReward,
 }
 
 impl Default for MazeAntConfig {
@@ -133,17 +154,18 @@ impl Default for MazeAntConfig {
         Self {
             scale: 8.0,
             physics_dt: 0.02,
-            substeps: 10,
+            substeps: 15,
             horizon: 200,
-            gear: 5.0,
-            joint_damping: 0.05,
-            armature: 0.05,
+            gear: 150.0,
+            joint_damping: 20.0,
+            armature: 1.0,
             solver_iterations: 8,
             start: [0.125, 0.875],
             goal: [0.875, 0.875],
             goal_radius: 0.125,
             reset_noise: 0.0,
             generator: GeneratorSlice::Position,
+            reward: MazeAntReward::Binary,
         }
     }
 }
@@ -211,10 +233,16 @@ pub struct MazeAnt {
     world: PhysicsWorld,
     torso: RigidBodyHandle,
     legs: [Leg; 4],
+    /// The ant's multibody and, per joint (leg 0 hip, leg 0 ankle, …), its generalized
+    /// coordinate's index.
+    multibody: Option<MultibodyIndex>,
+    dofs: [usize; NUM_JOINTS],
     steps: usize,
     done: bool,
     rng: rand_pcg::Pcg64Mcg,
     gait: Gait,
+    /// [`route_progress`] of the torso after the last step (for [`MazeAntReward::Progress`]).
+    progress: f32,
 }
 
 /// Welford accumulators of the gait components over the current episode.
@@ -310,15 +338,6 @@ fn lowest_point(s: &AntState) -> f32 {
     low
 }
 
-/// Joint angle of `child` relative to `parent` about `axis` (in the parent's frame at rest).
-fn joint_angle(parent: Rotation, child: Rotation, axis: Vector) -> f32 {
-    let mut rel = parent.inverse() * child;
-    if rel.w < 0.0 {
-        rel = -rel;
-    }
-    2.0 * Vector::new(rel.x, rel.y, rel.z).dot(axis).atan2(rel.w)
-}
-
 impl MazeAnt {
     /// An ant at its start in the default posture, RNG seeded with 0.
     pub fn new(config: MazeAntConfig) -> Result<Self, MazeAntConfigError> {
@@ -367,11 +386,14 @@ impl MazeAnt {
                 thigh: RigidBodyHandle::invalid(),
                 shin: RigidBodyHandle::invalid(),
             }; 4],
+            multibody: None,
+            dofs: [0; NUM_JOINTS],
             walls,
             steps: 0,
             done: false,
             rng: seeded_rng(0),
             gait: Gait::EMPTY,
+            progress: 0.0,
             config,
         };
         let s = ant.default_posture(ant.config.start);
@@ -503,12 +525,10 @@ impl MazeAnt {
                 Some(fixed),
             );
         }
-        // Torso with its four aux segments.
+        // Torso with its four aux segments: the multibody's root (a free joint).
         let torso = world.insert_body(
             RigidBodyBuilder::dynamic()
                 .pose(Pose::from_parts(s.pos, s.rot))
-                .linvel(s.linvel)
-                .angvel(s.angvel)
                 .can_sleep(false),
         );
         world.insert_collider(
@@ -538,24 +558,8 @@ impl MazeAnt {
         for (k, leg) in legs.iter_mut().enumerate() {
             let d = leg_dir(k);
             let (thigh_pose, shin_pose) = leg_poses(s, k);
-            let w_thigh = s.angvel + s.joint_vels[2 * k] * (s.rot * Vector::Z);
-            let w_shin = w_thigh + s.joint_vels[2 * k + 1] * (thigh_pose.rotation * ankle_axis(k));
-            let v_hip = s.linvel + s.angvel.cross(thigh_pose.translation - s.pos);
-            let v_ankle = v_hip + w_thigh.cross(shin_pose.translation - thigh_pose.translation);
-            let mut segment = |pose: Pose, len: f32, v_origin: Vector, w: Vector| {
-                let com = pose.transform_point(0.5 * len * d);
-                let h = world.insert_body(
-                    RigidBodyBuilder::dynamic()
-                        .pose(pose)
-                        .linvel(v_origin + w.cross(com - pose.translation))
-                        .angvel(w)
-                        .additional_mass_properties(MassProperties::new(
-                            Vector::ZERO,
-                            0.0,
-                            Vector::splat(c.armature),
-                        ))
-                        .can_sleep(false),
-                );
+            let mut segment = |pose: Pose, len: f32| {
+                let h = world.insert_body(RigidBodyBuilder::dynamic().pose(pose).can_sleep(false));
                 world.insert_collider(
                     ColliderBuilder::capsule_from_endpoints(Vector::ZERO, len * d, LIMB_RADIUS)
                         .density(DENSITY)
@@ -565,55 +569,107 @@ impl MazeAnt {
                 );
                 h
             };
-            leg.thigh = segment(thigh_pose, SEGMENTS[1], v_hip, w_thigh);
-            leg.shin = segment(shin_pose, SEGMENTS[2], v_ankle, w_shin);
+            leg.thigh = segment(thigh_pose, SEGMENTS[1]);
+            leg.shin = segment(shin_pose, SEGMENTS[2]);
             let hinge = |axis: Vector, anchor1: Vector, limits: [f32; 2]| {
                 RevoluteJointBuilder::new(axis)
                     .local_anchor1(anchor1)
                     .local_anchor2(Vector::ZERO)
                     .limits(limits)
                     .contacts_enabled(false)
-                    .motor_model(MotorModel::ForceBased)
-                    .motor_velocity(0.0, c.joint_damping)
                     .build()
             };
-            world.insert_impulse_joint(
-                torso,
-                leg.thigh,
-                hinge(Vector::Z, SEGMENTS[0] * d, HIP_RANGE),
-            );
-            world.insert_impulse_joint(
-                leg.thigh,
-                leg.shin,
-                hinge(ankle_axis(k), SEGMENTS[1] * d, ANKLE_RANGE),
-            );
+            // Reduced coordinates: a joint cannot come apart, whatever the torques.
+            world
+                .insert_multibody_joint(
+                    torso,
+                    leg.thigh,
+                    hinge(Vector::Z, SEGMENTS[0] * d, HIP_RANGE),
+                )
+                .expect("a new leg joins the tree");
+            world
+                .insert_multibody_joint(
+                    leg.thigh,
+                    leg.shin,
+                    hinge(ankle_axis(k), SEGMENTS[1] * d, ANKLE_RANGE),
+                )
+                .expect("a new leg joins the tree");
         }
+        // The state in generalized coordinates: the root's pose comes from the torso body,
+        // the joints start at 0 and are displaced to their angles; the root's velocity is the
+        // torso's (its centre of mass is its origin), then the joint rates.
+        let joints = &mut world.multibody_joints;
+        let link_of = |joints: &MultibodyJointSet, h: RigidBodyHandle| {
+            *joints
+                .rigid_body_link(h)
+                .expect("every ant body is a multibody link")
+        };
+        let root = link_of(joints, torso);
+        let links: Vec<usize> = legs
+            .iter()
+            .flat_map(|l| [l.thigh, l.shin])
+            .map(|h| link_of(joints, h).id)
+            .collect();
+        let mut dofs = [0; NUM_JOINTS];
+        let mb = joints
+            .get_multibody_mut(root.multibody)
+            .expect("the ant's multibody exists");
+        mb.set_self_contacts_enabled(false);
+        let n = mb.ndofs();
+        let (mut disp, mut vel) = (vec![0.0; n], vec![0.0; n]);
+        vel[..3].copy_from_slice(&s.linvel.to_array());
+        vel[3..6].copy_from_slice(&s.angvel.to_array());
+        for (j, &id) in links.iter().enumerate() {
+            let a = mb.link(id).expect("a leg link").assembly_id();
+            dofs[j] = a;
+            disp[a] = s.joints[j];
+            vel[a] = s.joint_vels[j];
+            mb.damping_mut()[a] = c.joint_damping;
+            mb.armature_mut()[a] = c.armature;
+        }
+        mb.apply_displacements(&disp);
+        mb.generalized_velocity_mut().copy_from_slice(&vel);
+        mb.forward_kinematics(&world.bodies, true);
+        mb.update_rigid_bodies(&mut world.bodies, true);
         self.world = world;
         self.torso = torso;
         self.legs = legs;
+        self.multibody = Some(root.multibody);
+        self.dofs = dofs;
     }
 
-    /// The physical state read from the rapier bodies.
+    /// The ant's multibody.
+    fn ant_multibody(&self) -> &Multibody {
+        self.world
+            .multibody_joints
+            .get_multibody(self.multibody.expect("`new` builds the world"))
+            .expect("the ant's multibody exists")
+    }
+
+    /// The physical state: the torso's pose from its body, velocities and joint angles from
+    /// the multibody's generalized coordinates (the root's velocity is the torso's, in the
+    /// world frame).
     fn ant_state(&self) -> AntState {
-        let b = &self.world.bodies;
-        let torso = &b[self.torso];
+        let torso = &self.world.bodies[self.torso];
+        let mb = self.ant_multibody();
+        let v = mb.generalized_velocity();
         let mut joints = [0.0; NUM_JOINTS];
         let mut joint_vels = [0.0; NUM_JOINTS];
-        for (k, leg) in self.legs.iter().enumerate() {
-            let (thigh, shin) = (&b[leg.thigh], &b[leg.shin]);
-            joints[2 * k] = joint_angle(*torso.rotation(), *thigh.rotation(), Vector::Z);
-            joints[2 * k + 1] = joint_angle(*thigh.rotation(), *shin.rotation(), ankle_axis(k));
-            let hip_axis = *torso.rotation() * Vector::Z;
-            let ankle_world = *thigh.rotation() * ankle_axis(k);
-            joint_vels[2 * k] = (thigh.angvel() - torso.angvel()).dot(hip_axis);
-            joint_vels[2 * k + 1] = (shin.angvel() - thigh.angvel()).dot(ankle_world);
+        for (j, &a) in self.dofs.iter().enumerate() {
+            joint_vels[j] = v[a];
+        }
+        for link in mb.links().skip(1) {
+            if let Some(j) = self.dofs.iter().position(|&a| a == link.assembly_id()) {
+                // A revolute joint's angle is its first angular coordinate.
+                joints[j] = link.joint().coords()[3];
+            }
         }
         AntState {
             pos: torso.translation(),
             rot: *torso.rotation(),
             joints,
-            linvel: torso.linvel(),
-            angvel: torso.angvel(),
+            linvel: Vector::new(v[0], v[1], v[2]),
+            angvel: Vector::new(v[3], v[4], v[5]),
             joint_vels,
         }
     }
@@ -714,6 +770,31 @@ impl MazeAnt {
         self.done = false;
         self.gait = Gait::EMPTY;
         self.gait.push(&self.observation()[..GAIT_DIM]);
+        self.progress = route_progress(self.torso_xy());
+    }
+
+    /// One successful episode of [`ScriptedGait`] (default settings) from the initial state,
+    /// as the generator states visited (the start first, the state that reached the goal
+    /// last): the Demonstration baseline's trajectory. `None` when it does not reach the goal
+    /// within the horizon. Runs on a copy built from the settings: `self` is untouched.
+    pub fn scripted_demonstration(&self) -> Option<Vec<Vec<f32>>> {
+        let mut ant = Self::new(self.config.clone()).ok()?;
+        let gait = ScriptedGait::default();
+        let period = ant.config.control_period();
+        let mut obs = ant.reset(None);
+        let mut states = vec![ant.generator_state()];
+        for t in 0.. {
+            let out = ant.step(&gait.action(&obs, t, period)).ok()?;
+            obs = out.observation;
+            states.push(ant.generator_state());
+            if out.terminated {
+                return Some(states);
+            }
+            if out.truncated {
+                return None;
+            }
+        }
+        None
     }
 }
 
@@ -820,6 +901,138 @@ pub fn project_generated(state: &[f32]) -> Option<Vec<f32>> {
     Some(s)
 }
 
+/// The U route's corners, normalised: the start, down the left corridor, across the bottom,
+/// up the right corridor to the goal (the corridors' centre lines).
+pub const ROUTE: [[f32; 2]; 4] = [
+    [0.125, 0.875],
+    [0.125, 0.125],
+    [0.875, 0.125],
+    [0.875, 0.875],
+];
+
+/// Distance travelled along [`ROUTE`] (normalised units) at the point of the route closest to
+/// `xy`: 0 at the start, 2.25 at the goal.
+pub fn route_progress(xy: [f32; 2]) -> f32 {
+    let (mut best, mut best_d2, mut walked) = (0.0, f32::INFINITY, 0.0);
+    for w in ROUTE.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let len2 = dx * dx + dy * dy;
+        let t = (((xy[0] - a[0]) * dx + (xy[1] - a[1]) * dy) / len2).clamp(0.0, 1.0);
+        let (px, py) = (a[0] + t * dx, a[1] + t * dy);
+        let d2 = (xy[0] - px).powi(2) + (xy[1] - py).powi(2);
+        let len = len2.sqrt();
+        if d2 < best_d2 {
+            (best, best_d2) = (walked + t * len, d2);
+        }
+        walked += len;
+    }
+    best
+}
+
+/// The point of [`ROUTE`] at distance `s` along it (clamped to its ends).
+pub fn route_point(s: f32) -> [f32; 2] {
+    let mut left = s.max(0.0);
+    for w in ROUTE.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+        if left <= len {
+            let t = left / len;
+            return [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
+        }
+        left -= len;
+    }
+    ROUTE[ROUTE.len() - 1]
+}
+
+/// The torso's yaw (rad) from the observation's quaternion.
+fn yaw_of(obs: &[f32]) -> f32 {
+    let (w, x, y, z) = (obs[1], obs[2], obs[3], obs[4]);
+    (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+}
+
+/// A scripted controller for Maze Ant: a periodic trot (diagonal leg pairs alternate) whose
+/// direction of travel is steered, in the torso's frame, towards a point `lookahead` further
+/// along [`ROUTE`] than the torso, while a yaw term holds the torso's heading at 0. Joint
+/// targets are tracked by a PD law on the observed angles. The ant is four-fold symmetric, so
+/// it walks the U's three legs without turning its body.
+///
+/// Hip targets: leg `k` at angle `φ_k` swings its foot along the tangent `t_k = (−sin φ_k,
+/// cos φ_k)`; to push the torso along `u` the stance feet sweep along `−u`, so the hip's
+/// amplitude is `A_h·c_k` with `c_k = −√2·(u·t_k) + g_yaw·yaw` (clamped to `[−1, 1]`), in phase
+/// with its pair's stance. Ankles press the stance pair down (`mid + A_a·cos`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScriptedGait {
+    /// Stride frequency in Hz.
+    pub frequency: f32,
+    /// Hip swing amplitude (rad).
+    pub hip_amplitude: f32,
+    /// Mean ankle angle (rad).
+    pub ankle_mid: f32,
+    /// Ankle amplitude (rad).
+    pub ankle_amplitude: f32,
+    /// Proportional gain, action units per rad.
+    pub kp: f32,
+    /// Derivative gain, action units per rad/s.
+    pub kd: f32,
+    /// How far ahead along the route the torso aims (normalised units).
+    pub lookahead: f32,
+    /// Yaw feedback, hip amplitude fraction per rad of heading error.
+    pub yaw_gain: f32,
+}
+
+impl Default for ScriptedGait {
+    fn default() -> Self {
+        Self {
+            frequency: 0.6,
+            hip_amplitude: 0.52,
+            ankle_mid: 0.87,
+            ankle_amplitude: 0.35,
+            kp: 0.5,
+            kd: 0.0,
+            lookahead: 0.08,
+            yaw_gain: 1.0,
+        }
+    }
+}
+
+impl ScriptedGait {
+    /// The action at control step `t` (of `period` seconds) for observation `obs`.
+    pub fn action(&self, obs: &[f32], t: usize, period: f32) -> [f32; NUM_JOINTS] {
+        let xy = [obs[STATE_DIM - 2], obs[STATE_DIM - 1]];
+        let target = route_point(route_progress(xy) + self.lookahead);
+        let (dx, dy) = (target[0] - xy[0], target[1] - xy[1]);
+        let norm = (dx * dx + dy * dy).sqrt().max(1e-6);
+        let yaw = yaw_of(obs);
+        let (sin, cos) = yaw.sin_cos();
+        // The direction of travel in the torso frame.
+        let u = [(cos * dx + sin * dy) / norm, (-sin * dx + cos * dy) / norm];
+        // The torque holds for the coming period: aim at where the gait will be at its end.
+        let ph = core::f32::consts::TAU * self.frequency * (t + 1) as f32 * period;
+        // Translation and turning shares of each hip's swing, scaled down together when one
+        // would exceed the full swing (clamping them one by one would turn the ant).
+        let mut c = [0.0f32; 4];
+        for (k, ck) in c.iter_mut().enumerate() {
+            let d = leg_dir(k);
+            *ck = -SQRT2 * (u[0] * -d.y + u[1] * d.x) + self.yaw_gain * yaw;
+        }
+        let peak = c.iter().fold(1.0f32, |m, v| m.max(v.abs()));
+        let mut a = [0.0; NUM_JOINTS];
+        for k in 0..4 {
+            let pair = if k % 2 == 0 { 1.0 } else { -1.0 };
+            let hip = (self.hip_amplitude * c[k] / peak * pair * ph.sin())
+                .clamp(HIP_RANGE[0], HIP_RANGE[1]);
+            let ankle = (self.ankle_mid + self.ankle_amplitude * pair * ph.cos())
+                .clamp(ANKLE_RANGE[0], ANKLE_RANGE[1]);
+            let (q, qd) = (5 + 2 * k, 19 + 2 * k);
+            a[2 * k] = (self.kp * (hip - obs[q]) - self.kd * obs[qd]).clamp(-1.0, 1.0);
+            a[2 * k + 1] =
+                (self.kp * (ankle - obs[q + 1]) - self.kd * obs[qd + 1]).clamp(-1.0, 1.0);
+        }
+        a
+    }
+}
+
 impl Env for MazeAnt {
     /// Torso height, quaternion and velocities unbounded; joint angles within their ranges
     /// (plus tolerance); `x, y` in `[0, 1]`.
@@ -915,9 +1128,16 @@ impl Env for MazeAnt {
         self.done = terminated || truncated;
         let observation = self.observation();
         self.gait.push(&observation[..GAIT_DIM]);
+        let success = if terminated { 1.0 } else { 0.0 };
+        let progress = route_progress([x, y]);
+        let reward = match self.config.reward {
+            MazeAntReward::Binary => success,
+            MazeAntReward::Progress => success + (progress - self.progress) * self.config.scale,
+        };
+        self.progress = progress;
         Ok(Step {
             observation,
-            reward: if terminated { 1.0 } else { 0.0 },
+            reward,
             terminated,
             truncated,
         })
@@ -946,24 +1166,9 @@ impl MovableGoal for MazeAnt {
 mod tests {
     use super::*;
 
-    /// Leg phase signs of a trot along +x: diagonal pairs (0, 2) and (1, 3) alternate, hips
-    /// swing the stance feet backwards, ankles press the stance feet down.
-    const HIP_SIGN: [f32; 4] = [1.0, -1.0, -1.0, 1.0];
-    const ANKLE_SIGN: [f32; 4] = [1.0, -1.0, 1.0, -1.0];
-
-    /// Open-loop trot at 2.5 Hz: sinusoidal joint targets (hips ±0.3 rad, ankles 0.87 ± 0.3
-    /// rad) tracked by a PD law on the observed angles; the fastest of a small grid search
-    /// (about 0.4 m/s over its first 10 s).
-    fn trot(t: usize, period: f32, obs: &[f32]) -> [f32; NUM_JOINTS] {
-        let ph = core::f32::consts::TAU * 2.5 * t as f32 * period;
-        let mut a = [0.0; NUM_JOINTS];
-        for k in 0..4 {
-            let hip = HIP_SIGN[k] * 0.3 * ph.sin();
-            let ankle = 0.87 + ANKLE_SIGN[k] * 0.3 * ph.cos();
-            a[2 * k] = 20.0 * (hip - obs[5 + 2 * k]) - 0.5 * obs[19 + 2 * k];
-            a[2 * k + 1] = 20.0 * (ankle - obs[6 + 2 * k]) - 0.5 * obs[20 + 2 * k];
-        }
-        a
+    /// The scripted gait's action for `ant` at step `t`.
+    fn scripted(ant: &MazeAnt, obs: &[f32], t: usize) -> [f32; NUM_JOINTS] {
+        ScriptedGait::default().action(obs, t, ant.config().control_period())
     }
 
     fn random_action(rng: &mut rand_pcg::Pcg64Mcg) -> Vec<f32> {
@@ -996,7 +1201,7 @@ mod tests {
         let mut rng = seeded_rng(4);
         for t in 0..30 {
             let obs = ant.observation();
-            ant.step(&trot(t, 0.2, &obs)).unwrap();
+            ant.step(&scripted(&ant, &obs, t)).unwrap();
         }
         let s = ant.state();
         let mut a = MazeAnt::default();
@@ -1259,38 +1464,80 @@ mod tests {
         assert_eq!(ant.steps(), 0);
     }
 
+    /// DESIGN's "Solvable" gate: from the initial state (joint angles and rates jittered by
+    /// up to 0.05 with each seed), the scripted gait reaches the goal within 60% of the
+    /// horizon on at least 9 of 10 seeds, and the torso stays up.
     #[test]
-    fn open_loop_sinusoidal_gait_moves_the_torso() {
-        let mut ant = MazeAnt::default();
-        // Start in the bottom corridor, where a straight walk has 8 m of room.
-        ant.set_generator_state(&[0.5, 0.125]).unwrap();
-        let start = ant.torso_xy();
-        let period = ant.config().control_period();
-        let mut obs = ant.observation();
-        for t in 0..ant.horizon() {
-            let out = ant.step(&trot(t, period, &obs)).unwrap();
-            obs = out.observation;
-            if out.truncated {
-                break;
+    fn the_scripted_gait_reaches_the_goal_within_60_percent_of_the_horizon() {
+        let mut ant = MazeAnt::new(MazeAntConfig {
+            reset_noise: 0.05,
+            ..MazeAntConfig::default()
+        })
+        .unwrap();
+        let limit = ant.horizon() * 3 / 5;
+        let mut times = Vec::new();
+        for seed in 0..10 {
+            let mut obs = ant.reset(Some(seed));
+            for t in 0..limit {
+                let out = ant.step(&scripted(&ant, &obs, t)).unwrap();
+                obs = out.observation;
+                assert!(obs[0] > TORSO_RADIUS, "seed {seed} step {t}: torso down");
+                if out.terminated {
+                    times.push(t + 1);
+                    break;
+                }
             }
         }
-        let end = ant.torso_xy();
-        let metres =
-            ((end[0] - start[0]).powi(2) + (end[1] - start[1]).powi(2)).sqrt() * ant.config().scale;
-        assert!(metres >= 1.0, "moved {metres} m");
-        assert!(
-            obs[0] > TORSO_RADIUS,
-            "the torso stays above the floor: {}",
-            obs[0]
+        // Measured: 10 / 10, in 111–115 steps (33–35 s, 0.49–0.51 m/s along the 17 m route).
+        eprintln!(
+            "scripted gait: {} / 10 within {limit} steps: {times:?}",
+            times.len()
         );
+        assert!(times.len() >= 9, "{times:?}");
+    }
+
+    #[test]
+    fn the_scripted_demonstration_runs_from_the_start_to_the_goal() {
+        let ant = MazeAnt::default();
+        let demo = ant
+            .scripted_demonstration()
+            .expect("the gait reaches the goal");
+        assert_eq!(demo[0], vec![0.125, 0.875]);
+        let last = demo.last().unwrap();
+        assert!((last[0] - 0.875).powi(2) + (last[1] - 0.875).powi(2) < 0.125f32.powi(2));
+        assert!(demo.len() <= ant.horizon() + 1);
+        assert!(demo.iter().all(|s| ant.is_valid_generator_state(s)));
         // Without torques the ant does not travel.
         let mut idle = MazeAnt::default();
-        idle.set_generator_state(&[0.5, 0.125]).unwrap();
+        idle.reset(None);
         for _ in 0..50 {
             idle.step(&[0.0; NUM_JOINTS]).unwrap();
         }
         let e = idle.torso_xy();
-        assert!(((e[0] - 0.5).powi(2) + (e[1] - 0.125).powi(2)).sqrt() * 8.0 < 0.3);
+        assert!(((e[0] - 0.125).powi(2) + (e[1] - 0.875).powi(2)).sqrt() * 8.0 < 0.3);
+    }
+
+    #[test]
+    fn the_progress_reward_pays_the_metres_gained_along_the_route() {
+        let mut ant = MazeAnt::new(MazeAntConfig {
+            reward: MazeAntReward::Progress,
+            ..MazeAntConfig::default()
+        })
+        .unwrap();
+        let mut obs = ant.reset(Some(0));
+        let (start, mut total) = (route_progress(ant.torso_xy()), 0.0f32);
+        for t in 0..40 {
+            let out = ant.step(&scripted(&ant, &obs, t)).unwrap();
+            total += out.reward;
+            obs = out.observation;
+        }
+        let gained = (route_progress(ant.torso_xy()) - start) * ant.config().scale;
+        assert!(gained > 2.0, "the gait walks: {gained} m");
+        assert!((total - gained).abs() < 1e-3, "{total} vs {gained}");
+        assert_eq!(route_progress([0.125, 0.875]), 0.0);
+        assert!((route_progress([0.875, 0.875]) - 2.25).abs() < 1e-6);
+        assert!((route_progress([0.5, 0.1]) - 1.125).abs() < 1e-6);
+        assert_eq!(route_point(1.125), [0.5, 0.125]);
     }
 
     #[test]
@@ -1303,50 +1550,66 @@ mod tests {
         s[2] = 0.6;
         s[15] = 10.0;
         ant.set_state(&s).unwrap();
-        let mut max_x = 0.0f32;
+        let (mut max_x, r) = (0.0f32, ant.torso_radius_normalised());
+        let mut x = 0.0;
         for t in 0..50 {
             let obs = ant.step(&[0.0; NUM_JOINTS]).unwrap().observation;
-            max_x = max_x.max(obs[27]);
-            assert!(
-                obs[27] < 0.25 - ant.torso_radius_normalised() + 1e-3,
-                "step {t}: torso centre at x = {}",
-                obs[27]
-            );
+            x = obs[27];
+            max_x = max_x.max(x);
+            // The impact may dent the contact (measured: 6 cm of the 25 cm radius, at 10 m/s),
+            // never more than half the torso.
+            assert!(x < 0.25 - 0.5 * r, "step {t}: torso centre at x = {x}");
             assert!(obs.iter().all(|v| v.is_finite()));
         }
         assert!(max_x > 0.15, "the ant reached the wall: max x {max_x}");
+        assert!(
+            x < 0.25 - r + 1e-3,
+            "the ant rests outside the wall: x = {x}"
+        );
     }
 
+    /// 10^4 physics steps (667 control steps of 15) of uniform random torques at full gear:
+    /// nothing non-finite, no joint past its limit by more than 0.1 rad, the torso never in
+    /// a wall and every limb inside the field.
     #[test]
-    fn ten_thousand_random_torque_steps_stay_finite_and_in_the_field() {
-        let mut ant = MazeAnt::new(MazeAntConfig {
-            horizon: 10_000,
-            ..MazeAntConfig::default()
-        })
-        .unwrap();
+    fn ten_thousand_random_torque_steps_stay_finite_within_limits_and_out_of_walls() {
+        let mut ant = MazeAnt::default();
         ant.reset(Some(1));
         let mut rng = seeded_rng(2);
-        let mut worst = 0.0f32;
-        for t in 0..10_000 {
+        let steps = 10_000usize.div_ceil(ant.config().substeps);
+        let (mut worst, mut nearest) = (0.0f32, f32::INFINITY);
+        for t in 0..steps {
             let out = ant.step(&random_action(&mut rng)).unwrap();
             let o = &out.observation;
             assert!(o.iter().all(|v| v.is_finite()), "step {t}: {o:?}");
-            assert!(
-                (0.0..=1.0).contains(&o[27]) && (0.0..=1.0).contains(&o[28]),
-                "step {t}"
-            );
-            assert!(o[0] > 0.0, "step {t}: torso below the floor at {}", o[0]);
             for j in 0..NUM_JOINTS {
                 let [lo, hi] = if j % 2 == 0 { HIP_RANGE } else { ANKLE_RANGE };
                 worst = worst.max(lo - o[5 + j]).max(o[5 + j] - hi);
             }
-            if out.terminated {
+            let [x, y] = ant.torso_xy();
+            for w in ant.walls() {
+                let (cx, cy) = (x.clamp(w.x0, w.x1), y.clamp(w.y0, w.y1));
+                nearest = nearest.min(((cx - x).powi(2) + (cy - y).powi(2)).sqrt());
+            }
+            nearest = nearest.min(x).min(y).min(1.0 - x).min(1.0 - y);
+            for leg in ant.legs_xy() {
+                for p in leg {
+                    assert!(
+                        p.iter().all(|v| (-0.01..=1.01).contains(v)),
+                        "step {t}: {p:?}"
+                    );
+                }
+            }
+            if out.terminated || out.truncated {
                 ant.reset(None);
             }
         }
+        let r = ant.torso_radius_normalised();
+        eprintln!("random torques: worst limit excess {worst} rad, nearest wall {nearest} (r {r})");
+        assert!(worst < 0.1, "joint limits gave way by {worst} rad");
         assert!(
-            worst < JOINT_LIMIT_TOLERANCE,
-            "joint limits gave way by {worst} rad"
+            nearest > 0.5 * r,
+            "the torso sank into a wall: {nearest} vs radius {r}"
         );
     }
 

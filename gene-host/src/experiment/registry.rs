@@ -461,7 +461,7 @@ pub static MAZE_ANT: EnvEntry = EnvEntry {
     supports: Supports {
         full_state_generator: true,
         movable_goal: true,
-        demonstration: false,
+        demonstration: true,
         relabelling: false,
     },
     build: |spec, rng| {
@@ -473,14 +473,15 @@ pub static MAZE_ANT: EnvEntry = EnvEntry {
             },
             ..Default::default()
         };
+        let demo = MazeAnt::new(config.clone()).map_err(env_error)?;
         single_agent_task(
             MazeAnt::new(config.clone()).map_err(env_error)?,
             MazeAnt::new(config).map_err(env_error)?,
             |obs, act, rng| Ok(Box::new(Trpo::new(obs, act, TrpoConfig::default(), rng)?)),
             spec,
             rng,
-            // No scripted gait walks the route within the horizon.
-            Box::new(|| None),
+            // The scripted gait along the U (`maze_ant::ScriptedGait`).
+            Box::new(move || demo.scripted_demonstration()),
             // RCG walks the torso position (the default slice).
             || MazeAnt::new(Default::default()).map_err(env_error),
         )

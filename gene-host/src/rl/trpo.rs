@@ -58,6 +58,12 @@ pub struct TrpoConfig {
     pub backtrack_ratio: f64,
     /// Initial log standard deviation of every action component (default 0: σ = 1).
     pub init_log_std: f32,
+    /// Start the critic's output layer at zero (default true, as PPO's): `V ≡ 0`, so with
+    /// binary rewards every advantage is exactly 0 until the first reward and TRPO takes no
+    /// step. A randomly initialised critic's artefacts, normalised to unit variance, would
+    /// otherwise drive a full `max_kl` step on every reward-free batch (measured on Maze Ant:
+    /// KL = 0.01 on every update before the first success).
+    pub zero_init_critic: bool,
     /// Normalise advantages over each rollout to mean 0, std 1 (default true).
     pub normalize_advantages: bool,
     /// Normalise observations by running statistics, refreshed after each update (default
@@ -82,6 +88,7 @@ impl Default for TrpoConfig {
             backtrack_steps: 10,
             backtrack_ratio: 0.5,
             init_log_std: 0.0,
+            zero_init_critic: true,
             normalize_advantages: true,
             normalize_obs: true,
         }
@@ -248,7 +255,8 @@ impl Trpo {
             config.init_log_std,
             rng,
         )?;
-        let critic = relu_mlp(obs_dim, &config.critic_hidden, 1, 1.0, rng)?;
+        let critic_scale = if config.zero_init_critic { 0.0 } else { 1.0 };
+        let critic = relu_mlp(obs_dim, &config.critic_hidden, 1, critic_scale, rng)?;
         Ok(Self {
             critic_adam: Adam::new(
                 critic.num_params(),
@@ -687,6 +695,88 @@ mod tests {
             after > 0.3 * random && last > 0.5 * random,
             "{after} {last} vs {random}"
         );
+    }
+
+    #[test]
+    fn without_reward_a_zero_initialised_critic_leaves_every_network_unchanged() {
+        // Rewards all 0: V ≡ 0 gives advantages and value targets of exactly 0, so TRPO takes
+        // no step and the critic does not move; a randomly initialised critic's noise is
+        // normalised into a full trust-region step.
+        let run = |zero_init_critic: bool| {
+            let mut rng = Pcg64Mcg::new(9);
+            let config = TrpoConfig {
+                batch: 200,
+                zero_init_critic,
+                ..Default::default()
+            };
+            let mut agent = Trpo::new(2, 2, config.clone(), &mut rng).unwrap();
+            let before = (
+                agent.policy().flat_params(),
+                agent.critic().params().to_vec(),
+            );
+            let mut stats = None;
+            for t in 0..config.batch {
+                let obs = [t as f32 / 200.0, 0.5];
+                agent.act(&obs, true, &mut rng).unwrap();
+                let last = t + 1 == config.batch;
+                stats = agent.observe(0.0, &obs, false, last, &mut rng).unwrap();
+            }
+            assert_eq!(agent.updates(), 1);
+            let kl = stats
+                .unwrap()
+                .values
+                .iter()
+                .find(|(k, _)| *k == "losses/kl")
+                .unwrap()
+                .1;
+            let after = (
+                agent.policy().flat_params(),
+                agent.critic().params().to_vec(),
+            );
+            (before == after, kl)
+        };
+        assert_eq!(run(true), (true, 0.0));
+        let (unchanged, kl) = run(false);
+        assert!(!unchanged);
+        assert!(kl > 0.5 * TrpoConfig::default().max_kl, "KL {kl}");
+    }
+
+    #[test]
+    fn one_update_on_a_one_state_bandit_stays_in_the_trust_region_and_improves() {
+        // One-step episodes on one observation, reward = the first action component: the
+        // accepted step must lie within the KL bound, improve the surrogate and move the
+        // first component's mean up.
+        let mut rng = Pcg64Mcg::new(3);
+        let config = TrpoConfig {
+            batch: 500,
+            actor_hidden: vec![8],
+            critic_hidden: vec![8],
+            normalize_obs: false,
+            ..Default::default()
+        };
+        let max_kl = config.max_kl;
+        let mut agent = Trpo::new(1, 2, config, &mut rng).unwrap();
+        let before = agent.policy().clone();
+        let mut stats = None;
+        for _ in 0..500 {
+            let a = agent.act(&[0.5], true, &mut rng).unwrap();
+            stats = agent.observe(a[0], &[0.5], true, false, &mut rng).unwrap();
+        }
+        let values = stats.expect("the 500th transition runs the update").values;
+        let get = |key: &str| values.iter().find(|(k, _)| *k == key).unwrap().1;
+        let (kl, gain) = (get("losses/kl"), get("losses/surrogate_improvement"));
+        assert!(kl > 0.0 && kl <= max_kl, "KL {kl}");
+        assert!(gain > 0.0, "surrogate gain {gain}");
+        let x = columns(&[0.5], 1);
+        let (mut m0, mut m1) = (Vec::new(), Vec::new());
+        before
+            .means_into(&x, &mut Workspace::new(), &mut m0)
+            .unwrap();
+        agent
+            .policy()
+            .means_into(&x, &mut Workspace::new(), &mut m1)
+            .unwrap();
+        assert!(m1[0] > m0[0] + 0.01, "{m0:?} → {m1:?}");
     }
 
     #[test]
