@@ -44,12 +44,12 @@ fn unit(rng: &mut Pcg64) -> f32 {
     (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32
 }
 
+/// One episode: its generator states and whether it reached the goal.
+type Episode = (Vec<[f32; 2]>, bool);
+
 /// One episode's generator states and whether it reached the goal.
-fn episode(
-    maze: &mut Maze,
-    rng: &mut Pcg64,
-) -> Result<(Vec<[f32; 2]>, bool), Box<dyn std::error::Error>> {
-    if rng.next_u32() % 4 == 0 {
+fn episode(maze: &mut Maze, rng: &mut Pcg64) -> Result<Episode, Box<dyn std::error::Error>> {
+    if rng.next_u32().is_multiple_of(4) {
         maze.reset(None);
     } else {
         loop {
@@ -170,8 +170,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let n2 = model2.to_blob(&mut blob)?;
     std::fs::write(out_dir.join("model_k2.bin"), &blob[..n2])?;
     println!(
-        "wrote {} ({} bytes), model_k1.bin ({n} bytes), model_k2.bin ({n2} bytes) to {}",
-        "states.bin",
+        "wrote states.bin ({} bytes), model_k1.bin ({n} bytes), model_k2.bin ({n2} bytes) to {}",
         states.len(),
         out_dir.display()
     );
