@@ -1,4 +1,5 @@
-//! Env steps per second, one thread, seeded random actions, one JSON line per env, beside the
+//! Env steps per second, seeded random actions, one JSON line per env (Maze Ant on 1 and 2
+//! threads, one env copy each, as the vectorised rollouts step them), beside the
 //! Python peers measured on this machine kind: a numpy point maze (70k steps/s), PettingZoo
 //! MPE `simple_spread` (3,748 steps/s at N = 3, 2,298 at N = 4) and Gymnasium MuJoCo Ant-v5
 //! (3,950 env steps/s of 0.05 simulated s = 197.5 simulated s per wall s).
@@ -103,32 +104,47 @@ fn main() {
         );
     }
 
-    let mut ant = MazeAnt::default();
-    ant.reset(Some(0));
-    let control_period = f64::from(ant.config().control_period());
-    let cell = std::cell::RefCell::new(ant);
-    let sps = measure(
-        min_time,
-        || {
-            let a: Vec<f32> = (0..8).map(|_| action(&mut rng)).collect();
-            let out = cell.borrow_mut().step(&a).expect("valid action");
-            black_box(&out.observation);
-            out.terminated || out.truncated
-        },
-        || {
-            cell.borrow_mut().reset(None);
-        },
-    );
-    let sim = sps * control_period;
+    // Maze Ant on 1 and 2 threads: each thread steps its own copy (its own seeded actions),
+    // as a wave of the vectorised rollouts does (`experiment::rollout`).
+    let control_period = f64::from(MazeAnt::default().config().control_period());
     let peer_sim = 3_950.0 * 0.05;
-    report(
-        "maze_ant",
-        sps,
-        "Gymnasium MuJoCo Ant-v5",
-        3_950.0,
-        &format!(
-            ",\"control_period_s\":{control_period:.3},\"sim_s_per_s\":{sim:.1},\"peer_sim_s_per_s\":{peer_sim:.1},\"sim_ratio\":{:.2}",
-            sim / peer_sim
-        ),
-    );
+    for threads in [1usize, 2] {
+        // The threads run side by side over the same interval: their rates add up.
+        let sps: f64 = std::thread::scope(|scope| {
+            let workers: Vec<_> = (0..threads)
+                .map(|k| {
+                    scope.spawn(move || {
+                        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(100 + k as u64);
+                        let mut ant = MazeAnt::default();
+                        ant.reset(Some(k as u64));
+                        let cell = std::cell::RefCell::new(ant);
+                        measure(
+                            min_time,
+                            || {
+                                let a: Vec<f32> = (0..8).map(|_| action(&mut rng)).collect();
+                                let out = cell.borrow_mut().step(&a).expect("valid action");
+                                black_box(&out.observation);
+                                out.terminated || out.truncated
+                            },
+                            || {
+                                cell.borrow_mut().reset(None);
+                            },
+                        )
+                    })
+                })
+                .collect();
+            workers.into_iter().map(|w| w.join().expect("worker")).sum()
+        });
+        let sim = sps * control_period;
+        report(
+            "maze_ant",
+            sps,
+            "Gymnasium MuJoCo Ant-v5 (one core)",
+            3_950.0,
+            &format!(
+                ",\"threads\":{threads},\"control_period_s\":{control_period:.3},\"sim_s_per_s\":{sim:.1},\"peer_sim_s_per_s\":{peer_sim:.1},\"sim_ratio\":{:.2}",
+                sim / peer_sim
+            ),
+        );
+    }
 }

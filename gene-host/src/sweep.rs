@@ -93,6 +93,9 @@ pub enum SpecError {
     /// A budget of no episodes.
     #[error("a budget of 0 training episodes runs nothing (max-episodes must be at least 1)")]
     NoEpisodes,
+    /// A wave of no episodes.
+    #[error("a wave of 0 episodes runs nothing (wave must be at least 1)")]
+    NoWave,
     /// A sweep of no seeds.
     #[error("a sweep of 0 seeds runs nothing (seeds must be at least 1)")]
     NoSeeds,
@@ -157,6 +160,17 @@ pub fn check_run_spec(spec: &RunSpec) -> Result<(), SpecError> {
     }
     if spec.loop_config.max_episodes == 0 {
         return Err(SpecError::NoEpisodes);
+    }
+    if spec.loop_config.wave == 0 {
+        return Err(SpecError::NoWave);
+    }
+    if spec.loop_config.wave > 1 && (spec.env.agents().is_some() || spec.method == MethodKind::Rnd)
+    {
+        return Err(SpecError::Unsupported(format!(
+            "{} with {}: waves of episodes need a learner that hands out a policy copy (PPO, TRPO without RND's bonus)",
+            spec.env.name(),
+            spec.method.name()
+        )));
     }
     if let Some(why) = spec.method.unsupported_on(spec.env) {
         return Err(SpecError::Unsupported(why));

@@ -78,6 +78,14 @@ struct RunArgs {
     /// Encoding dimension k of GENE's VAE, 1..=8 (default: 1; 5 for gene-high-dim).
     #[arg(long)]
     k: Option<usize>,
+    /// Training episodes rolled out together with one policy copy, on env copies (PPO and
+    /// TRPO envs; default 1: the sequential loop). Changes results; see --threads.
+    #[arg(long, default_value_t = 1)]
+    wave: usize,
+    /// Threads stepping a wave's env copies (default 1). The results are the same bits
+    /// whatever it is; `gene sweep --jobs` already runs whole runs in parallel.
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
     /// Output directory (default: runs/{env}__{method}__{seed}).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -390,6 +398,10 @@ fn run(a: RunArgs) -> Result<()> {
     if let Some(n) = a.max_episodes {
         spec.loop_config.max_episodes = n;
     }
+    spec.loop_config.wave = a.wave;
+    if a.threads == 0 {
+        bail!("--threads 0: at least one thread steps the envs");
+    }
     // Every setting is checked before `--out` is created.
     gene_host::sweep::check_run_spec(&spec)?;
     let out = a
@@ -408,7 +420,7 @@ fn run(a: RunArgs) -> Result<()> {
         bar
     });
     let started = Instant::now();
-    let result = experiment::execute(&spec, &mut |record, outcome, refits| {
+    let result = experiment::execute_on(&spec, a.threads, &mut |record, outcome, refits| {
         if let Some(bar) = &bar {
             let recent = &outcome.episodes[outcome.episodes.len().saturating_sub(100)..];
             let rate =

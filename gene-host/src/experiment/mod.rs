@@ -4,6 +4,7 @@
 //! | module | what |
 //! |---|---|
 //! | [`runner`] | the training loop, evaluation from the initial state, the solved criterion, `curve.csv` |
+//! | [`rollout`] | vectorised rollouts: waves of episodes on env copies stepped on threads, the same bits whatever the thread count |
 //! | [`registry`] | one [`EnvEntry`] per environment: name, `T`, budget, learner, how to build them, RCG's goal, the scripted demonstration, the scene, positions in a generator state |
 //! | [`methods`] | one [`MethodEntry`] per start-state method: name, `p`, default `k`, what it needs of an env, how to build it |
 //! | [`record`] | the typed run records `result.json` / `refits.json`, written atomically, read back with serde |
@@ -30,6 +31,7 @@ pub mod figures;
 pub mod methods;
 pub mod record;
 pub mod registry;
+pub mod rollout;
 pub mod runner;
 
 use std::time::Instant;
@@ -103,8 +105,19 @@ pub type Progress<'a> = dyn FnMut(&EpisodeRecord, &RunOutcome, usize) + 'a;
 
 /// Run `spec` end to end: build the environment and its base learner (paper Table 3
 /// defaults) from its registry entry, the start-state method from its entry, and train until
-/// solved or out of budget. Every random choice comes from `spec.seed`.
+/// solved or out of budget. Every random choice comes from `spec.seed`. One thread: see
+/// [`execute_on`].
 pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult, RunError> {
+    execute_on(spec, 1, progress)
+}
+
+/// [`execute`] with a wave's env copies ([`LoopConfig::wave`] > 1) stepped on `threads`
+/// threads. The result is the same whatever `threads` is (only the timings differ).
+pub fn execute_on(
+    spec: &RunSpec,
+    threads: usize,
+    progress: &mut Progress<'_>,
+) -> Result<RunResult, RunError> {
     if let Some(why) = spec.method.unsupported_on(spec.env) {
         return Err(RunError::Unsupported(why));
     }
@@ -112,6 +125,7 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
     let period = spec.env.period();
     let refits = spec.method.entry().refits;
     let mut runner = Runner::new(spec.loop_config);
+    runner.threads = threads;
     runner.on_episode = Box::new(move |record, outcome| {
         progress(
             record,
@@ -133,8 +147,19 @@ pub fn execute(spec: &RunSpec, progress: &mut Progress<'_>) -> Result<RunResult,
     let build_s = clock.elapsed().as_secs_f64();
     let starts = method.strategy.as_mut();
     let mut outcome = match &mut learner {
-        Learner::Single { env, agent } => {
+        Learner::Single { env, agent, .. } if spec.loop_config.wave == 1 => {
             runner.run_single(env.as_mut(), agent.as_mut(), starts, &mut rng)?
+        }
+        Learner::Single {
+            copies: Some(make),
+            agent,
+            ..
+        } => runner.run_vectorised(make.as_ref(), agent.as_mut(), starts, &mut rng)?,
+        Learner::Single { copies: None, .. } => {
+            return Err(RunError::Unsupported(format!(
+                "{}: no env copies for waves of episodes",
+                spec.env.name()
+            )));
         }
         Learner::Multi { env, agent } => {
             runner.run_multi(env.as_mut(), agent.as_mut(), starts, &mut rng)?
@@ -160,6 +185,59 @@ mod tests {
         for m in MethodKind::value_variants() {
             assert_eq!(m.to_possible_value().unwrap().get_name(), m.name());
             assert_eq!(serde_json::to_value(m).unwrap(), m.name());
+        }
+    }
+
+    #[test]
+    fn a_run_in_waves_is_the_same_on_one_and_two_threads_and_bad_waves_are_errors() {
+        let mut spec = RunSpec::new(EnvKind::maze(), MethodKind::Uniform, 4);
+        spec.loop_config.max_episodes = 23;
+        spec.loop_config.wave = 5;
+        let one = execute_on(&spec, 1, &mut |_, _, _| {}).unwrap();
+        let two = execute_on(&spec, 2, &mut |_, _, _| {}).unwrap();
+        assert_eq!(one.outcome.episodes, two.outcome.episodes);
+        assert_eq!(
+            one.outcome.episodes.len(),
+            23,
+            "the last wave is cut to the budget"
+        );
+        assert!(one.outcome.episodes.iter().any(|e| e.generated_start));
+        // The wave is part of the record (it changes results), the thread count is not.
+        let json = serde_json::to_string(&spec.loop_config).unwrap();
+        assert!(json.contains("\"wave\":5"), "{json}");
+        spec.loop_config.wave = 1;
+        let json = serde_json::to_string(&spec.loop_config).unwrap();
+        assert!(
+            !json.contains("wave"),
+            "older records stay as they were: {json}"
+        );
+        assert_eq!(
+            serde_json::from_str::<LoopConfig>(&json).unwrap(),
+            spec.loop_config
+        );
+
+        spec.loop_config.wave = 0;
+        assert!(matches!(
+            execute(&spec, &mut |_, _, _| {}),
+            Err(RunError::InvalidConfig(_))
+        ));
+        spec.loop_config.wave = 2;
+        assert!(matches!(
+            execute_on(&spec, 0, &mut |_, _, _| {}),
+            Err(RunError::InvalidConfig(_))
+        ));
+        for (env, method) in [
+            (EnvKind::coop_nav(2), MethodKind::Uniform),
+            (EnvKind::maze(), MethodKind::Rnd),
+        ] {
+            let mut spec = RunSpec::new(env, method, 0);
+            spec.loop_config.max_episodes = 2;
+            spec.loop_config.wave = 2;
+            assert!(crate::sweep::check_run_spec(&spec).is_err());
+            assert!(matches!(
+                execute(&spec, &mut |_, _, _| {}),
+                Err(RunError::Unsupported(_))
+            ));
         }
     }
 
@@ -358,6 +436,7 @@ mod tests {
                     learner: Learner::Single {
                         env: Box::new(env),
                         agent: Box::new(agent),
+                        copies: None,
                     },
                     valid: Box::new(|s| Line::default().is_valid_state(s)),
                     demonstration: Box::new(|| None),

@@ -10,6 +10,7 @@ use std::sync::RwLock;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
+use super::rollout::{EnvCopy, MakeEnv};
 use super::{RunError, RunSpec};
 use crate::env::coop_nav::{CoopNav, CoopNavConfig};
 use crate::env::goal_conditioned::GoalConditioned;
@@ -35,6 +36,9 @@ pub enum Learner {
         env: Box<dyn MeasuredEnv>,
         /// The learner.
         agent: Box<dyn Agent>,
+        /// Makes fresh copies of `env` (same settings, same view) for waves of episodes on
+        /// threads ([`crate::experiment::rollout`]); `None` when the env has none.
+        copies: Option<Box<MakeEnv<'static>>>,
     },
     /// A multi-agent env ([`ParallelEnv`]) and its learner.
     Multi {
@@ -347,11 +351,8 @@ fn env_error(e: impl std::fmt::Display) -> RunError {
 }
 
 /// Goal GAN's learner sees the goal and its method sets it; the others see the env itself.
-fn goal_view<E: MeasuredEnv + MovableGoal + 'static>(
-    env: E,
-    spec: &RunSpec,
-) -> Box<dyn MeasuredEnv> {
-    if spec.method == MethodKind::GoalGan {
+fn goal_view<E: MeasuredEnv + MovableGoal + Send + 'static>(env: E, goal_gan: bool) -> EnvCopy {
+    if goal_gan {
         Box::new(GoalConditioned::new(env))
     } else {
         Box::new(env)
@@ -391,7 +392,9 @@ type MakeLearner = fn(usize, usize, &mut Pcg64) -> Result<Box<dyn Agent>, RunErr
 
 /// A single-agent task: `env` (behind Goal GAN's goal view when the run asks for it) reset
 /// with the run's seed, its learner (with RND's bonus when asked), `copy` for the validity
-/// check, and RCG walking back from `goal` on a walker copy made by `walker`.
+/// check, RCG walking back from `goal` on a walker copy made by `walker`, and `make` for the
+/// env copies of vectorised rollouts (each behind the same view).
+#[allow(clippy::too_many_arguments)]
 fn single_agent_task<E: MeasuredEnv + MovableGoal + StartStates + Send + 'static>(
     env: E,
     copy: E,
@@ -400,8 +403,10 @@ fn single_agent_task<E: MeasuredEnv + MovableGoal + StartStates + Send + 'static
     rng: &mut Pcg64,
     demonstration: DemonstrationFn,
     walker: fn() -> Result<E, RunError>,
+    make: impl Fn() -> Result<E, RunError> + Sync + 'static,
 ) -> Result<Task, RunError> {
-    let mut env = goal_view(env, spec);
+    let goal_gan = spec.method == MethodKind::GoalGan;
+    let mut env: Box<dyn MeasuredEnv> = goal_view(env, goal_gan);
     env.reset(Some(spec.seed));
     let (obs, act) = (env.observation_space().dim(), env.action_space().dim());
     let base = learner(obs, act, rng)?;
@@ -409,6 +414,7 @@ fn single_agent_task<E: MeasuredEnv + MovableGoal + StartStates + Send + 'static
         learner: Learner::Single {
             agent: with_bonus(base, obs, spec, rng)?,
             env,
+            copies: Some(Box::new(move || Ok(goal_view(make()?, goal_gan)))),
         },
         valid: checker(copy),
         demonstration,
@@ -443,6 +449,7 @@ pub static MAZE: EnvEntry = EnvEntry {
             rng,
             Box::new(|| Maze::default().scripted_demonstration()),
             || Ok(Maze::default()),
+            || Ok(Maze::default()),
         )
     },
     scene: |_| Ok(Box::new(Maze::default())),
@@ -474,6 +481,7 @@ pub static MAZE_ANT: EnvEntry = EnvEntry {
             ..Default::default()
         };
         let demo = MazeAnt::new(config.clone()).map_err(env_error)?;
+        let copies = config.clone();
         single_agent_task(
             MazeAnt::new(config.clone()).map_err(env_error)?,
             MazeAnt::new(config).map_err(env_error)?,
@@ -484,6 +492,7 @@ pub static MAZE_ANT: EnvEntry = EnvEntry {
             Box::new(move || demo.scripted_demonstration()),
             // RCG walks the torso position (the default slice).
             || MazeAnt::new(Default::default()).map_err(env_error),
+            move || MazeAnt::new(copies.clone()).map_err(env_error),
         )
     },
     scene: |_| Ok(Box::new(MazeAnt::default())),

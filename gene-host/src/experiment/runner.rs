@@ -32,6 +32,9 @@ pub enum RunError {
     /// The method cannot run on this environment (e.g. no scripted demonstration).
     #[error("{0}")]
     Unsupported(String),
+    /// A loop setting is out of range (a wave or thread count of 0).
+    #[error("invalid loop setting: {0}")]
+    InvalidConfig(&'static str),
 }
 
 /// Settings of the training loop.
@@ -46,6 +49,22 @@ pub struct LoopConfig {
     pub solve_streak: usize,
     /// Stop as soon as the task is solved (default true).
     pub stop_when_solved: bool,
+    /// Training episodes rolled out together, from starts drawn in episode order, with one
+    /// frozen copy of the policy, on copies of the env stepped on [`Runner::threads`] threads
+    /// ([`super::rollout`]; on-policy single-agent learners: PPO, TRPO). 1 (the default) is
+    /// the sequential loop, one episode after another, exactly as before waves existed. The
+    /// wave changes results (starts and the policy are fixed for its episodes); the thread
+    /// count never does. Not written to records when 1, so older records read back unchanged.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub wave: usize,
+}
+
+fn one() -> usize {
+    1
+}
+
+fn is_one(n: &usize) -> bool {
+    *n == 1
 }
 
 impl Default for LoopConfig {
@@ -55,6 +74,7 @@ impl Default for LoopConfig {
             eval_every: 1,
             solve_streak: 10,
             stop_when_solved: true,
+            wave: 1,
         }
     }
 }
@@ -90,7 +110,7 @@ pub struct TimeSplit {
 }
 
 impl TimeSplit {
-    fn add(slot: &mut f64, d: Duration) {
+    pub(super) fn add(slot: &mut f64, d: Duration) {
         *slot += d.as_secs_f64();
     }
 }
@@ -110,6 +130,19 @@ pub struct RunOutcome {
     pub train_steps: usize,
 }
 
+impl RunOutcome {
+    /// No episode yet.
+    pub(super) fn empty() -> Self {
+        Self {
+            episodes: Vec::new(),
+            episodes_to_solve: None,
+            time: TimeSplit::default(),
+            refused_starts: 0,
+            train_steps: 0,
+        }
+    }
+}
+
 /// A callback run after every training episode with its record and the run so far.
 pub type EpisodeHook<'a> = Box<dyn FnMut(&EpisodeRecord, &RunOutcome) + 'a>;
 
@@ -119,6 +152,9 @@ pub struct Runner<'a> {
     pub config: LoopConfig,
     /// Called after every training episode.
     pub on_episode: EpisodeHook<'a>,
+    /// Threads that step a wave's env copies ([`LoopConfig::wave`] > 1; default 1). Results
+    /// are the same bits whatever it is; only wall time changes.
+    pub threads: usize,
 }
 
 impl<'a> Runner<'a> {
@@ -127,10 +163,12 @@ impl<'a> Runner<'a> {
         Self {
             config,
             on_episode: Box::new(|_, _| {}),
+            threads: 1,
         }
     }
 
-    fn finish_episode(
+    /// Records a finished training episode; whether the run stops here (solved).
+    pub(super) fn finish_episode(
         &mut self,
         out: &mut RunOutcome,
         record: EpisodeRecord,
@@ -156,6 +194,11 @@ impl<'a> Runner<'a> {
         starts: &mut dyn StartStrategy,
         rng: &mut dyn RngCore,
     ) -> Result<RunOutcome, RunError> {
+        if self.config.wave != 1 {
+            return Err(RunError::Unsupported(
+                "a wave of several episodes needs copies of the env: use run_vectorised".into(),
+            ));
+        }
         self.run(
             &mut Single {
                 env,
@@ -175,6 +218,11 @@ impl<'a> Runner<'a> {
         starts: &mut dyn StartStrategy,
         rng: &mut dyn RngCore,
     ) -> Result<RunOutcome, RunError> {
+        if self.config.wave != 1 {
+            return Err(RunError::Unsupported(
+                "waves of episodes are for single-agent on-policy learners (PPO, TRPO)".into(),
+            ));
+        }
         self.run(
             &mut Multi {
                 env,
@@ -193,13 +241,7 @@ impl<'a> Runner<'a> {
         starts: &mut dyn StartStrategy,
         rng: &mut dyn RngCore,
     ) -> Result<RunOutcome, RunError> {
-        let mut out = RunOutcome {
-            episodes: Vec::new(),
-            episodes_to_solve: None,
-            time: TimeSplit::default(),
-            refused_starts: 0,
-            train_steps: 0,
-        };
+        let mut out = RunOutcome::empty();
         let mut streak = 0;
         for episode in 1..=self.config.max_episodes {
             let clock = Instant::now();

@@ -262,6 +262,58 @@ pub fn gaussian_act(
     Ok(action)
 }
 
+/// A frozen copy of a Gaussian-policy learner's exploring policy (PPO, TRPO): the policy, the
+/// observation statistics and the map into the action space as they were when it was taken.
+/// It acts through `&self`, so several threads can step several envs with one copy, each with
+/// its own workspace and RNG; what an explored act returns goes back to the learner with
+/// [`crate::rl::Agent::observe_acted`] (the vectorised rollouts of
+/// [`crate::experiment::rollout`]).
+#[derive(Debug, Clone)]
+pub struct GaussianActor {
+    policy: GaussianPolicy,
+    obs_stats: Option<RunningMeanStd>,
+    to_env: fn(&[f32]) -> Vec<f32>,
+}
+
+impl GaussianActor {
+    /// A copy of `policy` and `obs_stats`; `to_env` maps a Gaussian sample into the action
+    /// space ([`clip_unit`] or [`squash_unit`]).
+    pub fn new(
+        policy: &GaussianPolicy,
+        obs_stats: Option<&RunningMeanStd>,
+        to_env: fn(&[f32]) -> Vec<f32>,
+    ) -> Self {
+        Self {
+            policy: policy.clone(),
+            obs_stats: obs_stats.cloned(),
+            to_env,
+        }
+    }
+
+    /// The action for `obs`, as the learner's own [`crate::rl::Agent::act`] gives it (the same
+    /// bits for the same policy, observation and RNG state), and, when `explore`, the sample
+    /// behind it for [`crate::rl::Agent::observe_acted`]. Errors as `act`'s (nothing drawn).
+    pub fn act(
+        &self,
+        obs: &[f32],
+        explore: bool,
+        ws: &mut Workspace<f32>,
+        rng: &mut dyn RngCore,
+    ) -> Result<(Vec<f32>, Option<Pending>), RlError> {
+        let mut pending = None;
+        let u = gaussian_act(
+            &self.policy,
+            self.obs_stats.as_ref(),
+            obs,
+            explore,
+            ws,
+            rng,
+            &mut pending,
+        )?;
+        Ok(((self.to_env)(&u), pending))
+    }
+}
+
 /// `tanh` of every component: the squashed-Gaussian action (`a = tanh(u)`, `u` the Gaussian
 /// sample). The Jacobian of `tanh` does not depend on the policy, so the PPO/TRPO ratio of
 /// `u`'s densities is the ratio of the actions' densities.
@@ -725,6 +777,40 @@ pub(crate) mod testenv {
             } else {
                 step.observations
             };
+        }
+        updates
+    }
+
+    /// Drives `a` and `b`, two learners made alike, through `steps` steps of a point task: `a`
+    /// acts and observes itself, `b` acts through a policy copy ([`Agent::actor`], taken
+    /// afresh each step) and observes with [`Agent::observe_acted`]. The actions (explored and
+    /// greedy) and the update stats must be the same bits. Returns the number of updates.
+    pub(crate) fn assert_actor_acts_as_the_learner(
+        a: &mut dyn Agent,
+        b: &mut dyn Agent,
+        dim: usize,
+        steps: usize,
+    ) -> usize {
+        let (mut rng_a, mut rng_b) = (Pcg64Mcg::new(5), Pcg64Mcg::new(5));
+        let mut ws = crate::nn::Workspace::new();
+        let mut env = PointEnv::new(dim, 30, 3);
+        let (mut obs, mut updates) = (env.reset(), 0);
+        for _ in 0..steps {
+            let action = a.act(&obs, true, &mut rng_a).unwrap();
+            let actor = b.actor().expect("a learner with a policy copy");
+            let (copied, acted) = actor.act(&obs, true, &mut ws, &mut rng_b).unwrap();
+            assert_eq!(bits(&action), bits(&copied));
+            let (next, r, term, trunc) = env.step(&action);
+            let stats = a.observe(r, &next, term, trunc, &mut rng_a).unwrap();
+            let acted = acted.expect("an explored act leaves its sample");
+            let twin = b.observe_acted(acted, r, &next, term, trunc, &mut rng_b);
+            assert_eq!(stats, twin.unwrap());
+            updates += usize::from(stats.is_some());
+            let greedy = a.act(&next, false, &mut rng_a).unwrap();
+            let actor = b.actor().unwrap();
+            let (copied, none) = actor.act(&next, false, &mut ws, &mut rng_b).unwrap();
+            assert_eq!((bits(&greedy), None), (bits(&copied), none));
+            obs = if term || trunc { env.reset() } else { next };
         }
         updates
     }

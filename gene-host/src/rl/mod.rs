@@ -103,6 +103,29 @@ pub trait Agent {
         truncated: bool,
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError>;
+    /// A frozen copy of the exploring policy that acts through `&self`, so that several envs
+    /// can be stepped at once on threads (vectorised rollouts); `None` (the default) for a
+    /// learner that cannot hand its acting out (MADDPG, RND's wrapper).
+    fn actor(&self) -> Option<common::GaussianActor> {
+        None
+    }
+    /// [`Agent::observe`] for a transition that a copy from [`Agent::actor`] acted: `acted`
+    /// is what its explored act returned (it replaces any explored act of the learner's own
+    /// that is waiting). Refused ([`RlError::BadInput`]) by a learner without an actor.
+    fn observe_acted(
+        &mut self,
+        acted: common::Pending,
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+        truncated: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Option<UpdateStats>, RlError> {
+        let _ = (acted, reward, next_obs, terminated, truncated, rng);
+        Err(RlError::BadInput(
+            "this learner takes only transitions of its own acts".into(),
+        ))
+    }
 }
 
 /// A boxed learner is a learner (so wrappers such as [`rnd::Rnd`] take a `Box<dyn Agent>`).
@@ -124,6 +147,20 @@ impl<A: Agent + ?Sized> Agent for Box<A> {
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError> {
         (**self).observe(reward, next_obs, terminated, truncated, rng)
+    }
+    fn actor(&self) -> Option<common::GaussianActor> {
+        (**self).actor()
+    }
+    fn observe_acted(
+        &mut self,
+        acted: common::Pending,
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+        truncated: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Option<UpdateStats>, RlError> {
+        (**self).observe_acted(acted, reward, next_obs, terminated, truncated, rng)
     }
 }
 

@@ -12,9 +12,9 @@ use nalgebra::DMatrix;
 use rand_core::RngCore;
 
 use super::common::{
-    GaussianPolicy, HALF_LN_TWO_PI, Pending, RolloutBuffer, RunningMeanStd, check_reward,
-    check_vector, clip_unit, columns, forward, gae, gather, gaussian_act, gaussian_entropy,
-    normalize, permutation, relu_mlp, squash_unit,
+    GaussianActor, GaussianPolicy, HALF_LN_TWO_PI, Pending, RolloutBuffer, RunningMeanStd,
+    check_reward, check_vector, clip_unit, columns, forward, gae, gather, gaussian_act,
+    gaussian_entropy, normalize, permutation, relu_mlp, squash_unit,
 };
 use super::{Agent, RlError, UpdateStats};
 use crate::nn::{Adam, AdamConfig, Mlp, NnError, Workspace, clip_grad_norm, clip_grad_norm_many};
@@ -599,6 +599,30 @@ impl Agent for Ppo {
             Ok(None)
         }
     }
+    fn actor(&self) -> Option<GaussianActor> {
+        Some(GaussianActor::new(
+            &self.policy,
+            self.obs_stats.as_ref(),
+            if self.config.squash_actions {
+                squash_unit
+            } else {
+                clip_unit
+            },
+        ))
+    }
+
+    fn observe_acted(
+        &mut self,
+        acted: Pending,
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+        truncated: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Option<UpdateStats>, RlError> {
+        self.pending = Some(acted);
+        self.observe(reward, next_obs, terminated, truncated, rng)
+    }
 }
 
 #[cfg(test)]
@@ -607,7 +631,8 @@ mod tests {
 
     use super::*;
     use crate::rl::common::testenv::{
-        PointEnv, assert_refusals_change_nothing, evaluate, random_return, train,
+        PointEnv, assert_actor_acts_as_the_learner, assert_refusals_change_nothing, evaluate,
+        random_return, train,
     };
 
     #[test]
@@ -799,5 +824,20 @@ mod tests {
         let make = || Ppo::new(2, 2, config.clone(), &mut Pcg64Mcg::new(8)).unwrap();
         let (mut a, mut b) = (make(), make());
         assert_eq!(assert_refusals_change_nothing(&mut a, &mut b, 2, 70), 3);
+    }
+
+    #[test]
+    fn a_policy_copy_acts_as_the_learner_and_its_transitions_update_it_alike() {
+        // Both maps into the action space: clipped and tanh-squashed samples.
+        for squash_actions in [false, true] {
+            let config = PpoConfig {
+                batch: 20,
+                squash_actions,
+                ..Default::default()
+            };
+            let make = || Ppo::new(2, 2, config.clone(), &mut Pcg64Mcg::new(8)).unwrap();
+            let (mut a, mut b) = (make(), make());
+            assert_eq!(assert_actor_acts_as_the_learner(&mut a, &mut b, 2, 70), 3);
+        }
     }
 }

@@ -17,9 +17,9 @@ use nalgebra::DMatrix;
 use rand_core::RngCore;
 
 use super::common::{
-    GaussianPolicy, Pending, RolloutBuffer, RunningMeanStd, check_reward, check_vector, clip_unit,
-    columns, forward, gae, gather, gaussian_act, gaussian_entropy, mean_batch_kl, normalize,
-    permutation, relu_mlp,
+    GaussianActor, GaussianPolicy, Pending, RolloutBuffer, RunningMeanStd, check_reward,
+    check_vector, clip_unit, columns, forward, gae, gather, gaussian_act, gaussian_entropy,
+    mean_batch_kl, normalize, permutation, relu_mlp,
 };
 use super::{Agent, RlError, UpdateStats};
 use crate::nn::{Adam, AdamConfig, Mlp, NnError, Workspace};
@@ -524,6 +524,26 @@ impl Agent for Trpo {
             Ok(None)
         }
     }
+    fn actor(&self) -> Option<GaussianActor> {
+        Some(GaussianActor::new(
+            &self.policy,
+            self.obs_stats.as_ref(),
+            clip_unit,
+        ))
+    }
+
+    fn observe_acted(
+        &mut self,
+        acted: Pending,
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+        truncated: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Option<UpdateStats>, RlError> {
+        self.pending = Some(acted);
+        self.observe(reward, next_obs, terminated, truncated, rng)
+    }
 }
 
 #[cfg(test)]
@@ -533,7 +553,8 @@ mod tests {
     use super::*;
     use crate::rl::common::gaussian_kl;
     use crate::rl::common::testenv::{
-        PointEnv, assert_refusals_change_nothing, evaluate, random_return, train,
+        PointEnv, assert_actor_acts_as_the_learner, assert_refusals_change_nothing, evaluate,
+        random_return, train,
     };
 
     #[test]
@@ -840,5 +861,16 @@ mod tests {
         let make = || Trpo::new(2, 2, config.clone(), &mut Pcg64Mcg::new(8)).unwrap();
         let (mut a, mut b) = (make(), make());
         assert_eq!(assert_refusals_change_nothing(&mut a, &mut b, 2, 70), 3);
+    }
+
+    #[test]
+    fn a_policy_copy_acts_as_the_learner_and_its_transitions_update_it_alike() {
+        let config = TrpoConfig {
+            batch: 20,
+            ..Default::default()
+        };
+        let make = || Trpo::new(2, 2, config.clone(), &mut Pcg64Mcg::new(8)).unwrap();
+        let (mut a, mut b) = (make(), make());
+        assert_eq!(assert_actor_acts_as_the_learner(&mut a, &mut b, 2, 70), 3);
     }
 }
