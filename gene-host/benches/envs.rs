@@ -43,6 +43,19 @@ fn measure(min_time: Duration, mut step: impl FnMut() -> bool, mut reset: impl F
     }
 }
 
+/// CPU seconds the calling thread has used (user + system, from `/proc/thread-self/stat`,
+/// Linux); `None` elsewhere. On a loaded machine steps per CPU second is the figure that does
+/// not depend on how much of a core the other jobs left us.
+fn thread_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
+    // Fields after the command name (which is in parentheses and may hold spaces).
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let fields: Vec<&str> = rest.split(' ').collect();
+    let (utime, stime): (f64, f64) = (fields.get(11)?.parse().ok()?, fields.get(12)?.parse().ok()?);
+    // USER_HZ is 100 on every Linux configuration this runs on.
+    Some((utime + stime) / 100.0)
+}
+
 fn report(env: &str, steps_per_s: f64, peer: &str, peer_steps_per_s: f64, extra: &str) {
     println!(
         "{{\"env\":\"{env}\",\"steps_per_s\":{steps_per_s:.0},\"peer\":\"{peer}\",\"peer_steps_per_s\":{peer_steps_per_s:.0},\"ratio\":{:.1}{extra}}}",
@@ -110,7 +123,7 @@ fn main() {
     let peer_sim = 3_950.0 * 0.05;
     for threads in [1usize, 2] {
         // The threads run side by side over the same interval: their rates add up.
-        let sps: f64 = std::thread::scope(|scope| {
+        let per_thread: Vec<(f64, Option<f64>)> = std::thread::scope(|scope| {
             let workers: Vec<_> = (0..threads)
                 .map(|k| {
                     scope.spawn(move || {
@@ -118,7 +131,8 @@ fn main() {
                         let mut ant = MazeAnt::default();
                         ant.reset(Some(k as u64));
                         let cell = std::cell::RefCell::new(ant);
-                        measure(
+                        let (wall, cpu) = (Instant::now(), thread_cpu_s());
+                        let sps = measure(
                             min_time,
                             || {
                                 let a: Vec<f32> = (0..8).map(|_| action(&mut rng)).collect();
@@ -129,12 +143,23 @@ fn main() {
                             || {
                                 cell.borrow_mut().reset(None);
                             },
-                        )
+                        );
+                        // Steps per CPU second: the wall-clock rate scaled by wall / CPU time
+                        // of this thread's measurement (its warm-up included in both).
+                        let cpu_share = cpu
+                            .zip(thread_cpu_s())
+                            .map(|(a, b)| (b - a) / wall.elapsed().as_secs_f64());
+                        (sps, cpu_share.map(|share| sps / share))
                     })
                 })
                 .collect();
-            workers.into_iter().map(|w| w.join().expect("worker")).sum()
+            workers
+                .into_iter()
+                .map(|w| w.join().expect("worker"))
+                .collect()
         });
+        let sps: f64 = per_thread.iter().map(|(s, _)| s).sum();
+        let cpu: Option<f64> = per_thread.iter().map(|(_, c)| *c).sum();
         let sim = sps * control_period;
         report(
             "maze_ant",
@@ -142,8 +167,15 @@ fn main() {
             "Gymnasium MuJoCo Ant-v5 (one core)",
             3_950.0,
             &format!(
-                ",\"threads\":{threads},\"control_period_s\":{control_period:.3},\"sim_s_per_s\":{sim:.1},\"peer_sim_s_per_s\":{peer_sim:.1},\"sim_ratio\":{:.2}",
-                sim / peer_sim
+                ",\"threads\":{threads},\"control_period_s\":{control_period:.3},\"sim_s_per_s\":{sim:.1},\"peer_sim_s_per_s\":{peer_sim:.1},\"sim_ratio\":{:.2}{}",
+                sim / peer_sim,
+                cpu.map(|c| format!(
+                    ",\"steps_per_cpu_s_per_thread\":{:.0},\"sim_s_per_cpu_s_per_thread\":{:.1},\"cpu_sim_ratio\":{:.2}",
+                    c / threads as f64,
+                    c / threads as f64 * control_period,
+                    c / threads as f64 * control_period / peer_sim
+                ))
+                .unwrap_or_default()
             ),
         );
     }
