@@ -69,6 +69,14 @@ pub struct SweepSpec {
     pub max_episodes: Option<usize>,
     /// GENE's encoding dimension (`None`: each method's default, see [`RunSpec::new`]).
     pub k: Option<usize>,
+    /// Episodes per wave of every run ([`LoopConfig::wave`](crate::experiment::LoopConfig::wave);
+    /// 1, the sequential loop, when absent from `sweep.json`). Runs step their waves on one
+    /// thread: `--jobs` already fills the cores with runs.
+    #[serde(
+        default = "crate::experiment::runner::one",
+        skip_serializing_if = "crate::experiment::runner::is_one"
+    )]
+    pub wave: usize,
 }
 
 /// One run of a sweep: its directory name and spec.
@@ -271,6 +279,7 @@ impl SweepSpec {
                         if let Some(n) = self.max_episodes {
                             spec.loop_config.max_episodes = n;
                         }
+                        spec.loop_config.wave = self.wave;
                         let dir = match p {
                             Some(p) => {
                                 spec.p = p;
@@ -319,6 +328,9 @@ impl SweepSpec {
         }
         if let Some(k) = self.k {
             a.extend(["--k".into(), k.to_string()]);
+        }
+        if self.wave != 1 {
+            a.extend(["--wave".into(), self.wave.to_string()]);
         }
         a
     }
@@ -1322,7 +1334,27 @@ mod tests {
             ps: vec![0.4, 0.8],
             max_episodes: Some(3),
             k: None,
+            wave: 1,
         }
+    }
+
+    #[test]
+    fn a_wave_reaches_every_run_and_the_cli_and_is_absent_from_older_sweep_files() {
+        let mut s = spec();
+        s.wave = 5;
+        assert!(s.runs().iter().all(|r| r.spec.loop_config.wave == 5));
+        assert!(
+            s.cli_args()
+                .ends_with(&["--wave".to_string(), "5".to_string()])
+        );
+        assert_eq!(s.validate(), Ok(()));
+        s.wave = 0;
+        assert_eq!(s.validate(), Err(SpecError::NoWave));
+        s.wave = 1;
+        assert!(!s.cli_args().contains(&"--wave".to_string()));
+        let json = serde_json::to_string(&s).unwrap();
+        assert!(!json.contains("wave"), "{json}");
+        assert_eq!(serde_json::from_str::<SweepSpec>(&json).unwrap(), s);
     }
 
     fn temp_dir(name: &str) -> PathBuf {
@@ -1690,6 +1722,7 @@ mod tests {
             ps: vec![0.8],
             max_episodes: Some(2),
             k: None,
+            wave: 1,
         };
         let runs = prepare(&dir, &spec).unwrap();
         assert!(run_all(&runs, &dir, 1, (0, 1), &|_, _| {}).is_empty());

@@ -127,6 +127,10 @@ struct SweepArgs {
     /// Encoding dimension k of GENE's VAE, 1..=8 (default: 1; 5 for gene-high-dim).
     #[arg(long)]
     k: Option<usize>,
+    /// Episodes per wave in every run (PPO and TRPO envs; default 1: the sequential loop;
+    /// see `gene run --wave`). Each run steps its waves on one thread.
+    #[arg(long, default_value_t = 1)]
+    wave: usize,
     /// Parallel runs, at least 1 (default: the number of cores; with --emit, each task runs
     /// --cpus-per-task).
     #[arg(long, conflicts_with = "emit")]
@@ -144,7 +148,7 @@ struct SweepArgs {
     /// Run nothing: write summary.csv, timings.csv, summary.md and the figures of the sweep in
     /// DIR (its sweep.json) from the runs that are complete, and list the missing ones.
     #[arg(long, visible_alias = "summarize", value_name = "DIR", conflicts_with_all = [
-        "env", "methods", "seeds", "first_seed", "p", "agents", "max_episodes", "k", "jobs", "shard", "out", "emit",
+        "env", "methods", "seeds", "first_seed", "p", "agents", "max_episodes", "k", "wave", "jobs", "shard", "out", "emit",
     ])]
     summarise: Option<PathBuf>,
     /// Run nothing: write a batch script that runs the sweep as a job array (`slurm`:
@@ -352,6 +356,7 @@ fn sweep_spec(a: &SweepArgs) -> Result<gene_host::sweep::SweepSpec> {
         ps: a.p.clone(),
         max_episodes: a.max_episodes,
         k: a.k,
+        wave: a.wave,
     };
     spec.validate()?;
     Ok(spec)

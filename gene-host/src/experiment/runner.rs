@@ -59,11 +59,13 @@ pub struct LoopConfig {
     pub wave: usize,
 }
 
-fn one() -> usize {
+/// 1, serde's default of a wave.
+pub(crate) fn one() -> usize {
     1
 }
 
-fn is_one(n: &usize) -> bool {
+/// A wave of 1 is not written to records.
+pub(crate) fn is_one(n: &usize) -> bool {
     *n == 1
 }
 
