@@ -109,9 +109,17 @@ pub trait Agent {
     fn actor(&self) -> Option<common::GaussianActor> {
         None
     }
-    /// [`Agent::observe`] for a transition that a copy from [`Agent::actor`] acted: `acted`
-    /// is what its explored act returned (it replaces any explored act of the learner's own
-    /// that is waiting). Refused ([`RlError::BadInput`]) by a learner without an actor.
+    /// Makes `acted`, what an explored act of a copy from [`Agent::actor`] returned, the
+    /// explored act that the next `observe` completes (in place of any of the learner's own).
+    /// Refused ([`RlError::BadInput`]) by a learner without an actor.
+    fn take_acted(&mut self, acted: common::Pending) -> Result<(), RlError> {
+        let _ = acted;
+        Err(RlError::BadInput(
+            "this learner takes only transitions of its own acts".into(),
+        ))
+    }
+    /// [`Agent::observe`] for a transition that a copy from [`Agent::actor`] acted:
+    /// [`Agent::take_acted`], then `observe`.
     fn observe_acted(
         &mut self,
         acted: common::Pending,
@@ -121,10 +129,8 @@ pub trait Agent {
         truncated: bool,
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError> {
-        let _ = (acted, reward, next_obs, terminated, truncated, rng);
-        Err(RlError::BadInput(
-            "this learner takes only transitions of its own acts".into(),
-        ))
+        self.take_acted(acted)?;
+        self.observe(reward, next_obs, terminated, truncated, rng)
     }
 }
 
@@ -151,16 +157,8 @@ impl<A: Agent + ?Sized> Agent for Box<A> {
     fn actor(&self) -> Option<common::GaussianActor> {
         (**self).actor()
     }
-    fn observe_acted(
-        &mut self,
-        acted: common::Pending,
-        reward: f32,
-        next_obs: &[f32],
-        terminated: bool,
-        truncated: bool,
-        rng: &mut dyn RngCore,
-    ) -> Result<Option<UpdateStats>, RlError> {
-        (**self).observe_acted(acted, reward, next_obs, terminated, truncated, rng)
+    fn take_acted(&mut self, acted: common::Pending) -> Result<(), RlError> {
+        (**self).take_acted(acted)
     }
 }
 

@@ -532,17 +532,9 @@ impl Agent for Trpo {
         ))
     }
 
-    fn observe_acted(
-        &mut self,
-        acted: Pending,
-        reward: f32,
-        next_obs: &[f32],
-        terminated: bool,
-        truncated: bool,
-        rng: &mut dyn RngCore,
-    ) -> Result<Option<UpdateStats>, RlError> {
+    fn take_acted(&mut self, acted: Pending) -> Result<(), RlError> {
         self.pending = Some(acted);
-        self.observe(reward, next_obs, terminated, truncated, rng)
+        Ok(())
     }
 }
 
