@@ -1,4 +1,5 @@
-//! Env steps per second, one thread, seeded random actions, one JSON line per env, beside the
+//! Env steps per second, seeded random actions, one JSON line per env (Maze Ant on 1 and 2
+//! threads, one env copy each, as the vectorised rollouts step them), beside the
 //! Python peers measured on this machine kind: a numpy point maze (70k steps/s), PettingZoo
 //! MPE `simple_spread` (3,748 steps/s at N = 3, 2,298 at N = 4) and Gymnasium MuJoCo Ant-v5
 //! (3,950 env steps/s of 0.05 simulated s = 197.5 simulated s per wall s).
@@ -40,6 +41,19 @@ fn measure(min_time: Duration, mut step: impl FnMut() -> bool, mut reset: impl F
             return n as f64 / dt.as_secs_f64();
         }
     }
+}
+
+/// CPU seconds the calling thread has used (user + system, from `/proc/thread-self/stat`,
+/// Linux); `None` elsewhere. On a loaded machine steps per CPU second is the figure that does
+/// not depend on how much of a core the other jobs left us.
+fn thread_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
+    // Fields after the command name (which is in parentheses and may hold spaces).
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let fields: Vec<&str> = rest.split(' ').collect();
+    let (utime, stime): (f64, f64) = (fields.get(11)?.parse().ok()?, fields.get(12)?.parse().ok()?);
+    // USER_HZ is 100 on every Linux configuration this runs on.
+    Some((utime + stime) / 100.0)
 }
 
 fn report(env: &str, steps_per_s: f64, peer: &str, peer_steps_per_s: f64, extra: &str) {
@@ -103,32 +117,66 @@ fn main() {
         );
     }
 
-    let mut ant = MazeAnt::default();
-    ant.reset(Some(0));
-    let control_period = f64::from(ant.config().control_period());
-    let cell = std::cell::RefCell::new(ant);
-    let sps = measure(
-        min_time,
-        || {
-            let a: Vec<f32> = (0..8).map(|_| action(&mut rng)).collect();
-            let out = cell.borrow_mut().step(&a).expect("valid action");
-            black_box(&out.observation);
-            out.terminated || out.truncated
-        },
-        || {
-            cell.borrow_mut().reset(None);
-        },
-    );
-    let sim = sps * control_period;
+    // Maze Ant on 1 and 2 threads: each thread steps its own copy (its own seeded actions),
+    // as a wave of the vectorised rollouts does (`experiment::rollout`).
+    let control_period = f64::from(MazeAnt::default().config().control_period());
     let peer_sim = 3_950.0 * 0.05;
-    report(
-        "maze_ant",
-        sps,
-        "Gymnasium MuJoCo Ant-v5",
-        3_950.0,
-        &format!(
-            ",\"control_period_s\":{control_period:.3},\"sim_s_per_s\":{sim:.1},\"peer_sim_s_per_s\":{peer_sim:.1},\"sim_ratio\":{:.2}",
-            sim / peer_sim
-        ),
-    );
+    for threads in [1usize, 2] {
+        // The threads run side by side over the same interval: their rates add up.
+        let per_thread: Vec<(f64, Option<f64>)> = std::thread::scope(|scope| {
+            let workers: Vec<_> = (0..threads)
+                .map(|k| {
+                    scope.spawn(move || {
+                        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(100 + k as u64);
+                        let mut ant = MazeAnt::default();
+                        ant.reset(Some(k as u64));
+                        let cell = std::cell::RefCell::new(ant);
+                        let (wall, cpu) = (Instant::now(), thread_cpu_s());
+                        let sps = measure(
+                            min_time,
+                            || {
+                                let a: Vec<f32> = (0..8).map(|_| action(&mut rng)).collect();
+                                let out = cell.borrow_mut().step(&a).expect("valid action");
+                                black_box(&out.observation);
+                                out.terminated || out.truncated
+                            },
+                            || {
+                                cell.borrow_mut().reset(None);
+                            },
+                        );
+                        // Steps per CPU second: the wall-clock rate scaled by wall / CPU time
+                        // of this thread's measurement (its warm-up included in both).
+                        let cpu_share = cpu
+                            .zip(thread_cpu_s())
+                            .map(|(a, b)| (b - a) / wall.elapsed().as_secs_f64());
+                        (sps, cpu_share.map(|share| sps / share))
+                    })
+                })
+                .collect();
+            workers
+                .into_iter()
+                .map(|w| w.join().expect("worker"))
+                .collect()
+        });
+        let sps: f64 = per_thread.iter().map(|(s, _)| s).sum();
+        let cpu: Option<f64> = per_thread.iter().map(|(_, c)| *c).sum();
+        let sim = sps * control_period;
+        report(
+            "maze_ant",
+            sps,
+            "Gymnasium MuJoCo Ant-v5 (one core)",
+            3_950.0,
+            &format!(
+                ",\"threads\":{threads},\"control_period_s\":{control_period:.3},\"sim_s_per_s\":{sim:.1},\"peer_sim_s_per_s\":{peer_sim:.1},\"sim_ratio\":{:.2}{}",
+                sim / peer_sim,
+                cpu.map(|c| format!(
+                    ",\"steps_per_cpu_s_per_thread\":{:.0},\"sim_s_per_cpu_s_per_thread\":{:.1},\"cpu_sim_ratio\":{:.2}",
+                    c / threads as f64,
+                    c / threads as f64 * control_period,
+                    c / threads as f64 * control_period / peer_sim
+                ))
+                .unwrap_or_default()
+            ),
+        );
+    }
 }

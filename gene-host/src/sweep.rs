@@ -69,6 +69,14 @@ pub struct SweepSpec {
     pub max_episodes: Option<usize>,
     /// GENE's encoding dimension (`None`: each method's default, see [`RunSpec::new`]).
     pub k: Option<usize>,
+    /// Episodes per wave of every run ([`LoopConfig::wave`](crate::experiment::LoopConfig::wave);
+    /// 1, the sequential loop, when absent from `sweep.json`). Runs step their waves on one
+    /// thread: `--jobs` already fills the cores with runs.
+    #[serde(
+        default = "crate::experiment::runner::one",
+        skip_serializing_if = "crate::experiment::runner::is_one"
+    )]
+    pub wave: usize,
 }
 
 /// One run of a sweep: its directory name and spec.
@@ -93,6 +101,9 @@ pub enum SpecError {
     /// A budget of no episodes.
     #[error("a budget of 0 training episodes runs nothing (max-episodes must be at least 1)")]
     NoEpisodes,
+    /// A wave of no episodes.
+    #[error("a wave of 0 episodes runs nothing (wave must be at least 1)")]
+    NoWave,
     /// A sweep of no seeds.
     #[error("a sweep of 0 seeds runs nothing (seeds must be at least 1)")]
     NoSeeds,
@@ -157,6 +168,17 @@ pub fn check_run_spec(spec: &RunSpec) -> Result<(), SpecError> {
     }
     if spec.loop_config.max_episodes == 0 {
         return Err(SpecError::NoEpisodes);
+    }
+    if spec.loop_config.wave == 0 {
+        return Err(SpecError::NoWave);
+    }
+    if spec.loop_config.wave > 1 && (spec.env.agents().is_some() || spec.method == MethodKind::Rnd)
+    {
+        return Err(SpecError::Unsupported(format!(
+            "{} with {}: waves of episodes need a learner that hands out a policy copy (PPO, TRPO without RND's bonus)",
+            spec.env.name(),
+            spec.method.name()
+        )));
     }
     if let Some(why) = spec.method.unsupported_on(spec.env) {
         return Err(SpecError::Unsupported(why));
@@ -257,6 +279,7 @@ impl SweepSpec {
                         if let Some(n) = self.max_episodes {
                             spec.loop_config.max_episodes = n;
                         }
+                        spec.loop_config.wave = self.wave;
                         let dir = match p {
                             Some(p) => {
                                 spec.p = p;
@@ -305,6 +328,9 @@ impl SweepSpec {
         }
         if let Some(k) = self.k {
             a.extend(["--k".into(), k.to_string()]);
+        }
+        if self.wave != 1 {
+            a.extend(["--wave".into(), self.wave.to_string()]);
         }
         a
     }
@@ -1308,7 +1334,27 @@ mod tests {
             ps: vec![0.4, 0.8],
             max_episodes: Some(3),
             k: None,
+            wave: 1,
         }
+    }
+
+    #[test]
+    fn a_wave_reaches_every_run_and_the_cli_and_is_absent_from_older_sweep_files() {
+        let mut s = spec();
+        s.wave = 5;
+        assert!(s.runs().iter().all(|r| r.spec.loop_config.wave == 5));
+        assert!(
+            s.cli_args()
+                .ends_with(&["--wave".to_string(), "5".to_string()])
+        );
+        assert_eq!(s.validate(), Ok(()));
+        s.wave = 0;
+        assert_eq!(s.validate(), Err(SpecError::NoWave));
+        s.wave = 1;
+        assert!(!s.cli_args().contains(&"--wave".to_string()));
+        let json = serde_json::to_string(&s).unwrap();
+        assert!(!json.contains("wave"), "{json}");
+        assert_eq!(serde_json::from_str::<SweepSpec>(&json).unwrap(), s);
     }
 
     fn temp_dir(name: &str) -> PathBuf {
@@ -1676,6 +1722,7 @@ mod tests {
             ps: vec![0.8],
             max_episodes: Some(2),
             k: None,
+            wave: 1,
         };
         let runs = prepare(&dir, &spec).unwrap();
         assert!(run_all(&runs, &dir, 1, (0, 1), &|_, _| {}).is_empty());

@@ -78,6 +78,14 @@ struct RunArgs {
     /// Encoding dimension k of GENE's VAE, 1..=8 (default: 1; 5 for gene-high-dim).
     #[arg(long)]
     k: Option<usize>,
+    /// Training episodes rolled out together with one policy copy, on env copies (PPO and
+    /// TRPO envs; default 1: the sequential loop). Changes results; see --threads.
+    #[arg(long, default_value_t = 1)]
+    wave: usize,
+    /// Threads stepping a wave's env copies (default 1). The results are the same bits
+    /// whatever it is; `gene sweep --jobs` already runs whole runs in parallel.
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
     /// Output directory (default: runs/{env}__{method}__{seed}).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -119,6 +127,10 @@ struct SweepArgs {
     /// Encoding dimension k of GENE's VAE, 1..=8 (default: 1; 5 for gene-high-dim).
     #[arg(long)]
     k: Option<usize>,
+    /// Episodes per wave in every run (PPO and TRPO envs; default 1: the sequential loop;
+    /// see `gene run --wave`). Each run steps its waves on one thread.
+    #[arg(long, default_value_t = 1)]
+    wave: usize,
     /// Parallel runs, at least 1 (default: the number of cores; with --emit, each task runs
     /// --cpus-per-task).
     #[arg(long, conflicts_with = "emit")]
@@ -136,7 +148,7 @@ struct SweepArgs {
     /// Run nothing: write summary.csv, timings.csv, summary.md and the figures of the sweep in
     /// DIR (its sweep.json) from the runs that are complete, and list the missing ones.
     #[arg(long, visible_alias = "summarize", value_name = "DIR", conflicts_with_all = [
-        "env", "methods", "seeds", "first_seed", "p", "agents", "max_episodes", "k", "jobs", "shard", "out", "emit",
+        "env", "methods", "seeds", "first_seed", "p", "agents", "max_episodes", "k", "wave", "jobs", "shard", "out", "emit",
     ])]
     summarise: Option<PathBuf>,
     /// Run nothing: write a batch script that runs the sweep as a job array (`slurm`:
@@ -344,6 +356,7 @@ fn sweep_spec(a: &SweepArgs) -> Result<gene_host::sweep::SweepSpec> {
         ps: a.p.clone(),
         max_episodes: a.max_episodes,
         k: a.k,
+        wave: a.wave,
     };
     spec.validate()?;
     Ok(spec)
@@ -390,6 +403,10 @@ fn run(a: RunArgs) -> Result<()> {
     if let Some(n) = a.max_episodes {
         spec.loop_config.max_episodes = n;
     }
+    spec.loop_config.wave = a.wave;
+    if a.threads == 0 {
+        bail!("--threads 0: at least one thread steps the envs");
+    }
     // Every setting is checked before `--out` is created.
     gene_host::sweep::check_run_spec(&spec)?;
     let out = a
@@ -408,7 +425,7 @@ fn run(a: RunArgs) -> Result<()> {
         bar
     });
     let started = Instant::now();
-    let result = experiment::execute(&spec, &mut |record, outcome, refits| {
+    let result = experiment::execute_on(&spec, a.threads, &mut |record, outcome, refits| {
         if let Some(bar) = &bar {
             let recent = &outcome.episodes[outcome.episodes.len().saturating_sub(100)..];
             let rate =

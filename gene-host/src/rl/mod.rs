@@ -103,6 +103,35 @@ pub trait Agent {
         truncated: bool,
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError>;
+    /// A frozen copy of the exploring policy that acts through `&self`, so that several envs
+    /// can be stepped at once on threads (vectorised rollouts); `None` (the default) for a
+    /// learner that cannot hand its acting out (MADDPG, RND's wrapper).
+    fn actor(&self) -> Option<common::GaussianActor> {
+        None
+    }
+    /// Makes `acted`, what an explored act of a copy from [`Agent::actor`] returned, the
+    /// explored act that the next `observe` completes (in place of any of the learner's own).
+    /// Refused ([`RlError::BadInput`]) by a learner without an actor.
+    fn take_acted(&mut self, acted: common::Pending) -> Result<(), RlError> {
+        let _ = acted;
+        Err(RlError::BadInput(
+            "this learner takes only transitions of its own acts".into(),
+        ))
+    }
+    /// [`Agent::observe`] for a transition that a copy from [`Agent::actor`] acted:
+    /// [`Agent::take_acted`], then `observe`.
+    fn observe_acted(
+        &mut self,
+        acted: common::Pending,
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+        truncated: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Option<UpdateStats>, RlError> {
+        self.take_acted(acted)?;
+        self.observe(reward, next_obs, terminated, truncated, rng)
+    }
 }
 
 /// A boxed learner is a learner (so wrappers such as [`rnd::Rnd`] take a `Box<dyn Agent>`).
@@ -124,6 +153,12 @@ impl<A: Agent + ?Sized> Agent for Box<A> {
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError> {
         (**self).observe(reward, next_obs, terminated, truncated, rng)
+    }
+    fn actor(&self) -> Option<common::GaussianActor> {
+        (**self).actor()
+    }
+    fn take_acted(&mut self, acted: common::Pending) -> Result<(), RlError> {
+        (**self).take_acted(acted)
     }
 }
 
