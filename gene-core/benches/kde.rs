@@ -1,9 +1,14 @@
-//! Fast vs naive Gaussian KDE on the issue's reference cases, in one run:
-//! |Z| = 10,000 candidates against n = 10,000 encodings (k = 1) and n = 20,000 (k = 5).
-//! Encodings are standard normal (what a VAE's latent roughly follows); candidates are uniform
-//! in their bounding box widened by 3h, as GENE draws them. Fast time includes the fit (k-d
-//! tree and grid build). A third case packs the k = 5 encodings 3× tighter (sd 0.3), as a
-//! β = 1 VAE does. Prints one JSON line per case. Run: `cargo bench -p gene-core`.
+//! Fast vs naive Gaussian KDE in one run, on the issue's reference cases and the collapsed one.
+//!
+//! Spread cases: |Z| = 10,000 candidates against n = 10,000 standard-normal encodings (k = 1)
+//! and n = 20,000 (k = 5), plus k = 5 packed to sd 0.3. Collapsed case (issue 16): the
+//! reference 37-D refit's encodings at β = 1 are a 2-D state sheet bent into k = 5 and 3.5
+//! bandwidths wide; here a sheet of that width (20,000 encodings, noise 0.02 bandwidths off
+//! it) against |Z| = 10,000 candidates, once with no expansion storage (the exact k-d tree, the
+//! old path) and once with 2 MiB of it (the automatic choice). Candidates are uniform in the
+//! encodings' box widened by 3h, as GENE draws them. Fast times include the fit (k-d tree,
+//! grid, planning and expansion). Prints one JSON line per case.
+//! Run: `cargo bench -p gene-core --bench kde`.
 
 use std::time::Instant;
 
@@ -24,14 +29,67 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn case<const K: usize>(name: &str, n: usize, queries: usize, grid_len: usize, sd: f32) {
-    let mut rng = Pcg64::seed_from_u64(2020);
-    let points: Vec<Encoded<K>> = (0..n)
+fn gaussian<const K: usize>(n: usize, sd: f32, rng: &mut Pcg64) -> Vec<Encoded<K>> {
+    (0..n)
         .map(|i| Encoded {
-            z: core::array::from_fn(|_| sd * normal(&mut rng)),
+            z: core::array::from_fn(|_| sd * normal(rng)),
             source: i as u32,
         })
+        .collect()
+}
+
+/// A 2-D sheet bent into `K` dimensions, `width` bandwidths along its widest axis, `noise`
+/// bandwidths off it (as `gene_core::kde`'s tests build it).
+fn sheet<const K: usize>(n: usize, width: f32, noise: f32, rng: &mut Pcg64) -> Vec<Encoded<K>> {
+    let a: Vec<[f32; 3]> = (0..K)
+        .map(|_| [normal(rng), normal(rng), normal(rng)])
         .collect();
+    let mut pts: Vec<Encoded<K>> = (0..n)
+        .map(|i| {
+            let u = unit_f64(rng) as f32 - 0.5;
+            let v = unit_f64(rng) as f32 - 0.5;
+            Encoded {
+                z: core::array::from_fn(|d| a[d][0] * u + a[d][1] * v + 0.5 * a[d][2] * u * v),
+                source: i as u32,
+            }
+        })
+        .collect();
+    let h = Bandwidth::DEFAULT.get();
+    let extent = (0..K)
+        .map(|d| {
+            let lo = pts.iter().map(|p| p.z[d]).fold(f32::INFINITY, f32::min);
+            let hi = pts.iter().map(|p| p.z[d]).fold(f32::NEG_INFINITY, f32::max);
+            hi - lo
+        })
+        .fold(0.0f32, f32::max);
+    for p in &mut pts {
+        for d in 0..K {
+            p.z[d] = p.z[d] * width * h / extent + noise * h * normal(rng);
+        }
+    }
+    pts
+}
+
+/// One fit + evaluate: its time, the densities and the method.
+fn timed<const K: usize>(
+    points: &[Encoded<K>],
+    zs: &[[f32; K]],
+    storage: &mut [f64],
+) -> (f64, Vec<f64>, String) {
+    let mut out = vec![0.0; zs.len()];
+    let mut pts = points.to_vec();
+    let t = Instant::now();
+    let kde = Kde::fit(&mut pts, storage, Bandwidth::DEFAULT).unwrap();
+    kde.evaluate(zs, &mut out).unwrap();
+    (
+        t.elapsed().as_secs_f64(),
+        out,
+        format!("{:?}", kde.method()),
+    )
+}
+
+fn case<const K: usize>(name: &str, points: Vec<Encoded<K>>, queries: usize, storage_len: usize) {
+    let mut rng = Pcg64::seed_from_u64(7);
     let h = Bandwidth::DEFAULT;
     let lo: [f32; K] =
         core::array::from_fn(|d| points.iter().map(|p| p.z[d]).fold(f32::INFINITY, f32::min));
@@ -41,41 +99,51 @@ fn case<const K: usize>(name: &str, n: usize, queries: usize, grid_len: usize, s
             .map(|p| p.z[d])
             .fold(f32::NEG_INFINITY, f32::max)
     });
+    let spread = (0..K)
+        .map(|d| (hi[d] - lo[d]) / h.get())
+        .fold(0.0f32, f32::max);
     let mut zs = vec![[0.0f32; K]; queries];
     draw_candidates(&CandidateBox::around(&lo, &hi, h), &mut zs, &mut rng);
-
-    let mut out = vec![0.0; queries];
-    let mut grid = vec![0.0; grid_len];
-    let mut times = Vec::new();
-    let mut uses_grid = false;
-    for _ in 0..7 {
-        let mut pts = points.clone();
-        let t = Instant::now();
-        let kde = Kde::fit(&mut pts, &mut grid, h).unwrap();
-        kde.evaluate(&zs, &mut out).unwrap();
-        times.push(t.elapsed().as_secs_f64());
-        uses_grid = kde.uses_grid();
-    }
-    let fast = median(times);
 
     let t = Instant::now();
     let naive: Vec<f64> = zs.iter().map(|z| naive_density(&points, z, h)).collect();
     let slow = t.elapsed().as_secs_f64();
-
     let max = naive.iter().cloned().fold(0.0, f64::max);
-    let err = out
-        .iter()
-        .zip(&naive)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f64::max);
-    let scipy_ms = if K == 1 { 760.0 } else { 2100.0 };
+    let err = |out: &[f64]| {
+        out.iter()
+            .zip(&naive)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
+            / max
+    };
+    // The exact path (no expansion storage; the grid for k = 1 when `storage_len` allows).
+    let exact_storage = if K == 1 { storage_len } else { 0 };
+    let reps = if slow > 2.0 { 3 } else { 7 };
+    // Interleaved, so a change in the machine's load hits both alike; medians.
+    let (mut s_exact, mut s_auto) = (vec![0.0; exact_storage], vec![0.0; storage_len]);
+    let (mut t_exact, mut t_auto) = (Vec::new(), Vec::new());
+    let (mut out_exact, mut out_auto) = (Vec::new(), Vec::new());
+    let (mut m_exact, mut m_auto) = (String::new(), String::new());
+    for _ in 0..reps {
+        let (t, o, m) = timed(&points, &zs, &mut s_exact);
+        (out_exact, m_exact) = (o, m);
+        t_exact.push(t);
+        let (t, o, m) = timed(&points, &zs, &mut s_auto);
+        (out_auto, m_auto) = (o, m);
+        t_auto.push(t);
+    }
+    let (exact, auto) = (median(t_exact), median(t_auto));
     println!(
-        "{{\"case\":\"{name}\",\"n\":{n},\"queries\":{queries},\"grid\":{uses_grid},\"fast_ms\":{:.3},\"naive_ms\":{:.1},\"speedup_vs_naive\":{:.1},\"scipy_ms\":{scipy_ms},\"speedup_vs_scipy\":{:.1},\"max_abs_err_over_max_density\":{:.2e}}}",
-        fast * 1e3,
+        "{{\"case\":\"{name}\",\"k\":{K},\"n\":{},\"queries\":{queries},\"spread_bandwidths\":{spread:.1},\"naive_ms\":{:.1},\"exact_ms\":{:.2},\"exact_method\":\"{m_exact}\",\"exact_err_over_max\":{:.2e},\"auto_ms\":{:.2},\"auto_method\":\"{m_auto}\",\"auto_err_over_max\":{:.2e},\"naive_over_exact\":{:.1},\"naive_over_auto\":{:.1},\"exact_over_auto\":{:.2}}}",
+        points.len(),
         slow * 1e3,
-        slow / fast,
-        scipy_ms / (fast * 1e3),
-        err / max
+        exact * 1e3,
+        err(&out_exact),
+        auto * 1e3,
+        err(&out_auto),
+        slow / exact,
+        slow / auto,
+        exact / auto,
     );
 }
 
@@ -84,9 +152,37 @@ fn main() {
     if !std::env::args().any(|a| a == "--bench") {
         return;
     }
-    case::<1>("kde_k1", 10_000, 10_000, 8192, 1.0);
-    case::<5>("kde_k5", 20_000, 10_000, 0, 1.0);
-    // Encodings as compact as a β = 1 VAE's (sd 0.3, ~35 bandwidths wide): far more
-    // encodings inside each query's truncation ball.
-    case::<5>("kde_k5_compact", 20_000, 10_000, 0, 0.3);
+    let mut rng = Pcg64::seed_from_u64(2020);
+    let big = 1 << 18;
+    case::<5>(
+        "k5_collapsed_sheet_3.5h",
+        sheet::<5>(20_000, 3.5, 0.02, &mut rng),
+        10_000,
+        big,
+    );
+    case::<1>(
+        "k1_spread",
+        gaussian::<1>(10_000, 1.0, &mut rng),
+        10_000,
+        8192,
+    );
+    case::<2>(
+        "k2_spread",
+        gaussian::<2>(10_000, 1.0, &mut rng),
+        10_000,
+        big,
+    );
+    case::<5>(
+        "k5_spread",
+        gaussian::<5>(20_000, 1.0, &mut rng),
+        10_000,
+        big,
+    );
+    // Encodings as compact as a β = 1 VAE's (sd 0.3, ~35 bandwidths wide).
+    case::<5>(
+        "k5_compact",
+        gaussian::<5>(20_000, 0.3, &mut rng),
+        10_000,
+        big,
+    );
 }

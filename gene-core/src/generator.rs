@@ -126,8 +126,9 @@ pub struct GenerationReport<const K: usize> {
 }
 
 /// Buffers, KDE and candidate storage for states of `S` components, encodings of `K`
-/// dimensions, `N` states per buffer, `Z` candidates and `G` grid nodes per KDE (used when
-/// `K = 1`; 0 disables the grid). All storage is inline: place a large one in a `static` (via
+/// dimensions, `N` states per buffer, `Z` candidates and `G` `f64`s of storage per KDE (the grid
+/// when `K = 1`, else the expansion for collapsed encodings, sized by
+/// [`crate::kde::expansion_len`]; 0 keeps the exact tree). All storage is inline: place a large one in a `static` (via
 /// the `const fn new`) or, with the `alloc` feature, on the heap with `new_boxed`.
 pub struct StartStateGenerator<
     const S: usize,
@@ -295,9 +296,10 @@ pub struct Workspace<'a, const K: usize> {
     pub failed_encodings: &'a mut [Encoded<K>],
     /// Encodings of `B1`: at least `|B1|` long.
     pub successful_encodings: &'a mut [Encoded<K>],
-    /// Interpolation grid of `f0` (used when `K = 1`; may be empty).
+    /// KDE storage of `f0` (may be empty): its interpolation grid when `K = 1`, else room for
+    /// the expansion used on collapsed encodings ([`Kde::fit`], [`crate::kde::expansion_len`]).
     pub failed_grid: &'a mut [f64],
-    /// Interpolation grid of `f1` (used when `K = 1`; may be empty).
+    /// KDE storage of `f1`, as [`Workspace::failed_grid`].
     pub successful_grid: &'a mut [f64],
     /// Candidates: at least `|Z|` long.
     pub candidates: &'a mut [[f32; K]],
@@ -314,7 +316,9 @@ pub struct WorkspaceLens {
     /// [`Workspace::successful_encodings`]: one per successful state, `|B1|`.
     pub successful_encodings: usize,
     /// Nodes of each KDE grid, [`Workspace::failed_grid`] and [`Workspace::successful_grid`]:
-    /// the nodes asked for when `K = 1`, else 0 (only 1-D encodings are interpolated).
+    /// the nodes asked for when `K = 1`, else 0 (only 1-D encodings are interpolated; a caller
+    /// that wants the expansion for `K ≥ 2` sizes that storage with
+    /// [`crate::kde::expansion_len`]).
     pub grid: usize,
     /// [`Workspace::candidates`] and as many [`Workspace::scores`]: `|Z|`.
     pub candidates: usize,

@@ -3,7 +3,7 @@
 //!
 //! # Accuracy
 //! [`Kde::density`] differs from the exact sum by at most `1e-6 · sup_z f(z)` (an absolute
-//! error relative to the density's maximum), for every `z`. Two approximations are made, each
+//! error relative to the density's maximum), for every `z`. Three approximations are made, each
 //! with a proven bound, both as fractions of `sup f`:
 //!
 //! * **Truncation.** Only encodings within `r·h` of `z` are summed. Each dropped term is below
@@ -22,13 +22,76 @@
 //!   truncation error passes through the interpolant with its Lebesgue constant 1.25, so the
 //!   total stays below `3.8e-7 + 2.25e-7 < 1e-6`.
 //!
-//! The test `fast_matches_naive_within_bound` checks this against the naive `f64` sum
-//! ([`naive_density`]) on random data for `k = 1, 2, 5`.
+//! * **Expansion (collapsed encodings).** See below; its truncation and rounding are held below
+//!   `5e-7 · sup f`, so with the tree's truncation the total stays below `6e-7 · sup f`.
+//!
+//! The tests `fast_matches_naive_within_bound`, `collapsed_encodings_take_the_expansion_within_bound`,
+//! `spread_and_clustered_encodings_within_bound` and `wide_collapse_in_eight_dimensions_within_bound`
+//! check this against the naive `f64` sum ([`naive_density`]) for `k = 1, 2, 5, 8`.
 //!
 //! # Speed
 //! Without a grid, encodings are held in an implicit k-d tree (in place, no extra memory) and a
 //! query visits only cells within `r·h` (incremental distance pruning, Arya & Mount). With
 //! `k = 1` and grid storage, a query costs four multiply-adds.
+//!
+//! When the encodings collapse (a β = 1 VAE: the reference 37-D refit's encodings are 3.5
+//! bandwidths wide), every candidate is within `r·h` of nearly every encoding and the tree
+//! query is the `O(n)` sum. [`Kde::fit`] then uses the storage it is given for a Taylor
+//! expansion about the encodings' mean (the improved fast Gauss transform's expansion, Yang,
+//! Duraiswami & Gumerov 2003, with one centre, principal axes and two degrees): `O(N)` per
+//! encoding to fit and `O(N)` per query, `N` its number of coefficients, independent of `n`.
+//!
+//! ## The expansion and its bound
+//! With `c` the mean and `R` the rotation into principal axes (Jacobi, on the encodings'
+//! covariance), write `ξ_i = R(e_i − c)/h`, `η = R(z − c)/h`, `a = |ξ_i|`, `b = |η|`. Then
+//! `exp(−|z − e_i|²/2h²) = e^{−b²/2} e^{−a²/2} e^{η·ξ_i}` and
+//! `e^{η·ξ} = Π_d Σ_j (η_d ξ_d)^j / j!`. The axes are split into a major group `M` (the first
+//! `g` principal axes) and a minor group `m` (the rest); the expansion keeps the multi-indices
+//! `α` with `|α_M| ≤ D_M` and `|α_m| ≤ D_m`, so
+//! `S(z) ≈ e^{−b²/2} Σ_α C_α η^α`, `C_α = Σ_i e^{−a_i²/2} ξ_i^α / α!`, with
+//! `N = C(D_M + g, g) · C(D_m + k − g, k − g)` coefficients ([`expansion_terms`]).
+//!
+//! *Truncation.* Within a group, `Σ_{|α_G| = j} (η_G ξ_G)^α / α! = t_G^j / j!` with
+//! `t_G = η_G · ξ_G`, `|t_G| ≤ a_G b_G` (Cauchy–Schwarz, `a_G = |ξ_G|`, `b_G = |η_G|`), and
+//! the remainder of `e^t` after degree `D` is at most `|t|^p/p! · e^{|t|}` with `p = D + 1`
+//! (Lagrange). Telescoping the product of the two groups' series, each factor and its partial
+//! sum bounded by `e^{|t_G|}`, the error of one encoding's term is at most
+//! `e^{−(a² + b²)/2} e^{|t_M| + |t_m|} Σ_G |t_G|^{p_G}/p_G!`
+//! `≤ Σ_G (a_G b_G)^{p_G}/p_G! · e^{−(a_G − b_G)²/2}` (using `a² = a_M² + a_m²` and the same for
+//! `b`). The function `b ↦ (ab)^p/p! e^{−(a−b)²/2}` is log-concave with its maximum at
+//! `b* = (a + √(a² + 4p))/2`, so for every query the error is at most
+//! `G_p(a_M) + G_p(a_m)`, `G_p(a) = (a b*)^p/p! · e^{−(b* − a)²/2}` (increasing in `a`). The
+//! encodings with `a_M ≤ ρ_M` and `a_m ≤ ρ_m` form the expansion's core, where `ρ_G` solves
+//! `G_{p_G}(ρ_G) = ε/2` by bisection (`ε/1` for one group); the other encodings (outliers)
+//! keep the exact truncated sum over their own k-d tree. Summed over at most `n` core
+//! encodings the truncation error is below `n·ε`.
+//!
+//! *Budget.* `sup S ≥ S_lb = max(S_max, S(c))`: `S(c) = Σ_i e^{−a_i²/2}` is computed exactly
+//! while fitting (it is the kernel sum at the centre, a lower bound of the supremum), less its
+//! relative rounding `1e-9`. `ε` is set by `n·(ε + γ + δ) = 5e-7 · S_lb`, where
+//! `γ = m·u/(1 − m·u)` (`u = 2⁻⁵³`, `m = n + storage + 2k(D_max + 1) + 4k² + 16`, an upper
+//! bound on the length of every product and sum chain) bounds the relative rounding of the
+//! coefficients' and the query's sums against `Σ_α |C_α η^α| e^{−b²/2} ≤ Σ_i e^{−(a_i − b)²/2}
+//! ≤ n`, and `δ = k·max|RRᵀ − I|` bounds the kernel's change from a rotation that is not
+//! exactly orthonormal (`|e^{−(1±δ)x} − e^{−x}| ≤ δ`). No expansion is fitted when `δ > 1e-9`
+//! or the budget is not positive. Queries farther than `r + max a_i` bandwidths from `c` skip
+//! the expansion: every core encoding is then beyond the truncation radius, which the
+//! truncation bound already covers. A result below zero (rounding) is clamped to zero.
+//!
+//! ## The automatic choice
+//! Grid when `k = 1` and the grid fits. Otherwise, with expansion storage (at least
+//! [`expansion_len`]`(k, k, 0, 0)` values), [`Kde::fit`] counts the encodings within `r·h` of 16
+//! Halton points in the box candidates are drawn from (the encodings' box widened by `3h`):
+//! their mean `n_ball` is the exact path's terms per query. Unless `4·n_ball ≥ n` (the
+//! collapsed regime: a typical candidate sees a quarter of the encodings or more), the tree is
+//! kept. Otherwise, for every split `g`, degrees `D_M, D_m ≤ 40` whose expansion fits the
+//! storage, the outliers are estimated from histograms of `a_M` and `a_m`, and the cost is
+//! `n·(N + k²)` to fit plus, per query, `N + k² + k + 2·24 + n_out·(n_ball/n)·24` (an exact
+//! term costs about 24 coefficient multiply-adds, measured by the bench), with as many queries
+//! as encodings (GENE's `|Z| = 10·T` is of the buffer's order). The cheapest plan is taken if
+//! it is at least 1.5 times cheaper than `n·n_ball·24`, the exact path's. The choice depends
+//! on the encodings only, so it is deterministic; without storage (the firmware's `k = 2`
+//! generator, the C sampler for `k ≥ 2`) nothing changes.
 
 use crate::error::{Error, Result};
 
@@ -133,7 +196,13 @@ struct Grid<'a> {
 #[derive(Debug)]
 pub struct Kde<'a, const K: usize> {
     points: &'a [Encoded<K>],
+    /// `points[..split]` is one k-d tree (all encodings, or the expansion's outliers),
+    /// `points[split..]` another (the expansion's core; empty without an expansion).
+    split: usize,
     grid: Option<Grid<'a>>,
+    expansion: Option<Expansion<'a>>,
+    /// Largest probe kernel sum, a lower bound of `sup f / norm` (see [`Kde::tighten_radius`]).
+    s_max: f64,
     h: Bandwidth,
     inv_2h2: f64,
     radius: f64,
@@ -144,16 +213,17 @@ pub struct Kde<'a, const K: usize> {
 }
 
 impl<'a, const K: usize> Kde<'a, K> {
-    /// Fit on `points`, reordering them in place into a k-d tree. With `k = 1`, `grid` storage
-    /// (any length; `h/24`-spaced nodes covering the encodings' range widened by the truncation
-    /// radius `r·h` must fit,
-    /// else the tree path is used) makes queries in that range constant-time; pass `&mut []`
-    /// for none.
+    /// Fit on `points`, reordering them in place into a k-d tree (two trees when an expansion
+    /// takes the core: outliers first). `storage` (any length; `&mut []` for none) holds, with
+    /// `k = 1`, the interpolation grid when its `h/24`-spaced nodes covering the encodings' range
+    /// widened by the truncation radius `r·h` fit (queries in that range are then
+    /// constant-time); otherwise, when the encodings are collapsed, the Taylor expansion
+    /// (module docs; [`expansion_len`] sizes it). [`Kde::method`] says which was chosen.
     ///
     /// Errors: [`Error::EmptyBuffers`] for no points, [`Error::NonFiniteState`] for a
     /// non-finite encoding, [`Error::InsufficientStorage`] for more than `u32::MAX` points.
     /// Equal encodings are fine (the density is then one kernel).
-    pub fn fit(points: &'a mut [Encoded<K>], grid: &'a mut [f64], h: Bandwidth) -> Result<Self> {
+    pub fn fit(points: &'a mut [Encoded<K>], storage: &'a mut [f64], h: Bandwidth) -> Result<Self> {
         const {
             assert!(
                 K >= 1 && K <= 8,
@@ -181,21 +251,63 @@ impl<'a, const K: usize> Kde<'a, K> {
         build(points, 0);
         let hf = h.0 as f64;
         let r = truncation_radius(points.len()) * hf;
+        let n = points.len();
+        // Radius and method are chosen on the full tree, then the tree is split if need be.
+        let (radius, radius2, s_max, plan) = {
+            let mut tree = Kde {
+                points: &*points,
+                split: n,
+                grid: None,
+                expansion: None,
+                s_max: 1.0,
+                h,
+                inv_2h2: 1.0 / (2.0 * hf * hf),
+                radius: r,
+                radius2: r * r,
+                norm: normaliser(n, hf, K),
+                lo,
+                hi,
+            };
+            tree.tighten_radius();
+            let grid_fits = K == 1
+                && grid_nodes(hf, tree.radius, lo[0] as f64, hi[0] as f64)
+                    .is_some_and(|m| m <= storage.len());
+            let plan = if grid_fits {
+                None
+            } else {
+                tree.plan_expansion(storage)
+            };
+            (tree.radius, tree.radius2, tree.s_max, plan)
+        };
+        let mut split = n;
+        let mut expansion = None;
+        let mut storage = Some(storage);
+        if let Some((plan, centre, rows)) = plan
+            && let Some(s) = storage.take()
+        {
+            let (at, e) = build_expansion(points, s, &plan, &centre, &rows, hf);
+            split = at;
+            expansion = Some(e);
+        }
         let points: &'a [Encoded<K>] = points;
         let mut kde = Kde {
             points,
+            split,
             grid: None,
+            expansion,
+            s_max,
             h,
             inv_2h2: 1.0 / (2.0 * hf * hf),
-            radius: r,
-            radius2: r * r,
-            norm: normaliser(points.len(), hf, K),
+            radius,
+            radius2,
+            norm: normaliser(n, hf, K),
             lo,
             hi,
         };
-        kde.tighten_radius();
-        if K == 1 {
-            kde.grid = build_grid(points, grid, hf, kde.radius, lo[0] as f64, hi[0] as f64);
+        if K == 1
+            && let Some(s) = storage
+        {
+            kde.grid = build_grid(points, s, hf, kde.radius, lo[0] as f64, hi[0] as f64);
         }
         Ok(kde)
     }
@@ -220,6 +332,7 @@ impl<'a, const K: usize> Kde<'a, K> {
             self.sum_ball(0, n, 0, &q, &mut off, 0.0, &mut acc);
             s_max = s_max.max(acc);
         }
+        self.s_max = s_max;
         let r2 = 2.0 * libm::log(n as f64 / (TRUNCATION_TOLERANCE * s_max));
         let r = libm::sqrt(r2.max(0.0)) * h;
         (self.radius, self.radius2) = if r < radius {
@@ -227,6 +340,156 @@ impl<'a, const K: usize> Kde<'a, K> {
         } else {
             (radius, radius2)
         };
+    }
+
+    /// Choose an expansion that fits `storage` and is estimated cheaper than this (full-tree)
+    /// KDE, by the rule in the module docs; `None` keeps the exact path. Uses `storage` as
+    /// scratch.
+    fn plan_expansion(&self, storage: &mut [f64]) -> Option<(Plan, [f64; K], [[f64; K]; K])> {
+        let n = self.points.len();
+        let h = self.h.0 as f64;
+        if storage.len() < expansion_len(K, K, 0, 0) || n < 2 {
+            return None;
+        }
+        // Exact path's cost: encodings within the radius of candidate-like probes.
+        let margin = crate::sampling::BOX_MARGIN_BANDWIDTHS as f64 * h;
+        let mut in_ball = 0usize;
+        for i in 0..COST_PROBES {
+            let u = halton::<K>(i);
+            let q: [f64; K] = core::array::from_fn(|d| {
+                let (a, b) = (self.lo[d] as f64 - margin, self.hi[d] as f64 + margin);
+                a + (b - a) * u[d]
+            });
+            let mut off = [0.0; K];
+            self.visit_ball(0, n, 0, &q, &mut off, 0.0, &mut |_| in_ball += 1);
+        }
+        let n_ball = in_ball as f64 / COST_PROBES as f64;
+        // Not collapsed: a typical candidate sees under a quarter of the encodings.
+        if n_ball * 4.0 < n as f64 {
+            return None;
+        }
+        let nf = n as f64;
+        let mut centre = [0.0f64; K];
+        for p in self.points {
+            for d in 0..K {
+                centre[d] += p.z[d] as f64;
+            }
+        }
+        for c in centre.iter_mut() {
+            *c /= nf;
+        }
+        let mut cov = [[0.0f64; K]; K];
+        let mut at_centre = 0.0;
+        for p in self.points {
+            let off: [f64; K] = core::array::from_fn(|d| (p.z[d] as f64 - centre[d]) / h);
+            let mut a2 = 0.0;
+            for i in 0..K {
+                a2 += off[i] * off[i];
+                for j in 0..K {
+                    cov[i][j] += off[i] * off[j];
+                }
+            }
+            at_centre += exp_neg(0.5 * a2);
+        }
+        let (axes, _) = principal_axes(cov);
+        let mut flat = [0.0f64; 64];
+        for i in 0..K * K {
+            flat[i] = axes[i / K][i % K];
+        }
+        let rows = &flat[..K * K];
+        // Orthonormality defect of the rotation: |Rv|² = (1 ± δ)|v|² (module docs).
+        let mut defect = 0.0f64;
+        for i in 0..K {
+            for j in 0..K {
+                let dot: f64 = (0..K).map(|d| axes[i][d] * axes[j][d]).sum();
+                defect = defect.max((dot - if i == j { 1.0 } else { 0.0 }).abs());
+            }
+        }
+        let defect = defect * K as f64;
+        // sup S ≥ S at the centre ≥ its computed value less its rounding.
+        let s_lb = self.s_max.max(at_centre * (1.0 - 1e-9));
+        let m = nf
+            + storage.len() as f64
+            + (2 * K * (MAX_EXPANSION_DEGREE + 1) + 4 * K * K + 16) as f64;
+        let gamma = m * UNIT_ROUNDOFF / (1.0 - m * UNIT_ROUNDOFF);
+        let allowed = (EXPANSION_TOLERANCE * s_lb - nf * (gamma + defect + 1e-6 * defect)) / nf;
+        if allowed.is_nan() || allowed <= 0.0 || defect > 1e-9 {
+            return None;
+        }
+
+        // Radius histograms: hist[g-1] of |ξ_{..g}|, hist[K + g-1] of |ξ_{g..}|.
+        let hist = &mut storage[..2 * K * RADIUS_BINS];
+        hist.fill(0.0);
+        let bin = |a2: f64| ((libm::sqrt(a2) / RADIUS_BIN_WIDTH) as usize).min(RADIUS_BINS - 1);
+        for p in self.points {
+            let x: [f64; K] = core::array::from_fn(|d| p.z[d] as f64);
+            let xi = rotate(&x, &centre, rows, 1.0 / h);
+            for g in 1..=K {
+                let (major, minor) = group_norms2(&xi, g);
+                hist[(g - 1) * RADIUS_BINS + bin(major)] += 1.0;
+                hist[(K + g - 1) * RADIUS_BINS + bin(minor)] += 1.0;
+            }
+        }
+        // Encodings possibly beyond `rho`: those in bins whose upper edge passes it.
+        let beyond = |hist: &[f64], rho: f64| -> f64 {
+            let first = libm::floor(rho / RADIUS_BIN_WIDTH) as usize;
+            hist[first.min(RADIUS_BINS - 1)..].iter().sum()
+        };
+        let mut ln_fact = 0.0;
+        let mut rho_all = [0.0f64; MAX_EXPANSION_DEGREE + 1];
+        let mut rho_half = [0.0f64; MAX_EXPANSION_DEGREE + 1];
+        for deg in 0..=MAX_EXPANSION_DEGREE {
+            ln_fact += libm::log((deg + 1) as f64);
+            rho_all[deg] = radius_for(deg + 1, ln_fact, libm::log(allowed));
+            rho_half[deg] = radius_for(deg + 1, ln_fact, libm::log(0.5 * allowed));
+        }
+        let exact_total = nf * n_ball * EXACT_TERM_COST;
+        let mut best: Option<(f64, Plan)> = None;
+        for g in 1..=K {
+            let major_hist = &storage[(g - 1) * RADIUS_BINS..g * RADIUS_BINS];
+            let minor_hist = &storage[(K + g - 1) * RADIUS_BINS..(K + g) * RADIUS_BINS];
+            let minor_degrees = if g == K { 0 } else { MAX_EXPANSION_DEGREE };
+            for dm in 0..=MAX_EXPANSION_DEGREE {
+                for dn in 0..=minor_degrees {
+                    let terms = expansion_terms(K, g, dm, dn);
+                    if expansion_len(K, g, dm, dn) > storage.len() {
+                        break;
+                    }
+                    let (rm, rn) = if g == K {
+                        (rho_all[dm], f64::INFINITY)
+                    } else {
+                        (rho_half[dm], rho_half[dn])
+                    };
+                    let mut outliers = beyond(major_hist, rm);
+                    if g < K {
+                        outliers += beyond(minor_hist, rn);
+                    }
+                    let outliers = outliers.min(nf);
+                    let per_query = (terms + K * K + K) as f64
+                        + 2.0 * EXACT_TERM_COST
+                        + outliers * (n_ball / nf) * EXACT_TERM_COST;
+                    // Fit: every core encoding adds to every coefficient. Queries: assumed as
+                    // many as encodings (GENE's |Z| = 10·T is of the buffer's order).
+                    let total = nf * (terms + K * K) as f64 + nf * per_query;
+                    let plan = Plan {
+                        major_axes: g,
+                        major_degree: dm,
+                        minor_degree: dn,
+                        major_radius: rm,
+                        minor_radius: rn,
+                    };
+                    if best.is_none_or(|(t, _)| total < t) {
+                        best = Some((total, plan));
+                    }
+                }
+            }
+        }
+        let (total, plan) = best?;
+        if total * EXPANSION_MARGIN < exact_total {
+            Some((plan, centre, axes))
+        } else {
+            None
+        }
     }
 
     /// Number of encodings.
@@ -254,7 +517,8 @@ impl<'a, const K: usize> Kde<'a, K> {
         self.grid.is_some()
     }
 
-    /// The encodings, in k-d tree order.
+    /// The encodings, in k-d tree order (with an expansion: the outliers' tree, then the
+    /// core's).
     pub fn points(&self) -> &[Encoded<K>] {
         self.points
     }
@@ -278,8 +542,55 @@ impl<'a, const K: usize> Kde<'a, K> {
         }
         let mut acc = 0.0;
         let mut off = [0.0; K];
-        self.sum_ball(0, self.points.len(), 0, &q, &mut off, 0.0, &mut acc);
+        self.sum_ball(0, self.split, 0, &q, &mut off, 0.0, &mut acc);
+        if let Some(e) = &self.expansion {
+            acc += self.expansion_sum(e, &q);
+            // The truncated series can dip a rounding error below zero; the density cannot.
+            return (acc * self.norm).max(0.0);
+        }
         acc * self.norm
+    }
+
+    /// The core encodings' kernel sum at `q` by the expansion (module docs), 0 beyond the
+    /// cutoff.
+    #[inline(never)]
+    fn expansion_sum(&self, e: &Expansion<'_>, q: &[f64; K]) -> f64 {
+        let h = self.h.0 as f64;
+        let (centre, rest) = e.storage.split_at(K);
+        let (rows, coeffs) = rest.split_at(K * K);
+        let eta = rotate(q, centre, rows, 1.0 / h);
+        let b2: f64 = eta.iter().map(|v| v * v).sum();
+        // Every core encoding is farther than the truncation radius: dropped, as the tree does.
+        let cutoff = self.radius / h + e.core_radius + 1e-6;
+        if b2 > cutoff * cutoff {
+            return 0.0;
+        }
+        let mut pw = [[0.0f64; MAX_EXPANSION_DEGREE + 1]; K];
+        let top = e.plan.major_degree.max(e.plan.minor_degree);
+        for d in 0..K {
+            pw[d][0] = 1.0;
+            for j in 1..=top {
+                pw[d][j] = pw[d][j - 1] * eta[d];
+            }
+        }
+        let (s, _) = evaluate_terms(0, e.plan.first_degree::<K>(), &e.plan, coeffs, &pw);
+        exp_neg(0.5 * b2) * s
+    }
+
+    /// How densities are evaluated, chosen by [`Kde::fit`] from the data (module docs).
+    pub fn method(&self) -> Method {
+        if self.grid.is_some() {
+            return Method::Grid;
+        }
+        match &self.expansion {
+            Some(e) => Method::Expansion {
+                major_axes: e.plan.major_axes,
+                major_degree: e.plan.major_degree,
+                minor_degree: e.plan.minor_degree,
+                outliers: self.split,
+            },
+            None => Method::Tree,
+        }
     }
 
     /// Densities at every `z` of `queries` into `out[..queries.len()]`.
@@ -302,7 +613,17 @@ impl<'a, const K: usize> Kde<'a, K> {
         let q: [f64; K] = core::array::from_fn(|d| z[d] as f64);
         let mut best = (0usize, f64::INFINITY);
         let mut off = [0.0; K];
-        self.nearest_in(0, self.points.len(), 0, &q, &mut off, 0.0, &mut best);
+        self.nearest_in(0, self.split, 0, &q, &mut off, 0.0, &mut best);
+        let mut off = [0.0; K];
+        self.nearest_in(
+            self.split,
+            self.points.len(),
+            0,
+            &q,
+            &mut off,
+            0.0,
+            &mut best,
+        );
         (self.points[best.0], best.1)
     }
 
@@ -330,11 +651,30 @@ impl<'a, const K: usize> Kde<'a, K> {
         rd: f64,
         acc: &mut f64,
     ) {
+        self.visit_ball(lo, hi, depth, q, off, rd, &mut |d2| {
+            *acc += exp_neg(d2 * self.inv_2h2)
+        });
+    }
+
+    /// Call `f(d²)` for every encoding of the subtree `[lo, hi)` within the truncation radius
+    /// of `q`, in a fixed order (see [`Kde::sum_ball`] for `rd` and `off`).
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn visit_ball(
+        &self,
+        lo: usize,
+        hi: usize,
+        depth: usize,
+        q: &[f64; K],
+        off: &mut [f64; K],
+        rd: f64,
+        f: &mut impl FnMut(f64),
+    ) {
         if hi - lo <= LEAF {
             for i in lo..hi {
                 let d2 = self.dist2(i, q);
                 if d2 <= self.radius2 {
-                    *acc += exp_neg(d2 * self.inv_2h2);
+                    f(d2);
                 }
             }
             return;
@@ -342,7 +682,7 @@ impl<'a, const K: usize> Kde<'a, K> {
         let mid = lo + (hi - lo) / 2;
         let d2 = self.dist2(mid, q);
         if d2 <= self.radius2 {
-            *acc += exp_neg(d2 * self.inv_2h2);
+            f(d2);
         }
         let axis = depth % K;
         let diff = q[axis] - self.points[mid].z[axis] as f64;
@@ -351,12 +691,12 @@ impl<'a, const K: usize> Kde<'a, K> {
         } else {
             ((mid + 1, hi), (lo, mid))
         };
-        self.sum_ball(near.0, near.1, depth + 1, q, off, rd, acc);
+        self.visit_ball(near.0, near.1, depth + 1, q, off, rd, f);
         let old = off[axis];
         let far_rd = rd - old * old + diff * diff;
         if far_rd <= self.radius2 {
             off[axis] = diff;
-            self.sum_ball(far.0, far.1, depth + 1, q, off, far_rd, acc);
+            self.visit_ball(far.0, far.1, depth + 1, q, off, far_rd, f);
             off[axis] = old;
         }
     }
@@ -416,6 +756,18 @@ fn build<const K: usize>(points: &mut [Encoded<K>], depth: usize) {
     let (left, rest) = points.split_at_mut(mid);
     build(left, depth + 1);
     build(&mut rest[1..], depth + 1);
+}
+
+/// Nodes of the `k = 1` grid for encodings in `[lo, hi]` (see [`build_grid`]); `None` when
+/// the count is not representable.
+fn grid_nodes(h: f64, radius: f64, lo: f64, hi: f64) -> Option<usize> {
+    let step = h / GRID_STEPS_PER_BANDWIDTH;
+    let intervals = libm::ceil(((hi + radius) - (lo - radius)) / step);
+    if intervals.is_finite() && intervals + 4.0 <= (u32::MAX as f64) {
+        Some(intervals as usize + 4)
+    } else {
+        None
+    }
 }
 
 /// Fill `storage` with exact truncated kernel sums at `h/24`-spaced nodes covering
@@ -482,6 +834,425 @@ fn interpolate(g: &Grid<'_>, x: f64) -> f64 {
     let y = -t * tm * tm2 / 6.0 * v[0] + tp * tm * tm2 / 2.0 * v[1] - tp * t * tm2 / 2.0 * v[2]
         + tp * t * tm / 6.0 * v[3];
     y.max(0.0)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Taylor expansion about the encodings' centre (collapsed encodings). See the module docs.
+// ---------------------------------------------------------------------------------------------
+
+/// Fraction of `sup f` allowed for the expansion's truncation and rounding (module docs).
+const EXPANSION_TOLERANCE: f64 = 5e-7;
+/// Largest degree of either group of the expansion.
+pub const MAX_EXPANSION_DEGREE: usize = 40;
+/// Cost of one exact kernel term (distance, compare, `exp`, tree bookkeeping) in units of one
+/// coefficient multiply-add of the expansion, measured by `cargo bench -p gene-core`.
+const EXACT_TERM_COST: f64 = 24.0;
+/// The expansion must be estimated this many times cheaper than the exact path to be chosen.
+const EXPANSION_MARGIN: f64 = 1.5;
+/// Probes (Halton points in the box the generator draws candidates from) for the exact path's
+/// cost estimate.
+const COST_PROBES: usize = 16;
+/// Bins of the per-group radius histograms the planner uses (`a ∈ [0, 4)`, 1/32 bandwidth each;
+/// the last bin holds everything farther).
+const RADIUS_BINS: usize = 128;
+const RADIUS_BIN_WIDTH: f64 = 4.0 / (RADIUS_BINS - 1) as f64;
+/// Unit roundoff of `f64`.
+const UNIT_ROUNDOFF: f64 = f64::EPSILON / 2.0;
+
+/// `C(n, k)`, saturating at `usize::MAX`.
+const fn binomial(n: usize, k: usize) -> usize {
+    let mut c: u128 = 1;
+    let mut i = 0;
+    while i < k {
+        c = c * (n - i) as u128 / (i + 1) as u128;
+        if c > usize::MAX as u128 {
+            return usize::MAX;
+        }
+        i += 1;
+    }
+    c as usize
+}
+
+/// Number of coefficients of an expansion in `k` dimensions whose first `major_axes` principal
+/// axes are expanded to total degree `major_degree` and the other `k − major_axes` to
+/// `minor_degree`: `C(D_M + g, g) · C(D_m + k − g, k − g)`.
+pub const fn expansion_terms(
+    k: usize,
+    major_axes: usize,
+    major_degree: usize,
+    minor_degree: usize,
+) -> usize {
+    let a = binomial(major_degree + major_axes, major_axes);
+    let b = binomial(minor_degree + (k - major_axes), k - major_axes);
+    a.saturating_mul(b)
+}
+
+/// `f64`s of KDE storage an expansion of [`expansion_terms`] terms takes: its centre (`k`), the
+/// rotation into principal axes (`k²`) and the coefficients. Storage for the planner's radius
+/// histograms (`2·k·128`) must fit too. A caller sizing static storage for `k ≥ 2` passes
+/// `expansion_len(k, g, D_M, D_m)` for the largest expansion it wants to allow.
+pub const fn expansion_len(
+    k: usize,
+    major_axes: usize,
+    major_degree: usize,
+    minor_degree: usize,
+) -> usize {
+    let body = k + k * k;
+    let terms = expansion_terms(k, major_axes, major_degree, minor_degree);
+    let need = body.saturating_add(terms);
+    let scratch = 2 * k * RADIUS_BINS;
+    if need > scratch { need } else { scratch }
+}
+
+/// `ln sup_{b ≥ 0} (ab)^p / p! · e^{−(a−b)²/2}`: the log of the largest truncation error, at any
+/// query, of one source `a` bandwidths from the centre (module docs). `−inf` for `a = 0`.
+/// `ln_fact` is `ln p!`.
+fn ln_source_error_bound(a: f64, p: usize, ln_fact: f64) -> f64 {
+    if a <= 0.0 {
+        return f64::NEG_INFINITY;
+    }
+    let pf = p as f64;
+    let b = 0.5 * (a + libm::sqrt(a * a + 4.0 * pf));
+    pf * libm::log(a * b) - ln_fact - 0.5 * (b - a) * (b - a)
+}
+
+/// The largest radius `ρ ∈ [0, 8]` (bandwidths) with `ln_source_error_bound(ρ, p) ≤ ln_allowed`
+/// (the bound increases with `a`, so every source within `ρ` meets it).
+fn radius_for(p: usize, ln_fact: f64, ln_allowed: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0f64, 8.0f64);
+    if ln_source_error_bound(hi, p, ln_fact) <= ln_allowed {
+        return hi;
+    }
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if ln_source_error_bound(mid, p, ln_fact) <= ln_allowed {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
+}
+
+/// Eigenvectors of the symmetric `a` by cyclic Jacobi rotations: rows of the result, sorted by
+/// decreasing eigenvalue (ties keep axis order), and the eigenvalues in that order.
+fn principal_axes<const K: usize>(mut a: [[f64; K]; K]) -> ([[f64; K]; K], [f64; K]) {
+    let mut v = [[0.0f64; K]; K];
+    for (d, row) in v.iter_mut().enumerate() {
+        row[d] = 1.0;
+    }
+    for _sweep in 0..64 {
+        let mut off = 0.0;
+        let mut diag = 0.0;
+        for p in 0..K {
+            diag += a[p][p] * a[p][p];
+            for q in p + 1..K {
+                off += a[p][q] * a[p][q];
+            }
+        }
+        if off <= 1e-30 * diag || off == 0.0 {
+            break;
+        }
+        for p in 0..K {
+            for q in p + 1..K {
+                if a[p][q] == 0.0 {
+                    continue;
+                }
+                let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
+                let t = if theta >= 0.0 {
+                    1.0 / (theta + libm::sqrt(1.0 + theta * theta))
+                } else {
+                    -1.0 / (-theta + libm::sqrt(1.0 + theta * theta))
+                };
+                let c = 1.0 / libm::sqrt(1.0 + t * t);
+                let s = t * c;
+                for r in 0..K {
+                    let (arp, arq) = (a[r][p], a[r][q]);
+                    a[r][p] = c * arp - s * arq;
+                    a[r][q] = s * arp + c * arq;
+                }
+                for r in 0..K {
+                    let (apr, aqr) = (a[p][r], a[q][r]);
+                    a[p][r] = c * apr - s * aqr;
+                    a[q][r] = s * apr + c * aqr;
+                }
+                // Columns of the accumulated rotation are the eigenvectors.
+                for row in v.iter_mut() {
+                    let (vp, vq) = (row[p], row[q]);
+                    row[p] = c * vp - s * vq;
+                    row[q] = s * vp + c * vq;
+                }
+            }
+        }
+    }
+    let mut order: [usize; K] = core::array::from_fn(|d| d);
+    // Insertion sort: stable, no allocation.
+    for i in 1..K {
+        let mut j = i;
+        while j > 0 && a[order[j]][order[j]] > a[order[j - 1]][order[j - 1]] {
+            order.swap(j, j - 1);
+            j -= 1;
+        }
+    }
+    let axes = core::array::from_fn(|i| core::array::from_fn(|d| v[d][order[i]]));
+    let values = core::array::from_fn(|i| a[order[i]][order[i]]);
+    (axes, values)
+}
+
+/// The chosen expansion: what [`Kde::fit`] stores and [`Method::Expansion`] reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Plan {
+    major_axes: usize,
+    major_degree: usize,
+    minor_degree: usize,
+    /// Core radii of the two groups, in bandwidths.
+    major_radius: f64,
+    minor_radius: f64,
+}
+
+impl Plan {
+    fn terms<const K: usize>(&self) -> usize {
+        expansion_terms(K, self.major_axes, self.major_degree, self.minor_degree)
+    }
+
+    /// Degree of stored axis 0 (the minor group comes first, when there is one).
+    fn first_degree<const K: usize>(&self) -> usize {
+        if self.major_axes == K {
+            self.major_degree
+        } else {
+            self.minor_degree
+        }
+    }
+}
+
+/// A fitted expansion over the core encodings `points[split..]`.
+#[derive(Debug)]
+struct Expansion<'a> {
+    /// Centre (`K`), rotation rows (`K²`), coefficients.
+    storage: &'a [f64],
+    plan: Plan,
+    /// Largest distance of a core encoding from the centre, in bandwidths (query cutoff).
+    core_radius: f64,
+}
+
+/// Rotated, scaled offset `ξ = R (x − c) / h` of `x` (module docs).
+#[inline]
+fn rotate<const K: usize>(x: &[f64; K], centre: &[f64], rows: &[f64], inv_h: f64) -> [f64; K] {
+    let off: [f64; K] = core::array::from_fn(|d| (x[d] - centre[d]) * inv_h);
+    core::array::from_fn(|i| {
+        let row = &rows[i * K..(i + 1) * K];
+        let mut s = 0.0;
+        for d in 0..K {
+            s += row[d] * off[d];
+        }
+        s
+    })
+}
+
+/// `|ξ_{..g}|²` and `|ξ_{g..}|²` (major and minor groups in sorted order; minor and major
+/// in stored order with `g` the number of minor axes).
+#[inline]
+fn group_norms2<const K: usize>(xi: &[f64; K], g: usize) -> (f64, f64) {
+    let (mut major, mut minor) = (0.0, 0.0);
+    for (d, v) in xi.iter().enumerate() {
+        if d < g {
+            major += v * v;
+        } else {
+            minor += v * v;
+        }
+    }
+    (major, minor)
+}
+
+/// Add `prefix · Π_d tab[d][α_d]` to every coefficient `α` (in the expansion's order) from axis
+/// `d` on, with `rem` degree left in `d`'s group. Stored axes run minor group first, so the
+/// innermost loops run over the major group's long degree range.
+fn accumulate<const K: usize>(
+    d: usize,
+    rem: usize,
+    plan: &Plan,
+    coeffs: &mut [f64],
+    tab: &[[f64; MAX_EXPANSION_DEGREE + 1]; K],
+    prefix: f64,
+) -> usize {
+    if d == K - 1 {
+        for (c, &t) in coeffs[..=rem].iter_mut().zip(&tab[d][..=rem]) {
+            *c += prefix * t;
+        }
+        return rem + 1;
+    }
+    let mut used = 0;
+    for (j, &t) in tab[d][..=rem].iter().enumerate() {
+        let next = if d + 1 == K - plan.major_axes {
+            plan.major_degree
+        } else {
+            rem - j
+        };
+        used += accumulate(d + 1, next, plan, &mut coeffs[used..], tab, prefix * t);
+    }
+    used
+}
+
+/// `Σ_α coeffs_α Π_d pw[d][α_d]` from axis `d` on (the order of [`accumulate`]), and the
+/// number of coefficients read.
+fn evaluate_terms<const K: usize>(
+    d: usize,
+    rem: usize,
+    plan: &Plan,
+    coeffs: &[f64],
+    pw: &[[f64; MAX_EXPANSION_DEGREE + 1]; K],
+) -> (f64, usize) {
+    if d == K - 1 {
+        // Four partial sums in a fixed order: deterministic, and not one long dependency chain.
+        let (c, w) = (&coeffs[..=rem], &pw[d][..=rem]);
+        let mut s = [0.0f64; 4];
+        let mut chunks = c.chunks_exact(4).zip(w.chunks_exact(4));
+        for (cc, ww) in &mut chunks {
+            for l in 0..4 {
+                s[l] += cc[l] * ww[l];
+            }
+        }
+        let tail = c.len() / 4 * 4;
+        for i in tail..c.len() {
+            s[0] += c[i] * w[i];
+        }
+        return ((s[0] + s[1]) + (s[2] + s[3]), rem + 1);
+    }
+    let mut s = 0.0;
+    let mut used = 0;
+    for (j, &w) in pw[d][..=rem].iter().enumerate() {
+        let next = if d + 1 == K - plan.major_axes {
+            plan.major_degree
+        } else {
+            rem - j
+        };
+        let (v, u) = evaluate_terms(d + 1, next, plan, &coeffs[used..], pw);
+        s += w * v;
+        used += u;
+    }
+    (s, used)
+}
+
+/// The `i`-th point of the Halton sequence in `[0, 1)^K` (bases 2, 3, 5, …, 19).
+fn halton<const K: usize>(i: usize) -> [f64; K] {
+    const BASES: [usize; 8] = [2, 3, 5, 7, 11, 13, 17, 19];
+    core::array::from_fn(|d| {
+        let b = BASES[d];
+        let (mut f, mut r, mut n) = (1.0f64, 0.0f64, i + 1);
+        while n > 0 {
+            f /= b as f64;
+            r += f * (n % b) as f64;
+            n /= b;
+        }
+        r
+    })
+}
+
+/// Split `points` into outliers (`[..split]`) and the core of `plan` (`[split..]`), make each a
+/// k-d tree, and write the expansion (centre, rotation, coefficients) into `storage`.
+fn build_expansion<'a, const K: usize>(
+    points: &mut [Encoded<K>],
+    storage: &'a mut [f64],
+    plan: &Plan,
+    centre: &[f64; K],
+    axes: &[[f64; K]; K],
+    h: f64,
+) -> (usize, Expansion<'a>) {
+    let terms = plan.terms::<K>();
+    let storage = &mut storage[..K + K * K + terms];
+    storage.fill(0.0);
+    let (c, rest) = storage.split_at_mut(K);
+    let (rows, coeffs) = rest.split_at_mut(K * K);
+    c.copy_from_slice(centre);
+    // Minor axes first, then the major ones (see [`accumulate`]).
+    let minor_axes = K - plan.major_axes;
+    for i in 0..K {
+        let axis = if i < minor_axes {
+            plan.major_axes + i
+        } else {
+            i - minor_axes
+        };
+        rows[i * K..(i + 1) * K].copy_from_slice(&axes[axis]);
+    }
+    let inv_h = 1.0 / h;
+    let (rm2, rn2) = (
+        plan.major_radius * plan.major_radius,
+        plan.minor_radius * plan.minor_radius,
+    );
+    let offset = |p: &Encoded<K>| {
+        let x: [f64; K] = core::array::from_fn(|d| p.z[d] as f64);
+        rotate(&x, c, rows, inv_h)
+    };
+    let is_core = |p: &Encoded<K>| {
+        let (minor, major) = group_norms2(&offset(p), minor_axes);
+        major <= rm2 && minor <= rn2
+    };
+    // Outliers first, core last: a deterministic two-pointer partition.
+    let (mut i, mut j) = (0, points.len());
+    while i < j {
+        if is_core(&points[i]) {
+            j -= 1;
+            points.swap(i, j);
+        } else {
+            i += 1;
+        }
+    }
+    let split = i;
+    build(&mut points[..split], 0);
+    build(&mut points[split..], 0);
+    let mut core_radius = 0.0f64;
+    let mut tab = [[0.0f64; MAX_EXPANSION_DEGREE + 1]; K];
+    let top = plan.major_degree.max(plan.minor_degree);
+    for p in &points[split..] {
+        let xi = offset(p);
+        let a2: f64 = xi.iter().map(|v| v * v).sum();
+        core_radius = core_radius.max(libm::sqrt(a2));
+        for d in 0..K {
+            tab[d][0] = 1.0;
+            for j in 1..=top {
+                tab[d][j] = tab[d][j - 1] * xi[d] / j as f64;
+            }
+        }
+        accumulate(
+            0,
+            plan.first_degree::<K>(),
+            plan,
+            coeffs,
+            &tab,
+            exp_neg(0.5 * a2),
+        );
+    }
+    let storage: &'a [f64] = storage;
+    (
+        split,
+        Expansion {
+            storage,
+            plan: *plan,
+            core_radius,
+        },
+    )
+}
+
+/// How a fitted [`Kde`] evaluates densities ([`Kde::method`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// `k = 1`: cubic interpolation of a grid of exact truncated sums.
+    Grid,
+    /// Exact truncated sum over the k-d tree.
+    Tree,
+    /// Taylor expansion about the encodings' mean in principal axes (the first `major_axes`
+    /// to total degree `major_degree`, the others to `minor_degree`), plus the exact truncated
+    /// sum over the `outliers` encodings beyond its core radii.
+    Expansion {
+        /// Principal axes in the major group.
+        major_axes: usize,
+        /// Total degree of the major group.
+        major_degree: usize,
+        /// Total degree of the minor group (0 when it is empty).
+        minor_degree: usize,
+        /// Encodings summed exactly.
+        outliers: usize,
+    },
 }
 
 #[cfg(test)]
@@ -692,5 +1463,213 @@ mod tests {
             })
         );
         assert!(kde.density(&[f32::NAN, 0.0]).is_nan());
+    }
+
+    /// A `sd`-wide 2-D sheet bent into `K` dimensions (a VAE's encodings of states on a 2-D
+    /// manifold), with `noise` (bandwidths) off the sheet, scaled so its widest axis spans
+    /// `width` bandwidths: the collapsed case of the issue (3.5 bandwidths at β = 1).
+    fn sheet<const K: usize>(n: usize, width: f32, noise: f32, seed: u64) -> Vec<Encoded<K>> {
+        let mut rng = Pcg64::seed_from_u64(seed);
+        let a: Vec<[f32; 3]> = (0..K)
+            .map(|_| [normal(&mut rng), normal(&mut rng), normal(&mut rng)])
+            .collect();
+        let mut pts: Vec<Encoded<K>> = (0..n)
+            .map(|i| {
+                let u = unit_f64(&mut rng) as f32 - 0.5;
+                let v = unit_f64(&mut rng) as f32 - 0.5;
+                Encoded {
+                    z: core::array::from_fn(|d| a[d][0] * u + a[d][1] * v + 0.5 * a[d][2] * u * v),
+                    source: i as u32,
+                }
+            })
+            .collect();
+        let h = Bandwidth::DEFAULT.get();
+        let extent = (0..K)
+            .map(|d| {
+                let lo = pts.iter().map(|p| p.z[d]).fold(f32::INFINITY, f32::min);
+                let hi = pts.iter().map(|p| p.z[d]).fold(f32::NEG_INFINITY, f32::max);
+                hi - lo
+            })
+            .fold(0.0f32, f32::max);
+        for p in &mut pts {
+            for d in 0..K {
+                p.z[d] = 0.2 + p.z[d] * width * h / extent + noise * h * normal(&mut rng);
+            }
+        }
+        pts
+    }
+
+    /// An isotropic Gaussian blob of standard deviation `sd` bandwidths.
+    fn blob<const K: usize>(n: usize, sd: f32, seed: u64) -> Vec<Encoded<K>> {
+        let mut rng = Pcg64::seed_from_u64(seed);
+        let h = Bandwidth::DEFAULT.get();
+        (0..n)
+            .map(|i| Encoded {
+                z: core::array::from_fn(|_| -0.1 + sd * h * normal(&mut rng)),
+                source: i as u32,
+            })
+            .collect()
+    }
+
+    /// `clusters` tight blobs (0.3 bandwidths) about 40 bandwidths apart.
+    fn clustered<const K: usize>(n: usize, clusters: usize, seed: u64) -> Vec<Encoded<K>> {
+        let mut rng = Pcg64::seed_from_u64(seed);
+        let h = Bandwidth::DEFAULT.get();
+        let centres: Vec<[f32; K]> = (0..clusters)
+            .map(|_| core::array::from_fn(|_| 40.0 * h * unit_f64(&mut rng) as f32))
+            .collect();
+        (0..n)
+            .map(|i| Encoded {
+                z: core::array::from_fn(|d| centres[i % clusters][d] + 0.3 * h * normal(&mut rng)),
+                source: i as u32,
+            })
+            .collect()
+    }
+
+    /// Worst `|fast − naive| / max naive` over candidates drawn as GENE draws them (uniform in
+    /// the box widened by 3h) plus points near encodings, and the method used.
+    fn error_against_naive<const K: usize>(
+        mut pts: Vec<Encoded<K>>,
+        storage_len: usize,
+        queries: usize,
+        seed: u64,
+    ) -> (f64, Method) {
+        let reference = pts.clone();
+        let mut storage = vec![0.0; storage_len];
+        let h = Bandwidth::DEFAULT;
+        let kde = Kde::fit(&mut pts, &mut storage, h).unwrap();
+        let (lo, hi) = kde.bounds();
+        let within = crate::sampling::CandidateBox::around(&lo, &hi, h);
+        let mut rng = Pcg64::seed_from_u64(seed);
+        let mut zs = vec![[0.0f32; K]; queries];
+        crate::sampling::draw_candidates(&within, &mut zs, &mut rng);
+        for i in 0..queries / 4 {
+            let e = reference[(i * 7919) % reference.len()].z;
+            zs.push(core::array::from_fn(|d| e[d] + 0.01 * normal(&mut rng)));
+        }
+        let naive: Vec<f64> = zs.iter().map(|z| naive_density(&reference, z, h)).collect();
+        let max = naive.iter().cloned().fold(0.0, f64::max);
+        assert!(max > 0.0);
+        let worst = zs
+            .iter()
+            .zip(&naive)
+            .map(|(z, want)| (kde.density(z) - want).abs())
+            .fold(0.0f64, f64::max);
+        (worst / max, kde.method())
+    }
+
+    const STORAGE: usize = 1 << 18;
+
+    fn is_expansion(m: Method) -> bool {
+        matches!(m, Method::Expansion { .. })
+    }
+
+    /// Collapsed encodings `width` bandwidths wide: a sheet and an isotropic blob.
+    fn collapsed_cases<const K: usize>(width: f32, seed: u64) {
+        let n = if cfg!(miri) { 300 } else { 6000 };
+        for (name, pts) in [
+            ("sheet", sheet::<K>(n, width, 0.02, seed)),
+            ("blob", blob::<K>(n, width / 12.0, seed + 1)),
+        ] {
+            let (err, method) = error_against_naive(pts, STORAGE, 600, seed + 2);
+            assert!(
+                err <= 1e-6,
+                "k={K} {name} {width}h: error {err:e} of sup f ({method:?})"
+            );
+            assert!(is_expansion(method), "k={K} {name} {width}h: {method:?}");
+        }
+    }
+
+    #[test]
+    fn collapsed_encodings_take_the_expansion_within_bound() {
+        // The reference refit's width (3.5 bandwidths) for k ≤ 5; in 8 dimensions the
+        // expansion pays only for encodings about one bandwidth wide (DESIGN's PyTorch run).
+        collapsed_cases::<2>(3.5, 21);
+        collapsed_cases::<5>(3.5, 22);
+        collapsed_cases::<8>(0.5, 23);
+    }
+
+    #[test]
+    fn one_dimensional_collapsed_takes_the_grid_or_the_expansion_within_bound() {
+        let pts = sheet::<1>(6000, 3.5, 0.02, 24);
+        // Room for the grid: the grid. Too little for it: the expansion.
+        let (err, method) = error_against_naive(pts.clone(), 8192, 600, 25);
+        assert!(err <= 1e-6 && method == Method::Grid, "{err:e} {method:?}");
+        let (err, method) = error_against_naive(pts, 300, 600, 25);
+        assert!(err <= 1e-6 && is_expansion(method), "{err:e} {method:?}");
+    }
+
+    fn spread_and_clustered<const K: usize>(seed: u64) {
+        let n = 6000;
+        let spread = random_points::<K>(n, seed);
+        let (err, method) = error_against_naive(spread, STORAGE, 600, seed + 1);
+        assert!(err <= 1e-6, "k={K} spread: {err:e}");
+        let want = if K == 1 { Method::Grid } else { Method::Tree };
+        assert_eq!(method, want, "k={K} spread");
+        let (err, method) =
+            error_against_naive(clustered::<K>(n, 4, seed + 2), STORAGE, 600, seed + 3);
+        assert!(err <= 1e-6, "k={K} clustered: {err:e} ({method:?})");
+    }
+
+    #[test]
+    fn wide_collapse_in_eight_dimensions_within_bound() {
+        for pts in [sheet::<8>(6000, 3.5, 0.02, 26), blob::<8>(6000, 0.3, 27)] {
+            let (err, method) = error_against_naive(pts, STORAGE, 600, 28);
+            assert!(err <= 1e-6, "{err:e} ({method:?})");
+        }
+    }
+
+    #[test]
+    fn spread_and_clustered_encodings_within_bound() {
+        spread_and_clustered::<1>(31);
+        spread_and_clustered::<2>(32);
+        spread_and_clustered::<5>(33);
+        spread_and_clustered::<8>(34);
+    }
+
+    #[test]
+    fn without_storage_collapsed_encodings_take_the_tree() {
+        let (err, method) = error_against_naive(sheet::<5>(3000, 3.5, 0.02, 41), 0, 300, 42);
+        assert!(err <= 1e-6 && method == Method::Tree, "{err:e} {method:?}");
+    }
+
+    #[test]
+    fn nearest_with_an_expansion_searches_both_trees() {
+        let mut pts = sheet::<5>(6000, 3.5, 0.02, 61);
+        let reference = pts.clone();
+        let mut storage = vec![0.0; STORAGE];
+        let kde = Kde::fit(&mut pts, &mut storage, Bandwidth::DEFAULT).unwrap();
+        let Method::Expansion { outliers, .. } = kde.method() else {
+            panic!("{:?}", kde.method());
+        };
+        assert!(outliers > 0 && outliers < 6000, "{outliers}");
+        let mut rng = Pcg64::seed_from_u64(62);
+        for _ in 0..200 {
+            let z: [f32; 5] = core::array::from_fn(|_| 0.2 + 0.1 * normal(&mut rng));
+            let (got, d2) = kde.nearest(&z);
+            let want = reference
+                .iter()
+                .map(|p| {
+                    let d: f64 = (0..5).map(|d| (z[d] as f64 - p.z[d] as f64).powi(2)).sum();
+                    (p, d)
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .unwrap();
+            assert_eq!((got.z, d2), (want.0.z, want.1));
+        }
+    }
+
+    #[test]
+    fn expansion_is_deterministic() {
+        let run = || {
+            let mut pts = sheet::<5>(6000, 3.5, 0.02, 51);
+            let mut storage = vec![0.0; STORAGE];
+            let kde = Kde::fit(&mut pts, &mut storage, Bandwidth::DEFAULT).unwrap();
+            assert!(is_expansion(kde.method()));
+            (0..50)
+                .map(|i| kde.density(&[0.2 + 0.003 * i as f32; 5]).to_bits())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(run(), run());
     }
 }

@@ -6,7 +6,7 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
-use gene_core::kde::{Bandwidth, Encoded, Kde};
+use gene_core::kde::{Bandwidth, Encoded, Kde, Method};
 use gene_core::{GeneratorConfig, Mode, Model, Normaliser, Output, StartStateGenerator, Vae};
 use rand_core::SeedableRng;
 use rand_pcg::Pcg64;
@@ -78,6 +78,16 @@ fn generator_pipeline_makes_no_heap_allocation() {
     let mut grid = vec![0.0f64; 4096];
     let mut densities = vec![0.0f64; 100];
     let queries: Vec<[f32; 1]> = (0..100).map(|i| [i as f32 * 0.01]).collect();
+    // Collapsed 2-D encodings (2 bandwidths wide) and room for the expansion.
+    let mut collapsed = vec![
+        Encoded {
+            z: [0.0f32; 2],
+            source: 0
+        };
+        3000
+    ];
+    let mut expansion = vec![0.0f64; 1 << 14];
+    let queries2: Vec<[f32; 2]> = (0..100).map(|i| [i as f32 * 0.002 - 0.05, 0.01]).collect();
     let mut rng = Pcg64::seed_from_u64(1);
 
     let n = allocations_in(|| {
@@ -93,6 +103,15 @@ fn generator_pipeline_makes_no_heap_allocation() {
         let kde = Kde::fit(&mut points, &mut grid, Bandwidth::DEFAULT).unwrap();
         kde.evaluate(&queries, &mut densities).unwrap();
         let _ = kde.nearest(&[0.3]);
+        // and the expansion path on collapsed encodings
+        for (i, p) in collapsed.iter_mut().enumerate() {
+            let t = i as f32 * 0.01;
+            p.z = [0.05 * libm::sinf(t), 0.05 * libm::cosf(1.7 * t)];
+        }
+        let kde = Kde::fit(&mut collapsed, &mut expansion, Bandwidth::DEFAULT).unwrap();
+        assert!(matches!(kde.method(), Method::Expansion { .. }));
+        kde.evaluate(&queries2, &mut densities).unwrap();
+        let _ = kde.nearest(&[0.01, 0.0]);
         // sample and decode, both output modes and both scores
         let mut v = vae.clone();
         v.normaliser = generator.fit_normaliser().unwrap();

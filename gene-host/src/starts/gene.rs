@@ -484,7 +484,10 @@ impl Gene {
         };
         let mut enc0 = vec![unset; lens.failed_encodings];
         let mut enc1 = vec![unset; lens.successful_encodings];
-        let (mut grid0, mut grid1) = (vec![0.0; lens.grid], vec![0.0; lens.grid]);
+        // k ≥ 2: room for the Taylor expansion gene-core takes when the encodings collapse
+        // (2 MiB per KDE; a β = 1 refit's 37-D, k = 5 expansion uses about 0.2 MiB).
+        let kde_storage = if K == 1 { lens.grid } else { 1 << 18 };
+        let (mut grid0, mut grid1) = (vec![0.0; kde_storage], vec![0.0; kde_storage]);
         let mut candidates = vec![[0.0; K]; lens.candidates];
         let mut scores = vec![0.0; lens.candidates];
         let mut out = vec![[0.0; SC]; t];
