@@ -413,7 +413,7 @@ impl<'a, const K: usize> Kde<'a, K> {
             + (2 * K * (MAX_EXPANSION_DEGREE + 1) + 4 * K * K + 16) as f64;
         let gamma = m * UNIT_ROUNDOFF / (1.0 - m * UNIT_ROUNDOFF);
         let allowed = (EXPANSION_TOLERANCE * s_lb - nf * (gamma + defect + 1e-6 * defect)) / nf;
-        if allowed.is_nan() || allowed <= 0.0 || defect > 1e-9 {
+        if allowed.is_nan() || allowed <= 0.0 || defect.is_nan() || defect > 1e-9 {
             return None;
         }
 
@@ -1657,6 +1657,37 @@ mod tests {
                 .unwrap();
             assert_eq!((got.z, d2), (want.0.z, want.1));
         }
+    }
+
+    /// Huge and equal encodings with expansion storage: defined, finite results.
+    #[test]
+    fn extreme_encodings_with_storage_are_defined() {
+        let mut storage = vec![0.0; 1 << 14];
+        let mut far: Vec<Encoded<3>> = (0..500)
+            .map(|i| Encoded {
+                z: [if i % 2 == 0 { 3e38 } else { -3e38 }, 1e30, -1e-30],
+                source: i,
+            })
+            .collect();
+        let kde = Kde::fit(&mut far, &mut storage, Bandwidth::DEFAULT).unwrap();
+        let d = kde.density(&[3e38, 1e30, 0.0]);
+        assert!(d.is_finite() && d >= 0.0, "{d}");
+        let mut same = [Encoded {
+            z: [1e30f32, 0.5, -0.5],
+            source: 0,
+        }; 500];
+        let reference = same;
+        let kde = Kde::fit(&mut same, &mut storage, Bandwidth::DEFAULT).unwrap();
+        let z = [1e30f32, 0.52, -0.5];
+        let (got, want) = (
+            kde.density(&z),
+            naive_density(&reference, &z, Bandwidth::DEFAULT),
+        );
+        assert!(
+            (got - want).abs() <= 1e-6 * want,
+            "{got} vs {want} ({:?})",
+            kde.method()
+        );
     }
 
     #[test]
