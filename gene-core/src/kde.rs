@@ -1064,31 +1064,44 @@ fn group_norms2<const K: usize>(xi: &[f64; K], g: usize) -> (f64, f64) {
     (major, minor)
 }
 
-/// Add `prefix · Π_d tab[d][α_d]` to every coefficient `α` (in the expansion's order) from axis
-/// `d` on, with `rem` degree left in `d`'s group. Stored axes run minor group first, so the
-/// innermost loops run over the major group's long degree range.
+/// Encodings added to the coefficients per pass: each coefficient is loaded once per batch.
+const FIT_BATCH: usize = 4;
+
+/// Per-encoding tables `ξ_d^j / j!` of one batch.
+type Tables<const K: usize> = [[[f64; MAX_EXPANSION_DEGREE + 1]; K]; FIT_BATCH];
+
+/// Add `prefix[b] · Π_d tab[b][d][α_d]` for the batch's first `count` encodings, in order, to
+/// every coefficient `α` (in the expansion's order) from axis `d` on, with `rem` degree left in
+/// `d`'s group; returns the number of coefficients visited. Stored axes run minor group first,
+/// so the innermost loops run over the major group's long degree range. Each coefficient
+/// receives the encodings' terms in their order, as one encoding at a time would add them.
 fn accumulate<const K: usize>(
     d: usize,
     rem: usize,
     plan: &Plan,
     coeffs: &mut [f64],
-    tab: &[[f64; MAX_EXPANSION_DEGREE + 1]; K],
-    prefix: f64,
+    tab: &Tables<K>,
+    prefix: &[f64; FIT_BATCH],
+    count: usize,
 ) -> usize {
     if d == K - 1 {
-        for (c, &t) in coeffs[..=rem].iter_mut().zip(&tab[d][..=rem]) {
-            *c += prefix * t;
+        let c = &mut coeffs[..=rem];
+        for b in 0..count {
+            for (c, &t) in c.iter_mut().zip(&tab[b][d][..=rem]) {
+                *c += prefix[b] * t;
+            }
         }
         return rem + 1;
     }
     let mut used = 0;
-    for (j, &t) in tab[d][..=rem].iter().enumerate() {
+    for j in 0..=rem {
         let next = if d + 1 == K - plan.major_axes {
             plan.major_degree
         } else {
             rem - j
         };
-        used += accumulate(d + 1, next, plan, &mut coeffs[used..], tab, prefix * t);
+        let p: [f64; FIT_BATCH] = core::array::from_fn(|b| prefix[b] * tab[b][d][j]);
+        used += accumulate(d + 1, next, plan, &mut coeffs[used..], tab, &p, count);
     }
     used
 }
@@ -1201,26 +1214,24 @@ fn build_expansion<'a, const K: usize>(
     build(&mut points[..split], 0);
     build(&mut points[split..], 0);
     let mut core_radius = 0.0f64;
-    let mut tab = [[0.0f64; MAX_EXPANSION_DEGREE + 1]; K];
+    let mut tab: Tables<K> = [[[0.0f64; MAX_EXPANSION_DEGREE + 1]; K]; FIT_BATCH];
     let top = plan.major_degree.max(plan.minor_degree);
-    for p in &points[split..] {
-        let xi = offset(p);
-        let a2: f64 = xi.iter().map(|v| v * v).sum();
-        core_radius = core_radius.max(libm::sqrt(a2));
-        for d in 0..K {
-            tab[d][0] = 1.0;
-            for j in 1..=top {
-                tab[d][j] = tab[d][j - 1] * xi[d] / j as f64;
+    for batch in points[split..].chunks(FIT_BATCH) {
+        let mut prefix = [0.0f64; FIT_BATCH];
+        for (b, p) in batch.iter().enumerate() {
+            let xi = offset(p);
+            let a2: f64 = xi.iter().map(|v| v * v).sum();
+            core_radius = core_radius.max(libm::sqrt(a2));
+            for d in 0..K {
+                tab[b][d][0] = 1.0;
+                for j in 1..=top {
+                    tab[b][d][j] = tab[b][d][j - 1] * xi[d] / j as f64;
+                }
             }
+            prefix[b] = exp_neg(0.5 * a2);
         }
-        accumulate(
-            0,
-            plan.first_degree::<K>(),
-            plan,
-            coeffs,
-            &tab,
-            exp_neg(0.5 * a2),
-        );
+        let first = plan.first_degree::<K>();
+        accumulate(0, first, plan, coeffs, &tab, &prefix, batch.len());
     }
     let storage: &'a [f64] = storage;
     (
