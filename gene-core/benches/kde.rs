@@ -88,8 +88,16 @@ fn timed<const K: usize>(
     )
 }
 
-fn case<const K: usize>(name: &str, points: Vec<Encoded<K>>, queries: usize, storage_len: usize) {
-    let mut rng = Pcg64::seed_from_u64(7);
+/// One case: encodings from `make` and then candidates, both from one generator seeded 2020
+/// (so the spread cases are the earlier bench's `kde_k1`, `kde_k5`, `kde_k5_compact` exactly).
+fn case<const K: usize>(
+    name: &str,
+    make: impl FnOnce(&mut Pcg64) -> Vec<Encoded<K>>,
+    queries: usize,
+    storage_len: usize,
+) {
+    let mut rng = Pcg64::seed_from_u64(2020);
+    let points = make(&mut rng);
     let h = Bandwidth::DEFAULT;
     let lo: [f32; K] =
         core::array::from_fn(|d| points.iter().map(|p| p.z[d]).fold(f32::INFINITY, f32::min));
@@ -152,36 +160,31 @@ fn main() {
     if !std::env::args().any(|a| a == "--bench") {
         return;
     }
-    let mut rng = Pcg64::seed_from_u64(2020);
     let big = 1 << 18;
-    case::<5>(
-        "k5_collapsed_sheet_3.5h",
-        sheet::<5>(20_000, 3.5, 0.02, &mut rng),
-        10_000,
-        big,
-    );
+    let collapsed = |rng: &mut Pcg64| sheet::<5>(20_000, 3.5, 0.02, rng);
+    case::<5>("k5_collapsed_sheet_3.5h", collapsed, 10_000, big);
     case::<1>(
         "k1_spread",
-        gaussian::<1>(10_000, 1.0, &mut rng),
+        |rng| gaussian::<1>(10_000, 1.0, rng),
         10_000,
         8192,
     );
     case::<2>(
         "k2_spread",
-        gaussian::<2>(10_000, 1.0, &mut rng),
+        |rng| gaussian::<2>(10_000, 1.0, rng),
         10_000,
         big,
     );
     case::<5>(
         "k5_spread",
-        gaussian::<5>(20_000, 1.0, &mut rng),
+        |rng| gaussian::<5>(20_000, 1.0, rng),
         10_000,
         big,
     );
     // Encodings as compact as a β = 1 VAE's (sd 0.3, ~35 bandwidths wide).
     case::<5>(
         "k5_compact",
-        gaussian::<5>(20_000, 0.3, &mut rng),
+        |rng| gaussian::<5>(20_000, 0.3, rng),
         10_000,
         big,
     );
