@@ -1457,7 +1457,7 @@ mod tests {
         assert!(matches!(
             with(&|s| {
                 s.envs = vec![EnvKind::maze_ant()];
-                s.methods = vec![MethodKind::Demonstration];
+                s.methods = vec![MethodKind::Her];
             }),
             Err(SpecError::Unsupported(_))
         ));

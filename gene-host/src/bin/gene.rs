@@ -338,7 +338,7 @@ and when every task has finished
     Ok(())
 }
 
-/// The sweep that `a` asks for, checked ([`SweepSpec::validate`]).
+/// The sweep that `a` asks for, checked ([`SweepSpec::validate`](gene_host::sweep::SweepSpec::validate)).
 fn sweep_spec(a: &SweepArgs) -> Result<gene_host::sweep::SweepSpec> {
     let entry = a.env.context("--env is required")?;
     let envs = match &a.agents {

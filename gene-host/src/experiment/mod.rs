@@ -307,8 +307,20 @@ mod tests {
         spec.loop_config.max_episodes = 3;
         let result = execute(&spec, &mut |_, _, _| {}).unwrap();
         assert!(result.outcome.episodes.iter().all(|e| !e.generated_start));
+        // Maze Ant's demonstration is the scripted gait's successful episode from the initial
+        // state (issue 13): supported, and its trajectory kept.
+        let mut spec = RunSpec::new(EnvKind::maze_ant(), MethodKind::Demonstration, 3);
+        spec.p = 1.0;
+        spec.loop_config.max_episodes = 2;
+        let result = execute(&spec, &mut |_, _, _| {}).unwrap();
+        assert!(
+            result.outcome.episodes[1..]
+                .iter()
+                .all(|e| e.generated_start)
+        );
+        assert!(result.demonstration.is_some_and(|d| !d.is_empty()));
         for spec in [
-            RunSpec::new(EnvKind::maze_ant(), MethodKind::Demonstration, 0),
+            RunSpec::new(EnvKind::maze_ant(), MethodKind::Her, 0),
             RunSpec::new(EnvKind::coop_nav(2), MethodKind::Rnd, 0),
             RunSpec::new(EnvKind::maze(), MethodKind::Her, 0),
             RunSpec::new(EnvKind::maze(), MethodKind::GeneHighDim, 0),

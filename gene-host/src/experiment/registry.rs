@@ -30,7 +30,7 @@ use super::MethodKind;
 
 /// What a run trains: an environment and its base learner, one agent or many.
 pub enum Learner {
-    /// A single-agent env ([`Env`], with its episode metrics) and its learner.
+    /// A single-agent env ([`Env`](crate::env::Env), with its episode metrics) and its learner.
     Single {
         /// The environment.
         env: Box<dyn MeasuredEnv>,

@@ -243,6 +243,11 @@ impl<'a> Runner<'a> {
         starts: &mut dyn StartStrategy,
         rng: &mut dyn RngCore,
     ) -> Result<RunOutcome, RunError> {
+        if self.config.eval_every == 0 {
+            return Err(RunError::InvalidConfig(
+                "evaluate after every 1 or more episodes",
+            ));
+        }
         let mut out = RunOutcome::empty();
         let mut streak = 0;
         for episode in 1..=self.config.max_episodes {
@@ -692,6 +697,23 @@ mod tests {
             out.episodes
                 .iter()
                 .all(|e| !e.success && e.steps == env.horizon())
+        );
+    }
+
+    #[test]
+    fn evaluating_every_zero_episodes_is_a_typed_error_not_a_division_by_zero() {
+        let mut env = Maze::serpentine_for_tests(crate::env::maze::WallContact::Slide);
+        let mut agent = scripted(true);
+        let mut rng = Pcg64::seed_from_u64(0);
+        let result = Runner::new(LoopConfig {
+            max_episodes: 3,
+            eval_every: 0,
+            ..LoopConfig::default()
+        })
+        .run_single(&mut env, &mut agent, &mut InitialOnly, &mut rng);
+        assert!(
+            matches!(result, Err(RunError::InvalidConfig(_))),
+            "{result:?}"
         );
     }
 }
