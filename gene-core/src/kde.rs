@@ -430,10 +430,17 @@ impl<'a, const K: usize> Kde<'a, K> {
                 hist[(K + g - 1) * RADIUS_BINS + bin(minor)] += 1.0;
             }
         }
+        // Each histogram as suffix sums, so that the plan search below looks a count up in
+        // O(1) (the counts are integers below 2^53: the sums are exact, in any order).
+        for h in hist.chunks_exact_mut(RADIUS_BINS) {
+            for b in (0..RADIUS_BINS - 1).rev() {
+                h[b] += h[b + 1];
+            }
+        }
         // Encodings possibly beyond `rho`: those in bins whose upper edge passes it.
-        let beyond = |hist: &[f64], rho: f64| -> f64 {
+        let beyond = |suffix: &[f64], rho: f64| -> f64 {
             let first = libm::floor(rho / RADIUS_BIN_WIDTH) as usize;
-            hist[first.min(RADIUS_BINS - 1)..].iter().sum()
+            suffix[first.min(RADIUS_BINS - 1)]
         };
         let mut ln_fact = 0.0;
         let mut rho_all = [0.0f64; MAX_EXPANSION_DEGREE + 1];

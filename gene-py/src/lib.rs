@@ -599,20 +599,16 @@ impl Generator {
     #[getter]
     fn stats(&self) -> PyResult<Stats> {
         let inner = self.enter()?;
-        let gene = inner.gene()?;
-        let (refused, checked) = gene.refits().iter().fold((0u64, 0u64), |(r, c), x| {
-            (r + x.refused as u64, c + x.checked as u64)
-        });
-        let (b0, b1) = gene.buffered();
+        let s = inner.gene()?.stats();
         Ok(Stats {
-            episodes: gene.episodes(),
-            refits: gene.refits().len() as u64,
-            refused,
-            checked,
-            refusal_rate: gene.refusal_rate(),
-            failed_buffered: b0 as u64,
-            successful_buffered: b1 as u64,
-            starts: gene.starts().len() as u64,
+            episodes: s.episodes,
+            refits: s.refits,
+            refused: s.refused,
+            checked: s.checked,
+            refusal_rate: s.refusal_rate,
+            failed_buffered: s.failed_buffered,
+            successful_buffered: s.successful_buffered,
+            starts: s.starts,
         })
     }
 

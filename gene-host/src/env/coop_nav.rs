@@ -526,6 +526,23 @@ impl StartStates for CoopNav {
             .is_ok()
     }
 
+    /// Clamps every finite position component into `[0, 1]`: a decoded position just outside
+    /// the square becomes the nearest point of the border, where the border would hold an
+    /// agent pushed there (README, "Cooperative Navigation as the paper sets it"). A wrong
+    /// length or a non-finite component is left for the validity check to refuse.
+    fn project_generator_state(&self, slice: &mut [f32]) -> bool {
+        if slice.len() != self.generator_dim() || slice.iter().any(|v| !v.is_finite()) {
+            return false;
+        }
+        let mut changed = false;
+        for v in slice.iter_mut() {
+            let c = v.clamp(0.0, 1.0);
+            changed |= c != *v;
+            *v = c;
+        }
+        changed
+    }
+
     /// Positions `[x0, y0, ...]`; velocities start at zero.
     fn set_generator_state(&mut self, slice: &[f32]) -> Result<(), InvalidState> {
         let (pos, vel) = self.parse_generator(slice)?;
@@ -986,6 +1003,28 @@ mod tests {
             .unwrap_err(),
             CoopNavConfigError::BadStart
         );
+    }
+
+    #[test]
+    fn generated_positions_outside_are_projected_onto_the_border_and_inside_kept() {
+        let e = env(2);
+        // Inside (the border included): unchanged, bit for bit.
+        let mut inside = [0.0, 1.0, 0.25, 0.75];
+        assert!(!e.project_generator_state(&mut inside));
+        assert_eq!(inside, [0.0, 1.0, 0.25, 0.75]);
+        // Outside: each component clamped, i.e. the nearest point of the square.
+        let mut out = [-0.02, 0.5, 1.3, -7.0];
+        assert!(e.project_generator_state(&mut out));
+        assert_eq!(out, [0.0, 0.5, 1.0, 0.0]);
+        assert!(e.is_valid_generator_state(&out));
+        // Bad slices are left alone for the validity check to refuse.
+        for mut bad in [vec![f32::NAN, 2.0, 0.5, 0.5], vec![2.0, 0.5, 0.5]] {
+            let before = bad.clone();
+            assert!(!e.project_generator_state(&mut bad));
+            assert_eq!(bad.len(), before.len());
+            assert!(bad.iter().zip(&before).all(|(a, b)| a.to_bits() == b.to_bits()));
+            assert!(!e.is_valid_generator_state(&bad));
+        }
     }
 
     #[test]

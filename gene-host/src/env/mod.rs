@@ -202,6 +202,13 @@ pub trait StartStates {
     /// Starts a new episode from a generator slice, filling what the slice leaves out with the
     /// env's default (initial) values; a refused slice changes nothing.
     fn set_generator_state(&mut self, slice: &[f32]) -> Result<(), InvalidState>;
+    /// Moves a generated slice (a decoder's output) onto the nearest state of the valid set
+    /// where the env has such a projection, in place, and returns whether it changed anything.
+    /// The default has none and returns `false`: what is invalid stays for the validity check
+    /// to refuse. Cooperative Navigation clamps positions into the square.
+    fn project_generator_state(&self, _slice: &mut [f32]) -> bool {
+        false
+    }
 }
 
 /// A single-agent environment, shaped like Gymnasium's `Env`.

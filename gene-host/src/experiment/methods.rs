@@ -4,7 +4,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::registry::{DemonstrationFn, EnvKind, RcgFn, Supports, ValidityFn, entries};
+use super::registry::{
+    DemonstrationFn, EnvKind, ProjectionFn, RcgFn, Supports, ValidityFn, entries,
+};
 use super::{RunError, RunSpec};
 use crate::starts::{
     Demonstration, Gene, GeneConfig, GoalGan, GoalGanConfig, History, InitialOnly, RcgConfig,
@@ -95,6 +97,8 @@ pub struct MethodInputs<'a> {
     pub dim: usize,
     /// The env's validity check of generator states.
     pub valid: ValidityFn,
+    /// The env's projection of generated states, if it has one.
+    pub project: Option<ProjectionFn>,
     /// The env's scripted demonstration.
     pub demonstration: DemonstrationFn,
     /// RCG on the env.
@@ -148,9 +152,11 @@ fn gene(inputs: MethodInputs<'_>, mode: gene_core::Mode) -> Result<BuiltMethod, 
         seed: spec.seed ^ 0x6e6e_5eed,
         ..Default::default()
     };
-    Ok(BuiltMethod::of(
-        Gene::new(inputs.dim, config)?.with_validity(inputs.valid),
-    ))
+    let mut gene = Gene::new(inputs.dim, config)?.with_validity(inputs.valid);
+    if let Some(project) = inputs.project {
+        gene = gene.with_projection(project);
+    }
+    Ok(BuiltMethod::of(gene))
 }
 
 /// The base learner alone, or a method that changes the learner (RND, HER), not the start.

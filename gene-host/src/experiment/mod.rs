@@ -140,6 +140,7 @@ pub fn execute_on(
         spec,
         dim: learner.generator_dim(),
         valid: task.valid,
+        project: task.project,
         demonstration: task.demonstration,
         rcg: task.rcg,
     })?;
@@ -451,6 +452,7 @@ mod tests {
                         copies: None,
                     },
                     valid: Box::new(|s| Line::default().is_valid_state(s)),
+                    project: None,
                     demonstration: Box::new(|| None),
                     rcg: Box::new(|_| Err(RunError::Unsupported("no goal to walk from".into()))),
                 })

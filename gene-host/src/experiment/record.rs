@@ -694,6 +694,7 @@ mod tests {
                 tries: 40,
                 refused: 2,
                 checked: 22,
+                projected: 3,
                 replaced_by_nearest: 0,
                 starts: vec![vec![0.5; 6]; 20],
                 profile: Vec::new(),

@@ -61,6 +61,9 @@ impl Learner {
 
 /// An env's validity check of generator states.
 pub type ValidityFn = Box<dyn FnMut(&[f32]) -> bool + Send>;
+/// An env's projection of a generated state onto its valid set
+/// ([`StartStates::project_generator_state`]): in place, `true` when it changed the state.
+pub type ProjectionFn = Box<dyn FnMut(&mut [f32]) -> bool + Send>;
 /// A scripted successful trajectory of generator states, made on demand.
 pub type DemonstrationFn = Box<dyn FnOnce() -> Option<Vec<Vec<f32>>>>;
 /// RCG for a config, from the env's goal and a walker copy of the env, made on demand.
@@ -73,6 +76,8 @@ pub struct Task {
     pub learner: Learner,
     /// The env's own validity check of a generator state (on a second copy of the env).
     pub valid: ValidityFn,
+    /// The env's projection of generated states, when it has one (Cooperative Navigation).
+    pub project: Option<ProjectionFn>,
     /// A scripted successful trajectory from the initial state, when the env has one.
     pub demonstration: DemonstrationFn,
     /// RCG walking back from the env's goal.
@@ -417,6 +422,7 @@ fn single_agent_task<E: MeasuredEnv + MovableGoal + StartStates + Send + 'static
             copies: Some(Box::new(move || Ok(goal_view(make()?, goal_gan)))),
         },
         valid: checker(copy),
+        project: None,
         demonstration,
         rcg: Box::new(move |config| {
             let walker = walker()?;
@@ -539,13 +545,14 @@ pub static COOP_NAV: EnvEntry = EnvEntry {
         } else {
             Box::new(agent)
         };
-        let (demo_env, rcg_env) = (env.clone(), env.clone());
+        let (demo_env, rcg_env, projector) = (env.clone(), env.clone(), env.clone());
         Ok(Task {
             learner: Learner::Multi {
                 env: Box::new(env),
                 agent,
             },
             valid: checker(copy),
+            project: Some(Box::new(move |s| projector.project_generator_state(s))),
             demonstration: Box::new(move || demo_env.scripted_demonstration()),
             rcg: Box::new(move |config| {
                 // RCG's goal: every agent on its landmark.

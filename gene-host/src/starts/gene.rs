@@ -272,6 +272,12 @@ pub struct RefitReport {
     pub refused: usize,
     /// Decoded states checked (refused included).
     pub checked: usize,
+    /// Decoded states the environment's projection moved into its valid set before the check
+    /// ([`Gene::with_projection`]; e.g. Cooperative Navigation's positions clamped into the
+    /// square); with a validity check they are among `checked`. 0 without a projection, and in records written
+    /// before it existed.
+    #[serde(default)]
+    pub projected: usize,
     /// Refused states finally replaced by nearest buffered states.
     pub replaced_by_nearest: usize,
     /// The start states generated (`T`, fewer only if even buffered states were refused).
@@ -286,7 +292,29 @@ pub struct RefitReport {
     pub times: StageTimes,
 }
 
+/// A [`Gene`]'s counters over its whole life ([`Gene::stats`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct GeneStats {
+    /// Episodes ended.
+    pub episodes: u64,
+    /// Refits run.
+    pub refits: u64,
+    /// Decoded states the validity check refused, over all refits.
+    pub refused: u64,
+    /// Decoded states checked, over all refits.
+    pub checked: u64,
+    /// `refused / checked` (0 before anything was checked).
+    pub refusal_rate: f64,
+    /// `|B0|` now.
+    pub failed_buffered: u64,
+    /// `|B1|` now.
+    pub successful_buffered: u64,
+    /// Start states of the current period.
+    pub starts: u64,
+}
+
 type Validity = Box<dyn FnMut(&[f32]) -> bool + Send>;
+type Projection = Box<dyn FnMut(&mut [f32]) -> bool + Send>;
 /// One generation's start states, model blob and (partial) report.
 type Generated = (Vec<Vec<f32>>, Vec<u8>, RefitReport);
 
@@ -303,6 +331,7 @@ pub struct Gene {
     episodes: u64,
     refits: Vec<RefitReport>,
     validity: Option<Validity>,
+    projection: Option<Projection>,
     model: Option<Vec<u8>>,
 }
 
@@ -339,6 +368,7 @@ impl Gene {
             episodes: 0,
             refits: Vec::new(),
             validity: None,
+            projection: None,
             model: None,
         })
     }
@@ -347,6 +377,18 @@ impl Gene {
     /// states are counted and replaced.
     pub fn with_validity(mut self, valid: impl FnMut(&[f32]) -> bool + Send + 'static) -> Self {
         self.validity = Some(Box::new(valid));
+        self
+    }
+
+    /// Before the validity check, move every decoded state into the environment's valid set
+    /// with `project`, which returns whether it changed the state (counted as
+    /// [`RefitReport::projected`]). The start state is then the projected one. Buffered
+    /// states (the nearest-buffered fallback, GENE_e) are real and are not projected.
+    pub fn with_projection(
+        mut self,
+        project: impl FnMut(&mut [f32]) -> bool + Send + 'static,
+    ) -> Self {
+        self.projection = Some(Box::new(project));
         self
     }
 
@@ -384,6 +426,24 @@ impl Gene {
     /// firmware or the C inference API; `None` before the first refit.
     pub fn model_blob(&self) -> Option<&[u8]> {
         self.model.as_deref()
+    }
+
+    /// Counters over the generator's whole life (what the C and Python bindings report).
+    pub fn stats(&self) -> GeneStats {
+        let (refused, checked) = self.refits.iter().fold((0u64, 0u64), |(r, c), x| {
+            (r + x.refused as u64, c + x.checked as u64)
+        });
+        let (b0, b1) = self.buffered();
+        GeneStats {
+            episodes: self.episodes,
+            refits: self.refits.len() as u64,
+            refused,
+            checked,
+            refusal_rate: self.refusal_rate(),
+            failed_buffered: b0 as u64,
+            successful_buffered: b1 as u64,
+            starts: self.starts.len() as u64,
+        }
     }
 
     /// Share of checked decoded states the validity check refused, over all refits.
@@ -495,7 +555,7 @@ impl Gene {
         let mut times = StageTimes::default();
         let mut valid: Vec<Vec<f32>> = Vec::with_capacity(t);
         let (mut refused, mut checked, mut tries, mut spread) = (0, 0, 0, 0.0);
-        let mut replaced_by_nearest = 0;
+        let (mut replaced_by_nearest, mut projected) = (0, 0);
         // `replacement_rounds` is validated (at most 100); saturating all the same.
         for round in 0..=self.config.replacement_rounds.saturating_add(1) {
             let missing = t - valid.len();
@@ -544,14 +604,18 @@ impl Gene {
             )?;
             tries += report.tries;
             spread = report.spread_in_bandwidths;
+            let decoded = cfg.output == Output::Decoded;
             for s in &out[..missing] {
-                let s = &s[..dim];
+                let mut s = s[..dim].to_vec();
+                if let (true, Some(project)) = (decoded, &mut self.projection) {
+                    projected += usize::from(project(&mut s));
+                }
                 let ok = match &mut self.validity {
                     // Buffered real states are checked too, but their refusals are not the
                     // decoder's: they are dropped without counting.
                     Some(valid_fn) => {
-                        let ok = valid_fn(s);
-                        if cfg.output == Output::Decoded {
+                        let ok = valid_fn(&s);
+                        if decoded {
                             checked += 1;
                             refused += usize::from(!ok);
                         }
@@ -560,7 +624,7 @@ impl Gene {
                     None => true,
                 };
                 if ok {
-                    valid.push(s.to_vec());
+                    valid.push(s);
                     replaced_by_nearest += usize::from(fallback);
                 }
             }
@@ -586,6 +650,7 @@ impl Gene {
             tries,
             refused,
             checked,
+            projected,
             replaced_by_nearest,
             starts: Vec::new(),
             profile,
@@ -882,6 +947,33 @@ mod tests {
         assert!(!r.starts.is_empty() && r.starts.len() <= 300);
         assert!(r.starts.iter().all(|s| s[0] <= 0.5));
         assert!(gene.refusal_rate() > 0.0);
+    }
+
+    #[test]
+    fn projected_states_are_counted_checked_and_handed_out_projected() {
+        // The same data and seed as above, with a projection that clamps x into [0, 0.5]
+        // first: what the check refused before is now moved inside and counted as projected.
+        let mut gene = Gene::new(2, config(7))
+            .unwrap()
+            .with_validity(|s| s[0] <= 0.5)
+            .with_projection(|s| {
+                let changed = s[0] > 0.5;
+                s[0] = s[0].min(0.5);
+                changed
+            });
+        run(&mut gene, 300, false, 8);
+        let r = &gene.refits()[0];
+        assert_eq!(r.refused, 0);
+        assert_eq!(r.starts.len(), 300);
+        assert!(r.projected > 0 && r.projected <= r.checked, "{r:?}");
+        assert!(r.starts.iter().all(|s| s[0] <= 0.5));
+        // The projected ones are on the border now, exactly.
+        let on_border = r.starts.iter().filter(|s| s[0] == 0.5).count();
+        assert!(on_border >= r.projected, "{on_border} < {}", r.projected);
+        // Without a projection the count stays 0.
+        let mut plain = Gene::new(2, config(7)).unwrap().with_validity(|_| true);
+        run(&mut plain, 300, false, 8);
+        assert_eq!(plain.refits()[0].projected, 0);
     }
 
     #[test]

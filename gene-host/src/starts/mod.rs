@@ -15,7 +15,7 @@ pub mod rcg;
 pub mod uniform;
 
 pub use demonstration::Demonstration;
-pub use gene::{Gene, GeneConfig, HIDDEN, MAX_STATE_DIM, RefitReport, StageTimes};
+pub use gene::{Gene, GeneConfig, GeneStats, HIDDEN, MAX_STATE_DIM, RefitReport, StageTimes};
 pub use goal_gan::{GoalGan, GoalGanConfig, IterationReport};
 pub use history::History;
 #[cfg(feature = "lab")]
