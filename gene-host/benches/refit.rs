@@ -5,8 +5,14 @@
 //! (2-D) and 2,594 ms (37-D) on this machine kind.
 //!
 //! Run: `cargo bench -p gene-host --bench refit`
+//!
+//! `-- --growth [--figure DIR]`: how a refit's cost grows with the buffer, one refit per
+//! buffer size from 10^3 to 10^6 states (2-D, k = 1, and 37-D, k = 5; reference settings and
+//! our defaults), one JSON line per refit with each stage's time, then the growth exponent of
+//! each stage (least-squares slope of log time on log n from 10^4 states on: 1 is linear).
+//! With `--figure DIR` (feature `lab`) it also draws `DIR/refit_growth.{png,svg}`.
 
-use gene_host::starts::{Gene, GeneConfig, StartStrategy};
+use gene_host::starts::{Gene, GeneConfig, RefitReport, StartStrategy};
 use gene_host::vae::VaeConfig;
 use rand_core::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
@@ -48,32 +54,11 @@ fn fill<const S: usize>(gene: &mut Gene, n: usize, seed: u64) {
 fn case<const S: usize, const K: usize>(name: &str, n: usize, vae: VaeConfig, pytorch_ms: f64) {
     let mut best: Option<(f64, String)> = None;
     for rep in 0..3 {
-        let config = GeneConfig {
-            period: 200,
-            candidates: 10_000,
-            buffer_capacity: n,
-            vae: VaeConfig {
-                latent_dim: K,
-                ..vae
-            },
-            seed: rep,
-            ..GeneConfig::default()
-        };
-        let mut gene = Gene::new(S, config).unwrap();
-        fill::<S>(&mut gene, n, 7);
-        let r = gene.refits()[0].clone();
-        assert_eq!(r.failed + r.successful, n);
-        let t = r.times;
-        let total = t.total().as_secs_f64() * 1e3;
+        let ([train, encode, kde, score, sample, total], r) = one_refit::<S, K>(n, vae, rep);
         let line = format!(
-            "{{\"case\":\"{name}\",\"states\":{n},\"state_dim\":{S},\"k\":{K},\"candidates\":10000,\"T\":200,\"batch\":{},\"kl_weight\":{},\"total_ms\":{total:.1},\"train_ms\":{:.1},\"encode_ms\":{:.2},\"kde_ms\":{:.2},\"score_ms\":{:.2},\"sample_decode_ms\":{:.2},\"recon_mse\":{:.4},\"spread_bandwidths\":{:.1},\"pytorch_scipy_ms\":{pytorch_ms},\"speedup\":{:.1}}}",
+            "{{\"case\":\"{name}\",\"states\":{n},\"state_dim\":{S},\"k\":{K},\"candidates\":10000,\"T\":200,\"batch\":{},\"kl_weight\":{},\"total_ms\":{total:.1},\"train_ms\":{train:.1},\"encode_ms\":{encode:.2},\"kde_ms\":{kde:.2},\"score_ms\":{score:.2},\"sample_decode_ms\":{sample:.2},\"recon_mse\":{:.4},\"spread_bandwidths\":{:.1},\"pytorch_scipy_ms\":{pytorch_ms},\"speedup\":{:.1}}}",
             vae.batch_size,
             vae.kl_weight,
-            t.train.as_secs_f64() * 1e3,
-            t.encode.as_secs_f64() * 1e3,
-            t.kde.as_secs_f64() * 1e3,
-            t.score.as_secs_f64() * 1e3,
-            t.sample.as_secs_f64() * 1e3,
             r.reconstruction_mse,
             r.spread_in_bandwidths,
             pytorch_ms / total,
@@ -85,8 +70,191 @@ fn case<const S: usize, const K: usize>(name: &str, n: usize, vae: VaeConfig, py
     println!("{}", best.unwrap().1);
 }
 
+/// One refit of `n` buffered states (`S` components, `k = K`): its stage times in ms
+/// (train, encode, KDE, score, sample + decode, total) and the report; `seed` seeds GENE.
+fn one_refit<const S: usize, const K: usize>(
+    n: usize,
+    vae: VaeConfig,
+    seed: u64,
+) -> ([f64; 6], RefitReport) {
+    let config = GeneConfig {
+        period: 200,
+        candidates: 10_000,
+        buffer_capacity: n,
+        vae: VaeConfig {
+            latent_dim: K,
+            ..vae
+        },
+        seed,
+        ..GeneConfig::default()
+    };
+    let mut gene = Gene::new(S, config).unwrap();
+    fill::<S>(&mut gene, n, 7);
+    let r = gene.refits()[0].clone();
+    assert_eq!(r.failed + r.successful, n / 200 * 200);
+    let t = r.times;
+    let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
+    (
+        [
+            ms(t.train),
+            ms(t.encode),
+            ms(t.kde),
+            ms(t.score),
+            ms(t.sample),
+            ms(t.total()),
+        ],
+        r,
+    )
+}
+
+/// Stage names, in [`one_refit`]'s order.
+const STAGES: [&str; 6] = ["train", "encode", "kde", "score", "sample_decode", "total"];
+
+/// Buffer sizes of the growth sweep.
+const GROWTH_SIZES: [usize; 7] = [1_000, 3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000];
+
+/// Least-squares slope of `ln y` on `ln x` over the points with `x ≥ from` and `y > 0`.
+fn growth_exponent(points: &[(usize, f64)], from: usize) -> f64 {
+    let p: Vec<(f64, f64)> = points
+        .iter()
+        .filter(|(x, y)| *x >= from && *y > 0.0)
+        .map(|(x, y)| ((*x as f64).ln(), y.ln()))
+        .collect();
+    let n = p.len() as f64;
+    let (mx, my) = (
+        p.iter().map(|q| q.0).sum::<f64>() / n,
+        p.iter().map(|q| q.1).sum::<f64>() / n,
+    );
+    let sxy: f64 = p.iter().map(|q| (q.0 - mx) * (q.1 - my)).sum();
+    let sxx: f64 = p.iter().map(|q| (q.0 - mx) * (q.0 - mx)).sum();
+    sxy / sxx
+}
+
+/// One curve of the growth sweep: its name and, per stage, `(n, ms)` points.
+type Curve = (String, Vec<[(usize, f64); GROWTH_SIZES.len()]>);
+
+fn growth_case<const S: usize, const K: usize>(name: &str, vae: VaeConfig) -> Curve {
+    let mut per_stage = vec![[(0usize, 0.0f64); GROWTH_SIZES.len()]; STAGES.len()];
+    for (i, &n) in GROWTH_SIZES.iter().enumerate() {
+        let (ms, r) = one_refit::<S, K>(n, vae, 0);
+        let stages: Vec<String> = STAGES
+            .iter()
+            .zip(ms)
+            .map(|(s, v)| format!("\"{s}_ms\":{v:.2}"))
+            .collect();
+        println!(
+            "{{\"growth\":\"{name}\",\"states\":{},\"state_dim\":{S},\"k\":{K},{},\"us_per_state\":{:.3},\"spread_bandwidths\":{:.1}}}",
+            r.failed + r.successful,
+            stages.join(","),
+            ms[5] * 1e3 / n as f64,
+            r.spread_in_bandwidths,
+        );
+        for (stage, v) in per_stage.iter_mut().zip(ms) {
+            stage[i] = (n, v);
+        }
+    }
+    let exps: Vec<String> = STAGES
+        .iter()
+        .zip(&per_stage)
+        .map(|(s, pts)| format!("\"{s}\":{:.2}", growth_exponent(pts, 10_000)))
+        .collect();
+    println!(
+        "{{\"growth_exponent\":\"{name}\",\"from_states\":10000,{}}}",
+        exps.join(",")
+    );
+    (name.to_string(), per_stage)
+}
+
+#[cfg(feature = "lab")]
+fn draw(curves: &[Curve], dir: &std::path::Path) {
+    use gene_host::plot::{Bounds, Chart, Series, write_figure};
+    std::fs::create_dir_all(dir).unwrap();
+    // One log-log chart per case: the total, each costly stage, and a slope-1 line through
+    // the first total (what linear growth would be).
+    for (name, stages) in curves {
+        let log = |pts: &[(usize, f64)]| -> Vec<[f64; 2]> {
+            pts.iter()
+                .filter(|(_, ms)| *ms > 0.0)
+                .map(|(n, ms)| [(*n as f64).log10(), ms.log10()])
+                .collect()
+        };
+        let mut series: Vec<Series> = [
+            (5, "total"),
+            (0, "VAE training"),
+            (1, "encoding"),
+            (2, "KDE fit"),
+            (3, "scoring"),
+        ]
+        .iter()
+        .map(|&(s, label)| Series {
+            label: label.into(),
+            points: log(&stages[s]),
+            band: None,
+        })
+        .collect();
+        let (n0, t0) = stages[5][0];
+        series.push(Series {
+            label: "linear in n (slope 1)".into(),
+            points: GROWTH_SIZES
+                .iter()
+                .map(|&n| [(n as f64).log10(), (t0 * n as f64 / n0 as f64).log10()])
+                .collect(),
+            band: None,
+        });
+        let chart = Chart {
+            title: format!("Refit cost, {name}"),
+            x_label: "log10 buffered states".into(),
+            y_label: "log10 ms".into(),
+            series,
+            y_range: None,
+            y_bounds: Bounds::ANY,
+        };
+        let slug: String = name
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() {
+                    c.to_ascii_lowercase()
+                } else {
+                    '_'
+                }
+            })
+            .collect();
+        let stem = dir.join(format!("refit_growth_{slug}"));
+        for f in write_figure(&chart.sized(640, 420), &stem).unwrap() {
+            eprintln!("wrote {}", f.display());
+        }
+    }
+}
+
+#[cfg(not(feature = "lab"))]
+fn draw(_: &[Curve], _: &std::path::Path) {
+    eprintln!("--figure needs the `lab` feature");
+}
+
+fn growth(figure: Option<std::path::PathBuf>) {
+    let curves = vec![
+        growth_case::<2, 1>("2-D k=1 default", VaeConfig::default()),
+        growth_case::<2, 1>("2-D k=1 reference", VaeConfig::reference()),
+        growth_case::<37, 5>("37-D k=5 default", VaeConfig::default()),
+        growth_case::<37, 5>("37-D k=5 reference", VaeConfig::reference()),
+    ];
+    if let Some(dir) = figure {
+        draw(&curves, &dir);
+    }
+}
+
 fn main() {
-    if !std::env::args().any(|a| a == "--bench") {
+    let args: Vec<String> = std::env::args().collect();
+    if !args.iter().any(|a| a == "--bench") {
+        return;
+    }
+    if args.iter().any(|a| a == "--growth") {
+        let figure = args
+            .iter()
+            .position(|a| a == "--figure")
+            .and_then(|i| args.get(i + 1))
+            .map(std::path::PathBuf::from);
+        growth(figure);
         return;
     }
     for (label, vae) in [

@@ -1022,7 +1022,11 @@ mod tests {
             let before = bad.clone();
             assert!(!e.project_generator_state(&mut bad));
             assert_eq!(bad.len(), before.len());
-            assert!(bad.iter().zip(&before).all(|(a, b)| a.to_bits() == b.to_bits()));
+            assert!(
+                bad.iter()
+                    .zip(&before)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            );
             assert!(!e.is_valid_generator_state(&bad));
         }
     }
