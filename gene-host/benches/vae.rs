@@ -1,6 +1,12 @@
 //! VAE training time at the reference settings (lr 1e-4, 3 epochs, batch 256, β = 1) and at
 //! `VaeConfig::default()`, on 10,000 2-D states (k = 1) and 20,000 37-D states (k = 5), 32-32
 //! hidden. Prints one JSON line per case. Run: `cargo bench -p gene-host --bench vae`.
+//!
+//! Each line has the training's achieved GFLOP/s (the usual `6 · MACs` per sample and epoch,
+//! forward and backward through encoder and decoder, plus Adam's ~10 flops per parameter per
+//! step), and a first line gives the roofline to compare it with: matrixmultiply's single-thread
+//! `sgemm` on 512 × 512 × 512 and on one minibatch-shaped product (batch × 32 × 32), measured in
+//! the same run.
 
 use std::time::Instant;
 
@@ -34,7 +40,72 @@ fn high_dim_states(n: usize, rng: &mut Pcg64Mcg) -> Vec<Vec<f32>> {
         .collect()
 }
 
+/// Best-of-`reps` GFLOP/s of `C = A·B` with `A` `m × k` and `B` `k × n` by matrixmultiply.
+fn sgemm_gflops(m: usize, k: usize, n: usize, reps: usize) -> f64 {
+    let a = vec![0.5f32; m * k];
+    let b = vec![0.25f32; k * n];
+    let mut c = vec![0.0f32; m * n];
+    // Enough products per timing that one takes at least ~20 ms.
+    let inner = (2e7 / (2.0 * (m * k * n) as f64)).ceil().max(1.0) as usize;
+    let mut best = f64::INFINITY;
+    for _ in 0..reps {
+        let start = Instant::now();
+        for _ in 0..inner {
+            // SAFETY: row-major `m × k`, `k × n`, `m × n` buffers of exactly those sizes.
+            unsafe {
+                matrixmultiply::sgemm(
+                    m,
+                    k,
+                    n,
+                    1.0,
+                    a.as_ptr(),
+                    k as isize,
+                    1,
+                    b.as_ptr(),
+                    n as isize,
+                    1,
+                    0.0,
+                    c.as_mut_ptr(),
+                    n as isize,
+                    1,
+                );
+            }
+        }
+        best = best.min(start.elapsed().as_secs_f64() / inner as f64);
+    }
+    std::hint::black_box(&c);
+    2.0 * (m * k * n) as f64 / best / 1e9
+}
+
+/// Floating-point operations of one training run: `6 · MACs` per sample and epoch through
+/// encoder (`S → h1 → h2 → 2k`) and decoder (`k → h1 → h2 → S`), plus ~10 per parameter per
+/// Adam step.
+fn training_flops(
+    s: usize,
+    k: usize,
+    [h1, h2]: [usize; 2],
+    samples: usize,
+    epochs: usize,
+    steps: usize,
+) -> f64 {
+    let macs = s * h1 + h1 * h2 + h2 * 2 * k + k * h1 + h1 * h2 + h2 * s;
+    let params = macs + h1 + h2 + 2 * k + h1 + h2 + s;
+    6.0 * (macs * samples * epochs) as f64 + 10.0 * (params * steps) as f64
+}
+
 fn main() {
+    if !std::env::args().any(|a| a == "--bench") {
+        return;
+    }
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "sgemm_roofline",
+            "gflops_512": sgemm_gflops(512, 512, 512, 5),
+            "gflops_16x32x32": sgemm_gflops(16, 32, 32, 5),
+            "gflops_256x32x32": sgemm_gflops(256, 32, 32, 5),
+        })
+    );
     let repeats: usize = std::env::var("GENE_BENCH_REPEATS")
         .ok()
         .and_then(|v| v.parse().ok())
@@ -69,6 +140,14 @@ fn main() {
             }
             times.sort_by(f64::total_cmp);
             let report = last.unwrap();
+            let flops = training_flops(
+                states[0].len(),
+                k,
+                config.hidden,
+                states.len(),
+                config.epochs,
+                report.steps,
+            );
             let line = serde_json::json!({
                 "bench": "vae_train",
                 "case": case,
@@ -83,6 +162,8 @@ fn main() {
                 "repeats": repeats,
                 "median_ms": times[repeats / 2],
                 "min_ms": times[0],
+                "gflop": flops / 1e9,
+                "gflops_at_min": flops / (times[0] * 1e-3) / 1e9,
                 "reconstruction_mse": report.reconstruction_mse,
                 "spread_in_bandwidths": report.spread_in_bandwidths(Bandwidth::DEFAULT),
             });

@@ -113,8 +113,12 @@ impl<T: Real> Adam<T> {
         );
         let eps: T = nalgebra::convert(c.epsilon);
         let n = params.len();
+        // Every slice re-sliced to `n` and the square root by the instruction
+        // ([`super::sqrt`]), so that the loop vectorises (it stayed scalar before: 37-40% of a
+        // batch-16 VAE training's time). Element-wise IEEE operations round the same in vector
+        // lanes, so the bits do not change.
         let (m, v) = (&mut self.m[..n], &mut self.v[..n]);
-        let grad = &grad[..n];
+        let (params, grad) = (&mut params[..n], &grad[..n]);
         // Moments of parameters whose gradient stays zero (dead ReLUs) decay geometrically into
         // subnormal floats, where arithmetic is ~100× slower; flushed to zero below 1e-30, where
         // their effect on the step (≤ α·1e-30/ε) is nil.
@@ -128,7 +132,7 @@ impl<T: Real> Adam<T> {
             let vi = if vi < tiny { T::zero() } else { vi };
             m[i] = mi;
             v[i] = vi;
-            params[i] -= step_size * mi / (vi.sqrt() * inv_sqrt_bias2 + eps);
+            params[i] -= step_size * mi / (super::sqrt(vi) * inv_sqrt_bias2 + eps);
         }
         Ok(())
     }

@@ -18,6 +18,29 @@ pub trait Real: nalgebra::RealField + Copy {}
 
 impl<T: nalgebra::RealField + Copy> Real for T {}
 
+/// `x.sqrt()` by the hardware instruction for `f32` and `f64`. nalgebra's own path goes
+/// through libm (gene-core turns on its `libm` feature), whose `sqrt` is inline assembly that
+/// keeps a loop from vectorising; both are correctly rounded, so the bits are the same.
+#[inline(always)]
+pub fn sqrt<T: Real>(x: T) -> T {
+    use std::any::TypeId;
+    if TypeId::of::<T>() == TypeId::of::<f32>() {
+        // SAFETY: `T` is `f32` (same type id), so both copies are between identical types.
+        unsafe {
+            let v: f32 = std::mem::transmute_copy(&x);
+            std::mem::transmute_copy(&v.sqrt())
+        }
+    } else if TypeId::of::<T>() == TypeId::of::<f64>() {
+        // SAFETY: as above, for `f64`.
+        unsafe {
+            let v: f64 = std::mem::transmute_copy(&x);
+            std::mem::transmute_copy(&v.sqrt())
+        }
+    } else {
+        x.sqrt()
+    }
+}
+
 /// Everything that can go wrong in [`crate::nn`].
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
