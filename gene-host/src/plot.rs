@@ -210,6 +210,32 @@ pub fn svg(figure: &impl Figure) -> Result<String, RenderError> {
     Ok(out)
 }
 
+/// Writes `contents` to `path` through a temporary file in the same directory (named
+/// `{name}.tmp.{pid}.{n}`, so writers in several processes never share one), flushed to disk
+/// and renamed into place: a reader never sees a half-written file under the final name, and a
+/// killed writer leaves at most a temporary file (which the run records' readers skip).
+pub fn write_atomically(path: &Path, contents: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(format!(
+        ".tmp.{}.{}",
+        std::process::id(),
+        NEXT.fetch_add(1, Ordering::Relaxed)
+    ));
+    let tmp = PathBuf::from(tmp);
+    let written = std::fs::File::create(&tmp).and_then(|mut f| {
+        f.write_all(contents)?;
+        f.sync_all()
+    });
+    if let Err(e) = written.and_then(|()| std::fs::rename(&tmp, path)) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
+    }
+    Ok(())
+}
+
 /// Writes `{stem}.png` and `{stem}.svg` (the stem's own dots are kept) and returns both paths.
 pub fn write_figure(figure: &impl Figure, stem: &Path) -> Result<Vec<PathBuf>, RenderError> {
     let with = |ext: &str| {
@@ -218,8 +244,8 @@ pub fn write_figure(figure: &impl Figure, stem: &Path) -> Result<Vec<PathBuf>, R
         PathBuf::from(s)
     };
     let (png_path, svg_path) = (with(".png"), with(".svg"));
-    std::fs::write(&png_path, Raster::draw(figure)?.encode_png()?)?;
-    std::fs::write(&svg_path, svg(figure)?)?;
+    write_atomically(&png_path, &Raster::draw(figure)?.encode_png()?)?;
+    write_atomically(&svg_path, svg(figure)?.as_bytes())?;
     Ok(vec![png_path, svg_path])
 }
 

@@ -169,3 +169,52 @@ fn a_sweep_killed_at_random_points_resumes_to_the_same_summary() {
     std::fs::remove_dir_all(&reference).unwrap();
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `gene sweep ... | head -1`: printing the summary into a pipe its reader has closed ends the
+/// process by SIGPIPE's default action, without a panic (Rust ignores SIGPIPE by default, so
+/// the print used to panic with "failed printing to stdout: Broken pipe").
+#[cfg(unix)]
+#[test]
+fn a_closed_stdout_pipe_ends_the_cli_quietly() {
+    use std::io::Read;
+    use std::os::unix::process::ExitStatusExt;
+    let dir = temp_dir("pipe");
+    let sweep = |dir: &Path| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_gene"));
+        c.args([
+            "sweep",
+            "--env",
+            "maze",
+            "--methods",
+            "none",
+            "--seeds",
+            "1",
+            "--max-episodes",
+            "30",
+            "--quiet",
+            "--out",
+        ])
+        .arg(dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+        c
+    };
+    // A finished sweep first: a resume then only prints its summary table.
+    assert!(sweep(&dir).status().unwrap().success());
+    let mut child = sweep(&dir).stdout(Stdio::piped()).spawn().unwrap();
+    drop(child.stdout.take());
+    let mut stderr = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut stderr)
+        .unwrap();
+    let status = child.wait().unwrap();
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(
+        status.success() || status.signal() == Some(libc::SIGPIPE),
+        "{status:?}: {stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -176,6 +176,15 @@ struct SweepArgs {
 }
 
 fn main() -> Result<()> {
+    // Rust ignores SIGPIPE, so printing into a closed pipe (`gene sweep ... | head`) would
+    // panic; the default action ends the process quietly, as for any Unix filter. Run records
+    // are written atomically, so an interrupted sweep resumes.
+    #[cfg(unix)]
+    // SAFETY: called first thing in `main`, before any thread exists; `SIG_DFL` is a valid
+    // disposition for SIGPIPE.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     match Cli::parse().command {
         Command::Run(a) => run(a),
         Command::Sweep(a) => sweep(*a),

@@ -367,33 +367,14 @@ pub enum OutputError {
     Render(#[from] crate::env::render::RenderError),
 }
 
-/// Writes `contents` to `path` through a temporary file in the same directory (named
-/// `{name}.tmp.{pid}.{n}`, so writers in several processes never share one), flushed to disk
-/// and renamed into place: a reader never sees a half-written file under the final name.
+/// Writes `contents` to `path` through a temporary file in the same directory
+/// ([`crate::plot::write_atomically`]): a reader never sees a half-written file under the
+/// final name.
 pub(crate) fn write_file(path: &Path, contents: &[u8]) -> Result<(), OutputError> {
-    use std::io::Write;
-    use std::sync::atomic::{AtomicU64, Ordering};
-    static NEXT: AtomicU64 = AtomicU64::new(0);
-    let io = |source| OutputError::Io {
+    crate::plot::write_atomically(path, contents).map_err(|source| OutputError::Io {
         path: path.to_path_buf(),
         source,
-    };
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(format!(
-        ".tmp.{}.{}",
-        std::process::id(),
-        NEXT.fetch_add(1, Ordering::Relaxed)
-    ));
-    let tmp = PathBuf::from(tmp);
-    let written = std::fs::File::create(&tmp).and_then(|mut f| {
-        f.write_all(contents)?;
-        f.sync_all()
-    });
-    if let Err(e) = written.and_then(|()| std::fs::rename(&tmp, path)) {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(io(e));
-    }
-    Ok(())
+    })
 }
 
 /// Whether `name` is a temporary file of [`write_file`] (left behind by a killed writer).
