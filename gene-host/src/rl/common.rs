@@ -722,6 +722,17 @@ pub(crate) mod testenv {
             assert_eq!(bits(&action), bits(&b.act(&obs, true, &mut rng_b).unwrap()));
             offer(b, &obs, &mut rng_b);
             let (next, r, term, trunc) = env.step(&action);
+            // A refused reward or next observation leaves the transition pending: the good
+            // observe that follows must give what `a`'s does.
+            for bad in [f32::NAN, f32::INFINITY] {
+                assert!(matches!(
+                    b.observe(bad, &next, term, trunc, &mut rng_b),
+                    Err(RlError::NonFinite { what: "reward", .. })
+                ));
+            }
+            for (bad, _) in refused(&next, None) {
+                assert!(b.observe(r, &bad, term, trunc, &mut rng_b).is_err());
+            }
             let stats = a.observe(r, &next, term, trunc, &mut rng_a).unwrap();
             assert_eq!(stats, b.observe(r, &next, term, trunc, &mut rng_b).unwrap());
             updates += usize::from(stats.is_some());

@@ -588,9 +588,14 @@ impl Agent for Ppo {
         truncated: bool,
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError> {
-        let pending = self.pending.take().ok_or(RlError::NoExploredAct)?;
+        if self.pending.is_none() {
+            return Err(RlError::NoExploredAct);
+        }
+        // Checked before the pending transition is taken: a refused reward or observation
+        // leaves it pending, so that a corrected `observe` can follow (as MADDPG's does).
         check_reward(reward)?;
         check_vector("next observation", next_obs, self.policy.obs_dim())?;
+        let pending = self.pending.take().ok_or(RlError::NoExploredAct)?;
         self.buffer
             .push(&pending, reward, next_obs, (terminated, truncated));
         if self.buffer.len() >= self.config.batch {
