@@ -20,26 +20,31 @@ use rand_core::{RngCore, SeedableRng};
 const KILLS: usize = 30;
 
 fn gene_sweep(out: &Path, jobs: usize) -> Command {
+    let jobs = jobs.to_string();
+    sweep_of(
+        out,
+        &[
+            "--methods",
+            "gene,demonstration,none",
+            "--seeds",
+            "2",
+            "--jobs",
+            &jobs,
+        ],
+    )
+}
+
+/// `gene sweep` of 30-episode Maze runs into `out` with the given methods, seeds and jobs,
+/// quiet, stdout discarded and stderr piped.
+fn sweep_of(out: &Path, args: &[&str]) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_gene"));
-    c.args([
-        "sweep",
-        "--env",
-        "maze",
-        "--methods",
-        "gene,demonstration,none",
-        "--seeds",
-        "2",
-        "--max-episodes",
-        "30",
-        "--quiet",
-        "--jobs",
-        &jobs.to_string(),
-        "--out",
-    ])
-    .arg(out)
-    .stdout(Stdio::null())
-    .stderr(Stdio::piped())
-    .env("RUST_BACKTRACE", "0");
+    c.args(["sweep", "--env", "maze", "--max-episodes", "30", "--quiet"])
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .env("RUST_BACKTRACE", "0");
     c
 }
 
@@ -179,26 +184,7 @@ fn a_closed_stdout_pipe_ends_the_cli_quietly() {
     use std::io::Read;
     use std::os::unix::process::ExitStatusExt;
     let dir = temp_dir("pipe");
-    let sweep = |dir: &Path| {
-        let mut c = Command::new(env!("CARGO_BIN_EXE_gene"));
-        c.args([
-            "sweep",
-            "--env",
-            "maze",
-            "--methods",
-            "none",
-            "--seeds",
-            "1",
-            "--max-episodes",
-            "30",
-            "--quiet",
-            "--out",
-        ])
-        .arg(dir)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped());
-        c
-    };
+    let sweep = |dir: &Path| sweep_of(dir, &["--methods", "none", "--seeds", "1"]);
     // A finished sweep first: a resume then only prints its summary table.
     assert!(sweep(&dir).status().unwrap().success());
     let mut child = sweep(&dir).stdout(Stdio::piped()).spawn().unwrap();
