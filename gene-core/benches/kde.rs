@@ -8,7 +8,9 @@
 //! old path) and once with 2 MiB of it (the automatic choice). Candidates are uniform in the
 //! encodings' box widened by 3h, as GENE draws them. Fast times include the fit (k-d tree,
 //! grid, planning and expansion). Prints one JSON line per case.
-//! Run: `cargo bench -p gene-core --bench kde`.
+//! Run: `cargo bench -p gene-core --bench kde [-- NAME…]` (only the cases whose name contains
+//! one of the NAMEs). `auto_fit_ms` is the fit's share of `auto_ms`; `auto_bits` digests the
+//! densities' bits, to compare builds.
 
 use std::time::Instant;
 
@@ -70,22 +72,33 @@ fn sheet<const K: usize>(n: usize, width: f32, noise: f32, rng: &mut Pcg64) -> V
     pts
 }
 
-/// One fit + evaluate: its time, the densities and the method.
+/// One fit + evaluate: its time, the fit's share of it, the densities and the method.
 fn timed<const K: usize>(
     points: &[Encoded<K>],
     zs: &[[f32; K]],
     storage: &mut [f64],
-) -> (f64, Vec<f64>, String) {
+) -> (f64, f64, Vec<f64>, String) {
     let mut out = vec![0.0; zs.len()];
     let mut pts = points.to_vec();
     let t = Instant::now();
     let kde = Kde::fit(&mut pts, storage, Bandwidth::DEFAULT).unwrap();
+    let fit = t.elapsed().as_secs_f64();
     kde.evaluate(zs, &mut out).unwrap();
     (
         t.elapsed().as_secs_f64(),
+        fit,
         out,
         format!("{:?}", kde.method()),
     )
+}
+
+/// FNV-1a 64 of the densities' bits: equal digests, equal results (to compare builds).
+fn digest(out: &[f64]) -> u64 {
+    out.iter()
+        .flat_map(|v| v.to_bits().to_le_bytes())
+        .fold(0xcbf2_9ce4_8422_2325, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+        })
 }
 
 /// One case: encodings from `make` and then candidates, both from one generator seeded 2020
@@ -96,6 +109,14 @@ fn case<const K: usize>(
     queries: usize,
     storage_len: usize,
 ) {
+    // `cargo bench -p gene-core --bench kde -- NAME…`: only the cases whose name contains one.
+    let only: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
+    if !only.is_empty() && !only.iter().any(|o| name.contains(o.as_str())) {
+        return;
+    }
     let mut rng = Pcg64::seed_from_u64(2020);
     let points = make(&mut rng);
     let h = Bandwidth::DEFAULT;
@@ -129,25 +150,28 @@ fn case<const K: usize>(
     let reps = if slow > 2.0 { 3 } else { 7 };
     // Interleaved, so a change in the machine's load hits both alike; medians.
     let (mut s_exact, mut s_auto) = (vec![0.0; exact_storage], vec![0.0; storage_len]);
-    let (mut t_exact, mut t_auto) = (Vec::new(), Vec::new());
+    let (mut t_exact, mut t_auto, mut t_fit) = (Vec::new(), Vec::new(), Vec::new());
     let (mut out_exact, mut out_auto) = (Vec::new(), Vec::new());
     let (mut m_exact, mut m_auto) = (String::new(), String::new());
     for _ in 0..reps {
-        let (t, o, m) = timed(&points, &zs, &mut s_exact);
+        let (t, _, o, m) = timed(&points, &zs, &mut s_exact);
         (out_exact, m_exact) = (o, m);
         t_exact.push(t);
-        let (t, o, m) = timed(&points, &zs, &mut s_auto);
+        let (t, fit, o, m) = timed(&points, &zs, &mut s_auto);
         (out_auto, m_auto) = (o, m);
         t_auto.push(t);
+        t_fit.push(fit);
     }
-    let (exact, auto) = (median(t_exact), median(t_auto));
+    let (exact, auto, auto_fit) = (median(t_exact), median(t_auto), median(t_fit));
     println!(
-        "{{\"case\":\"{name}\",\"k\":{K},\"n\":{},\"queries\":{queries},\"spread_bandwidths\":{spread:.1},\"naive_ms\":{:.1},\"exact_ms\":{:.2},\"exact_method\":\"{m_exact}\",\"exact_err_over_max\":{:.2e},\"auto_ms\":{:.2},\"auto_method\":\"{m_auto}\",\"auto_err_over_max\":{:.2e},\"naive_over_exact\":{:.1},\"naive_over_auto\":{:.1},\"exact_over_auto\":{:.2}}}",
+        "{{\"case\":\"{name}\",\"k\":{K},\"n\":{},\"queries\":{queries},\"spread_bandwidths\":{spread:.1},\"naive_ms\":{:.1},\"exact_ms\":{:.2},\"exact_method\":\"{m_exact}\",\"exact_err_over_max\":{:.2e},\"auto_ms\":{:.2},\"auto_fit_ms\":{:.2},\"auto_bits\":\"{:016x}\",\"auto_method\":\"{m_auto}\",\"auto_err_over_max\":{:.2e},\"naive_over_exact\":{:.1},\"naive_over_auto\":{:.1},\"exact_over_auto\":{:.2}}}",
         points.len(),
         slow * 1e3,
         exact * 1e3,
         err(&out_exact),
         auto * 1e3,
+        auto_fit * 1e3,
+        digest(&out_auto),
         err(&out_auto),
         slow / exact,
         slow / auto,

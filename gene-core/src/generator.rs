@@ -389,6 +389,36 @@ impl<'a, const K: usize> Densities<'a, K> {
         mode.score(self.failed_density(z), f1)
     }
 
+    /// [`Densities::score`] at every `z` of `queries` into `out[..queries.len()]`, the same
+    /// bits (each KDE evaluates the batch at once: [`Kde::evaluate`]); `f1` goes through
+    /// `out` first, so no scratch is needed. [`Error::InsufficientStorage`] when `out` is
+    /// shorter than `queries`.
+    pub fn scores(&self, mode: Mode, queries: &[[f32; K]], out: &mut [f64]) -> Result<()> {
+        const CHUNK: usize = 16;
+        if out.len() < queries.len() {
+            return Err(Error::InsufficientStorage {
+                requested: queries.len(),
+                capacity: out.len(),
+            });
+        }
+        let mut f0 = [0.0f64; CHUNK];
+        for (zs, os) in queries.chunks(CHUNK).zip(out.chunks_mut(CHUNK)) {
+            let f0 = &mut f0[..zs.len()];
+            match &self.failed {
+                Some(k) => k.evaluate(zs, f0)?,
+                None => f0.fill(0.0),
+            }
+            match (&self.successful, mode.needs_successful_density()) {
+                (Some(k), true) => k.evaluate(zs, os)?,
+                _ => os.fill(0.0),
+            }
+            for (o, &a) in os.iter_mut().zip(f0.iter()) {
+                *o = mode.score(a, *o);
+            }
+        }
+        Ok(())
+    }
+
     /// Component-wise minimum and maximum over the encodings of both buffers (`±inf` when
     /// both are empty).
     pub fn encoding_bounds(&self) -> ([f32; K], [f32; K]) {
@@ -548,10 +578,14 @@ pub fn generate_observed<
     draw_candidates(&CandidateBox::around(&lo, &hi, h), candidates, rng);
     let scores = &mut scores[..nz];
     let mut max_score = 0.0f64;
-    for (z, s) in candidates.iter().zip(scores.iter_mut()) {
-        let f = densities.score(config.mode, z);
-        max_score = max_score.max(f);
-        *s = f as f32;
+    let mut batch = [0.0f64; 16];
+    for (zs, ss) in candidates.chunks(16).zip(scores.chunks_mut(16)) {
+        let f = &mut batch[..zs.len()];
+        densities.scores(config.mode, zs, f)?;
+        for (s, &f) in ss.iter_mut().zip(f.iter()) {
+            max_score = max_score.max(f);
+            *s = f as f32;
+        }
     }
     on_stage(Stage::Scored);
 

@@ -61,10 +61,14 @@
 //! `b`). The function `b ↦ (ab)^p/p! e^{−(a−b)²/2}` is log-concave with its maximum at
 //! `b* = (a + √(a² + 4p))/2`, so for every query the error is at most
 //! `G_p(a_M) + G_p(a_m)`, `G_p(a) = (a b*)^p/p! · e^{−(b* − a)²/2}` (increasing in `a`). The
-//! encodings with `a_M ≤ ρ_M` and `a_m ≤ ρ_m` form the expansion's core, where `ρ_G` solves
-//! `G_{p_G}(ρ_G) = ε/2` by bisection (`ε/1` for one group); the other encodings (outliers)
-//! keep the exact truncated sum over their own k-d tree. Summed over at most `n` core
-//! encodings the truncation error is below `n·ε`.
+//! planner bins each group's radius (`1/31.75` bandwidth per bin, [`radius_bin`]) and charges
+//! every encoding of a bin the bound at the bin's upper edge: the expansion's core is the
+//! encodings whose `a_M` and `a_m` fall in bins up to `b_M` and `b_m`, the last bins with
+//! `Σ_{b ≤ b_G} count_G(b) · G_{p_G}(edge_b) ≤ n·ε/2` (`n·ε` for one group). Over the core the
+//! truncation error is then below `n·ε`, however many core encodings lie near its edge: a
+//! budget for the sum, not `ε` for each encoding, so the many encodings well inside pay almost
+//! nothing and the few at the edge may take the rest. The other encodings (outliers) keep
+//! the exact truncated sum over their own k-d tree.
 //!
 //! *Budget.* `sup S ≥ S_lb = max(S_max, S(c))`: `S(c) = Σ_i e^{−a_i²/2}` is computed exactly
 //! while fitting (it is the kernel sum at the centre, a lower bound of the supremum), less its
@@ -85,7 +89,7 @@
 //! their mean `n_ball` is the exact path's terms per query. Unless `4·n_ball ≥ n` (the
 //! collapsed regime: a typical candidate sees a quarter of the encodings or more), the tree is
 //! kept. Otherwise, for every split `g`, degrees `D_M, D_m ≤ 40` whose expansion fits the
-//! storage, the outliers are estimated from histograms of `a_M` and `a_m`, and the cost is
+//! storage, the outliers are counted from the histograms of `a_M` and `a_m`, and the cost is
 //! `n·(N + k²)` to fit plus, per query, `N + k² + k + 2·24 + n_out·(n_ball/n)·24` (an exact
 //! term costs about 24 coefficient multiply-adds, measured by the bench), with as many queries
 //! as encodings (GENE's `|Z| = 10·T` is of the buffer's order). The cheapest plan is taken if
@@ -420,14 +424,44 @@ impl<'a, const K: usize> Kde<'a, K> {
         // Radius histograms: hist[g-1] of |ξ_{..g}|, hist[K + g-1] of |ξ_{g..}|.
         let hist = &mut storage[..2 * K * RADIUS_BINS];
         hist.fill(0.0);
-        let bin = |a2: f64| ((libm::sqrt(a2) / RADIUS_BIN_WIDTH) as usize).min(RADIUS_BINS - 1);
         for p in self.points {
             let x: [f64; K] = core::array::from_fn(|d| p.z[d] as f64);
             let xi = rotate(&x, &centre, rows, 1.0 / h);
             for g in 1..=K {
                 let (major, minor) = group_norms2(&xi, g);
-                hist[(g - 1) * RADIUS_BINS + bin(major)] += 1.0;
-                hist[(K + g - 1) * RADIUS_BINS + bin(minor)] += 1.0;
+                hist[(g - 1) * RADIUS_BINS + radius_bin(major)] += 1.0;
+                hist[(K + g - 1) * RADIUS_BINS + radius_bin(minor)] += 1.0;
+            }
+        }
+        // Core bins (module docs): for each degree, group and split, the last bin `b` with
+        // `Σ_{b' ≤ b} count_{b'} · G_p(edge_{b'}) ≤ budget` (the whole budget when the major
+        // group is all `K` axes, half of it per group otherwise); `NO_CORE` if not even bin 0.
+        // Each bin's encodings are charged the bound at its upper edge (`G_p` increases with
+        // `a`). The last bin (4 bandwidths and beyond) is never core.
+        let budget = nf * allowed;
+        let mut core_bins = [[[NO_CORE; MAX_EXPANSION_DEGREE + 1]; K]; 2];
+        let mut ln_fact = 0.0;
+        let mut bound = [0.0f64; RADIUS_BINS - 1];
+        for deg in 0..=MAX_EXPANSION_DEGREE {
+            ln_fact += libm::log((deg + 1) as f64);
+            for (b, g) in bound.iter_mut().enumerate() {
+                let edge = (b + 1) as f64 * RADIUS_BIN_WIDTH * (1.0 + 1e-12);
+                *g = libm::exp(ln_source_error_bound(edge, deg + 1, ln_fact));
+            }
+            for (group, per_group) in core_bins.iter_mut().enumerate() {
+                for (g, bins) in per_group.iter_mut().enumerate() {
+                    let counts = &hist[(group * K + g) * RADIUS_BINS..][..RADIUS_BINS - 1];
+                    // Less a margin for the rounding of these sums and bounds (relative 1e-9).
+                    let share = (1.0 - 1e-9) * if g + 1 == K { budget } else { 0.5 * budget };
+                    let mut err = 0.0;
+                    for (b, (&c, &gb)) in counts.iter().zip(&bound).enumerate() {
+                        err += c * gb;
+                        if err > share || err.is_nan() {
+                            break;
+                        }
+                        bins[deg] = b as u8;
+                    }
+                }
             }
         }
         // Each histogram as suffix sums, so that the plan search below looks a count up in
@@ -437,19 +471,14 @@ impl<'a, const K: usize> Kde<'a, K> {
                 h[b] += h[b + 1];
             }
         }
-        // Encodings possibly beyond `rho`: those in bins whose upper edge passes it.
-        let beyond = |suffix: &[f64], rho: f64| -> f64 {
-            let first = libm::floor(rho / RADIUS_BIN_WIDTH) as usize;
-            suffix[first.min(RADIUS_BINS - 1)]
+        // Encodings beyond core bin `last` (all of them for `NO_CORE`).
+        let beyond = |suffix: &[f64], last: u8| -> f64 {
+            if last == NO_CORE {
+                suffix[0]
+            } else {
+                suffix[last as usize + 1]
+            }
         };
-        let mut ln_fact = 0.0;
-        let mut rho_all = [0.0f64; MAX_EXPANSION_DEGREE + 1];
-        let mut rho_half = [0.0f64; MAX_EXPANSION_DEGREE + 1];
-        for deg in 0..=MAX_EXPANSION_DEGREE {
-            ln_fact += libm::log((deg + 1) as f64);
-            rho_all[deg] = radius_for(deg + 1, ln_fact, libm::log(allowed));
-            rho_half[deg] = radius_for(deg + 1, ln_fact, libm::log(0.5 * allowed));
-        }
         let exact_total = nf * n_ball * EXACT_TERM_COST;
         let mut best: Option<(f64, Plan)> = None;
         for g in 1..=K {
@@ -462,14 +491,15 @@ impl<'a, const K: usize> Kde<'a, K> {
                     if expansion_len(K, g, dm, dn) > storage.len() {
                         break;
                     }
-                    let (rm, rn) = if g == K {
-                        (rho_all[dm], f64::INFINITY)
+                    let major_bins = core_bins[0][g - 1][dm];
+                    let minor_bins = if g == K {
+                        RADIUS_BINS as u8
                     } else {
-                        (rho_half[dm], rho_half[dn])
+                        core_bins[1][g - 1][dn]
                     };
-                    let mut outliers = beyond(major_hist, rm);
+                    let mut outliers = beyond(major_hist, major_bins);
                     if g < K {
-                        outliers += beyond(minor_hist, rn);
+                        outliers += beyond(minor_hist, minor_bins);
                     }
                     let outliers = outliers.min(nf);
                     let per_query = (terms + K * K + K) as f64
@@ -482,8 +512,8 @@ impl<'a, const K: usize> Kde<'a, K> {
                         major_axes: g,
                         major_degree: dm,
                         minor_degree: dn,
-                        major_radius: rm,
-                        minor_radius: rn,
+                        major_bins,
+                        minor_bins,
                     };
                     if best.is_none_or(|(t, _)| total < t) {
                         best = Some((total, plan));
@@ -532,56 +562,62 @@ impl<'a, const K: usize> Kde<'a, K> {
 
     /// The density at `z` (a non-finite `z` gives NaN).
     pub fn density(&self, z: &[f32; K]) -> f64 {
-        let q: [f64; K] = core::array::from_fn(|d| z[d] as f64);
-        if q.iter().any(|v| !v.is_finite()) {
-            return f64::NAN;
+        match self.outlier_part(z) {
+            Partial::Done(v) => v,
+            Partial::Outliers(q, acc) => {
+                let e = self
+                    .expansion
+                    .as_ref()
+                    .expect("outliers come with an expansion");
+                let s = match self.rotated(e, &q) {
+                    Some(r) => self.expansion_sums::<1>(e, &[r])[0],
+                    None => 0.0,
+                };
+                // The truncated series can dip a rounding error below zero; the density cannot.
+                ((acc + s) * self.norm).max(0.0)
+            }
         }
-        // Farther than the truncation radius from the bounding box: no term survives.
-        let r = self.radius;
-        if (0..K).any(|d| q[d] < self.lo[d] as f64 - r || q[d] > self.hi[d] as f64 + r) {
-            return 0.0;
-        }
-        if let Some(g) = &self.grid
-            && q[0] >= g.lo
-            && q[0] <= g.hi
-        {
-            return interpolate(g, q[0]) * self.norm;
-        }
-        let mut acc = 0.0;
-        let mut off = [0.0; K];
-        self.sum_ball(0, self.split, 0, &q, &mut off, 0.0, &mut acc);
-        if let Some(e) = &self.expansion {
-            acc += self.expansion_sum(e, &q);
-            // The truncated series can dip a rounding error below zero; the density cannot.
-            return (acc * self.norm).max(0.0);
-        }
-        acc * self.norm
     }
 
-    /// The core encodings' kernel sum at `q` by the expansion (module docs), 0 beyond the
-    /// cutoff.
-    #[inline(never)]
-    fn expansion_sum(&self, e: &Expansion<'_>, q: &[f64; K]) -> f64 {
+    /// The query in the expansion's rotated, scaled axes, `η = R(q − c)/h`, with `|η|²`;
+    /// `None` beyond the cutoff, where every core encoding is farther than the truncation
+    /// radius (dropped, as the tree drops them).
+    #[inline]
+    fn rotated(&self, e: &Expansion<'_>, q: &[f64; K]) -> Option<([f64; K], f64)> {
         let h = self.h.0 as f64;
         let (centre, rest) = e.storage.split_at(K);
-        let (rows, coeffs) = rest.split_at(K * K);
-        let eta = rotate(q, centre, rows, 1.0 / h);
+        let eta = rotate(q, centre, &rest[..K * K], 1.0 / h);
         let b2: f64 = eta.iter().map(|v| v * v).sum();
-        // Every core encoding is farther than the truncation radius: dropped, as the tree does.
         let cutoff = self.radius / h + e.core_radius + 1e-6;
-        if b2 > cutoff * cutoff {
-            return 0.0;
-        }
-        let mut pw = [[0.0f64; MAX_EXPANSION_DEGREE + 1]; K];
+        (b2 <= cutoff * cutoff).then_some((eta, b2))
+    }
+
+    /// The core encodings' kernel sums by the expansion (module docs) at up to `Q` rotated
+    /// queries ([`Kde::rotated`]), one per lane (lanes past `queries.len()` are 0). Each lane's
+    /// arithmetic is that of one query alone, in the same order, whatever `Q`.
+    #[inline(never)]
+    fn expansion_sums<const Q: usize>(
+        &self,
+        e: &Expansion<'_>,
+        queries: &[([f64; K], f64)],
+    ) -> [f64; Q] {
+        let coeffs = &e.storage[K + K * K..];
+        let mut pw = [[[0.0f64; Q]; MAX_EXPANSION_DEGREE + 1]; K];
         let top = e.plan.major_degree.max(e.plan.minor_degree);
-        for d in 0..K {
-            pw[d][0] = 1.0;
-            for j in 1..=top {
-                pw[d][j] = pw[d][j - 1] * eta[d];
+        for (l, (eta, _)) in queries.iter().enumerate() {
+            for d in 0..K {
+                pw[d][0][l] = 1.0;
+                for j in 1..=top {
+                    pw[d][j][l] = pw[d][j - 1][l] * eta[d];
+                }
             }
         }
         let (s, _) = evaluate_terms(0, e.plan.first_degree::<K>(), &e.plan, coeffs, &pw);
-        exp_neg(0.5 * b2) * s
+        let mut out = [0.0; Q];
+        for (l, (_, b2)) in queries.iter().enumerate() {
+            out[l] = exp_neg(0.5 * b2) * s[l];
+        }
+        out
     }
 
     /// How densities are evaluated, chosen by [`Kde::fit`] from the data (module docs).
@@ -609,10 +645,75 @@ impl<'a, const K: usize> Kde<'a, K> {
                 capacity: out.len(),
             });
         }
-        for (z, o) in queries.iter().zip(out.iter_mut()) {
-            *o = self.density(z);
+        let Some(e) = &self.expansion else {
+            for (z, o) in queries.iter().zip(out.iter_mut()) {
+                *o = self.density(z);
+            }
+            return Ok(());
+        };
+        // With an expansion, `QUERY_BATCH` queries at a time share each coefficient's load
+        // and the recursion over multi-indices ([`evaluate_terms`]); every query's arithmetic
+        // is the same, in the same order, as [`Kde::density`]'s: the same bits.
+        let mut pending = [([0.0f64; K], 0.0f64); QUERY_BATCH];
+        let mut lanes = [0usize; QUERY_BATCH];
+        let mut count = 0;
+        let finish = |o: &mut f64, s: f64| {
+            // The truncated series can dip a rounding error below zero; the density cannot.
+            *o = ((*o + s) * self.norm).max(0.0);
+        };
+        for (i, z) in queries.iter().enumerate() {
+            match self.outlier_part(z) {
+                Partial::Done(v) => out[i] = v,
+                Partial::Outliers(q, acc) => {
+                    out[i] = acc;
+                    match self.rotated(e, &q) {
+                        Some(r) => {
+                            pending[count] = r;
+                            lanes[count] = i;
+                            count += 1;
+                        }
+                        None => finish(&mut out[i], 0.0),
+                    }
+                }
+            }
+            if count == QUERY_BATCH || (i + 1 == queries.len() && count > 0) {
+                let sums = self.expansion_sums::<QUERY_BATCH>(e, &pending[..count]);
+                for (&j, &s) in lanes[..count].iter().zip(&sums) {
+                    finish(&mut out[j], s);
+                }
+                count = 0;
+            }
         }
         Ok(())
+    }
+
+    /// [`Kde::density`] up to the expansion's part: the result itself, or the query in `f64`
+    /// with the exact sum over the outliers' tree (the expansion's part still to add).
+    #[inline]
+    fn outlier_part(&self, z: &[f32; K]) -> Partial<K> {
+        let q: [f64; K] = core::array::from_fn(|d| z[d] as f64);
+        if q.iter().any(|v| !v.is_finite()) {
+            return Partial::Done(f64::NAN);
+        }
+        // Farther than the truncation radius from the bounding box: no term survives.
+        let r = self.radius;
+        if (0..K).any(|d| q[d] < self.lo[d] as f64 - r || q[d] > self.hi[d] as f64 + r) {
+            return Partial::Done(0.0);
+        }
+        if let Some(g) = &self.grid
+            && q[0] >= g.lo
+            && q[0] <= g.hi
+        {
+            return Partial::Done(interpolate(g, q[0]) * self.norm);
+        }
+        let mut acc = 0.0;
+        let mut off = [0.0; K];
+        self.sum_ball(0, self.split, 0, &q, &mut off, 0.0, &mut acc);
+        if self.expansion.is_some() {
+            Partial::Outliers(q, acc)
+        } else {
+            Partial::Done(acc * self.norm)
+        }
     }
 
     /// The encoding nearest to `z` (Euclidean), with its squared distance.
@@ -923,23 +1024,15 @@ fn ln_source_error_bound(a: f64, p: usize, ln_fact: f64) -> f64 {
     pf * libm::log(a * b) - ln_fact - 0.5 * (b - a) * (b - a)
 }
 
-/// The largest radius `ρ ∈ [0, 8]` (bandwidths) with `ln_source_error_bound(ρ, p) ≤ ln_allowed`
-/// (the bound increases with `a`, so every source within `ρ` meets it).
-fn radius_for(p: usize, ln_fact: f64, ln_allowed: f64) -> f64 {
-    let (mut lo, mut hi) = (0.0f64, 8.0f64);
-    if ln_source_error_bound(hi, p, ln_fact) <= ln_allowed {
-        return hi;
-    }
-    for _ in 0..60 {
-        let mid = 0.5 * (lo + hi);
-        if ln_source_error_bound(mid, p, ln_fact) <= ln_allowed {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    lo
+/// The planner's histogram bin of a squared group radius `a²` (bandwidths): `⌊a / w⌋`, the
+/// last bin holding everything from `4` bandwidths on.
+#[inline]
+fn radius_bin(a2: f64) -> usize {
+    ((libm::sqrt(a2) / RADIUS_BIN_WIDTH) as usize).min(RADIUS_BINS - 1)
 }
+
+/// [`Plan`]'s core bins when no encoding of the group is in the core.
+const NO_CORE: u8 = u8::MAX;
 
 /// Eigenvectors of the symmetric `a` by cyclic Jacobi rotations: rows of the result, sorted by
 /// decreasing eigenvalue (ties keep axis order), and the eigenvalues in that order.
@@ -1012,9 +1105,10 @@ struct Plan {
     major_axes: usize,
     major_degree: usize,
     minor_degree: usize,
-    /// Core radii of the two groups, in bandwidths.
-    major_radius: f64,
-    minor_radius: f64,
+    /// Core of the two groups: the encodings whose group radius falls in bins up to these
+    /// ([`radius_bin`]; [`NO_CORE`]: none; beyond the last bin: all).
+    major_bins: u8,
+    minor_bins: u8,
 }
 
 impl Plan {
@@ -1072,7 +1166,17 @@ fn group_norms2<const K: usize>(xi: &[f64; K], g: usize) -> (f64, f64) {
 }
 
 /// Encodings added to the coefficients per pass: each coefficient is loaded once per batch.
-const FIT_BATCH: usize = 4;
+const FIT_BATCH: usize = 8;
+
+/// Queries evaluated together by [`Kde::evaluate`] with an expansion: each coefficient is
+/// loaded once per batch.
+const QUERY_BATCH: usize = 4;
+
+/// [`Kde::outlier_part`]: a finished density, or the query and its outliers' kernel sum.
+enum Partial<const K: usize> {
+    Done(f64),
+    Outliers([f64; K], f64),
+}
 
 /// Per-encoding tables `ξ_d^j / j!` of one batch.
 type Tables<const K: usize> = [[[f64; MAX_EXPANSION_DEGREE + 1]; K]; FIT_BATCH];
@@ -1092,10 +1196,22 @@ fn accumulate<const K: usize>(
     count: usize,
 ) -> usize {
     if d == K - 1 {
+        // Each coefficient is loaded and stored once per batch, and receives the batch's
+        // terms in encoding order (the same sums as one encoding at a time).
         let c = &mut coeffs[..=rem];
-        for b in 0..count {
-            for (c, &t) in c.iter_mut().zip(&tab[b][d][..=rem]) {
-                *c += prefix[b] * t;
+        if count == FIT_BATCH {
+            for (i, c) in c.iter_mut().enumerate() {
+                let mut v = *c;
+                for b in 0..FIT_BATCH {
+                    v += prefix[b] * tab[b][d][i];
+                }
+                *c = v;
+            }
+        } else {
+            for b in 0..count {
+                for (c, &t) in c.iter_mut().zip(&tab[b][d][..=rem]) {
+                    *c += prefix[b] * t;
+                }
             }
         }
         return rem + 1;
@@ -1113,41 +1229,50 @@ fn accumulate<const K: usize>(
     used
 }
 
-/// `Σ_α coeffs_α Π_d pw[d][α_d]` from axis `d` on (the order of [`accumulate`]), and the
-/// number of coefficients read.
-fn evaluate_terms<const K: usize>(
+/// `Σ_α coeffs_α Π_d pw[d][α_d][l]` from axis `d` on (the order of [`accumulate`]) for each
+/// of `Q` queries (lanes `l`), and the number of coefficients read. Each lane's sums run in
+/// the same order whatever `Q`, so a batch gives each query the bits it gets alone.
+fn evaluate_terms<const K: usize, const Q: usize>(
     d: usize,
     rem: usize,
     plan: &Plan,
     coeffs: &[f64],
-    pw: &[[f64; MAX_EXPANSION_DEGREE + 1]; K],
-) -> (f64, usize) {
+    pw: &[[[f64; Q]; MAX_EXPANSION_DEGREE + 1]; K],
+) -> ([f64; Q], usize) {
     if d == K - 1 {
-        // Four partial sums in a fixed order: deterministic, and not one long dependency chain.
+        // Four partial sums per lane in a fixed order: deterministic, and not one long
+        // dependency chain.
         let (c, w) = (&coeffs[..=rem], &pw[d][..=rem]);
-        let mut s = [0.0f64; 4];
+        let mut s = [[0.0f64; Q]; 4];
         let mut chunks = c.chunks_exact(4).zip(w.chunks_exact(4));
         for (cc, ww) in &mut chunks {
-            for l in 0..4 {
-                s[l] += cc[l] * ww[l];
+            for p in 0..4 {
+                for l in 0..Q {
+                    s[p][l] += cc[p] * ww[p][l];
+                }
             }
         }
         let tail = c.len() / 4 * 4;
         for i in tail..c.len() {
-            s[0] += c[i] * w[i];
+            for l in 0..Q {
+                s[0][l] += c[i] * w[i][l];
+            }
         }
-        return ((s[0] + s[1]) + (s[2] + s[3]), rem + 1);
+        let out = core::array::from_fn(|l| (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]));
+        return (out, rem + 1);
     }
-    let mut s = 0.0;
+    let mut s = [0.0; Q];
     let mut used = 0;
-    for (j, &w) in pw[d][..=rem].iter().enumerate() {
+    for (j, w) in pw[d][..=rem].iter().enumerate() {
         let next = if d + 1 == K - plan.major_axes {
             plan.major_degree
         } else {
             rem - j
         };
         let (v, u) = evaluate_terms(d + 1, next, plan, &coeffs[used..], pw);
-        s += w * v;
+        for l in 0..Q {
+            s[l] += w[l] * v[l];
+        }
         used += u;
     }
     (s, used)
@@ -1195,17 +1320,16 @@ fn build_expansion<'a, const K: usize>(
         rows[i * K..(i + 1) * K].copy_from_slice(&axes[axis]);
     }
     let inv_h = 1.0 / h;
-    let (rm2, rn2) = (
-        plan.major_radius * plan.major_radius,
-        plan.minor_radius * plan.minor_radius,
-    );
     let offset = |p: &Encoded<K>| {
         let x: [f64; K] = core::array::from_fn(|d| p.z[d] as f64);
         rotate(&x, c, rows, inv_h)
     };
+    // The planner's bins, from the same sums of the same rotated offsets: the core is exactly
+    // the encodings whose truncation error the planner bounded.
+    let in_core = |a2: f64, last: u8| last != NO_CORE && radius_bin(a2) <= last as usize;
     let is_core = |p: &Encoded<K>| {
         let (minor, major) = group_norms2(&offset(p), minor_axes);
-        major <= rm2 && minor <= rn2
+        in_core(major, plan.major_bins) && in_core(minor, plan.minor_bins)
     };
     // Outliers first, core last: a deterministic two-pointer partition.
     let (mut i, mut j) = (0, points.len());
@@ -1564,6 +1688,21 @@ mod tests {
         for i in 0..queries / 4 {
             let e = reference[(i * 7919) % reference.len()].z;
             zs.push(core::array::from_fn(|d| e[d] + 0.01 * normal(&mut rng)));
+        }
+        // The batched evaluation gives every query the bits it gets alone, whatever the path
+        // (grid, tree, expansion, beyond the cutoff, far away, NaN) and the batch's tail.
+        let mut all = zs.clone();
+        all.extend([
+            [f32::NAN; K],
+            [1e3; K],
+            core::array::from_fn(|d| hi[d] + 0.5),
+        ]);
+        let turn = 3 * all.len() / 7;
+        all.rotate_left(turn);
+        let mut batched = vec![0.0; all.len()];
+        kde.evaluate(&all, &mut batched).unwrap();
+        for (z, b) in all.iter().zip(&batched) {
+            assert_eq!(kde.density(z).to_bits(), b.to_bits(), "{z:?}");
         }
         let naive: Vec<f64> = zs.iter().map(|z| naive_density(&reference, z, h)).collect();
         let max = naive.iter().cloned().fold(0.0, f64::max);
