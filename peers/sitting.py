@@ -13,7 +13,7 @@ max over the rounds.
 The driver needs only Python 3's standard library; the peers run under --python (default
 peers/.venv/bin/python, made as peers/README.md says).
 
-    python3 peers/sitting.py                       # 3 rounds of everything (~30-45 min)
+    python3 peers/sitting.py                       # 3 rounds of everything (40 min to 1.5 h)
     python3 peers/sitting.py --quick --only maddpg,rl --python /path/to/venv/bin/python
     python3 peers/sitting.py --out sitting.json    # also write every figure as JSON
 """
