@@ -90,10 +90,10 @@
 //! collapsed regime: a typical candidate sees a quarter of the encodings or more), the tree is
 //! kept. Otherwise, for every split `g`, degrees `D_M, D_m ≤ 40` whose expansion fits the
 //! storage, the outliers are counted from the histograms of `a_M` and `a_m`, and the cost is
-//! `n·(N + k²)` to fit plus, per query, `N + k² + k + 2·24 + n_out·(n_ball/n)·24` (an exact
-//! term costs about 24 coefficient multiply-adds, measured by the bench), with as many queries
+//! `n·(N + k²)` to fit plus, per query, `N + k² + k + 2·64 + n_out·(n_ball/n)·64` (an exact
+//! term costs about 64 coefficient multiply-adds, measured by the bench), with as many queries
 //! as encodings (GENE's `|Z| = 10·T` is of the buffer's order). The cheapest plan is taken if
-//! it is at least 1.5 times cheaper than `n·n_ball·24`, the exact path's. The choice depends
+//! it is at least 1.5 times cheaper than `n·n_ball·64`, the exact path's. The choice depends
 //! on the encodings only, so it is deterministic; without storage (the firmware's `k = 2`
 //! generator, the C sampler for `k ≥ 2`) nothing changes.
 
@@ -953,8 +953,11 @@ const EXPANSION_TOLERANCE: f64 = 5e-7;
 /// Largest degree of either group of the expansion.
 pub const MAX_EXPANSION_DEGREE: usize = 40;
 /// Cost of one exact kernel term (distance, compare, `exp`, tree bookkeeping) in units of one
-/// coefficient multiply-add of the expansion, measured by `cargo bench -p gene-core`.
-const EXACT_TERM_COST: f64 = 24.0;
+/// coefficient multiply-add of the expansion, measured with `perf` on `cargo bench -p gene-core
+/// --bench kde -- collapsed` (2026-12-17): about 30 ns per exact term (libm's `exp` and the tree
+/// walk) against 0.43 ns per coefficient and query in the batched evaluation and 0.33 ns per
+/// coefficient and encoding in the fit. 64 rather than the ratio's 70–90: the fit's share.
+const EXACT_TERM_COST: f64 = 64.0;
 /// The expansion must be estimated this many times cheaper than the exact path to be chosen.
 const EXPANSION_MARGIN: f64 = 1.5;
 /// Probes (Halton points in the box the generator draws candidates from) for the exact path's
