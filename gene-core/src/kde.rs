@@ -612,7 +612,16 @@ impl<'a, const K: usize> Kde<'a, K> {
                 }
             }
         }
-        let (s, _) = evaluate_terms(0, e.plan.first_degree::<K>(), &e.plan, coeffs, &pw);
+        let first = e.plan.first_degree::<K>();
+        #[cfg(all(target_arch = "x86_64", not(miri)))]
+        let (s, _) = if avx2() {
+            // SAFETY: the CPU runs AVX2.
+            unsafe { evaluate_terms_avx2(0, first, &e.plan, coeffs, &pw) }
+        } else {
+            evaluate_terms(0, first, &e.plan, coeffs, &pw)
+        };
+        #[cfg(not(all(target_arch = "x86_64", not(miri))))]
+        let (s, _) = evaluate_terms(0, first, &e.plan, coeffs, &pw);
         let mut out = [0.0; Q];
         for (l, (_, b2)) in queries.iter().enumerate() {
             out[l] = exp_neg(0.5 * b2) * s[l];
@@ -1184,101 +1193,164 @@ enum Partial<const K: usize> {
 /// Per-encoding tables `ξ_d^j / j!` of one batch.
 type Tables<const K: usize> = [[[f64; MAX_EXPANSION_DEGREE + 1]; K]; FIT_BATCH];
 
-/// Add `prefix[b] · Π_d tab[b][d][α_d]` for the batch's first `count` encodings, in order, to
-/// every coefficient `α` (in the expansion's order) from axis `d` on, with `rem` degree left in
-/// `d`'s group; returns the number of coefficients visited. Stored axes run minor group first,
-/// so the innermost loops run over the major group's long degree range. Each coefficient
-/// receives the encodings' terms in their order, as one encoding at a time would add them.
-fn accumulate<const K: usize>(
-    d: usize,
-    rem: usize,
-    plan: &Plan,
-    coeffs: &mut [f64],
-    tab: &Tables<K>,
-    prefix: &[f64; FIT_BATCH],
-    count: usize,
-) -> usize {
-    if d == K - 1 {
-        // Each coefficient is loaded and stored once per batch, and receives the batch's
-        // terms in encoding order (the same sums as one encoding at a time).
-        let c = &mut coeffs[..=rem];
-        if count == FIT_BATCH {
-            for (i, c) in c.iter_mut().enumerate() {
-                let mut v = *c;
-                for b in 0..FIT_BATCH {
-                    v += prefix[b] * tab[b][d][i];
+/// The expansion's two hot loops, [`accumulate`] (fit) and [`evaluate_terms`] (queries),
+/// written once and compiled twice: for the baseline target, and with AVX2 enabled
+/// ([`accumulate_avx2`], [`evaluate_terms_avx2`], taken when [`avx2`] says the CPU has it).
+/// Both copies do the same IEEE multiplies and adds in the same order (Rust never fuses a
+/// multiply and an add into an FMA by itself, and AVX2 does not enable FMA), only in wider
+/// registers: the same bits on every x86-64 CPU.
+macro_rules! expansion_loops {
+    ($acc:ident, $eval:ident $(, #[$attr:meta])*) => {
+    /// Add `prefix[b] · Π_d tab[b][d][α_d]` for the batch's first `count` encodings, in order, to
+    /// every coefficient `α` (in the expansion's order) from axis `d` on, with `rem` degree left in
+    /// `d`'s group; returns the number of coefficients visited. Stored axes run minor group first,
+    /// so the innermost loops run over the major group's long degree range. Each coefficient
+    /// receives the encodings' terms in their order, as one encoding at a time would add them.
+    $(#[$attr])*
+        fn $acc<const K: usize>(
+        d: usize,
+        rem: usize,
+        plan: &Plan,
+        coeffs: &mut [f64],
+        tab: &Tables<K>,
+        prefix: &[f64; FIT_BATCH],
+        count: usize,
+    ) -> usize {
+        if d == K - 1 {
+            // Each coefficient is loaded and stored once per batch, and receives the batch's
+            // terms in encoding order (the same sums as one encoding at a time).
+            let c = &mut coeffs[..=rem];
+            if count == FIT_BATCH {
+                for (i, c) in c.iter_mut().enumerate() {
+                    let mut v = *c;
+                    for b in 0..FIT_BATCH {
+                        v += prefix[b] * tab[b][d][i];
+                    }
+                    *c = v;
                 }
-                *c = v;
-            }
-        } else {
-            for b in 0..count {
-                for (c, &t) in c.iter_mut().zip(&tab[b][d][..=rem]) {
-                    *c += prefix[b] * t;
+            } else {
+                for b in 0..count {
+                    for (c, &t) in c.iter_mut().zip(&tab[b][d][..=rem]) {
+                        *c += prefix[b] * t;
+                    }
                 }
             }
+            return rem + 1;
         }
-        return rem + 1;
+        let mut used = 0;
+        for j in 0..=rem {
+            let next = if d + 1 == K - plan.major_axes {
+                plan.major_degree
+            } else {
+                rem - j
+            };
+            let p: [f64; FIT_BATCH] = core::array::from_fn(|b| prefix[b] * tab[b][d][j]);
+            used += $acc(d + 1, next, plan, &mut coeffs[used..], tab, &p, count);
+        }
+        used
     }
-    let mut used = 0;
-    for j in 0..=rem {
-        let next = if d + 1 == K - plan.major_axes {
-            plan.major_degree
-        } else {
-            rem - j
-        };
-        let p: [f64; FIT_BATCH] = core::array::from_fn(|b| prefix[b] * tab[b][d][j]);
-        used += accumulate(d + 1, next, plan, &mut coeffs[used..], tab, &p, count);
+
+    /// `Σ_α coeffs_α Π_d pw[d][α_d][l]` from axis `d` on (the order of [`accumulate`]) for each
+    /// of `Q` queries (lanes `l`), and the number of coefficients read. Each lane's sums run in
+    /// the same order whatever `Q`, so a batch gives each query the bits it gets alone.
+    $(#[$attr])*
+        fn $eval<const K: usize, const Q: usize>(
+        d: usize,
+        rem: usize,
+        plan: &Plan,
+        coeffs: &[f64],
+        pw: &[[[f64; Q]; MAX_EXPANSION_DEGREE + 1]; K],
+    ) -> ([f64; Q], usize) {
+        if d == K - 1 {
+            // Four partial sums per lane in a fixed order: deterministic, and not one long
+            // dependency chain.
+            let (c, w) = (&coeffs[..=rem], &pw[d][..=rem]);
+            let mut s = [[0.0f64; Q]; 4];
+            let mut chunks = c.chunks_exact(4).zip(w.chunks_exact(4));
+            for (cc, ww) in &mut chunks {
+                for p in 0..4 {
+                    for l in 0..Q {
+                        s[p][l] += cc[p] * ww[p][l];
+                    }
+                }
+            }
+            let tail = c.len() / 4 * 4;
+            for i in tail..c.len() {
+                for l in 0..Q {
+                    s[0][l] += c[i] * w[i][l];
+                }
+            }
+            let out = core::array::from_fn(|l| (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]));
+            return (out, rem + 1);
+        }
+        let mut s = [0.0; Q];
+        let mut used = 0;
+        for (j, w) in pw[d][..=rem].iter().enumerate() {
+            let next = if d + 1 == K - plan.major_axes {
+                plan.major_degree
+            } else {
+                rem - j
+            };
+            let (v, u) = $eval(d + 1, next, plan, &coeffs[used..], pw);
+            for l in 0..Q {
+                s[l] += w[l] * v[l];
+            }
+            used += u;
+        }
+        (s, used)
     }
-    used
+    };
 }
 
-/// `Σ_α coeffs_α Π_d pw[d][α_d][l]` from axis `d` on (the order of [`accumulate`]) for each
-/// of `Q` queries (lanes `l`), and the number of coefficients read. Each lane's sums run in
-/// the same order whatever `Q`, so a batch gives each query the bits it gets alone.
-fn evaluate_terms<const K: usize, const Q: usize>(
-    d: usize,
-    rem: usize,
-    plan: &Plan,
-    coeffs: &[f64],
-    pw: &[[[f64; Q]; MAX_EXPANSION_DEGREE + 1]; K],
-) -> ([f64; Q], usize) {
-    if d == K - 1 {
-        // Four partial sums per lane in a fixed order: deterministic, and not one long
-        // dependency chain.
-        let (c, w) = (&coeffs[..=rem], &pw[d][..=rem]);
-        let mut s = [[0.0f64; Q]; 4];
-        let mut chunks = c.chunks_exact(4).zip(w.chunks_exact(4));
-        for (cc, ww) in &mut chunks {
-            for p in 0..4 {
-                for l in 0..Q {
-                    s[p][l] += cc[p] * ww[p][l];
-                }
-            }
+expansion_loops!(accumulate, evaluate_terms);
+#[cfg(all(target_arch = "x86_64", not(miri)))]
+expansion_loops!(accumulate_avx2, evaluate_terms_avx2, #[target_feature(enable = "avx2")]);
+
+/// Whether the CPU and the OS run AVX2 (CPUID leaves 1 and 7, and XCR0's SSE and AVX state
+/// bits), found once. `false` off x86-64 and under Miri, which run the baseline loops.
+#[cfg(all(target_arch = "x86_64", not(miri)))]
+fn avx2() -> bool {
+    use core::sync::atomic::{AtomicU8, Ordering::Relaxed};
+    // 0: not yet known, 1: no, 2: yes.
+    static KNOWN: AtomicU8 = AtomicU8::new(0);
+    match KNOWN.load(Relaxed) {
+        1 => false,
+        2 => true,
+        _ => {
+            let yes = detect_avx2();
+            KNOWN.store(1 + u8::from(yes), Relaxed);
+            yes
         }
-        let tail = c.len() / 4 * 4;
-        for i in tail..c.len() {
-            for l in 0..Q {
-                s[0][l] += c[i] * w[i][l];
-            }
-        }
-        let out = core::array::from_fn(|l| (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]));
-        return (out, rem + 1);
     }
-    let mut s = [0.0; Q];
-    let mut used = 0;
-    for (j, w) in pw[d][..=rem].iter().enumerate() {
-        let next = if d + 1 == K - plan.major_axes {
-            plan.major_degree
-        } else {
-            rem - j
-        };
-        let (v, u) = evaluate_terms(d + 1, next, plan, &coeffs[used..], pw);
-        for l in 0..Q {
-            s[l] += w[l] * v[l];
-        }
-        used += u;
+}
+
+#[cfg(all(target_arch = "x86_64", not(miri)))]
+fn detect_avx2() -> bool {
+    use core::arch::x86_64::{__cpuid, __cpuid_count};
+    let leaf1 = __cpuid(1);
+    // OSXSAVE (the OS saves extended state, so XGETBV runs) and AVX.
+    if leaf1.ecx & (1 << 27) == 0 || leaf1.ecx & (1 << 28) == 0 {
+        return false;
     }
-    (s, used)
+    // SAFETY: OSXSAVE is set, so the CPU has XSAVE and XGETBV.
+    let xcr0 = unsafe { xcr0() };
+    xcr0 & 0b110 == 0b110 && __cpuid(0).eax >= 7 && __cpuid_count(7, 0).ebx & (1 << 5) != 0
+}
+
+/// XCR0, the OS-enabled state components.
+///
+/// # Safety
+/// The CPU must have XSAVE (CPUID.1:ECX.OSXSAVE set).
+#[cfg(all(target_arch = "x86_64", not(miri)))]
+#[target_feature(enable = "xsave")]
+unsafe fn xcr0() -> u64 {
+    // SAFETY: XGETBV with ECX = 0 reads XCR0, which exists wherever XSAVE does.
+    unsafe { core::arch::x86_64::_xgetbv(0) }
+}
+
+#[cfg(not(all(target_arch = "x86_64", not(miri))))]
+fn avx2() -> bool {
+    false
 }
 
 /// The `i`-th point of the Halton sequence in `[0, 1)^K` (bases 2, 3, 5, …, 19).
@@ -1365,6 +1437,12 @@ fn build_expansion<'a, const K: usize>(
             prefix[b] = exp_neg(0.5 * a2);
         }
         let first = plan.first_degree::<K>();
+        #[cfg(all(target_arch = "x86_64", not(miri)))]
+        if avx2() {
+            // SAFETY: the CPU runs AVX2.
+            unsafe { accumulate_avx2(0, first, plan, coeffs, &tab, &prefix, batch.len()) };
+            continue;
+        }
         accumulate(0, first, plan, coeffs, &tab, &prefix, batch.len());
     }
     let storage: &'a [f64] = storage;
