@@ -51,12 +51,33 @@ fn fill<const S: usize>(gene: &mut Gene, n: usize, seed: u64) {
     }
 }
 
+/// The process's CPU time in ms (`CLOCK_PROCESS_CPUTIME_ID`): unlike the wall clock, it does not
+/// count the time other jobs on a loaded machine take from this (single-threaded) refit.
+#[cfg(unix)]
+fn cpu_ms() -> f64 {
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `t` is a valid `timespec` to write.
+    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut t) };
+    t.tv_sec as f64 * 1e3 + t.tv_nsec as f64 * 1e-6
+}
+
+#[cfg(not(unix))]
+fn cpu_ms() -> f64 {
+    f64::NAN
+}
+
 fn case<const S: usize, const K: usize>(name: &str, n: usize, vae: VaeConfig, pytorch_ms: f64) {
     let mut best: Option<(f64, String)> = None;
     for rep in 0..3 {
+        // Filling the buffers is in the CPU time too; the refit is most of it.
+        let cpu0 = cpu_ms();
         let ([train, encode, kde, score, sample, total], r) = one_refit::<S, K>(n, vae, rep);
+        let cpu = cpu_ms() - cpu0;
         let line = format!(
-            "{{\"case\":\"{name}\",\"states\":{n},\"state_dim\":{S},\"k\":{K},\"candidates\":10000,\"T\":200,\"batch\":{},\"kl_weight\":{},\"total_ms\":{total:.1},\"train_ms\":{train:.1},\"encode_ms\":{encode:.2},\"kde_ms\":{kde:.2},\"score_ms\":{score:.2},\"sample_decode_ms\":{sample:.2},\"recon_mse\":{:.4},\"spread_bandwidths\":{:.1},\"pytorch_scipy_ms\":{pytorch_ms},\"speedup\":{:.1}}}",
+            "{{\"case\":\"{name}\",\"states\":{n},\"state_dim\":{S},\"k\":{K},\"candidates\":10000,\"T\":200,\"batch\":{},\"kl_weight\":{},\"total_ms\":{total:.1},\"cpu_ms_with_fill\":{cpu:.1},\"train_ms\":{train:.1},\"encode_ms\":{encode:.2},\"kde_ms\":{kde:.2},\"score_ms\":{score:.2},\"sample_decode_ms\":{sample:.2},\"recon_mse\":{:.4},\"spread_bandwidths\":{:.1},\"pytorch_scipy_ms\":{pytorch_ms},\"speedup\":{:.1}}}",
             vae.batch_size,
             vae.kl_weight,
             r.reconstruction_mse,
