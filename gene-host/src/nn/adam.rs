@@ -46,13 +46,32 @@ impl AdamConfig {
 /// `m ← β1 m + (1 − β1) g`, `v ← β2 v + (1 − β2) g²`,
 /// `θ ← θ − (α / (1 − β1ᵗ)) · m / (√v / √(1 − β2ᵗ) + ε)` (PyTorch's form), with moments
 /// below 1e-30 in magnitude flushed to zero (they would otherwise go subnormal).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, PartialEq)]
 pub struct Adam<T> {
     /// Hyperparameters; the learning rate may be changed between steps (schedules).
     pub config: AdamConfig,
     m: Vec<T>,
     v: Vec<T>,
     steps: u64,
+}
+
+impl<T: Clone> Clone for Adam<T> {
+    fn clone(&self) -> Self {
+        Self {
+            config: self.config,
+            m: self.m.clone(),
+            v: self.v.clone(),
+            steps: self.steps,
+        }
+    }
+
+    /// Reuses `self`'s moment buffers (a backup taken every update does not allocate).
+    fn clone_from(&mut self, source: &Self) {
+        self.config = source.config;
+        self.m.clone_from(&source.m);
+        self.v.clone_from(&source.v);
+        self.steps = source.steps;
+    }
 }
 
 impl<T: Real> Adam<T> {

@@ -13,14 +13,14 @@
 //! live in a [`Workspace`] that grows to the largest batch seen and is then reused without
 //! allocating.
 
-use std::any::Any;
+use std::any::{Any, TypeId};
 
 use nalgebra::{DMatrixView, DMatrixViewMut, Dyn, Matrix, MatrixView, Storage};
 use rand_core::RngCore;
 
 pub use gene_core::Activation;
 
-use super::{NnError, Real};
+use super::{NnError, Real, small_gemm};
 
 /// A matrix view with run-time row and column strides (used for row-major weights and
 /// transposed activations).
@@ -449,6 +449,32 @@ fn weight_grad<T: Real>(
     }
 }
 
+/// The row-major `fan_out × fan_in` weights `w` written column-major into `wt` (`wt[i·fan_out +
+/// o] = w[o·fan_in + i]`): each input's weights contiguous.
+fn transpose_into<T: Real>(w: &[T], wt: &mut [T], fan_in: usize, fan_out: usize) {
+    for o in 0..fan_out {
+        for i in 0..fan_in {
+            wt[i * fan_out + o] = w[o * fan_in + i];
+        }
+    }
+}
+
+/// `s` as `f32`s, when `T` is `f32` (the [`small_gemm`] kernel's type).
+fn as_f32<T: Real>(s: &[T]) -> Option<&[f32]> {
+    (TypeId::of::<T>() == TypeId::of::<f32>()).then(|| {
+        // SAFETY: `T` is `f32` (same type id): same layout, same length.
+        unsafe { std::slice::from_raw_parts(s.as_ptr().cast::<f32>(), s.len()) }
+    })
+}
+
+/// [`as_f32`] for a mutable slice.
+fn as_f32_mut<T: Real>(s: &mut [T]) -> Option<&mut [f32]> {
+    (TypeId::of::<T>() == TypeId::of::<f32>()).then(|| {
+        // SAFETY: as in `as_f32`; the borrow of `s` is handed on.
+        unsafe { std::slice::from_raw_parts_mut(s.as_mut_ptr().cast::<f32>(), s.len()) }
+    })
+}
+
 /// `∂L/∂X = Wᵀ·Δ` for a layer with few inputs: each entry is a dot product of a column of `W`
 /// (copied contiguous into `scratch`) with a column of `Δ`.
 fn input_grad_narrow_in<T: Real>(
@@ -460,11 +486,7 @@ fn input_grad_narrow_in<T: Real>(
     fan_out: usize,
 ) {
     let wt = &mut scratch[..fan_in * fan_out];
-    for o in 0..fan_out {
-        for i in 0..fan_in {
-            wt[i * fan_out + o] = w[o * fan_in + i];
-        }
-    }
+    transpose_into(w, wt, fan_in, fan_out);
     for (dcol, xcol) in delta.chunks_exact(fan_out).zip(dx.chunks_exact_mut(fan_in)) {
         for (g, wrow) in xcol.iter_mut().zip(wt.chunks_exact(fan_out)) {
             *g = dot(wrow, dcol);
@@ -695,10 +717,27 @@ impl<T: Real> Mlp<T> {
         ws: &'w mut Workspace<T>,
     ) -> Result<DMatrixView<'w, T>, NnError> {
         check_batch("input rows", x, self.input_dim())?;
-        let n = x.ncols();
+        let (fan_in, n) = (self.input_dim(), x.ncols());
+        self.forward_with(n, ws, |input| {
+            DMatrixViewMut::from_slice(input, fan_in, n).copy_from(x);
+        })
+    }
+
+    /// [`Mlp::forward`] on a batch of `n` samples that `fill` writes straight into the
+    /// workspace's input buffer (`in × n`, column-major), so that a caller that builds its
+    /// input saves a copy of it.
+    /// Errors: [`NnError::EmptyBatch`] for `n = 0`.
+    pub fn forward_with<'w>(
+        &self,
+        n: usize,
+        ws: &'w mut Workspace<T>,
+        fill: impl FnOnce(&mut [T]),
+    ) -> Result<DMatrixView<'w, T>, NnError> {
+        if n == 0 {
+            return Err(NnError::EmptyBatch);
+        }
         ws.prepare(&self.sizes, n);
-        DMatrixViewMut::from_slice(&mut ws.input[..self.sizes[0] * n], self.sizes[0], n)
-            .copy_from(x);
+        fill(&mut ws.input[..self.sizes[0] * n]);
         for l in 0..self.num_layers() {
             let (fan_in, fan_out) = (self.sizes[l], self.sizes[l + 1]);
             let (done, rest) = ws.outputs.split_at_mut(l);
@@ -708,9 +747,27 @@ impl<T: Real> Mlp<T> {
                 &done[l - 1][..fan_in * n]
             };
             let out = &mut rest[0][..fan_out * n];
+            let w = &self.params[self.offsets[l]..self.offsets[l] + fan_in * fan_out];
+            let (act, bias) = (self.activations[l], self.bias(l));
             if fan_out <= NARROW {
-                let w = &self.params[self.offsets[l]..self.offsets[l] + fan_in * fan_out];
                 forward_narrow(w, a_in, out, fan_in, fan_out);
+                add_bias_and_activate(act, out, bias);
+            } else if let (true, Some(x), Some(b), Some(z)) = (
+                small_gemm::applies(fan_out, fan_in),
+                as_f32(a_in),
+                as_f32(bias),
+                as_f32_mut(out),
+            ) {
+                // `W` column-major in the scratch, then one pass with bias and ReLU fused.
+                grow(&mut ws.scratch, fan_in * fan_out);
+                let wt = &mut ws.scratch[..fan_in * fan_out];
+                transpose_into(w, wt, fan_in, fan_out);
+                let fused = matches!(act, Activation::Identity | Activation::Relu);
+                let wt = as_f32(wt).unwrap_or(&[]);
+                small_gemm::product(wt, x, z, (fan_out, fan_in, n), fused.then_some((b, act)));
+                if !fused {
+                    add_bias_and_activate(act, out, bias);
+                }
             } else {
                 gemm(
                     &mut col_major_mut(out, fan_out, n),
@@ -719,8 +776,8 @@ impl<T: Real> Mlp<T> {
                     col_major(a_in, fan_in, n),
                     T::zero(),
                 );
+                add_bias_and_activate(act, out, bias);
             }
-            add_bias_and_activate(self.activations[l], out, self.bias(l));
         }
         let out = self.output_dim();
         Ok(DMatrixView::from_slice(
@@ -767,7 +824,7 @@ impl<T: Real> Mlp<T> {
         d_output: &Matrix<T, Dyn, Dyn, S>,
         grad: &mut [T],
     ) -> Result<(), NnError> {
-        self.backward_impl(ws, d_output, grad, false, true)
+        self.backward_impl(ws, d_output, grad, None, true)
             .map(|_| ())
     }
 
@@ -778,8 +835,8 @@ impl<T: Real> Mlp<T> {
         d_output: &Matrix<T, Dyn, Dyn, S>,
         grad: &mut [T],
     ) -> Result<DMatrixView<'w, T>, NnError> {
-        let buf = self.backward_impl(ws, d_output, grad, true, true)?;
-        Ok(self.input_grad_view(ws, buf))
+        let buf = self.backward_impl(ws, d_output, grad, Some(0..self.input_dim()), true)?;
+        Ok(self.input_grad_view(ws, buf, self.input_dim()))
     }
 
     /// `∂L/∂X` (`in × n`) alone: [`Mlp::backward_with_input_grad`] without the weight
@@ -792,23 +849,51 @@ impl<T: Real> Mlp<T> {
         d_output: &Matrix<T, Dyn, Dyn, S>,
         grad: &mut [T],
     ) -> Result<DMatrixView<'w, T>, NnError> {
-        let buf = self.backward_impl(ws, d_output, grad, true, false)?;
-        Ok(self.input_grad_view(ws, buf))
+        let buf = self.backward_impl(ws, d_output, grad, Some(0..self.input_dim()), false)?;
+        Ok(self.input_grad_view(ws, buf, self.input_dim()))
     }
 
-    fn input_grad_view<'w>(&self, ws: &'w Workspace<T>, buf: usize) -> DMatrixView<'w, T> {
-        let (fan_in, n) = (self.input_dim(), ws.batch);
-        DMatrixView::from_slice(&ws.delta[buf][..fan_in * n], fan_in, n)
+    /// The input rows `rows` of [`Mlp::input_grad`] (`rows.len() × n`), bit-identical to them;
+    /// the first layer computes only those rows (MADDPG's actor step needs `∂Q/∂a_i`, 2 of the
+    /// critic's 48 inputs). Errors: as [`Mlp::input_grad`], and
+    /// [`NnError::DimensionMismatch`] for an empty range or one past the input.
+    pub fn input_grad_rows<'w, S: Storage<T, Dyn, Dyn>>(
+        &self,
+        ws: &'w mut Workspace<T>,
+        d_output: &Matrix<T, Dyn, Dyn, S>,
+        rows: std::ops::Range<usize>,
+        grad: &mut [T],
+    ) -> Result<DMatrixView<'w, T>, NnError> {
+        if rows.is_empty() || rows.end > self.input_dim() {
+            return Err(NnError::DimensionMismatch {
+                what: "end of the input-gradient rows (non-empty, within the input)",
+                expected: self.input_dim(),
+                got: rows.end,
+            });
+        }
+        let len = rows.len();
+        let buf = self.backward_impl(ws, d_output, grad, Some(rows), false)?;
+        Ok(self.input_grad_view(ws, buf, len))
     }
 
-    /// Returns the delta buffer that holds `∂L/∂X` when `want_input` is set; skips the weight
-    /// gradients unless `want_weights`.
+    fn input_grad_view<'w>(
+        &self,
+        ws: &'w Workspace<T>,
+        buf: usize,
+        rows: usize,
+    ) -> DMatrixView<'w, T> {
+        let n = ws.batch;
+        DMatrixView::from_slice(&ws.delta[buf][..rows * n], rows, n)
+    }
+
+    /// Returns the delta buffer that holds the `input_rows` of `∂L/∂X` (`len × n`, contiguous)
+    /// when they are given; skips the weight gradients unless `want_weights`.
     fn backward_impl<S: Storage<T, Dyn, Dyn>>(
         &self,
         ws: &mut Workspace<T>,
         d_output: &Matrix<T, Dyn, Dyn, S>,
         grad: &mut [T],
-        want_input: bool,
+        input_rows: Option<std::ops::Range<usize>>,
         want_weights: bool,
     ) -> Result<usize, NnError> {
         self.check_cache(ws, d_output, grad)?;
@@ -838,18 +923,52 @@ impl<T: Real> Mlp<T> {
             if want_weights {
                 weight_grad(&mut ws.scratch, delta, a_in, gw, fan_in, fan_out, n);
             }
-            if l > 0 || want_input {
+            // Rows of ∂L/∂X wanted from this layer: all of them below the first layer.
+            let rows = if l > 0 {
+                Some(0..fan_in)
+            } else {
+                input_rows.clone()
+            };
+            if let Some(rows) = rows {
                 // ∂L/∂X = Wᵀ·Δ; the row-major `out × in` weights are a column-major `in × out`.
                 let w = &self.params[self.offsets[l]..self.offsets[l] + fan_in * fan_out];
-                let dx = &mut next[..fan_in * n];
+                let len = rows.len();
                 if fan_in <= NARROW {
+                    let dx = &mut next[..fan_in * n];
                     grow(&mut ws.scratch, fan_in * fan_out);
                     input_grad_narrow_in(w, delta, dx, &mut ws.scratch, fan_in, fan_out);
+                    if len < fan_in {
+                        // Keep the wanted rows, packed; each lands at or before where it was.
+                        for j in 0..n {
+                            for r in 0..len {
+                                dx[j * len + r] = dx[j * fan_in + rows.start + r];
+                            }
+                        }
+                    }
+                } else if let (true, true, Some(wt), Some(d), Some(dx)) = (
+                    len == fan_in,
+                    small_gemm::applies(fan_in, fan_out),
+                    as_f32(w),
+                    as_f32(delta),
+                    as_f32_mut(&mut next[..fan_in * n]),
+                ) {
+                    // The row-major `W` is `Wᵀ` column-major already.
+                    small_gemm::product(wt, d, dx, (fan_in, fan_out, n), None);
                 } else {
+                    // Rows `rows` of `Wᵀ` alone: each entry is the same gemm sum as in the full
+                    // product (matrixmultiply adds along `k` alike for every row), so the bits
+                    // match.
+                    let wt = Mat {
+                        data: &w[rows.start..],
+                        rows: len,
+                        cols: fan_out,
+                        rs: 1,
+                        cs: fan_in,
+                    };
                     gemm(
-                        &mut col_major_mut(dx, fan_in, n),
+                        &mut col_major_mut(&mut next[..len * n], len, n),
                         T::one(),
-                        col_major(w, fan_in, fan_out),
+                        wt,
                         col_major(delta, fan_out, n),
                         T::zero(),
                     );
@@ -994,6 +1113,47 @@ mod tests {
                 .clone_owned();
             let bits = |m: &DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&full), bits(&alone), "{:?}", net.sizes());
+            let d = net.input_dim();
+            for rows in [0..1, d - 1..d, d / 2..d, 0..d] {
+                let part = net
+                    .input_grad_rows(&mut ws, &c, rows.clone(), &mut grad)
+                    .unwrap()
+                    .clone_owned();
+                let want = full.rows(rows.start, rows.len()).clone_owned();
+                assert_eq!(bits(&want), bits(&part), "{:?} {rows:?}", net.sizes());
+            }
+            assert!(net.input_grad_rows(&mut ws, &c, 0..0, &mut grad).is_err());
+            assert!(
+                net.input_grad_rows(&mut ws, &c, 0..d + 1, &mut grad)
+                    .is_err()
+            );
+        }
+    }
+
+    /// MADDPG's case in `f32`, through sgemm: rows of a 48-input critic's input gradient.
+    #[test]
+    fn input_grad_rows_of_a_wide_f32_net_are_bit_identical_to_the_full_one() {
+        let mut rng = Pcg64Mcg::new(12);
+        let acts = [Activation::Relu, Activation::Relu, Activation::Identity];
+        let net = Mlp::<f32>::new(&[48, 64, 64, 1], &acts, Init::Xavier, &mut rng).unwrap();
+        let n = 300;
+        let x = random_matrix(48, n, &mut rng).map(|v| v as f32);
+        let c = random_matrix(1, n, &mut rng).map(|v| v as f32);
+        let mut ws = Workspace::new();
+        net.forward(&x, &mut ws).unwrap();
+        let mut grad = vec![0.0f32; net.num_params()];
+        let full = net
+            .input_grad(&mut ws, &c, &mut grad)
+            .unwrap()
+            .clone_owned();
+        let bits = |m: &DMatrix<f32>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        for rows in [42..44, 46..48, 0..2, 5..29] {
+            let part = net
+                .input_grad_rows(&mut ws, &c, rows.clone(), &mut grad)
+                .unwrap()
+                .clone_owned();
+            let want = full.rows(rows.start, rows.len()).clone_owned();
+            assert_eq!(bits(&want), bits(&part), "{rows:?}");
         }
     }
 

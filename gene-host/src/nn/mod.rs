@@ -6,6 +6,7 @@
 
 pub mod adam;
 pub mod mlp;
+mod small_gemm;
 
 use gene_core::rng::unit_f64;
 use rand_core::RngCore;

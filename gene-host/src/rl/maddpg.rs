@@ -21,7 +21,7 @@
 //!    other agents' actions from the batch, the critic just updated (as MPE). `u_i` is the
 //!    actor's pre-tanh output and `c` = 1e-3 MPE's regulariser on the policy's flat output
 //!    (`p_reg`), which keeps tanh out of saturation. `∂Q/∂a_i` comes from the critic's
-//!    [`Mlp::input_grad`] (the input gradient alone, no weight gradients).
+//!    [`Mlp::input_grad_rows`] (those rows of the input gradient alone, no weight gradients).
 //! 4. Gradients are clipped to norm 0.5 per parameter tensor (each weight matrix and each
 //!    bias on its own: MPE's `minimize_and_clip` is `tf.clip_by_norm` per variable), Adam.
 //! 5. After every agent has stepped, all targets move: `θ' ← τ θ + (1 − τ) θ'`, τ = 0.01.
@@ -29,6 +29,9 @@
 //! Every random draw (initialisation, exploration noise, batch indices) comes from the RNG
 //! passed in; an update uses none, so agents may update on several threads
 //! ([`MaddpgConfig::threads`]) with bit-identical results.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Condvar, Mutex};
 
 use nalgebra::DMatrix;
 use rand_core::RngCore;
@@ -215,13 +218,22 @@ struct AgentNets {
     critic_grad: Vec<f32>,
     /// Scratch for the critic backward of the actor loss (only `∂Q/∂a` is used).
     critic_scratch_grad: Vec<f32>,
-    /// The critic input with this agent's action replaced by `μ_i(o_i)`.
-    policy_in: DMatrix<f32>,
+    /// `tanh(μ_i(o_i))`, `action_dim × B`: the action the critic's input takes in the actor
+    /// step (written straight into the critic's workspace) and the tanh of the chain rule.
+    policy_action: Vec<f32>,
     /// This agent's observations, `obs_dim × B`.
     own_obs: DMatrix<f32>,
     /// `∂L/∂Q` or `∂L/∂u`, reused.
     d_q: DMatrix<f32>,
     d_u: DMatrix<f32>,
+    /// The critic's TD targets `y`, reused.
+    y: Vec<f32>,
+    /// Parameters and optimiser state before this update's steps, put back when a step fails
+    /// (buffers reused across updates: no allocation once warm).
+    backup_actor: Vec<f32>,
+    backup_critic: Vec<f32>,
+    backup_actor_opt: Adam<f32>,
+    backup_critic_opt: Adam<f32>,
 }
 
 /// What one agent's gradient steps measured.
@@ -274,17 +286,24 @@ impl AgentNets {
                 },
             )
         };
+        let actor_opt = adam(config.actor_lr, actor.num_params())?;
+        let critic_opt = adam(config.critic_lr, critic.num_params())?;
         Ok(Self {
             target_actor: actor.clone(),
             target_critic: critic.clone(),
-            actor_opt: adam(config.actor_lr, actor.num_params())?,
-            critic_opt: adam(config.critic_lr, critic.num_params())?,
+            backup_actor: actor.params().to_vec(),
+            backup_critic: critic.params().to_vec(),
+            backup_actor_opt: actor_opt.clone(),
+            backup_critic_opt: critic_opt.clone(),
+            actor_opt,
+            critic_opt,
+            y: Vec::new(),
             actor_ws: Workspace::new(),
             critic_ws: Workspace::new(),
             actor_grad: vec![0.0; actor.num_params()],
             critic_grad: vec![0.0; critic.num_params()],
             critic_scratch_grad: vec![0.0; critic.num_params()],
-            policy_in: DMatrix::zeros(0, 0),
+            policy_action: Vec::new(),
             own_obs: DMatrix::zeros(0, 0),
             d_q: DMatrix::zeros(0, 0),
             d_u: DMatrix::zeros(0, 0),
@@ -293,16 +312,53 @@ impl AgentNets {
         })
     }
 
-    /// Critic step, then actor step, for agent `i` (steps 2–4 of the module docs).
+    /// Critic step, then actor step, for agent `i` (steps 2–4 of the module docs); on an
+    /// error the agent's networks and optimisers are as before.
     fn gradient_steps(&mut self, i: usize, s: &Shared<'_>) -> Result<AgentStats, RlError> {
+        let stats = self.critic_job(i, s)?;
+        self.actor_job(i, s, stats)
+    }
+
+    /// The first half of [`AgentNets::gradient_steps`]: backs up the parameters and optimiser
+    /// moments (the workspaces are scratch), then the critic step, undone on an error.
+    fn critic_job(&mut self, i: usize, s: &Shared<'_>) -> Result<AgentStats, RlError> {
+        self.backup_actor.copy_from_slice(self.actor.params());
+        self.backup_critic.copy_from_slice(self.critic.params());
+        self.backup_actor_opt.clone_from(&self.actor_opt);
+        self.backup_critic_opt.clone_from(&self.critic_opt);
         let mut stats = AgentStats::default();
-        self.critic_step(i, s, &mut stats)?;
-        self.actor_step(i, s, &mut stats)?;
-        let finite = |net: &Mlp<f32>| net.params().iter().all(|p| p.is_finite());
-        if !(finite(&self.actor) && finite(&self.critic)) {
-            return Err(RlError::Diverged("non-finite actor or critic parameters"));
-        }
+        self.critic_step(i, s, &mut stats)
+            .inspect_err(|_| self.restore())?;
         Ok(stats)
+    }
+
+    /// The second half: the actor step on the critic just updated, then the finiteness check
+    /// of both networks; both are put back on an error.
+    fn actor_job(
+        &mut self,
+        i: usize,
+        s: &Shared<'_>,
+        mut stats: AgentStats,
+    ) -> Result<AgentStats, RlError> {
+        let stepped = self.actor_step(i, s, &mut stats).and_then(|()| {
+            let finite = |net: &Mlp<f32>| net.params().iter().all(|p| p.is_finite());
+            if finite(&self.actor) && finite(&self.critic) {
+                Ok(stats)
+            } else {
+                Err(RlError::Diverged("non-finite actor or critic parameters"))
+            }
+        });
+        stepped.inspect_err(|_| self.restore())
+    }
+
+    /// Puts back what [`AgentNets::critic_job`] backed up.
+    fn restore(&mut self) {
+        self.actor.params_mut().copy_from_slice(&self.backup_actor);
+        self.critic
+            .params_mut()
+            .copy_from_slice(&self.backup_critic);
+        self.actor_opt.clone_from(&self.backup_actor_opt);
+        self.critic_opt.clone_from(&self.backup_critic_opt);
     }
 
     /// Step 2 (and 4 for the critic): one Adam step on the TD error of Q_i.
@@ -319,14 +375,17 @@ impl AgentNets {
 
         // Critic: y = r_i + γ (1 − terminated) Q'_i(x', a').
         let gamma = c.gamma as f32;
-        let mut y: Vec<f32> = {
+        let y = &mut self.y;
+        {
             let next_q = self.target_critic.forward(s.next_in, &mut self.critic_ws)?;
-            next_q
-                .iter()
-                .zip(&s.batch.not_terminated)
-                .map(|(q, m)| gamma * m * q)
-                .collect()
-        };
+            y.clear();
+            y.extend(
+                next_q
+                    .iter()
+                    .zip(&s.batch.not_terminated)
+                    .map(|(q, m)| gamma * m * q),
+            );
+        }
         for (yj, r) in y.iter_mut().zip(s.batch.rewards.row(i).iter()) {
             *yj += r;
         }
@@ -334,7 +393,7 @@ impl AgentNets {
         {
             let q = self.critic.forward(s.current_in, &mut self.critic_ws)?;
             let mut loss = 0.0f64;
-            for ((d, &q), &y) in self.d_q.iter_mut().zip(q.iter()).zip(&y) {
+            for ((d, &q), &y) in self.d_q.iter_mut().zip(q.iter()).zip(y.iter()) {
                 let e = q - y;
                 loss += f64::from(e * e);
                 *d = 2.0 * e * inv_b;
@@ -374,48 +433,48 @@ impl AgentNets {
         {
             dst.copy_from_slice(&src[i * od..(i + 1) * od]);
         }
-        self.policy_in.clone_from(s.current_in);
         resize(&mut self.d_u, ad, b);
         {
             self.actor.forward(&self.own_obs, &mut self.actor_ws)?;
             let u = self.actor_ws.output_slice().unwrap_or(&[]);
-            let rows = self.policy_in.nrows();
-            for (j, ucol) in u.chunks_exact(ad).enumerate() {
-                let col = &mut self.policy_in.as_mut_slice()[j * rows..(j + 1) * rows];
-                for (a, &u) in col[action_row..action_row + ad].iter_mut().zip(ucol) {
-                    *a = u.tanh();
-                }
-            }
+            self.policy_action.clear();
+            self.policy_action.extend(u.iter().map(|u| u.tanh()));
         }
         self.d_q.fill(-inv_b);
         {
-            let q = self.critic.forward(&self.policy_in, &mut self.critic_ws)?;
+            // The critic's input: the batch's `[x; a]` with a_i = tanh(u), written in place.
+            let (current, action) = (s.current_in, &self.policy_action);
+            let rows = current.nrows();
+            let q = self.critic.forward_with(b, &mut self.critic_ws, |input| {
+                input.copy_from_slice(current.as_slice());
+                for (col, a) in input.chunks_exact_mut(rows).zip(action.chunks_exact(ad)) {
+                    col[action_row..action_row + ad].copy_from_slice(a);
+                }
+            })?;
             stats.q_mean = q.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
         }
         let reg = c.action_reg as f32;
         let reg_scale = 2.0 * reg / (b * ad) as f32;
         let mut reg_loss = 0.0f64;
         {
-            let dx = self.critic.input_grad(
+            // ∂Q/∂a_i alone: the critic's first layer computes only those rows.
+            let dq_da = self.critic.input_grad_rows(
                 &mut self.critic_ws,
                 &self.d_q,
+                action_row..action_row + ad,
                 &mut self.critic_scratch_grad,
             )?;
             let u = self.actor_ws.output_slice().unwrap_or(&[]);
-            for (j, (du, ucol)) in self
+            for (((d, &g), &u), &a) in self
                 .d_u
                 .as_mut_slice()
-                .chunks_exact_mut(ad)
-                .zip(u.chunks_exact(ad))
-                .enumerate()
+                .iter_mut()
+                .zip(dq_da.iter())
+                .zip(u)
+                .zip(&self.policy_action)
             {
-                let dq_da = dx.column(j);
-                let dq_da = dq_da.rows(action_row, ad);
-                for ((d, &g), &u) in du.iter_mut().zip(dq_da.iter()).zip(ucol) {
-                    let a = u.tanh();
-                    *d = g * (1.0 - a * a) + reg_scale * u;
-                    reg_loss += f64::from(u * u);
-                }
+                *d = g * (1.0 - a * a) + reg_scale * u;
+                reg_loss += f64::from(u * u);
             }
         }
         stats.actor_loss = -stats.q_mean + f64::from(reg) * reg_loss / (b * ad) as f64;
@@ -437,6 +496,99 @@ impl AgentNets {
             tau,
         )?)
     }
+}
+
+/// One agent's place in [`step_on_threads`].
+struct Slot<'a> {
+    agent: &'a mut AgentNets,
+    /// The critic job has run: `stats` holds its figures, or `result` its error.
+    critic_done: bool,
+    stats: AgentStats,
+    /// The agent's outcome, once known.
+    result: Option<Result<AgentStats, RlError>>,
+}
+
+/// Wakes the actor job waiting on an agent's critic job when the critic job ends, even by a
+/// panic (the waiter then finds the lock poisoned instead of waiting forever).
+struct NotifyOnDrop<'a>(&'a Condvar);
+
+impl Drop for NotifyOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.notify_all();
+    }
+}
+
+/// [`AgentNets::gradient_steps`] of every agent on `workers` threads (this one and
+/// `workers − 1` more), as `2N` jobs: the critic steps of agents `0..N`, then their actor
+/// steps, each actor step after its agent's critic step. Threads claim jobs in that order, so
+/// two threads stay busy for three agents (the two steps cost about the same: critic 0, 2 and
+/// actor 1 on one, critic 1, actor 0 and 2 on the other) where one job per agent left one
+/// thread idle half the time. Agents share nothing mutable, so which thread runs a job
+/// changes no bit.
+fn step_on_threads(
+    agents: &mut [AgentNets],
+    shared: &Shared<'_>,
+    workers: usize,
+) -> Vec<Result<AgentStats, RlError>> {
+    let n = agents.len();
+    let slots: Vec<(Mutex<Slot<'_>>, Condvar)> = agents
+        .iter_mut()
+        .map(|agent| {
+            let slot = Slot {
+                agent,
+                critic_done: false,
+                stats: AgentStats::default(),
+                result: None,
+            };
+            (Mutex::new(slot), Condvar::new())
+        })
+        .collect();
+    let next = AtomicUsize::new(0);
+    let work = || {
+        loop {
+            let job = next.fetch_add(1, Ordering::Relaxed);
+            if job >= 2 * n {
+                return;
+            }
+            let i = job % n;
+            let (lock, ready) = &slots[i];
+            // A poisoned lock means another job panicked; the scope reports it.
+            let Ok(mut slot) = lock.lock() else { return };
+            if job < n {
+                let _wake = NotifyOnDrop(ready);
+                match slot.agent.critic_job(i, shared) {
+                    Ok(stats) => slot.stats = stats,
+                    Err(e) => slot.result = Some(Err(e)),
+                }
+                slot.critic_done = true;
+            } else {
+                let Ok(mut slot) = ready.wait_while(slot, |s| !s.critic_done) else {
+                    return;
+                };
+                if slot.result.is_none() {
+                    let stats = slot.stats;
+                    slot.result = Some(slot.agent.actor_job(i, shared, stats));
+                }
+            }
+        }
+    };
+    let panicked = std::thread::scope(|scope| {
+        let handles: Vec<_> = (1..workers).map(|_| scope.spawn(work)).collect();
+        work();
+        handles
+            .into_iter()
+            .map(|h| h.join().is_err())
+            .fold(false, |a, b| a | b)
+    });
+    slots
+        .into_iter()
+        .map(
+            |(lock, _)| match lock.into_inner().ok().and_then(|s| s.result) {
+                Some(r) if !panicked => r,
+                _ => Err(RlError::Diverged("an update thread panicked")),
+            },
+        )
+        .collect()
 }
 
 /// Reshapes `m` to `rows × cols` when it has another shape (its values are then zero).
@@ -652,56 +804,15 @@ impl Maddpg {
             current_in: &self.current_in,
             next_in: &self.next_in,
         };
-        let step = |i: usize, agent: &mut AgentNets| -> Result<AgentStats, RlError> {
-            // Parameters and optimiser moments only: the workspaces are scratch.
-            let backup = (
-                agent.actor.params().to_vec(),
-                agent.critic.params().to_vec(),
-                agent.actor_opt.clone(),
-                agent.critic_opt.clone(),
-            );
-            agent.gradient_steps(i, &shared).inspect_err(|_| {
-                let (actor, critic, actor_opt, critic_opt) = backup;
-                agent.actor.params_mut().copy_from_slice(&actor);
-                agent.critic.params_mut().copy_from_slice(&critic);
-                agent.actor_opt = actor_opt;
-                agent.critic_opt = critic_opt;
-            })
-        };
-        let threads = self.config.threads.min(self.agents.len());
-        let results: Vec<Result<AgentStats, RlError>> = if threads <= 1 {
+        let workers = self.config.threads.min(2 * self.agents.len());
+        let results: Vec<Result<AgentStats, RlError>> = if workers <= 1 {
             self.agents
                 .iter_mut()
                 .enumerate()
-                .map(|(i, a)| step(i, a))
+                .map(|(i, a)| a.gradient_steps(i, &shared))
                 .collect()
         } else {
-            let per = self.agents.len().div_ceil(threads);
-            std::thread::scope(|scope| {
-                let handles: Vec<_> = self
-                    .agents
-                    .chunks_mut(per)
-                    .enumerate()
-                    .map(|(k, chunk)| {
-                        let step = &step;
-                        scope.spawn(move || {
-                            chunk
-                                .iter_mut()
-                                .enumerate()
-                                .map(|(j, a)| step(k * per + j, a))
-                                .collect::<Vec<_>>()
-                        })
-                    })
-                    .collect();
-                handles
-                    .into_iter()
-                    .flat_map(|h| {
-                        h.join().unwrap_or_else(|_| {
-                            vec![Err(RlError::Diverged("an update thread panicked"))]
-                        })
-                    })
-                    .collect()
-            })
+            step_on_threads(&mut self.agents, &shared, workers)
         };
         let mut all = Vec::with_capacity(results.len());
         for r in results {
