@@ -1307,7 +1307,7 @@ expansion_loops!(accumulate, evaluate_terms);
 expansion_loops!(accumulate_avx2, evaluate_terms_avx2, #[target_feature(enable = "avx2")]);
 
 /// Whether the CPU and the OS run AVX2 (CPUID leaves 1 and 7, and XCR0's SSE and AVX state
-/// bits), found once. `false` off x86-64 and under Miri, which run the baseline loops.
+/// bits), found once. Off x86-64 and under Miri only the baseline loops exist.
 #[cfg(all(target_arch = "x86_64", not(miri)))]
 fn avx2() -> bool {
     use core::sync::atomic::{AtomicU8, Ordering::Relaxed};
@@ -1346,11 +1346,6 @@ fn detect_avx2() -> bool {
 unsafe fn xcr0() -> u64 {
     // SAFETY: XGETBV with ECX = 0 reads XCR0, which exists wherever XSAVE does.
     unsafe { core::arch::x86_64::_xgetbv(0) }
-}
-
-#[cfg(not(all(target_arch = "x86_64", not(miri))))]
-fn avx2() -> bool {
-    false
 }
 
 /// The `i`-th point of the Halton sequence in `[0, 1)^K` (bases 2, 3, 5, …, 19).
