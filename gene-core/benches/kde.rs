@@ -187,6 +187,20 @@ fn main() {
     let big = 1 << 18;
     let collapsed = |rng: &mut Pcg64| sheet::<5>(20_000, 3.5, 0.02, rng);
     case::<5>("k5_collapsed_sheet_3.5h", collapsed, 10_000, big);
+    // An early refit's buffer: few encodings, still collapsed, where the planner's fixed cost
+    // (bound table, plan search) is most of the fit.
+    case::<2>(
+        "k2_collapsed_small",
+        |rng| sheet::<2>(300, 3.5, 0.02, rng),
+        3_000,
+        big,
+    );
+    case::<5>(
+        "k5_collapsed_small",
+        |rng| sheet::<5>(300, 3.5, 0.02, rng),
+        3_000,
+        big,
+    );
     case::<1>(
         "k1_spread",
         |rng| gaussian::<1>(10_000, 1.0, rng),

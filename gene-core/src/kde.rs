@@ -441,12 +441,23 @@ impl<'a, const K: usize> Kde<'a, K> {
         let budget = nf * allowed;
         let mut core_bins = [[[NO_CORE; MAX_EXPANSION_DEGREE + 1]; K]; 2];
         let mut ln_fact = 0.0;
+        // The bound is needed only at bins some histogram occupies: an empty bin adds
+        // `0 · G = 0` to every sum (`G` is finite: below `e^21` for `a ≤ 4`, `p ≤ 41`), so the
+        // others keep 0 and the core bins come out the same.
+        let mut occupied = [false; RADIUS_BINS - 1];
+        for h in hist.chunks_exact(RADIUS_BINS) {
+            for (o, &c) in occupied.iter_mut().zip(h) {
+                *o |= c != 0.0;
+            }
+        }
         let mut bound = [0.0f64; RADIUS_BINS - 1];
         for deg in 0..=MAX_EXPANSION_DEGREE {
             ln_fact += libm::log((deg + 1) as f64);
             for (b, g) in bound.iter_mut().enumerate() {
-                let edge = (b + 1) as f64 * RADIUS_BIN_WIDTH * (1.0 + 1e-12);
-                *g = libm::exp(ln_source_error_bound(edge, deg + 1, ln_fact));
+                if occupied[b] {
+                    let edge = (b + 1) as f64 * RADIUS_BIN_WIDTH * (1.0 + 1e-12);
+                    *g = libm::exp(ln_source_error_bound(edge, deg + 1, ln_fact));
+                }
             }
             for (group, per_group) in core_bins.iter_mut().enumerate() {
                 for (g, bins) in per_group.iter_mut().enumerate() {
@@ -485,10 +496,14 @@ impl<'a, const K: usize> Kde<'a, K> {
             let major_hist = &storage[(g - 1) * RADIUS_BINS..g * RADIUS_BINS];
             let minor_hist = &storage[(K + g - 1) * RADIUS_BINS..(K + g) * RADIUS_BINS];
             let minor_degrees = if g == K { 0 } else { MAX_EXPANSION_DEGREE };
+            // Each group's factor of `expansion_terms`, once per degree.
+            let minor_terms: [usize; MAX_EXPANSION_DEGREE + 1] =
+                core::array::from_fn(|dn| binomial(dn + (K - g), K - g));
             for dm in 0..=MAX_EXPANSION_DEGREE {
+                let major_terms = binomial(dm + g, g);
                 for dn in 0..=minor_degrees {
-                    let terms = expansion_terms(K, g, dm, dn);
-                    if expansion_len(K, g, dm, dn) > storage.len() {
+                    let terms = major_terms.saturating_mul(minor_terms[dn]);
+                    if storage_for_terms(K, terms) > storage.len() {
                         break;
                     }
                     let major_bins = core_bins[0][g - 1][dm];
@@ -1017,9 +1032,15 @@ pub const fn expansion_len(
     major_degree: usize,
     minor_degree: usize,
 ) -> usize {
-    let body = k + k * k;
-    let terms = expansion_terms(k, major_axes, major_degree, minor_degree);
-    let need = body.saturating_add(terms);
+    storage_for_terms(
+        k,
+        expansion_terms(k, major_axes, major_degree, minor_degree),
+    )
+}
+
+/// [`expansion_len`] of an expansion of `terms` coefficients in `k` dimensions.
+const fn storage_for_terms(k: usize, terms: usize) -> usize {
+    let need = (k + k * k).saturating_add(terms);
     let scratch = 2 * k * RADIUS_BINS;
     if need > scratch { need } else { scratch }
 }
