@@ -1,8 +1,8 @@
 //! Env steps per second, seeded random actions, one JSON line per env (Maze Ant on 1 and 2
-//! threads, one env copy each, as the vectorised rollouts step them), beside the
-//! Python peers measured on this machine kind: a numpy point maze (70k steps/s), PettingZoo
-//! MPE `simple_spread` (3,748 steps/s at N = 3, 2,298 at N = 4) and Gymnasium MuJoCo Ant-v5
-//! (3,950 env steps/s of 0.05 simulated s = 197.5 simulated s per wall s).
+//! threads, one env copy each, as the vectorised rollouts step them; Maze Ant also in simulated
+//! seconds per second). The Python peers (a numpy point maze, PettingZoo MPE `simple_spread`,
+//! Gymnasium MuJoCo Ant-v5) and the ratios come from `peers/sitting.py`, which runs them beside
+//! this bench in one sitting (README).
 //!
 //! Run: `cargo bench -p gene-host --bench envs`. The clock only measures; it changes no result.
 
@@ -56,11 +56,8 @@ fn thread_cpu_s() -> Option<f64> {
     Some((utime + stime) / 100.0)
 }
 
-fn report(env: &str, steps_per_s: f64, peer: &str, peer_steps_per_s: f64, extra: &str) {
-    println!(
-        "{{\"env\":\"{env}\",\"steps_per_s\":{steps_per_s:.0},\"peer\":\"{peer}\",\"peer_steps_per_s\":{peer_steps_per_s:.0},\"ratio\":{:.1}{extra}}}",
-        steps_per_s / peer_steps_per_s
-    );
+fn report(env: &str, steps_per_s: f64, extra: &str) {
+    println!("{{\"env\":\"{env}\",\"steps_per_s\":{steps_per_s:.0}{extra}}}");
 }
 
 fn main() {
@@ -82,9 +79,9 @@ fn main() {
             cell.borrow_mut().reset(None);
         },
     );
-    report("maze", sps, "numpy point maze", 70_000.0, "");
+    report("maze", sps, "");
 
-    for (n, peer) in [(3usize, 3_748.0), (4, 2_298.0)] {
+    for n in [3usize, 4] {
         let mut env = CoopNav::new(CoopNavConfig {
             num_agents: n,
             ..CoopNavConfig::default()
@@ -108,19 +105,12 @@ fn main() {
                 cell.borrow_mut().reset(None);
             },
         );
-        report(
-            &format!("coop_nav_n{n}"),
-            sps,
-            &format!("PettingZoo MPE simple_spread N={n}"),
-            peer,
-            "",
-        );
+        report(&format!("coop_nav_n{n}"), sps, "");
     }
 
     // Maze Ant on 1 and 2 threads: each thread steps its own copy (its own seeded actions),
     // as a wave of the vectorised rollouts does (`experiment::rollout`).
     let control_period = f64::from(MazeAnt::default().config().control_period());
-    let peer_sim = 3_950.0 * 0.05;
     for threads in [1usize, 2] {
         // The threads run side by side over the same interval: their rates add up.
         let per_thread: Vec<(f64, Option<f64>)> = std::thread::scope(|scope| {
@@ -164,16 +154,12 @@ fn main() {
         report(
             "maze_ant",
             sps,
-            "Gymnasium MuJoCo Ant-v5 (one core)",
-            3_950.0,
             &format!(
-                ",\"threads\":{threads},\"control_period_s\":{control_period:.3},\"sim_s_per_s\":{sim:.1},\"peer_sim_s_per_s\":{peer_sim:.1},\"sim_ratio\":{:.2}{}",
-                sim / peer_sim,
+                ",\"threads\":{threads},\"control_period_s\":{control_period:.3},\"sim_s_per_s\":{sim:.1}{}",
                 cpu.map(|c| format!(
-                    ",\"steps_per_cpu_s_per_thread\":{:.0},\"sim_s_per_cpu_s_per_thread\":{:.1},\"cpu_sim_ratio\":{:.2}",
+                    ",\"steps_per_cpu_s_per_thread\":{:.0},\"sim_s_per_cpu_s_per_thread\":{:.1}",
                     c / threads as f64,
                     c / threads as f64 * control_period,
-                    c / threads as f64 * control_period / peer_sim
                 ))
                 .unwrap_or_default()
             ),

@@ -1,6 +1,7 @@
 //! One MADDPG update (3 agents, batch 1024, 64-64 actors and critics, Cooperative Navigation
-//! observations for N = 3: 14 per agent, critic input 48), one JSON line per case, beside a
-//! PyTorch CPU MADDPG update measured on this machine kind (12 ms for the same shapes).
+//! observations for N = 3: 14 per agent, critic input 48), one JSON line per case. The PyTorch
+//! peer of the same update and the ratios come from `peers/sitting.py`, which runs it beside this
+//! bench in one sitting (README, "One sitting").
 //!
 //! Run: `cargo bench -p gene-host --bench maddpg`. The clock only measures; it changes no result.
 //! Besides wall-clock `ms`, each line gives `cpu_ms`, the process CPU time per update (from
@@ -28,9 +29,6 @@ use gene_host::rl::replay::Transition;
 use rand_core::{RngCore, SeedableRng};
 use std::hint::black_box;
 use std::time::{Duration, Instant};
-
-/// The PyTorch CPU reference for one update of the same shapes, in milliseconds.
-const PEER_MS: f64 = 12.0;
 
 /// A uniform action component in `[-1, 1)`.
 fn action(rng: &mut rand_pcg::Pcg64Mcg) -> f32 {
@@ -254,8 +252,7 @@ fn main() {
             _ => "null".to_owned(),
         };
         println!(
-            "{{\"case\":\"maddpg_update\",\"agents\":3,\"batch\":1024,\"hidden\":[64,64],\"obs_dim\":14,\"threads\":{threads},\"updates\":{n},\"ms\":{ms:.3},\"cpu_ms\":{cpu_ms},\"peer\":\"pytorch cpu\",\"peer_ms\":{PEER_MS},\"speedup\":{:.2}}}",
-            PEER_MS / ms
+            "{{\"case\":\"maddpg_update\",\"agents\":3,\"batch\":1024,\"hidden\":[64,64],\"obs_dim\":14,\"threads\":{threads},\"updates\":{n},\"ms\":{ms:.3},\"cpu_ms\":{cpu_ms}}}"
         );
     }
 }

@@ -1,8 +1,8 @@
 //! One full GENE refit — train the VAE, encode, fit the KDEs, draw and score candidates,
 //! rejection-sample and decode — on the two cases, at the reference settings (3 epochs,
 //! batch 256, lr 1e-4, β = 1) and at our defaults, with the time of each stage. Prints one JSON
-//! line per case. A PyTorch (1 thread) + SciPy version of the same cycle takes about 936 ms
-//! (2-D) and 2,594 ms (37-D) on this machine kind.
+//! line per case. The PyTorch (1 thread) + SciPy peer of the same cycle and the ratios come from
+//! `peers/sitting.py`, which runs it beside this bench in one sitting (README).
 //!
 //! Run: `cargo bench -p gene-host --bench refit`
 //!
@@ -69,7 +69,7 @@ fn cpu_ms() -> f64 {
     f64::NAN
 }
 
-fn case<const S: usize, const K: usize>(name: &str, n: usize, vae: VaeConfig, pytorch_ms: f64) {
+fn case<const S: usize, const K: usize>(name: &str, n: usize, vae: VaeConfig) {
     let mut best: Option<(f64, String)> = None;
     for rep in 0..3 {
         // Filling the buffers is in the CPU time too; the refit is most of it.
@@ -77,12 +77,8 @@ fn case<const S: usize, const K: usize>(name: &str, n: usize, vae: VaeConfig, py
         let ([train, encode, kde, score, sample, total], r) = one_refit::<S, K>(n, vae, rep);
         let cpu = cpu_ms() - cpu0;
         let line = format!(
-            "{{\"case\":\"{name}\",\"states\":{n},\"state_dim\":{S},\"k\":{K},\"candidates\":10000,\"T\":200,\"batch\":{},\"kl_weight\":{},\"total_ms\":{total:.1},\"cpu_ms_with_fill\":{cpu:.1},\"train_ms\":{train:.1},\"encode_ms\":{encode:.2},\"kde_ms\":{kde:.2},\"score_ms\":{score:.2},\"sample_decode_ms\":{sample:.2},\"recon_mse\":{:.4},\"spread_bandwidths\":{:.1},\"pytorch_scipy_ms\":{pytorch_ms},\"speedup\":{:.1}}}",
-            vae.batch_size,
-            vae.kl_weight,
-            r.reconstruction_mse,
-            r.spread_in_bandwidths,
-            pytorch_ms / total,
+            "{{\"case\":\"{name}\",\"states\":{n},\"state_dim\":{S},\"k\":{K},\"candidates\":10000,\"T\":200,\"batch\":{},\"kl_weight\":{},\"total_ms\":{total:.1},\"cpu_ms_with_fill\":{cpu:.1},\"train_ms\":{train:.1},\"encode_ms\":{encode:.2},\"kde_ms\":{kde:.2},\"score_ms\":{score:.2},\"sample_decode_ms\":{sample:.2},\"recon_mse\":{:.4},\"spread_bandwidths\":{:.1}}}",
+            vae.batch_size, vae.kl_weight, r.reconstruction_mse, r.spread_in_bandwidths,
         );
         if best.as_ref().is_none_or(|(b, _)| total < *b) {
             best = Some((total, line));
@@ -282,7 +278,7 @@ fn main() {
         ("reference", VaeConfig::reference()),
         ("default", VaeConfig::default()),
     ] {
-        case::<2, 1>(&format!("refit_2d_k1_{label}"), 10_000, vae, 936.0);
-        case::<37, 5>(&format!("refit_37d_k5_{label}"), 20_000, vae, 2594.0);
+        case::<2, 1>(&format!("refit_2d_k1_{label}"), 10_000, vae);
+        case::<37, 5>(&format!("refit_37d_k5_{label}"), 20_000, vae);
     }
 }

@@ -1,6 +1,6 @@
 //! Time of one learner update at the paper's settings: PPO (Maze: 200 transitions, 10 epochs,
-//! minibatch 64, 128-128 nets, obs 2, act 2) against a PyTorch CPU reference of 79 ms on this
-//! kind of machine, and TRPO (Maze Ant: 2000 transitions, 32-32 nets, the ant's 29-D
+//! minibatch 64, 128-128 nets, obs 2, act 2; its PyTorch peer and the ratio come from
+//! `peers/sitting.py`, in one sitting with this bench), and TRPO (Maze Ant: 2000 transitions, 32-32 nets, the ant's 29-D
 //! observation, 8 actions). Synthetic transitions; the update is timed in the `observe` call
 //! that completes the batch. Prints one JSON line per case.
 //! Run: `cargo bench -p gene-host --bench rl` (`GENE_BENCH_REPEATS`, `GENE_BENCH_CASE`).
@@ -12,10 +12,6 @@ use gene_host::rl::Agent;
 use gene_host::rl::ppo::{Ppo, PpoConfig};
 use gene_host::rl::trpo::{Trpo, TrpoConfig};
 use rand_pcg::Pcg64Mcg;
-
-/// PyTorch CPU time of the same PPO update, measured on this kind of machine (the issue's
-/// figure).
-const PYTORCH_PPO_MS: f64 = 79.0;
 
 /// Nanoseconds this thread has run on a CPU (Linux `/proc/thread-self/schedstat`), so that
 /// a figure taken on a loaded machine still says what the update costs; `None` elsewhere.
@@ -59,26 +55,17 @@ fn one_update(
     unreachable!("batch > 0")
 }
 
-/// One JSON line: wall-clock median and minimum, the median CPU time of the calling thread
-/// (with two threads it leaves out the critic's), and the speedups over `reference`.
-fn report(case: &str, detail: &str, times: Vec<(f64, f64)>, reference: Option<f64>) {
+/// One JSON line: wall-clock median and minimum, and the median CPU time of the calling thread
+/// (with two threads it leaves out the critic's).
+fn report(case: &str, detail: &str, times: Vec<(f64, f64)>) {
     let median = |mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
         (v[v.len() / 2], v[0])
     };
     let (wall, wall_min) = median(times.iter().map(|t| t.0).collect());
     let (cpu, _) = median(times.iter().map(|t| t.1).collect());
-    let ratio = reference
-        .map(|r| {
-            format!(
-                r#","pytorch_ms":{r},"speedup_vs_pytorch":{:.2},"speedup_vs_pytorch_cpu_time":{:.2}"#,
-                r / wall,
-                r / cpu
-            )
-        })
-        .unwrap_or_default();
     println!(
-        r#"{{"case":"{case}",{detail},"repeats":{},"median_ms":{wall:.3},"min_ms":{wall_min:.3},"median_thread_cpu_ms":{cpu:.3}{ratio}}}"#,
+        r#"{{"case":"{case}",{detail},"repeats":{},"median_ms":{wall:.3},"min_ms":{wall_min:.3},"median_thread_cpu_ms":{cpu:.3}}}"#,
         times.len(),
     );
 }
@@ -117,7 +104,6 @@ fn main() {
                 r#""threads":{threads},"transitions":200,"epochs":10,"minibatch":64,"hidden":[128,128],"obs_dim":2,"act_dim":2"#
             ),
             times,
-            Some(PYTORCH_PPO_MS),
         );
     }
     if "trpo_update".contains(&filter) {
@@ -135,7 +121,6 @@ fn main() {
                 r#""transitions":2000,"cg_iters":10,"value_epochs":5,"hidden":[32,32],"obs_dim":{obs_dim},"act_dim":8"#
             ),
             times,
-            None,
         );
     }
 }
