@@ -1,7 +1,7 @@
 //! One MADDPG update (3 agents, batch 1024, 64-64 actors and critics, Cooperative Navigation
 //! observations for N = 3: 14 per agent, critic input 48), one JSON line per case. The PyTorch
 //! peer of the same update and the ratios come from `peers/sitting.py`, which runs it beside this
-//! bench in one sitting (README, "One sitting").
+//! bench in one sitting (README, "What works, measured").
 //!
 //! Run: `cargo bench -p gene-host --bench maddpg`. The clock only measures; it changes no result.
 //! Besides wall-clock `ms`, each line gives `cpu_ms`, the process CPU time per update (from

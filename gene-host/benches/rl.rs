@@ -1,7 +1,7 @@
 //! Time of one learner update at the paper's settings: PPO (Maze: 200 transitions, 10 epochs,
 //! minibatch 64, 128-128 nets, obs 2, act 2; its PyTorch peer and the ratio come from
-//! `peers/sitting.py`, in one sitting with this bench), and TRPO (Maze Ant: 2000 transitions, 32-32 nets, the ant's 29-D
-//! observation, 8 actions). Synthetic transitions; the update is timed in the `observe` call
+//! `peers/sitting.py`, in one sitting with this bench), and TRPO (Maze Ant: 2000 transitions,
+//! 32-32 nets, the ant's 29-D observation, 8 actions). Synthetic transitions; the update is timed in the `observe` call
 //! that completes the batch. Prints one JSON line per case.
 //! Run: `cargo bench -p gene-host --bench rl` (`GENE_BENCH_REPEATS`, `GENE_BENCH_CASE`).
 
