@@ -498,9 +498,9 @@ impl<'a, const K: usize> Kde<'a, K> {
             let minor_degrees = if g == K { 0 } else { MAX_EXPANSION_DEGREE };
             // Each group's factor of `expansion_terms`, once per degree.
             let minor_terms: [usize; MAX_EXPANSION_DEGREE + 1] =
-                core::array::from_fn(|dn| binomial(dn + (K - g), K - g));
+                core::array::from_fn(|dn| axis_terms(K - g, dn));
             for dm in 0..=MAX_EXPANSION_DEGREE {
-                let major_terms = binomial(dm + g, g);
+                let major_terms = axis_terms(g, dm);
                 for dn in 0..=minor_degrees {
                     let terms = major_terms.saturating_mul(minor_terms[dn]);
                     if storage_for_terms(K, terms) > storage.len() {
@@ -1017,9 +1017,13 @@ pub const fn expansion_terms(
     major_degree: usize,
     minor_degree: usize,
 ) -> usize {
-    let a = binomial(major_degree + major_axes, major_axes);
-    let b = binomial(minor_degree + (k - major_axes), k - major_axes);
-    a.saturating_mul(b)
+    axis_terms(major_axes, major_degree).saturating_mul(axis_terms(k - major_axes, minor_degree))
+}
+
+/// Monomials of total degree at most `degree` in `axes` variables: `C(degree + axes, axes)`,
+/// one group's factor of [`expansion_terms`] (the planner takes the two factors apart).
+const fn axis_terms(axes: usize, degree: usize) -> usize {
+    binomial(degree + axes, axes)
 }
 
 /// `f64`s of KDE storage an expansion of [`expansion_terms`] terms takes: its centre (`k`), the
