@@ -207,6 +207,14 @@ fn main() {
         10_000,
         8192,
     );
+    // A collapsed k = 1 buffer, as the 2-D reference refit's (0.8 bandwidths wide): the
+    // grid's fit sums every encoding at ~300 nodes.
+    case::<1>(
+        "k1_collapsed",
+        |rng| gaussian::<1>(10_000, 0.005, rng),
+        10_000,
+        8192,
+    );
     case::<2>(
         "k2_spread",
         |rng| gaussian::<2>(10_000, 1.0, rng),

@@ -927,24 +927,38 @@ fn build_grid<'a, const K: usize>(
     let x0 = a - step;
     let q = exp_neg(step * step / (h * h));
     let inv_2h2 = 1.0 / (2.0 * h * h);
-    for p in points {
+    // Each encoding's nodes and first term, in encoding order.
+    let chain = |p: &Encoded<K>| -> Option<NodeChain> {
         let e = p.z[0] as f64;
         let first = libm::ceil((e - radius - x0) / step).max(0.0) as usize;
         let last = (libm::floor((e + radius - x0) / step).min((m - 1) as f64)).max(-1.0);
         if last < first as f64 {
-            continue;
+            return None;
         }
-        let last = last as usize;
         let d0 = x0 + first as f64 * step - e;
-        // term_g = exp(−d_g²/2h²); term_{g+1}/term_g = exp(−(2 d_g Δ + Δ²)/2h²), and that ratio
-        // shrinks by exp(−Δ²/h²) per node.
-        let mut term = exp_neg(d0 * d0 * inv_2h2);
-        let mut ratio = exp_neg((2.0 * d0 * step + step * step) * inv_2h2);
-        for v in &mut values[first..=last] {
-            *v += term;
-            term *= ratio;
-            ratio *= q;
+        // term_g = exp(−d_g²/2h²); term_{g+1}/term_g = exp(−(2 d_g Δ + Δ²)/2h²), and that
+        // ratio shrinks by exp(−Δ²/h²) per node.
+        Some(NodeChain {
+            first,
+            last: last as usize,
+            term: exp_neg(d0 * d0 * inv_2h2),
+            ratio: exp_neg((2.0 * d0 * step + step * step) * inv_2h2),
+        })
+    };
+    // Encodings in groups of `GRID_CHAINS`, each node's sum taken in encoding order as one
+    // encoding at a time would (`0 + t_0 + t_1 + …`: the same bits), but with the group's
+    // recurrences interleaved: each is a chain of dependent multiplies, so one alone leaves
+    // the multiplier idle for most of its latency.
+    let mut chains = points.iter().filter_map(chain);
+    loop {
+        let mut group: [Option<NodeChain>; GRID_CHAINS] = [None; GRID_CHAINS];
+        for slot in group.iter_mut() {
+            *slot = chains.next();
         }
+        if group[0].is_none() {
+            break;
+        }
+        fill_group(values, &mut group, q);
     }
     Some(Grid {
         values,
@@ -953,6 +967,72 @@ fn build_grid<'a, const K: usize>(
         lo: a,
         hi: b,
     })
+}
+
+/// Encodings whose grid recurrences [`build_grid`] interleaves.
+const GRID_CHAINS: usize = 4;
+
+/// One encoding's share of the grid: nodes `first..=last`, the term at the next node and the
+/// ratio to the one after.
+#[derive(Clone, Copy)]
+struct NodeChain {
+    first: usize,
+    last: usize,
+    term: f64,
+    ratio: f64,
+}
+
+impl NodeChain {
+    /// Adds the term at the next node to `v` and steps to the node after.
+    #[inline(always)]
+    fn add_to(&mut self, v: &mut f64, q: f64) {
+        *v += self.term;
+        self.term *= self.ratio;
+        self.ratio *= q;
+    }
+}
+
+/// Adds `group`'s terms (a prefix of `Some`s) to `values`, at each node in group order.
+fn fill_group(values: &mut [f64], group: &mut [Option<NodeChain>; GRID_CHAINS], q: f64) {
+    if let [Some(c0), Some(c1), Some(c2), Some(c3)] = group {
+        let from = c0.first.min(c1.first).min(c2.first).min(c3.first);
+        let to = c0.last.max(c1.last).max(c2.last).max(c3.last);
+        // The nodes every chain covers: no test per node.
+        let (lo, hi) = (
+            c0.first.max(c1.first).max(c2.first).max(c3.first),
+            c0.last.min(c1.last).min(c2.last).min(c3.last),
+        );
+        if lo <= hi {
+            for x in from..lo {
+                for c in [&mut *c0, &mut *c1, &mut *c2, &mut *c3] {
+                    if c.first <= x {
+                        c.add_to(&mut values[x], q);
+                    }
+                }
+            }
+            for v in &mut values[lo..=hi] {
+                c0.add_to(v, q);
+                c1.add_to(v, q);
+                c2.add_to(v, q);
+                c3.add_to(v, q);
+            }
+            for x in hi + 1..=to {
+                for c in [&mut *c0, &mut *c1, &mut *c2, &mut *c3] {
+                    if x <= c.last {
+                        c.add_to(&mut values[x], q);
+                    }
+                }
+            }
+            return;
+        }
+    }
+    // Fewer than four, or disjoint: one encoding at a time (its nodes in order; a later
+    // encoding's adds come after at every node).
+    for c in group.iter_mut().flatten() {
+        for v in &mut values[c.first..=c.last] {
+            c.add_to(v, q);
+        }
+    }
 }
 
 /// 4-point cubic Lagrange interpolation of the grid at `x` (inside the grid's `[lo, hi]`).
@@ -1509,6 +1589,97 @@ mod tests {
         let u = unit_f64(rng).max(1e-300);
         let v = unit_f64(rng);
         (libm::sqrt(-2.0 * libm::log(u)) * libm::cos(2.0 * core::f64::consts::PI * v)) as f32
+    }
+
+    /// [`build_grid`] as it was before its recurrences were interleaved: one encoding at a
+    /// time, each over its nodes in order.
+    fn grid_one_at_a_time(
+        points: &[Encoded<1>],
+        h: f64,
+        radius: f64,
+        lo: f64,
+        hi: f64,
+    ) -> Vec<f64> {
+        let step = h / GRID_STEPS_PER_BANDWIDTH;
+        let (a, b) = (lo - radius, hi + radius);
+        let m = libm::ceil((b - a) / step) as usize + 4;
+        let mut values = vec![0.0f64; m];
+        let x0 = a - step;
+        let q = exp_neg(step * step / (h * h));
+        let inv_2h2 = 1.0 / (2.0 * h * h);
+        for p in points {
+            let e = p.z[0] as f64;
+            let first = libm::ceil((e - radius - x0) / step).max(0.0) as usize;
+            let last = (libm::floor((e + radius - x0) / step).min((m - 1) as f64)).max(-1.0);
+            if last < first as f64 {
+                continue;
+            }
+            let d0 = x0 + first as f64 * step - e;
+            let mut term = exp_neg(d0 * d0 * inv_2h2);
+            let mut ratio = exp_neg((2.0 * d0 * step + step * step) * inv_2h2);
+            for v in &mut values[first..=last as usize] {
+                *v += term;
+                term *= ratio;
+                ratio *= q;
+            }
+        }
+        values
+    }
+
+    #[test]
+    fn the_interleaved_grid_has_the_bits_of_one_encoding_at_a_time() {
+        let h = 0.05;
+        let mut rng = Pcg64::seed_from_u64(11);
+        // Collapsed, clustered, spread and in tree order; counts that leave a partial group;
+        // groups whose ranges are disjoint (far apart) or nested; a radius beyond the range.
+        for (case, n) in [
+            (0usize, 1usize),
+            (0, 3),
+            (0, 4),
+            (0, 997),
+            (1, 1000),
+            (2, 1001),
+            (3, 64),
+        ] {
+            let mut pts: Vec<Encoded<1>> = match case {
+                0 => (0..n)
+                    .map(|_| Encoded {
+                        z: [0.01 * normal(&mut rng)],
+                        source: 0,
+                    })
+                    .collect(),
+                1 => random_points::<1>(n, 5),
+                2 => (0..n)
+                    .map(|_| Encoded {
+                        z: [(unit_f64(&mut rng) * 20.0 - 10.0) as f32],
+                        source: 0,
+                    })
+                    .collect(),
+                _ => (0..n)
+                    .map(|i| Encoded {
+                        z: [if i % 2 == 0 { -3.0 } else { 3.0 } + 0.001 * i as f32],
+                        source: 0,
+                    })
+                    .collect(),
+            };
+            if case == 1 {
+                build(&mut pts, 0);
+            }
+            let (lo, hi) = pts
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, u), p| {
+                    (l.min(p.z[0] as f64), u.max(p.z[0] as f64))
+                });
+            for radius in [6.0 * h, 0.5 * h] {
+                let want = grid_one_at_a_time(&pts, h, radius, lo, hi);
+                let mut storage = vec![0.0f64; want.len() + 7];
+                let grid = build_grid(&pts, &mut storage, h, radius, lo, hi).expect("it fits");
+                assert_eq!(grid.values.len(), want.len());
+                for (i, (g, w)) in grid.values.iter().zip(&want).enumerate() {
+                    assert_eq!(g.to_bits(), w.to_bits(), "case {case}, n {n}, node {i}");
+                }
+            }
+        }
     }
 
     /// Clusters of several widths plus uniform clutter: dense peaks and empty gaps.
