@@ -77,6 +77,11 @@ pub struct SweepSpec {
         skip_serializing_if = "crate::experiment::runner::is_one"
     )]
     pub wave: usize,
+    /// Evaluate after every this many training episodes in every run
+    /// ([`LoopConfig::eval_every`](crate::experiment::LoopConfig::eval_every); `None`, the
+    /// loop's default of 1, when absent from `sweep.json`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_every: Option<usize>,
 }
 
 /// One run of a sweep: its directory name and spec.
@@ -101,6 +106,9 @@ pub enum SpecError {
     /// A budget of no episodes.
     #[error("a budget of 0 training episodes runs nothing (max-episodes must be at least 1)")]
     NoEpisodes,
+    /// Evaluation after every 0 episodes.
+    #[error("eval_every must be at least 1 (evaluate after every N-th training episode)")]
+    NoEvaluation,
     /// A wave of no episodes.
     #[error("a wave of 0 episodes runs nothing (wave must be at least 1)")]
     NoWave,
@@ -171,6 +179,9 @@ pub fn check_run_spec(spec: &RunSpec) -> Result<(), SpecError> {
     }
     if spec.loop_config.wave == 0 {
         return Err(SpecError::NoWave);
+    }
+    if spec.loop_config.eval_every == 0 {
+        return Err(SpecError::NoEvaluation);
     }
     if spec.loop_config.wave > 1 && (spec.env.agents().is_some() || spec.method == MethodKind::Rnd)
     {
@@ -280,6 +291,9 @@ impl SweepSpec {
                             spec.loop_config.max_episodes = n;
                         }
                         spec.loop_config.wave = self.wave;
+                        if let Some(n) = self.eval_every {
+                            spec.loop_config.eval_every = n;
+                        }
                         let dir = match p {
                             Some(p) => {
                                 spec.p = p;
@@ -331,6 +345,9 @@ impl SweepSpec {
         }
         if self.wave != 1 {
             a.extend(["--wave".into(), self.wave.to_string()]);
+        }
+        if let Some(n) = self.eval_every {
+            a.extend(["--eval-every".into(), n.to_string()]);
         }
         a
     }
@@ -1335,7 +1352,30 @@ mod tests {
             max_episodes: Some(3),
             k: None,
             wave: 1,
+            eval_every: None,
         }
+    }
+
+    #[test]
+    fn an_evaluation_period_reaches_every_run_and_the_cli_and_is_absent_from_older_sweep_files() {
+        let mut s = spec();
+        s.eval_every = Some(10);
+        assert!(s.runs().iter().all(|r| r.spec.loop_config.eval_every == 10));
+        assert!(
+            s.cli_args()
+                .ends_with(&["--eval-every".to_string(), "10".to_string()])
+        );
+        assert_eq!(s.validate(), Ok(()));
+        let json = serde_json::to_string(&s).unwrap();
+        assert_eq!(serde_json::from_str::<SweepSpec>(&json).unwrap(), s);
+        s.eval_every = Some(0);
+        assert_eq!(s.validate(), Err(SpecError::NoEvaluation));
+        s.eval_every = None;
+        assert!(s.runs().iter().all(|r| r.spec.loop_config.eval_every == 1));
+        assert!(!s.cli_args().contains(&"--eval-every".to_string()));
+        let json = serde_json::to_string(&s).unwrap();
+        assert!(!json.contains("eval_every"), "{json}");
+        assert_eq!(serde_json::from_str::<SweepSpec>(&json).unwrap(), s);
     }
 
     #[test]
@@ -1723,6 +1763,7 @@ mod tests {
             max_episodes: Some(2),
             k: None,
             wave: 1,
+            eval_every: None,
         };
         let runs = prepare(&dir, &spec).unwrap();
         assert!(run_all(&runs, &dir, 1, (0, 1), &|_, _| {}).is_empty());

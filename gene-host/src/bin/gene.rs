@@ -82,6 +82,10 @@ struct RunArgs {
     /// TRPO envs; default 1: the sequential loop). Changes results; see --threads.
     #[arg(long, default_value_t = 1)]
     wave: usize,
+    /// Evaluate from the initial state after every N-th training episode, N >= 1 (default 1).
+    /// The task is solved at 10 consecutive successful evaluations.
+    #[arg(long)]
+    eval_every: Option<usize>,
     /// Threads stepping a wave's env copies (default 1). The results are the same bits
     /// whatever it is; `gene sweep --jobs` already runs whole runs in parallel.
     #[arg(long, default_value_t = 1)]
@@ -131,6 +135,10 @@ struct SweepArgs {
     /// see `gene run --wave`). Each run steps its waves on one thread.
     #[arg(long, default_value_t = 1)]
     wave: usize,
+    /// Evaluate from the initial state after every N-th training episode of every run, N >= 1
+    /// (default 1; see `gene run --eval-every`).
+    #[arg(long)]
+    eval_every: Option<usize>,
     /// Parallel runs, at least 1 (default: the number of cores; with --emit, each task runs
     /// --cpus-per-task).
     #[arg(long, conflicts_with = "emit")]
@@ -148,7 +156,7 @@ struct SweepArgs {
     /// Run nothing: write summary.csv, timings.csv, summary.md and the figures of the sweep in
     /// DIR (its sweep.json) from the runs that are complete, and list the missing ones.
     #[arg(long, visible_alias = "summarize", value_name = "DIR", conflicts_with_all = [
-        "env", "methods", "seeds", "first_seed", "p", "agents", "max_episodes", "k", "wave", "jobs", "shard", "out", "emit",
+        "env", "methods", "seeds", "first_seed", "p", "agents", "max_episodes", "k", "wave", "eval_every", "jobs", "shard", "out", "emit",
     ])]
     summarise: Option<PathBuf>,
     /// Run nothing: write a batch script that runs the sweep as a job array (`slurm`:
@@ -366,6 +374,7 @@ fn sweep_spec(a: &SweepArgs) -> Result<gene_host::sweep::SweepSpec> {
         max_episodes: a.max_episodes,
         k: a.k,
         wave: a.wave,
+        eval_every: a.eval_every,
     };
     spec.validate()?;
     Ok(spec)
@@ -413,6 +422,9 @@ fn run(a: RunArgs) -> Result<()> {
         spec.loop_config.max_episodes = n;
     }
     spec.loop_config.wave = a.wave;
+    if let Some(n) = a.eval_every {
+        spec.loop_config.eval_every = n;
+    }
     if a.threads == 0 {
         bail!("--threads 0: at least one thread steps the envs");
     }
