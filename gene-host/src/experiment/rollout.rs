@@ -448,6 +448,20 @@ mod tests {
     /// waves and episodes): the records, what the start method saw, and the final networks,
     /// as bits.
     fn ant_run(seed: u64, threads: usize) -> (String, Vec<u32>, Vec<u32>) {
+        ant_run_evaluating(seed, threads, 3).0
+    }
+
+    /// [`ant_run`] evaluating after every `eval_every`-th episode; also the training part of
+    /// each record (episode, success, generated start, steps).
+    #[allow(clippy::type_complexity)]
+    fn ant_run_evaluating(
+        seed: u64,
+        threads: usize,
+        eval_every: usize,
+    ) -> (
+        (String, Vec<u32>, Vec<u32>),
+        Vec<(usize, bool, bool, usize)>,
+    ) {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
         let env = MazeAnt::new(short_ant()).unwrap();
         let (obs, act) = (env.observation_space().dim(), env.action_space().dim());
@@ -459,7 +473,7 @@ mod tests {
         let mut starts = Recorder::default();
         let mut runner = Runner::new(LoopConfig {
             max_episodes: 10,
-            eval_every: 3,
+            eval_every,
             wave: 4,
             ..LoopConfig::default()
         });
@@ -477,11 +491,38 @@ mod tests {
             "{:?} {} {}",
             out.episodes, out.train_steps, out.refused_starts
         );
+        let training = out
+            .episodes
+            .iter()
+            .map(|e| (e.episode, e.success, e.generated_start, e.steps))
+            .collect();
         (
-            record,
-            starts.seen,
-            params.iter().map(|p| p.to_bits()).collect(),
+            (
+                record,
+                starts.seen,
+                params.iter().map(|p| p.to_bits()).collect(),
+            ),
+            training,
         )
+    }
+
+    #[test]
+    fn how_often_a_run_evaluates_leaves_its_training_unchanged() {
+        let ((every_3, seen_3, nets_3), training_3) = ant_run_evaluating(5, 2, 3);
+        for eval_every in [1, 4, 11] {
+            let ((record, seen, nets), training) = ant_run_evaluating(5, 2, eval_every);
+            assert_eq!(
+                training, training_3,
+                "training episodes, eval_every {eval_every}"
+            );
+            assert!(
+                seen == seen_3,
+                "the states the start method saw, eval_every {eval_every}"
+            );
+            assert!(nets == nets_3, "the networks, eval_every {eval_every}");
+            // The evaluations themselves differ: they ran after other episodes.
+            assert_ne!(record, every_3, "eval_every {eval_every}");
+        }
     }
 
     use crate::env::Env;
