@@ -13,7 +13,9 @@
 //! ([`MazeAntConfig::joint_damping`], 20 N·m·s/rad) on its diagonal of the mass matrix.
 //! Eight torque actuators: `τ = gear · a`, `a ∈ [-1,1]^8`, gear 150 N·m (`ant.xml`'s
 //! `ctrlrange` ±150), applied as equal and opposite torques about the joint axis on the child
-//! and parent body. Gravity 9.81 m/s², physics step 0.02 s (`ant.xml`'s timestep).
+//! and parent body. Gravity 9.81 m/s², physics step 0.02 s (`ant.xml`'s timestep), which
+//! rapier integrates in [`MazeAntConfig::solver_iterations`] = 2 substeps of 0.01 s (Gymnasium
+//! Ant-v5's timestep; see the field for what fewer and more substeps measured).
 //!
 //! Scale and timing, calibrated with [`ScriptedGait`] (a trot steered along the U): one field
 //! unit is [`MazeAntConfig::scale`] = 8 m, so a corridor is 2 m wide, as the cells of
@@ -132,7 +134,16 @@ pub struct MazeAntConfig {
     /// Reflected rotor inertia of every hinge in kg·m² (MuJoCo's joint `armature`, added to
     /// the joint's diagonal of the multibody mass matrix; default 1, as `ant.xml`).
     pub armature: f32,
-    /// Rapier solver iterations per physics step (default 8, rapier's default is 4).
+    /// Rapier solver iterations per physics step (default 2; rapier's default is 4). In rapier
+    /// 0.36 these are substeps: each integrates `physics_dt / solver_iterations` and rebuilds
+    /// the multibody mass matrix, which is most of an env step's time, so an env step's cost
+    /// is about proportional to this. Measured (scripted gait from 30 jittered starts; 10^4
+    /// physics steps of full-gear random torques from 10 seeds; one-thread env steps/s on one
+    /// sitting): 8 → 30 / 30 reach the goal in 110–116 steps, worst joint-limit excess 0.011
+    /// rad, 478 steps/s; 4 → 30 / 30 in 107–116, 0.023 rad, 880 /s; **2** → 30 / 30 in
+    /// 107–115, 0.045 rad, 1,474 /s (a 0.01 s substep, Ant-v5's timestep, half of `ant.xml`'s
+    /// 0.02 s); 1 → the ant thrown at a wall at 10 m/s dents it by more than half its torso
+    /// (a test fails), 2,329 /s.
     pub solver_iterations: usize,
     /// Initial torso position, normalised (default `(0.125, 0.875)`).
     pub start: [f32; 2],
@@ -159,7 +170,7 @@ impl Default for MazeAntConfig {
             gear: 150.0,
             joint_damping: 20.0,
             armature: 1.0,
-            solver_iterations: 8,
+            solver_iterations: 2,
             start: [0.125, 0.875],
             goal: [0.875, 0.875],
             goal_radius: 0.125,
@@ -1488,7 +1499,8 @@ mod tests {
                 }
             }
         }
-        // Measured: 10 / 10, in 111–115 steps (33–35 s, 0.49–0.51 m/s along the 17 m route).
+        // Measured: 10 / 10, in 107–120 steps (32–36 s, 0.47–0.53 m/s along the 17 m route);
+        // with 8 solver substeps instead of 2, in 111–115.
         eprintln!(
             "scripted gait: {} / 10 within {limit} steps: {times:?}",
             times.len()
@@ -1562,6 +1574,8 @@ mod tests {
             assert!(obs.iter().all(|v| v.is_finite()));
         }
         assert!(max_x > 0.15, "the ant reached the wall: max x {max_x}");
+        let dent_m = (max_x - (0.25 - r)) * ant.config().scale;
+        eprintln!("thrown at a wall at 10 m/s: the deepest dent {dent_m} m");
         assert!(
             x < 0.25 - r + 1e-3,
             "the ant rests outside the wall: x = {x}"
