@@ -5,7 +5,9 @@
 //!
 //! Run: `cargo bench -p gene-host --bench maddpg`. The clock only measures; it changes no result.
 //! Besides wall-clock `ms`, each line gives `cpu_ms`, the process CPU time per update (from
-//! `/proc/self/stat`, Linux), which stays meaningful when other jobs load the machine.
+//! `/proc/self/stat`, Linux), which stays meaningful when other jobs load the machine, and
+//! `digest`, an FNV-1a 64 of every network's parameter bits after the 20 warm-up updates: the
+//! same on 1 and 2 threads, and unchanged by a change that keeps the bits.
 //!
 //! `cargo bench -p gene-host --bench maddpg -- dense [agents=3] [episodes=10000] [seed=0]
 //! [eval_every=250] [noise=ou|gaussian]` instead runs DESIGN's "learnable" gate for
@@ -226,6 +228,24 @@ fn dense_check(args: &[String]) {
     );
 }
 
+/// FNV-1a 64 of the bits of every actor's and critic's parameters: after the same updates
+/// from the same seed, two builds (or thread counts) that compute the same bits print the same
+/// digest.
+fn params_digest(learner: &Maddpg) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    for i in 0.. {
+        let (Some(actor), Some(critic)) = (learner.actor(i), learner.critic(i)) else {
+            break;
+        };
+        for v in actor.params().iter().chain(critic.params()) {
+            for byte in v.to_bits().to_le_bytes() {
+                h = (h ^ u64::from(byte)).wrapping_mul(0x0100_0000_01b3);
+            }
+        }
+    }
+    h
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.iter().any(|a| a == "dense") {
@@ -239,6 +259,7 @@ fn main() {
         for _ in 0..20 {
             black_box(learner.update(&mut rng).expect("update"));
         }
+        let digest = params_digest(&learner);
         let cpu0 = process_cpu_ms();
         let t = Instant::now();
         let mut n = 0u32;
@@ -252,7 +273,7 @@ fn main() {
             _ => "null".to_owned(),
         };
         println!(
-            "{{\"case\":\"maddpg_update\",\"agents\":3,\"batch\":1024,\"hidden\":[64,64],\"obs_dim\":14,\"threads\":{threads},\"updates\":{n},\"ms\":{ms:.3},\"cpu_ms\":{cpu_ms}}}"
+            "{{\"case\":\"maddpg_update\",\"agents\":3,\"batch\":1024,\"hidden\":[64,64],\"obs_dim\":14,\"threads\":{threads},\"updates\":{n},\"ms\":{ms:.3},\"cpu_ms\":{cpu_ms},\"digest\":\"{digest:016x}\"}}"
         );
     }
 }
