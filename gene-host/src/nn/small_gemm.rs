@@ -5,9 +5,11 @@
 //! the accumulators before the store.
 //!
 //! The bits are matrixmultiply's: its FMA kernel (the one it runs when the CPU has AVX2 and FMA,
-//! and the only case in which this one runs) forms every entry as one FMA chain along `k` from
-//! zero, in order, for `k` up to its block depth 256, and stores `1·ab + 0` (an FMA, which turns
-//! `−0` into `+0`). This kernel does the same per entry.
+//! and the only case in which this one runs) and its AVX-512 kernel (which it runs instead
+//! where the CPU has AVX-512F: nalgebra's default features turn on matrixmultiply's `avx512`)
+//! form every entry as one FMA chain along `k` from zero, in order, for `k` up to its block
+//! depth 256, and store `1·ab + 0` (an FMA, which turns `−0` into `+0`). This kernel does the
+//! same per entry.
 //!
 //! Two builds of the one kernel: AVX2/FMA (8 rows a vector) and, where the CPU has AVX-512F and
 //! `m` is a multiple of 16, AVX-512 (16 rows a vector, 32 registers: twice the rows and columns
