@@ -85,6 +85,11 @@ pub const DEFAULT_ANKLE: f32 = core::f32::consts::FRAC_PI_4;
 pub const JOINT_LIMIT_TOLERANCE: f32 = 0.15;
 /// How far below the floor (m) a body may start: feet resting on the floor sink a little.
 pub const FLOOR_TOLERANCE: f32 = 0.02;
+/// How far (m) the torso sphere may overlap a wall or the border and still be accepted: a
+/// torso leaning on a wall sits a fraction of a millimetre inside it (rapier's contact), so
+/// without it `set_state(state())` refused states the ant itself produced (3 of the 4 states
+/// within 0.8 mm of a wall in 10^4 random-torque steps, measured).
+pub const WALL_TOLERANCE: f32 = 0.01;
 
 const SQRT2: f32 = core::f32::consts::SQRT_2;
 /// Lengths of the aux, thigh and shin segments: (0.2, 0.2), (0.2, 0.2), (0.4, 0.4) in `ant.xml`.
@@ -722,8 +727,8 @@ impl MazeAnt {
         Ok(s)
     }
 
-    /// Refuses states outside the field, with the torso sphere touching a wall or the border,
-    /// past joint limits (beyond [`JOINT_LIMIT_TOLERANCE`]) or below the floor (beyond
+    /// Refuses states outside the field, with the torso sphere overlapping a wall or the
+    /// border by more than [`WALL_TOLERANCE`], past joint limits (beyond [`JOINT_LIMIT_TOLERANCE`]) or below the floor (beyond
     /// [`FLOOR_TOLERANCE`]). Legs are not tested against walls: a foot in a wall is pushed out
     /// by the solver (at most rapier's corrective velocity), as happens in play.
     fn check(&self, s: &AntState) -> Result<(), InvalidState> {
@@ -732,7 +737,7 @@ impl MazeAnt {
         if !(0.0..=1.0).contains(&x) || !(0.0..=1.0).contains(&y) {
             return Err(InvalidState::OutsideField { x, y });
         }
-        let r = TORSO_RADIUS / scale;
+        let r = (TORSO_RADIUS - WALL_TOLERANCE) / scale;
         if x < r || x > 1.0 - r || y < r || y > 1.0 - r {
             return Err(InvalidState::InsideWall { x, y });
         }
@@ -1580,6 +1585,21 @@ mod tests {
             x < 0.25 - r + 1e-3,
             "the ant rests outside the wall: x = {x}"
         );
+        // Leaning on the wall, the ant is in a state it can be set to.
+        let leaning = ant.state();
+        let mut other = MazeAnt::default();
+        assert_eq!(other.set_state(&leaning), Ok(()));
+        let back = other.state();
+        // The same state (the quaternion renormalised on the way in).
+        assert!(back.iter().zip(&leaning).all(|(a, b)| (a - b).abs() < 1e-5), "{back:?}");
+        // A torso up to WALL_TOLERANCE into a wall is accepted, deeper is refused.
+        let edge = 0.25 - r;
+        let tol = WALL_TOLERANCE / ant.config().scale;
+        assert!(other.set_generator_state(&[edge + 0.9 * tol, 0.5]).is_ok());
+        assert!(matches!(
+            other.set_generator_state(&[edge + 1.1 * tol, 0.5]),
+            Err(InvalidState::InsideWall { .. })
+        ));
     }
 
     /// 10^4 physics steps (667 control steps of 15) of uniform random torques at full gear:
