@@ -1591,7 +1591,10 @@ mod tests {
         assert_eq!(other.set_state(&leaning), Ok(()));
         let back = other.state();
         // The same state (the quaternion renormalised on the way in).
-        assert!(back.iter().zip(&leaning).all(|(a, b)| (a - b).abs() < 1e-5), "{back:?}");
+        assert!(
+            back.iter().zip(&leaning).all(|(a, b)| (a - b).abs() < 1e-5),
+            "{back:?}"
+        );
         // A torso up to WALL_TOLERANCE into a wall is accepted, deeper is refused.
         let edge = 0.25 - r;
         let tol = WALL_TOLERANCE / ant.config().scale;

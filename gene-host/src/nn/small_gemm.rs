@@ -114,203 +114,140 @@ mod x86 {
 
     use gene_core::Activation;
 
-    /// Columns of `X` and 8-row vectors of `A` per tile: 2 × 6 accumulators, 2 loads of `A`
-    /// and 6 broadcasts of `X` per 12 FMAs (BLIS's Haswell shape), 15 of the 16 registers, so
-    /// nothing spills and the FMA units bound the speed.
-    const COLS: usize = 6;
-    const VECTORS: usize = 2;
-
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn product(
-        a: &[f32],
-        x: &[f32],
-        z: &mut [f32],
-        (m, k, n): (usize, usize, usize),
-        bias: Option<(&[f32], Activation)>,
-    ) {
-        macro_rules! tiles {
-            ($r:literal, $cols:expr, $at:expr) => {
-                match $cols {
-                    6 => tile::<$r, 6>(a, x, z, (m, k), $at, bias),
-                    5 => tile::<$r, 5>(a, x, z, (m, k), $at, bias),
-                    4 => tile::<$r, 4>(a, x, z, (m, k), $at, bias),
-                    3 => tile::<$r, 3>(a, x, z, (m, k), $at, bias),
-                    2 => tile::<$r, 2>(a, x, z, (m, k), $at, bias),
-                    _ => tile::<$r, 1>(a, x, z, (m, k), $at, bias),
+    /// One build of the kernel: `$product` over tiles of `$tile`, for the target features
+    /// `$feature`, with vectors `$v` of `$lanes` rows and up to `$cols` columns a tile (the
+    /// list, largest first). A tile is `R ≤ 2` vectors × `C` columns of accumulators; per `l`
+    /// it loads `R` vectors of `A` and broadcasts `C` entries of `X`. Per entry: one FMA chain
+    /// along `k` from +0, the store's `+ 0` (matrixmultiply's `1·ab + 0`: −0 becomes +0), then
+    /// the fused bias and ReLU (`max(v, 0)` gives its second operand, 0, for NaN and zeros, as
+    /// `activate`'s `v > 0 ? v : 0`). The builds differ only in width, so in no bit.
+    macro_rules! build {
+        ($product:ident, $tile:ident, $feature:literal, $v:ty, $lanes:literal,
+         [$($cols:literal),+], $zero:ident, $load:ident, $splat:ident, $fma:ident, $add:ident,
+         $max:ident, $store:ident) => {
+            #[target_feature(enable = $feature)]
+            pub(super) unsafe fn $product(
+                a: &[f32],
+                x: &[f32],
+                z: &mut [f32],
+                (m, k, n): (usize, usize, usize),
+                bias: Option<(&[f32], Activation)>,
+            ) {
+                debug_assert!(m.is_multiple_of($lanes));
+                const MAX_COLS: usize = [$($cols),+][0];
+                macro_rules! tiles {
+                    ($r:literal, $c:expr, $at:expr) => {
+                        match $c {
+                            $($cols => $tile::<$r, $cols>(a, x, z, (m, k), $at, bias),)+
+                            _ => unreachable!(),
+                        }
+                    };
                 }
-            };
-        }
-        let vectors = m / 8;
-        let mut j = 0;
-        while j < n {
-            let cols = COLS.min(n - j);
-            let mut r = 0;
-            while r < vectors {
-                let rows = (vectors - r).min(VECTORS);
-                // SAFETY: the caller's bounds; the tile is rows 8r .. 8(r + rows) of columns
-                // j .. j + cols, inside `m × n`, and reads `A`'s rows of it and `X`'s columns.
-                unsafe {
-                    if rows == 2 {
-                        tiles!(2, cols, (r, j));
-                    } else {
-                        tiles!(1, cols, (r, j));
+                let vectors = m / $lanes;
+                let mut j = 0;
+                while j < n {
+                    let cols = MAX_COLS.min(n - j);
+                    let mut r = 0;
+                    while r < vectors {
+                        let rows = (vectors - r).min(2);
+                        // SAFETY: the caller's bounds; the tile is rows `lanes·r ..
+                        // lanes·(r + rows)` of columns `j .. j + cols`, inside `m × n`, and
+                        // reads `A`'s rows of it and `X`'s columns.
+                        unsafe {
+                            if rows == 2 {
+                                tiles!(2, cols, (r, j));
+                            } else {
+                                tiles!(1, cols, (r, j));
+                            }
+                        }
+                        r += rows;
+                    }
+                    j += cols;
+                }
+            }
+
+            /// Rows `lanes·r0 .. lanes·(r0 + R)` of columns `j0 .. j0 + C` of `Z`.
+            #[inline]
+            #[target_feature(enable = $feature)]
+            unsafe fn $tile<const R: usize, const C: usize>(
+                a: &[f32],
+                x: &[f32],
+                z: &mut [f32],
+                (m, k): (usize, usize),
+                (r0, j0): (usize, usize),
+                bias: Option<(&[f32], Activation)>,
+            ) {
+                let (a, x, zp) = (a.as_ptr(), x.as_ptr(), z.as_mut_ptr());
+                let mut acc: [[$v; C]; R] = [[$zero(); C]; R];
+                for l in 0..k {
+                    let mut av: [$v; R] = [$zero(); R];
+                    for (r, v) in av.iter_mut().enumerate() {
+                        // SAFETY: row lanes·(r0 + r) + lanes − 1 < m, column l < k of `A`.
+                        *v = unsafe { $load(a.add(l * m + $lanes * (r0 + r))) };
+                    }
+                    for c in 0..C {
+                        // SAFETY: row l < k of column j0 + c < n of the `k × n` `X`.
+                        let xv = $splat(unsafe { *x.add((j0 + c) * k + l) });
+                        for r in 0..R {
+                            acc[r][c] = $fma(av[r], xv, acc[r][c]);
+                        }
                     }
                 }
-                r += rows;
-            }
-            j += cols;
-        }
-    }
-
-    /// Rows `8·r0 .. 8·(r0 + R)` of columns `j0 .. j0 + C` of `Z`.
-    #[inline]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn tile<const R: usize, const C: usize>(
-        a: &[f32],
-        x: &[f32],
-        z: &mut [f32],
-        (m, k): (usize, usize),
-        (r0, j0): (usize, usize),
-        bias: Option<(&[f32], Activation)>,
-    ) {
-        let (a, x, zp) = (a.as_ptr(), x.as_ptr(), z.as_mut_ptr());
-        let mut acc = [[_mm256_setzero_ps(); C]; R];
-        for l in 0..k {
-            let mut av = [_mm256_setzero_ps(); R];
-            for (r, v) in av.iter_mut().enumerate() {
-                // SAFETY: row 8(r0 + r) + 7 < m, column l < k of the `m × k` `A`.
-                *v = unsafe { _mm256_loadu_ps(a.add(l * m + 8 * (r0 + r))) };
-            }
-            for c in 0..C {
-                // SAFETY: row l < k of column j0 + c < n of the `k × n` `X`.
-                let xv = unsafe { _mm256_broadcast_ss(&*x.add((j0 + c) * k + l)) };
+                let zero = $zero();
                 for r in 0..R {
-                    acc[r][c] = _mm256_fmadd_ps(av[r], xv, acc[r][c]);
-                }
-            }
-        }
-        let zero = _mm256_setzero_ps();
-        for r in 0..R {
-            let row = 8 * (r0 + r);
-            for c in 0..C {
-                // matrixmultiply's store, `1·ab + 0`: −0 becomes +0.
-                let mut v = _mm256_add_ps(acc[r][c], zero);
-                if let Some((b, act)) = bias {
-                    // SAFETY: row + 7 < m ≤ b.len().
-                    v = _mm256_add_ps(v, unsafe { _mm256_loadu_ps(b.as_ptr().add(row)) });
-                    if act == Activation::Relu {
-                        // `v > 0 ? v : 0`, as `activate` (NaN and −0 give +0).
-                        v = _mm256_max_ps(v, zero);
+                    let row = $lanes * (r0 + r);
+                    for c in 0..C {
+                        let mut v = $add(acc[r][c], zero);
+                        if let Some((b, act)) = bias {
+                            // SAFETY: row + lanes − 1 < m ≤ b.len().
+                            v = $add(v, unsafe { $load(b.as_ptr().add(row)) });
+                            if act == Activation::Relu {
+                                v = $max(v, zero);
+                            }
+                        }
+                        // SAFETY: rows row .. row + lanes of column j0 + c of the `m × n` `Z`.
+                        unsafe { $store(zp.add((j0 + c) * m + row), v) };
                     }
                 }
-                // SAFETY: rows row..row + 8 of column j0 + c of the `m × n` `Z`.
-                unsafe { _mm256_storeu_ps(zp.add((j0 + c) * m + row), v) };
             }
-        }
+        };
     }
 
-    /// AVX-512 tiles: 16-row vectors, 2 × 12 accumulators, 2 loads of `A` and 12 broadcasts
-    /// of `X` per 24 FMAs, 27 of the 32 registers.
-    const COLS512: usize = 12;
-
-    /// [`product`] with 16-row vectors; `m` must be a multiple of 16.
-    #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn product512(
-        a: &[f32],
-        x: &[f32],
-        z: &mut [f32],
-        (m, k, n): (usize, usize, usize),
-        bias: Option<(&[f32], Activation)>,
-    ) {
-        debug_assert!(m.is_multiple_of(16));
-        macro_rules! tiles {
-            ($r:literal, $cols:expr, $at:expr) => {
-                match $cols {
-                    12 => tile512::<$r, 12>(a, x, z, (m, k), $at, bias),
-                    11 => tile512::<$r, 11>(a, x, z, (m, k), $at, bias),
-                    10 => tile512::<$r, 10>(a, x, z, (m, k), $at, bias),
-                    9 => tile512::<$r, 9>(a, x, z, (m, k), $at, bias),
-                    8 => tile512::<$r, 8>(a, x, z, (m, k), $at, bias),
-                    7 => tile512::<$r, 7>(a, x, z, (m, k), $at, bias),
-                    6 => tile512::<$r, 6>(a, x, z, (m, k), $at, bias),
-                    5 => tile512::<$r, 5>(a, x, z, (m, k), $at, bias),
-                    4 => tile512::<$r, 4>(a, x, z, (m, k), $at, bias),
-                    3 => tile512::<$r, 3>(a, x, z, (m, k), $at, bias),
-                    2 => tile512::<$r, 2>(a, x, z, (m, k), $at, bias),
-                    _ => tile512::<$r, 1>(a, x, z, (m, k), $at, bias),
-                }
-            };
-        }
-        let vectors = m / 16;
-        let mut j = 0;
-        while j < n {
-            let cols = COLS512.min(n - j);
-            let mut r = 0;
-            while r < vectors {
-                let rows = (vectors - r).min(VECTORS);
-                // SAFETY: the caller's bounds; the tile is rows 16r .. 16(r + rows) of columns
-                // j .. j + cols, inside `m × n`, and reads `A`'s rows of it and `X`'s columns.
-                unsafe {
-                    if rows == 2 {
-                        tiles!(2, cols, (r, j));
-                    } else {
-                        tiles!(1, cols, (r, j));
-                    }
-                }
-                r += rows;
-            }
-            j += cols;
-        }
-    }
-
-    /// Rows `16·r0 .. 16·(r0 + R)` of columns `j0 .. j0 + C` of `Z`: per entry the same FMA
-    /// chain, store and fused bias / ReLU as [`tile`].
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    unsafe fn tile512<const R: usize, const C: usize>(
-        a: &[f32],
-        x: &[f32],
-        z: &mut [f32],
-        (m, k): (usize, usize),
-        (r0, j0): (usize, usize),
-        bias: Option<(&[f32], Activation)>,
-    ) {
-        let (a, x, zp) = (a.as_ptr(), x.as_ptr(), z.as_mut_ptr());
-        let mut acc = [[_mm512_setzero_ps(); C]; R];
-        for l in 0..k {
-            let mut av = [_mm512_setzero_ps(); R];
-            for (r, v) in av.iter_mut().enumerate() {
-                // SAFETY: row 16(r0 + r) + 15 < m, column l < k of the `m × k` `A`.
-                *v = unsafe { _mm512_loadu_ps(a.add(l * m + 16 * (r0 + r))) };
-            }
-            for c in 0..C {
-                // SAFETY: row l < k of column j0 + c < n of the `k × n` `X`.
-                let xv = _mm512_set1_ps(unsafe { *x.add((j0 + c) * k + l) });
-                for r in 0..R {
-                    acc[r][c] = _mm512_fmadd_ps(av[r], xv, acc[r][c]);
-                }
-            }
-        }
-        let zero = _mm512_setzero_ps();
-        for r in 0..R {
-            let row = 16 * (r0 + r);
-            for c in 0..C {
-                // matrixmultiply's store, `1·ab + 0`: −0 becomes +0.
-                let mut v = _mm512_add_ps(acc[r][c], zero);
-                if let Some((b, act)) = bias {
-                    // SAFETY: row + 15 < m ≤ b.len().
-                    v = _mm512_add_ps(v, unsafe { _mm512_loadu_ps(b.as_ptr().add(row)) });
-                    if act == Activation::Relu {
-                        // `v > 0 ? v : 0`, as `activate`: vmaxps gives its second operand
-                        // (0) when either is NaN or both are zeros, as the AVX2 build.
-                        v = _mm512_max_ps(v, zero);
-                    }
-                }
-                // SAFETY: rows row..row + 16 of column j0 + c of the `m × n` `Z`.
-                unsafe { _mm512_storeu_ps(zp.add((j0 + c) * m + row), v) };
-            }
-        }
-    }
+    // AVX2: 2 × 6 accumulators, 2 loads of `A` and 6 broadcasts of `X` per 12 FMAs (BLIS's
+    // Haswell shape), 15 of the 16 registers, so nothing spills and the FMA units bound the
+    // speed.
+    build!(
+        product,
+        tile,
+        "avx2,fma",
+        __m256,
+        8,
+        [6, 5, 4, 3, 2, 1],
+        _mm256_setzero_ps,
+        _mm256_loadu_ps,
+        _mm256_set1_ps,
+        _mm256_fmadd_ps,
+        _mm256_add_ps,
+        _mm256_max_ps,
+        _mm256_storeu_ps
+    );
+    // AVX-512: 2 × 12 accumulators, 2 loads and 12 broadcasts per 24 FMAs, 27 of the 32
+    // registers.
+    build!(
+        product512,
+        tile512,
+        "avx512f",
+        __m512,
+        16,
+        [12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1],
+        _mm512_setzero_ps,
+        _mm512_loadu_ps,
+        _mm512_set1_ps,
+        _mm512_fmadd_ps,
+        _mm512_add_ps,
+        _mm512_max_ps,
+        _mm512_storeu_ps
+    );
 }
 
 #[cfg(all(test, target_arch = "x86_64"))]
