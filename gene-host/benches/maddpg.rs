@@ -24,6 +24,7 @@
 
 use gene_host::env::ParallelEnv;
 use gene_host::env::coop_nav::{CoopNav, CoopNavConfig, CoopNavReward};
+use gene_host::experiment::record::fnv1a64;
 use gene_host::rl::MultiAgent;
 use gene_host::rl::maddpg::{Maddpg, MaddpgConfig};
 use gene_host::rl::noise::ExplorationNoise;
@@ -232,18 +233,12 @@ fn dense_check(args: &[String]) {
 /// from the same seed, two builds (or thread counts) that compute the same bits print the same
 /// digest.
 fn params_digest(learner: &Maddpg) -> u64 {
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    for i in 0.. {
-        let (Some(actor), Some(critic)) = (learner.actor(i), learner.critic(i)) else {
-            break;
-        };
-        for v in actor.params().iter().chain(critic.params()) {
-            for byte in v.to_bits().to_le_bytes() {
-                h = (h ^ u64::from(byte)).wrapping_mul(0x0100_0000_01b3);
-            }
-        }
-    }
-    h
+    let bytes: Vec<u8> = (0..)
+        .map_while(|i| Some((learner.actor(i)?, learner.critic(i)?)))
+        .flat_map(|(actor, critic)| actor.params().iter().chain(critic.params()))
+        .flat_map(|v| v.to_bits().to_le_bytes())
+        .collect();
+    fnv1a64(&bytes)
 }
 
 fn main() {

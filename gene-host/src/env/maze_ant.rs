@@ -728,8 +728,8 @@ impl MazeAnt {
     }
 
     /// Refuses states outside the field, with the torso sphere overlapping a wall or the
-    /// border by more than [`WALL_TOLERANCE`], past joint limits (beyond [`JOINT_LIMIT_TOLERANCE`]) or below the floor (beyond
-    /// [`FLOOR_TOLERANCE`]). Legs are not tested against walls: a foot in a wall is pushed out
+    /// border by more than [`WALL_TOLERANCE`], past joint limits (beyond
+    /// [`JOINT_LIMIT_TOLERANCE`]) or below the floor (beyond [`FLOOR_TOLERANCE`]). Legs are not tested against walls: a foot in a wall is pushed out
     /// by the solver (at most rapier's corrective velocity), as happens in play.
     fn check(&self, s: &AntState) -> Result<(), InvalidState> {
         let scale = self.config.scale;

@@ -54,8 +54,9 @@ impl FileDigest {
     }
 }
 
-/// FNV-1a, 64 bits (Fowler, Noll, Vo): a fast non-cryptographic digest.
-fn fnv1a64(bytes: &[u8]) -> u64 {
+/// FNV-1a, 64 bits (Fowler, Noll, Vo): a fast non-cryptographic digest (of a record's files,
+/// and of the MADDPG bench's network bits).
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
         (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
     })

@@ -292,9 +292,10 @@ mod tests {
         z
     }
 
+    /// AVX2, and AVX-512 where [`Build::fastest`] would choose it.
     fn builds(m: usize) -> Vec<Build> {
         let mut b = vec![Build::Avx2];
-        if m.is_multiple_of(16) && std::arch::is_x86_feature_detected!("avx512f") {
+        if Build::fastest(m) == Build::Avx512 {
             b.push(Build::Avx512);
         }
         b
