@@ -10,7 +10,8 @@
 //! grid, planning and expansion). Prints one JSON line per case.
 //! Run: `cargo bench -p gene-core --bench kde [-- NAME…]` (only the cases whose name contains
 //! one of the NAMEs). `auto_fit_ms` is the fit's share of `auto_ms`; `auto_bits` digests the
-//! densities' bits, to compare builds.
+//! densities' bits, to compare builds. `-- --auto-only [NAME…]`: only the automatic path, 15
+//! times, its best fit and evaluation times and its bits (to compare builds quickly).
 
 use std::time::Instant;
 
@@ -134,6 +135,25 @@ fn case<const K: usize>(
     let mut zs = vec![[0.0f32; K]; queries];
     draw_candidates(&CandidateBox::around(&lo, &hi, h), &mut zs, &mut rng);
 
+    if std::env::args().any(|a| a == "--auto-only") {
+        // The automatic path alone, 15 times: best fit and evaluation times and the bits.
+        let mut storage = vec![0.0; storage_len];
+        let (mut best_fit, mut best_eval) = (f64::INFINITY, f64::INFINITY);
+        let (mut out, mut method) = (Vec::new(), String::new());
+        for _ in 0..15 {
+            let (t, fit, o, m) = timed(&points, &zs, &mut storage);
+            best_fit = best_fit.min(fit);
+            best_eval = best_eval.min(t - fit);
+            (out, method) = (o, m);
+        }
+        println!(
+            "{{\"case\":\"{name}\",\"auto_fit_ms_best\":{:.2},\"auto_eval_ms_best\":{:.2},\"auto_bits\":\"{:016x}\",\"auto_method\":\"{method}\"}}",
+            best_fit * 1e3,
+            best_eval * 1e3,
+            digest(&out),
+        );
+        return;
+    }
     let t = Instant::now();
     let naive: Vec<f64> = zs.iter().map(|z| naive_density(&points, z, h)).collect();
     let slow = t.elapsed().as_secs_f64();

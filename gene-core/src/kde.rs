@@ -97,6 +97,8 @@
 //! on the encodings only, so it is deterministic; without storage (the firmware's `k = 2`
 //! generator, the C sampler for `k ≥ 2`) nothing changes.
 
+#[cfg(all(target_arch = "x86_64", not(miri)))]
+use crate::cpu::{Isa, isa};
 use crate::error::{Error, Result};
 
 /// Bandwidth `h > 0` of the Gaussian kernel, in encoding units (paper: 0.05).
@@ -144,6 +146,52 @@ const TRUNCATION_TOLERANCE: f64 = 1e-7;
 const GRID_STEPS_PER_BANDWIDTH: f64 = 24.0;
 /// Leaf size of the k-d tree.
 const LEAF: usize = 16;
+/// Kernel arguments [`ExpSum`] collects before taking their `exp`s together.
+const EXP_BATCH: usize = 32;
+
+/// A running sum `acc + Σ exp(x_i)` that adds the terms in the order they are pushed, as
+/// `acc += libm::exp(x)` one at a time would, but takes the `exp`s [`EXP_BATCH`] at a time
+/// (`vexp::exp_batch`: the same bits).
+struct ExpSum {
+    args: [f64; EXP_BATCH],
+    len: usize,
+    acc: f64,
+}
+
+impl ExpSum {
+    fn new(acc: f64) -> Self {
+        Self {
+            args: [0.0; EXP_BATCH],
+            len: 0,
+            acc,
+        }
+    }
+
+    #[inline(always)]
+    fn push(&mut self, x: f64) {
+        self.args[self.len] = x;
+        self.len += 1;
+        if self.len == EXP_BATCH {
+            self.flush();
+        }
+    }
+
+    #[inline(never)]
+    fn flush(&mut self) {
+        let mut vals = [0.0f64; EXP_BATCH];
+        let args = &self.args[..self.len];
+        crate::vexp::exp_batch(args, &mut vals);
+        for v in &vals[..args.len()] {
+            self.acc += v;
+        }
+        self.len = 0;
+    }
+
+    fn finish(mut self) -> f64 {
+        self.flush();
+        self.acc
+    }
+}
 
 /// `exp(−x)` in f64, from libm so every target gives the same bits.
 #[inline]
@@ -629,11 +677,12 @@ impl<'a, const K: usize> Kde<'a, K> {
         }
         let first = e.plan.first_degree::<K>();
         #[cfg(all(target_arch = "x86_64", not(miri)))]
-        let (s, _) = if avx2() {
+        let (s, _) = match isa() {
+            // SAFETY: the CPU runs AVX-512F.
+            Isa::Avx512 => unsafe { evaluate_terms_avx512(0, first, &e.plan, coeffs, &pw) },
             // SAFETY: the CPU runs AVX2.
-            unsafe { evaluate_terms_avx2(0, first, &e.plan, coeffs, &pw) }
-        } else {
-            evaluate_terms(0, first, &e.plan, coeffs, &pw)
+            Isa::Avx2 => unsafe { evaluate_terms_avx2(0, first, &e.plan, coeffs, &pw) },
+            Isa::Baseline => evaluate_terms(0, first, &e.plan, coeffs, &pw),
         };
         #[cfg(not(all(target_arch = "x86_64", not(miri))))]
         let (s, _) = evaluate_terms(0, first, &e.plan, coeffs, &pw);
@@ -675,11 +724,27 @@ impl<'a, const K: usize> Kde<'a, K> {
             }
             return Ok(());
         };
-        // With an expansion, `QUERY_BATCH` queries at a time share each coefficient's load
-        // and the recursion over multi-indices ([`evaluate_terms`]); every query's arithmetic
-        // is the same, in the same order, as [`Kde::density`]'s: the same bits.
-        let mut pending = [([0.0f64; K], 0.0f64); QUERY_BATCH];
-        let mut lanes = [0usize; QUERY_BATCH];
+        #[cfg(all(target_arch = "x86_64", not(miri)))]
+        if isa() == Isa::Avx512 {
+            self.evaluate_batched::<WIDE_QUERY_BATCH>(e, queries, out);
+            return Ok(());
+        }
+        self.evaluate_batched::<QUERY_BATCH>(e, queries, out);
+        Ok(())
+    }
+
+    /// [`Kde::evaluate`] with an expansion: `Q` queries at a time share each coefficient's
+    /// load and the recursion over multi-indices ([`evaluate_terms`]); every query's
+    /// arithmetic is the same, in the same order, as [`Kde::density`]'s: the same bits
+    /// whatever `Q`.
+    fn evaluate_batched<const Q: usize>(
+        &self,
+        e: &Expansion<'_>,
+        queries: &[[f32; K]],
+        out: &mut [f64],
+    ) {
+        let mut pending = [([0.0f64; K], 0.0f64); Q];
+        let mut lanes = [0usize; Q];
         let mut count = 0;
         let finish = |o: &mut f64, s: f64| {
             // The truncated series can dip a rounding error below zero; the density cannot.
@@ -700,15 +765,14 @@ impl<'a, const K: usize> Kde<'a, K> {
                     }
                 }
             }
-            if count == QUERY_BATCH || (i + 1 == queries.len() && count > 0) {
-                let sums = self.expansion_sums::<QUERY_BATCH>(e, &pending[..count]);
+            if count == Q || (i + 1 == queries.len() && count > 0) {
+                let sums = self.expansion_sums::<Q>(e, &pending[..count]);
                 for (&j, &s) in lanes[..count].iter().zip(&sums) {
                     finish(&mut out[j], s);
                 }
                 count = 0;
             }
         }
-        Ok(())
     }
 
     /// [`Kde::density`] up to the expansion's part: the result itself, or the query in `f64`
@@ -783,9 +847,11 @@ impl<'a, const K: usize> Kde<'a, K> {
         rd: f64,
         acc: &mut f64,
     ) {
+        let mut sum = ExpSum::new(*acc);
         self.visit_ball(lo, hi, depth, q, off, rd, &mut |d2| {
-            *acc += exp_neg(d2 * self.inv_2h2)
+            sum.push(-(d2 * self.inv_2h2))
         });
+        *acc = sum.finish();
     }
 
     /// Call `f(d²)` for every encoding of the subtree `[lo, hi)` within the truncation radius
@@ -1289,6 +1355,10 @@ const FIT_BATCH: usize = 8;
 /// loaded once per batch.
 const QUERY_BATCH: usize = 4;
 
+/// [`QUERY_BATCH`] where the AVX-512 loops run: one 512-bit register of lanes.
+#[cfg(all(target_arch = "x86_64", not(miri)))]
+const WIDE_QUERY_BATCH: usize = 8;
+
 /// [`Kde::outlier_part`]: a finished density, or the query and its outliers' kernel sum.
 enum Partial<const K: usize> {
     Done(f64),
@@ -1298,14 +1368,14 @@ enum Partial<const K: usize> {
 /// Per-encoding tables `ξ_d^j / j!` of one batch.
 type Tables<const K: usize> = [[[f64; MAX_EXPANSION_DEGREE + 1]; K]; FIT_BATCH];
 
-/// The expansion's two hot loops, [`accumulate`] (fit) and [`evaluate_terms`] (queries),
-/// written once and compiled twice: for the baseline target, and with AVX2 enabled
-/// ([`accumulate_avx2`], [`evaluate_terms_avx2`], taken when [`avx2`] says the CPU has it).
+/// The expansion's fit loop [`accumulate`], written once and compiled for the baseline target
+/// and with AVX2 enabled ([`accumulate_avx2`], taken when [`isa`] finds AVX2 or AVX-512F: an
+/// AVX-512 build, which gathers each row's prefixes across the batch, measured no faster).
 /// Both copies do the same IEEE multiplies and adds in the same order (Rust never fuses a
 /// multiply and an add into an FMA by itself, and AVX2 does not enable FMA), only in wider
 /// registers: the same bits on every x86-64 CPU.
-macro_rules! expansion_loops {
-    ($acc:ident, $eval:ident $(, #[$attr:meta])*) => {
+macro_rules! fit_loop {
+    ($acc:ident $(, #[$attr:meta])*) => {
     /// Add `prefix[b] · Π_d tab[b][d][α_d]` for the batch's first `count` encodings, in order, to
     /// every coefficient `α` (in the expansion's order) from axis `d` on, with `rem` degree left in
     /// `d`'s group; returns the number of coefficients visited. Stored axes run minor group first,
@@ -1354,7 +1424,15 @@ macro_rules! expansion_loops {
         }
         used
     }
+    };
+}
 
+/// The expansion's query loop [`evaluate_terms`], written once and compiled for the baseline
+/// target, with AVX2 ([`evaluate_terms_avx2`]) and with AVX-512F ([`evaluate_terms_avx512`],
+/// run with [`WIDE_QUERY_BATCH`] lanes), chosen by [`isa`]: the same operations in the same
+/// order per lane (as [`fit_loop`]'s), so the same bits.
+macro_rules! eval_loop {
+    ($eval:ident $(, #[$attr:meta])*) => {
     /// `Σ_α coeffs_α Π_d pw[d][α_d][l]` from axis `d` on (the order of [`accumulate`]) for each
     /// of `Q` queries (lanes `l`), and the number of coefficients read. Each lane's sums run in
     /// the same order whatever `Q`, so a batch gives each query the bits it gets alone.
@@ -1407,51 +1485,14 @@ macro_rules! expansion_loops {
     };
 }
 
-expansion_loops!(accumulate, evaluate_terms);
+fit_loop!(accumulate);
 #[cfg(all(target_arch = "x86_64", not(miri)))]
-expansion_loops!(accumulate_avx2, evaluate_terms_avx2, #[target_feature(enable = "avx2")]);
-
-/// Whether the CPU and the OS run AVX2 (CPUID leaves 1 and 7, and XCR0's SSE and AVX state
-/// bits), found once. Off x86-64 and under Miri only the baseline loops exist.
+fit_loop!(accumulate_avx2, #[target_feature(enable = "avx2")]);
+eval_loop!(evaluate_terms);
 #[cfg(all(target_arch = "x86_64", not(miri)))]
-fn avx2() -> bool {
-    use core::sync::atomic::{AtomicU8, Ordering::Relaxed};
-    // 0: not yet known, 1: no, 2: yes.
-    static KNOWN: AtomicU8 = AtomicU8::new(0);
-    match KNOWN.load(Relaxed) {
-        1 => false,
-        2 => true,
-        _ => {
-            let yes = detect_avx2();
-            KNOWN.store(1 + u8::from(yes), Relaxed);
-            yes
-        }
-    }
-}
-
+eval_loop!(evaluate_terms_avx2, #[target_feature(enable = "avx2")]);
 #[cfg(all(target_arch = "x86_64", not(miri)))]
-fn detect_avx2() -> bool {
-    use core::arch::x86_64::{__cpuid, __cpuid_count};
-    let leaf1 = __cpuid(1);
-    // OSXSAVE (the OS saves extended state, so XGETBV runs) and AVX.
-    if leaf1.ecx & (1 << 27) == 0 || leaf1.ecx & (1 << 28) == 0 {
-        return false;
-    }
-    // SAFETY: OSXSAVE is set, so the CPU has XSAVE and XGETBV.
-    let xcr0 = unsafe { xcr0() };
-    xcr0 & 0b110 == 0b110 && __cpuid(0).eax >= 7 && __cpuid_count(7, 0).ebx & (1 << 5) != 0
-}
-
-/// XCR0, the OS-enabled state components.
-///
-/// # Safety
-/// The CPU must have XSAVE (CPUID.1:ECX.OSXSAVE set).
-#[cfg(all(target_arch = "x86_64", not(miri)))]
-#[target_feature(enable = "xsave")]
-unsafe fn xcr0() -> u64 {
-    // SAFETY: XGETBV with ECX = 0 reads XCR0, which exists wherever XSAVE does.
-    unsafe { core::arch::x86_64::_xgetbv(0) }
-}
+eval_loop!(evaluate_terms_avx512, #[target_feature(enable = "avx512f")]);
 
 /// The `i`-th point of the Halton sequence in `[0, 1)^K` (bases 2, 3, 5, …, 19).
 fn halton<const K: usize>(i: usize) -> [f64; K] {
@@ -1538,11 +1579,15 @@ fn build_expansion<'a, const K: usize>(
         }
         let first = plan.first_degree::<K>();
         #[cfg(all(target_arch = "x86_64", not(miri)))]
-        if avx2() {
-            // SAFETY: the CPU runs AVX2.
-            unsafe { accumulate_avx2(0, first, plan, coeffs, &tab, &prefix, batch.len()) };
-            continue;
-        }
+        match isa() {
+            // SAFETY: the CPU runs AVX2 (AVX-512 CPUs too: the fit's AVX-512 build, which
+            // gathers each row's prefixes across the batch, measured no faster).
+            Isa::Avx2 | Isa::Avx512 => unsafe {
+                accumulate_avx2(0, first, plan, coeffs, &tab, &prefix, batch.len())
+            },
+            Isa::Baseline => accumulate(0, first, plan, coeffs, &tab, &prefix, batch.len()),
+        };
+        #[cfg(not(all(target_arch = "x86_64", not(miri))))]
         accumulate(0, first, plan, coeffs, &tab, &prefix, batch.len());
     }
     let storage: &'a [f64] = storage;
@@ -2131,5 +2176,63 @@ mod tests {
                 .collect::<Vec<_>>()
         };
         assert_eq!(run(), run());
+    }
+
+    /// Each build of the expansion's loops that this CPU runs gives the baseline build's bits
+    /// (the dispatch itself takes only the widest one).
+    #[cfg(all(target_arch = "x86_64", not(miri)))]
+    #[test]
+    fn every_build_of_the_expansion_loops_gives_the_same_bits() {
+        let mut pts = sheet::<5>(3000, 3.5, 0.02, 7);
+        let mut storage = vec![0.0; STORAGE];
+        let kde = Kde::fit(&mut pts, &mut storage, Bandwidth::DEFAULT).unwrap();
+        let e = kde
+            .expansion
+            .as_ref()
+            .expect("a collapsed sheet takes the expansion");
+        let (plan, coeffs) = (e.plan, &e.storage[5 + 25..]);
+        let first = plan.first_degree::<5>();
+        let mut rng = Pcg64::seed_from_u64(3);
+        let mut pw = [[[0.0f64; 8]; MAX_EXPANSION_DEGREE + 1]; 5];
+        for axis in pw.iter_mut() {
+            for l in 0..8 {
+                let eta = 4.0 * (unit_f64(&mut rng) - 0.5);
+                axis[0][l] = 1.0;
+                for j in 1..=MAX_EXPANSION_DEGREE {
+                    axis[j][l] = axis[j - 1][l] * eta;
+                }
+            }
+        }
+        let bits = |v: ([f64; 8], usize)| (v.0.map(f64::to_bits), v.1);
+        let base = bits(evaluate_terms(0, first, &plan, coeffs, &pw));
+        let mut tab: Tables<5> = [[[0.0; MAX_EXPANSION_DEGREE + 1]; 5]; FIT_BATCH];
+        for t in tab.iter_mut().flatten().flatten() {
+            *t = unit_f64(&mut rng) - 0.5;
+        }
+        let prefix: [f64; FIT_BATCH] = core::array::from_fn(|_| unit_f64(&mut rng));
+        let fit = |f: &dyn Fn(&mut [f64], usize)| {
+            let mut c = vec![0.25; plan.terms::<5>()];
+            f(&mut c, FIT_BATCH);
+            f(&mut c, 5);
+            c.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        };
+        let fit_base = fit(&|c, n| {
+            accumulate(0, first, &plan, c, &tab, &prefix, n);
+        });
+        if isa() != Isa::Baseline {
+            // SAFETY: the CPU runs AVX2.
+            let avx2 = unsafe { evaluate_terms_avx2(0, first, &plan, coeffs, &pw) };
+            assert_eq!(bits(avx2), base);
+            let fit_avx2 = fit(&|c, n| {
+                // SAFETY: as above.
+                unsafe { accumulate_avx2(0, first, &plan, c, &tab, &prefix, n) };
+            });
+            assert_eq!(fit_avx2, fit_base);
+        }
+        if isa() == Isa::Avx512 {
+            // SAFETY: the CPU runs AVX-512F.
+            let avx512 = unsafe { evaluate_terms_avx512(0, first, &plan, coeffs, &pw) };
+            assert_eq!(bits(avx512), base);
+        }
     }
 }

@@ -66,6 +66,8 @@
 extern crate alloc;
 
 pub mod buffer;
+#[cfg(all(target_arch = "x86_64", not(miri)))]
+mod cpu;
 pub mod error;
 pub mod generator;
 pub mod kde;
@@ -75,6 +77,7 @@ pub mod rng;
 pub mod sampling;
 pub mod shape;
 pub mod vae;
+mod vexp;
 
 pub use buffer::{FailedStates, Pushed, StateBuffer, SuccessfulStates};
 pub use error::{Error, Result};

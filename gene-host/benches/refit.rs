@@ -4,7 +4,8 @@
 //! line per case. The PyTorch (1 thread) + SciPy peer of the same cycle and the ratios come from
 //! `peers/sitting.py`, which runs it beside this bench in one sitting (README).
 //!
-//! Run: `cargo bench -p gene-host --bench refit`
+//! Run: `cargo bench -p gene-host --bench refit [-- --case NAME]` (`--case`: only that case,
+//! e.g. `refit_37d_k5_reference`, for a profiler).
 //!
 //! `-- --growth [--figure DIR]`: how a refit's cost grows with the buffer, one refit per
 //! buffer size from 10^3 to 10^6 states (2-D, k = 1, and 37-D, k = 5; reference settings and
@@ -274,11 +275,23 @@ fn main() {
         growth(figure);
         return;
     }
+    // `--case NAME`: only the case of that name (for a profiler).
+    let only = args
+        .iter()
+        .position(|a| a == "--case")
+        .and_then(|i| args.get(i + 1));
+    let wanted = |name: &str| only.is_none_or(|o| o == name);
     for (label, vae) in [
         ("reference", VaeConfig::reference()),
         ("default", VaeConfig::default()),
     ] {
-        case::<2, 1>(&format!("refit_2d_k1_{label}"), 10_000, vae);
-        case::<37, 5>(&format!("refit_37d_k5_{label}"), 20_000, vae);
+        let name = format!("refit_2d_k1_{label}");
+        if wanted(&name) {
+            case::<2, 1>(&name, 10_000, vae);
+        }
+        let name = format!("refit_37d_k5_{label}");
+        if wanted(&name) {
+            case::<37, 5>(&name, 20_000, vae);
+        }
     }
 }
