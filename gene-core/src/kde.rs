@@ -1365,12 +1365,91 @@ enum Partial<const K: usize> {
     Outliers([f64; K], f64),
 }
 
-/// Per-encoding tables `ξ_d^j / j!` of one batch.
-type Tables<const K: usize> = [[[f64; MAX_EXPANSION_DEGREE + 1]; K]; FIT_BATCH];
+/// Per-encoding tables `ξ_d^j / j!` of one batch: `rows[b][d][j]`, and the second-to-last
+/// axis's again lane by lane, `lanes[j][b] = rows[b][K − 2][j]` (so the last axis's row
+/// prefixes are one vector multiply, not a gather across the batch).
+struct Tables<const K: usize> {
+    rows: [[[f64; MAX_EXPANSION_DEGREE + 1]; K]; FIT_BATCH],
+    lanes: [[f64; FIT_BATCH]; MAX_EXPANSION_DEGREE + 1],
+}
+
+impl<const K: usize> Tables<K> {
+    const ZERO: Self = Self {
+        rows: [[[0.0; MAX_EXPANSION_DEGREE + 1]; K]; FIT_BATCH],
+        lanes: [[0.0; FIT_BATCH]; MAX_EXPANSION_DEGREE + 1],
+    };
+
+    /// Fill `lanes` from `rows` up to degree `top`.
+    fn transpose(&mut self, top: usize) {
+        if K >= 2 {
+            for (j, lane) in self.lanes[..=top].iter_mut().enumerate() {
+                for (b, v) in lane.iter_mut().enumerate() {
+                    *v = self.rows[b][K - 2][j];
+                }
+            }
+        }
+    }
+}
+
+/// One row of the fit (the last axis, `c` its coefficients): the batch's first `count`
+/// encodings' terms `prefix[b] · tab[b][d][i]` added to coefficient `i`, in encoding order.
+/// Inlined into each build of [`fit_loop`].
+#[inline(always)]
+fn fit_row<const K: usize>(
+    c: &mut [f64],
+    tab: &Tables<K>,
+    d: usize,
+    prefix: &[f64; FIT_BATCH],
+    count: usize,
+) {
+    if count == FIT_BATCH {
+        // Each coefficient is loaded and stored once per batch, and receives the batch's
+        // terms in encoding order (the same sums as one encoding at a time).
+        for (i, c) in c.iter_mut().enumerate() {
+            let mut v = *c;
+            for b in 0..FIT_BATCH {
+                v += prefix[b] * tab.rows[b][d][i];
+            }
+            *c = v;
+        }
+    } else {
+        let len = c.len();
+        for b in 0..count {
+            for (c, &t) in c.iter_mut().zip(&tab.rows[b][d][..len]) {
+                *c += prefix[b] * t;
+            }
+        }
+    }
+}
+
+/// One row of the evaluation (the last axis): `Σ_i c_i · w_i[l]` per lane `l`, in four
+/// partial sums in a fixed order (deterministic, and not one long dependency chain).
+/// Inlined into each build of [`eval_loop`].
+#[inline(always)]
+fn eval_row<const Q: usize>(c: &[f64], w: &[[f64; Q]]) -> [f64; Q] {
+    let mut s = [[0.0f64; Q]; 4];
+    let mut chunks = c.chunks_exact(4).zip(w.chunks_exact(4));
+    for (cc, ww) in &mut chunks {
+        for p in 0..4 {
+            for l in 0..Q {
+                s[p][l] += cc[p] * ww[p][l];
+            }
+        }
+    }
+    let tail = c.len() / 4 * 4;
+    for i in tail..c.len() {
+        for l in 0..Q {
+            s[0][l] += c[i] * w[i][l];
+        }
+    }
+    core::array::from_fn(|l| (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]))
+}
 
 /// The expansion's fit loop [`accumulate`], written once and compiled for the baseline target
-/// and with AVX2 enabled ([`accumulate_avx2`], taken when [`isa`] finds AVX2 or AVX-512F: an
-/// AVX-512 build, which gathers each row's prefixes across the batch, measured no faster).
+/// and with AVX2 enabled ([`accumulate_avx2`], taken when [`isa`] finds AVX2 or AVX-512F:
+/// AVX-512 builds, with masked rows or with a row's chunks held in registers, measured
+/// slower). The last two axes run in one call ([`fit_row`] inlined), so no call is made per
+/// row.
 /// Both copies do the same IEEE multiplies and adds in the same order (Rust never fuses a
 /// multiply and an add into an FMA by itself, and AVX2 does not enable FMA), only in wider
 /// registers: the same bits on every x86-64 CPU.
@@ -1392,25 +1471,23 @@ macro_rules! fit_loop {
         count: usize,
     ) -> usize {
         if d == K - 1 {
-            // Each coefficient is loaded and stored once per batch, and receives the batch's
-            // terms in encoding order (the same sums as one encoding at a time).
-            let c = &mut coeffs[..=rem];
-            if count == FIT_BATCH {
-                for (i, c) in c.iter_mut().enumerate() {
-                    let mut v = *c;
-                    for b in 0..FIT_BATCH {
-                        v += prefix[b] * tab[b][d][i];
-                    }
-                    *c = v;
-                }
-            } else {
-                for b in 0..count {
-                    for (c, &t) in c.iter_mut().zip(&tab[b][d][..=rem]) {
-                        *c += prefix[b] * t;
-                    }
-                }
-            }
+            fit_row(&mut coeffs[..=rem], tab, d, prefix, count);
             return rem + 1;
+        }
+        if d + 2 == K {
+            // The last axis' rows inline: no call (and its spills) per row.
+            let mut used = 0;
+            for j in 0..=rem {
+                let next = if d + 1 == K - plan.major_axes {
+                    plan.major_degree
+                } else {
+                    rem - j
+                };
+                let p: [f64; FIT_BATCH] = core::array::from_fn(|b| prefix[b] * tab.lanes[j][b]);
+                fit_row(&mut coeffs[used..=used + next], tab, d + 1, &p, count);
+                used += next + 1;
+            }
+            return used;
         }
         let mut used = 0;
         for j in 0..=rem {
@@ -1419,7 +1496,7 @@ macro_rules! fit_loop {
             } else {
                 rem - j
             };
-            let p: [f64; FIT_BATCH] = core::array::from_fn(|b| prefix[b] * tab[b][d][j]);
+            let p: [f64; FIT_BATCH] = core::array::from_fn(|b| prefix[b] * tab.rows[b][d][j]);
             used += $acc(d + 1, next, plan, &mut coeffs[used..], tab, &p, count);
         }
         used
@@ -1445,26 +1522,25 @@ macro_rules! eval_loop {
         pw: &[[[f64; Q]; MAX_EXPANSION_DEGREE + 1]; K],
     ) -> ([f64; Q], usize) {
         if d == K - 1 {
-            // Four partial sums per lane in a fixed order: deterministic, and not one long
-            // dependency chain.
-            let (c, w) = (&coeffs[..=rem], &pw[d][..=rem]);
-            let mut s = [[0.0f64; Q]; 4];
-            let mut chunks = c.chunks_exact(4).zip(w.chunks_exact(4));
-            for (cc, ww) in &mut chunks {
-                for p in 0..4 {
-                    for l in 0..Q {
-                        s[p][l] += cc[p] * ww[p][l];
-                    }
-                }
-            }
-            let tail = c.len() / 4 * 4;
-            for i in tail..c.len() {
+            return (eval_row(&coeffs[..=rem], &pw[d][..=rem]), rem + 1);
+        }
+        if d + 2 == K {
+            // The last axis' rows inline: no call (and its spills) per row.
+            let mut s = [0.0; Q];
+            let mut used = 0;
+            for (j, w) in pw[d][..=rem].iter().enumerate() {
+                let next = if d + 1 == K - plan.major_axes {
+                    plan.major_degree
+                } else {
+                    rem - j
+                };
+                let v = eval_row(&coeffs[used..=used + next], &pw[d + 1][..=next]);
                 for l in 0..Q {
-                    s[0][l] += c[i] * w[i][l];
+                    s[l] += w[l] * v[l];
                 }
+                used += next + 1;
             }
-            let out = core::array::from_fn(|l| (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]));
-            return (out, rem + 1);
+            return (s, used);
         }
         let mut s = [0.0; Q];
         let mut used = 0;
@@ -1561,7 +1637,7 @@ fn build_expansion<'a, const K: usize>(
     build(&mut points[..split], 0);
     build(&mut points[split..], 0);
     let mut core_radius = 0.0f64;
-    let mut tab: Tables<K> = [[[0.0f64; MAX_EXPANSION_DEGREE + 1]; K]; FIT_BATCH];
+    let mut tab = Tables::<K>::ZERO;
     let top = plan.major_degree.max(plan.minor_degree);
     for batch in points[split..].chunks(FIT_BATCH) {
         let mut prefix = [0.0f64; FIT_BATCH];
@@ -1569,19 +1645,21 @@ fn build_expansion<'a, const K: usize>(
             let xi = offset(p);
             let a2: f64 = xi.iter().map(|v| v * v).sum();
             core_radius = core_radius.max(libm::sqrt(a2));
+            let rows = &mut tab.rows[b];
             for d in 0..K {
-                tab[b][d][0] = 1.0;
+                rows[d][0] = 1.0;
                 for j in 1..=top {
-                    tab[b][d][j] = tab[b][d][j - 1] * xi[d] / j as f64;
+                    rows[d][j] = rows[d][j - 1] * xi[d] / j as f64;
                 }
             }
             prefix[b] = exp_neg(0.5 * a2);
         }
+        tab.transpose(top);
         let first = plan.first_degree::<K>();
         #[cfg(all(target_arch = "x86_64", not(miri)))]
         match isa() {
-            // SAFETY: the CPU runs AVX2 (AVX-512 CPUs too: the fit's AVX-512 build, which
-            // gathers each row's prefixes across the batch, measured no faster).
+            // SAFETY: the CPU runs AVX2 (AVX-512 CPUs too: AVX-512 builds of the fit, with
+            // masked rows or with rows held in registers, measured slower).
             Isa::Avx2 | Isa::Avx512 => unsafe {
                 accumulate_avx2(0, first, plan, coeffs, &tab, &prefix, batch.len())
             },
@@ -2205,10 +2283,11 @@ mod tests {
         }
         let bits = |v: ([f64; 8], usize)| (v.0.map(f64::to_bits), v.1);
         let base = bits(evaluate_terms(0, first, &plan, coeffs, &pw));
-        let mut tab: Tables<5> = [[[0.0; MAX_EXPANSION_DEGREE + 1]; 5]; FIT_BATCH];
-        for t in tab.iter_mut().flatten().flatten() {
+        let mut tab = Tables::<5>::ZERO;
+        for t in tab.rows.iter_mut().flatten().flatten() {
             *t = unit_f64(&mut rng) - 0.5;
         }
+        tab.transpose(MAX_EXPANSION_DEGREE);
         let prefix: [f64; FIT_BATCH] = core::array::from_fn(|_| unit_f64(&mut rng));
         let fit = |f: &dyn Fn(&mut [f64], usize)| {
             let mut c = vec![0.25; plan.terms::<5>()];
