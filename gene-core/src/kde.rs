@@ -667,11 +667,18 @@ impl<'a, const K: usize> Kde<'a, K> {
         let coeffs = &e.storage[K + K * K..];
         let mut pw = [[[0.0f64; Q]; MAX_EXPANSION_DEGREE + 1]; K];
         let top = e.plan.major_degree.max(e.plan.minor_degree);
-        for (l, (eta, _)) in queries.iter().enumerate() {
+        // Powers `η_d^j`, the lanes side by side (lanes past `queries.len()` stay 0).
+        let mut eta = [[0.0f64; Q]; K];
+        for (l, (e, _)) in queries.iter().enumerate() {
             for d in 0..K {
+                eta[d][l] = e[d];
                 pw[d][0][l] = 1.0;
-                for j in 1..=top {
-                    pw[d][j][l] = pw[d][j - 1][l] * eta[d];
+            }
+        }
+        for j in 1..=top {
+            for d in 0..K {
+                for l in 0..Q {
+                    pw[d][j][l] = pw[d][j - 1][l] * eta[d][l];
                 }
             }
         }
@@ -1641,18 +1648,36 @@ fn build_expansion<'a, const K: usize>(
     let top = plan.major_degree.max(plan.minor_degree);
     for batch in points[split..].chunks(FIT_BATCH) {
         let mut prefix = [0.0f64; FIT_BATCH];
+        // ξ per axis and encoding (0 past the batch's end, never read).
+        let mut xi = [[0.0f64; FIT_BATCH]; K];
         for (b, p) in batch.iter().enumerate() {
-            let xi = offset(p);
-            let a2: f64 = xi.iter().map(|v| v * v).sum();
+            let x = offset(p);
+            let a2: f64 = x.iter().map(|v| v * v).sum();
             core_radius = core_radius.max(libm::sqrt(a2));
-            let rows = &mut tab.rows[b];
             for d in 0..K {
-                rows[d][0] = 1.0;
-                for j in 1..=top {
-                    rows[d][j] = rows[d][j - 1] * xi[d] / j as f64;
-                }
+                xi[d][b] = x[d];
             }
             prefix[b] = exp_neg(0.5 * a2);
+        }
+        // `ξ_d^j / j! = (ξ_d^{j−1} / (j−1)!) · ξ_d / j`, the batch's encodings side by side
+        // (their chains of multiplies and divisions run in parallel), each value as one
+        // encoding at a time computes it.
+        let mut cur = [[1.0f64; FIT_BATCH]; K];
+        for d in 0..K {
+            for b in 0..FIT_BATCH {
+                tab.rows[b][d][0] = 1.0;
+            }
+        }
+        for j in 1..=top {
+            let jf = j as f64;
+            for d in 0..K {
+                for b in 0..FIT_BATCH {
+                    cur[d][b] = cur[d][b] * xi[d][b] / jf;
+                }
+                for b in 0..FIT_BATCH {
+                    tab.rows[b][d][j] = cur[d][b];
+                }
+            }
         }
         tab.transpose(top);
         let first = plan.first_degree::<K>();
