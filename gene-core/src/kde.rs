@@ -1398,12 +1398,14 @@ impl<const K: usize> Tables<K> {
     }
 }
 
-/// One row of the fit (the last axis, `c` its coefficients): the batch's first `count`
-/// encodings' terms `prefix[b] · tab[b][d][i]` added to coefficient `i`, in encoding order.
+/// One row of the fit (the last axis; its `len` coefficients start `c`, which may run on past
+/// them): the batch's first `count` encodings' terms `prefix[b] · tab[b][d][i]` added to
+/// coefficient `i`, in encoding order.
 /// Inlined into each build of [`fit_loop`].
 #[inline(always)]
 fn fit_row<const K: usize>(
     c: &mut [f64],
+    len: usize,
     tab: &Tables<K>,
     d: usize,
     prefix: &[f64; FIT_BATCH],
@@ -1411,18 +1413,46 @@ fn fit_row<const K: usize>(
 ) {
     if count == FIT_BATCH {
         // Each coefficient is loaded and stored once per batch, and receives the batch's
-        // terms in encoding order (the same sums as one encoding at a time).
-        for (i, c) in c.iter_mut().enumerate() {
-            let mut v = *c;
+        // terms in encoding order (the same sums as one encoding at a time). Four at a time;
+        // the row's last 1–3 coefficients too, when the coefficients and the table row
+        // reach past them: the lanes past the row are computed from whatever lies there
+        // and never stored.
+        let full = len / 4 * 4;
+        for (i, c) in c[..full].chunks_exact_mut(4).enumerate() {
+            let mut v = [c[0], c[1], c[2], c[3]];
             for b in 0..FIT_BATCH {
-                v += prefix[b] * tab.rows[b][d][i];
+                let t = &tab.rows[b][d][4 * i..4 * i + 4];
+                for l in 0..4 {
+                    v[l] += prefix[b] * t[l];
+                }
             }
-            *c = v;
+            c.copy_from_slice(&v);
+        }
+        if full == len {
+            return;
+        }
+        if full + 4 <= c.len() && full + 4 <= MAX_EXPANSION_DEGREE + 1 {
+            let c = &mut c[full..full + 4];
+            let mut v = [c[0], c[1], c[2], c[3]];
+            for b in 0..FIT_BATCH {
+                let t = &tab.rows[b][d][full..full + 4];
+                for l in 0..4 {
+                    v[l] += prefix[b] * t[l];
+                }
+            }
+            c[..len - full].copy_from_slice(&v[..len - full]);
+        } else {
+            for (i, c) in c[full..len].iter_mut().enumerate() {
+                let mut v = *c;
+                for b in 0..FIT_BATCH {
+                    v += prefix[b] * tab.rows[b][d][full + i];
+                }
+                *c = v;
+            }
         }
     } else {
-        let len = c.len();
         for b in 0..count {
-            for (c, &t) in c.iter_mut().zip(&tab.rows[b][d][..len]) {
+            for (c, &t) in c[..len].iter_mut().zip(&tab.rows[b][d][..len]) {
                 *c += prefix[b] * t;
             }
         }
@@ -1478,7 +1508,7 @@ macro_rules! fit_loop {
         count: usize,
     ) -> usize {
         if d == K - 1 {
-            fit_row(&mut coeffs[..=rem], tab, d, prefix, count);
+            fit_row(coeffs, rem + 1, tab, d, prefix, count);
             return rem + 1;
         }
         if d + 2 == K {
@@ -1491,7 +1521,7 @@ macro_rules! fit_loop {
                     rem - j
                 };
                 let p: [f64; FIT_BATCH] = core::array::from_fn(|b| prefix[b] * tab.lanes[j][b]);
-                fit_row(&mut coeffs[used..=used + next], tab, d + 1, &p, count);
+                fit_row(&mut coeffs[used..], next + 1, tab, d + 1, &p, count);
                 used += next + 1;
             }
             return used;
@@ -2337,6 +2367,79 @@ mod tests {
             // SAFETY: the CPU runs AVX-512F.
             let avx512 = unsafe { evaluate_terms_avx512(0, first, &plan, coeffs, &pw) };
             assert_eq!(bits(avx512), base);
+        }
+    }
+
+    /// The batched fit ([`accumulate`], eight encodings a pass, rows four coefficients at a
+    /// time with a vector tail) gives the bits of adding one encoding's terms at a time.
+    #[test]
+    fn batched_fit_has_the_bits_of_one_encoding_at_a_time() {
+        fn one<const K: usize>(
+            d: usize,
+            rem: usize,
+            plan: &Plan,
+            c: &mut [f64],
+            t: &[[f64; MAX_EXPANSION_DEGREE + 1]; K],
+            prefix: f64,
+        ) -> usize {
+            if d == K - 1 {
+                for i in 0..=rem {
+                    c[i] += prefix * t[d][i];
+                }
+                return rem + 1;
+            }
+            let mut used = 0;
+            for j in 0..=rem {
+                let next = if d + 1 == K - plan.major_axes {
+                    plan.major_degree
+                } else {
+                    rem - j
+                };
+                used += one(d + 1, next, plan, &mut c[used..], t, prefix * t[d][j]);
+            }
+            used
+        }
+        let mut rng = Pcg64::seed_from_u64(11);
+        for plan in [
+            Plan {
+                major_axes: 2,
+                major_degree: 13,
+                minor_degree: 3,
+                major_bins: 0,
+                minor_bins: 0,
+            },
+            Plan {
+                major_axes: 3,
+                major_degree: 6,
+                minor_degree: 0,
+                major_bins: 0,
+                minor_bins: 0,
+            },
+            Plan {
+                major_axes: 1,
+                major_degree: 40,
+                minor_degree: 2,
+                major_bins: 0,
+                minor_bins: 0,
+            },
+        ] {
+            let terms = plan.terms::<3>();
+            let first = plan.first_degree::<3>();
+            let (mut batched, mut single) = (vec![0.5; terms], vec![0.5; terms]);
+            for count in [FIT_BATCH, 3, FIT_BATCH, 1] {
+                let mut tab = Tables::<3>::ZERO;
+                for t in tab.rows.iter_mut().flatten().flatten() {
+                    *t = unit_f64(&mut rng) - 0.5;
+                }
+                tab.transpose(MAX_EXPANSION_DEGREE);
+                let prefix: [f64; FIT_BATCH] = core::array::from_fn(|_| unit_f64(&mut rng));
+                accumulate(0, first, &plan, &mut batched, &tab, &prefix, count);
+                for b in 0..count {
+                    one(0, first, &plan, &mut single, &tab.rows[b], prefix[b]);
+                }
+            }
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&batched), bits(&single), "{plan:?}");
         }
     }
 }
