@@ -1306,6 +1306,18 @@ impl Plan {
         expansion_terms(K, self.major_axes, self.major_degree, self.minor_degree)
     }
 
+    /// Degree left for stored axis `d + 1` when axis `d`, with `rem` left, takes `j`: the
+    /// major group's full degree where it starts (stored axis `K − major_axes`), else
+    /// `rem − j` (the expansions' multi-index order, as [`fit_loop`] and [`eval_loop`] walk it).
+    #[inline(always)]
+    fn next_degree<const K: usize>(&self, d: usize, rem: usize, j: usize) -> usize {
+        if d + 1 == K - self.major_axes {
+            self.major_degree
+        } else {
+            rem - j
+        }
+    }
+
     /// Degree of stored axis 0 (the minor group comes first, when there is one).
     fn first_degree<const K: usize>(&self) -> usize {
         if self.major_axes == K {
@@ -1512,14 +1524,12 @@ macro_rules! fit_loop {
             return rem + 1;
         }
         if d + 2 == K {
-            // The last axis' rows inline: no call (and its spills) per row.
+            // The last axis' rows inline: no call (and its spills) per row; their prefixes
+            // from the lane-by-lane table (one multiply, not a gather across the batch). (One
+            // loop with the branch inside measured 25% slower: it is not unswitched.)
             let mut used = 0;
             for j in 0..=rem {
-                let next = if d + 1 == K - plan.major_axes {
-                    plan.major_degree
-                } else {
-                    rem - j
-                };
+                let next = plan.next_degree::<K>(d, rem, j);
                 let p: [f64; FIT_BATCH] = core::array::from_fn(|b| prefix[b] * tab.lanes[j][b]);
                 fit_row(&mut coeffs[used..], next + 1, tab, d + 1, &p, count);
                 used += next + 1;
@@ -1528,11 +1538,7 @@ macro_rules! fit_loop {
         }
         let mut used = 0;
         for j in 0..=rem {
-            let next = if d + 1 == K - plan.major_axes {
-                plan.major_degree
-            } else {
-                rem - j
-            };
+            let next = plan.next_degree::<K>(d, rem, j);
             let p: [f64; FIT_BATCH] = core::array::from_fn(|b| prefix[b] * tab.rows[b][d][j]);
             used += $acc(d + 1, next, plan, &mut coeffs[used..], tab, &p, count);
         }
@@ -1561,33 +1567,16 @@ macro_rules! eval_loop {
         if d == K - 1 {
             return (eval_row(&coeffs[..=rem], &pw[d][..=rem]), rem + 1);
         }
-        if d + 2 == K {
-            // The last axis' rows inline: no call (and its spills) per row.
-            let mut s = [0.0; Q];
-            let mut used = 0;
-            for (j, w) in pw[d][..=rem].iter().enumerate() {
-                let next = if d + 1 == K - plan.major_axes {
-                    plan.major_degree
-                } else {
-                    rem - j
-                };
-                let v = eval_row(&coeffs[used..=used + next], &pw[d + 1][..=next]);
-                for l in 0..Q {
-                    s[l] += w[l] * v[l];
-                }
-                used += next + 1;
-            }
-            return (s, used);
-        }
         let mut s = [0.0; Q];
         let mut used = 0;
         for (j, w) in pw[d][..=rem].iter().enumerate() {
-            let next = if d + 1 == K - plan.major_axes {
-                plan.major_degree
+            let next = plan.next_degree::<K>(d, rem, j);
+            // The last axis' rows inline: no call (and its spills) per row.
+            let (v, u) = if d + 2 == K {
+                (eval_row(&coeffs[used..=used + next], &pw[d + 1][..=next]), next + 1)
             } else {
-                rem - j
+                $eval(d + 1, next, plan, &coeffs[used..], pw)
             };
-            let (v, u) = $eval(d + 1, next, plan, &coeffs[used..], pw);
             for l in 0..Q {
                 s[l] += w[l] * v[l];
             }
@@ -2390,11 +2379,7 @@ mod tests {
             }
             let mut used = 0;
             for j in 0..=rem {
-                let next = if d + 1 == K - plan.major_axes {
-                    plan.major_degree
-                } else {
-                    rem - j
-                };
+                let next = plan.next_degree::<K>(d, rem, j);
                 used += one(d + 1, next, plan, &mut c[used..], t, prefix * t[d][j]);
             }
             used
