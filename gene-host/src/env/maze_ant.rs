@@ -45,7 +45,10 @@
 //! `x, y`. Legs' poses and velocities follow from the torso's by forward kinematics.
 //! `set_state` also takes a torso `(x, y)` alone (normalised), in the default posture (hips 0,
 //! ankles 45°, feet 1 cm above the floor) at rest; so does `set_generator_state` in the default
-//! [`GeneratorSlice::Position`] mode. Every `set_state` builds a fresh rapier world, so the
+//! [`GeneratorSlice::Position`] mode. A state is refused when the torso or any limb would start
+//! in a wall or across the border ([`InvalidState::LimbInWall`]): a leg started in a wall is
+//! thrown out by the contact solver, the ant with it, over the walls and off the field. In the
+//! default posture that keeps the torso about 0.5 m from the walls. Every `set_state` builds a fresh rapier world, so the
 //! future of a set state does not depend on what the env did before.
 //!
 //! Gait (paper Fig. 8, "the standard deviation of the ant gait (the ant torso, e.g., the
@@ -335,19 +338,24 @@ fn leg_poses(s: &AntState, k: usize) -> (Pose, Pose) {
     )
 }
 
+/// The joints of leg `k` in state `s`, from the torso out: torso centre, hip, ankle, foot
+/// (the leg's aux, thigh and shin capsules run between consecutive points).
+fn leg_points(s: &AntState, k: usize) -> [Vector; 4] {
+    let d = leg_dir(k);
+    let (thigh, shin) = leg_poses(s, k);
+    [
+        s.pos,
+        s.pos + s.rot * (SEGMENTS[0] * d),
+        thigh.transform_point(SEGMENTS[1] * d),
+        shin.transform_point(SEGMENTS[2] * d),
+    ]
+}
+
 /// Lowest point (m) of any body of the ant in state `s`.
 fn lowest_point(s: &AntState) -> f32 {
     let mut low = s.pos.z - TORSO_RADIUS;
     for k in 0..4 {
-        let d = leg_dir(k);
-        let (thigh, shin) = leg_poses(s, k);
-        let ends = [
-            s.pos,
-            s.pos + s.rot * (SEGMENTS[0] * d),
-            thigh.transform_point(SEGMENTS[1] * d),
-            shin.transform_point(SEGMENTS[2] * d),
-        ];
-        for e in ends {
+        for e in leg_points(s, k) {
             low = low.min(e.z - LIMB_RADIUS);
         }
     }
@@ -747,6 +755,36 @@ impl MazeAnt {
                 return Err(InvalidState::InsideWall { x, y });
             }
         }
+        // The legs too: a limb started inside a wall is pushed out by the contact solver at
+        // speed, and the ant can be thrown over the walls and off the field (measured: from a
+        // default posture 0.26 m from the border, random torques threw it 10 m out in 6
+        // steps, and such states filled GENE's buffers with positions hundreds of metres
+        // away). Each capsule's axis, seen from above, must keep its radius (less the
+        // tolerance) from every wall (walls taken as of unbounded height: conservative for a
+        // limb above a 1 m wall) and inside the border.
+        let lr = (LIMB_RADIUS - WALL_TOLERANCE) / scale;
+        for leg in 0..4 {
+            let pts = leg_points(s, leg).map(|p| [p.x / scale, p.y / scale]);
+            for seg in pts.windows(2) {
+                let (a, b) = (seg[0], seg[1]);
+                let grown = |w: &Rect| Rect {
+                    x0: w.x0 - lr,
+                    y0: w.y0 - lr,
+                    x1: w.x1 + lr,
+                    y1: w.y1 + lr,
+                };
+                let outside = [a, b]
+                    .iter()
+                    .any(|p| p[0] < lr || p[0] > 1.0 - lr || p[1] < lr || p[1] > 1.0 - lr);
+                if outside || self.walls.iter().any(|w| grown(w).meets_segment(a, b)) {
+                    return Err(InvalidState::LimbInWall {
+                        leg,
+                        x: b[0],
+                        y: b[1],
+                    });
+                }
+            }
+        }
         for (joint, &angle) in s.joints.iter().enumerate() {
             let [low, high] = if joint % 2 == 0 {
                 HIP_RANGE
@@ -793,6 +831,9 @@ impl MazeAnt {
     /// as the generator states visited (the start first, the state that reached the goal
     /// last): the Demonstration baseline's trajectory. `None` when it does not reach the goal
     /// within the horizon. Runs on a copy built from the settings: `self` is untouched.
+    /// Generator states the env would refuse as starts are left out: with
+    /// [`GeneratorSlice::Position`] the gait's positions in the U's corners, where the default
+    /// posture would put a leg in a wall (8 of 113).
     pub fn scripted_demonstration(&self) -> Option<Vec<Vec<f32>>> {
         let mut ant = Self::new(self.config.clone()).ok()?;
         let gait = ScriptedGait::default();
@@ -802,7 +843,10 @@ impl MazeAnt {
         for t in 0.. {
             let out = ant.step(&gait.action(&obs, t, period)).ok()?;
             obs = out.observation;
-            states.push(ant.generator_state());
+            let g = ant.generator_state();
+            if ant.is_valid_generator_state(&g) {
+                states.push(g);
+            }
             if out.terminated {
                 return Some(states);
             }
@@ -1524,6 +1568,8 @@ mod tests {
         assert!((last[0] - 0.875).powi(2) + (last[1] - 0.875).powi(2) < 0.125f32.powi(2));
         assert!(demo.len() <= ant.horizon() + 1);
         assert!(demo.iter().all(|s| ant.is_valid_generator_state(s)));
+        // Measured: 105 of the gait's 113 positions; the 8 left out are in the corners.
+        assert!(demo.len() >= 100, "{} states", demo.len());
         // Without torques the ant does not travel.
         let mut idle = MazeAnt::default();
         idle.reset(None);
@@ -1595,14 +1641,67 @@ mod tests {
             back.iter().zip(&leaning).all(|(a, b)| (a - b).abs() < 1e-5),
             "{back:?}"
         );
-        // A torso up to WALL_TOLERANCE into a wall is accepted, deeper is refused.
-        let edge = 0.25 - r;
+        // The same state moved further in: its torso WALL_TOLERANCE past the wall's surface
+        // is refused (its legs, which touch first, are then in the wall too).
         let tol = WALL_TOLERANCE / ant.config().scale;
-        assert!(other.set_generator_state(&[edge + 0.9 * tol, 0.5]).is_ok());
+        let mut deeper = leaning.clone();
+        deeper[0] = 0.25 - r + 1.1 * tol;
         assert!(matches!(
-            other.set_generator_state(&[edge + 1.1 * tol, 0.5]),
-            Err(InvalidState::InsideWall { .. })
+            other.set_state(&deeper),
+            Err(InvalidState::InsideWall { .. } | InvalidState::LimbInWall { .. })
         ));
+        // The default posture where its legs would cross the wall, though its torso clears
+        // it by 0.2 m, is refused (a leg started in a wall is thrown out by the contact
+        // solver: see `no_accepted_start_is_thrown_out_of_the_field`).
+        let near = 0.25 - (TORSO_RADIUS + 0.2) / ant.config().scale;
+        assert!(matches!(
+            other.set_generator_state(&[near, 0.5]),
+            Err(InvalidState::LimbInWall { .. })
+        ));
+        assert!(other.set_generator_state(&[0.125, 0.5]).is_ok());
+    }
+
+    /// From any position `set_generator_state` accepts (the default posture, anywhere in the
+    /// U), random full-gear torques never carry the ant out of the field. Before limbs were
+    /// checked against the walls, a start 0.26 m from the border with its legs in the wall was
+    /// thrown 10 m out within 6 steps, and GENE's buffers filled with such positions.
+    #[test]
+    fn no_accepted_start_is_thrown_out_of_the_field() {
+        let mut ant = MazeAnt::default();
+        let mut rng = seeded_rng(5);
+        let (mut tried, mut refused) = (0, 0);
+        // Positions within 0.1 (0.8 m) of the left border or of the hanging wall's left face,
+        // where a default posture's legs may reach into the wall.
+        for draw in 0..2000 {
+            if tried == 60 {
+                break;
+            }
+            let u = 0.5 * uniform_signed(&mut rng) + 0.5;
+            let x = 0.1 * u;
+            let x = if draw % 2 == 0 { x } else { 0.25 - x };
+            let y = 0.3 + 0.6 * (0.5 * uniform_signed(&mut rng) + 0.5);
+            let s = [x, y];
+            if ant.set_generator_state(&s).is_err() {
+                refused += 1;
+                continue;
+            }
+            tried += 1;
+            for t in 0..60 {
+                let out = ant.step(&random_action(&mut rng)).unwrap();
+                let [x, y] = ant.torso_xy();
+                assert!(
+                    (0.0..=1.0).contains(&x) && (0.0..=1.0).contains(&y),
+                    "start {s:?}, step {t}: torso at ({x}, {y})"
+                );
+                if out.terminated || out.truncated {
+                    break;
+                }
+            }
+        }
+        assert!(
+            tried == 60 && refused > 0,
+            "{tried} tried, {refused} refused"
+        );
     }
 
     /// 10^4 physics steps (667 control steps of 15) of uniform random torques at full gear:

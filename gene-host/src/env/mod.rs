@@ -140,6 +140,17 @@ pub enum InvalidState {
         /// Normalised y.
         y: f32,
     },
+    /// A limb (one of an articulated body's segments) would start inside a wall or across the
+    /// field's border.
+    #[error("leg {leg} would start inside a wall or the border (at ({x}, {y}))")]
+    LimbInWall {
+        /// The leg, in the env's leg order.
+        leg: usize,
+        /// Normalised x of the offending segment's far end.
+        x: f32,
+        /// Normalised y of the offending segment's far end.
+        y: f32,
+    },
     /// A joint angle lies past its limits.
     #[error("joint {joint} angle {angle} rad lies outside [{low}, {high}]")]
     JointLimit {
