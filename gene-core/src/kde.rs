@@ -1664,6 +1664,10 @@ fn build_expansion<'a, const K: usize>(
     build(&mut points[split..], 0);
     let mut core_radius = 0.0f64;
     let mut tab = Tables::<K>::ZERO;
+    // `ξ^0 / 0! = 1` for every encoding, axis and batch.
+    for row in tab.rows.iter_mut().flatten() {
+        row[0] = 1.0;
+    }
     let top = plan.major_degree.max(plan.minor_degree);
     for batch in points[split..].chunks(FIT_BATCH) {
         let mut prefix = [0.0f64; FIT_BATCH];
@@ -1682,11 +1686,6 @@ fn build_expansion<'a, const K: usize>(
         // (their chains of multiplies and divisions run in parallel), each value as one
         // encoding at a time computes it.
         let mut cur = [[1.0f64; FIT_BATCH]; K];
-        for d in 0..K {
-            for b in 0..FIT_BATCH {
-                tab.rows[b][d][0] = 1.0;
-            }
-        }
         for j in 1..=top {
             let jf = j as f64;
             for d in 0..K {

@@ -763,26 +763,27 @@ impl MazeAnt {
         // tolerance) from every wall (walls taken as of unbounded height: conservative for a
         // limb above a 1 m wall) and inside the border.
         let lr = (LIMB_RADIUS - WALL_TOLERANCE) / scale;
+        let grown = |w: &Rect| Rect {
+            x0: w.x0 - lr,
+            y0: w.y0 - lr,
+            x1: w.x1 + lr,
+            y1: w.y1 + lr,
+        };
+        let off_field = |p: &[f32; 2]| p[0] < lr || p[0] > 1.0 - lr || p[1] < lr || p[1] > 1.0 - lr;
         for leg in 0..4 {
             let pts = leg_points(s, leg).map(|p| [p.x / scale, p.y / scale]);
-            for seg in pts.windows(2) {
-                let (a, b) = (seg[0], seg[1]);
-                let grown = |w: &Rect| Rect {
-                    x0: w.x0 - lr,
-                    y0: w.y0 - lr,
-                    x1: w.x1 + lr,
-                    y1: w.y1 + lr,
-                };
-                let outside = [a, b]
-                    .iter()
-                    .any(|p| p[0] < lr || p[0] > 1.0 - lr || p[1] < lr || p[1] > 1.0 - lr);
-                if outside || self.walls.iter().any(|w| grown(w).meets_segment(a, b)) {
-                    return Err(InvalidState::LimbInWall {
-                        leg,
-                        x: b[0],
-                        y: b[1],
-                    });
-                }
+            // The field is convex: a segment stays in it when its ends do.
+            let bad = pts.iter().find(|p| off_field(p)).copied().or_else(|| {
+                pts.windows(2)
+                    .find(|seg| {
+                        self.walls
+                            .iter()
+                            .any(|w| grown(w).meets_segment(seg[0], seg[1]))
+                    })
+                    .map(|seg| seg[1])
+            });
+            if let Some([x, y]) = bad {
+                return Err(InvalidState::LimbInWall { leg, x, y });
             }
         }
         for (joint, &angle) in s.joints.iter().enumerate() {
