@@ -13,7 +13,7 @@ use rand_core::RngCore;
 
 use crate::buffer::{Pushed, StateBuffer};
 use crate::error::{Error, Result};
-use crate::kde::{Bandwidth, Encoded, Kde};
+use crate::kde::{Bandwidth, Encoded, Kde, Method};
 use crate::sampling::{CandidateBox, draw_candidates, rejection_sample};
 use crate::vae::{Normaliser, Vae};
 
@@ -123,6 +123,10 @@ pub struct GenerationReport<const K: usize> {
     pub spread_in_bandwidths: f32,
     /// How many generated states came from `B1` (nearest-buffered mode only).
     pub from_successful: usize,
+    /// How `f0` was evaluated ([`Kde::method`]; `None` while `B0` is empty).
+    pub failed_method: Option<Method>,
+    /// How `f1` was evaluated (`None` while `B1` is empty).
+    pub successful_method: Option<Method>,
 }
 
 /// Buffers, KDE and candidate storage for states of `S` components, encodings of `K`
@@ -648,6 +652,8 @@ pub fn generate_observed<
         encoding_hi: hi,
         spread_in_bandwidths: spread,
         from_successful,
+        failed_method: densities.failed.as_ref().map(Kde::method),
+        successful_method: densities.successful.as_ref().map(Kde::method),
     })
 }
 

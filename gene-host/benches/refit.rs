@@ -78,8 +78,12 @@ fn case<const S: usize, const K: usize>(name: &str, n: usize, vae: VaeConfig) {
         let ([train, encode, kde, score, sample, total], r) = one_refit::<S, K>(n, vae, rep);
         let cpu = cpu_ms() - cpu0;
         let line = format!(
-            "{{\"case\":\"{name}\",\"states\":{n},\"state_dim\":{S},\"k\":{K},\"candidates\":10000,\"T\":200,\"batch\":{},\"kl_weight\":{},\"total_ms\":{total:.1},\"cpu_ms_with_fill\":{cpu:.1},\"train_ms\":{train:.1},\"encode_ms\":{encode:.2},\"kde_ms\":{kde:.2},\"score_ms\":{score:.2},\"sample_decode_ms\":{sample:.2},\"recon_mse\":{:.4},\"spread_bandwidths\":{:.1}}}",
-            vae.batch_size, vae.kl_weight, r.reconstruction_mse, r.spread_in_bandwidths,
+            "{{\"case\":\"{name}\",\"states\":{n},\"state_dim\":{S},\"k\":{K},\"candidates\":10000,\"T\":200,\"batch\":{},\"kl_weight\":{},\"total_ms\":{total:.1},\"cpu_ms_with_fill\":{cpu:.1},\"train_ms\":{train:.1},\"encode_ms\":{encode:.2},\"kde_ms\":{kde:.2},\"score_ms\":{score:.2},\"sample_decode_ms\":{sample:.2},\"recon_mse\":{:.4},\"spread_bandwidths\":{:.1},\"kde_methods\":\"{:?}\"}}",
+            vae.batch_size,
+            vae.kl_weight,
+            r.reconstruction_mse,
+            r.spread_in_bandwidths,
+            r.kde_methods,
         );
         if best.as_ref().is_none_or(|(b, _)| total < *b) {
             best = Some((total, line));

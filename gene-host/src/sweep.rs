@@ -69,6 +69,9 @@ pub struct SweepSpec {
     pub max_episodes: Option<usize>,
     /// GENE's encoding dimension (`None`: each method's default, see [`RunSpec::new`]).
     pub k: Option<usize>,
+    /// Go-Explore's cell width (`None`: each environment's default).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cell_size: Option<f32>,
     /// Episodes per wave of every run ([`LoopConfig::wave`](crate::experiment::LoopConfig::wave);
     /// 1, the sequential loop, when absent from `sweep.json`). Runs step their waves on one
     /// thread: `--jobs` already fills the cores with runs.
@@ -103,6 +106,9 @@ pub enum SpecError {
     /// An encoding dimension GENE cannot have.
     #[error("k = {0} is outside 1..={max}", max = gene_core::shape::MAX_LATENT_DIM)]
     K(usize),
+    /// A Go-Explore cell width outside `(0, 1]`.
+    #[error("cell size {0} is outside (0, 1]")]
+    CellSize(f32),
     /// A budget of no episodes.
     #[error("a budget of 0 training episodes runs nothing (max-episodes must be at least 1)")]
     NoEpisodes,
@@ -176,6 +182,9 @@ pub fn check_run_spec(spec: &RunSpec) -> Result<(), SpecError> {
     }
     if spec.loop_config.max_episodes == 0 {
         return Err(SpecError::NoEpisodes);
+    }
+    if let Some(c) = spec.cell_size.filter(|c| !(*c > 0.0 && *c <= 1.0)) {
+        return Err(SpecError::CellSize(c));
     }
     if spec.loop_config.wave == 0 {
         return Err(SpecError::NoWave);
@@ -287,6 +296,7 @@ impl SweepSpec {
                         if let Some(k) = self.k {
                             spec.k = k;
                         }
+                        spec.cell_size = self.cell_size;
                         if let Some(n) = self.max_episodes {
                             spec.loop_config.max_episodes = n;
                         }
@@ -342,6 +352,9 @@ impl SweepSpec {
         }
         if let Some(k) = self.k {
             a.extend(["--k".into(), k.to_string()]);
+        }
+        if let Some(c) = self.cell_size {
+            a.extend(["--cell-size".into(), c.to_string()]);
         }
         if self.wave != 1 {
             a.extend(["--wave".into(), self.wave.to_string()]);
@@ -1351,6 +1364,7 @@ mod tests {
             ps: vec![0.4, 0.8],
             max_episodes: Some(3),
             k: None,
+            cell_size: None,
             wave: 1,
             eval_every: None,
         }
@@ -1762,6 +1776,7 @@ mod tests {
             ps: vec![0.8],
             max_episodes: Some(2),
             k: None,
+            cell_size: None,
             wave: 1,
             eval_every: None,
         };

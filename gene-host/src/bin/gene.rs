@@ -78,6 +78,10 @@ struct RunArgs {
     /// Encoding dimension k of GENE's VAE, 1..=8 (default: 1; 5 for gene-high-dim).
     #[arg(long)]
     k: Option<usize>,
+    /// Go-Explore's cell width per generator-slice component, in (0, 1] (default: 1/16 on the
+    /// Maze and Maze Ant, 1/4 on Cooperative Navigation).
+    #[arg(long)]
+    cell_size: Option<f32>,
     /// Training episodes rolled out together with one policy copy, on env copies (PPO and
     /// TRPO envs; default 1: the sequential loop). Changes results; see --threads.
     #[arg(long, default_value_t = 1)]
@@ -131,6 +135,10 @@ struct SweepArgs {
     /// Encoding dimension k of GENE's VAE, 1..=8 (default: 1; 5 for gene-high-dim).
     #[arg(long)]
     k: Option<usize>,
+    /// Go-Explore's cell width per generator-slice component, in (0, 1] (default: 1/16 on the
+    /// Maze and Maze Ant, 1/4 on Cooperative Navigation).
+    #[arg(long)]
+    cell_size: Option<f32>,
     /// Episodes per wave in every run (PPO and TRPO envs; default 1: the sequential loop;
     /// see `gene run --wave`). Each run steps its waves on one thread.
     #[arg(long, default_value_t = 1)]
@@ -156,7 +164,7 @@ struct SweepArgs {
     /// Run nothing: write summary.csv, timings.csv, summary.md and the figures of the sweep in
     /// DIR (its sweep.json) from the runs that are complete, and list the missing ones.
     #[arg(long, visible_alias = "summarize", value_name = "DIR", conflicts_with_all = [
-        "env", "methods", "seeds", "first_seed", "p", "agents", "max_episodes", "k", "wave", "eval_every", "jobs", "shard", "out", "emit",
+        "env", "methods", "seeds", "first_seed", "p", "agents", "max_episodes", "k", "cell_size", "wave", "eval_every", "jobs", "shard", "out", "emit",
     ])]
     summarise: Option<PathBuf>,
     /// Run nothing: write a batch script that runs the sweep as a job array (`slurm`:
@@ -373,6 +381,7 @@ fn sweep_spec(a: &SweepArgs) -> Result<gene_host::sweep::SweepSpec> {
         ps: a.p.clone(),
         max_episodes: a.max_episodes,
         k: a.k,
+        cell_size: a.cell_size,
         wave: a.wave,
         eval_every: a.eval_every,
     };
@@ -418,6 +427,7 @@ fn run(a: RunArgs) -> Result<()> {
     if let Some(k) = a.k {
         spec.k = k;
     }
+    spec.cell_size = a.cell_size;
     if let Some(n) = a.max_episodes {
         spec.loop_config.max_episodes = n;
     }

@@ -9,8 +9,8 @@ use super::registry::{
 };
 use super::{RunError, RunSpec};
 use crate::starts::{
-    Demonstration, Gene, GeneConfig, GoalGan, GoalGanConfig, History, InitialOnly, RcgConfig,
-    StartStrategy, Uniform,
+    Demonstration, Gene, GeneConfig, GoExplore, GoExploreConfig, GoalGan, GoalGanConfig, History,
+    InitialOnly, RcgConfig, SkewFit, SkewFitConfig, StartStrategy, Uniform,
 };
 
 /// Start-state methods the runner builds (also the CLI's `--method` values, by
@@ -45,6 +45,12 @@ pub enum MethodKind {
     /// Goal GAN: a goal-conditioned learner trained on goals of intermediate difficulty from
     /// an LSGAN, evaluated on the target goal (Maze Ant, also Maze).
     GoalGan,
+    /// Go-Explore: an archive of cells (the generator slice coarsened), a cell chosen with
+    /// weight 1/sqrt(visits + 1), the episode started from its archived state.
+    GoExplore,
+    /// Skew-Fit: GENE's VAE and KDE on the period's states, starts resampled from them with
+    /// weights p(s)^alpha, alpha = -1.
+    SkewFit,
 }
 
 /// What a method needs of an environment beyond its states.
@@ -249,6 +255,44 @@ static GOAL_GAN: MethodEntry = entry("goal-gan", true, Needs::MovableGoal, |i| {
     Ok(BuiltMethod::of(GoalGan::new(low, high, config, i.valid)?))
 });
 
+/// Go-Explore's cell width per component of an environment's generator slice (which spans
+/// `[0, 1]`): a sixteenth of the field on the Maze and Maze Ant (0.5 m of Maze Ant's 8 m
+/// field unit, a quarter of a corridor), a quarter of the square per coordinate of each agent
+/// on Cooperative Navigation (`4^(2N)` joint cells: 65,536 at N = 4). README gives the
+/// measurement behind them.
+pub fn go_explore_cell_size(env: EnvKind) -> f32 {
+    if env.agents().is_some() {
+        0.25
+    } else {
+        1.0 / 16.0
+    }
+}
+
+static GO_EXPLORE: MethodEntry = entry("go-explore", true, Needs::Nothing, |i| {
+    let config = GoExploreConfig {
+        p: i.spec.p,
+        cell_size: i.spec.cell_size.unwrap_or(go_explore_cell_size(i.spec.env)),
+        report_every: i.spec.env.period() as u64,
+    };
+    Ok(BuiltMethod::of(GoExplore::new(i.dim, config, i.valid)?))
+});
+static SKEW_FIT: MethodEntry = MethodEntry {
+    refits: true,
+    ..entry("skew-fit", true, Needs::Nothing, |i| {
+        let config = SkewFitConfig {
+            period: i.spec.env.period(),
+            p: i.spec.p,
+            vae: crate::vae::VaeConfig {
+                latent_dim: i.spec.k,
+                ..Default::default()
+            },
+            seed: i.spec.seed ^ 0x5e3f_1700,
+            ..SkewFitConfig::default()
+        };
+        Ok(BuiltMethod::of(SkewFit::new(i.dim, config, i.valid)?))
+    })
+};
+
 impl MethodKind {
     /// Its entry: everything the runner knows of it.
     pub fn entry(&self) -> &'static MethodEntry {
@@ -264,6 +308,8 @@ impl MethodKind {
             MethodKind::Rnd => &RND,
             MethodKind::Her => &HER,
             MethodKind::GoalGan => &GOAL_GAN,
+            MethodKind::GoExplore => &GO_EXPLORE,
+            MethodKind::SkewFit => &SKEW_FIT,
         }
     }
 

@@ -68,6 +68,10 @@ pub struct RunSpec {
     pub p: f64,
     /// GENE's encoding dimension (default 1; 5 for `gene-high-dim`, paper Table 3).
     pub k: usize,
+    /// Go-Explore's cell width (`None`: the environment's default,
+    /// [`methods::go_explore_cell_size`]; absent from records that do not set it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cell_size: Option<f32>,
     /// Loop settings (budget, evaluation, solved criterion).
     pub loop_config: LoopConfig,
 }
@@ -81,6 +85,7 @@ impl RunSpec {
             seed,
             p: 0.8,
             k: method.entry().default_k,
+            cell_size: None,
             loop_config: LoopConfig {
                 max_episodes: env.entry().default_budget,
                 ..LoopConfig::default()
@@ -243,6 +248,28 @@ mod tests {
     }
 
     #[test]
+    fn skew_fit_refits_every_period_and_then_starts_from_its_states() {
+        // Cooperative Navigation N = 2: T = 400 episodes of 50 steps, no MADDPG update yet.
+        let env = EnvKind::coop_nav(2);
+        let mut spec = RunSpec::new(env, MethodKind::SkewFit, 1);
+        spec.p = 1.0;
+        spec.loop_config.max_episodes = env.period() + 5;
+        let result = execute(&spec, &mut |_, _, _| {}).unwrap();
+        let episodes = &result.outcome.episodes;
+        assert!(episodes[..env.period()].iter().all(|e| !e.generated_start));
+        assert!(episodes[env.period()..].iter().all(|e| e.generated_start));
+        match &result.method_report {
+            crate::starts::MethodReport::SkewFit(refits) => {
+                assert_eq!(refits.len(), 1);
+                let r = &refits[0];
+                assert_eq!((r.episode, r.starts), (env.period() as u64, env.period()));
+                assert!(r.effective_share > 0.0 && r.effective_share <= 1.0, "{r:?}");
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
     fn every_baseline_runs_end_to_end_and_demonstration_keeps_its_trajectory() {
         for env in [EnvKind::maze(), EnvKind::coop_nav(2)] {
             for method in [
@@ -250,6 +277,7 @@ mod tests {
                 MethodKind::History,
                 MethodKind::Demonstration,
                 MethodKind::Rcg,
+                MethodKind::GoExplore,
             ] {
                 let mut spec = RunSpec::new(env, method, 3);
                 spec.p = 1.0;
@@ -269,10 +297,18 @@ mod tests {
                     method == MethodKind::Demonstration
                 );
                 assert!(result.refits.is_empty() && result.refusal_rate.is_none());
-                // RCG reports its rounds (none finished yet in 4 episodes); the others nothing.
+                // RCG reports its rounds (none finished yet in 4 episodes), Go-Explore its
+                // archive (no snapshot yet); the others nothing.
                 assert_eq!(
                     matches!(result.method_report, crate::starts::MethodReport::Rcg(_)),
                     method == MethodKind::Rcg
+                );
+                assert_eq!(
+                    matches!(
+                        result.method_report,
+                        crate::starts::MethodReport::GoExplore(_)
+                    ),
+                    method == MethodKind::GoExplore
                 );
             }
         }

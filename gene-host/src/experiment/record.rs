@@ -155,6 +155,7 @@ impl RunRecord {
                 .map(|r| RefitReport {
                     starts: Vec::new(),
                     profile: Vec::new(),
+                    kde_methods: [None; 2],
                     ..r.clone()
                 })
                 .collect(),
@@ -680,6 +681,7 @@ mod tests {
                 replaced_by_nearest: 0,
                 starts: vec![vec![0.5; 6]; 20],
                 profile: Vec::new(),
+                kde_methods: [None; 2],
                 times: crate::starts::StageTimes {
                     train: Duration::from_millis(12),
                     sample: Duration::from_micros(250),

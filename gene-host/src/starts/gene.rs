@@ -287,6 +287,10 @@ pub struct RefitReport {
     /// Fig. 4's density curves); empty for `k > 1`.
     #[serde(skip)]
     pub profile: Vec<[f32; 4]>,
+    /// How the KDEs `f0` and `f1` of the last generation round evaluated densities
+    /// ([`gene_core::kde::Method`]; `None` for an empty buffer). Not in records.
+    #[serde(skip)]
+    pub kde_methods: [Option<gene_core::kde::Method>; 2],
     /// Time of each stage.
     #[serde(rename = "times_s")]
     pub times: StageTimes,
@@ -556,6 +560,7 @@ impl Gene {
         let mut valid: Vec<Vec<f32>> = Vec::with_capacity(t);
         let (mut refused, mut checked, mut tries, mut spread) = (0, 0, 0, 0.0);
         let (mut replaced_by_nearest, mut projected) = (0, 0);
+        let mut kde_methods = [None; 2];
         // `replacement_rounds` is validated (at most 100); saturating all the same.
         for round in 0..=self.config.replacement_rounds.saturating_add(1) {
             let missing = t - valid.len();
@@ -604,6 +609,7 @@ impl Gene {
             )?;
             tries += report.tries;
             spread = report.spread_in_bandwidths;
+            kde_methods = [report.failed_method, report.successful_method];
             let decoded = cfg.output == Output::Decoded;
             for s in &out[..missing] {
                 let mut s = s[..dim].to_vec();
@@ -654,6 +660,7 @@ impl Gene {
             replaced_by_nearest,
             starts: Vec::new(),
             profile,
+            kde_methods,
             times,
         };
         Ok((valid, blob, report))

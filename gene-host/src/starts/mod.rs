@@ -8,18 +8,22 @@ use rand_core::RngCore;
 
 pub mod demonstration;
 pub mod gene;
+pub mod go_explore;
 pub mod goal_gan;
 pub mod history;
 #[cfg(feature = "lab")]
 pub mod rcg;
+pub mod skew_fit;
 pub mod uniform;
 
 pub use demonstration::Demonstration;
 pub use gene::{Gene, GeneConfig, GeneStats, HIDDEN, MAX_STATE_DIM, RefitReport, StageTimes};
+pub use go_explore::{ArchiveSnapshot, GoExplore, GoExploreConfig};
 pub use goal_gan::{GoalGan, GoalGanConfig, IterationReport};
 pub use history::History;
 #[cfg(feature = "lab")]
 pub use rcg::{EnvWalk, ParallelEnvWalk, RandomWalk, Rcg, RcgConfig, RoundReport, RoundSummary};
+pub use skew_fit::{SkewFit, SkewFitConfig, SkewFitRefit};
 pub use uniform::Uniform;
 
 /// Where the next episode starts.
@@ -112,6 +116,10 @@ pub enum MethodReport {
     /// RCG: one line per round.
     #[cfg(feature = "lab")]
     Rcg(Vec<rcg::RoundSummary>),
+    /// Go-Explore: the archive's size every `T` episodes.
+    GoExplore(Vec<go_explore::ArchiveSnapshot>),
+    /// Skew-Fit: one line per refit.
+    SkewFit(Vec<skew_fit::SkewFitRefit>),
 }
 
 /// A uniform reservoir of states with a runtime capacity and dimension (Vitter's algorithm R,
