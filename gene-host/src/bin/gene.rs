@@ -78,7 +78,7 @@ struct RunArgs {
     /// Encoding dimension k of GENE's VAE, 1..=8 (default: 1; 5 for gene-high-dim).
     #[arg(long)]
     k: Option<usize>,
-    /// Go-Explore's cell width per generator-slice component, in (0, 1] (default: 1/16 on the
+    /// Go-Explore's cell width per generator-slice component, in (0, 1] (default: 1/8 on the
     /// Maze and Maze Ant, 1/4 on Cooperative Navigation).
     #[arg(long)]
     cell_size: Option<f32>,
@@ -135,7 +135,7 @@ struct SweepArgs {
     /// Encoding dimension k of GENE's VAE, 1..=8 (default: 1; 5 for gene-high-dim).
     #[arg(long)]
     k: Option<usize>,
-    /// Go-Explore's cell width per generator-slice component, in (0, 1] (default: 1/16 on the
+    /// Go-Explore's cell width per generator-slice component, in (0, 1] (default: 1/8 on the
     /// Maze and Maze Ant, 1/4 on Cooperative Navigation).
     #[arg(long)]
     cell_size: Option<f32>,
