@@ -7,7 +7,11 @@
 //! Besides wall-clock `ms`, each line gives `cpu_ms`, the process CPU time per update (from
 //! `/proc/self/stat`, Linux), which stays meaningful when other jobs load the machine, and
 //! `digest`, an FNV-1a 64 of every network's parameter bits after the 20 warm-up updates: the
-//! same on 1 and 2 threads, and unchanged by a change that keeps the bits.
+//! same on 1 and 2 threads, and unchanged by a change that keeps the bits. It also gives the
+//! update's `gflop` (multiply-adds of every product it computes, counted from the shapes,
+//! times 2), its achieved `gflops`, and `of_fma_peak`, that against this core's `f32` FMA peak
+//! measured first in the same run (`fma_peak`: 12 independent chains of 512-bit FMAs where
+//! AVX-512F is found, else 256-bit), the roofline no implementation of the update can pass.
 //!
 //! `cargo bench -p gene-host --bench maddpg -- dense [agents=3] [episodes=10000] [seed=0]
 //! [eval_every=250] [noise=ou|gaussian]` instead runs DESIGN's "learnable" gate for
@@ -241,12 +245,98 @@ fn params_digest(learner: &Maddpg) -> u64 {
     fnv1a64(&bytes)
 }
 
+/// Multiply-adds of one update per sample, from the shapes (N agents, observations `o`,
+/// actions `a`, hidden `h`-`h`, critic input `N·(o + a)`): the N target actors; per agent the
+/// target critic and the critic forward, the critic's weight and hidden-layer input gradients,
+/// the actor forward, the critic forward on the policy's action, its input gradient down to
+/// the agent's action rows, and the actor's weight and hidden-layer input gradients.
+fn macs_per_sample(n: usize, o: usize, a: usize, h: usize) -> usize {
+    let ci = n * (o + a);
+    let actor = o * h + h * h + h * a;
+    let critic = ci * h + h * h + h;
+    let critic_hidden_grads = h + h * h;
+    let actor_hidden_grads = h * a + h * h;
+    n * actor
+        + n * (3 * critic
+            + critic
+            + critic_hidden_grads
+            + actor
+            + (critic_hidden_grads + a * h)
+            + actor
+            + actor_hidden_grads)
+}
+
+/// This core's `f32` FMA peak in GFLOP/s (2 flops per lane per FMA): 12 independent chains
+/// of FMAs, 512-bit where AVX-512F is found, else 256-bit with FMA, else `None`.
+fn fma_peak_gflops() -> Option<f64> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        #[target_feature(enable = "avx512f")]
+        fn chains512(iters: u64) -> f32 {
+            let m = _mm512_set1_ps(0.999_999_9);
+            let c = _mm512_set1_ps(1e-8);
+            let mut x: [__m512; 12] = core::array::from_fn(|i| _mm512_set1_ps(1.0 + i as f32));
+            for _ in 0..iters {
+                for v in x.iter_mut() {
+                    *v = _mm512_fmadd_ps(*v, m, c);
+                }
+            }
+            x.iter().map(|v| _mm512_reduce_add_ps(*v)).sum()
+        }
+        #[target_feature(enable = "avx2,fma")]
+        fn chains256(iters: u64) -> f32 {
+            let m = _mm256_set1_ps(0.999_999_9);
+            let c = _mm256_set1_ps(1e-8);
+            let mut x: [__m256; 12] = core::array::from_fn(|i| _mm256_set1_ps(1.0 + i as f32));
+            for _ in 0..iters {
+                for v in x.iter_mut() {
+                    *v = _mm256_fmadd_ps(*v, m, c);
+                }
+            }
+            let mut out = [0.0f32; 8];
+            // SAFETY: `out` holds 8 floats.
+            unsafe {
+                _mm256_storeu_ps(
+                    out.as_mut_ptr(),
+                    x.iter()
+                        .fold(_mm256_setzero_ps(), |a, v| _mm256_add_ps(a, *v)),
+                )
+            };
+            out.iter().sum()
+        }
+        let iters = 50_000_000u64;
+        let (lanes, run): (f64, fn(u64) -> f32) = if is_x86_feature_detected!("avx512f") {
+            // SAFETY: AVX-512F was just detected.
+            (16.0, |n| unsafe { chains512(n) })
+        } else if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+            // SAFETY: AVX2 and FMA were just detected.
+            (8.0, |n| unsafe { chains256(n) })
+        } else {
+            return None;
+        };
+        let mut best = f64::INFINITY;
+        for _ in 0..3 {
+            let t = Instant::now();
+            black_box(run(black_box(iters)));
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+        Some(12.0 * iters as f64 * lanes * 2.0 / best / 1e9)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        None
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.iter().any(|a| a == "dense") {
         dense_check(&args);
         return;
     }
+    let peak = fma_peak_gflops();
+    let gflop = 2.0 * macs_per_sample(3, 14, 2, 64) as f64 * 1024.0 / 1e9;
     let min_time = Duration::from_secs(3);
     for threads in [1usize, 2] {
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(0);
@@ -267,8 +357,16 @@ fn main() {
             (Some(a), Some(b)) => format!("{:.3}", (b - a) / f64::from(n)),
             _ => "null".to_owned(),
         };
+        let gflops = gflop / (ms / 1e3);
+        let (peak_s, share) = match peak {
+            Some(p) => (
+                format!("{p:.1}"),
+                format!("{:.3}", gflops / p / threads as f64),
+            ),
+            None => ("null".to_owned(), "null".to_owned()),
+        };
         println!(
-            "{{\"case\":\"maddpg_update\",\"agents\":3,\"batch\":1024,\"hidden\":[64,64],\"obs_dim\":14,\"threads\":{threads},\"updates\":{n},\"ms\":{ms:.3},\"cpu_ms\":{cpu_ms},\"digest\":\"{digest:016x}\"}}"
+            "{{\"case\":\"maddpg_update\",\"agents\":3,\"batch\":1024,\"hidden\":[64,64],\"obs_dim\":14,\"threads\":{threads},\"updates\":{n},\"ms\":{ms:.3},\"cpu_ms\":{cpu_ms},\"digest\":\"{digest:016x}\",\"gflop\":{gflop:.4},\"gflops\":{gflops:.1},\"fma_peak\":{peak_s},\"of_fma_peak\":{share}}}"
         );
     }
 }
