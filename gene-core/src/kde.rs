@@ -70,6 +70,18 @@
 //! nothing and the few at the edge may take the rest. The other encodings (outliers) keep
 //! the exact truncated sum over their own k-d tree.
 //!
+//! *Parts.* The planner also cuts the encodings into 2 to 4 slabs of about equal counts along
+//! the first principal axis (cuts at the edges of a 1,024-bin histogram of the first principal
+//! coordinate; each slab at least 512 encodings) and expands each slab about its own mean, in
+//! the same rotation, with its own plan and core; the outliers of every slab share one k-d
+//! tree. A slab's encodings lie closer to its centre, so each needs lower degrees: on a collapse
+//! several bandwidths wide, the fit (every core encoding times its part's coefficients) costs a
+//! fraction of one expansion's, for a few more coefficients per query (every part's). Each
+//! slab gets `n_j · ε` of the truncation budget, so the sum over slabs is the single
+//! expansion's `n · ε` and the bound below holds unchanged; a query adds the outliers' exact
+//! sum and then each part's series, in part order. The split with the cheapest estimated cost
+//! (below) is taken, one part unless a split is strictly cheaper.
+//!
 //! *Budget.* `sup S ≥ S_lb = max(S_max, S(c))`: `S(c) = Σ_i e^{−a_i²/2}` is computed exactly
 //! while fitting (it is the kernel sum at the centre, a lower bound of the supremum), less its
 //! relative rounding `1e-9`. `ε` is set by `n·(ε + γ + δ) = 5e-7 · S_lb`, where
@@ -79,8 +91,8 @@
 //! ≤ n`, and `δ = k·max|RRᵀ − I|` bounds the kernel's change from a rotation that is not
 //! exactly orthonormal (`|e^{−(1±δ)x} − e^{−x}| ≤ δ`). No expansion is fitted when `δ > 1e-9`
 //! or the budget is not positive. Queries farther than `r + max a_i` bandwidths from `c` skip
-//! the expansion: every core encoding is then beyond the truncation radius, which the
-//! truncation bound already covers. A result below zero (rounding) is clamped to zero.
+//! the expansion (each part's, from its centre): every core encoding is then beyond the
+//! truncation radius, which the truncation bound already covers. A result below zero (rounding) is clamped to zero.
 //!
 //! ## The automatic choice
 //! Grid when `k = 1` and the grid fits. Otherwise, with expansion storage (at least
@@ -252,7 +264,9 @@ pub struct Kde<'a, const K: usize> {
     /// `points[split..]` another (the expansion's core; empty without an expansion).
     split: usize,
     grid: Option<Grid<'a>>,
-    expansion: Option<Expansion<'a>>,
+    /// The expansion's parts (slabs of the core along the first principal axis), in order;
+    /// all `None` without an expansion.
+    parts: [Option<Expansion<'a>>; MAX_PARTS],
     /// Largest probe kernel sum, a lower bound of `sup f / norm` (see [`Kde::tighten_radius`]).
     s_max: f64,
     h: Bandwidth,
@@ -310,7 +324,7 @@ impl<'a, const K: usize> Kde<'a, K> {
                 points: &*points,
                 split: n,
                 grid: None,
-                expansion: None,
+                parts: [None, None, None, None],
                 s_max: 1.0,
                 h,
                 inv_2h2: 1.0 / (2.0 * hf * hf),
@@ -332,21 +346,19 @@ impl<'a, const K: usize> Kde<'a, K> {
             (tree.radius, tree.radius2, tree.s_max, plan)
         };
         let mut split = n;
-        let mut expansion = None;
+        let mut parts = [None, None, None, None];
         let mut storage = Some(storage);
-        if let Some((plan, centre, rows)) = plan
+        if let Some(plan) = plan
             && let Some(s) = storage.take()
         {
-            let (at, e) = build_expansion(points, s, &plan, &centre, &rows, hf);
-            split = at;
-            expansion = Some(e);
+            (split, parts) = build_parts(points, s, &plan, hf);
         }
         let points: &'a [Encoded<K>] = points;
         let mut kde = Kde {
             points,
             split,
             grid: None,
-            expansion,
+            parts,
             s_max,
             h,
             inv_2h2: 1.0 / (2.0 * hf * hf),
@@ -394,10 +406,10 @@ impl<'a, const K: usize> Kde<'a, K> {
         };
     }
 
-    /// Choose an expansion that fits `storage` and is estimated cheaper than this (full-tree)
-    /// KDE, by the rule in the module docs; `None` keeps the exact path. Uses `storage` as
-    /// scratch.
-    fn plan_expansion(&self, storage: &mut [f64]) -> Option<(Plan, [f64; K], [[f64; K]; K])> {
+    /// Choose an expansion (in 1 to [`MAX_PARTS`] parts) that fits `storage` and is estimated
+    /// cheaper than this (full-tree) KDE, by the rule in the module docs; `None` keeps the
+    /// exact path. Uses `storage` as scratch.
+    fn plan_expansion(&self, storage: &mut [f64]) -> Option<PartsPlan<K>> {
         let n = self.points.len();
         let h = self.h.0 as f64;
         if storage.len() < expansion_len(K, K, 0, 0) || n < 2 {
@@ -469,12 +481,98 @@ impl<'a, const K: usize> Kde<'a, K> {
             return None;
         }
 
+        let exact_total = nf * n_ball * EXACT_TERM_COST;
+        // One part about the mean first (the single expansion), then the encodings cut into
+        // 2, 3, … slabs of equal counts along the first principal axis, each part about its
+        // own mean with its own plan and its share `n_j · allowed` of the budget; the
+        // cheapest total is taken (a split only when strictly cheaper).
+        let mut best: Option<(f64, PartsPlan<K>)> = None;
+        'split: for parts in 1..=MAX_PARTS {
+            let limit = storage.len() / parts;
+            if parts > 1 && (limit < storage_for_terms(K, 1) || n < parts * MIN_PART) {
+                break;
+            }
+            let cuts = if parts == 1 {
+                [f64::INFINITY; MAX_PARTS - 1]
+            } else {
+                slab_cuts(self.points, &centre, &axes[0], h, parts)
+            };
+            let mut pp = PartsPlan {
+                parts,
+                plans: [None; MAX_PARTS],
+                centres: [[0.0; K]; MAX_PARTS],
+                axes,
+                centre,
+                cuts,
+            };
+            let mut total = 0.0;
+            for j in 0..parts {
+                let member = |p: &Encoded<K>| pp.slab_of(p, h) == j;
+                let cj = if parts == 1 {
+                    centre
+                } else {
+                    let mut c = [0.0f64; K];
+                    let mut count = 0usize;
+                    for p in self.points.iter().filter(|p| member(p)) {
+                        for d in 0..K {
+                            c[d] += p.z[d] as f64;
+                        }
+                        count += 1;
+                    }
+                    if count == 0 {
+                        continue;
+                    }
+                    for v in c.iter_mut() {
+                        *v /= count as f64;
+                    }
+                    c
+                };
+                let Some((cost, plan)) =
+                    self.plan_part(member, &cj, rows, allowed, n_ball, storage, limit)
+                else {
+                    continue 'split;
+                };
+                total += cost;
+                pp.plans[j] = Some(plan);
+                pp.centres[j] = cj;
+            }
+            if best.as_ref().is_none_or(|(t, _)| total < *t) {
+                best = Some((total, pp));
+            }
+        }
+        let (total, pp) = best?;
+        if total * EXPANSION_MARGIN < exact_total {
+            Some(pp)
+        } else {
+            None
+        }
+    }
+
+    /// One part's plan (module docs): the encodings `member` accepts, expanded about `centre`
+    /// in the rotation `rows`, with `allowed` truncation error per encoding, at most `limit`
+    /// values of storage; its estimated cost (fit plus as many queries as encodings in all)
+    /// and plan. Uses `storage` as scratch.
+    #[allow(clippy::too_many_arguments)]
+    fn plan_part(
+        &self,
+        member: impl Fn(&Encoded<K>) -> bool,
+        centre: &[f64; K],
+        rows: &[f64],
+        allowed: f64,
+        n_ball: f64,
+        storage: &mut [f64],
+        limit: usize,
+    ) -> Option<(f64, Plan)> {
+        let h = self.h.0 as f64;
+        let nf = self.points.len() as f64;
         // Radius histograms: hist[g-1] of |ξ_{..g}|, hist[K + g-1] of |ξ_{g..}|.
         let hist = &mut storage[..2 * K * RADIUS_BINS];
         hist.fill(0.0);
-        for p in self.points {
+        let mut members = 0usize;
+        for p in self.points.iter().filter(|p| member(p)) {
+            members += 1;
             let x: [f64; K] = core::array::from_fn(|d| p.z[d] as f64);
-            let xi = rotate(&x, &centre, rows, 1.0 / h);
+            let xi = rotate(&x, centre, rows, 1.0 / h);
             for g in 1..=K {
                 let (major, minor) = group_norms2(&xi, g);
                 hist[(g - 1) * RADIUS_BINS + radius_bin(major)] += 1.0;
@@ -486,7 +584,8 @@ impl<'a, const K: usize> Kde<'a, K> {
         // group is all `K` axes, half of it per group otherwise); `NO_CORE` if not even bin 0.
         // Each bin's encodings are charged the bound at its upper edge (`G_p` increases with
         // `a`). The last bin (4 bandwidths and beyond) is never core.
-        let budget = nf * allowed;
+        let nj = members as f64;
+        let budget = nj * allowed;
         let mut core_bins = [[[NO_CORE; MAX_EXPANSION_DEGREE + 1]; K]; 2];
         let mut ln_fact = 0.0;
         // The bound is needed only at bins some histogram occupies: an empty bin adds
@@ -538,7 +637,6 @@ impl<'a, const K: usize> Kde<'a, K> {
                 suffix[last as usize + 1]
             }
         };
-        let exact_total = nf * n_ball * EXACT_TERM_COST;
         let mut best: Option<(f64, Plan)> = None;
         for g in 1..=K {
             let major_hist = &storage[(g - 1) * RADIUS_BINS..g * RADIUS_BINS];
@@ -551,7 +649,7 @@ impl<'a, const K: usize> Kde<'a, K> {
                 let major_terms = axis_terms(g, dm);
                 for dn in 0..=minor_degrees {
                     let terms = major_terms.saturating_mul(minor_terms[dn]);
-                    if storage_for_terms(K, terms) > storage.len() {
+                    if storage_for_terms(K, terms) > limit {
                         break;
                     }
                     let major_bins = core_bins[0][g - 1][dm];
@@ -564,13 +662,13 @@ impl<'a, const K: usize> Kde<'a, K> {
                     if g < K {
                         outliers += beyond(minor_hist, minor_bins);
                     }
-                    let outliers = outliers.min(nf);
+                    let outliers = outliers.min(nj);
                     let per_query = (terms + K * K + K) as f64
                         + 2.0 * EXACT_TERM_COST
                         + outliers * (n_ball / nf) * EXACT_TERM_COST;
                     // Fit: every core encoding adds to every coefficient. Queries: assumed as
                     // many as encodings (GENE's |Z| = 10·T is of the buffer's order).
-                    let total = nf * (terms + K * K) as f64 + nf * per_query;
+                    let total = nj * (terms + K * K) as f64 + nf * per_query;
                     let plan = Plan {
                         major_axes: g,
                         major_degree: dm,
@@ -584,12 +682,7 @@ impl<'a, const K: usize> Kde<'a, K> {
                 }
             }
         }
-        let (total, plan) = best?;
-        if total * EXPANSION_MARGIN < exact_total {
-            Some((plan, centre, axes))
-        } else {
-            None
-        }
+        best
     }
 
     /// Number of encodings.
@@ -628,16 +721,15 @@ impl<'a, const K: usize> Kde<'a, K> {
         match self.outlier_part(z) {
             Partial::Done(v) => v,
             Partial::Outliers(q, acc) => {
-                let e = self
-                    .expansion
-                    .as_ref()
-                    .expect("outliers come with an expansion");
-                let s = match self.rotated(e, &q) {
-                    Some(r) => self.expansion_sums::<1>(e, &[r])[0],
-                    None => 0.0,
-                };
+                // The parts' sums added in part order, as [`Kde::evaluate`] adds them.
+                let mut v = acc;
+                for e in self.parts.iter().flatten() {
+                    if let Some(r) = self.rotated(e, &q) {
+                        v += self.expansion_sums::<1>(e, &[r])[0];
+                    }
+                }
                 // The truncated series can dip a rounding error below zero; the density cannot.
-                ((acc + s) * self.norm).max(0.0)
+                (v * self.norm).max(0.0)
             }
         }
     }
@@ -705,13 +797,29 @@ impl<'a, const K: usize> Kde<'a, K> {
         if self.grid.is_some() {
             return Method::Grid;
         }
-        match &self.expansion {
-            Some(e) => Method::Expansion {
-                major_axes: e.plan.major_axes,
-                major_degree: e.plan.major_degree,
-                minor_degree: e.plan.minor_degree,
-                outliers: self.split,
-            },
+        let mut parts = self.parts.iter().flatten();
+        match parts.next() {
+            Some(first) => {
+                let (mut g, mut dm, mut dn, mut count) = (
+                    first.plan.major_axes,
+                    first.plan.major_degree,
+                    first.plan.minor_degree,
+                    1,
+                );
+                for e in parts {
+                    g = g.max(e.plan.major_axes);
+                    dm = dm.max(e.plan.major_degree);
+                    dn = dn.max(e.plan.minor_degree);
+                    count += 1;
+                }
+                Method::Expansion {
+                    parts: count,
+                    major_axes: g,
+                    major_degree: dm,
+                    minor_degree: dn,
+                    outliers: self.split,
+                }
+            }
             None => Method::Tree,
         }
     }
@@ -725,59 +833,68 @@ impl<'a, const K: usize> Kde<'a, K> {
                 capacity: out.len(),
             });
         }
-        let Some(e) = &self.expansion else {
+        if self.parts[0].is_none() {
             for (z, o) in queries.iter().zip(out.iter_mut()) {
                 *o = self.density(z);
             }
             return Ok(());
-        };
+        }
         #[cfg(all(target_arch = "x86_64", not(miri)))]
         if isa() == Isa::Avx512 {
-            self.evaluate_batched::<WIDE_QUERY_BATCH>(e, queries, out);
+            self.evaluate_batched::<WIDE_QUERY_BATCH>(queries, out);
             return Ok(());
         }
-        self.evaluate_batched::<QUERY_BATCH>(e, queries, out);
+        self.evaluate_batched::<QUERY_BATCH>(queries, out);
         Ok(())
     }
 
     /// [`Kde::evaluate`] with an expansion: `Q` queries at a time share each coefficient's
-    /// load and the recursion over multi-indices ([`evaluate_terms`]); every query's
-    /// arithmetic is the same, in the same order, as [`Kde::density`]'s: the same bits
+    /// load and the recursion over multi-indices ([`evaluate_terms`]), part by part over chunks
+    /// of queries; every query's arithmetic is the same, in the same order, as
+    /// [`Kde::density`]'s (the outliers' sum, then each part's in part order): the same bits
     /// whatever `Q`.
-    fn evaluate_batched<const Q: usize>(
-        &self,
-        e: &Expansion<'_>,
-        queries: &[[f32; K]],
-        out: &mut [f64],
-    ) {
-        let mut pending = [([0.0f64; K], 0.0f64); Q];
-        let mut lanes = [0usize; Q];
-        let mut count = 0;
-        let finish = |o: &mut f64, s: f64| {
-            // The truncated series can dip a rounding error below zero; the density cannot.
-            *o = ((*o + s) * self.norm).max(0.0);
-        };
-        for (i, z) in queries.iter().enumerate() {
-            match self.outlier_part(z) {
-                Partial::Done(v) => out[i] = v,
-                Partial::Outliers(q, acc) => {
-                    out[i] = acc;
-                    match self.rotated(e, &q) {
-                        Some(r) => {
-                            pending[count] = r;
-                            lanes[count] = i;
-                            count += 1;
-                        }
-                        None => finish(&mut out[i], 0.0),
+    fn evaluate_batched<const Q: usize>(&self, queries: &[[f32; K]], out: &mut [f64]) {
+        const CHUNK: usize = 64;
+        for (zs, os) in queries.chunks(CHUNK).zip(out.chunks_mut(CHUNK)) {
+            let mut q64 = [[0.0f64; K]; CHUNK];
+            let mut live = [false; CHUNK];
+            for (i, z) in zs.iter().enumerate() {
+                match self.outlier_part(z) {
+                    Partial::Done(v) => os[i] = v,
+                    Partial::Outliers(q, acc) => {
+                        os[i] = acc;
+                        q64[i] = q;
+                        live[i] = true;
                     }
                 }
             }
-            if count == Q || (i + 1 == queries.len() && count > 0) {
-                let sums = self.expansion_sums::<Q>(e, &pending[..count]);
-                for (&j, &s) in lanes[..count].iter().zip(&sums) {
-                    finish(&mut out[j], s);
+            for e in self.parts.iter().flatten() {
+                let mut pending = [([0.0f64; K], 0.0f64); Q];
+                let mut lanes = [0usize; Q];
+                let mut count = 0;
+                for i in 0..zs.len() {
+                    if live[i]
+                        && let Some(r) = self.rotated(e, &q64[i])
+                    {
+                        pending[count] = r;
+                        lanes[count] = i;
+                        count += 1;
+                    }
+                    if count == Q || (i + 1 == zs.len() && count > 0) {
+                        let sums = self.expansion_sums::<Q>(e, &pending[..count]);
+                        for (&j, &s) in lanes[..count].iter().zip(&sums) {
+                            os[j] += s;
+                        }
+                        count = 0;
+                    }
                 }
-                count = 0;
+            }
+            for (o, &l) in os.iter_mut().zip(&live) {
+                if l {
+                    // The truncated series can dip a rounding error below zero; the density
+                    // cannot.
+                    *o = (*o * self.norm).max(0.0);
+                }
             }
         }
     }
@@ -804,7 +921,7 @@ impl<'a, const K: usize> Kde<'a, K> {
         let mut acc = 0.0;
         let mut off = [0.0; K];
         self.sum_ball(0, self.split, 0, &q, &mut off, 0.0, &mut acc);
-        if self.expansion.is_some() {
+        if self.parts[0].is_some() {
             Partial::Outliers(q, acc)
         } else {
             Partial::Done(acc * self.norm)
@@ -817,16 +934,22 @@ impl<'a, const K: usize> Kde<'a, K> {
         let mut best = (0usize, f64::INFINITY);
         let mut off = [0.0; K];
         self.nearest_in(0, self.split, 0, &q, &mut off, 0.0, &mut best);
-        let mut off = [0.0; K];
-        self.nearest_in(
-            self.split,
-            self.points.len(),
-            0,
-            &q,
-            &mut off,
-            0.0,
-            &mut best,
-        );
+        if self.parts[0].is_none() {
+            let mut off = [0.0; K];
+            self.nearest_in(
+                self.split,
+                self.points.len(),
+                0,
+                &q,
+                &mut off,
+                0.0,
+                &mut best,
+            );
+        }
+        for e in self.parts.iter().flatten() {
+            let mut off = [0.0; K];
+            self.nearest_in(e.start, e.end, 0, &q, &mut off, 0.0, &mut best);
+        }
         (self.points[best.0], best.1)
     }
 
@@ -1328,6 +1451,96 @@ impl Plan {
     }
 }
 
+/// Most parts an expansion is cut into ([`Kde::fit`]'s planner tries 1 to this many).
+const MAX_PARTS: usize = 4;
+
+/// Fewest encodings per part when the expansion is cut into parts.
+const MIN_PART: usize = 512;
+
+/// Bins of the histogram of first principal coordinates that places the slabs' cuts.
+const CUT_BINS: usize = 1024;
+
+/// The chosen expansion in parts: slabs of the encodings along the first principal axis
+/// (rotated about the global `centre`), part `j` holding the coordinates in
+/// `[cuts[j − 1], cuts[j])`, each expanded about its own centre with its own plan (`None`: an
+/// empty slab), all in the rotation `axes`.
+#[derive(Debug, Clone, Copy)]
+struct PartsPlan<const K: usize> {
+    parts: usize,
+    plans: [Option<Plan>; MAX_PARTS],
+    centres: [[f64; K]; MAX_PARTS],
+    axes: [[f64; K]; K],
+    centre: [f64; K],
+    cuts: [f64; MAX_PARTS - 1],
+}
+
+impl<const K: usize> PartsPlan<K> {
+    /// The slab of `p`: how many cuts its first principal coordinate reaches.
+    fn slab_of(&self, p: &Encoded<K>, h: f64) -> usize {
+        if self.parts == 1 {
+            return 0;
+        }
+        let t = first_coordinate(p, &self.centre, &self.axes[0], h);
+        self.cuts[..self.parts - 1]
+            .iter()
+            .filter(|&&c| t >= c)
+            .count()
+    }
+}
+
+/// `(R (e − c) / h)_0`: the first principal coordinate of an encoding, in bandwidths.
+#[inline]
+fn first_coordinate<const K: usize>(
+    p: &Encoded<K>,
+    centre: &[f64; K],
+    axis: &[f64; K],
+    h: f64,
+) -> f64 {
+    let mut t = 0.0;
+    for d in 0..K {
+        t += axis[d] * ((p.z[d] as f64 - centre[d]) / h);
+    }
+    t
+}
+
+/// Cuts splitting `points` into `parts` slabs of about equal counts along `axis`: bin edges of a
+/// [`CUT_BINS`]-bin histogram of the first principal coordinates (deterministic, no sort).
+fn slab_cuts<const K: usize>(
+    points: &[Encoded<K>],
+    centre: &[f64; K],
+    axis: &[f64; K],
+    h: f64,
+    parts: usize,
+) -> [f64; MAX_PARTS - 1] {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for p in points {
+        let t = first_coordinate(p, centre, axis, h);
+        lo = lo.min(t);
+        hi = hi.max(t);
+    }
+    let mut cuts = [f64::INFINITY; MAX_PARTS - 1];
+    let width = (hi - lo) / CUT_BINS as f64;
+    if width.is_nan() || width <= 0.0 {
+        return cuts;
+    }
+    let mut counts = [0u32; CUT_BINS];
+    for p in points {
+        let t = first_coordinate(p, centre, axis, h);
+        counts[(((t - lo) / width) as usize).min(CUT_BINS - 1)] += 1;
+    }
+    let n = points.len();
+    let mut seen = 0usize;
+    let mut next = 1;
+    for (b, &c) in counts.iter().enumerate() {
+        seen += c as usize;
+        while next < parts && seen * parts >= next * n {
+            cuts[next - 1] = lo + (b + 1) as f64 * width;
+            next += 1;
+        }
+    }
+    cuts
+}
+
 /// A fitted expansion over the core encodings `points[split..]`.
 #[derive(Debug)]
 struct Expansion<'a> {
@@ -1336,6 +1549,9 @@ struct Expansion<'a> {
     plan: Plan,
     /// Largest distance of a core encoding from the centre, in bandwidths (query cutoff).
     core_radius: f64,
+    /// Its core encodings are `points[start..end]` (a k-d tree of their own).
+    start: usize,
+    end: usize,
 }
 
 /// Rotated, scaled offset `ξ = R (x − c) / h` of `x` (module docs).
@@ -1611,23 +1827,18 @@ fn halton<const K: usize>(i: usize) -> [f64; K] {
     })
 }
 
-/// Split `points` into outliers (`[..split]`) and the core of `plan` (`[split..]`), make each a
-/// k-d tree, and write the expansion (centre, rotation, coefficients) into `storage`.
-fn build_expansion<'a, const K: usize>(
-    points: &mut [Encoded<K>],
-    storage: &'a mut [f64],
+/// Write an expansion's header into `storage` (zeroed first, as long as its plan needs): the
+/// centre, then the rotation's rows in stored order (minor axes first, then the major ones;
+/// see [`accumulate`]).
+fn write_header<const K: usize>(
+    storage: &mut [f64],
     plan: &Plan,
     centre: &[f64; K],
     axes: &[[f64; K]; K],
-    h: f64,
-) -> (usize, Expansion<'a>) {
-    let terms = plan.terms::<K>();
-    let storage = &mut storage[..K + K * K + terms];
+) {
     storage.fill(0.0);
     let (c, rest) = storage.split_at_mut(K);
-    let (rows, coeffs) = rest.split_at_mut(K * K);
     c.copy_from_slice(centre);
-    // Minor axes first, then the major ones (see [`accumulate`]).
     let minor_axes = K - plan.major_axes;
     for i in 0..K {
         let axis = if i < minor_axes {
@@ -1635,33 +1846,115 @@ fn build_expansion<'a, const K: usize>(
         } else {
             i - minor_axes
         };
-        rows[i * K..(i + 1) * K].copy_from_slice(&axes[axis]);
+        rest[i * K..(i + 1) * K].copy_from_slice(&axes[axis]);
     }
-    let inv_h = 1.0 / h;
-    let offset = |p: &Encoded<K>| {
-        let x: [f64; K] = core::array::from_fn(|d| p.z[d] as f64);
-        rotate(&x, c, rows, inv_h)
-    };
-    // The planner's bins, from the same sums of the same rotated offsets: the core is exactly
-    // the encodings whose truncation error the planner bounded.
-    let in_core = |a2: f64, last: u8| last != NO_CORE && radius_bin(a2) <= last as usize;
-    let is_core = |p: &Encoded<K>| {
-        let (minor, major) = group_norms2(&offset(p), minor_axes);
-        in_core(major, plan.major_bins) && in_core(minor, plan.minor_bins)
-    };
-    // Outliers first, core last: a deterministic two-pointer partition.
+}
+
+/// Whether `p` is in the core of the expansion whose header `storage` holds: the planner's
+/// bins, from the same sums of the same rotated offsets, so the core is exactly the encodings
+/// whose truncation error the planner bounded.
+fn in_core<const K: usize>(storage: &[f64], plan: &Plan, p: &Encoded<K>, inv_h: f64) -> bool {
+    let (c, rest) = storage.split_at(K);
+    let x: [f64; K] = core::array::from_fn(|d| p.z[d] as f64);
+    let (minor, major) = group_norms2(&rotate(&x, c, &rest[..K * K], inv_h), K - plan.major_axes);
+    let within = |a2: f64, last: u8| last != NO_CORE && radius_bin(a2) <= last as usize;
+    within(major, plan.major_bins) && within(minor, plan.minor_bins)
+}
+
+/// Move the encodings `keep` accepts to the end of `points`, the others first (a
+/// deterministic two-pointer partition); returns where the kept ones start.
+fn partition_last<const K: usize>(
+    points: &mut [Encoded<K>],
+    keep: impl Fn(&Encoded<K>) -> bool,
+) -> usize {
     let (mut i, mut j) = (0, points.len());
     while i < j {
-        if is_core(&points[i]) {
+        if keep(&points[i]) {
             j -= 1;
             points.swap(i, j);
         } else {
             i += 1;
         }
     }
-    let split = i;
+    i
+}
+
+/// Fit the planned expansion(s) ([`PartsPlan`]) into `storage`: reorders `points` into the
+/// outliers' k-d tree, then each part's core as its own tree, in part order. Returns where the
+/// cores start and the parts.
+fn build_parts<'a, const K: usize>(
+    points: &mut [Encoded<K>],
+    storage: &'a mut [f64],
+    pp: &PartsPlan<K>,
+    h: f64,
+) -> (usize, [Option<Expansion<'a>>; MAX_PARTS]) {
+    let inv_h = 1.0 / h;
+    // Headers first: the core test reads each part's centre and rotation from its own.
+    let mut slices: [&'a mut [f64]; MAX_PARTS] = [&mut [], &mut [], &mut [], &mut []];
+    let mut rest: &'a mut [f64] = storage;
+    for j in 0..pp.parts {
+        if let Some(plan) = &pp.plans[j] {
+            let (s, r) = rest.split_at_mut(K + K * K + plan.terms::<K>());
+            write_header(s, plan, &pp.centres[j], &pp.axes);
+            slices[j] = s;
+            rest = r;
+        }
+    }
+    let core_of = |p: &Encoded<K>| -> Option<usize> {
+        let j = pp.slab_of(p, h);
+        let plan = pp.plans[j].as_ref()?;
+        in_core(&*slices[j], plan, p, inv_h).then_some(j)
+    };
+    // Outliers first, then the cores part by part.
+    let split = partition_last(points, |p| core_of(p).is_some());
+    let mut bounds = [points.len(); MAX_PARTS + 1];
+    bounds[0] = split;
+    let mut start = split;
+    for j in 0..pp.parts {
+        if j + 1 < pp.parts {
+            // Part j's core first in what remains: the others last.
+            let cut = partition_last(&mut points[start..], |p| core_of(p) != Some(j));
+            start += cut;
+        } else {
+            start = points.len();
+        }
+        bounds[j + 1] = start;
+    }
     build(&mut points[..split], 0);
-    build(&mut points[split..], 0);
+    let mut parts = [None, None, None, None];
+    for j in 0..pp.parts {
+        let (lo, hi) = (bounds[j], bounds[j + 1]);
+        build(&mut points[lo..hi], 0);
+        if let Some(plan) = &pp.plans[j] {
+            let s = core::mem::take(&mut slices[j]);
+            let core_radius = fit_core(&points[lo..hi], s, plan, inv_h);
+            let storage: &'a [f64] = s;
+            parts[j] = Some(Expansion {
+                storage,
+                plan: *plan,
+                core_radius,
+                start: lo,
+                end: hi,
+            });
+        }
+    }
+    (split, parts)
+}
+
+/// Add the core encodings `points` to the coefficients of the expansion whose header
+/// `storage` holds; returns the largest distance of one from the centre, in bandwidths.
+fn fit_core<const K: usize>(
+    points: &[Encoded<K>],
+    storage: &mut [f64],
+    plan: &Plan,
+    inv_h: f64,
+) -> f64 {
+    let (c, rest) = storage.split_at_mut(K);
+    let (rows, coeffs) = rest.split_at_mut(K * K);
+    let offset = |p: &Encoded<K>| {
+        let x: [f64; K] = core::array::from_fn(|d| p.z[d] as f64);
+        rotate(&x, c, rows, inv_h)
+    };
     let mut core_radius = 0.0f64;
     let mut tab = Tables::<K>::ZERO;
     // `ξ^0 / 0! = 1` for every encoding, axis and batch.
@@ -1669,7 +1962,7 @@ fn build_expansion<'a, const K: usize>(
         row[0] = 1.0;
     }
     let top = plan.major_degree.max(plan.minor_degree);
-    for batch in points[split..].chunks(FIT_BATCH) {
+    for batch in points.chunks(FIT_BATCH) {
         let mut prefix = [0.0f64; FIT_BATCH];
         // ξ per axis and encoding (0 past the batch's end, never read).
         let mut xi = [[0.0f64; FIT_BATCH]; K];
@@ -1711,15 +2004,7 @@ fn build_expansion<'a, const K: usize>(
         #[cfg(not(all(target_arch = "x86_64", not(miri))))]
         accumulate(0, first, plan, coeffs, &tab, &prefix, batch.len());
     }
-    let storage: &'a [f64] = storage;
-    (
-        split,
-        Expansion {
-            storage,
-            plan: *plan,
-            core_radius,
-        },
-    )
+    core_radius
 }
 
 /// How a fitted [`Kde`] evaluates densities ([`Kde::method`]).
@@ -1733,6 +2018,10 @@ pub enum Method {
     /// to total degree `major_degree`, the others to `minor_degree`), plus the exact truncated
     /// sum over the `outliers` encodings beyond its core radii.
     Expansion {
+        /// Parts (slabs along the first principal axis, each expanded about its own centre
+        /// with its own plan; 1: one expansion about the mean). The degrees below are the
+        /// largest over the parts.
+        parts: usize,
         /// Principal axes in the major group.
         major_axes: usize,
         /// Total degree of the major group.
@@ -2228,6 +2517,21 @@ mod tests {
         assert!(err <= 1e-6 && method == Method::Tree, "{err:e} {method:?}");
     }
 
+    /// A wide collapse (the kde bench's sheet, 3.5 bandwidths, at 8,000 encodings) is cut into
+    /// slabs, each expanded about its own centre; the densities stay within the bound, and
+    /// the batched evaluation gives [`Kde::density`]'s bits (checked in `error_against_naive`).
+    #[test]
+    fn a_wide_collapse_is_cut_into_parts_within_bound() {
+        let (err, method) = error_against_naive(sheet::<5>(8000, 3.5, 0.02, 71), STORAGE, 600, 72);
+        let Method::Expansion { parts, .. } = method else {
+            panic!("{method:?}");
+        };
+        assert!(parts >= 2 && err <= 1e-6, "{err:e} {method:?}");
+        // Little storage (each part gets its share): still within the bound.
+        let (err, method) = error_against_naive(sheet::<5>(8000, 3.5, 0.02, 71), 3000, 300, 72);
+        assert!(err <= 1e-6, "{err:e} {method:?}");
+    }
+
     #[test]
     fn nearest_with_an_expansion_searches_both_trees() {
         let mut pts = sheet::<5>(6000, 3.5, 0.02, 61);
@@ -2307,8 +2611,7 @@ mod tests {
         let mut pts = sheet::<5>(3000, 3.5, 0.02, 7);
         let mut storage = vec![0.0; STORAGE];
         let kde = Kde::fit(&mut pts, &mut storage, Bandwidth::DEFAULT).unwrap();
-        let e = kde
-            .expansion
+        let e = kde.parts[0]
             .as_ref()
             .expect("a collapsed sheet takes the expansion");
         let (plan, coeffs) = (e.plan, &e.storage[5 + 25..]);
