@@ -800,20 +800,23 @@ impl<'a, const K: usize> Kde<'a, K> {
         let mut parts = self.parts.iter().flatten();
         match parts.next() {
             Some(first) => {
-                let (mut g, mut dm, mut dn, mut count) = (
+                let (mut g, mut dm, mut dn, mut count, mut terms) = (
                     first.plan.major_axes,
                     first.plan.major_degree,
                     first.plan.minor_degree,
                     1,
+                    first.plan.terms::<K>(),
                 );
                 for e in parts {
                     g = g.max(e.plan.major_axes);
                     dm = dm.max(e.plan.major_degree);
                     dn = dn.max(e.plan.minor_degree);
                     count += 1;
+                    terms += e.plan.terms::<K>();
                 }
                 Method::Expansion {
                     parts: count,
+                    coefficients: terms,
                     major_axes: g,
                     major_degree: dm,
                     minor_degree: dn,
@@ -2022,6 +2025,8 @@ pub enum Method {
         /// with its own plan; 1: one expansion about the mean). The degrees below are the
         /// largest over the parts.
         parts: usize,
+        /// Coefficients over all parts (a query's multiply-adds).
+        coefficients: usize,
         /// Principal axes in the major group.
         major_axes: usize,
         /// Total degree of the major group.
