@@ -637,6 +637,43 @@ impl HostVae {
         out
     }
 
+    /// The trained VAE embedded exactly (zero padding) in gene-core's inference type for
+    /// states of up to `S` components (the GENE loop's compiled shapes). Errors:
+    /// [`VaeError::ShapeMismatch`] when the state has more than `S` components or `K`, `H1`,
+    /// `H2` differ from the trained shapes, [`VaeError::Core`] if gene-core rejects the
+    /// parameters.
+    pub fn to_core_embedded<const S: usize, const K: usize, const H1: usize, const H2: usize>(
+        &self,
+    ) -> Result<gene_core::Vae<S, K, H1, H2>, VaeError> {
+        let [h1, h2] = self.hidden();
+        for (what, expected, got) in [
+            ("latent_dim", K, self.latent_dim),
+            ("hidden1", H1, h1),
+            ("hidden2", H2, h2),
+        ] {
+            if expected != got {
+                return Err(VaeError::ShapeMismatch {
+                    what,
+                    expected,
+                    got,
+                });
+            }
+        }
+        if self.state_dim() > S {
+            return Err(VaeError::ShapeMismatch {
+                what: "state_dim (at most)",
+                expected: S,
+                got: self.state_dim(),
+            });
+        }
+        Ok(gene_core::Vae::from_embedded_params(
+            self.state_dim(),
+            &self.lo,
+            &self.scale,
+            &self.core_params(),
+        )?)
+    }
+
     /// The trained VAE as gene-core's fixed-shape inference type. Errors:
     /// [`VaeError::ShapeMismatch`] when `S`, `K`, `H1`, `H2` differ from the trained shapes,
     /// [`VaeError::Core`] if gene-core rejects the parameters.

@@ -52,7 +52,7 @@ use std::time::{Duration, Instant};
 use gene_core::kde::{Bandwidth, Encoded};
 use gene_core::shape::{AtShape, UnsupportedShape};
 use gene_core::{
-    Densities, GeneratorConfig, Mode, Model, Output, Stage, Vae, Workspace, candidate_count,
+    Densities, GeneratorConfig, Mode, Model, Output, Stage, Workspace, candidate_count,
 };
 use rand_core::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
@@ -173,17 +173,36 @@ impl GeneConfig {
         if self.replacement_rounds > MAX_REPLACEMENT_ROUNDS {
             return invalid("replacement_rounds must be in 0..=100");
         }
-        if !(1..=8).contains(&self.vae.latent_dim) {
-            return invalid("vae.latent_dim k must be in 1..=8");
-        }
-        if self.vae.hidden != HIDDEN {
-            return invalid("vae.hidden must be [32, 32]");
-        }
-        self.vae.validate().map_err(|e| match e {
-            VaeError::InvalidConfig(what) => StartError::InvalidConfig(what),
-            other => StartError::Vae(other),
-        })
+        validate_vae(&self.vae)
     }
+}
+
+/// The VAE settings a generation loop (GENE's, Skew-Fit's) accepts: `k` in 1..=8, the
+/// exported hidden sizes [`HIDDEN`], and [`VaeConfig::validate`]'s ranges.
+pub(crate) fn validate_vae(vae: &VaeConfig) -> Result<(), StartError> {
+    if !(1..=8).contains(&vae.latent_dim) {
+        return Err(StartError::InvalidConfig(
+            "vae.latent_dim k must be in 1..=8",
+        ));
+    }
+    if vae.hidden != HIDDEN {
+        return Err(StartError::InvalidConfig("vae.hidden must be [32, 32]"));
+    }
+    vae.validate().map_err(|e| match e {
+        VaeError::InvalidConfig(what) => StartError::InvalidConfig(what),
+        other => StartError::Vae(other),
+    })
+}
+
+/// Run `f` at gene-core's compiled shape for `dim` components and `k` dimensions, a shape it
+/// lacks as [`StartError::InvalidConfig`].
+pub(crate) fn at_shape<F: AtShape>(dim: usize, k: usize, f: F) -> Result<F::Output, StartError> {
+    gene_core::shape::dispatch(dim, k, f).map_err(|e| match e {
+        UnsupportedShape::LatentDim(_) => {
+            StartError::InvalidConfig("vae.latent_dim k must be in 1..=8")
+        }
+        _ => StartError::InvalidConfig("state_dim must be in 1..=64"),
+    })
 }
 
 /// Wall time of each stage of one refit (measured only; never affects a result). Serialised
@@ -483,13 +502,7 @@ impl Gene {
             gene: self,
             host_vae: &host_vae,
         };
-        let (starts, model, mut report) =
-            gene_core::shape::dispatch(dim, k, generate).map_err(|e| match e {
-                UnsupportedShape::LatentDim(_) => {
-                    StartError::InvalidConfig("vae.latent_dim k must be in 1..=8")
-                }
-                _ => StartError::InvalidConfig("state_dim must be in 1..=64"),
-            })??;
+        let (starts, model, mut report) = at_shape(dim, k, generate)??;
         report.times.train = train_time;
         report.reconstruction_mse = train.reconstruction_mse;
         self.model = Some(model);
@@ -508,14 +521,7 @@ impl Gene {
         host_vae: &HostVae,
     ) -> Result<Generated, StartError> {
         let dim = self.state_dim;
-        let [h1, h2] = HIDDEN;
-        debug_assert_eq!((h1, h2), (32, 32));
-        let vae = Vae::<SC, K, 32, 32>::from_embedded_params(
-            dim,
-            host_vae.normaliser_lo(),
-            host_vae.normaliser_scale(),
-            &host_vae.core_params(),
-        )?;
+        let vae = host_vae.to_core_embedded::<SC, K, 32, 32>()?;
         let t = self.config.period;
         let gen_config = GeneratorConfig {
             bandwidth: self.config.bandwidth,

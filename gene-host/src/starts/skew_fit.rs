@@ -24,15 +24,14 @@
 
 use std::time::Instant;
 
-use gene_core::Vae;
 use gene_core::kde::{Bandwidth, Encoded, Kde};
-use gene_core::shape::{AtShape, UnsupportedShape};
+use gene_core::shape::AtShape;
 use rand_core::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
 
-use super::gene::{HIDDEN, MAX_BUFFER_CAPACITY, MAX_PERIOD, MAX_STATE_DIM};
+use super::gene::{MAX_BUFFER_CAPACITY, MAX_PERIOD, MAX_STATE_DIM};
 use super::{Reservoir, StageTimes, Start, StartError, StartStrategy, check_state};
-use crate::vae::{HostVae, VaeConfig, VaeError};
+use crate::vae::{HostVae, VaeConfig};
 
 type Validity = Box<dyn FnMut(&[f32]) -> bool + Send>;
 
@@ -54,7 +53,7 @@ pub struct SkewFitConfig {
     pub bandwidth: Bandwidth,
     /// Draws per start state before giving up on it when the environment refuses them.
     pub max_tries: usize,
-    /// VAE settings (GENE's; `latent_dim` is `k`, `hidden` must be [`HIDDEN`]).
+    /// VAE settings (GENE's; `latent_dim` is `k`, `hidden` must be [`super::HIDDEN`]).
     pub vae: VaeConfig,
     /// Seed of the method's own RNG (reservoir, VAE training, resampling).
     pub seed: u64,
@@ -97,16 +96,7 @@ impl SkewFitConfig {
         if !(1..=MAX_TRIES).contains(&self.max_tries) {
             return invalid("max_tries must be in 1..=100000");
         }
-        if !(1..=8).contains(&self.vae.latent_dim) {
-            return invalid("vae.latent_dim k must be in 1..=8");
-        }
-        if self.vae.hidden != HIDDEN {
-            return invalid("vae.hidden must be [32, 32]");
-        }
-        self.vae.validate().map_err(|e| match e {
-            VaeError::InvalidConfig(what) => StartError::InvalidConfig(what),
-            other => StartError::Vae(other),
-        })
+        super::gene::validate_vae(&self.vae)
     }
 }
 
@@ -228,31 +218,18 @@ impl SkewFit {
                 self.loop_.densities_at::<S, K>(self.vae)
             }
         }
-        gene_core::shape::dispatch(
+        super::gene::at_shape(
             self.dim,
             self.config.vae.latent_dim,
             At { loop_: self, vae },
-        )
-        .map_err(|e| match e {
-            UnsupportedShape::LatentDim(_) => {
-                StartError::InvalidConfig("vae.latent_dim k must be in 1..=8")
-            }
-            _ => StartError::InvalidConfig("state_dim must be in 1..=64"),
-        })?
+        )?
     }
 
     fn densities_at<const S: usize, const K: usize>(
         &self,
         host: &HostVae,
     ) -> Result<(Vec<f64>, StageTimes), StartError> {
-        let [h1, h2] = HIDDEN;
-        debug_assert_eq!((h1, h2), (32, 32));
-        let vae = Vae::<S, K, 32, 32>::from_embedded_params(
-            self.dim,
-            host.normaliser_lo(),
-            host.normaliser_scale(),
-            &host.core_params(),
-        )?;
+        let vae = host.to_core_embedded::<S, K, 32, 32>()?;
         let mut times = StageTimes::default();
         let clock = Instant::now();
         let mut points = Vec::with_capacity(self.states.len());
