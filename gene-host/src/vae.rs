@@ -680,27 +680,14 @@ impl HostVae {
     pub fn to_core<const S: usize, const K: usize, const H1: usize, const H2: usize>(
         &self,
     ) -> Result<gene_core::Vae<S, K, H1, H2>, VaeError> {
-        let [h1, h2] = self.hidden();
-        for (what, expected, got) in [
-            ("state_dim", S, self.state_dim()),
-            ("latent_dim", K, self.latent_dim),
-            ("hidden1", H1, h1),
-            ("hidden2", H2, h2),
-        ] {
-            if expected != got {
-                return Err(VaeError::ShapeMismatch {
-                    what,
-                    expected,
-                    got,
-                });
-            }
+        if self.state_dim() != S {
+            return Err(VaeError::ShapeMismatch {
+                what: "state_dim",
+                expected: S,
+                got: self.state_dim(),
+            });
         }
-        Ok(gene_core::Vae::from_embedded_params(
-            S,
-            &self.lo,
-            &self.scale,
-            &self.core_params(),
-        )?)
+        self.to_core_embedded()
     }
 }
 
