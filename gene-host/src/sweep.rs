@@ -260,6 +260,11 @@ impl SweepSpec {
         if self.max_episodes == Some(0) {
             return Err(SpecError::NoEpisodes);
         }
+        if self.cell_size.is_some() && !self.methods.contains(&MethodKind::GoExplore) {
+            return Err(SpecError::Unsupported(
+                "--cell-size is Go-Explore's setting: the sweep has no go-explore runs".into(),
+            ));
+        }
         if let Some(k) = self
             .k
             .filter(|k| !(1..=gene_core::shape::MAX_LATENT_DIM).contains(k))
@@ -296,7 +301,9 @@ impl SweepSpec {
                         if let Some(k) = self.k {
                             spec.k = k;
                         }
-                        spec.cell_size = self.cell_size;
+                        if let (Some(c), MethodKind::GoExplore) = (self.cell_size, method) {
+                            spec.cell_size = Some(c);
+                        }
                         if let Some(n) = self.max_episodes {
                             spec.loop_config.max_episodes = n;
                         }
@@ -1763,6 +1770,29 @@ mod tests {
         assert!(refused(&|o| o.partition = Some("a;b".into())).contains("--partition"));
         assert!(refused(&|o| o.job_name = "x\ny".into()).contains("--job-name"));
         assert_eq!(shell_quote("it's"), r"'it'\''s'");
+    }
+
+    #[test]
+    fn the_cell_size_is_go_explores_and_every_go_explore_record_carries_it() {
+        let mut spec = spec();
+        spec.cell_size = Some(0.25);
+        assert!(matches!(spec.validate(), Err(SpecError::Unsupported(_))));
+        spec.methods = vec![MethodKind::GoExplore, MethodKind::Gene];
+        spec.validate().unwrap();
+        for run in spec.runs() {
+            let want = (run.spec.method == MethodKind::GoExplore).then_some(0.25);
+            assert_eq!(run.spec.cell_size, want, "{}", run.dir);
+        }
+        // Without --cell-size, a go-explore run records the environment's default.
+        spec.cell_size = None;
+        for run in spec.runs() {
+            let want = (run.spec.method == MethodKind::GoExplore)
+                .then(|| crate::experiment::methods::go_explore_cell_size(run.spec.env));
+            assert_eq!(run.spec.cell_size, want, "{}", run.dir);
+        }
+        spec.cell_size = Some(0.0);
+        spec.methods = vec![MethodKind::GoExplore];
+        assert!(matches!(spec.validate(), Err(SpecError::CellSize(_))));
     }
 
     #[test]

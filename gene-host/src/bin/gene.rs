@@ -78,8 +78,8 @@ struct RunArgs {
     /// Encoding dimension k of GENE's VAE, 1..=8 (default: 1; 5 for gene-high-dim).
     #[arg(long)]
     k: Option<usize>,
-    /// Go-Explore's cell width per generator-slice component, in (0, 1] (default: 1/8 on the
-    /// Maze and Maze Ant, 1/4 on Cooperative Navigation).
+    /// Go-Explore's cell width per generator-slice component, in (0, 1] (default: 1/8 on every
+    /// environment).
     #[arg(long)]
     cell_size: Option<f32>,
     /// Training episodes rolled out together with one policy copy, on env copies (PPO and
@@ -135,8 +135,8 @@ struct SweepArgs {
     /// Encoding dimension k of GENE's VAE, 1..=8 (default: 1; 5 for gene-high-dim).
     #[arg(long)]
     k: Option<usize>,
-    /// Go-Explore's cell width per generator-slice component, in (0, 1] (default: 1/8 on the
-    /// Maze and Maze Ant, 1/4 on Cooperative Navigation).
+    /// Go-Explore's cell width per generator-slice component, in (0, 1] (default: 1/8 on every
+    /// environment).
     #[arg(long)]
     cell_size: Option<f32>,
     /// Episodes per wave in every run (PPO and TRPO envs; default 1: the sequential loop;
@@ -427,7 +427,12 @@ fn run(a: RunArgs) -> Result<()> {
     if let Some(k) = a.k {
         spec.k = k;
     }
-    spec.cell_size = a.cell_size;
+    if let Some(c) = a.cell_size {
+        if method != MethodKind::GoExplore {
+            bail!("--cell-size is Go-Explore's setting (--method go-explore)");
+        }
+        spec.cell_size = Some(c);
+    }
     if let Some(n) = a.max_episodes {
         spec.loop_config.max_episodes = n;
     }

@@ -256,12 +256,13 @@ static GOAL_GAN: MethodEntry = entry("goal-gan", true, Needs::MovableGoal, |i| {
 });
 
 /// Go-Explore's cell width per component of an environment's generator slice (which spans
-/// `[0, 1]`): an eighth of the field on the Maze (chosen on the tuning seeds 0–4 from 1/8, 1/16
-/// and 1/32, README) and on Maze Ant (carried over: the same field unit, 1 m of Maze Ant's 8 m
-/// unit, half a corridor; not measured there), a quarter of the square per coordinate of each
-/// agent on Cooperative Navigation (`4^(2N)` joint cells: 65,536 at N = 4; not measured).
-pub fn go_explore_cell_size(env: EnvKind) -> f32 {
-    if env.agents().is_some() { 0.25 } else { 0.125 }
+/// `[0, 1]`): an eighth of the field, chosen on each environment's tuning seeds 0–4 by the
+/// rule most runs solved, then the lower mean (README): on the Maze from 1/8, 1/16 and 1/32,
+/// on Cooperative Navigation (per coordinate of each agent: `8^(2N)` joint cells) from 1/8,
+/// 1/4 and 1/2; Maze Ant, on the Maze's field unit, takes the Maze's (1 m of its 8 m unit,
+/// half a corridor; not measured there).
+pub fn go_explore_cell_size(_env: EnvKind) -> f32 {
+    0.125
 }
 
 static GO_EXPLORE: MethodEntry = entry("go-explore", true, Needs::Nothing, |i| {

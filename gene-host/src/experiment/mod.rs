@@ -68,8 +68,9 @@ pub struct RunSpec {
     pub p: f64,
     /// GENE's encoding dimension (default 1; 5 for `gene-high-dim`, paper Table 3).
     pub k: usize,
-    /// Go-Explore's cell width (`None`: the environment's default,
-    /// [`methods::go_explore_cell_size`]; absent from records that do not set it).
+    /// Go-Explore's cell width: set on every `go-explore` run (the environment's default,
+    /// [`methods::go_explore_cell_size`], unless given), so that a record says what it ran;
+    /// `None` for every other method (and absent from their records).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cell_size: Option<f32>,
     /// Loop settings (budget, evaluation, solved criterion).
@@ -85,7 +86,8 @@ impl RunSpec {
             seed,
             p: 0.8,
             k: method.entry().default_k,
-            cell_size: None,
+            cell_size: (method == MethodKind::GoExplore)
+                .then(|| methods::go_explore_cell_size(env)),
             loop_config: LoopConfig {
                 max_episodes: env.entry().default_budget,
                 ..LoopConfig::default()
