@@ -723,9 +723,10 @@ impl<'a, const K: usize> Kde<'a, K> {
             Partial::Outliers(q, acc) => {
                 // The parts' sums added in part order, as [`Kde::evaluate`] adds them.
                 let mut v = acc;
+                let mut pw = [[[0.0f64; 1]; MAX_EXPANSION_DEGREE + 1]; K];
                 for e in self.parts.iter().flatten() {
                     if let Some(r) = self.rotated(e, &q) {
-                        v += self.expansion_sums::<1>(e, &[r])[0];
+                        v += self.expansion_sums::<1>(e, &[r], &mut pw)[0];
                     }
                 }
                 // The truncated series can dip a rounding error below zero; the density cannot.
@@ -750,17 +751,22 @@ impl<'a, const K: usize> Kde<'a, K> {
     /// The core encodings' kernel sums by the expansion (module docs) at up to `Q` rotated
     /// queries ([`Kde::rotated`]), one per lane (lanes past `queries.len()` are 0). Each lane's
     /// arithmetic is that of one query alone, in the same order, whatever `Q`.
+    /// `pw` is scratch for the queries' powers, reused across calls (its entries up to the
+    /// plan's degree are all rewritten, those beyond are never read).
     #[inline(never)]
     fn expansion_sums<const Q: usize>(
         &self,
         e: &Expansion<'_>,
         queries: &[([f64; K], f64)],
+        pw: &mut Powers<K, Q>,
     ) -> [f64; Q] {
         let coeffs = &e.storage[K + K * K..];
-        let mut pw = [[[0.0f64; Q]; MAX_EXPANSION_DEGREE + 1]; K];
         let top = e.plan.major_degree.max(e.plan.minor_degree);
-        // Powers `η_d^j`, the lanes side by side (lanes past `queries.len()` stay 0).
+        // Powers `η_d^j`, the lanes side by side (lanes past `queries.len()` are 0).
         let mut eta = [[0.0f64; Q]; K];
+        for d in 0..K {
+            pw[d][0] = [0.0; Q];
+        }
         for (l, (e, _)) in queries.iter().enumerate() {
             for d in 0..K {
                 eta[d][l] = e[d];
@@ -778,13 +784,13 @@ impl<'a, const K: usize> Kde<'a, K> {
         #[cfg(all(target_arch = "x86_64", not(miri)))]
         let (s, _) = match isa() {
             // SAFETY: the CPU runs AVX-512F.
-            Isa::Avx512 => unsafe { evaluate_terms_avx512(0, first, &e.plan, coeffs, &pw) },
+            Isa::Avx512 => unsafe { evaluate_terms_avx512(0, first, &e.plan, coeffs, pw) },
             // SAFETY: the CPU runs AVX2.
-            Isa::Avx2 => unsafe { evaluate_terms_avx2(0, first, &e.plan, coeffs, &pw) },
-            Isa::Baseline => evaluate_terms(0, first, &e.plan, coeffs, &pw),
+            Isa::Avx2 => unsafe { evaluate_terms_avx2(0, first, &e.plan, coeffs, pw) },
+            Isa::Baseline => evaluate_terms(0, first, &e.plan, coeffs, pw),
         };
         #[cfg(not(all(target_arch = "x86_64", not(miri))))]
-        let (s, _) = evaluate_terms(0, first, &e.plan, coeffs, &pw);
+        let (s, _) = evaluate_terms(0, first, &e.plan, coeffs, pw);
         let mut out = [0.0; Q];
         for (l, (_, b2)) in queries.iter().enumerate() {
             out[l] = exp_neg(0.5 * b2) * s[l];
@@ -858,6 +864,7 @@ impl<'a, const K: usize> Kde<'a, K> {
     /// whatever `Q`.
     fn evaluate_batched<const Q: usize>(&self, queries: &[[f32; K]], out: &mut [f64]) {
         const CHUNK: usize = 64;
+        let mut pw = [[[0.0f64; Q]; MAX_EXPANSION_DEGREE + 1]; K];
         for (zs, os) in queries.chunks(CHUNK).zip(out.chunks_mut(CHUNK)) {
             let mut q64 = [[0.0f64; K]; CHUNK];
             let mut live = [false; CHUNK];
@@ -884,7 +891,7 @@ impl<'a, const K: usize> Kde<'a, K> {
                         count += 1;
                     }
                     if count == Q || (i + 1 == zs.len() && count > 0) {
-                        let sums = self.expansion_sums::<Q>(e, &pending[..count]);
+                        let sums = self.expansion_sums::<Q>(e, &pending[..count], &mut pw);
                         for (&j, &s) in lanes[..count].iter().zip(&sums) {
                             os[j] += s;
                         }
@@ -1588,6 +1595,9 @@ fn group_norms2<const K: usize>(xi: &[f64; K], g: usize) -> (f64, f64) {
 
 /// Encodings added to the coefficients per pass: each coefficient is loaded once per batch.
 const FIT_BATCH: usize = 8;
+
+/// The queries' powers `η_d^j`, lanes side by side: `[axis][degree][lane]`.
+type Powers<const K: usize, const Q: usize> = [[[f64; Q]; MAX_EXPANSION_DEGREE + 1]; K];
 
 /// Queries evaluated together by [`Kde::evaluate`] with an expansion: each coefficient is
 /// loaded once per batch.
