@@ -264,8 +264,8 @@ pub struct Kde<'a, const K: usize> {
     /// `points[split..]` another (the expansion's core; empty without an expansion).
     split: usize,
     grid: Option<Grid<'a>>,
-    /// The expansion's parts (slabs of the core along the first principal axis), in order;
-    /// all `None` without an expansion.
+    /// The expansion's parts (slabs of the core along the first principal axis), in order,
+    /// the fitted ones first: all `None` without an expansion, `parts[0]` set with one.
     parts: [Option<Expansion<'a>>; MAX_PARTS],
     /// Largest probe kernel sum, a lower bound of `sup f / norm` (see [`Kde::tighten_radius`]).
     s_max: f64,
@@ -505,28 +505,32 @@ impl<'a, const K: usize> Kde<'a, K> {
                 centre,
                 cuts,
             };
+            // Each slab's mean, all slabs in one pass (the one part's is the global centre).
+            let mut counts = [0usize; MAX_PARTS];
+            if parts == 1 {
+                counts[0] = n;
+                pp.centres[0] = centre;
+            } else {
+                for p in self.points {
+                    let j = pp.slab_of(p, h);
+                    for d in 0..K {
+                        pp.centres[j][d] += p.z[d] as f64;
+                    }
+                    counts[j] += 1;
+                }
+                for (c, &m) in pp.centres.iter_mut().zip(&counts) {
+                    for v in c.iter_mut() {
+                        *v /= m.max(1) as f64;
+                    }
+                }
+            }
             let mut total = 0.0;
             for j in 0..parts {
+                if counts[j] == 0 {
+                    continue;
+                }
                 let member = |p: &Encoded<K>| pp.slab_of(p, h) == j;
-                let cj = if parts == 1 {
-                    centre
-                } else {
-                    let mut c = [0.0f64; K];
-                    let mut count = 0usize;
-                    for p in self.points.iter().filter(|p| member(p)) {
-                        for d in 0..K {
-                            c[d] += p.z[d] as f64;
-                        }
-                        count += 1;
-                    }
-                    if count == 0 {
-                        continue;
-                    }
-                    for v in c.iter_mut() {
-                        *v /= count as f64;
-                    }
-                    c
-                };
+                let cj = pp.centres[j];
                 let Some((cost, plan)) =
                     self.plan_part(member, &cj, rows, allowed, n_ball, storage, limit)
                 else {
@@ -534,7 +538,6 @@ impl<'a, const K: usize> Kde<'a, K> {
                 };
                 total += cost;
                 pp.plans[j] = Some(plan);
-                pp.centres[j] = cj;
             }
             if best.as_ref().is_none_or(|(t, _)| total < *t) {
                 best = Some((total, pp));
@@ -1934,7 +1937,10 @@ fn build_parts<'a, const K: usize>(
         bounds[j + 1] = start;
     }
     build(&mut points[..split], 0);
+    // The fitted parts first (an empty slab has none), so `parts[0]` is `Some` exactly when
+    // there is an expansion.
     let mut parts = [None, None, None, None];
+    let mut fitted = 0;
     for j in 0..pp.parts {
         let (lo, hi) = (bounds[j], bounds[j + 1]);
         build(&mut points[lo..hi], 0);
@@ -1942,13 +1948,14 @@ fn build_parts<'a, const K: usize>(
             let s = core::mem::take(&mut slices[j]);
             let core_radius = fit_core(&points[lo..hi], s, plan, inv_h);
             let storage: &'a [f64] = s;
-            parts[j] = Some(Expansion {
+            parts[fitted] = Some(Expansion {
                 storage,
                 plan: *plan,
                 core_radius,
                 start: lo,
                 end: hi,
             });
+            fitted += 1;
         }
     }
     (split, parts)
