@@ -183,8 +183,16 @@ pub fn check_run_spec(spec: &RunSpec) -> Result<(), SpecError> {
     if spec.loop_config.max_episodes == 0 {
         return Err(SpecError::NoEpisodes);
     }
-    if let Some(c) = spec.cell_size.filter(|c| !(*c > 0.0 && *c <= 1.0)) {
-        return Err(SpecError::CellSize(c));
+    if let Some(c) = spec.cell_size {
+        if spec.method != MethodKind::GoExplore {
+            return Err(SpecError::Unsupported(format!(
+                "--cell-size is Go-Explore's setting, not {}'s",
+                spec.method.name()
+            )));
+        }
+        if !(c > 0.0 && c <= 1.0) {
+            return Err(SpecError::CellSize(c));
+        }
     }
     if spec.loop_config.wave == 0 {
         return Err(SpecError::NoWave);
@@ -1793,6 +1801,15 @@ mod tests {
         spec.cell_size = Some(0.0);
         spec.methods = vec![MethodKind::GoExplore];
         assert!(matches!(spec.validate(), Err(SpecError::CellSize(_))));
+        // A single run (`gene run`) with a cell size is refused unless it is Go-Explore's.
+        let mut run = RunSpec::new(EnvKind::maze(), MethodKind::Gene, 0);
+        run.cell_size = Some(0.25);
+        assert!(matches!(
+            check_run_spec(&run),
+            Err(SpecError::Unsupported(_))
+        ));
+        run.method = MethodKind::GoExplore;
+        check_run_spec(&run).unwrap();
     }
 
     #[test]

@@ -427,11 +427,9 @@ fn run(a: RunArgs) -> Result<()> {
     if let Some(k) = a.k {
         spec.k = k;
     }
-    if let Some(c) = a.cell_size {
-        if method != MethodKind::GoExplore {
-            bail!("--cell-size is Go-Explore's setting (--method go-explore)");
-        }
-        spec.cell_size = Some(c);
+    if a.cell_size.is_some() {
+        // Checked with the other settings below (`check_run_spec`: Go-Explore's only).
+        spec.cell_size = a.cell_size;
     }
     if let Some(n) = a.max_episodes {
         spec.loop_config.max_episodes = n;
