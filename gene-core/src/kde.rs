@@ -82,6 +82,15 @@
 //! sum and then each part's series, in part order. The split with the cheapest estimated cost
 //! (below) is taken, one part unless a split is strictly cheaper.
 //!
+//! *Layout.* The coefficients are stored axis by axis, minor group first, so the fit and the
+//! query loop walk the multi-indices as nested loops whose innermost run is the last axis's
+//! row. When the last two axes are both major and the expansion holds at least four full blocks
+//! (`Plan::blocked`: the reference 37-D refit's plans), the innermost run is instead their
+//! block, the pairs `(i, j)` with `i + j ≤ r` in the order `t = i + j`, then `i`: the fit takes
+//! each encoding's block `ξ_a^i/i! · ξ_b^j/j!` from a table, and a query its `η_a^i η_b^j`, so
+//! the runs are tens of coefficients long instead of a few, and their loop overhead is spread
+//! over more work (measured: the collapsed 5-D sheet's evaluation 30 → 20 ms on an AVX2 core).
+//!
 //! *Budget.* `sup S ≥ S_lb = max(S_max, S(c))`: `S(c) = Σ_i e^{−a_i²/2}` is computed exactly
 //! while fitting (it is the kernel sum at the centre, a lower bound of the supremum), less its
 //! relative rounding `1e-9`. `ε` is set by `n·(ε + γ + δ) = 5e-7 · S_lb`, where
@@ -576,10 +585,17 @@ impl<'a, const K: usize> Kde<'a, K> {
             members += 1;
             let x: [f64; K] = core::array::from_fn(|d| p.z[d] as f64);
             let xi = rotate(&x, centre, rows, 1.0 / h);
+            // Every split's two group radii first, then their bins (independent square roots
+            // in flight together), then the counts.
+            let mut a2 = [[0.0f64; K]; 2];
             for g in 1..=K {
-                let (major, minor) = group_norms2(&xi, g);
-                hist[(g - 1) * RADIUS_BINS + radius_bin(major)] += 1.0;
-                hist[(K + g - 1) * RADIUS_BINS + radius_bin(minor)] += 1.0;
+                (a2[0][g - 1], a2[1][g - 1]) = group_norms2(&xi, g);
+            }
+            let bins = a2.map(|group| group.map(radius_bin));
+            for (group, b) in bins.iter().enumerate() {
+                for (g, &bin) in b.iter().enumerate() {
+                    hist[(group * K + g) * RADIUS_BINS + bin] += 1.0;
+                }
             }
         }
         // Core bins (module docs): for each degree, group and split, the last bin `b` with
@@ -727,9 +743,10 @@ impl<'a, const K: usize> Kde<'a, K> {
                 // The parts' sums added in part order, as [`Kde::evaluate`] adds them.
                 let mut v = acc;
                 let mut pw = [[[0.0f64; 1]; MAX_EXPANSION_DEGREE + 1]; K];
+                let mut blk = [[0.0f64; 1]; BLOCK_TERMS];
                 for e in self.parts.iter().flatten() {
                     if let Some(r) = self.rotated(e, &q) {
-                        v += self.expansion_sums::<1>(e, &[r], &mut pw)[0];
+                        v += self.expansion_sums::<1>(e, &[r], &mut pw, &mut blk)[0];
                     }
                 }
                 // The truncated series can dip a rounding error below zero; the density cannot.
@@ -754,14 +771,15 @@ impl<'a, const K: usize> Kde<'a, K> {
     /// The core encodings' kernel sums by the expansion (module docs) at up to `Q` rotated
     /// queries ([`Kde::rotated`]), one per lane (lanes past `queries.len()` are 0). Each lane's
     /// arithmetic is that of one query alone, in the same order, whatever `Q`.
-    /// `pw` is scratch for the queries' powers, reused across calls (its entries up to the
-    /// plan's degree are all rewritten, those beyond are never read).
+    /// `pw` and `blk` are scratch for the queries' powers and blocks, reused across calls (their
+    /// entries up to the plan's degree are all rewritten, those beyond are never read).
     #[inline(never)]
     fn expansion_sums<const Q: usize>(
         &self,
         e: &Expansion<'_>,
         queries: &[([f64; K], f64)],
         pw: &mut Powers<K, Q>,
+        blk: &mut Block<Q>,
     ) -> [f64; Q] {
         let coeffs = &e.storage[K + K * K..];
         let top = e.plan.major_degree.max(e.plan.minor_degree);
@@ -784,16 +802,12 @@ impl<'a, const K: usize> Kde<'a, K> {
             }
         }
         let first = e.plan.first_degree::<K>();
-        #[cfg(all(target_arch = "x86_64", not(miri)))]
-        let (s, _) = match isa() {
-            // SAFETY: the CPU runs AVX-512F.
-            Isa::Avx512 => unsafe { evaluate_terms_avx512(0, first, &e.plan, coeffs, pw) },
-            // SAFETY: the CPU runs AVX2.
-            Isa::Avx2 => unsafe { evaluate_terms_avx2(0, first, &e.plan, coeffs, pw) },
-            Isa::Baseline => evaluate_terms(0, first, &e.plan, coeffs, pw),
+        let s = if e.plan.blocked::<K>() {
+            fill_block(blk, &pw[K - 2], &pw[K - 1], e.plan.major_degree);
+            dispatch_terms::<K, Q, true>(first, &e.plan, coeffs, pw, blk)
+        } else {
+            dispatch_terms::<K, Q, false>(first, &e.plan, coeffs, pw, blk)
         };
-        #[cfg(not(all(target_arch = "x86_64", not(miri))))]
-        let (s, _) = evaluate_terms(0, first, &e.plan, coeffs, pw);
         let mut out = [0.0; Q];
         for (l, (_, b2)) in queries.iter().enumerate() {
             out[l] = exp_neg(0.5 * b2) * s[l];
@@ -865,9 +879,11 @@ impl<'a, const K: usize> Kde<'a, K> {
     /// of queries; every query's arithmetic is the same, in the same order, as
     /// [`Kde::density`]'s (the outliers' sum, then each part's in part order): the same bits
     /// whatever `Q`.
+    #[inline(never)]
     fn evaluate_batched<const Q: usize>(&self, queries: &[[f32; K]], out: &mut [f64]) {
         const CHUNK: usize = 64;
         let mut pw = [[[0.0f64; Q]; MAX_EXPANSION_DEGREE + 1]; K];
+        let mut blk = [[0.0f64; Q]; BLOCK_TERMS];
         for (zs, os) in queries.chunks(CHUNK).zip(out.chunks_mut(CHUNK)) {
             let mut q64 = [[0.0f64; K]; CHUNK];
             let mut live = [false; CHUNK];
@@ -894,7 +910,8 @@ impl<'a, const K: usize> Kde<'a, K> {
                         count += 1;
                     }
                     if count == Q || (i + 1 == zs.len() && count > 0) {
-                        let sums = self.expansion_sums::<Q>(e, &pending[..count], &mut pw);
+                        let sums =
+                            self.expansion_sums::<Q>(e, &pending[..count], &mut pw, &mut blk);
                         for (&j, &s) in lanes[..count].iter().zip(&sums) {
                             os[j] += s;
                         }
@@ -1280,6 +1297,8 @@ const COST_PROBES: usize = 16;
 /// the last bin holds everything farther).
 const RADIUS_BINS: usize = 128;
 const RADIUS_BIN_WIDTH: f64 = 4.0 / (RADIUS_BINS - 1) as f64;
+/// `1 / RADIUS_BIN_WIDTH` (31.75, exact): a bin is a multiply, not a division.
+const RADIUS_BINS_PER_BANDWIDTH: f64 = (RADIUS_BINS - 1) as f64 / 4.0;
 /// Unit roundoff of `f64`.
 const UNIT_ROUNDOFF: f64 = f64::EPSILON / 2.0;
 
@@ -1354,7 +1373,7 @@ fn ln_source_error_bound(a: f64, p: usize, ln_fact: f64) -> f64 {
 /// last bin holding everything from `4` bandwidths on.
 #[inline]
 fn radius_bin(a2: f64) -> usize {
-    ((libm::sqrt(a2) / RADIUS_BIN_WIDTH) as usize).min(RADIUS_BINS - 1)
+    ((libm::sqrt(a2) * RADIUS_BINS_PER_BANDWIDTH) as usize).min(RADIUS_BINS - 1)
 }
 
 /// [`Plan`]'s core bins when no encoding of the group is in the core.
@@ -1452,6 +1471,17 @@ impl Plan {
         } else {
             rem - j
         }
+    }
+
+    /// Whether the last two stored axes are both in the major group, so that their terms are
+    /// stored as blocks: for each index of the axes before them, the pairs `(i, j)` with
+    /// `i + j ≤ r` (`r` the major degree left) in the order `t = i + j`, then `i` ([`fill_block`]),
+    /// each block one run of the fit and of the evaluation (rows of the last axis alone average
+    /// a few coefficients; its blocks, tens). A query's block table costs a multiply per entry,
+    /// so blocks are taken only when the expansion holds at least four full blocks' worth of
+    /// coefficients (never for `k = 2`, which is one block).
+    fn blocked<const K: usize>(&self) -> bool {
+        K >= 3 && self.major_axes >= 2 && self.terms::<K>() >= 4 * block_len(self.major_degree)
     }
 
     /// Degree of stored axis 0 (the minor group comes first, when there is one).
@@ -1602,6 +1632,62 @@ const FIT_BATCH: usize = 8;
 /// The queries' powers `η_d^j`, lanes side by side: `[axis][degree][lane]`.
 type Powers<const K: usize, const Q: usize> = [[[f64; Q]; MAX_EXPANSION_DEGREE + 1]; K];
 
+/// The queries' block of the last two stored axes ([`fill_block`]), lanes side by side.
+type Block<const Q: usize> = [[f64; Q]; BLOCK_TERMS];
+
+/// [`evaluate_terms`] from axis 0 in the widest build this CPU runs ([`isa`]); the sums only.
+#[inline(always)]
+fn dispatch_terms<const K: usize, const Q: usize, const BLOCKED: bool>(
+    first: usize,
+    plan: &Plan,
+    coeffs: &[f64],
+    pw: &Powers<K, Q>,
+    blk: &Block<Q>,
+) -> [f64; Q] {
+    #[cfg(all(target_arch = "x86_64", not(miri)))]
+    let (s, _) = match isa() {
+        // SAFETY: the CPU runs AVX-512F.
+        Isa::Avx512 => unsafe {
+            evaluate_terms_avx512::<K, Q, BLOCKED>(0, first, plan, coeffs, pw, blk)
+        },
+        // SAFETY: the CPU runs AVX2.
+        Isa::Avx2 => unsafe {
+            evaluate_terms_avx2::<K, Q, BLOCKED>(0, first, plan, coeffs, pw, blk)
+        },
+        Isa::Baseline => evaluate_terms::<K, Q, BLOCKED>(0, first, plan, coeffs, pw, blk),
+    };
+    #[cfg(not(all(target_arch = "x86_64", not(miri))))]
+    let (s, _) = evaluate_terms::<K, Q, BLOCKED>(0, first, plan, coeffs, pw, blk);
+    s
+}
+
+/// Entries of a block of the last two stored axes at the largest degree: `C(D + 2, 2)` with
+/// `D =` [`MAX_EXPANSION_DEGREE`].
+const BLOCK_TERMS: usize = block_len(MAX_EXPANSION_DEGREE);
+
+/// Coefficients of a block of the last two stored axes with `r` degree left: the pairs
+/// `(i, j)`, `i + j ≤ r`, `C(r + 2, 2)` of them.
+#[inline(always)]
+const fn block_len(r: usize) -> usize {
+    (r + 1) * (r + 2) / 2
+}
+
+/// One block's products `x[i] · y[t − i]` in the block order, `t = 0..=top`, then
+/// `i = 0..=t` (so the block with `r` degree left is the first [`block_len`]`(r)` of them),
+/// lane by lane: `out[t(t+1)/2 + i][l] = x[i][l] · y[t − i][l]`.
+#[inline(always)]
+fn fill_block<const L: usize>(out: &mut [[f64; L]], x: &[[f64; L]], y: &[[f64; L]], top: usize) {
+    let mut idx = 0;
+    for t in 0..=top {
+        for i in 0..=t {
+            for l in 0..L {
+                out[idx][l] = x[i][l] * y[t - i][l];
+            }
+            idx += 1;
+        }
+    }
+}
+
 /// Queries evaluated together by [`Kde::evaluate`] with an expansion: each coefficient is
 /// loaded once per batch.
 const QUERY_BATCH: usize = 4;
@@ -1616,56 +1702,68 @@ enum Partial<const K: usize> {
     Outliers([f64; K], f64),
 }
 
-/// Per-encoding tables `ξ_d^j / j!` of one batch: `rows[b][d][j]`, and the second-to-last
-/// axis's again lane by lane, `lanes[j][b] = rows[b][K − 2][j]` (so the last axis's row
-/// prefixes are one vector multiply, not a gather across the batch).
+/// Per-encoding tables of one batch of the fit, `ξ_d^j / j!`: by axis, encoding and degree
+/// (`rows[d][b][j]`, a row of the last axis as one contiguous slice per encoding), again lane
+/// by lane (`lanes[d][j][b]`: a prefix times a degree is one vector multiply, not a gather
+/// across the batch), and, for a blocked plan ([`Plan::blocked`]), each encoding's block of
+/// the last two axes (`block[b]`, [`fill_block`] of their rows).
 struct Tables<const K: usize> {
-    rows: [[[f64; MAX_EXPANSION_DEGREE + 1]; K]; FIT_BATCH],
-    lanes: [[f64; FIT_BATCH]; MAX_EXPANSION_DEGREE + 1],
+    rows: [[[f64; MAX_EXPANSION_DEGREE + 1]; FIT_BATCH]; K],
+    lanes: [[[f64; FIT_BATCH]; MAX_EXPANSION_DEGREE + 1]; K],
+    block: [[f64; BLOCK_TERMS]; FIT_BATCH],
 }
 
 impl<const K: usize> Tables<K> {
     const ZERO: Self = Self {
-        rows: [[[0.0; MAX_EXPANSION_DEGREE + 1]; K]; FIT_BATCH],
-        lanes: [[0.0; FIT_BATCH]; MAX_EXPANSION_DEGREE + 1],
+        rows: [[[0.0; MAX_EXPANSION_DEGREE + 1]; FIT_BATCH]; K],
+        lanes: [[[0.0; FIT_BATCH]; MAX_EXPANSION_DEGREE + 1]; K],
+        block: [[0.0; BLOCK_TERMS]; FIT_BATCH],
     };
 
-    /// Fill `lanes` from `rows` up to degree `top`.
-    fn transpose(&mut self, top: usize) {
-        if K >= 2 {
-            for (j, lane) in self.lanes[..=top].iter_mut().enumerate() {
-                for (b, v) in lane.iter_mut().enumerate() {
-                    *v = self.rows[b][K - 2][j];
+    /// Fill `lanes` from `rows` up to degree `top`, and `block` up to the major degree when
+    /// the plan is blocked.
+    fn derive(&mut self, top: usize, plan: &Plan) {
+        for d in 0..K {
+            for j in 0..=top {
+                for b in 0..FIT_BATCH {
+                    self.lanes[d][j][b] = self.rows[d][b][j];
                 }
+            }
+        }
+        if plan.blocked::<K>() {
+            for b in 0..FIT_BATCH {
+                let x = self.rows[K - 2][b].as_chunks::<1>().0;
+                let y = self.rows[K - 1][b].as_chunks::<1>().0;
+                let out = self.block[b].as_chunks_mut::<1>().0;
+                fill_block(out, x, y, plan.major_degree);
             }
         }
     }
 }
 
-/// One row of the fit (the last axis; its `len` coefficients start `c`, which may run on past
-/// them): the batch's first `count` encodings' terms `prefix[b] · tab[b][d][i]` added to
-/// coefficient `i`, in encoding order.
+/// One run of the fit (a row of the last axis, or a block of the last two; its `len`
+/// coefficients start `c`, which may run on past them): the batch's first `count` encodings'
+/// terms `prefix[b] · t[b][i]` added to coefficient `i`, in encoding order.
 /// Inlined into each build of [`fit_loop`].
 #[inline(always)]
-fn fit_row<const K: usize>(
+fn fit_row<const W: usize>(
     c: &mut [f64],
     len: usize,
-    tab: &Tables<K>,
-    d: usize,
+    t: &[[f64; W]; FIT_BATCH],
     prefix: &[f64; FIT_BATCH],
     count: usize,
 ) {
     if count == FIT_BATCH {
         // Each coefficient is loaded and stored once per batch, and receives the batch's
         // terms in encoding order (the same sums as one encoding at a time). Four at a time;
-        // the row's last 1–3 coefficients too, when the coefficients and the table row
-        // reach past them: the lanes past the row are computed from whatever lies there
-        // and never stored.
+        // the run's last 1–3 coefficients too, when the coefficients and the table reach
+        // past them: the lanes past the run are computed from whatever lies there and never
+        // stored.
         let full = len / 4 * 4;
         for (i, c) in c[..full].chunks_exact_mut(4).enumerate() {
             let mut v = [c[0], c[1], c[2], c[3]];
             for b in 0..FIT_BATCH {
-                let t = &tab.rows[b][d][4 * i..4 * i + 4];
+                let t = &t[b][4 * i..4 * i + 4];
                 for l in 0..4 {
                     v[l] += prefix[b] * t[l];
                 }
@@ -1675,11 +1773,11 @@ fn fit_row<const K: usize>(
         if full == len {
             return;
         }
-        if full + 4 <= c.len() && full + 4 <= MAX_EXPANSION_DEGREE + 1 {
+        if full + 4 <= c.len() && full + 4 <= W {
             let c = &mut c[full..full + 4];
             let mut v = [c[0], c[1], c[2], c[3]];
             for b in 0..FIT_BATCH {
-                let t = &tab.rows[b][d][full..full + 4];
+                let t = &t[b][full..full + 4];
                 for l in 0..4 {
                     v[l] += prefix[b] * t[l];
                 }
@@ -1689,23 +1787,23 @@ fn fit_row<const K: usize>(
             for (i, c) in c[full..len].iter_mut().enumerate() {
                 let mut v = *c;
                 for b in 0..FIT_BATCH {
-                    v += prefix[b] * tab.rows[b][d][full + i];
+                    v += prefix[b] * t[b][full + i];
                 }
                 *c = v;
             }
         }
     } else {
         for b in 0..count {
-            for (c, &t) in c[..len].iter_mut().zip(&tab.rows[b][d][..len]) {
+            for (c, &t) in c[..len].iter_mut().zip(&t[b][..len]) {
                 *c += prefix[b] * t;
             }
         }
     }
 }
 
-/// One row of the evaluation (the last axis): `Σ_i c_i · w_i[l]` per lane `l`, in four
-/// partial sums in a fixed order (deterministic, and not one long dependency chain).
-/// Inlined into each build of [`eval_loop`].
+/// One run of the evaluation (a row of the last axis, or a block of the last two):
+/// `Σ_i c_i · w_i[l]` per lane `l`, in four partial sums in a fixed order (deterministic, and
+/// not one long dependency chain). Inlined into each build of [`eval_loop`].
 #[inline(always)]
 fn eval_row<const Q: usize>(c: &[f64], w: &[[f64; Q]]) -> [f64; Q] {
     let mut s = [[0.0f64; Q]; 4];
@@ -1729,8 +1827,9 @@ fn eval_row<const Q: usize>(c: &[f64], w: &[[f64; Q]]) -> [f64; Q] {
 /// The expansion's fit loop [`accumulate`], written once and compiled for the baseline target
 /// and with AVX2 enabled ([`accumulate_avx2`], taken when [`isa`] finds AVX2 or AVX-512F:
 /// AVX-512 builds, with masked rows or with a row's chunks held in registers, measured
-/// slower). The last two axes run in one call ([`fit_row`] inlined), so no call is made per
-/// row.
+/// slower), each for plans with and without blocks (`BLOCKED`, [`Plan::blocked`]). The
+/// innermost runs (the last axis's rows, or the last two axes' blocks) are inlined
+/// ([`fit_row`]), so no call is made per run.
 /// Both copies do the same IEEE multiplies and adds in the same order (Rust never fuses a
 /// multiply and an add into an FMA by itself, and AVX2 does not enable FMA), only in wider
 /// registers: the same bits on every x86-64 CPU.
@@ -1741,8 +1840,10 @@ macro_rules! fit_loop {
     /// `d`'s group; returns the number of coefficients visited. Stored axes run minor group first,
     /// so the innermost loops run over the major group's long degree range. Each coefficient
     /// receives the encodings' terms in their order, as one encoding at a time would add them.
+    /// With `BLOCKED`, the last two axes' product `tab[b][K−2][i] · tab[b][K−1][j]` is one
+    /// factor, taken from the block table.
     $(#[$attr])*
-        fn $acc<const K: usize>(
+        fn $acc<const K: usize, const BLOCKED: bool>(
         d: usize,
         rem: usize,
         plan: &Plan,
@@ -1751,28 +1852,39 @@ macro_rules! fit_loop {
         prefix: &[f64; FIT_BATCH],
         count: usize,
     ) -> usize {
+        if BLOCKED && d + 2 == K {
+            let len = block_len(rem);
+            fit_row(coeffs, len, &tab.block, prefix, count);
+            return len;
+        }
         if d == K - 1 {
-            fit_row(coeffs, rem + 1, tab, d, prefix, count);
+            fit_row(coeffs, rem + 1, &tab.rows[d], prefix, count);
             return rem + 1;
         }
-        if d + 2 == K {
-            // The last axis' rows inline: no call (and its spills) per row; their prefixes
-            // from the lane-by-lane table (one multiply, not a gather across the batch). (One
-            // loop with the branch inside measured 25% slower: it is not unswitched.)
+        if d + 2 + BLOCKED as usize == K {
+            // The innermost runs inline: no call (and its spills) per run. (One loop with the
+            // branch inside measured 25% slower: it is not unswitched.)
             let mut used = 0;
             for j in 0..=rem {
                 let next = plan.next_degree::<K>(d, rem, j);
-                let p: [f64; FIT_BATCH] = core::array::from_fn(|b| prefix[b] * tab.lanes[j][b]);
-                fit_row(&mut coeffs[used..], next + 1, tab, d + 1, &p, count);
-                used += next + 1;
+                let p: [f64; FIT_BATCH] = core::array::from_fn(|b| prefix[b] * tab.lanes[d][j][b]);
+                let len = if BLOCKED {
+                    let len = block_len(next);
+                    fit_row(&mut coeffs[used..], len, &tab.block, &p, count);
+                    len
+                } else {
+                    fit_row(&mut coeffs[used..], next + 1, &tab.rows[d + 1], &p, count);
+                    next + 1
+                };
+                used += len;
             }
             return used;
         }
         let mut used = 0;
         for j in 0..=rem {
             let next = plan.next_degree::<K>(d, rem, j);
-            let p: [f64; FIT_BATCH] = core::array::from_fn(|b| prefix[b] * tab.rows[b][d][j]);
-            used += $acc(d + 1, next, plan, &mut coeffs[used..], tab, &p, count);
+            let p: [f64; FIT_BATCH] = core::array::from_fn(|b| prefix[b] * tab.lanes[d][j][b]);
+            used += $acc::<K, BLOCKED>(d + 1, next, plan, &mut coeffs[used..], tab, &p, count);
         }
         used
     }
@@ -1781,21 +1893,27 @@ macro_rules! fit_loop {
 
 /// The expansion's query loop [`evaluate_terms`], written once and compiled for the baseline
 /// target, with AVX2 ([`evaluate_terms_avx2`]) and with AVX-512F ([`evaluate_terms_avx512`],
-/// run with [`WIDE_QUERY_BATCH`] lanes), chosen by [`isa`]: the same operations in the same
-/// order per lane (as [`fit_loop`]'s), so the same bits.
+/// run with [`WIDE_QUERY_BATCH`] lanes), chosen by [`isa`], each with and without blocks: the
+/// same operations in the same order per lane (as [`fit_loop`]'s), so the same bits.
 macro_rules! eval_loop {
     ($eval:ident $(, #[$attr:meta])*) => {
     /// `Σ_α coeffs_α Π_d pw[d][α_d][l]` from axis `d` on (the order of [`accumulate`]) for each
     /// of `Q` queries (lanes `l`), and the number of coefficients read. Each lane's sums run in
-    /// the same order whatever `Q`, so a batch gives each query the bits it gets alone.
+    /// the same order whatever `Q`, so a batch gives each query the bits it gets alone. With
+    /// `BLOCKED`, the last two axes' products are `blk` ([`fill_block`] of their powers).
     $(#[$attr])*
-        fn $eval<const K: usize, const Q: usize>(
+        fn $eval<const K: usize, const Q: usize, const BLOCKED: bool>(
         d: usize,
         rem: usize,
         plan: &Plan,
         coeffs: &[f64],
         pw: &[[[f64; Q]; MAX_EXPANSION_DEGREE + 1]; K],
+        blk: &[[f64; Q]],
     ) -> ([f64; Q], usize) {
+        if BLOCKED && d + 2 == K {
+            let len = block_len(rem);
+            return (eval_row(&coeffs[..len], &blk[..len]), len);
+        }
         if d == K - 1 {
             return (eval_row(&coeffs[..=rem], &pw[d][..=rem]), rem + 1);
         }
@@ -1803,11 +1921,14 @@ macro_rules! eval_loop {
         let mut used = 0;
         for (j, w) in pw[d][..=rem].iter().enumerate() {
             let next = plan.next_degree::<K>(d, rem, j);
-            // The last axis' rows inline: no call (and its spills) per row.
-            let (v, u) = if d + 2 == K {
+            // The innermost runs inline: no call (and its spills) per run.
+            let (v, u) = if BLOCKED && d + 3 == K {
+                let len = block_len(next);
+                (eval_row(&coeffs[used..used + len], &blk[..len]), len)
+            } else if !BLOCKED && d + 2 == K {
                 (eval_row(&coeffs[used..=used + next], &pw[d + 1][..=next]), next + 1)
             } else {
-                $eval(d + 1, next, plan, &coeffs[used..], pw)
+                $eval::<K, Q, BLOCKED>(d + 1, next, plan, &coeffs[used..], pw, blk)
             };
             for l in 0..Q {
                 s[l] += w[l] * v[l];
@@ -1963,6 +2084,8 @@ fn build_parts<'a, const K: usize>(
 
 /// Add the core encodings `points` to the coefficients of the expansion whose header
 /// `storage` holds; returns the largest distance of one from the centre, in bandwidths.
+/// Not inlined: its tables (about 60–100 KB) are on the stack only while an expansion is fitted.
+#[inline(never)]
 fn fit_core<const K: usize>(
     points: &[Encoded<K>],
     storage: &mut [f64],
@@ -1981,6 +2104,7 @@ fn fit_core<const K: usize>(
     for row in tab.rows.iter_mut().flatten() {
         row[0] = 1.0;
     }
+    let blocked = plan.blocked::<K>();
     let top = plan.major_degree.max(plan.minor_degree);
     for batch in points.chunks(FIT_BATCH) {
         let mut prefix = [0.0f64; FIT_BATCH];
@@ -2006,25 +2130,42 @@ fn fit_core<const K: usize>(
                     cur[d][b] = cur[d][b] * xi[d][b] / jf;
                 }
                 for b in 0..FIT_BATCH {
-                    tab.rows[b][d][j] = cur[d][b];
+                    tab.rows[d][b][j] = cur[d][b];
                 }
             }
         }
-        tab.transpose(top);
-        let first = plan.first_degree::<K>();
-        #[cfg(all(target_arch = "x86_64", not(miri)))]
-        match isa() {
-            // SAFETY: the CPU runs AVX2 (AVX-512 CPUs too: AVX-512 builds of the fit, with
-            // masked rows or with rows held in registers, measured slower).
-            Isa::Avx2 | Isa::Avx512 => unsafe {
-                accumulate_avx2(0, first, plan, coeffs, &tab, &prefix, batch.len())
-            },
-            Isa::Baseline => accumulate(0, first, plan, coeffs, &tab, &prefix, batch.len()),
-        };
-        #[cfg(not(all(target_arch = "x86_64", not(miri))))]
-        accumulate(0, first, plan, coeffs, &tab, &prefix, batch.len());
+        tab.derive(top, plan);
+        let n = batch.len();
+        if blocked {
+            dispatch_accumulate::<K, true>(plan, coeffs, &tab, &prefix, n);
+        } else {
+            dispatch_accumulate::<K, false>(plan, coeffs, &tab, &prefix, n);
+        }
     }
     core_radius
+}
+
+/// [`accumulate`] from axis 0 in the widest build this CPU runs ([`isa`]).
+#[inline(always)]
+fn dispatch_accumulate<const K: usize, const BLOCKED: bool>(
+    plan: &Plan,
+    coeffs: &mut [f64],
+    tab: &Tables<K>,
+    prefix: &[f64; FIT_BATCH],
+    count: usize,
+) {
+    let first = plan.first_degree::<K>();
+    #[cfg(all(target_arch = "x86_64", not(miri)))]
+    match isa() {
+        // SAFETY: the CPU runs AVX2 (AVX-512 CPUs too: AVX-512 builds of the fit, with
+        // masked rows or with rows held in registers, measured slower).
+        Isa::Avx2 | Isa::Avx512 => unsafe {
+            accumulate_avx2::<K, BLOCKED>(0, first, plan, coeffs, tab, prefix, count)
+        },
+        Isa::Baseline => accumulate::<K, BLOCKED>(0, first, plan, coeffs, tab, prefix, count),
+    };
+    #[cfg(not(all(target_arch = "x86_64", not(miri))))]
+    accumulate::<K, BLOCKED>(0, first, plan, coeffs, tab, prefix, count);
 }
 
 /// How a fitted [`Kde`] evaluates densities ([`Kde::method`]).
@@ -2649,13 +2790,15 @@ mod tests {
                 }
             }
         }
+        assert!(plan.blocked::<5>(), "{plan:?}");
+        let mut blk = [[0.0f64; 8]; BLOCK_TERMS];
+        fill_block(&mut blk, &pw[3], &pw[4], MAX_EXPANSION_DEGREE);
         let bits = |v: ([f64; 8], usize)| (v.0.map(f64::to_bits), v.1);
-        let base = bits(evaluate_terms(0, first, &plan, coeffs, &pw));
         let mut tab = Tables::<5>::ZERO;
         for t in tab.rows.iter_mut().flatten().flatten() {
             *t = unit_f64(&mut rng) - 0.5;
         }
-        tab.transpose(MAX_EXPANSION_DEGREE);
+        tab.derive(MAX_EXPANSION_DEGREE, &plan);
         let prefix: [f64; FIT_BATCH] = core::array::from_fn(|_| unit_f64(&mut rng));
         let fit = |f: &dyn Fn(&mut [f64], usize)| {
             let mut c = vec![0.25; plan.terms::<5>()];
@@ -2663,24 +2806,39 @@ mod tests {
             f(&mut c, 5);
             c.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
         };
-        let fit_base = fit(&|c, n| {
-            accumulate(0, first, &plan, c, &tab, &prefix, n);
-        });
-        if isa() != Isa::Baseline {
-            // SAFETY: the CPU runs AVX2.
-            let avx2 = unsafe { evaluate_terms_avx2(0, first, &plan, coeffs, &pw) };
-            assert_eq!(bits(avx2), base);
-            let fit_avx2 = fit(&|c, n| {
-                // SAFETY: as above.
-                unsafe { accumulate_avx2(0, first, &plan, c, &tab, &prefix, n) };
-            });
-            assert_eq!(fit_avx2, fit_base);
+        // The blocked loops (this plan's) and, on the same coefficients, the row loops.
+        macro_rules! check {
+            ($b:literal) => {{
+                let base = bits(evaluate_terms::<5, 8, $b>(
+                    0, first, &plan, coeffs, &pw, &blk,
+                ));
+                assert_eq!(base.1, plan.terms::<5>());
+                let fit_base = fit(&|c, n| {
+                    accumulate::<5, $b>(0, first, &plan, c, &tab, &prefix, n);
+                });
+                if isa() != Isa::Baseline {
+                    // SAFETY: the CPU runs AVX2.
+                    let avx2 = unsafe {
+                        evaluate_terms_avx2::<5, 8, $b>(0, first, &plan, coeffs, &pw, &blk)
+                    };
+                    assert_eq!(bits(avx2), base);
+                    let fit_avx2 = fit(&|c, n| {
+                        // SAFETY: as above.
+                        unsafe { accumulate_avx2::<5, $b>(0, first, &plan, c, &tab, &prefix, n) };
+                    });
+                    assert_eq!(fit_avx2, fit_base);
+                }
+                if isa() == Isa::Avx512 {
+                    // SAFETY: the CPU runs AVX-512F.
+                    let avx512 = unsafe {
+                        evaluate_terms_avx512::<5, 8, $b>(0, first, &plan, coeffs, &pw, &blk)
+                    };
+                    assert_eq!(bits(avx512), base);
+                }
+            }};
         }
-        if isa() == Isa::Avx512 {
-            // SAFETY: the CPU runs AVX-512F.
-            let avx512 = unsafe { evaluate_terms_avx512(0, first, &plan, coeffs, &pw) };
-            assert_eq!(bits(avx512), base);
-        }
+        check!(true);
+        check!(false);
     }
 
     /// The batched fit ([`accumulate`], eight encodings a pass, rows four coefficients at a
@@ -2695,6 +2853,17 @@ mod tests {
             t: &[[f64; MAX_EXPANSION_DEGREE + 1]; K],
             prefix: f64,
         ) -> usize {
+            if plan.blocked::<K>() && d + 2 == K {
+                // The block order: `t = i + j`, then `i`.
+                let mut idx = 0;
+                for tot in 0..=rem {
+                    for i in 0..=tot {
+                        c[idx] += prefix * (t[d][i] * t[d + 1][tot - i]);
+                        idx += 1;
+                    }
+                }
+                return idx;
+            }
             if d == K - 1 {
                 for i in 0..=rem {
                     c[i] += prefix * t[d][i];
@@ -2740,15 +2909,131 @@ mod tests {
                 for t in tab.rows.iter_mut().flatten().flatten() {
                     *t = unit_f64(&mut rng) - 0.5;
                 }
-                tab.transpose(MAX_EXPANSION_DEGREE);
+                tab.derive(MAX_EXPANSION_DEGREE, &plan);
                 let prefix: [f64; FIT_BATCH] = core::array::from_fn(|_| unit_f64(&mut rng));
-                accumulate(0, first, &plan, &mut batched, &tab, &prefix, count);
+                if plan.blocked::<3>() {
+                    accumulate::<3, true>(0, first, &plan, &mut batched, &tab, &prefix, count);
+                } else {
+                    accumulate::<3, false>(0, first, &plan, &mut batched, &tab, &prefix, count);
+                }
                 for b in 0..count {
-                    one(0, first, &plan, &mut single, &tab.rows[b], prefix[b]);
+                    let rows: [[f64; MAX_EXPANSION_DEGREE + 1]; 3] =
+                        core::array::from_fn(|d| tab.rows[d][b]);
+                    one(0, first, &plan, &mut single, &rows, prefix[b]);
                 }
             }
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&batched), bits(&single), "{plan:?}");
         }
+    }
+
+    /// The query loop reads the coefficients in the order the fit writes them (the reference
+    /// `one` of the test above): a direct sum `Σ_α c_α Π_d η_d^{α_d}` over the multi-indices
+    /// in that order, blocks included, within rounding.
+    #[test]
+    fn the_query_loop_reads_the_fit_order() {
+        fn direct<const K: usize>(
+            d: usize,
+            rem: usize,
+            plan: &Plan,
+            c: &[f64],
+            eta: &[f64; K],
+            prefix: f64,
+            out: &mut f64,
+        ) -> usize {
+            if plan.blocked::<K>() && d + 2 == K {
+                let mut idx = 0;
+                for tot in 0..=rem {
+                    for i in 0..=tot {
+                        let m =
+                            libm::pow(eta[d], i as f64) * libm::pow(eta[d + 1], (tot - i) as f64);
+                        *out += c[idx] * prefix * m;
+                        idx += 1;
+                    }
+                }
+                return idx;
+            }
+            if d == K - 1 {
+                for i in 0..=rem {
+                    *out += c[i] * prefix * libm::pow(eta[d], i as f64);
+                }
+                return rem + 1;
+            }
+            let mut used = 0;
+            for j in 0..=rem {
+                let next = plan.next_degree::<K>(d, rem, j);
+                let p = prefix * libm::pow(eta[d], j as f64);
+                used += direct(d + 1, next, plan, &c[used..], eta, p, out);
+            }
+            used
+        }
+        let mut rng = Pcg64::seed_from_u64(12);
+        for plan in [
+            Plan {
+                major_axes: 2,
+                major_degree: 13,
+                minor_degree: 3,
+                major_bins: 0,
+                minor_bins: 0,
+            },
+            Plan {
+                major_axes: 4,
+                major_degree: 9,
+                minor_degree: 0,
+                major_bins: 0,
+                minor_bins: 0,
+            },
+            Plan {
+                major_axes: 1,
+                major_degree: 20,
+                minor_degree: 4,
+                major_bins: 0,
+                minor_bins: 0,
+            },
+        ] {
+            let c: Vec<f64> = (0..plan.terms::<4>())
+                .map(|_| unit_f64(&mut rng) - 0.5)
+                .collect();
+            let eta: [f64; 4] = core::array::from_fn(|_| 1.5 * (unit_f64(&mut rng) - 0.5));
+            let mut pw = [[[0.0f64; 1]; MAX_EXPANSION_DEGREE + 1]; 4];
+            for d in 0..4 {
+                pw[d][0][0] = 1.0;
+                for j in 1..=MAX_EXPANSION_DEGREE {
+                    pw[d][j][0] = pw[d][j - 1][0] * eta[d];
+                }
+            }
+            let mut blk = [[0.0f64; 1]; BLOCK_TERMS];
+            fill_block(&mut blk, &pw[2], &pw[3], plan.major_degree);
+            let first = plan.first_degree::<4>();
+            let (got, used) = if plan.blocked::<4>() {
+                evaluate_terms::<4, 1, true>(0, first, &plan, &c, &pw, &blk)
+            } else {
+                evaluate_terms::<4, 1, false>(0, first, &plan, &c, &pw, &blk)
+            };
+            let mut want = 0.0;
+            assert_eq!(
+                direct(0, first, &plan, &c, &eta, 1.0, &mut want),
+                plan.terms::<4>()
+            );
+            assert_eq!(used, plan.terms::<4>());
+            let scale: f64 = c.iter().map(|v| v.abs()).sum();
+            assert!(
+                (got[0] - want).abs() <= 1e-12 * scale,
+                "{plan:?}: {} vs {want}",
+                got[0]
+            );
+        }
+        // The first two are blocked, the third (one major axis) is not.
+        let blocked = |g, dm, dn| {
+            Plan {
+                major_axes: g,
+                major_degree: dm,
+                minor_degree: dn,
+                major_bins: 0,
+                minor_bins: 0,
+            }
+            .blocked::<4>()
+        };
+        assert!(blocked(2, 13, 3) && blocked(4, 9, 0) && !blocked(1, 20, 4));
     }
 }
