@@ -7,6 +7,9 @@
 //! Run: `cargo bench -p gene-host --bench refit [-- --case NAME]` (`--case`: only that case,
 //! e.g. `refit_37d_k5_reference`, for a profiler).
 //!
+//! `-- --kde-error`: the scoring error of the reference 37-D refit against the naive sums, on
+//! each of its three refits' own encodings ([`kde_error`]).
+//!
 //! `-- --growth [--figure DIR]`: how a refit's cost grows with the buffer, one refit per
 //! buffer size from 10^3 to 10^6 states (2-D, k = 1, and 37-D, k = 5; reference settings and
 //! our defaults), one JSON line per refit with each stage's time, then the growth exponent of
@@ -25,7 +28,9 @@ fn unit(rng: &mut Pcg64) -> f32 {
 /// `n` states of `S` components on a noisy 2-D sheet embedded in `R^S` (for `S = 2`, the
 /// plane itself), in 200 episodes (so the 200th triggers the refit with all `n` buffered);
 /// one episode in five is "successful", its states near one corner.
-fn fill<const S: usize>(gene: &mut Gene, n: usize, seed: u64) {
+/// Returns the failed and the successful episodes' states, in order.
+fn fill<const S: usize>(gene: &mut Gene, n: usize, seed: u64) -> [Vec<Vec<f32>>; 2] {
+    let mut states = [Vec::new(), Vec::new()];
     let mut rng = Pcg64::seed_from_u64(seed);
     let mix: Vec<[f32; 2]> = (0..S)
         .map(|_| [unit(&mut rng) - 0.5, unit(&mut rng) - 0.5])
@@ -47,9 +52,11 @@ fn fill<const S: usize>(gene: &mut Gene, n: usize, seed: u64) {
                     .collect()
             };
             gene.observe(&s).unwrap();
+            states[usize::from(success)].push(s);
         }
         gene.end_episode(success).unwrap();
     }
+    states
 }
 
 /// The process's CPU time in ms (`CLOCK_PROCESS_CPUTIME_ID`): unlike the wall clock, it does not
@@ -72,6 +79,7 @@ fn cpu_ms() -> f64 {
 
 fn case<const S: usize, const K: usize>(name: &str, n: usize, vae: VaeConfig) {
     let mut best: Option<(f64, String)> = None;
+    let mut totals = Vec::new();
     for rep in 0..3 {
         // Filling the buffers is in the CPU time too; the refit is most of it.
         let cpu0 = cpu_ms();
@@ -85,11 +93,19 @@ fn case<const S: usize, const K: usize>(name: &str, n: usize, vae: VaeConfig) {
             r.spread_in_bandwidths,
             r.kde_methods,
         );
+        totals.push(format!("{total:.1}"));
         if best.as_ref().is_none_or(|(b, _)| total < *b) {
             best = Some((total, line));
         }
     }
-    println!("{}", best.unwrap().1);
+    // The best refit's line, with every refit's total (GENE seeds 0, 1, 2: each its own VAE,
+    // so its own KDE plan).
+    let line = best.unwrap().1;
+    println!(
+        "{},\"total_ms_per_seed\":[{}]}}",
+        &line[..line.len() - 1],
+        totals.join(",")
+    );
 }
 
 /// One refit of `n` buffered states (`S` components, `k = K`): its stage times in ms
@@ -265,9 +281,104 @@ fn growth(figure: Option<std::path::PathBuf>) {
     }
 }
 
+/// `-- --kde-error`: the scoring error on the reference 37-D refit's own encodings. The
+/// refit's model (its blob) encodes the same buffered states again, gene-core's generator
+/// fits and scores as GENE does (same storage, `|Z|`, bandwidth and ε), and every tenth
+/// candidate's score `|f0 − f1|` is compared with the naive `f64` sums; the error is given as
+/// a fraction of the larger density's maximum over those candidates (the bound: 1e-6 of each
+/// `sup f`, so at most 2e-6 of the larger). For each of the bench's three refits (GENE seeds
+/// 0, 1, 2).
+fn kde_error(seed: u64) {
+    use gene_core::kde::{Encoded, naive_density};
+    use gene_core::{GeneratorConfig, Model, Workspace};
+    const SC: usize = 64;
+    const K: usize = 5;
+    let n = 20_000;
+    let config = GeneConfig {
+        period: 200,
+        candidates: 10_000,
+        buffer_capacity: n,
+        vae: VaeConfig {
+            latent_dim: K,
+            ..VaeConfig::reference()
+        },
+        seed,
+        ..GeneConfig::default()
+    };
+    let mut gene = Gene::new(37, config).unwrap();
+    let [b0, b1] = fill::<37>(&mut gene, n, 7);
+    let (model, dim) =
+        Model::<SC, K, 32, 32>::from_blob_embedded(gene.model_blob().unwrap()).unwrap();
+    assert_eq!(dim, 37);
+    let pad = |v: &[Vec<f32>]| -> Vec<[f32; SC]> {
+        v.iter()
+            .map(|s| core::array::from_fn(|d| if d < dim { s[d] } else { 0.0 }))
+            .collect()
+    };
+    let (f, s) = (pad(&b0), pad(&b1));
+    let lens = Workspace::<K>::lens(f.len(), s.len(), 10_000, 0);
+    let unset = Encoded {
+        z: [0.0; K],
+        source: 0,
+    };
+    let (mut enc0, mut enc1) = (vec![unset; f.len()], vec![unset; s.len()]);
+    let (mut st0, mut st1) = (vec![0.0; 1 << 18], vec![0.0; 1 << 18]);
+    let mut candidates = vec![[0.0f32; K]; lens.candidates];
+    let mut scores = vec![0.0; lens.candidates];
+    let mut out = vec![[0.0f32; SC]; 200];
+    let cfg = GeneratorConfig {
+        bandwidth: config.bandwidth,
+        epsilon: config.epsilon,
+        candidates: 10_000,
+        ..GeneratorConfig::default()
+    };
+    let ws = Workspace {
+        failed_encodings: &mut enc0,
+        successful_encodings: &mut enc1,
+        failed_grid: &mut st0,
+        successful_grid: &mut st1,
+        candidates: &mut candidates,
+        scores: &mut scores,
+    };
+    let mut rng = Pcg64::seed_from_u64(1);
+    let report = gene_core::generate_observed(
+        &model.vae,
+        &f,
+        &s,
+        ws,
+        &cfg,
+        200,
+        &mut out,
+        &mut rng,
+        &mut |_| {},
+    )
+    .unwrap();
+    let h = cfg.bandwidth;
+    let (mut max_f, mut max_err) = (0.0f64, 0.0f64);
+    for (z, &score) in candidates.iter().zip(&scores).step_by(10) {
+        let (f0, f1) = (naive_density(&enc0, z, h), naive_density(&enc1, z, h));
+        max_f = max_f.max(f0).max(f1);
+        max_err = max_err.max((score as f64 - (f0 - f1).abs()).abs());
+    }
+    println!(
+        "{{\"case\":\"refit_37d_k5_reference_kde_error\",\"seed\":{seed},\"failed\":{},\"successful\":{},\"checked_candidates\":{},\"score_err_over_max\":{:.2e},\"kde_methods\":\"{:?}\"}}",
+        f.len(),
+        s.len(),
+        candidates.len().div_ceil(10),
+        max_err / max_f,
+        [report.failed_method, report.successful_method],
+    );
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     if !args.iter().any(|a| a == "--bench") {
+        return;
+    }
+    if args.iter().any(|a| a == "--kde-error") {
+        for seed in 0..3 {
+            kde_error(seed);
+        }
         return;
     }
     if args.iter().any(|a| a == "--growth") {
