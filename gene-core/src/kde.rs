@@ -739,20 +739,25 @@ impl<'a, const K: usize> Kde<'a, K> {
     pub fn density(&self, z: &[f32; K]) -> f64 {
         match self.outlier_part(z) {
             Partial::Done(v) => v,
-            Partial::Outliers(q, acc) => {
-                // The parts' sums added in part order, as [`Kde::evaluate`] adds them.
-                let mut v = acc;
-                let mut pw = [[[0.0f64; 1]; MAX_EXPANSION_DEGREE + 1]; K];
-                let mut blk = [[0.0f64; 1]; BLOCK_TERMS];
-                for e in self.parts.iter().flatten() {
-                    if let Some(r) = self.rotated(e, &q) {
-                        v += self.expansion_sums::<1>(e, &[r], &mut pw, &mut blk)[0];
-                    }
-                }
-                // The truncated series can dip a rounding error below zero; the density cannot.
-                (v * self.norm).max(0.0)
+            Partial::Outliers(q, acc) => self.expansion_density(&q, acc),
+        }
+    }
+
+    /// [`Kde::density`] with an expansion: the outliers' sum `acc` and then the parts' sums, in
+    /// part order, as [`Kde::evaluate`] adds them. Not inlined, so that its scratch (powers and
+    /// a block table, about 7 KB) is on the stack only when there is an expansion.
+    #[inline(never)]
+    fn expansion_density(&self, q: &[f64; K], acc: f64) -> f64 {
+        let mut v = acc;
+        let mut pw = [[[0.0f64; 1]; MAX_EXPANSION_DEGREE + 1]; K];
+        let mut blk = [[0.0f64; 1]; BLOCK_TERMS];
+        for e in self.parts.iter().flatten() {
+            if let Some(r) = self.rotated(e, q) {
+                v += self.expansion_sums::<1>(e, &[r], &mut pw, &mut blk)[0];
             }
         }
+        // The truncated series can dip a rounding error below zero; the density cannot.
+        (v * self.norm).max(0.0)
     }
 
     /// The query in the expansion's rotated, scaled axes, `η = R(q − c)/h`, with `|η|²`;
@@ -1338,6 +1343,11 @@ const fn axis_terms(axes: usize, degree: usize) -> usize {
 /// rotation into principal axes (`k²`) and the coefficients. Storage for the planner's radius
 /// histograms (`2·k·128`) must fit too. A caller sizing static storage for `k ≥ 2` passes
 /// `expansion_len(k, g, D_M, D_m)` for the largest expansion it wants to allow.
+///
+/// Stack: fitting an expansion takes about `55 + 5.2·k` KB (its per-batch tables), and
+/// evaluating with one `28 + 1.3·k` KB (a batch's powers and block table; `55 + 2.6·k` where
+/// the AVX-512 loops run), `7 + 0.3·k` KB for one [`Kde::density`]; these frames exist only
+/// while an expansion is fitted or evaluated (a KDE given no expansion storage never has them).
 pub const fn expansion_len(
     k: usize,
     major_axes: usize,
