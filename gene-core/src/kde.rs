@@ -2209,6 +2209,17 @@ pub enum Method {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A plan of `g` major axes to degree `dm` and the rest to `dn` (core bins unused).
+    fn test_plan(g: usize, dm: usize, dn: usize) -> Plan {
+        Plan {
+            major_axes: g,
+            major_degree: dm,
+            minor_degree: dn,
+            major_bins: 0,
+            minor_bins: 0,
+        }
+    }
     use crate::rng::unit_f64;
     use rand_core::SeedableRng;
     use rand_pcg::Pcg64;
@@ -2888,29 +2899,7 @@ mod tests {
             used
         }
         let mut rng = Pcg64::seed_from_u64(11);
-        for plan in [
-            Plan {
-                major_axes: 2,
-                major_degree: 13,
-                minor_degree: 3,
-                major_bins: 0,
-                minor_bins: 0,
-            },
-            Plan {
-                major_axes: 3,
-                major_degree: 6,
-                minor_degree: 0,
-                major_bins: 0,
-                minor_bins: 0,
-            },
-            Plan {
-                major_axes: 1,
-                major_degree: 40,
-                minor_degree: 2,
-                major_bins: 0,
-                minor_bins: 0,
-            },
-        ] {
+        for plan in [test_plan(2, 13, 3), test_plan(3, 6, 0), test_plan(1, 40, 2)] {
             let terms = plan.terms::<3>();
             let first = plan.first_degree::<3>();
             let (mut batched, mut single) = (vec![0.5; terms], vec![0.5; terms]);
@@ -2978,29 +2967,7 @@ mod tests {
             used
         }
         let mut rng = Pcg64::seed_from_u64(12);
-        for plan in [
-            Plan {
-                major_axes: 2,
-                major_degree: 13,
-                minor_degree: 3,
-                major_bins: 0,
-                minor_bins: 0,
-            },
-            Plan {
-                major_axes: 4,
-                major_degree: 9,
-                minor_degree: 0,
-                major_bins: 0,
-                minor_bins: 0,
-            },
-            Plan {
-                major_axes: 1,
-                major_degree: 20,
-                minor_degree: 4,
-                major_bins: 0,
-                minor_bins: 0,
-            },
-        ] {
+        for plan in [test_plan(2, 13, 3), test_plan(4, 9, 0), test_plan(1, 20, 4)] {
             let c: Vec<f64> = (0..plan.terms::<4>())
                 .map(|_| unit_f64(&mut rng) - 0.5)
                 .collect();
@@ -3034,16 +3001,7 @@ mod tests {
             );
         }
         // The first two are blocked, the third (one major axis) is not.
-        let blocked = |g, dm, dn| {
-            Plan {
-                major_axes: g,
-                major_degree: dm,
-                minor_degree: dn,
-                major_bins: 0,
-                minor_bins: 0,
-            }
-            .blocked::<4>()
-        };
+        let blocked = |g, dm, dn| test_plan(g, dm, dn).blocked::<4>();
         assert!(blocked(2, 13, 3) && blocked(4, 9, 0) && !blocked(1, 20, 4));
     }
 }

@@ -108,6 +108,22 @@ fn case<const S: usize, const K: usize>(name: &str, n: usize, vae: VaeConfig) {
     );
 }
 
+/// GENE as the bench refits it: one refit of `n` buffered states (`T = 200`, `|Z| = 10,000`),
+/// `k` latent components, the VAE settings `vae`, GENE's seed `seed`.
+fn refit_config(n: usize, k: usize, vae: VaeConfig, seed: u64) -> GeneConfig {
+    GeneConfig {
+        period: 200,
+        candidates: 10_000,
+        buffer_capacity: n,
+        vae: VaeConfig {
+            latent_dim: k,
+            ..vae
+        },
+        seed,
+        ..GeneConfig::default()
+    }
+}
+
 /// One refit of `n` buffered states (`S` components, `k = K`): its stage times in ms
 /// (train, encode, KDE, score, sample + decode, total) and the report; `seed` seeds GENE.
 fn one_refit<const S: usize, const K: usize>(
@@ -115,18 +131,7 @@ fn one_refit<const S: usize, const K: usize>(
     vae: VaeConfig,
     seed: u64,
 ) -> ([f64; 6], RefitReport) {
-    let config = GeneConfig {
-        period: 200,
-        candidates: 10_000,
-        buffer_capacity: n,
-        vae: VaeConfig {
-            latent_dim: K,
-            ..vae
-        },
-        seed,
-        ..GeneConfig::default()
-    };
-    let mut gene = Gene::new(S, config).unwrap();
+    let mut gene = Gene::new(S, refit_config(n, K, vae, seed)).unwrap();
     fill::<S>(&mut gene, n, 7);
     let r = gene.refits()[0].clone();
     assert_eq!(r.failed + r.successful, n / 200 * 200);
@@ -294,17 +299,7 @@ fn kde_error(seed: u64) {
     const SC: usize = 64;
     const K: usize = 5;
     let n = 20_000;
-    let config = GeneConfig {
-        period: 200,
-        candidates: 10_000,
-        buffer_capacity: n,
-        vae: VaeConfig {
-            latent_dim: K,
-            ..VaeConfig::reference()
-        },
-        seed,
-        ..GeneConfig::default()
-    };
+    let config = refit_config(n, K, VaeConfig::reference(), seed);
     let mut gene = Gene::new(37, config).unwrap();
     let [b0, b1] = fill::<37>(&mut gene, n, 7);
     let (model, dim) =
