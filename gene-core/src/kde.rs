@@ -1730,10 +1730,10 @@ impl<const K: usize> Tables<K> {
         block: [[0.0; BLOCK_TERMS]; FIT_BATCH],
     };
 
-    /// Fill `lanes` from `rows` up to degree `top`, and `block` up to the major degree when
-    /// the plan is blocked.
+    /// Fill `lanes` from `rows` up to degree `top` (every axis but the last, whose rows are
+    /// read as rows), and `block` up to the major degree when the plan is blocked.
     fn derive(&mut self, top: usize, plan: &Plan) {
-        for d in 0..K {
+        for d in 0..K - 1 {
             for j in 0..=top {
                 for b in 0..FIT_BATCH {
                     self.lanes[d][j][b] = self.rows[d][b][j];
