@@ -5,7 +5,9 @@
 //! `peers/sitting.py`, which runs it beside this bench in one sitting (README).
 //!
 //! Run: `cargo bench -p gene-host --bench refit [-- --case NAME]` (`--case`: only that case,
-//! e.g. `refit_37d_k5_reference`, for a profiler).
+//! e.g. `refit_37d_k5_reference`, for a profiler). Each case runs three refits, GENE seeds 0, 1
+//! and 2 (each its own VAE, so its own KDE plan), and prints the fastest one's line with every
+//! seed's total; `-- --every-seed` prints every refit's line instead.
 //!
 //! `-- --kde-error`: the scoring error of the reference 37-D refit against the naive sums, on
 //! each of its three refits' own encodings ([`kde_error`]).
@@ -77,7 +79,9 @@ fn cpu_ms() -> f64 {
     f64::NAN
 }
 
-fn case<const S: usize, const K: usize>(name: &str, n: usize, vae: VaeConfig) {
+/// The case `name`: three refits (GENE seeds 0, 1, 2); prints the best one's line with every
+/// seed's total, or with `every_seed` every refit's line (each with its `seed`).
+fn case<const S: usize, const K: usize>(name: &str, n: usize, vae: VaeConfig, every_seed: bool) {
     let mut best: Option<(f64, String)> = None;
     let mut totals = Vec::new();
     for rep in 0..3 {
@@ -94,6 +98,9 @@ fn case<const S: usize, const K: usize>(name: &str, n: usize, vae: VaeConfig) {
             r.kde_methods,
         );
         totals.push(format!("{total:.1}"));
+        if every_seed {
+            println!("{},\"seed\":{rep}}}", &line[..line.len() - 1]);
+        }
         if best.as_ref().is_none_or(|(b, _)| total < *b) {
             best = Some((total, line));
         }
@@ -101,6 +108,9 @@ fn case<const S: usize, const K: usize>(name: &str, n: usize, vae: VaeConfig) {
     // The best refit's line, with every refit's total (GENE seeds 0, 1, 2: each its own VAE,
     // so its own KDE plan).
     let line = best.unwrap().1;
+    if every_seed {
+        return;
+    }
     println!(
         "{},\"total_ms_per_seed\":[{}]}}",
         &line[..line.len() - 1],
@@ -391,17 +401,19 @@ fn main() {
         .position(|a| a == "--case")
         .and_then(|i| args.get(i + 1));
     let wanted = |name: &str| only.is_none_or(|o| o == name);
+    // `--every-seed`: every refit's line, not only the best one's.
+    let every_seed = args.iter().any(|a| a == "--every-seed");
     for (label, vae) in [
         ("reference", VaeConfig::reference()),
         ("default", VaeConfig::default()),
     ] {
         let name = format!("refit_2d_k1_{label}");
         if wanted(&name) {
-            case::<2, 1>(&name, 10_000, vae);
+            case::<2, 1>(&name, 10_000, vae, every_seed);
         }
         let name = format!("refit_37d_k5_{label}");
         if wanted(&name) {
-            case::<37, 5>(&name, 20_000, vae);
+            case::<37, 5>(&name, 20_000, vae, every_seed);
         }
     }
 }

@@ -43,8 +43,8 @@ pub use figures::plot_run;
 pub use methods::{BuiltMethod, MethodEntry, MethodInputs, MethodKind, Needs};
 pub(crate) use record::{CurveRow, read_curve};
 pub use record::{
-    OutputError, RECORD_VERSION, RefitDetail, RefitsRecord, RunRecord, RunResult, TimeShare,
-    write_results,
+    OLDEST_RECORD_VERSION, OutputError, Provenance, RECORD_VERSION, RefitDetail, RefitsRecord,
+    RunRecord, RunResult, TimeShare, write_results,
 };
 pub use registry::{
     AgentCounts, BUILTIN, EnvEntry, EnvKind, Learner, RegistryError, Supports, Task, register,

@@ -2,8 +2,10 @@
 //! it back. `result.json` is one typed [`RunRecord`] (spec, outcome, Table 1 time split,
 //! per-refit summaries, the start method's own report), `refits.json` a [`RefitsRecord`]
 //! (generated starts and density profiles per refit), `curve.csv` one row per training
-//! episode. Both JSON records carry [`RECORD_VERSION`]; reading one that is truncated, lacks a
-//! field or has another version fails with an error naming the file and what is wrong.
+//! episode. Both JSON records carry [`RECORD_VERSION`] (this build also reads version 3, from
+//! before `result.json` had its [`Provenance`]); reading one that is truncated, lacks a field or
+//! has a version outside [`OLDEST_RECORD_VERSION`]`..=`[`RECORD_VERSION`] fails with an error
+//! naming the file and what is wrong.
 //!
 //! # Completeness
 //! `result.json` is the run's completeness marker. [`write_results`] first removes an old
@@ -25,9 +27,74 @@ use super::runner::{RunOutcome, TimeSplit};
 use super::{RunSpec, curve_csv};
 use crate::starts::{MethodReport, RefitReport};
 
-/// The version of `result.json` and `refits.json` this build writes and reads (records
-/// before version 2 had no `version` field; version 3 added `result.json`'s `files`).
-pub const RECORD_VERSION: u32 = 3;
+/// The version of `result.json` and `refits.json` this build writes (records before version 2
+/// had no `version` field; version 3 added `result.json`'s `files`, version 4 its
+/// `provenance`).
+pub const RECORD_VERSION: u32 = 4;
+
+/// The oldest version this build reads: a version 3 record reads as one without
+/// [`RunRecord::provenance`].
+pub const OLDEST_RECORD_VERSION: u32 = 3;
+
+/// Which build ran a run, and on what machine: `result.json`'s `provenance` (version 4 on).
+/// With the spec it says how to reproduce the run (the same commit and seed give the same
+/// bits) and what its wall times were measured on.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Provenance {
+    /// gene-host's crate version.
+    pub gene_version: String,
+    /// The git commit gene-host was built from (40 hex digits); `None` when it was built
+    /// outside a git checkout or without `git`.
+    pub git_commit: Option<String>,
+    /// Whether tracked sources of the build (gene-host, gene-core, the workspace manifest and
+    /// lock file) differed from that commit; `None` with no commit.
+    pub git_dirty: Option<bool>,
+    /// The target triple built for.
+    pub target: String,
+    /// Cargo's profile (`release` or `debug`).
+    pub profile: String,
+    /// The CPU the run ran on (`/proc/cpuinfo`'s model name and family, on Linux; else
+    /// `None`).
+    pub cpu: Option<String>,
+    /// Threads the machine offers this process (`std::thread::available_parallelism`).
+    pub cpus: usize,
+}
+
+impl Provenance {
+    /// This build, on this machine.
+    pub fn current() -> Self {
+        let commit = option_env!("GENE_BUILD_GIT_COMMIT").map(str::to_string);
+        Self {
+            gene_version: env!("CARGO_PKG_VERSION").to_string(),
+            git_dirty: commit
+                .as_ref()
+                .map(|_| option_env!("GENE_BUILD_GIT_DIRTY") != Some("false")),
+            git_commit: commit,
+            target: env!("GENE_BUILD_TARGET").to_string(),
+            profile: env!("GENE_BUILD_PROFILE").to_string(),
+            cpu: cpu_name(),
+            cpus: std::thread::available_parallelism().map_or(1, usize::from),
+        }
+    }
+}
+
+/// `/proc/cpuinfo`'s first `model name`, with its `cpu family` when given (`AMD EPYC
+/// (family 25)`); `None` where there is no such file.
+fn cpu_name() -> Option<String> {
+    let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+    let field = |key: &str| {
+        info.lines().find_map(|l| {
+            let (k, v) = l.split_once(':')?;
+            (k.trim() == key).then(|| v.trim().to_string())
+        })
+    };
+    let model = field("model name")?;
+    Some(match field("cpu family") {
+        Some(f) => format!("{model} (family {f})"),
+        None => model,
+    })
+}
 
 /// One file of a run directory as [`write_results`] wrote it: `result.json`'s `files` list
 /// these, and a run whose files differ from them is not complete.
@@ -124,6 +191,9 @@ pub struct RunRecord {
     /// Every other file of the run as written (the completeness manifest, see the module
     /// docs); empty in a record not yet written.
     pub files: Vec<FileDigest>,
+    /// The build and machine that ran it; `None` in a version 3 record.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<Provenance>,
 }
 
 impl RunRecord {
@@ -161,6 +231,7 @@ impl RunRecord {
                 .collect(),
             method_report: result.method_report.clone(),
             files: Vec::new(),
+            provenance: Some(Provenance::current()),
         }
     }
 
@@ -356,8 +427,8 @@ pub enum OutputError {
         /// What differs.
         message: String,
     },
-    /// A record of another version than this build's.
-    #[error("{path}: record version {found}, this build reads version {RECORD_VERSION}", found = match .found { Some(v) => v.to_string(), None => "1 (no `version` field)".into() })]
+    /// A record of a version this build does not read.
+    #[error("{path}: record version {found}, this build reads versions {OLDEST_RECORD_VERSION} to {RECORD_VERSION}", found = match .found { Some(v) => v.to_string(), None => "1 (no `version` field)".into() })]
     Version {
         /// The file.
         path: PathBuf,
@@ -413,7 +484,10 @@ fn read_record<T: DeserializeOwned>(path: &Path) -> Result<T, OutputError> {
         }
     };
     let v: Versioned = serde_json::from_str(&text).map_err(bad)?;
-    if v.version != Some(RECORD_VERSION) {
+    if !v
+        .version
+        .is_some_and(|v| (OLDEST_RECORD_VERSION..=RECORD_VERSION).contains(&v))
+    {
         return Err(OutputError::Version {
             path: path.to_path_buf(),
             found: v.version,
@@ -716,6 +790,39 @@ mod tests {
             (spec.env, 0.75)
         );
         assert_eq!(record.method_report, result.method_report);
+        // The record names its build; a version 3 record (no provenance) still reads and
+        // verifies.
+        let p = record
+            .provenance
+            .clone()
+            .expect("a new record has its provenance");
+        assert_eq!(p.gene_version, env!("CARGO_PKG_VERSION"));
+        assert!(!p.target.is_empty() && ["debug", "release"].contains(&p.profile.as_str()));
+        assert_eq!(p.git_commit.is_some(), p.git_dirty.is_some());
+        assert!(
+            p.git_commit
+                .as_ref()
+                .is_none_or(|c| c.len() == 40 && c.bytes().all(|b| b.is_ascii_hexdigit())),
+            "{p:?}"
+        );
+        assert!(p.cpus >= 1);
+        let path = dir.join("result.json");
+        let mut v3: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let fields = v3.as_object_mut().unwrap();
+        assert!(fields.remove("provenance").is_some());
+        fields.insert("version".into(), 3.into());
+        std::fs::write(&path, serde_json::to_vec_pretty(&v3).unwrap()).unwrap();
+        let old = RunRecord::read_verified(&dir).unwrap();
+        assert_eq!(
+            old,
+            RunRecord {
+                version: 3,
+                provenance: None,
+                ..record.clone()
+            }
+        );
+        write_results(&dir, &spec, &result, Duration::from_millis(1500)).unwrap();
         // The summary holds the refit's counts and times; its starts are in refits.json.
         let summary = &record.refits[0];
         assert_eq!((summary.tries, summary.times), (40, result.refits[0].times));
@@ -747,12 +854,15 @@ mod tests {
         );
         let (_, m) = message(&text.replace("\"train_steps\"", "\"trainsteps\""));
         assert!(m.contains("train_steps") || m.contains("trainsteps"), "{m}");
-        let (e, m) = message(&text.replace("\"version\": 3", "\"version\": 2"));
+        let (e, m) = message(&text.replace("\"version\": 4", "\"version\": 2"));
         assert!(
-            matches!(e, OutputError::Version { found: Some(2), .. }),
+            matches!(e, OutputError::Version { found: Some(2), .. })
+                && m.contains("reads versions 3 to 4"),
             "{m}"
         );
-        let (e, m) = message(&text.replace("\"version\": 3,", ""));
+        let (e, _) = message(&text.replace("\"version\": 4", "\"version\": 5"));
+        assert!(matches!(e, OutputError::Version { found: Some(5), .. }));
+        let (e, m) = message(&text.replace("\"version\": 4,", ""));
         assert!(
             matches!(e, OutputError::Version { found: None, .. }) && m.contains("no `version`"),
             "{m}"
