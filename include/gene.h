@@ -9,7 +9,7 @@
 #include <stdint.h>
 
 #define GENE_VERSION_MAJOR 0
-#define GENE_VERSION_MINOR 1
+#define GENE_VERSION_MINOR 2
 #define GENE_VERSION_PATCH 0
 
 
@@ -260,6 +260,12 @@ typedef struct {
 typedef bool (*gene_validity_fn)(const float *state, size_t len, void *user);
 
 /**
+ * The projection callback: moves a decoded state into the simulator's valid set in place
+ * and returns whether it changed it.
+ */
+typedef bool (*gene_projection_fn)(float *state, size_t len, void *user);
+
+/**
  * Counters of an online generator over its whole life.
  */
 typedef struct {
@@ -283,6 +289,10 @@ typedef struct {
    * `refused / checked` (0 when nothing was checked).
    */
   double refusal_rate;
+  /**
+   * Decoded states the projection callback changed, over all refits (0 without one).
+   */
+  uint64_t projected;
   /**
    * States in `B0` (failed episodes) now.
    */
@@ -330,13 +340,18 @@ typedef struct {
    */
   uint64_t tries;
   /**
-   * Decoded states the validity callback refused.
+   * Decoded states the validity callback refused (or the projection left non-finite).
    */
   uint64_t refused;
   /**
-   * Decoded states checked (refused included).
+   * Decoded states checked (refused included): all of them with a validity or projection
+   * callback, else 0.
    */
   uint64_t checked;
+  /**
+   * Decoded states the projection callback changed (0 without one).
+   */
+  uint64_t projected;
   /**
    * Refused states finally replaced by nearest buffered states.
    */
@@ -462,7 +477,7 @@ extern "C" {
 #endif // __cplusplus
 
 /**
- * The library version as a NUL-terminated string, e.g. `"0.1.0"`. Never NULL; static storage.
+ * The library version as a NUL-terminated string, e.g. `"0.2.0"`. Never NULL; static storage.
  * Compare it with the header's `GENE_VERSION_MAJOR` / `_MINOR` / `_PATCH` to check that the
  * library linked is the one compiled against. Thread-safe.
  */
@@ -512,6 +527,30 @@ void gene_generator_free(gene_generator *g);
  * or another callback is registered.
  */
 gene_result gene_generator_set_validity(gene_generator *g, gene_validity_fn valid, void *user);
+
+/**
+ * Register `project`, called on each decoded start state (`len` = `state_dim` floats, writable)
+ * during a refit, before the validity callback: it moves the state into the set the simulator
+ * can start from, in place (clamps positions into the arena, normalises a quaternion), and
+ * returns `true` when it changed it. Changed states are counted
+ * (`gene_refit_report.projected`, `gene_stats.projected`) and the start state is the projected
+ * one. A state the callback leaves with a NaN or ±inf component is refused (counted in
+ * `refused` and `checked`) and replaced, like a state the validity callback refuses; with a
+ * projection every decoded state is counted in `checked`. States of the nearest-buffered
+ * output are the simulator's own and are not projected. `user` is passed back to every call.
+ * Replaces any earlier projection; `project` NULL is `GENE_RESULT_NULL_ARGUMENT`.
+ *
+ * The callback runs as the validity callback does: on the thread that calls
+ * `gene_generator_end_episode`, only inside that call, and calls it makes on this same handle
+ * return `GENE_RESULT_REENTRANT_CALL` and do nothing.
+ *
+ * # Safety
+ * `g` must be a live handle; `project` must be safe to call with `user` until the handle is
+ * freed or another projection is registered, and may write only the `len` floats it is given.
+ */
+gene_result gene_generator_set_projection(gene_generator *g,
+                                          gene_projection_fn project,
+                                          void *user);
 
 /**
  * Record one state of the current episode (`len` must be `state_dim`).

@@ -228,6 +228,30 @@ impl Callback {
     }
 }
 
+/// The projection callback: moves a decoded state into the simulator's valid set in place
+/// and returns whether it changed it.
+#[allow(non_camel_case_types)]
+pub type gene_projection_fn =
+    Option<unsafe extern "C" fn(state: *mut f32, len: usize, user: *mut c_void) -> bool>;
+
+/// The C projection callback and its user pointer, as gene-host's projection closure.
+struct Projection {
+    project: unsafe extern "C" fn(*mut f32, usize, *mut c_void) -> bool,
+    user: *mut c_void,
+}
+
+// SAFETY: as for `Callback`: called only from the thread calling into the handle, moved with the
+// handle as `gene_generator_set_projection` documents.
+unsafe impl Send for Projection {}
+
+impl Projection {
+    fn apply(&self, s: &mut [f32]) -> bool {
+        // SAFETY: `project` is the caller's function, `s` is a live, writable slice of
+        // `s.len()` floats, `user` is passed back untouched, as documented.
+        unsafe { (self.project)(s.as_mut_ptr(), s.len(), self.user) }
+    }
+}
+
 /// What the opaque handle points to.
 struct Generator {
     /// `Option` only because `Gene::with_validity` takes the loop by value.
@@ -416,6 +440,46 @@ pub unsafe extern "C" fn gene_generator_set_validity(
     })
 }
 
+/// Register `project`, called on each decoded start state (`len` = `state_dim` floats, writable)
+/// during a refit, before the validity callback: it moves the state into the set the simulator
+/// can start from, in place (clamps positions into the arena, normalises a quaternion), and
+/// returns `true` when it changed it. Changed states are counted
+/// (`gene_refit_report.projected`, `gene_stats.projected`) and the start state is the projected
+/// one. A state the callback leaves with a NaN or ±inf component is refused (counted in
+/// `refused` and `checked`) and replaced, like a state the validity callback refuses; with a
+/// projection every decoded state is counted in `checked`. States of the nearest-buffered
+/// output are the simulator's own and are not projected. `user` is passed back to every call.
+/// Replaces any earlier projection; `project` NULL is `GENE_RESULT_NULL_ARGUMENT`.
+///
+/// The callback runs as the validity callback does: on the thread that calls
+/// `gene_generator_end_episode`, only inside that call, and calls it makes on this same handle
+/// return `GENE_RESULT_REENTRANT_CALL` and do nothing.
+///
+/// # Safety
+/// `g` must be a live handle; `project` must be safe to call with `user` until the handle is
+/// freed or another projection is registered, and may write only the `len` floats it is given.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn gene_generator_set_projection(
+    g: *mut gene_generator,
+    project: gene_projection_fn,
+    user: *mut c_void,
+) -> gene_result {
+    ffi_boundary!({
+        check_null!(g);
+        let Some(project) = project else {
+            return fail(gene_result::NullArgument, "argument `project` is NULL");
+        };
+        let mut entered = enter_or_return!(g);
+        let gen_ = entered.get_mut();
+        let Some(gene) = gen_.gene.take() else {
+            return fail(gene_result::Internal, "generator lost its state");
+        };
+        let projection = Projection { project, user };
+        gen_.gene = Some(gene.with_projection(move |s| projection.apply(s)));
+        gene_result::Ok
+    })
+}
+
 /// Record one state of the current episode (`len` must be `state_dim`).
 /// `GENE_RESULT_DIMENSION_MISMATCH` for another length, `GENE_RESULT_NON_FINITE_STATE` for NaN
 /// or ±inf; a refused state changes nothing.
@@ -587,6 +651,8 @@ pub struct gene_stats {
     pub checked: u64,
     /// `refused / checked` (0 when nothing was checked).
     pub refusal_rate: f64,
+    /// Decoded states the projection callback changed, over all refits (0 without one).
+    pub projected: u64,
     /// States in `B0` (failed episodes) now.
     pub failed_buffered: u64,
     /// States in `B1` (successful episodes) now.
@@ -618,6 +684,7 @@ pub unsafe extern "C" fn gene_generator_stats(
             refused: s.refused,
             checked: s.checked,
             refusal_rate: s.refusal_rate,
+            projected: s.projected,
             failed_buffered: s.failed_buffered,
             successful_buffered: s.successful_buffered,
             starts: s.starts,
@@ -647,10 +714,13 @@ pub struct gene_refit_report {
     pub spread_in_bandwidths: f32,
     /// Rejection-sampling draws.
     pub tries: u64,
-    /// Decoded states the validity callback refused.
+    /// Decoded states the validity callback refused (or the projection left non-finite).
     pub refused: u64,
-    /// Decoded states checked (refused included).
+    /// Decoded states checked (refused included): all of them with a validity or projection
+    /// callback, else 0.
     pub checked: u64,
+    /// Decoded states the projection callback changed (0 without one).
+    pub projected: u64,
     /// Refused states finally replaced by nearest buffered states.
     pub replaced_by_nearest: u64,
     /// Start states generated (`T`, fewer only if even buffered states were refused).
@@ -691,6 +761,7 @@ pub unsafe extern "C" fn gene_generator_last_refit(
             tries: r.tries as u64,
             refused: r.refused as u64,
             checked: r.checked as u64,
+            projected: r.projected as u64,
             replaced_by_nearest: r.replaced_by_nearest as u64,
             starts: r.starts.len() as u64,
             train_seconds: r.times.train.as_secs_f64(),

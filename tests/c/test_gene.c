@@ -431,6 +431,61 @@ bool test_validity_callback_refusals_are_counted_and_never_handed_out(void) {
     return true;
 }
 
+struct clamp {
+    int calls;
+    size_t bad_len;
+    int nan_written;
+};
+
+/* Clamps x into [0, 0.3] (true when it moved the state); writes NaN into y of every state it
+ * sees with x in (0.25, 0.3], which must then be refused. */
+static bool clamp_x_and_poison(float *state, size_t len, void *user) {
+    struct clamp *c = user;
+    c->calls++;
+    if (len != 2) c->bad_len++;
+    bool moved = state[0] > 0.3f;
+    if (moved) state[0] = 0.3f;
+    else if (state[0] > 0.25f) {
+        state[1] = NAN;
+        c->nan_written++;
+    }
+    return moved;
+}
+
+bool test_projection_moves_states_counts_them_and_refuses_non_finite_ones(void) {
+    gene_config cfg = small_config(30, 4);
+    gene_generator *g = NULL;
+    CHECK_RESULT(gene_generator_new(&cfg, &g), GENE_RESULT_OK);
+    CHECK_RESULT(gene_generator_set_projection(NULL, clamp_x_and_poison, NULL), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_set_projection(g, NULL, NULL), GENE_RESULT_NULL_ARGUMENT);
+    struct clamp c = {0, 0, 0};
+    CHECK_RESULT(gene_generator_set_projection(g, clamp_x_and_poison, &c), GENE_RESULT_OK);
+    CHECK(run_episodes(g, 30));
+    CHECK(c.calls > 0 && c.bad_len == 0);
+    gene_refit_report r;
+    CHECK_RESULT(gene_generator_last_refit(g, &r), GENE_RESULT_OK);
+    /* Every decoded state was seen by the projection and counted as checked; the moved ones
+     * are counted as projected, the poisoned ones as refused. */
+    CHECK(r.checked == (uint64_t)c.calls && r.projected > 0 && r.projected <= r.checked);
+    CHECK(r.refused == (uint64_t)c.nan_written && r.starts == 30);
+    gene_stats stats;
+    CHECK_RESULT(gene_generator_stats(g, &stats), GENE_RESULT_OK);
+    CHECK(stats.projected == r.projected && stats.refused == r.refused && stats.checked == r.checked);
+    int on_border = 0;
+    for (int i = 0; i < 300; i++) {
+        float s[2];
+        bool generated = false;
+        CHECK_RESULT(gene_generator_next_start(g, s, 2, &generated), GENE_RESULT_OK);
+        if (generated) {
+            CHECK(isfinite(s[0]) && isfinite(s[1]) && s[0] <= 0.3f && !(s[0] > 0.25f && s[0] < 0.3f));
+            on_border += s[0] == 0.3f;
+        }
+    }
+    CHECK(on_border > 0);
+    gene_generator_free(g);
+    return true;
+}
+
 bool test_same_seed_same_starts_other_seed_other_starts(void) {
     float starts[3][50][2];
     uint64_t seeds[3] = {9, 9, 10};
@@ -496,6 +551,7 @@ static bool reenter_everything(const float *state, size_t len, void *user) {
     r->wrong += gene_generator_last_refit(r->g, &rep) != GENE_RESULT_REENTRANT_CALL;
     r->wrong += gene_generator_save_model(r->g, NULL, 0, &written) != GENE_RESULT_REENTRANT_CALL;
     r->wrong += gene_generator_set_validity(r->g, refuse_all, NULL) != GENE_RESULT_REENTRANT_CALL;
+    r->wrong += gene_generator_set_projection(r->g, clamp_x_and_poison, NULL) != GENE_RESULT_REENTRANT_CALL;
     r->wrong += written != 0 || generated || s[0] != 0.1f;
     gene_generator_free(r->g); /* does nothing while a call on the handle runs */
     return true;
@@ -937,6 +993,7 @@ int main(int argc, char **argv) {
         T(test_online_loop_refits_and_hands_out_generated_starts),
         T(test_save_model_reports_needed_size_and_writes_only_on_success),
         T(test_validity_callback_refusals_are_counted_and_never_handed_out),
+        T(test_projection_moves_states_counts_them_and_refuses_non_finite_ones),
         T(test_same_seed_same_starts_other_seed_other_starts),
         T(test_failed_refit_is_typed_and_the_next_period_retries),
         T(test_reentrant_calls_from_the_callback_are_refused_and_change_nothing),

@@ -287,13 +287,14 @@ pub struct RefitReport {
     pub spread_in_bandwidths: f32,
     /// Rejection-sampling draws.
     pub tries: usize,
-    /// Decoded states the validity check refused.
+    /// Decoded states the validity check refused (or a projection left non-finite).
     pub refused: usize,
-    /// Decoded states checked (refused included).
+    /// Decoded states checked (refused included): every decoded state when there is a validity
+    /// check or a projection, else none.
     pub checked: usize,
     /// Decoded states the environment's projection moved into its valid set before the check
     /// ([`Gene::with_projection`]; e.g. Cooperative Navigation's positions clamped into the
-    /// square); with a validity check they are among `checked`. 0 without a projection, and in records written
+    /// square); they are among `checked`. 0 without a projection, and in records written
     /// before it existed.
     #[serde(default)]
     pub projected: usize,
@@ -328,6 +329,8 @@ pub struct GeneStats {
     pub checked: u64,
     /// `refused / checked` (0 before anything was checked).
     pub refusal_rate: f64,
+    /// Decoded states the projection moved, over all refits ([`RefitReport::projected`]).
+    pub projected: u64,
     /// `|B0|` now.
     pub failed_buffered: u64,
     /// `|B1|` now.
@@ -405,8 +408,11 @@ impl Gene {
 
     /// Before the validity check, move every decoded state into the environment's valid set
     /// with `project`, which returns whether it changed the state (counted as
-    /// [`RefitReport::projected`]). The start state is then the projected one. Buffered
-    /// states (the nearest-buffered fallback, GENE_e) are real and are not projected.
+    /// [`RefitReport::projected`]). The start state is then the projected one. A projection
+    /// that leaves a NaN or ±inf component refuses the state (counted in
+    /// [`RefitReport::refused`] and `checked`, with or without a validity check; it is
+    /// replaced like any refused state). Buffered states (the nearest-buffered fallback,
+    /// GENE_e) are real and are not projected.
     pub fn with_projection(
         mut self,
         project: impl FnMut(&mut [f32]) -> bool + Send + 'static,
@@ -453,9 +459,14 @@ impl Gene {
 
     /// Counters over the generator's whole life (what the C and Python bindings report).
     pub fn stats(&self) -> GeneStats {
-        let (refused, checked) = self.refits.iter().fold((0u64, 0u64), |(r, c), x| {
-            (r + x.refused as u64, c + x.checked as u64)
-        });
+        let (refused, checked, projected) =
+            self.refits.iter().fold((0u64, 0u64, 0u64), |(r, c, p), x| {
+                (
+                    r + x.refused as u64,
+                    c + x.checked as u64,
+                    p + x.projected as u64,
+                )
+            });
         let (b0, b1) = self.buffered();
         GeneStats {
             episodes: self.episodes,
@@ -463,6 +474,7 @@ impl Gene {
             refused,
             checked,
             refusal_rate: self.refusal_rate(),
+            projected,
             failed_buffered: b0 as u64,
             successful_buffered: b1 as u64,
             starts: self.starts.len() as u64,
@@ -619,22 +631,20 @@ impl Gene {
             let decoded = cfg.output == Output::Decoded;
             for s in &out[..missing] {
                 let mut s = s[..dim].to_vec();
+                // A projection that leaves NaN or ±inf refuses the state: never a start.
+                let mut finite = true;
                 if let (true, Some(project)) = (decoded, &mut self.projection) {
                     projected += usize::from(project(&mut s));
+                    finite = s.iter().all(|x| x.is_finite());
                 }
-                let ok = match &mut self.validity {
-                    // Buffered real states are checked too, but their refusals are not the
-                    // decoder's: they are dropped without counting.
-                    Some(valid_fn) => {
-                        let ok = valid_fn(&s);
-                        if decoded {
-                            checked += 1;
-                            refused += usize::from(!ok);
-                        }
-                        ok
-                    }
-                    None => true,
-                };
+                let ok = finite && self.validity.as_mut().is_none_or(|valid_fn| valid_fn(&s));
+                // Every decoded state a projection or validity check saw is counted. Buffered
+                // real states are checked too, but their refusals are not the decoder's: they
+                // are dropped without counting.
+                if decoded && (self.validity.is_some() || self.projection.is_some()) {
+                    checked += 1;
+                    refused += usize::from(!ok);
+                }
                 if ok {
                     valid.push(s);
                     replaced_by_nearest += usize::from(fallback);
@@ -983,10 +993,35 @@ mod tests {
         // The projected ones are on the border now, exactly.
         let on_border = r.starts.iter().filter(|s| s[0] == 0.5).count();
         assert!(on_border >= r.projected, "{on_border} < {}", r.projected);
+        assert_eq!(gene.stats().projected, r.projected as u64);
         // Without a projection the count stays 0.
         let mut plain = Gene::new(2, config(7)).unwrap().with_validity(|_| true);
         run(&mut plain, 300, false, 8);
         assert_eq!(plain.refits()[0].projected, 0);
+    }
+
+    #[test]
+    fn a_projection_that_leaves_nan_or_inf_refuses_the_state() {
+        // Without a validity check: a projection writing NaN into states right of 0.5 and
+        // +inf into those below 0.1. Those are refused and replaced; no start is non-finite.
+        let mut gene = Gene::new(2, config(7)).unwrap().with_projection(|s| {
+            if s[0] > 0.5 {
+                s[1] = f32::NAN;
+            } else if s[0] < 0.1 {
+                s[0] = f32::INFINITY;
+            }
+            true
+        });
+        run(&mut gene, 300, false, 8);
+        let r = &gene.refits()[0];
+        assert!(r.refused > 0 && r.refused < r.checked, "{r:?}");
+        assert!(!r.starts.is_empty());
+        assert!(
+            r.starts.iter().flatten().all(|x| x.is_finite()),
+            "{:?}",
+            r.starts
+        );
+        assert!(gene.refusal_rate() > 0.0 && gene.refusal_rate() < 1.0);
     }
 
     #[test]
