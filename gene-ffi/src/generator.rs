@@ -209,46 +209,37 @@ pub struct gene_generator {
 pub type gene_validity_fn =
     Option<unsafe extern "C" fn(state: *const f32, len: usize, user: *mut c_void) -> bool>;
 
-/// The C callback and its user pointer, as gene-host's validity closure.
-struct Callback {
-    valid: unsafe extern "C" fn(*const f32, usize, *mut c_void) -> bool,
-    user: *mut c_void,
-}
-
-// SAFETY: the callback is only ever called from the thread that is calling into the handle
-// (inside `gene_generator_end_episode`); moving it with the handle is allowed by the documented
-// contract of `gene_generator_set_validity` (the caller vouches for `user`).
-unsafe impl Send for Callback {}
-
-impl Callback {
-    fn check(&self, s: &[f32]) -> bool {
-        // SAFETY: `valid` is the caller's function, `s` is a live slice of `s.len()` floats,
-        // `user` is passed back untouched, as documented.
-        unsafe { (self.valid)(s.as_ptr(), s.len(), self.user) }
-    }
-}
-
 /// The projection callback: moves a decoded state into the simulator's valid set in place
 /// and returns whether it changed it.
 #[allow(non_camel_case_types)]
 pub type gene_projection_fn =
     Option<unsafe extern "C" fn(state: *mut f32, len: usize, user: *mut c_void) -> bool>;
 
-/// The C projection callback and its user pointer, as gene-host's projection closure.
-struct Projection {
-    project: unsafe extern "C" fn(*mut f32, usize, *mut c_void) -> bool,
+/// A C callback `f` (validity or projection) and its user pointer, as a gene-host closure.
+struct Callback<F> {
+    f: F,
     user: *mut c_void,
 }
 
-// SAFETY: as for `Callback`: called only from the thread calling into the handle, moved with the
-// handle as `gene_generator_set_projection` documents.
-unsafe impl Send for Projection {}
+// SAFETY: a callback is only ever called from the thread that is calling into the handle
+// (inside `gene_generator_end_episode`); moving it with the handle is allowed by the documented
+// contracts of `gene_generator_set_validity` and `gene_generator_set_projection` (the caller
+// vouches for `user`).
+unsafe impl<F> Send for Callback<F> {}
 
-impl Projection {
+impl Callback<unsafe extern "C" fn(*const f32, usize, *mut c_void) -> bool> {
+    fn check(&self, s: &[f32]) -> bool {
+        // SAFETY: `f` is the caller's function, `s` is a live slice of `s.len()` floats,
+        // `user` is passed back untouched, as documented.
+        unsafe { (self.f)(s.as_ptr(), s.len(), self.user) }
+    }
+}
+
+impl Callback<unsafe extern "C" fn(*mut f32, usize, *mut c_void) -> bool> {
     fn apply(&self, s: &mut [f32]) -> bool {
-        // SAFETY: `project` is the caller's function, `s` is a live, writable slice of
-        // `s.len()` floats, `user` is passed back untouched, as documented.
-        unsafe { (self.project)(s.as_mut_ptr(), s.len(), self.user) }
+        // SAFETY: `f` is the caller's function, `s` is a live, writable slice of `s.len()`
+        // floats, `user` is passed back untouched, as documented.
+        unsafe { (self.f)(s.as_mut_ptr(), s.len(), self.user) }
     }
 }
 
@@ -434,7 +425,7 @@ pub unsafe extern "C" fn gene_generator_set_validity(
         let Some(gene) = gen_.gene.take() else {
             return fail(gene_result::Internal, "generator lost its state");
         };
-        let callback = Callback { valid, user };
+        let callback = Callback { f: valid, user };
         gen_.gene = Some(gene.with_validity(move |s| callback.check(s)));
         gene_result::Ok
     })
@@ -474,7 +465,7 @@ pub unsafe extern "C" fn gene_generator_set_projection(
         let Some(gene) = gen_.gene.take() else {
             return fail(gene_result::Internal, "generator lost its state");
         };
-        let projection = Projection { project, user };
+        let projection = Callback { f: project, user };
         gen_.gene = Some(gene.with_projection(move |s| projection.apply(s)));
         gene_result::Ok
     })
