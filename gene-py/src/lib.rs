@@ -80,6 +80,15 @@ pyo3::create_exception!(
 );
 pyo3::create_exception!(
     gene,
+    ProjectionCallbackError,
+    GeneError,
+    "The projection callable raised an Exception (it is __cause__), or returned something that \
+     is not None nor a state of state_dim numbers. The refit it was called from failed as a \
+     training failure does: the episode was recorded, the previous starts are kept and the next \
+     period retries. (A KeyboardInterrupt or other BaseException propagates as it is.)"
+);
+pyo3::create_exception!(
+    gene,
     InternalError,
     GeneError,
     "A bug in gene (a Rust panic was caught). Please report it; the Generator is unusable after."
@@ -97,10 +106,48 @@ const OUTPUTS: [(&str, Output); 2] = [
 /// the loop's own draws.
 const COIN_STREAM: u64 = 0x9E37_79B9_7F4A_7C15;
 
-/// The payload of the unwind that aborts a refit when the validity callable raised; its
-/// exception waits in [`Inner::callback_error`]. `resume_unwind` skips the panic hook, so
-/// nothing is printed.
+/// The payload of the unwind that aborts a refit when the validity or projection callable
+/// raised; its exception waits in [`Inner::callback_error`]. `resume_unwind` skips the panic
+/// hook, so nothing is printed.
 struct CallbackRaised;
+
+/// Which of the user's callables aborted a refit.
+#[derive(Debug, Clone, Copy)]
+enum Hook {
+    Validity,
+    Projection,
+}
+
+impl Hook {
+    fn name(self) -> &'static str {
+        match self {
+            Hook::Validity => "validity",
+            Hook::Projection => "projection",
+        }
+    }
+
+    /// The exception `end_episode` raises for it.
+    fn error(self, message: String) -> PyErr {
+        match self {
+            Hook::Validity => ValidityCallbackError::new_err(message),
+            Hook::Projection => ProjectionCallbackError::new_err(message),
+        }
+    }
+}
+
+/// What a user callable's call inside a refit gave: its value, or (after storing its
+/// exception in `slot`) an unwind that abandons the refit, caught in `end_episode`.
+fn or_abandon<T>(hook: Hook, slot: &Mutex<Option<(Hook, PyErr)>>, r: PyResult<T>) -> T {
+    match r {
+        Ok(v) => v,
+        Err(e) => {
+            *lock(slot) = Some((hook, e));
+            // Abandon the refit: the loop keeps its buffers and previous starts, as after a
+            // training failure (its state is only committed once generation returns).
+            resume_unwind(Box::new(CallbackRaised))
+        }
+    }
+}
 
 /// The Python exception for a GENE-loop error.
 fn start_error(e: &StartError) -> PyErr {
@@ -241,8 +288,8 @@ struct Inner {
     gene: Option<Gene>,
     /// The `p` coin of `next_start`, seeded from the seed.
     coin: Pcg64,
-    /// The exception of the validity callable that aborted the running refit.
-    callback_error: Arc<Mutex<Option<PyErr>>>,
+    /// The exception of the validity or projection callable that aborted the running refit.
+    callback_error: Arc<Mutex<Option<(Hook, PyErr)>>>,
     /// Set when a panic (a bug) was caught: the loop's state is then unknown.
     broken: bool,
 }
@@ -298,6 +345,8 @@ struct Generator {
     /// outside the loop, so that Python's garbage collector sees it (`__traverse__`) and can
     /// break a cycle through it (`__clear__`), e.g. a callable that refers to its generator.
     validity: Arc<Mutex<Option<Py<PyAny>>>>,
+    /// The projection callable, held as `validity` is.
+    projection: Arc<Mutex<Option<Py<PyAny>>>>,
 }
 
 impl Generator {
@@ -429,6 +478,7 @@ impl Generator {
                 broken: false,
             }),
             validity: Arc::new(Mutex::new(None)),
+            projection: Arc::new(Mutex::new(None)),
         })
     }
 
@@ -455,48 +505,50 @@ impl Generator {
     }
 
     /// End the current episode; `success` when it reached the goal. Every `period`-th episode
-    /// this refits (trains the VAE, generates `period` starts, calls the validity callable on
-    /// each decoded state) with the GIL released. A failed refit raises (TrainingFailedError,
-    /// TrainingDivergedError, TooManyRejectionsError, ValidityCallbackError) after the episode
-    /// was recorded; the previous starts are kept and the next period retries.
+    /// this refits (trains the VAE, generates `period` starts, calls the projection and
+    /// validity callables on each decoded state) with the GIL released. A failed refit raises
+    /// (TrainingFailedError, TrainingDivergedError, TooManyRejectionsError,
+    /// ValidityCallbackError, ProjectionCallbackError) after the episode was recorded; the
+    /// previous starts are kept and the next period retries.
     fn end_episode(&self, py: Python<'_>, success: bool) -> PyResult<()> {
         let mut inner = self.enter()?;
         let slot = Arc::clone(&inner.callback_error);
         let inner = &mut *inner;
-        let result = py.detach(|| {
+        /// How the refit call ended: with the loop's result, or abandoned by a callable.
+        enum Ended {
+            Done(PyResult<()>),
+            Abandoned,
+        }
+        let ended = py.detach(|| {
             let gene = inner.gene_mut()?;
             match catch_unwind(AssertUnwindSafe(|| gene.end_episode(success))) {
-                Ok(r) => Ok(r.map_err(|e| start_error(&e))),
+                Ok(r) => Ok(Ended::Done(r.map_err(|e| start_error(&e)))),
+                Err(payload) if payload.is::<CallbackRaised>() => Ok(Ended::Abandoned),
                 Err(payload) => {
-                    if payload.is::<CallbackRaised>() {
-                        Ok(Err(ValidityCallbackError::new_err(
-                            "the validity callable raised; the refit was abandoned",
-                        )))
-                    } else {
-                        inner.broken = true;
-                        Err(panic_error(&*payload))
-                    }
+                    inner.broken = true;
+                    Err(panic_error(&*payload))
                 }
             }
         })?;
         let taken = lock(&slot).take();
-        match (result, taken) {
+        match (ended, taken) {
+            (Ended::Done(r), _) => r,
             // KeyboardInterrupt, SystemExit and the like pass through as they are.
-            (Err(err), Some(cause))
-                if err.is_instance_of::<ValidityCallbackError>(py)
-                    && !cause.is_instance_of::<PyException>(py) =>
-            {
+            (Ended::Abandoned, Some((_, cause))) if !cause.is_instance_of::<PyException>(py) => {
                 Err(cause)
             }
-            (Err(err), Some(cause)) if err.is_instance_of::<ValidityCallbackError>(py) => {
-                let err = ValidityCallbackError::new_err(format!(
-                    "the validity callable raised {cause}; the refit was abandoned (the \
-                     episode was recorded, the previous starts are kept)"
+            (Ended::Abandoned, Some((hook, cause))) => {
+                let err = hook.error(format!(
+                    "the {} callable raised {cause}; the refit was abandoned (the episode was \
+                     recorded, the previous starts are kept)",
+                    hook.name()
                 ));
                 err.set_cause(py, Some(cause));
                 Err(err)
             }
-            (r, _) => r,
+            (Ended::Abandoned, None) => Err(InternalError::new_err(
+                "a callable abandoned the refit but its exception was lost",
+            )),
         }
     }
 
@@ -551,16 +603,7 @@ impl Generator {
                     None => Ok(true),
                 }
             });
-            match verdict {
-                Ok(ok) => ok,
-                Err(e) => {
-                    *lock(&slot) = Some(e);
-                    // Abandon the refit: the loop keeps its buffers and previous starts, as
-                    // after a training failure (its state is only committed once generation
-                    // returns). Caught in `end_episode`.
-                    resume_unwind(Box::new(CallbackRaised))
-                }
-            }
+            or_abandon(Hook::Validity, &slot, verdict)
         };
         *lock(&self.validity) = Some(valid.unbind());
         let Some(gene) = inner.gene.take() else {
@@ -569,6 +612,68 @@ impl Generator {
             ));
         };
         inner.gene = Some(gene.with_validity(check));
+        Ok(())
+    }
+
+    /// Move every decoded start state into the environment's valid set before the validity
+    /// check: `project(state: np.ndarray) -> array-like | None` gets a new float32 array of
+    /// `state_dim` values and returns the projected state (`state_dim` numbers; it may modify
+    /// and return its argument) or None to keep it. A returned state that differs from the
+    /// given one is counted (`RefitReport.projected`, `stats.projected`); one with NaN or inf
+    /// is refused and replaced, never handed out. With a projection every decoded state is
+    /// counted in `checked`. Nearest-buffered states are the environment's own and are not
+    /// projected. It runs inside `end_episode`; calls it makes on this generator raise
+    /// ReentrantCallError; if it raises or returns anything else, `end_episode` raises
+    /// ProjectionCallbackError from it. Replaces any earlier callable. TypeError if not
+    /// callable.
+    fn set_projection(&self, project: Bound<'_, PyAny>) -> PyResult<()> {
+        if !project.is_callable() {
+            return Err(PyTypeError::new_err(format!(
+                "project must be callable, got {}",
+                project.get_type().name()?
+            )));
+        }
+        let mut inner = self.enter()?;
+        let slot = Arc::clone(&inner.callback_error);
+        let callable = Arc::clone(&self.projection);
+        let apply = move |s: &mut [f32]| -> bool {
+            let outcome = Python::attach(|py| -> PyResult<bool> {
+                // A reference of its own: the lock is not held while Python runs.
+                let project = lock(&callable).as_ref().map(|f| f.clone_ref(py));
+                // Cleared by the garbage collector (the generator is being destroyed).
+                let Some(project) = project else {
+                    return Ok(false);
+                };
+                let out = project.bind(py).call1((PyArray1::from_slice(py, s),))?;
+                if out.is_none() {
+                    return Ok(false);
+                }
+                let state: PyArrayLikeDyn<'_, f32, AllowTypeChange> = out.extract()?;
+                with_state(&state, |p| {
+                    if p.len() != s.len() {
+                        return Err(PyValueError::new_err(format!(
+                            "the projection returned {} values for a state of {}",
+                            p.len(),
+                            s.len()
+                        )));
+                    }
+                    let changed = p
+                        .iter()
+                        .zip(s.iter())
+                        .any(|(a, b)| a.to_bits() != b.to_bits());
+                    s.copy_from_slice(p);
+                    Ok(changed)
+                })?
+            });
+            or_abandon(Hook::Projection, &slot, outcome)
+        };
+        *lock(&self.projection) = Some(project.unbind());
+        let Some(gene) = inner.gene.take() else {
+            return Err(InternalError::new_err(
+                "this Generator is unusable after an internal error",
+            ));
+        };
+        inner.gene = Some(gene.with_projection(apply));
         Ok(())
     }
 
@@ -606,6 +711,7 @@ impl Generator {
             refused: s.refused,
             checked: s.checked,
             refusal_rate: s.refusal_rate,
+            projected: s.projected,
             failed_buffered: s.failed_buffered,
             successful_buffered: s.successful_buffered,
             starts: s.starts,
@@ -626,6 +732,7 @@ impl Generator {
             tries: r.tries as u64,
             refused: r.refused as u64,
             checked: r.checked as u64,
+            projected: r.projected as u64,
             replaced_by_nearest: r.replaced_by_nearest as u64,
             starts: r.starts.len() as u64,
             train_seconds: r.times.train.as_secs_f64(),
@@ -635,15 +742,17 @@ impl Generator {
 
     fn __traverse__(&self, visit: PyVisit<'_>) -> Result<(), PyTraverseError> {
         // Never blocks: a callable being replaced right now is visited next time.
-        if let Ok(valid) = self.validity.try_lock() {
-            visit.call(&*valid)?;
+        for held in [&self.validity, &self.projection] {
+            if let Ok(callable) = held.try_lock() {
+                visit.call(&*callable)?;
+            }
         }
         Ok(())
     }
 
     fn __clear__(&self) {
-        let valid = lock(&self.validity).take();
-        drop(valid);
+        let callables = [&self.validity, &self.projection].map(|held| lock(held).take());
+        drop(callables);
     }
 
     fn __repr__(&self) -> String {
@@ -666,12 +775,16 @@ struct Stats {
     episodes: u64,
     /// Refits completed.
     refits: u64,
-    /// Decoded states the validity callable refused, over all refits.
+    /// Decoded states the validity callable refused (or the projection left non-finite), over
+    /// all refits.
     refused: u64,
-    /// Decoded states checked by the validity callable (refused included), over all refits.
+    /// Decoded states checked by the validity or projection callable (refused included), over
+    /// all refits.
     checked: u64,
     /// `refused / checked` (0 when nothing was checked).
     refusal_rate: f64,
+    /// Decoded states the projection callable changed, over all refits.
+    projected: u64,
     /// States in B0 (failed episodes) now.
     failed_buffered: u64,
     /// States in B1 (successful episodes) now.
@@ -685,12 +798,13 @@ impl Stats {
     fn __repr__(&self) -> String {
         format!(
             "Stats(episodes={}, refits={}, refused={}, checked={}, refusal_rate={}, \
-             failed_buffered={}, successful_buffered={}, starts={})",
+             projected={}, failed_buffered={}, successful_buffered={}, starts={})",
             self.episodes,
             self.refits,
             self.refused,
             self.checked,
             self.refusal_rate,
+            self.projected,
             self.failed_buffered,
             self.successful_buffered,
             self.starts
@@ -716,10 +830,12 @@ struct RefitReport {
     spread_in_bandwidths: f64,
     /// Rejection-sampling draws.
     tries: u64,
-    /// Decoded states the validity callable refused.
+    /// Decoded states the validity callable refused (or the projection left non-finite).
     refused: u64,
     /// Decoded states checked (refused included).
     checked: u64,
+    /// Decoded states the projection callable changed.
+    projected: u64,
     /// Refused states finally replaced by nearest buffered states.
     replaced_by_nearest: u64,
     /// Start states generated (`period`, fewer only if even buffered states were refused).
@@ -736,7 +852,7 @@ impl RefitReport {
         format!(
             "RefitReport(refit={}, episode={}, failed={}, successful={}, \
              reconstruction_mse={}, spread_in_bandwidths={}, tries={}, refused={}, checked={}, \
-             replaced_by_nearest={}, starts={}, train_seconds={}, total_seconds={})",
+             projected={}, replaced_by_nearest={}, starts={}, train_seconds={}, total_seconds={})",
             self.refit,
             self.episode,
             self.failed,
@@ -746,6 +862,7 @@ impl RefitReport {
             self.tries,
             self.refused,
             self.checked,
+            self.projected,
             self.replaced_by_nearest,
             self.starts,
             self.train_seconds,
@@ -777,6 +894,10 @@ fn _gene(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add(
         "ValidityCallbackError",
         py.get_type::<ValidityCallbackError>(),
+    )?;
+    m.add(
+        "ProjectionCallbackError",
+        py.get_type::<ProjectionCallbackError>(),
     )?;
     m.add("InternalError", py.get_type::<InternalError>())?;
     m.add("MAX_STATE_DIM", MAX_STATE_DIM)?;

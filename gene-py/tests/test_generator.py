@@ -228,6 +228,7 @@ def test_error_hierarchy():
         gene.NoModelError,
         gene.ReentrantCallError,
         gene.ValidityCallbackError,
+        gene.ProjectionCallbackError,
         gene.InternalError,
     ):
         assert issubclass(e, gene.GeneError) and e.__module__ == "gene"
@@ -333,6 +334,67 @@ def test_a_raising_validity_callable_fails_the_refit_cleanly():
     g.set_validity(lambda s: True)
     walk(g, 10, seed=3)
     assert g.stats.refits == 2 and g.last_refit.episode == 50
+
+
+def test_projected_states_are_counted_handed_out_projected_and_non_finite_ones_refused():
+    g = gene.Generator(2, period=20, seed=4)
+    calls = []
+
+    def project(state):
+        # Clamps x into [0, 0.13] in place; poisons y of states with x in (0.12, 0.13] (this
+        # walk's decoded states have x in about [0.09, 0.15]).
+        assert state.dtype == np.float32 and state.shape == (2,)
+        calls.append(state.copy())
+        if state[0] > 0.13:
+            state[0] = 0.13
+            return state
+        if state[0] > 0.12:
+            return [float(state[0]), math.nan]
+        return None
+
+    g.set_projection(project)
+    walk(g, 20, seed=1)
+    r = g.last_refit
+    poisoned = sum(1 for s in calls if 0.12 < s[0] <= 0.13)
+    moved = sum(1 for s in calls if s[0] > 0.13)
+    # A poisoned state was changed too (its y), so it counts as projected as well as refused.
+    assert r.checked == len(calls) and (r.projected, r.refused) == (moved + poisoned, poisoned)
+    assert moved > 0 and poisoned > 0 and r.starts == 20
+    starts = g.starts
+    assert np.isfinite(starts).all() and (starts[:, 0] <= np.float32(0.13)).all()
+    assert ((starts[:, 0] <= 0.12) | (starts[:, 0] == np.float32(0.13))).all()
+    assert (g.stats.projected, g.stats.refused) == (r.projected, r.refused)
+    # A projection runs before the validity check, which sees the projected state.
+    seen = []
+    g.set_validity(lambda s: seen.append(s.copy()) or True)
+    walk(g, 20, seed=2)
+    assert seen and all(s[0] <= np.float32(0.13) and np.isfinite(s).all() for s in seen)
+
+
+@pytest.mark.parametrize(
+    "bad, cause",
+    [
+        (lambda s: [0.5], ValueError),  # wrong length
+        (lambda s: np.zeros((2, 2), np.float32), ValueError),  # not 1-D
+        (lambda s: "no", (TypeError, ValueError)),  # not numbers
+    ],
+)
+def test_a_projection_that_raises_or_returns_garbage_fails_the_refit_cleanly(bad, cause):
+    g = gene.Generator(2, period=10, seed=0)
+    walk(g, 10, seed=0)
+    before = g.starts
+    g.set_projection(bad)
+    with pytest.raises(gene.ProjectionCallbackError) as info:
+        walk(g, 10, seed=1)
+    assert isinstance(info.value.__cause__, cause)
+    assert (g.stats.episodes, g.stats.refits) == (20, 1)
+    np.testing.assert_array_equal(g.starts, before)
+    with pytest.raises(TypeError):
+        g.set_projection(3)  # type: ignore[arg-type]
+    # The next period retries with a working one.
+    g.set_projection(lambda s: None)
+    walk(g, 10, seed=2)
+    assert g.stats.refits == 2 and g.last_refit.projected == 0
 
 
 def test_a_reentrant_call_from_the_callback_is_refused_and_changes_nothing():

@@ -7,7 +7,7 @@ agent can already do). The work is done in Rust (gene-host's online loop, gene-c
 inference), the same code gene's C ABI runs.
 
 - :class:`Generator`: the online generator (``observe``, ``end_episode``, ``next_start``,
-  ``set_validity``, ``save_model``, ``stats``, ``last_refit``).
+  ``set_validity``, ``set_projection``, ``save_model``, ``stats``, ``last_refit``).
 - :mod:`gene.gymnasium`: ``GeneStartWrapper``, a ``gymnasium.Wrapper`` that starts episodes
   from generated states (needs ``gymnasium``).
 
@@ -21,6 +21,7 @@ from ._gene import (
     Generator,
     InternalError,
     NoModelError,
+    ProjectionCallbackError,
     ReentrantCallError,
     RefitReport,
     Stats,
@@ -36,6 +37,7 @@ __all__ = [
     "Generator",
     "InternalError",
     "NoModelError",
+    "ProjectionCallbackError",
     "ReentrantCallError",
     "RefitReport",
     "Stats",

@@ -11,6 +11,7 @@ __all__ = [
     "InternalError",
     "MAX_STATE_DIM",
     "NoModelError",
+    "ProjectionCallbackError",
     "ReentrantCallError",
     "RefitReport",
     "Stats",
@@ -55,6 +56,12 @@ class ValidityCallbackError(GeneError):
     training failure does: the episode was recorded, the previous starts are kept and the next
     period retries. (A KeyboardInterrupt or other BaseException propagates as it is.)"""
 
+class ProjectionCallbackError(GeneError):
+    """The projection callable raised an Exception (it is ``__cause__``) or returned something
+    that is neither None nor a state of ``state_dim`` numbers. The refit failed as a training
+    failure does: the episode was recorded, the previous starts are kept and the next period
+    retries. (A KeyboardInterrupt or other BaseException propagates as it is.)"""
+
 class InternalError(GeneError):
     """A bug in gene (a Rust panic was caught). The Generator is unusable after it."""
 
@@ -70,13 +77,17 @@ class Stats:
         """Refits completed."""
     @property
     def refused(self) -> int:
-        """Decoded states the validity callable refused, over all refits."""
+        """Decoded states the validity callable refused (or the projection left non-finite),
+        over all refits."""
     @property
     def checked(self) -> int:
-        """Decoded states checked by the validity callable (refused included)."""
+        """Decoded states checked by the validity or projection callable (refused included)."""
     @property
     def refusal_rate(self) -> float:
         """``refused / checked`` (0 when nothing was checked)."""
+    @property
+    def projected(self) -> int:
+        """Decoded states the projection callable changed, over all refits."""
     @property
     def failed_buffered(self) -> int:
         """States in B0 (failed episodes) now."""
@@ -114,10 +125,13 @@ class RefitReport:
         """Rejection-sampling draws."""
     @property
     def refused(self) -> int:
-        """Decoded states the validity callable refused."""
+        """Decoded states the validity callable refused (or the projection left non-finite)."""
     @property
     def checked(self) -> int:
         """Decoded states checked (refused included)."""
+    @property
+    def projected(self) -> int:
+        """Decoded states the projection callable changed."""
     @property
     def replaced_by_nearest(self) -> int:
         """Refused states finally replaced by nearest buffered states."""
@@ -215,8 +229,8 @@ class Generator:
 
         Raises:
             TrainingFailedError, TrainingDivergedError, TooManyRejectionsError,
-            ValidityCallbackError: the refit failed (the episode was recorded; the previous
-                starts are kept; the next period retries).
+            ValidityCallbackError, ProjectionCallbackError: the refit failed (the episode was
+                recorded; the previous starts are kept; the next period retries).
             ReentrantCallError: called from the validity callable.
         """
     def next_start(self) -> npt.NDArray[np.float32] | None:
@@ -231,6 +245,23 @@ class Generator:
 
         Raises:
             TypeError: ``valid`` is not callable.
+        """
+    def set_projection(
+        self,
+        project: Callable[[npt.NDArray[np.float32]], npt.ArrayLike | None],
+    ) -> None:
+        """Move every decoded start state into the environment's valid set before the validity
+        check: ``project(state)`` gets a new float32 array of ``state_dim`` values and returns
+        the projected state (``state_dim`` numbers; it may modify and return its argument) or
+        None to keep it. States it changed are counted (``RefitReport.projected``,
+        ``stats.projected``); one it leaves with NaN or inf is refused and replaced, never
+        handed out. With a projection every decoded state is counted in ``checked``. It runs
+        inside ``end_episode``; calls it makes on this generator raise ReentrantCallError; if
+        it raises or returns anything else, ``end_episode`` raises ProjectionCallbackError from
+        it (a KeyboardInterrupt propagates as it is).
+
+        Raises:
+            TypeError: ``project`` is not callable.
         """
     def save_model(self) -> bytes:
         """The model of the last refit (gene-core's versioned blob), for gene's C sampler API.
