@@ -263,6 +263,15 @@ impl Generator {
             .as_mut()
             .ok_or_else(|| fail(gene_result::Internal, "generator lost its state"))
     }
+
+    /// Replace the loop by `f(loop)` (gene-host's `with_*` builders take it by value).
+    fn rebuild(&mut self, f: impl FnOnce(Gene) -> Gene) -> gene_result {
+        let Some(gene) = self.gene.take() else {
+            return fail(gene_result::Internal, "generator lost its state");
+        };
+        self.gene = Some(f(gene));
+        gene_result::Ok
+    }
 }
 
 /// A distinct stream for the `p` coin, so it does not replay the loop's own draws.
@@ -421,13 +430,10 @@ pub unsafe extern "C" fn gene_generator_set_validity(
             return fail(gene_result::NullArgument, "argument `valid` is NULL");
         };
         let mut entered = enter_or_return!(g);
-        let gen_ = entered.get_mut();
-        let Some(gene) = gen_.gene.take() else {
-            return fail(gene_result::Internal, "generator lost its state");
-        };
         let callback = Callback { f: valid, user };
-        gen_.gene = Some(gene.with_validity(move |s| callback.check(s)));
-        gene_result::Ok
+        entered
+            .get_mut()
+            .rebuild(|gene| gene.with_validity(move |s| callback.check(s)))
     })
 }
 
@@ -461,13 +467,10 @@ pub unsafe extern "C" fn gene_generator_set_projection(
             return fail(gene_result::NullArgument, "argument `project` is NULL");
         };
         let mut entered = enter_or_return!(g);
-        let gen_ = entered.get_mut();
-        let Some(gene) = gen_.gene.take() else {
-            return fail(gene_result::Internal, "generator lost its state");
-        };
         let projection = Callback { f: project, user };
-        gen_.gene = Some(gene.with_projection(move |s| projection.apply(s)));
-        gene_result::Ok
+        entered
+            .get_mut()
+            .rebuild(|gene| gene.with_projection(move |s| projection.apply(s)))
     })
 }
 

@@ -313,6 +313,17 @@ impl Inner {
         }
     }
 
+    /// Replace the loop by `f(loop)` (gene-host's `with_*` builders take it by value).
+    fn rebuild(&mut self, f: impl FnOnce(Gene) -> Gene) -> PyResult<()> {
+        let Some(gene) = self.gene.take() else {
+            return Err(InternalError::new_err(
+                "this Generator is unusable after an internal error",
+            ));
+        };
+        self.gene = Some(f(gene));
+        Ok(())
+    }
+
     /// Run `f` on the loop; a panic marks the generator broken and becomes `InternalError`.
     fn guarded<R>(&mut self, f: impl FnOnce(&mut Gene) -> PyResult<R>) -> PyResult<R> {
         let gene = self.gene_mut()?;
@@ -606,13 +617,7 @@ impl Generator {
             or_abandon(Hook::Validity, &slot, verdict)
         };
         *lock(&self.validity) = Some(valid.unbind());
-        let Some(gene) = inner.gene.take() else {
-            return Err(InternalError::new_err(
-                "this Generator is unusable after an internal error",
-            ));
-        };
-        inner.gene = Some(gene.with_validity(check));
-        Ok(())
+        inner.rebuild(|gene| gene.with_validity(check))
     }
 
     /// Move every decoded start state into the environment's valid set before the validity
@@ -668,13 +673,7 @@ impl Generator {
             or_abandon(Hook::Projection, &slot, outcome)
         };
         *lock(&self.projection) = Some(project.unbind());
-        let Some(gene) = inner.gene.take() else {
-            return Err(InternalError::new_err(
-                "this Generator is unusable after an internal error",
-            ));
-        };
-        inner.gene = Some(gene.with_projection(apply));
-        Ok(())
+        inner.rebuild(|gene| gene.with_projection(apply))
     }
 
     /// The model of the last refit (gene-core's versioned blob: normaliser, VAE, bandwidth), as
