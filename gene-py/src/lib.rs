@@ -277,6 +277,23 @@ fn _host_defaults(py: Python<'_>, state_dim: usize) -> PyResult<Bound<'_, PyDict
     config_dict(py, state_dim, &GeneConfig::default())
 }
 
+/// `TypeError` unless `obj` (the argument `name`) is callable.
+fn require_callable(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<()> {
+    if obj.is_callable() {
+        return Ok(());
+    }
+    Err(PyTypeError::new_err(format!(
+        "{name} must be callable, got {}",
+        obj.get_type().name()?
+    )))
+}
+
+/// A reference of its own to the callable in `held` (the lock is then not held while Python
+/// runs it); `None` once the garbage collector cleared it (the generator is being destroyed).
+fn held_callable(py: Python<'_>, held: &Mutex<Option<Py<PyAny>>>) -> Option<Py<PyAny>> {
+    lock(held).as_ref().map(|f| f.clone_ref(py))
+}
+
 /// Lock `m`, also after a panic elsewhere poisoned it (what it guards is a plain value).
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
@@ -592,20 +609,13 @@ impl Generator {
     /// makes on this generator raise ReentrantCallError; if it raises, `end_episode` raises
     /// ValidityCallbackError from it. Replaces any earlier callable. TypeError if not callable.
     fn set_validity(&self, valid: Bound<'_, PyAny>) -> PyResult<()> {
-        if !valid.is_callable() {
-            return Err(PyTypeError::new_err(format!(
-                "valid must be callable, got {}",
-                valid.get_type().name()?
-            )));
-        }
+        require_callable(&valid, "valid")?;
         let mut inner = self.enter()?;
         let slot = Arc::clone(&inner.callback_error);
         let callable = Arc::clone(&self.validity);
         let check = move |s: &[f32]| -> bool {
             let verdict = Python::attach(|py| -> PyResult<bool> {
-                // A reference of its own: the lock is not held while Python runs.
-                let valid = lock(&callable).as_ref().map(|f| f.clone_ref(py));
-                match valid {
+                match held_callable(py, &callable) {
                     Some(valid) => valid
                         .bind(py)
                         .call1((PyArray1::from_slice(py, s),))?
@@ -632,21 +642,14 @@ impl Generator {
     /// ProjectionCallbackError from it. Replaces any earlier callable. TypeError if not
     /// callable.
     fn set_projection(&self, project: Bound<'_, PyAny>) -> PyResult<()> {
-        if !project.is_callable() {
-            return Err(PyTypeError::new_err(format!(
-                "project must be callable, got {}",
-                project.get_type().name()?
-            )));
-        }
+        require_callable(&project, "project")?;
         let mut inner = self.enter()?;
         let slot = Arc::clone(&inner.callback_error);
         let callable = Arc::clone(&self.projection);
         let apply = move |s: &mut [f32]| -> bool {
             let outcome = Python::attach(|py| -> PyResult<bool> {
-                // A reference of its own: the lock is not held while Python runs.
-                let project = lock(&callable).as_ref().map(|f| f.clone_ref(py));
-                // Cleared by the garbage collector (the generator is being destroyed).
-                let Some(project) = project else {
+                // Cleared by the garbage collector: keep the state.
+                let Some(project) = held_callable(py, &callable) else {
                     return Ok(false);
                 };
                 let out = project.bind(py).call1((PyArray1::from_slice(py, s),))?;
