@@ -655,9 +655,8 @@ gene_result gene_sampler_config_default(size_t count, gene_sampler_config *out);
 
 /**
  * Check a model blob completely (magic, version, length, checksum, shapes, values) and write
- * what it holds into `*out`. Errors: the `GENE_RESULT_MODEL_*` codes. Uses up to one loaded
- * model of stack (about 26 KiB for a state size above 32; see `gene_sampler_workspace_size`).
- * Thread-safe.
+ * what it holds into `*out`. Errors: the `GENE_RESULT_MODEL_*` codes. Builds no model: its
+ * stack use does not grow with the model's size. Thread-safe.
  *
  * # Safety
  * `model` must point to `model_len` bytes; `out` must be valid for a write.
@@ -710,9 +709,10 @@ gene_result gene_sampler_workspace_size(const uint8_t *model,
  * `GENE_RESULT_WORKSPACE_TOO_SMALL`, `GENE_RESULT_BUFFER_TOO_SMALL` (`out`),
  * `GENE_RESULT_INVALID_ARGUMENT` (a setting), `GENE_RESULT_TOO_MANY_REJECTIONS`.
  *
- * Deterministic: the same blob, states, settings and seed give bit-identical states. Stack use
- * is bounded by one loaded model (moved into the workspace). Thread-safe: calls share nothing
- * but what the caller passes.
+ * Deterministic: the same blob, states, settings and seed give bit-identical states. The model
+ * is loaded in place in the workspace, so stack use does not grow with it: the largest shape
+ * (state size 64, `k` = 8) generates on a 16 KiB thread stack. Thread-safe: calls share
+ * nothing but what the caller passes.
  *
  * # Safety
  * Every pointer must point to its length of valid elements (`out` and `workspace` writable and

@@ -17,6 +17,7 @@
 #![deny(missing_docs)]
 
 use core::fmt::{self, Write};
+use core::mem::MaybeUninit;
 
 use gene_core::{
     Encoded, GenerationReport, GeneratorConfig, Mode, Model, Output, Stage, StateBuffer, Workspace,
@@ -114,6 +115,11 @@ pub enum RunError {
         /// Which check.
         check: &'static str,
     },
+    /// A refused blob changed the model it was loaded into.
+    ModelChanged {
+        /// Which check.
+        check: &'static str,
+    },
     /// Writing the transcript failed.
     Write,
 }
@@ -124,6 +130,9 @@ impl fmt::Display for RunError {
             RunError::Fixture(e) => write!(f, "fixture: {e}"),
             RunError::Core(e) => write!(f, "gene-core: {e:?}: {e}"),
             RunError::NotRefused { check } => write!(f, "{check}: blob was not refused"),
+            RunError::ModelChanged { check } => {
+                write!(f, "{check}: the refused blob changed the loaded model")
+            }
             RunError::Write => f.write_str("writing the transcript failed"),
         }
     }
@@ -290,6 +299,10 @@ pub struct Storage {
     k2: KStorage<2, 0>,
     starts: [[f32; S]; T],
     blob: [u8; BLOB_CAPACITY],
+    /// The models, loaded in place (uninitialised storage costs no initialiser, so a
+    /// `static` `Storage` stays in `.bss`).
+    model1: MaybeUninit<Model<S, 1, H1, H2>>,
+    model2: MaybeUninit<Model<S, 2, H1, H2>>,
 }
 
 impl Storage {
@@ -302,6 +315,8 @@ impl Storage {
             k2: KStorage::new(),
             starts: [[0.0; S]; T],
             blob: [0; BLOB_CAPACITY],
+            model1: MaybeUninit::uninit(),
+            model2: MaybeUninit::uninit(),
         }
     }
 }
@@ -371,13 +386,24 @@ pub struct Measurements {
 
 /// FNV-1a (64-bit) over the bits of `states`.
 pub fn digest(states: &[[f32; S]]) -> u64 {
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    for v in states.iter().flatten() {
+    let mut h = Fnv::new();
+    states.iter().flatten().for_each(|&v| h.add(v));
+    h.0
+}
+
+/// FNV-1a (64-bit) over the little-endian bits of `f32`s.
+struct Fnv(u64);
+
+impl Fnv {
+    fn new() -> Self {
+        Self(0xcbf2_9ce4_8422_2325)
+    }
+
+    fn add(&mut self, v: f32) {
         for b in v.to_bits().to_le_bytes() {
-            h = (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3);
+            self.0 = (self.0 ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3);
         }
     }
-    h
 }
 
 /// The first line of every transcript.
@@ -445,8 +471,9 @@ pub fn run(
         digest(successful)
     )?;
 
-    let model1 = Model::<S, 1, H1, H2>::from_blob(MODEL_K1)?;
-    let model2 = Model::<S, 2, H1, H2>::from_blob(MODEL_K2)?;
+    // Loaded in place, into the storage: no model is ever on the stack.
+    let model1 = Model::init_from_blob(&mut storage.model1, MODEL_K1)?;
+    let model2 = Model::init_from_blob(&mut storage.model2, MODEL_K2)?;
     for (name, blob, h) in [
         ("k1", MODEL_K1, model1.bandwidth),
         ("k2", MODEL_K2, model2.bandwidth),
@@ -522,7 +549,7 @@ pub fn run(
     }
 
     on_phase(Phase::GenerationsDone);
-    refusals(storage, out)?;
+    refusals(&mut storage.blob, model1, out)?;
     writeln!(out, "{TRANSCRIPT_END}")?;
     Ok(m)
 }
@@ -609,14 +636,18 @@ fn write_case(
 
 /// The blob checks: a flipped payload byte, a truncated blob and a `k = 2` blob loaded as
 /// `k = 1` must each be refused with gene-core's typed error (printed), never a fault.
-fn refusals(storage: &mut Storage, out: &mut dyn Write) -> Result<(), RunError> {
+fn refusals(
+    blob: &mut [u8; BLOB_CAPACITY],
+    model: &mut Model<S, 1, H1, H2>,
+    out: &mut dyn Write,
+) -> Result<(), RunError> {
     let n = MODEL_K1.len();
     if n > BLOB_CAPACITY {
         return Err(RunError::Core(gene_core::Error::BufferTooSmall {
             required: n,
         }));
     }
-    let copy = &mut storage.blob[..n];
+    let copy = &mut blob[..n];
     copy.copy_from_slice(MODEL_K1);
     // A weight byte in the middle of the payload, as a bad flash write or radio link leaves it.
     let at = n / 2;
@@ -629,13 +660,33 @@ fn refusals(storage: &mut Storage, out: &mut dyn Write) -> Result<(), RunError> 
         ),
         ("k = 2 blob loaded as k = 1", MODEL_K2),
     ];
+    // Each blob is loaded in place into the model the generations used: a refusal must leave
+    // it as it was (its parameters' digest is compared after every one).
+    let before = model_digest(model);
     for (check, blob) in checks {
-        match Model::<S, 1, H1, H2>::from_blob(blob) {
-            Ok(_) => return Err(RunError::NotRefused { check }),
+        match model.load_blob(blob) {
+            Ok(()) => return Err(RunError::NotRefused { check }),
             Err(e) => writeln!(out, "refused {check}: {e:?}: {e}")?,
         }
+        if model_digest(model) != before {
+            return Err(RunError::ModelChanged { check });
+        }
     }
+    writeln!(
+        out,
+        "model k1 after the refusals: unchanged, digest {before:016x}"
+    )?;
     Ok(())
+}
+
+/// FNV-1a (64-bit) over the bits of a model's normaliser, parameters and bandwidth.
+fn model_digest<const K: usize>(m: &Model<S, K, H1, H2>) -> u64 {
+    let mut h = Fnv::new();
+    let n = &m.vae.normaliser;
+    n.lo.iter().chain(&n.scale).for_each(|&v| h.add(v));
+    m.vae.for_each_param(&mut |v| h.add(v));
+    h.add(m.bandwidth.get());
+    h.0
 }
 
 #[cfg(test)]

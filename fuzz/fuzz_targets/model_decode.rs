@@ -1,13 +1,17 @@
 //! The model decoder on arbitrary bytes: gene-core's `Model::from_blob_embedded` at the shape
 //! the header names, and the C ABI's `gene_model_info_get`, must agree, never panic, and a blob
 //! that loads must re-encode to the same header and payload (the format has one encoding).
+//! Loading in place (`Model::load_blob_embedded`) into a model holding other weights must give
+//! the same model, or the same error with the model unchanged; `Model::check_blob_embedded`
+//! must refuse exactly what loading refuses.
 //!
 //! The first input byte picks the bytes: raw (0, 1), or a real trained blob with the rest of
 //! the input XORed over it (2), each optionally with the CRC rewritten so mutations reach the
 //! checks behind the checksum.
 #![no_main]
 
-use gene_core::Model;
+use gene_core::kde::Bandwidth;
+use gene_core::{Model, Vae};
 use gene_core::model::peek_header;
 use gene_core::shape::{AtShape, dispatch};
 use gene_ffi::{gene_model_info, gene_model_info_get, gene_result};
@@ -20,7 +24,31 @@ struct RoundTrip<'a>(&'a [u8]);
 impl AtShape for RoundTrip<'_> {
     type Output = bool;
     fn at<const S: usize, const K: usize>(self) -> bool {
-        let Ok((model, state_dim)) = Model::<S, K, 32, 32>::from_blob_embedded(self.0) else {
+        let loaded = Model::<S, K, 32, 32>::from_blob_embedded(self.0);
+        let checked = Model::<S, K, 32, 32>::check_blob_embedded(self.0);
+        assert_eq!(
+            checked,
+            loaded.as_ref().map(|(m, d)| (*d, m.bandwidth)).map_err(|e| *e),
+            "check_blob_embedded and loading disagree"
+        );
+        // In place, into a model whose every value is something else.
+        let params: Vec<f32> = (0..Vae::<S, K, 32, 32>::params_len(S))
+            .map(|i| (i % 7) as f32 - 3.0)
+            .collect();
+        let mut in_place = Model::<S, K, 32, 32> {
+            vae: Vae::from_embedded_params(S, &[2.0; S], &[3.0; S], &params).unwrap(),
+            bandwidth: Bandwidth::new(0.75).unwrap(),
+        };
+        let before = in_place.clone();
+        match (in_place.load_blob_embedded(self.0), &loaded) {
+            (Ok(d), Ok((m, d2))) => assert_eq!((&in_place, d), (m, *d2), "in place differs"),
+            (Err(e), Err(e2)) => {
+                assert_eq!(e, *e2, "in place gives another error");
+                assert_eq!(in_place, before, "a refused blob changed the model");
+            }
+            _ => panic!("loading in place and by value disagree"),
+        }
+        let Ok((model, state_dim)) = loaded else {
             return false;
         };
         let mut out = vec![0u8; model.blob_len_embedded(state_dim)];

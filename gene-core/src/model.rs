@@ -16,11 +16,13 @@
 //! shapes than the type → [`Error::ModelShapeMismatch`]; invalid values or trailing bytes →
 //! [`Error::MalformedModel`]. No input panics.
 
+use core::mem::MaybeUninit;
+
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::kde::Bandwidth;
-use crate::vae::{Normaliser, Vae};
+use crate::vae::Vae;
 
 /// The first four bytes of every model blob.
 pub const MAGIC: [u8; 4] = *b"GENE";
@@ -50,6 +52,9 @@ pub struct Header {
     /// [`Bandwidth`] (a bad one is [`Error::MalformedModel`], after the checksum).
     pub bandwidth: f32,
 }
+
+// `Model::init_from_blob_embedded` zeroes a model's bytes: zero must be a valid activation.
+const _: () = assert!(crate::nn::Activation::Identity as u8 == 0);
 
 /// Largest postcard encoding of a [`Header`] (varints at their widest).
 const MAX_HEADER: usize = 4 + 3 + 5 * 5 + 1 + 4;
@@ -134,16 +139,21 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Model<S, 
         Ok(at + 4)
     }
 
-    /// Load a blob; see the module docs for the checks and their errors.
-    pub fn from_blob(blob: &[u8]) -> Result<Self> {
-        let (model, state_dim) = Self::from_blob_embedded(blob)?;
-        if state_dim != S {
-            return Err(Error::ModelShapeMismatch {
-                field: "state_dim",
-                expected: S as u32,
-                found: state_dim as u32,
-            });
+    /// A model with every weight zero, the identity normaliser and the default bandwidth: a
+    /// `const` target for [`load_blob`](Self::load_blob), so that a model can live in a
+    /// `static` (or any storage the caller owns) and be loaded in place.
+    pub const fn zeros() -> Self {
+        Self {
+            vae: Vae::zeros(),
+            bandwidth: Bandwidth::DEFAULT,
         }
+    }
+
+    /// Load a blob; see the module docs for the checks and their errors. Builds the model on
+    /// the stack and returns it by value; [`load_blob`](Self::load_blob) loads in place.
+    pub fn from_blob(blob: &[u8]) -> Result<Self> {
+        let mut model = Self::zeros();
+        model.load_blob(blob)?;
         Ok(model)
     }
 
@@ -151,6 +161,89 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Model<S, 
     /// [`Vae::from_embedded_params`]); returns the model and the blob's state dimension. The
     /// encoding dimension and hidden sizes must match exactly.
     pub fn from_blob_embedded(blob: &[u8]) -> Result<(Self, usize)> {
+        let mut model = Self::zeros();
+        let state_dim = model.load_blob_embedded(blob)?;
+        Ok((model, state_dim))
+    }
+
+    /// [`from_blob`](Self::from_blob) into `self`, in place: no copy of the model on the
+    /// stack, whatever its size (the firmware loads two 10 KB models with 2.5 KB of stack in
+    /// all). Every check runs before anything is written: on error `self` is unchanged.
+    pub fn load_blob(&mut self, blob: &[u8]) -> Result<()> {
+        let checked = Self::check(blob)?;
+        Self::exact(&checked)?;
+        self.write(&checked);
+        Ok(())
+    }
+
+    /// [`from_blob_embedded`](Self::from_blob_embedded) into `self`, in place; returns the
+    /// blob's state dimension. On error `self` is unchanged.
+    pub fn load_blob_embedded(&mut self, blob: &[u8]) -> Result<usize> {
+        let checked = Self::check(blob)?;
+        self.write(&checked);
+        Ok(checked.state_dim)
+    }
+
+    /// [`load_blob`](Self::load_blob) into uninitialised storage the caller owns (a
+    /// `MaybeUninit` field of a `static`, a C caller's workspace), so that the storage costs
+    /// no initialiser: a `static` holding it stays in `.bss`, with no zero model in flash.
+    /// Every check runs first; on error the slot is left as it was (uninitialised).
+    pub fn init_from_blob<'m>(
+        slot: &'m mut MaybeUninit<Self>,
+        blob: &[u8],
+    ) -> Result<&'m mut Self> {
+        let checked = Self::check(blob)?;
+        Self::exact(&checked)?;
+        Ok(Self::init_checked(slot, &checked))
+    }
+
+    /// [`load_blob_embedded`](Self::load_blob_embedded) into uninitialised storage (see
+    /// [`init_from_blob`](Self::init_from_blob)); the model and the blob's state dimension.
+    pub fn init_from_blob_embedded<'m>(
+        slot: &'m mut MaybeUninit<Self>,
+        blob: &[u8],
+    ) -> Result<(&'m mut Self, usize)> {
+        let checked = Self::check(blob)?;
+        Ok((Self::init_checked(slot, &checked), checked.state_dim))
+    }
+
+    /// `slot` zeroed and overwritten with a checked blob's model.
+    fn init_checked<'m>(slot: &'m mut MaybeUninit<Self>, checked: &Checked<'_>) -> &'m mut Self {
+        // SAFETY: a model is plain data: arrays of `f32` (nalgebra's `ArrayStorage` and
+        // `PhantomData`s), two `Activation`s (`repr(u8)`, 0 is `Identity`: asserted at the top
+        // of this module) and a `Bandwidth` (an `f32`). All-zero bytes are a valid value of
+        // each, so after zeroing the slot holds a valid `Self`, which `write` then overwrites
+        // completely.
+        let model = unsafe {
+            slot.as_mut_ptr().write_bytes(0, 1);
+            slot.assume_init_mut()
+        };
+        model.write(checked);
+        model
+    }
+
+    /// [`Error::ModelShapeMismatch`] unless a checked blob's state dimension is `S`.
+    fn exact(checked: &Checked<'_>) -> Result<()> {
+        if checked.state_dim == S {
+            Ok(())
+        } else {
+            Err(Error::ModelShapeMismatch {
+                field: "state_dim",
+                expected: S as u32,
+                found: checked.state_dim as u32,
+            })
+        }
+    }
+
+    /// Every check [`load_blob_embedded`](Self::load_blob_embedded) makes, building nothing:
+    /// the blob's state dimension and bandwidth if it would load at this shape.
+    pub fn check_blob_embedded(blob: &[u8]) -> Result<(usize, Bandwidth)> {
+        Self::check(blob).map(|c| (c.state_dim, c.bandwidth))
+    }
+
+    /// The checks of the module docs, in their order, on the whole blob (every value
+    /// included), before anything is built.
+    fn check(blob: &[u8]) -> Result<Checked<'_>> {
         if blob.len() < MAGIC.len() {
             return Err(if MAGIC.starts_with(blob) {
                 Error::TruncatedModel
@@ -209,30 +302,59 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Model<S, 
             return Err(Error::MalformedModel);
         }
         let bandwidth = Bandwidth::new(header.bandwidth).map_err(|_| Error::MalformedModel)?;
-        let mut floats = rest[..payload_len - 4]
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
-        let mut lo = [0.0f32; S];
-        let mut scale = [1.0f32; S];
-        for v in lo[..state_dim]
-            .iter_mut()
-            .chain(scale[..state_dim].iter_mut())
-        {
-            *v = floats.next().ok_or(Error::MalformedModel)?;
+        // The values: normaliser `lo` (finite), `scale` (finite, > 0), parameters (finite).
+        let values = &rest[..payload_len - 4];
+        for (i, v) in floats(values).enumerate() {
+            let ok = if (state_dim..2 * state_dim).contains(&i) {
+                v.is_finite() && v > 0.0
+            } else {
+                v.is_finite()
+            };
+            if !ok {
+                return Err(Error::MalformedModel);
+            }
         }
-        let mut vae = Vae::zeros();
-        let mut bad = false;
-        let complete = vae.set_params_embedded(state_dim, &mut || {
-            let v = floats.next()?;
-            bad |= !v.is_finite();
-            Some(v)
-        });
-        vae.normaliser = Normaliser { lo, scale };
-        if !complete || bad || !vae.normaliser.is_valid() {
-            return Err(Error::MalformedModel);
-        }
-        Ok((Self { vae, bandwidth }, state_dim))
+        Ok(Checked {
+            state_dim,
+            bandwidth,
+            values,
+        })
     }
+
+    /// Overwrite `self` with a checked blob's model.
+    fn write(&mut self, c: &Checked<'_>) {
+        let d = c.state_dim;
+        let mut values = floats(c.values);
+        let normaliser = &mut self.vae.normaliser;
+        normaliser.lo = [0.0; S];
+        normaliser.scale = [1.0; S];
+        for v in normaliser.lo[..d]
+            .iter_mut()
+            .chain(normaliser.scale[..d].iter_mut())
+        {
+            *v = values.next().unwrap_or(0.0);
+        }
+        let complete = self.vae.set_params_embedded(d, &mut || values.next());
+        debug_assert!(complete && values.next().is_none());
+        self.vae.decoder.hidden = crate::nn::Activation::Relu;
+        self.vae.decoder.output = crate::nn::Activation::Identity;
+        self.bandwidth = c.bandwidth;
+    }
+}
+
+/// A blob that passed every check of loading at some shape: its state dimension, bandwidth
+/// and values (normaliser, then parameters; the checksum excluded).
+struct Checked<'b> {
+    state_dim: usize,
+    bandwidth: Bandwidth,
+    values: &'b [u8],
+}
+
+/// The little-endian `f32`s of `bytes`.
+fn floats(bytes: &[u8]) -> impl Iterator<Item = f32> + '_ {
+    bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
 }
 
 /// Read only the header of a blob, e.g. to choose the type to load it into.
@@ -280,6 +402,7 @@ pub fn crc32(bytes: &[u8]) -> u32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::vae::Normaliser;
 
     type M = Model<2, 1, 4, 3>;
 
@@ -433,6 +556,129 @@ mod tests {
             })
         ));
         assert!(wide.to_blob_embedded(7, &mut again).is_err());
+    }
+
+    /// `b` with the value at float index `i` of the payload (normaliser first) set to `v` and
+    /// the checksum recomputed, so that only the value check can refuse it.
+    fn with_value(b: &[u8], i: usize, v: f32) -> Vec<u8> {
+        let mut c = b.to_vec();
+        let n = c.len();
+        let head = n - M::payload_len(2);
+        c[head + 4 * i..head + 4 * i + 4].copy_from_slice(&v.to_le_bytes());
+        let crc = crc32(&c[..n - 4]);
+        c[n - 4..].copy_from_slice(&crc.to_le_bytes());
+        c
+    }
+
+    /// A model `const`-constructed in a `static`, as firmware keeps one.
+    static ZERO: M = M::zeros();
+
+    #[test]
+    fn loading_in_place_overwrites_every_value() {
+        assert_eq!(
+            ZERO,
+            M {
+                vae: Vae::zeros(),
+                bandwidth: Bandwidth::DEFAULT
+            }
+        );
+        let b = blob();
+        let mut m = ZERO.clone();
+        m.load_blob(&b).unwrap();
+        assert_eq!(m, sample_model());
+        // A wide model holding another model everywhere (every weight, the normaliser, the
+        // bandwidth, even the activations) becomes exactly the small blob's embedding.
+        type W = Model<6, 1, 4, 3>;
+        let mut wide = W::zeros();
+        let mut x = 0.0f32;
+        let mut fill = || {
+            x += 0.25;
+            Some(x)
+        };
+        assert!(wide.vae.set_params_embedded(6, &mut fill));
+        wide.vae.normaliser.lo = [7.0; 6];
+        wide.vae.normaliser.scale = [9.0; 6];
+        wide.vae.decoder.hidden = crate::nn::Activation::Tanh;
+        wide.bandwidth = Bandwidth::new(0.5).unwrap();
+        assert_eq!(wide.load_blob_embedded(&b), Ok(2));
+        assert_eq!(wide, W::from_blob_embedded(&b).unwrap().0);
+        assert_eq!(W::check_blob_embedded(&b), Ok((2, Bandwidth::DEFAULT)));
+    }
+
+    /// Loading into uninitialised storage gives exactly the loaded model (Miri runs this
+    /// test, for the zeroing), and a refused blob is an error with nothing returned.
+    #[test]
+    fn loading_into_uninitialised_storage() {
+        let b = blob();
+        let mut slot = MaybeUninit::<M>::uninit();
+        assert_eq!(*M::init_from_blob(&mut slot, &b).unwrap(), sample_model());
+        type W = Model<6, 1, 4, 3>;
+        let mut wide = MaybeUninit::<W>::uninit();
+        let (m, dim) = W::init_from_blob_embedded(&mut wide, &b).unwrap();
+        assert_eq!((&*m, dim), (&W::from_blob_embedded(&b).unwrap().0, 2));
+        let mut slot = MaybeUninit::<W>::uninit();
+        assert!(matches!(
+            W::init_from_blob(&mut slot, &b),
+            Err(Error::ModelShapeMismatch {
+                field: "state_dim",
+                ..
+            })
+        ));
+        let mut slot = MaybeUninit::<M>::uninit();
+        assert_eq!(
+            M::init_from_blob(&mut slot, &b[..b.len() - 1]).map(|m| m.clone()),
+            Err(Error::TruncatedModel)
+        );
+    }
+
+    /// Every refusal happens before anything is written: the model keeps its value and stays
+    /// usable, and the value-free check refuses exactly what loading refuses.
+    #[test]
+    fn a_refused_load_leaves_the_model_unchanged() {
+        let b = blob();
+        let before = sample_model();
+        // Every prefix and byte natively; a sample of them under Miri (slow), whose point
+        // here is the loading code's memory accesses.
+        let stride = if cfg!(miri) { 17 } else { 1 };
+        let mut bad: Vec<Vec<u8>> = (0..b.len())
+            .step_by(stride)
+            .map(|n| b[..n].to_vec())
+            .collect();
+        for i in (0..b.len()).step_by(stride) {
+            let mut c = b.clone();
+            c[i] ^= 0x01;
+            bad.push(c);
+        }
+        let values = 2 * 2 + Vae::<2, 1, 4, 3>::PARAMS;
+        for i in (0..values).step_by(stride.min(7)) {
+            bad.push(with_value(&b, i, f32::NAN));
+            bad.push(with_value(&b, i, f32::INFINITY));
+        }
+        // A scale of zero or below (normaliser scales are floats 2 and 3).
+        for v in [0.0, -0.0, -1.0] {
+            bad.push(with_value(&b, 2, v));
+            bad.push(with_value(&b, 3, v));
+        }
+        let mut other = vec![0u8; Model::<2, 2, 4, 3>::zeros().blob_len()];
+        Model::<2, 2, 4, 3>::zeros().to_blob(&mut other).unwrap();
+        bad.push(other);
+        for (j, c) in bad.iter().enumerate() {
+            let mut m = before.clone();
+            let r = m.load_blob(c);
+            assert!(r.is_err(), "blob {j} was accepted");
+            assert_eq!(m, before, "blob {j} changed the model");
+            assert_eq!(M::from_blob(c), r.map(|_| before.clone()));
+            assert_eq!(M::check_blob_embedded(c).map(|_| ()), r, "blob {j}");
+            let mut wide = Model::<6, 1, 4, 3>::zeros();
+            assert!(wide.load_blob_embedded(c).is_err());
+            assert_eq!(wide, Model::<6, 1, 4, 3>::zeros());
+        }
+        // A finite, positive value where a scale goes still loads (the check is by position).
+        let mut m = before.clone();
+        m.load_blob(&with_value(&b, 3, 2.5)).unwrap();
+        assert_eq!(m.vae.normaliser.scale, [3.0, 2.5]);
+        m.load_blob(&with_value(&b, 1, -0.0)).unwrap();
+        assert_eq!(m.vae.normaliser.lo[1].to_bits(), (-0.0f32).to_bits());
     }
 
     #[test]

@@ -4,7 +4,7 @@
 //! Parameters are laid out, for serialisation and for the host trainer, layer by layer as the
 //! weight matrix in row-major order (`OUT` rows of `IN`) followed by the bias.
 
-use nalgebra::{SMatrix, SVector};
+use nalgebra::{ArrayStorage, SMatrix, SVector};
 
 /// Elementwise activation of a layer's output.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -49,11 +49,11 @@ impl<const IN: usize, const OUT: usize> Dense<IN, OUT> {
     /// Number of parameters (`OUT·IN + OUT`).
     pub const PARAMS: usize = OUT * IN + OUT;
 
-    /// A layer with all parameters zero.
-    pub fn zeros() -> Self {
+    /// A layer with all parameters zero (`const`, so a model can live in a `static`).
+    pub const fn zeros() -> Self {
         Self {
-            weight: SMatrix::zeros(),
-            bias: SVector::zeros(),
+            weight: SMatrix::from_array_storage(ArrayStorage([[0.0; OUT]; IN])),
+            bias: SVector::from_array_storage(ArrayStorage([[0.0; OUT]; 1])),
         }
     }
 
@@ -161,7 +161,7 @@ impl<const IN: usize, const H1: usize, const H2: usize, const OUT: usize> Mlp<IN
         Dense::<IN, H1>::PARAMS + Dense::<H1, H2>::PARAMS + Dense::<H2, OUT>::PARAMS;
 
     /// An MLP with zero parameters and the given activations.
-    pub fn zeros(hidden: Activation, output: Activation) -> Self {
+    pub const fn zeros(hidden: Activation, output: Activation) -> Self {
         Self {
             l1: Dense::zeros(),
             l2: Dense::zeros(),

@@ -204,8 +204,9 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Vae<S, K,
     /// Number of network parameters (the normaliser excluded).
     pub const PARAMS: usize = Encoder::<S, K, H1, H2>::PARAMS + Mlp::<K, H1, H2, S>::PARAMS;
 
-    /// A VAE with every weight zero and the identity normaliser.
-    pub fn zeros() -> Self {
+    /// A VAE with every weight zero and the identity normaliser (`const`: see
+    /// [`Model::zeros`](crate::Model::zeros)).
+    pub const fn zeros() -> Self {
         Self {
             normaliser: Normaliser::identity(),
             encoder: Encoder {

@@ -8,6 +8,8 @@
 //! 32, 32. The loaded model, the padded states and every scratch array live in the workspace;
 //! `gene_sampler_workspace_size` gives its size.
 
+use std::mem::MaybeUninit;
+
 use gene_core::kde::{Bandwidth, Encoded};
 use gene_core::model::peek_header;
 use gene_core::shape::{AtShape, UnsupportedShape};
@@ -353,9 +355,10 @@ fn generate_in<const SC: usize, const K: usize>(
     let dim = job.state_dim;
     let (n0, n1) = (job.failed.len() / dim, job.successful.len() / dim);
     let cfg = job.cfg;
-    // The whole blob is checked first, so a corrupted one is always a `GENE_RESULT_MODEL_*`.
-    let (model, blob_dim) =
-        Model::<SC, K, 32, 32>::from_blob_embedded(job.blob).map_err(fail_core)?;
+    // The whole blob is checked first, so a corrupted one is always a `GENE_RESULT_MODEL_*`;
+    // the model itself is then loaded in place in the workspace, never on the caller's stack.
+    let (blob_dim, blob_bandwidth) =
+        Model::<SC, K, 32, 32>::check_blob_embedded(job.blob).map_err(fail_core)?;
     if blob_dim != dim {
         return Err(fail(
             gene_result::DimensionMismatch,
@@ -368,7 +371,7 @@ fn generate_in<const SC: usize, const K: usize>(
         return Err(too_small(needed, have));
     }
     let bandwidth = if cfg.bandwidth == 0.0 {
-        model.bandwidth
+        blob_bandwidth
     } else {
         Bandwidth::new(cfg.bandwidth).map_err(fail_core)?
     };
@@ -394,7 +397,10 @@ fn generate_in<const SC: usize, const K: usize>(
         rest: job.workspace,
     };
     let short = || too_small(needed, have);
-    let model = carve.place(model).ok_or_else(short)?;
+    let slot = carve
+        .place(MaybeUninit::<Model<SC, K, 32, 32>>::uninit())
+        .ok_or_else(short)?;
+    let (model, _) = Model::init_from_blob_embedded(slot, job.blob).map_err(fail_core)?;
     let failed = carve.zeroed::<[f32; SC]>(n0).ok_or_else(short)?;
     let successful = carve.zeroed::<[f32; SC]>(n1).ok_or_else(short)?;
     pad_into(job.failed, dim, failed, "failed")?;
@@ -433,19 +439,19 @@ impl AtShape for Job<'_> {
     }
 }
 
-/// What a blob holds, read by loading it completely at its compiled shape.
+/// What a blob holds, from every check of loading it at its compiled shape (nothing built).
 struct Info<'a>(&'a [u8]);
 
 impl AtShape for Info<'_> {
     type Output = Result<gene_model_info, gene_result>;
     fn at<const SC: usize, const K: usize>(self) -> Self::Output {
-        let (model, state_dim) =
-            Model::<SC, K, 32, 32>::from_blob_embedded(self.0).map_err(fail_core)?;
+        let (state_dim, bandwidth) =
+            Model::<SC, K, 32, 32>::check_blob_embedded(self.0).map_err(fail_core)?;
         Ok(gene_model_info {
             state_dim,
             latent_dim: K,
             hidden: [32, 32],
-            bandwidth: model.bandwidth.get(),
+            bandwidth: bandwidth.get(),
         })
     }
 }
@@ -465,9 +471,8 @@ impl AtShape for WorkspaceSize<'_> {
 }
 
 /// Check a model blob completely (magic, version, length, checksum, shapes, values) and write
-/// what it holds into `*out`. Errors: the `GENE_RESULT_MODEL_*` codes. Uses up to one loaded
-/// model of stack (about 26 KiB for a state size above 32; see `gene_sampler_workspace_size`).
-/// Thread-safe.
+/// what it holds into `*out`. Errors: the `GENE_RESULT_MODEL_*` codes. Builds no model: its
+/// stack use does not grow with the model's size. Thread-safe.
 ///
 /// # Safety
 /// `model` must point to `model_len` bytes; `out` must be valid for a write.
@@ -570,9 +575,10 @@ pub unsafe extern "C" fn gene_sampler_workspace_size(
 /// `GENE_RESULT_WORKSPACE_TOO_SMALL`, `GENE_RESULT_BUFFER_TOO_SMALL` (`out`),
 /// `GENE_RESULT_INVALID_ARGUMENT` (a setting), `GENE_RESULT_TOO_MANY_REJECTIONS`.
 ///
-/// Deterministic: the same blob, states, settings and seed give bit-identical states. Stack use
-/// is bounded by one loaded model (moved into the workspace). Thread-safe: calls share nothing
-/// but what the caller passes.
+/// Deterministic: the same blob, states, settings and seed give bit-identical states. The model
+/// is loaded in place in the workspace, so stack use does not grow with it: the largest shape
+/// (state size 64, `k` = 8) generates on a 16 KiB thread stack. Thread-safe: calls share
+/// nothing but what the caller passes.
 ///
 /// # Safety
 /// Every pointer must point to its length of valid elements (`out` and `workspace` writable and
@@ -675,11 +681,89 @@ mod tests {
         assert_eq!(size_of::<Model<2, 1, 32, 32>>(), doc::<2, 1>());
         assert_eq!(size_of::<Model<2, 1, 32, 32>>(), 9_640);
         assert_eq!(size_of::<Model<4, 1, 32, 32>>(), doc::<4, 1>());
-        // gene_model_info_get's stack: "about 26 KiB for a state size above 32".
         assert_eq!(size_of::<Model<64, 1, 32, 32>>(), 26_256);
         assert_eq!(size_of::<Model<16, 3, 32, 32>>(), doc::<16, 3>());
         assert_eq!(size_of::<Model<64, 8, 32, 32>>(), doc::<64, 8>());
         assert_eq!(size_of::<Model<64, 8, 32, 32>>(), 29_000);
+    }
+
+    /// A C simulator may call the sampler on a thread with a small stack: the largest
+    /// compiled shape (state size 64, `k` = 8: a 29,000-byte model) checks, loads and
+    /// generates on a 64 KiB one (an overflow aborts the test; `GENE_TEST_STACK=BYTES` tries
+    /// another size: 16 KiB, glibc's minimum, passes). Before the model was loaded in place
+    /// (its copies on the stack) it needed 100–112 KiB in this test's build.
+    #[test]
+    fn the_sampler_runs_on_a_small_thread_stack() {
+        const DIM: usize = 40;
+        let stack = std::env::var("GENE_TEST_STACK")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(64 << 10);
+        type Big = Model<64, 8, 32, 32>;
+        let params: Vec<f32> = (0..gene_core::Vae::<64, 8, 32, 32>::params_len(DIM))
+            .map(|i| (i as f32 * 0.37).sin() * 0.2)
+            .collect();
+        let vae = gene_core::Vae::from_embedded_params(DIM, &[0.0; DIM], &[1.0; DIM], &params);
+        let model = Big {
+            vae: vae.unwrap(),
+            bandwidth: Bandwidth::DEFAULT,
+        };
+        let mut blob = vec![0u8; model.blob_len_embedded(DIM)];
+        model.to_blob_embedded(DIM, &mut blob).unwrap();
+        let run = move || {
+            let mut info = std::mem::MaybeUninit::<gene_model_info>::uninit();
+            // SAFETY: valid pointers and lengths.
+            let r = unsafe { gene_model_info_get(blob.as_ptr(), blob.len(), info.as_mut_ptr()) };
+            assert_eq!(r, gene_result::Ok);
+            // SAFETY: written on success.
+            assert_eq!(unsafe { info.assume_init() }.state_dim, DIM);
+            let mut cfg = std::mem::MaybeUninit::<gene_sampler_config>::uninit();
+            // SAFETY: valid for a write.
+            assert_eq!(
+                unsafe { gene_sampler_config_default(20, cfg.as_mut_ptr()) },
+                gene_result::Ok
+            );
+            // SAFETY: written on success.
+            let mut cfg = unsafe { cfg.assume_init() };
+            cfg.candidates = 500;
+            let failed: Vec<f32> = (0..300 * DIM)
+                .map(|j| ((j * 7919) % 1000) as f32 / 1e3)
+                .collect();
+            let mut ws_len = 0usize;
+            // SAFETY: valid pointers and lengths.
+            let r = unsafe {
+                gene_sampler_workspace_size(blob.as_ptr(), blob.len(), 300, 0, &cfg, &mut ws_len)
+            };
+            assert_eq!(r, gene_result::Ok);
+            let mut ws = vec![0u8; ws_len];
+            let mut out = vec![0.0f32; 20 * DIM];
+            // SAFETY: valid pointers and lengths; `report` may be NULL.
+            let r = unsafe {
+                gene_sampler_generate(
+                    blob.as_ptr(),
+                    blob.len(),
+                    failed.as_ptr(),
+                    failed.len(),
+                    std::ptr::null(),
+                    0,
+                    DIM,
+                    &cfg,
+                    ws.as_mut_ptr(),
+                    ws.len(),
+                    out.as_mut_ptr(),
+                    out.len(),
+                    std::ptr::null_mut(),
+                )
+            };
+            assert_eq!(r, gene_result::Ok);
+            assert!(out.iter().all(|v| v.is_finite()));
+        };
+        std::thread::Builder::new()
+            .stack_size(stack)
+            .spawn(run)
+            .unwrap()
+            .join()
+            .unwrap();
     }
 
     #[test]
