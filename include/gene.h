@@ -711,8 +711,8 @@ gene_result gene_sampler_workspace_size(const uint8_t *model,
  *
  * Deterministic: the same blob, states, settings and seed give bit-identical states. The model
  * is loaded in place in the workspace, so stack use does not grow with it: the largest shape
- * (state size 64, `k` = 8) generates on a 16 KiB thread stack. Thread-safe: calls share
- * nothing but what the caller passes.
+ * (state size 64, `k` = 8) generates on a 28 KiB thread stack (release build). Thread-safe:
+ * calls share nothing but what the caller passes.
  *
  * # Safety
  * Every pointer must point to its length of valid elements (`out` and `workspace` writable and

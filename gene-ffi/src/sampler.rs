@@ -577,8 +577,8 @@ pub unsafe extern "C" fn gene_sampler_workspace_size(
 ///
 /// Deterministic: the same blob, states, settings and seed give bit-identical states. The model
 /// is loaded in place in the workspace, so stack use does not grow with it: the largest shape
-/// (state size 64, `k` = 8) generates on a 16 KiB thread stack. Thread-safe: calls share
-/// nothing but what the caller passes.
+/// (state size 64, `k` = 8) generates on a 28 KiB thread stack (release build). Thread-safe:
+/// calls share nothing but what the caller passes.
 ///
 /// # Safety
 /// Every pointer must point to its length of valid elements (`out` and `workspace` writable and
@@ -690,8 +690,9 @@ mod tests {
     /// A C simulator may call the sampler on a thread with a small stack: the largest
     /// compiled shape (state size 64, `k` = 8: a 29,000-byte model) checks, loads and
     /// generates on a 64 KiB one (an overflow aborts the test; `GENE_TEST_STACK=BYTES` tries
-    /// another size: 16 KiB, glibc's minimum, passes). Before the model was loaded in place
-    /// (its copies on the stack) it needed 100–112 KiB in this test's build.
+    /// another size). Measured: 16 KiB (glibc's minimum) is enough in the test build, 28 KiB
+    /// (not 24) in a release build; before the model was loaded in place (its copies on the
+    /// stack) 112 KiB (not 96) and 160 KiB (not 128).
     #[test]
     fn the_sampler_runs_on_a_small_thread_stack() {
         const DIM: usize = 40;
