@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::kde::Bandwidth;
-use crate::vae::Vae;
+use crate::vae::{Normaliser, Vae};
 
 /// The first four bytes of every model blob.
 pub const MAGIC: [u8; 4] = *b"GENE";
@@ -208,7 +208,7 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Model<S, 
     }
 
     /// `slot` zeroed and overwritten with a checked blob's model.
-    fn init_checked<'m>(slot: &'m mut MaybeUninit<Self>, checked: &Checked<'_>) -> &'m mut Self {
+    fn init_checked<'m>(slot: &'m mut MaybeUninit<Self>, checked: &Checked<'_, S>) -> &'m mut Self {
         // SAFETY: a model is plain data: arrays of `f32` (nalgebra's `ArrayStorage` and
         // `PhantomData`s), two `Activation`s (`repr(u8)`, 0 is `Identity`: asserted at the top
         // of this module) and a `Bandwidth` (an `f32`). All-zero bytes are a valid value of
@@ -223,7 +223,7 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Model<S, 
     }
 
     /// [`Error::ModelShapeMismatch`] unless a checked blob's state dimension is `S`.
-    fn exact(checked: &Checked<'_>) -> Result<()> {
+    fn exact(checked: &Checked<'_, S>) -> Result<()> {
         if checked.state_dim == S {
             Ok(())
         } else {
@@ -243,7 +243,7 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Model<S, 
 
     /// The checks of the module docs, in their order, on the whole blob (every value
     /// included), before anything is built.
-    fn check(blob: &[u8]) -> Result<Checked<'_>> {
+    fn check(blob: &[u8]) -> Result<Checked<'_, S>> {
         if blob.len() < MAGIC.len() {
             return Err(if MAGIC.starts_with(blob) {
                 Error::TruncatedModel
@@ -302,52 +302,47 @@ impl<const S: usize, const K: usize, const H1: usize, const H2: usize> Model<S, 
             return Err(Error::MalformedModel);
         }
         let bandwidth = Bandwidth::new(header.bandwidth).map_err(|_| Error::MalformedModel)?;
-        // The values: normaliser `lo` (finite), `scale` (finite, > 0), parameters (finite).
-        let values = &rest[..payload_len - 4];
-        for (i, v) in floats(values).enumerate() {
-            let ok = if (state_dim..2 * state_dim).contains(&i) {
-                v.is_finite() && v > 0.0
-            } else {
-                v.is_finite()
-            };
-            if !ok {
-                return Err(Error::MalformedModel);
-            }
+        // The values: the normaliser (valid: finite, scale > 0), then the parameters (finite).
+        let mut values = floats(&rest[..payload_len - 4]);
+        let mut normaliser = Normaliser::identity();
+        for v in normaliser.lo[..state_dim]
+            .iter_mut()
+            .chain(normaliser.scale[..state_dim].iter_mut())
+        {
+            *v = values.next().ok_or(Error::MalformedModel)?;
+        }
+        if !normaliser.is_valid() || !values.all(f32::is_finite) {
+            return Err(Error::MalformedModel);
         }
         Ok(Checked {
             state_dim,
             bandwidth,
-            values,
+            normaliser,
+            params: &rest[4 * 2 * state_dim..payload_len - 4],
         })
     }
 
     /// Overwrite `self` with a checked blob's model.
-    fn write(&mut self, c: &Checked<'_>) {
-        let d = c.state_dim;
-        let mut values = floats(c.values);
-        let normaliser = &mut self.vae.normaliser;
-        normaliser.lo = [0.0; S];
-        normaliser.scale = [1.0; S];
-        for v in normaliser.lo[..d]
-            .iter_mut()
-            .chain(normaliser.scale[..d].iter_mut())
-        {
-            *v = values.next().unwrap_or(0.0);
-        }
-        let complete = self.vae.set_params_embedded(d, &mut || values.next());
-        debug_assert!(complete && values.next().is_none());
+    fn write(&mut self, c: &Checked<'_, S>) {
+        self.vae.normaliser = c.normaliser.clone();
+        let mut params = floats(c.params);
+        let complete = self
+            .vae
+            .set_params_embedded(c.state_dim, &mut || params.next());
+        debug_assert!(complete && params.next().is_none());
         self.vae.decoder.hidden = crate::nn::Activation::Relu;
         self.vae.decoder.output = crate::nn::Activation::Identity;
         self.bandwidth = c.bandwidth;
     }
 }
 
-/// A blob that passed every check of loading at some shape: its state dimension, bandwidth
-/// and values (normaliser, then parameters; the checksum excluded).
-struct Checked<'b> {
+/// A blob that passed every check of loading at a shape with `S` state components: its state
+/// dimension, bandwidth, normaliser (padded to `S`) and parameters (the checksum excluded).
+struct Checked<'b, const S: usize> {
     state_dim: usize,
     bandwidth: Bandwidth,
-    values: &'b [u8],
+    normaliser: Normaliser<S>,
+    params: &'b [u8],
 }
 
 /// The little-endian `f32`s of `bytes`.
@@ -402,7 +397,6 @@ pub fn crc32(bytes: &[u8]) -> u32 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::vae::Normaliser;
 
     type M = Model<2, 1, 4, 3>;
 
