@@ -353,7 +353,8 @@ typedef struct {
    */
   uint64_t projected;
   /**
-   * Refused states finally replaced by nearest buffered states.
+   * Refused decoded states finally replaced by nearest buffered states (0 with
+   * `GENE_OUTPUT_NEAREST_BUFFERED`, whose starts are all buffered states).
    */
   uint64_t replaced_by_nearest;
   /**
@@ -433,7 +434,8 @@ typedef struct {
    */
   size_t hidden[2];
   /**
-   * The KDE bandwidth the model was exported with.
+   * The KDE bandwidth the model was exported with, in [1e-6, 1e3] (a blob holding another
+   * is `GENE_RESULT_MODEL_MALFORMED`).
    */
   float bandwidth;
 } gene_model_info;
@@ -512,10 +514,13 @@ gene_result gene_generator_new(const gene_config *cfg, gene_generator **out);
 void gene_generator_free(gene_generator *g);
 
 /**
- * Register `valid`, called on each decoded start state (`len` = `state_dim` floats) during a
- * refit; it returns `false` for a state the simulator cannot start from (inside an obstacle,
- * outside the arena). Refused states are counted (`gene_refit_report.refused`, the refusal rate)
- * and replaced. `user` is passed back to every call. Replaces any earlier callback; `valid`
+ * Register `valid`, called on each start state (`len` = `state_dim` floats) during a refit; it
+ * returns `false` for a state the simulator cannot start from (inside an obstacle, outside the
+ * arena). Refused states are replaced. Refused decoded states are counted
+ * (`gene_refit_report.refused`, the refusal rate); the buffered states of
+ * `GENE_OUTPUT_NEAREST_BUFFERED` (and of the fallback after the replacement rounds) are the
+ * simulator's own, so a refused one is redrawn without being counted. `user` is passed back to
+ * every call. Replaces any earlier callback; `valid`
  * NULL is `GENE_RESULT_NULL_ARGUMENT`.
  *
  * The callback runs on the thread that calls `gene_generator_end_episode`, only inside that

@@ -307,7 +307,7 @@ pub struct Workspace<'a, const K: usize> {
     pub successful_grid: &'a mut [f64],
     /// Candidates: at least `|Z|` long.
     pub candidates: &'a mut [[f32; K]],
-    /// Scores of the candidates: at least `|Z|` long.
+    /// Scores of the candidates (times [`score_scale`]): at least `|Z|` long.
     pub scores: &'a mut [f32],
 }
 
@@ -443,6 +443,27 @@ impl<'a, const K: usize> Densities<'a, K> {
         let (lo, hi) = self.encoding_bounds();
         CandidateBox::around(&lo, &hi, h)
     }
+}
+
+/// The power of two `2^−e` (`e ≥ 0`) by which [`generate`] multiplies each candidate's score
+/// before storing it as an `f32` in [`Workspace::scores`]. A density, and so a score, is at
+/// most `1/(h^k (2π)^{k/2})`, which is beyond `f32` for the smallest bandwidths at large `k`
+/// (6e44 at `h = 1e-6`, `k = 8`); the scale keeps that bound below `2^100`. It is 1 (the
+/// stored scores are the densities' own) unless `h^k (2π)^{k/2} < 2^−100`: `h < 6.6e-5` at
+/// `k = 8`, `h < 1.7e-5` at `k = 7`, `h < 3.8e-6` at `k = 6`, never for `k ≤ 5`. Scaling by a
+/// power of two changes no comparison rejection sampling makes, so the accepted candidates
+/// are those of the unscaled scores wherever those are finite.
+pub fn score_scale(h: Bandwidth, k: usize) -> f64 {
+    const LIMIT: f64 = (1u128 << 100) as f64;
+    let mut bound = 1.0f64;
+    for _ in 0..k {
+        bound /= h.get() as f64 * libm::sqrt(2.0 * core::f64::consts::PI);
+    }
+    let mut scale = 1.0;
+    while bound * scale > LIMIT {
+        scale *= 0.5;
+    }
+    scale
 }
 
 /// DESIGN steps 4–8: encode `failed` (`B0`) and `successful` (`B1`) with `vae`, fit `f0` and
@@ -581,6 +602,7 @@ pub fn generate_observed<
     let candidates = &mut candidates[..nz];
     draw_candidates(&CandidateBox::around(&lo, &hi, h), candidates, rng);
     let scores = &mut scores[..nz];
+    let scale = score_scale(h, K);
     let mut max_score = 0.0f64;
     let mut batch = [0.0f64; 16];
     for (zs, ss) in candidates.chunks(16).zip(scores.chunks_mut(16)) {
@@ -588,7 +610,7 @@ pub fn generate_observed<
         densities.scores(config.mode, zs, f)?;
         for (s, &f) in ss.iter_mut().zip(f.iter()) {
             max_score = max_score.max(f);
-            *s = f as f32;
+            *s = (f * scale) as f32;
         }
     }
     on_stage(Stage::Scored);
@@ -853,6 +875,63 @@ mod tests {
         let mut none: [Encoded<1>; 0] = [];
         let only0 = Densities::fit(&mut e0, &mut [], &mut none, &mut [], h).unwrap();
         assert!(only0.successful.is_none() && only0.successful_density(&z) == 0.0);
+    }
+
+    /// The smallest bandwidth at `k = 8`: the densities reach `1/(h^8 (2π)^4) ≈ 6e44`, beyond
+    /// `f32`, so unscaled scores would be infinite and the generation an error. Scaled by
+    /// [`score_scale`], it generates; and a power-of-two scale accepts the same candidates.
+    #[test]
+    fn the_smallest_bandwidth_in_eight_dimensions_generates() {
+        let h = Bandwidth::new(*Bandwidth::RANGE.start()).unwrap();
+        assert_eq!(score_scale(Bandwidth::DEFAULT, 8), 1.0);
+        for k in 1..=5 {
+            assert_eq!(score_scale(h, k), 1.0, "k = {k}");
+        }
+        let scale = score_scale(h, 8);
+        assert!(scale < 1.0 && scale.log2().fract() == 0.0, "{scale}");
+        // A zero VAE encodes every state to 0: the KDE is one spike of 50 encodings.
+        let vae = Vae::<8, 8, 4, 4>::zeros();
+        let failed = [[0.25f32; 8]; 50];
+        let unset = Encoded {
+            z: [0.0; 8],
+            source: 0,
+        };
+        let (mut enc0, mut enc1) = ([unset; 50], [unset; 0]);
+        let (mut candidates, mut scores) = ([[0.0f32; 8]; 100], [0.0f32; 100]);
+        let cfg = GeneratorConfig {
+            bandwidth: h,
+            candidates: 100,
+            ..Default::default()
+        };
+        let ws = Workspace {
+            failed_encodings: &mut enc0,
+            successful_encodings: &mut enc1,
+            failed_grid: &mut [],
+            successful_grid: &mut [],
+            candidates: &mut candidates,
+            scores: &mut scores,
+        };
+        let mut out = [[0.0f32; 8]; 10];
+        let mut rng = Pcg64::seed_from_u64(8);
+        let r = generate(&vae, &failed, &[], ws, &cfg, 10, &mut out, &mut rng).unwrap();
+        assert!(r.max_score > f32::MAX as f64, "{}", r.max_score);
+        assert!(scores.iter().all(|s| s.is_finite()) && scores.iter().any(|&s| s > 0.0));
+        assert!(out.iter().flatten().all(|v| v.is_finite()));
+        // Rejection sampling accepts the same candidates from scores scaled by `2^-49`.
+        let f: [f32; 6] = [0.0, 1.0, 3.5, 7.0, 0.25, 6.0];
+        let g = f.map(|v| v * scale as f32);
+        let accepted = |f: &[f32]| {
+            let mut picks = [0usize; 64];
+            let mut n = 0;
+            let mut rng = Pcg64::seed_from_u64(3);
+            crate::sampling::rejection_sample(f, 0.1, 64, usize::MAX, &mut rng, |i| {
+                picks[n] = i;
+                n += 1;
+            })
+            .unwrap();
+            picks
+        };
+        assert_eq!(accepted(&f), accepted(&g));
     }
 
     #[test]

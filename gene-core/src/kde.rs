@@ -122,7 +122,8 @@
 use crate::cpu::{Isa, isa};
 use crate::error::{Error, Result};
 
-/// Bandwidth `h > 0` of the Gaussian kernel, in encoding units (paper: 0.05).
+/// Bandwidth `h` of the Gaussian kernel, in encoding units (paper: 0.05), always within
+/// [`Bandwidth::RANGE`].
 #[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
 pub struct Bandwidth(f32);
 
@@ -130,12 +131,19 @@ impl Bandwidth {
     /// The paper's bandwidth, 0.05.
     pub const DEFAULT: Bandwidth = Bandwidth(0.05);
 
-    /// A bandwidth; [`Error::InvalidParameter`] unless finite and `> 0`.
+    /// The bandwidths [`Bandwidth::new`] accepts, `[1e-6, 1e3]` encoding units: the encodings
+    /// of a trained VAE span a few units, so below `1e-6` the KDE is a sum of isolated spikes
+    /// and above `1e3` it is flat. A model blob's bandwidth outside it is
+    /// [`Error::MalformedModel`].
+    pub const RANGE: core::ops::RangeInclusive<f32> = 1e-6..=1e3;
+
+    /// A bandwidth; [`Error::InvalidParameter`] unless within [`Bandwidth::RANGE`] (so NaN,
+    /// ±inf and `h ≤ 0` are refused).
     pub fn new(h: f32) -> Result<Self> {
-        if h.is_finite() && h > 0.0 {
+        if Self::RANGE.contains(&h) {
             Ok(Bandwidth(h))
         } else {
-            Err(Error::InvalidParameter("bandwidth must be finite and > 0"))
+            Err(Error::InvalidParameter("bandwidth must be in [1e-6, 1e3]"))
         }
     }
 
@@ -2501,7 +2509,21 @@ mod tests {
             Kde::fit(&mut nan, &mut [], Bandwidth::DEFAULT).err(),
             Some(Error::NonFiniteState { index: 1 })
         );
-        assert!(Bandwidth::new(0.0).is_err() && Bandwidth::new(f32::NAN).is_err());
+        for h in [
+            0.0,
+            -0.05,
+            f32::NAN,
+            f32::INFINITY,
+            1e-45,
+            9.9e-7,
+            1.001e3,
+            3e38,
+        ] {
+            assert!(Bandwidth::new(h).is_err(), "{h}");
+        }
+        for h in [*Bandwidth::RANGE.start(), 0.05, *Bandwidth::RANGE.end()] {
+            assert_eq!(Bandwidth::new(h).map(Bandwidth::get), Ok(h));
+        }
         let mut one = [Encoded {
             z: [0.0f32, 0.0],
             source: 0,

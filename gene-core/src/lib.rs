@@ -84,7 +84,7 @@ pub use error::{Error, Result};
 pub use generator::{
     DEFAULT_CANDIDATES_PER_STATE, Densities, GenerationReport, GeneratorConfig, Mode, Output,
     Stage, StartStateGenerator, Workspace, WorkspaceLens, candidate_count, generate,
-    generate_observed,
+    generate_observed, score_scale,
 };
 pub use kde::{Bandwidth, Encoded, Kde};
 pub use model::Model;

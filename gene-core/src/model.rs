@@ -13,8 +13,9 @@
 //! Loading checks, in this order, and fails with: not starting with the magic →
 //! [`Error::BadMagic`]; another version → [`Error::UnsupportedVersion`]; shorter than the
 //! header says → [`Error::TruncatedModel`]; checksum → [`Error::ChecksumMismatch`]; other
-//! shapes than the type → [`Error::ModelShapeMismatch`]; invalid values or trailing bytes →
-//! [`Error::MalformedModel`]. No input panics.
+//! shapes than the type → [`Error::ModelShapeMismatch`]; invalid values (a bandwidth outside
+//! [`Bandwidth::RANGE`], a non-finite parameter or normaliser value, a normaliser scale `≤ 0`)
+//! or trailing bytes → [`Error::MalformedModel`]. No input panics.
 
 use core::mem::MaybeUninit;
 
@@ -564,6 +565,20 @@ mod tests {
         c
     }
 
+    /// `b` with the header's bandwidth (stored as `f32` after the header's integers) set to
+    /// `v` and the checksum recomputed.
+    fn with_bandwidth(b: &[u8], v: f32) -> Vec<u8> {
+        let mut c = b.to_vec();
+        let n = c.len();
+        let head = n - M::payload_len(2);
+        let old = Bandwidth::DEFAULT.get().to_le_bytes();
+        let at = (0..head - 3).rev().find(|&i| c[i..i + 4] == old).unwrap();
+        c[at..at + 4].copy_from_slice(&v.to_le_bytes());
+        let crc = crc32(&c[..n - 4]);
+        c[n - 4..].copy_from_slice(&crc.to_le_bytes());
+        c
+    }
+
     /// A model `const`-constructed in a `static`, as firmware keeps one.
     static ZERO: M = M::zeros();
 
@@ -653,6 +668,10 @@ mod tests {
             bad.push(with_value(&b, 2, v));
             bad.push(with_value(&b, 3, v));
         }
+        // A bandwidth outside `Bandwidth::RANGE` (with a valid checksum).
+        for v in [0.0, -0.05, f32::NAN, 1e-45, 9e-7, 1.5e3, 3e38] {
+            bad.push(with_bandwidth(&b, v));
+        }
         let mut other = vec![0u8; Model::<2, 2, 4, 3>::zeros().blob_len()];
         Model::<2, 2, 4, 3>::zeros().to_blob(&mut other).unwrap();
         bad.push(other);
@@ -666,6 +685,22 @@ mod tests {
             let mut wide = Model::<6, 1, 4, 3>::zeros();
             assert!(wide.load_blob_embedded(c).is_err());
             assert_eq!(wide, Model::<6, 1, 4, 3>::zeros());
+        }
+        // Both ends of the bandwidth range load.
+        for v in [*Bandwidth::RANGE.start(), *Bandwidth::RANGE.end()] {
+            assert_eq!(
+                M::from_blob(&with_bandwidth(&b, v))
+                    .unwrap()
+                    .bandwidth
+                    .get(),
+                v
+            );
+        }
+        for v in [0.0, 3e38] {
+            assert_eq!(
+                M::from_blob(&with_bandwidth(&b, v)),
+                Err(Error::MalformedModel)
+            );
         }
         // A finite, positive value where a scale goes still loads (the check is by position).
         let mut m = before.clone();

@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use gene_core::kde::Bandwidth;
 use gene_core::{Mode, Output};
 use gene_host::starts::{Gene, GeneConfig, MAX_STATE_DIM, Start, StartError, StartStrategy};
-use gene_host::vae::VaeConfig;
+use gene_host::vae::{self, VaeConfig};
 use rand_core::SeedableRng;
 use rand_pcg::Pcg64;
 
@@ -88,17 +88,19 @@ impl gene_config {
         };
         let output = output_mode(self.output)?;
         let invalid = |what: &str| fail(gene_result::InvalidArgument, what);
-        if !(self.vae_learning_rate.is_finite() && self.vae_learning_rate > 0.0) {
-            return Err(invalid("vae_learning_rate must be finite and > 0"));
+        // The VAE's ranges are gene-host's (`VaeConfig::validate`), checked here under the C
+        // names so that the message names the field the caller set.
+        if !(self.vae_learning_rate > 0.0 && self.vae_learning_rate <= vae::MAX_LEARNING_RATE) {
+            return Err(invalid("vae_learning_rate must be in (0, 1]"));
         }
-        if self.vae_epochs == 0 {
-            return Err(invalid("vae_epochs must be >= 1"));
+        if !(1..=vae::MAX_EPOCHS).contains(&self.vae_epochs) {
+            return Err(invalid("vae_epochs must be in 1..=1000"));
         }
-        if self.vae_batch_size == 0 {
-            return Err(invalid("vae_batch_size must be >= 1"));
+        if !(1..=vae::MAX_BATCH_SIZE).contains(&self.vae_batch_size) {
+            return Err(invalid("vae_batch_size must be in 1..=65536"));
         }
-        if !(self.vae_kl_weight.is_finite() && self.vae_kl_weight >= 0.0) {
-            return Err(invalid("vae_kl_weight must be finite and >= 0"));
+        if !(0.0..=vae::MAX_KL_WEIGHT).contains(&self.vae_kl_weight) {
+            return Err(invalid("vae_kl_weight must be in [0, 1e3]"));
         }
         if !self.p.is_finite() {
             return Err(invalid("p must be in [0, 1]"));
@@ -405,10 +407,13 @@ pub unsafe extern "C" fn gene_generator_free(g: *mut gene_generator) {
     });
 }
 
-/// Register `valid`, called on each decoded start state (`len` = `state_dim` floats) during a
-/// refit; it returns `false` for a state the simulator cannot start from (inside an obstacle,
-/// outside the arena). Refused states are counted (`gene_refit_report.refused`, the refusal rate)
-/// and replaced. `user` is passed back to every call. Replaces any earlier callback; `valid`
+/// Register `valid`, called on each start state (`len` = `state_dim` floats) during a refit; it
+/// returns `false` for a state the simulator cannot start from (inside an obstacle, outside the
+/// arena). Refused states are replaced. Refused decoded states are counted
+/// (`gene_refit_report.refused`, the refusal rate); the buffered states of
+/// `GENE_OUTPUT_NEAREST_BUFFERED` (and of the fallback after the replacement rounds) are the
+/// simulator's own, so a refused one is redrawn without being counted. `user` is passed back to
+/// every call. Replaces any earlier callback; `valid`
 /// NULL is `GENE_RESULT_NULL_ARGUMENT`.
 ///
 /// The callback runs on the thread that calls `gene_generator_end_episode`, only inside that
@@ -489,14 +494,23 @@ pub unsafe extern "C" fn gene_generator_observe(
     ffi_boundary!({
         check_null!(g, state);
         let mut entered = enter_or_return!(g);
-        let gen_ = entered.get_mut();
+        let gene = match entered.get_mut().gene_mut() {
+            Ok(g) => g,
+            Err(code) => return code,
+        };
+        // Another length is a dimension mismatch, however large (as in `next_start`).
+        if len != gene.state_dim() {
+            return fail(
+                gene_result::DimensionMismatch,
+                format_args!(
+                    "state has {len} floats, expected state_dim = {}",
+                    gene.state_dim()
+                ),
+            );
+        }
         // SAFETY: `state` points to `len` floats (caller's contract).
         let state = match unsafe { slice_in(state, len, "state") } {
             Ok(s) => s,
-            Err(code) => return code,
-        };
-        let gene = match gen_.gene_mut() {
-            Ok(g) => g,
             Err(code) => return code,
         };
         match gene.observe(state) {
@@ -602,6 +616,13 @@ pub unsafe extern "C" fn gene_generator_save_model(
 ) -> gene_result {
     ffi_boundary!({
         check_null!(g, written);
+        // The arguments first: a NULL `buf` with a length is refused whatever the handle holds.
+        // SAFETY: `buf` points to `len` writable bytes (caller's contract); nothing is written
+        // unless the whole blob fits.
+        let buf = match unsafe { slice_out(buf, len, "buf") } {
+            Ok(b) => b,
+            Err(code) => return code,
+        };
         let entered = enter_or_return!(g);
         let gene = match entered.get().gene() {
             Ok(g) => g,
@@ -618,11 +639,6 @@ pub unsafe extern "C" fn gene_generator_save_model(
                 format_args!("the model needs {} bytes, buf has {len}", blob.len()),
             );
         }
-        // SAFETY: `buf` points to `len >= blob.len()` writable bytes (caller's contract).
-        let buf = match unsafe { slice_out(buf, len, "buf") } {
-            Ok(b) => b,
-            Err(code) => return code,
-        };
         buf[..blob.len()].copy_from_slice(blob);
         // SAFETY: as above.
         unsafe { written.write(blob.len()) };
@@ -715,7 +731,8 @@ pub struct gene_refit_report {
     pub checked: u64,
     /// Decoded states the projection callback changed (0 without one).
     pub projected: u64,
-    /// Refused states finally replaced by nearest buffered states.
+    /// Refused decoded states finally replaced by nearest buffered states (0 with
+    /// `GENE_OUTPUT_NEAREST_BUFFERED`, whose starts are all buffered states).
     pub replaced_by_nearest: u64,
     /// Start states generated (`T`, fewer only if even buffered states were refused).
     pub starts: u64,

@@ -329,7 +329,8 @@ pub unsafe extern "C" fn gene_last_error_message(
 ) -> gene_result {
     // Failures of this function must not overwrite the message it reports.
     match std::panic::catch_unwind(|| {
-        if written.is_null() {
+        // The arguments first, so that the code does not depend on the message's length.
+        if written.is_null() || (buf.is_null() && len > 0) {
             return gene_result::NullArgument;
         }
         with_last_error(|m| {
@@ -339,10 +340,7 @@ pub unsafe extern "C" fn gene_last_error_message(
                 unsafe { *written = needed };
                 return gene_result::BufferTooSmall;
             }
-            if buf.is_null() {
-                return gene_result::NullArgument;
-            }
-            // SAFETY: `buf` holds `len >= needed` writable bytes; the message is valid UTF-8 and
+            // SAFETY: `buf` is non-NULL (`len >= needed > 0`) and holds `len >= needed` writable bytes; the message is valid UTF-8 and
             // does not overlap the caller's buffer.
             unsafe {
                 std::ptr::copy_nonoverlapping(m.as_ptr(), buf.cast::<u8>(), m.len());

@@ -106,7 +106,8 @@ pub struct gene_model_info {
     pub latent_dim: usize,
     /// Hidden sizes of encoder and decoder.
     pub hidden: [usize; 2],
-    /// The KDE bandwidth the model was exported with.
+    /// The KDE bandwidth the model was exported with, in [1e-6, 1e3] (a blob holding another
+    /// is `GENE_RESULT_MODEL_MALFORMED`).
     pub bandwidth: f32,
 }
 
@@ -204,7 +205,7 @@ fn check_config(cfg: &gene_sampler_config) -> Result<(), gene_result> {
     if !(1..=MAX_COUNT).contains(&cfg.count) {
         return invalid("count must be in 1..=1000000");
     }
-    if !(cfg.bandwidth == 0.0 || (1e-6..=1e3).contains(&cfg.bandwidth)) {
+    if !(cfg.bandwidth == 0.0 || Bandwidth::RANGE.contains(&cfg.bandwidth)) {
         return invalid("bandwidth must be 0 (the model's) or in [1e-6, 1e3]");
     }
     if !(0.0..=1e9).contains(&cfg.epsilon) {

@@ -359,11 +359,13 @@ fn kde_error(seed: u64) {
     )
     .unwrap();
     let h = cfg.bandwidth;
+    // The stored scores are the densities times `score_scale` (1 at these settings).
+    let scale = gene_core::score_scale(h, 5);
     let (mut max_f, mut max_err) = (0.0f64, 0.0f64);
     for (z, &score) in candidates.iter().zip(&scores).step_by(10) {
         let (f0, f1) = (naive_density(&enc0, z, h), naive_density(&enc1, z, h));
         max_f = max_f.max(f0).max(f1);
-        max_err = max_err.max((score as f64 - (f0 - f1).abs()).abs());
+        max_err = max_err.max((score as f64 / scale - (f0 - f1).abs()).abs());
     }
     println!(
         "{{\"case\":\"refit_37d_k5_reference_kde_error\",\"seed\":{seed},\"failed\":{},\"successful\":{},\"checked_candidates\":{},\"score_err_over_max\":{:.2e},\"kde_methods\":\"{:?}\"}}",

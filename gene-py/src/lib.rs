@@ -603,9 +603,10 @@ impl Generator {
         })
     }
 
-    /// Check every decoded start state with `valid(state: np.ndarray) -> bool` (the
-    /// environment's validity check: False inside a wall, outside the arena). Refused states
-    /// are counted (`stats.refusal_rate`) and replaced. It runs inside `end_episode`; calls it
+    /// Check every start state with `valid(state: np.ndarray) -> bool` (the environment's
+    /// validity check: False inside a wall, outside the arena). Refused states are replaced;
+    /// refused decoded states are counted (`stats.refusal_rate`), refused buffered ones (the
+    /// nearest-buffered output and fallback: the environment's own states) are not. It runs inside `end_episode`; calls it
     /// makes on this generator raise ReentrantCallError; if it raises, `end_episode` raises
     /// ValidityCallbackError from it. Replaces any earlier callable. TypeError if not callable.
     fn set_validity(&self, valid: Bound<'_, PyAny>) -> PyResult<()> {
@@ -838,7 +839,8 @@ struct RefitReport {
     checked: u64,
     /// Decoded states the projection callable changed.
     projected: u64,
-    /// Refused states finally replaced by nearest buffered states.
+    /// Refused decoded states finally replaced by nearest buffered states (0 with the
+    /// nearest-buffered output, whose starts are all buffered states).
     replaced_by_nearest: u64,
     /// Start states generated (`period`, fewer only if even buffered states were refused).
     starts: u64,

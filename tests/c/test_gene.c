@@ -129,6 +129,11 @@ bool test_last_error_message_is_copied_and_sized(void) {
     CHECK_RESULT(gene_last_error_message(buf, sizeof buf, &w), GENE_RESULT_OK);
     CHECK(strcmp(buf, "argument `out` is NULL") == 0 && w == need - 1);
     CHECK_RESULT(gene_last_error_message(buf, sizeof buf, NULL), GENE_RESULT_NULL_ARGUMENT);
+    /* A NULL buffer with a length is refused whether or not the message would fit in it. */
+    w = 12345;
+    CHECK_RESULT(gene_last_error_message(NULL, 5, &w), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_last_error_message(NULL, 1000, &w), GENE_RESULT_NULL_ARGUMENT);
+    CHECK(w == 12345);
     /* The failed call above did not replace the message. */
     CHECK_RESULT(gene_last_error_message(buf, sizeof buf, &w), GENE_RESULT_OK);
     CHECK(strcmp(buf, "argument `out` is NULL") == 0);
@@ -214,6 +219,32 @@ bool test_generator_new_refuses_every_bad_setting(void) {
     CHECK_RESULT(gene_generator_new(&c, &g), GENE_RESULT_INVALID_ARGUMENT);
     CHECK(g == (gene_generator *)(uintptr_t)0x1);
 #undef BAD
+    /* The VAE settings' messages name the C fields. */
+    {
+        char msg[160];
+        size_t n = 0;
+        c = base;
+        c.vae_learning_rate = 1.5;
+        CHECK_RESULT(gene_generator_new(&c, &g), GENE_RESULT_INVALID_ARGUMENT);
+        CHECK_RESULT(gene_last_error_message(msg, sizeof msg, &n), GENE_RESULT_OK);
+        CHECK(strstr(msg, "vae_learning_rate") != NULL);
+        c = base;
+        c.vae_epochs = 1001;
+        CHECK_RESULT(gene_generator_new(&c, &g), GENE_RESULT_INVALID_ARGUMENT);
+        CHECK_RESULT(gene_last_error_message(msg, sizeof msg, &n), GENE_RESULT_OK);
+        CHECK(strstr(msg, "vae_epochs") != NULL);
+        c = base;
+        c.vae_batch_size = 65537;
+        CHECK_RESULT(gene_generator_new(&c, &g), GENE_RESULT_INVALID_ARGUMENT);
+        CHECK_RESULT(gene_last_error_message(msg, sizeof msg, &n), GENE_RESULT_OK);
+        CHECK(strstr(msg, "vae_batch_size") != NULL);
+        c = base;
+        c.vae_kl_weight = 1e4f;
+        CHECK_RESULT(gene_generator_new(&c, &g), GENE_RESULT_INVALID_ARGUMENT);
+        CHECK_RESULT(gene_last_error_message(msg, sizeof msg, &n), GENE_RESULT_OK);
+        CHECK(strstr(msg, "vae_kl_weight") != NULL);
+        CHECK(g == (gene_generator *)(uintptr_t)0x1);
+    }
     /* Every bound itself is accepted. */
     c = base;
     c.period = 100000;
@@ -271,6 +302,8 @@ bool test_every_generator_function_refuses_null(void) {
     CHECK_RESULT(gene_generator_next_start(g, s, 2, NULL), GENE_RESULT_NULL_ARGUMENT);
     CHECK_RESULT(gene_generator_save_model(NULL, buf, 8, &written), GENE_RESULT_NULL_ARGUMENT);
     CHECK_RESULT(gene_generator_save_model(g, buf, 8, NULL), GENE_RESULT_NULL_ARGUMENT);
+    /* Before any refit too: the arguments are checked before the handle's state. */
+    CHECK_RESULT(gene_generator_save_model(g, NULL, 8, &written), GENE_RESULT_NULL_ARGUMENT);
     CHECK_RESULT(gene_generator_set_validity(NULL, refuse_all, NULL), GENE_RESULT_NULL_ARGUMENT);
     CHECK_RESULT(gene_generator_set_validity(g, NULL, NULL), GENE_RESULT_NULL_ARGUMENT);
     CHECK_RESULT(gene_generator_stats(NULL, &stats), GENE_RESULT_NULL_ARGUMENT);
@@ -297,6 +330,9 @@ bool test_bad_states_are_refused_and_change_nothing(void) {
     CHECK_RESULT(gene_generator_observe(g, ok, 3), GENE_RESULT_DIMENSION_MISMATCH);
     CHECK_RESULT(gene_generator_observe(g, ok, 1), GENE_RESULT_DIMENSION_MISMATCH);
     CHECK_RESULT(gene_generator_observe(g, ok, 0), GENE_RESULT_DIMENSION_MISMATCH);
+    /* However large the length (nothing is read). */
+    CHECK_RESULT(gene_generator_observe(g, ok, SIZE_MAX), GENE_RESULT_DIMENSION_MISMATCH);
+    CHECK_RESULT(gene_generator_observe(g, ok, SIZE_MAX / 4 + 1), GENE_RESULT_DIMENSION_MISMATCH);
     CHECK_RESULT(gene_generator_observe(g, nan_state, 2), GENE_RESULT_NON_FINITE_STATE);
     CHECK_RESULT(gene_generator_observe(g, inf_state, 2), GENE_RESULT_NON_FINITE_STATE);
     char msg[128];
@@ -800,6 +836,16 @@ static bool is_model_error(gene_result r) {
 
 /* Byte stride of the truncation and corruption loops: 1 (every byte) unless
  * GENE_C_TESTS_BLOB_STRIDE says otherwise (the valgrind run, ~50x slower, checks every 7th). */
+/* CRC-32 (IEEE, reflected, as the model format's checksum). */
+static uint32_t crc32_ieee(const uint8_t *p, size_t n) {
+    uint32_t c = 0xFFFFFFFFu;
+    for (size_t i = 0; i < n; i++) {
+        c ^= p[i];
+        for (int k = 0; k < 8; k++) c = (c >> 1) ^ (0xEDB88320u & (0u - (c & 1u)));
+    }
+    return ~c;
+}
+
 static size_t blob_stride(void) {
     const char *s = getenv("GENE_C_TESTS_BLOB_STRIDE");
     long v = s ? strtol(s, NULL, 10) : 1;
@@ -902,6 +948,39 @@ bool test_every_truncated_and_corrupted_blob_is_refused(void) {
                 return false;
             }
         }
+    }
+    /* A bandwidth outside [1e-6, 1e3] under a valid checksum is a malformed model; both ends
+     * of the range load. The bandwidth is the header's f32 (0.05 in this blob). */
+    {
+        const float dflt = 0.05f;
+        size_t at = 0;
+        while (at + 4 <= 32 && memcmp(blob + at, &dflt, 4) != 0) at++;
+        CHECK(at + 4 <= 32);
+        const float bad_h[] = {0.0f, -0.05f, NAN, 1e-45f, 9e-7f, 1.5e3f, 3e38f};
+        const float good_h[] = {1e-6f, 1e3f};
+        uint8_t *copy = malloc(blob_len);
+        for (size_t j = 0; j < sizeof bad_h / sizeof bad_h[0] + 2; j++) {
+            bool good = j >= sizeof bad_h / sizeof bad_h[0];
+            float h = good ? good_h[j - sizeof bad_h / sizeof bad_h[0]] : bad_h[j];
+            memcpy(copy, blob, blob_len);
+            memcpy(copy + at, &h, 4);
+            uint32_t crc = crc32_ieee(copy, blob_len - 4);
+            for (int b = 0; b < 4; b++) copy[blob_len - 4 + b] = (uint8_t)(crc >> (8 * b));
+            gene_result r = gene_model_info_get(copy, blob_len, &info);
+            if (good) {
+                CHECK_RESULT(r, GENE_RESULT_OK);
+                CHECK(info.bandwidth == h);
+                continue;
+            }
+            if (r != GENE_RESULT_MODEL_MALFORMED) {
+                fprintf(stderr, "  bandwidth %g gave %s\n", (double)h, gene_result_str(r));
+                return false;
+            }
+            CHECK_RESULT(gene_sampler_generate(copy, blob_len, failed, NF * 2, successful, NS * 2, 2,
+                                               &cfg, ws, ws_len, out, 20, NULL),
+                         GENE_RESULT_MODEL_MALFORMED);
+        }
+        free(copy);
     }
     /* Garbage and a trailing byte. */
     uint8_t junk[64];

@@ -80,9 +80,10 @@ pub const MAX_TRIES_PER_STATE: usize = 100_000;
 pub const MAX_TRIES_PER_ROUND: usize = 100_000_000;
 /// Largest `replacement_rounds` [`Gene::new`] accepts.
 pub const MAX_REPLACEMENT_ROUNDS: usize = 100;
-/// Bandwidths `h` [`Gene::new`] accepts, in encoding units (encodings of a trained VAE span a
-/// few units; below `1e-6` the KDE is a sum of spikes, above `1e3` it is flat).
-pub const BANDWIDTH_RANGE: core::ops::RangeInclusive<f32> = 1e-6..=1e3;
+/// Bandwidths `h` a [`Bandwidth`] holds, in encoding units: gene-core's [`Bandwidth::RANGE`]
+/// (encodings of a trained VAE span a few units; below `1e-6` the KDE is a sum of spikes,
+/// above `1e3` it is flat). [`Bandwidth::new`] refuses any other value.
+pub const BANDWIDTH_RANGE: core::ops::RangeInclusive<f32> = Bandwidth::RANGE;
 /// Largest envelope slack `ε` [`Gene::new`] accepts (at `1e9` acceptance is blind to density).
 pub const MAX_EPSILON: f32 = 1e9;
 
@@ -139,8 +140,9 @@ impl Default for GeneConfig {
 }
 
 impl GeneConfig {
-    /// Check every setting against its documented range (the `MAX_*` constants,
-    /// [`BANDWIDTH_RANGE`] and [`VaeConfig::validate`]), so that no caller's number sizes an
+    /// Check every setting against its documented range (the `MAX_*` constants and
+    /// [`VaeConfig::validate`]; a [`Bandwidth`] is within [`BANDWIDTH_RANGE`] by
+    /// construction), so that no caller's number sizes an
     /// allocation or a loop unchecked; [`StartError::InvalidConfig`] names the first one out of
     /// range. [`Gene::new`] calls it.
     pub fn validate(&self) -> Result<(), StartError> {
@@ -150,9 +152,6 @@ impl GeneConfig {
         }
         if !(0.0..=1.0).contains(&self.p) {
             return invalid("p must be in [0, 1]");
-        }
-        if !BANDWIDTH_RANGE.contains(&self.bandwidth.get()) {
-            return invalid("bandwidth must be in [1e-6, 1e3]");
         }
         if !(0.0..=MAX_EPSILON).contains(&self.epsilon) {
             return invalid("epsilon must be in [0, 1e9]");
@@ -298,7 +297,8 @@ pub struct RefitReport {
     /// before it existed.
     #[serde(default)]
     pub projected: usize,
-    /// Refused states finally replaced by nearest buffered states.
+    /// Refused decoded states finally replaced by nearest buffered states (0 with the
+    /// nearest-buffered output, whose starts are all buffered states).
     pub replaced_by_nearest: usize,
     /// The start states generated (`T`, fewer only if even buffered states were refused).
     #[serde(skip)]
@@ -399,8 +399,10 @@ impl Gene {
         })
     }
 
-    /// Check every decoded state with `valid` (the environment's validity check); refused
-    /// states are counted and replaced.
+    /// Check every start state with `valid` (the environment's validity check); refused
+    /// states are replaced, and refused decoded states counted ([`RefitReport::refused`]). A
+    /// buffered state (the nearest-buffered output and fallback) the check refuses is
+    /// redrawn without being counted: it is the environment's own, not the decoder's.
     pub fn with_validity(mut self, valid: impl FnMut(&[f32]) -> bool + Send + 'static) -> Self {
         self.validity = Some(Box::new(valid));
         self
@@ -647,7 +649,10 @@ impl Gene {
                 }
                 if ok {
                     valid.push(s);
-                    replaced_by_nearest += usize::from(fallback);
+                    // With the nearest-buffered output every round already takes buffered
+                    // states: the fallback replaces nothing decoded.
+                    replaced_by_nearest +=
+                        usize::from(fallback && self.config.output == Output::Decoded);
                 }
             }
         }
@@ -972,6 +977,40 @@ mod tests {
         assert!(gene.refusal_rate() > 0.0);
     }
 
+    /// With the nearest-buffered output the starts are buffered states: the check still
+    /// applies, but a refusal is the environment's own state, so nothing is counted, not even
+    /// as replaced by the nearest (the fallback round replaces nothing decoded).
+    #[test]
+    fn nearest_buffered_refusals_are_redrawn_uncounted() {
+        let mut gene = Gene::new(
+            2,
+            GeneConfig {
+                output: Output::NearestBuffered,
+                replacement_rounds: 2,
+                ..config(7)
+            },
+        )
+        .unwrap()
+        .with_validity(|s| s[0] <= 0.5);
+        run(&mut gene, 300, false, 8);
+        let r = &gene.refits()[0];
+        assert_eq!((r.refused, r.checked, r.replaced_by_nearest), (0, 0, 0));
+        assert!(!r.starts.is_empty() && r.starts.iter().all(|s| s[0] <= 0.5));
+        assert_eq!(gene.refusal_rate(), 0.0);
+        // The decoded output under the same check counts its refusals.
+        let mut decoded = Gene::new(
+            2,
+            GeneConfig {
+                replacement_rounds: 2,
+                ..config(7)
+            },
+        )
+        .unwrap()
+        .with_validity(|s| s[0] <= 0.5);
+        run(&mut decoded, 300, false, 8);
+        assert!(decoded.refits()[0].refused > 0);
+    }
+
     #[test]
     fn projected_states_are_counted_checked_and_handed_out_projected() {
         // The same data and seed as above, with a projection that clamps x into [0, 0.5]
@@ -1138,14 +1177,6 @@ mod tests {
                 ..config(0)
             },
             GeneConfig {
-                bandwidth: Bandwidth::new(1e-45).unwrap(),
-                ..config(0)
-            },
-            GeneConfig {
-                bandwidth: Bandwidth::new(1e4).unwrap(),
-                ..config(0)
-            },
-            GeneConfig {
                 epsilon: 1e10,
                 ..config(0)
             },
@@ -1162,6 +1193,8 @@ mod tests {
                 ..d
             }),
         ];
+        // A bandwidth out of range cannot even be built.
+        assert!(Bandwidth::new(1e-45).is_err() && Bandwidth::new(1e4).is_err());
         for cfg in bad {
             assert!(
                 matches!(cfg.validate(), Err(StartError::InvalidConfig(_))),

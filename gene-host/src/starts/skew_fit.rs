@@ -90,9 +90,6 @@ impl SkewFitConfig {
         if !(1..=MAX_BUFFER_CAPACITY).contains(&self.buffer_capacity) {
             return invalid("buffer_capacity must be in 1..=1000000");
         }
-        if !super::gene::BANDWIDTH_RANGE.contains(&self.bandwidth.get()) {
-            return invalid("bandwidth must be in [1e-6, 1e3]");
-        }
         if !(1..=MAX_TRIES).contains(&self.max_tries) {
             return invalid("max_tries must be in 1..=100000");
         }

@@ -238,8 +238,9 @@ class Generator:
         state, a new float32 array of ``state_dim`` values; else None (start from the
         environment's own initial state)."""
     def set_validity(self, valid: Callable[[npt.NDArray[np.float32]], bool]) -> None:
-        """Check every decoded start state with ``valid(state) -> bool``; refused states are
-        counted and replaced. It runs inside ``end_episode``; calls it makes on this generator
+        """Check every start state with ``valid(state) -> bool``; refused states are replaced,
+        refused decoded states counted (refused buffered ones, the nearest-buffered output's
+        and fallback's, are the environment's own and are not). It runs inside ``end_episode``; calls it makes on this generator
         raise ReentrantCallError; if it raises, ``end_episode`` raises ValidityCallbackError
         from it (a KeyboardInterrupt propagates as it is).
 
