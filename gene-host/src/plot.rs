@@ -244,8 +244,14 @@ pub fn write_figure(figure: &impl Figure, stem: &Path) -> Result<Vec<PathBuf>, R
         PathBuf::from(s)
     };
     let (png_path, svg_path) = (with(".png"), with(".svg"));
-    write_atomically(&png_path, &Raster::draw(figure)?.encode_png()?)?;
-    write_atomically(&svg_path, svg(figure)?.as_bytes())?;
+    let write = |path: &PathBuf, bytes: &[u8]| {
+        write_atomically(path, bytes).map_err(|source| RenderError::Write {
+            path: path.clone(),
+            source,
+        })
+    };
+    write(&png_path, &Raster::draw(figure)?.encode_png()?)?;
+    write(&svg_path, svg(figure)?.as_bytes())?;
     Ok(vec![png_path, svg_path])
 }
 

@@ -32,7 +32,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::experiment::record::{is_temporary, write_file};
+use crate::experiment::record::{RECORD_VERSION, is_temporary, write_file};
 use crate::experiment::{
     CurveRow, EnvKind, MethodKind, OutputError, RefitsRecord, RunError, RunRecord, RunSpec,
     execute, read_curve, write_results,
@@ -118,6 +118,17 @@ pub enum SpecError {
     /// A wave of no episodes.
     #[error("a wave of 0 episodes runs nothing (wave must be at least 1)")]
     NoWave,
+    /// A wave of more than [`crate::experiment::MAX_WAVE`] episodes.
+    #[error("a wave of {0} episodes is more than {max} (its episodes are held at once)", max = crate::experiment::MAX_WAVE)]
+    Wave(usize),
+    /// Seeds past `u64::MAX`.
+    #[error("--first-seed {first} with --seeds {seeds} runs past the last seed, {max}", max = u64::MAX)]
+    SeedRange {
+        /// The first seed.
+        first: u64,
+        /// The number of seeds.
+        seeds: u64,
+    },
     /// A sweep of no seeds.
     #[error("a sweep of 0 seeds runs nothing (seeds must be at least 1)")]
     NoSeeds,
@@ -150,6 +161,19 @@ pub enum SweepError {
     /// A setting no run could use.
     #[error(transparent)]
     Spec(#[from] SpecError),
+    /// A run directory holds a record of a newer version than this build writes (a newer
+    /// build's run): it is neither read nor run over.
+    #[error(
+        "{}: a record of version {found}, newer than this build's {RECORD_VERSION}; \
+         resume with the build that wrote it, or use another output directory",
+        dir.display()
+    )]
+    NewerRecord {
+        /// The run's directory.
+        dir: PathBuf,
+        /// The record's version.
+        found: u32,
+    },
     /// A run directory holds a run made with other settings than this sweep's.
     #[error(
         "{}: made with {field} = {found}, this sweep has {field} = {wanted}; \
@@ -197,6 +221,9 @@ pub fn check_run_spec(spec: &RunSpec) -> Result<(), SpecError> {
     if spec.loop_config.wave == 0 {
         return Err(SpecError::NoWave);
     }
+    if spec.loop_config.wave > crate::experiment::MAX_WAVE {
+        return Err(SpecError::Wave(spec.loop_config.wave));
+    }
     if spec.loop_config.eval_every == 0 {
         return Err(SpecError::NoEvaluation);
     }
@@ -235,6 +262,12 @@ impl SweepSpec {
         }
         if self.seeds == 0 {
             return Err(SpecError::NoSeeds);
+        }
+        if self.first_seed.checked_add(self.seeds - 1).is_none() {
+            return Err(SpecError::SeedRange {
+                first: self.first_seed,
+                seeds: self.seeds,
+            });
         }
         let takes_p = self.methods.iter().any(|m| m.uses_p());
         if takes_p && self.ps.is_empty() {
@@ -304,7 +337,8 @@ impl SweepSpec {
                     self.ps.iter().copied().map(Some).collect()
                 };
                 for p in ps {
-                    for seed in self.first_seed..self.first_seed.saturating_add(self.seeds) {
+                    let seeds = (0..self.seeds).map_while(|i| self.first_seed.checked_add(i));
+                    for seed in seeds {
                         let mut spec = RunSpec::new(env, method, seed);
                         if let Some(k) = self.k {
                             spec.k = k;
@@ -442,7 +476,14 @@ fn first_difference(
             None
         }
         _ if found == wanted => None,
-        _ => Some((at.to_string(), found.to_string(), wanted.to_string())),
+        // A setting at its default is left out of a record (`wave` 1): say so, not `null`.
+        _ => {
+            let shown = |v: &Value| match v {
+                Value::Null => "(not set: the default)".to_string(),
+                v => v.to_string(),
+            };
+            Some((at.to_string(), shown(found), shown(wanted)))
+        }
     }
 }
 
@@ -465,6 +506,15 @@ pub fn run_state(dir: &Path, spec: &RunSpec) -> Result<RunState, SweepError> {
         Ok(r) => r,
         Err(OutputError::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => {
             return Ok(RunState::Missing);
+        }
+        // A newer build's record is complete as far as anyone knows: never run over it.
+        Err(OutputError::Version {
+            found: Some(found), ..
+        }) if found > RECORD_VERSION => {
+            return Err(SweepError::NewerRecord {
+                dir: dir.to_path_buf(),
+                found,
+            });
         }
         Err(e) => return Ok(RunState::Incomplete(e)),
     };
@@ -582,22 +632,29 @@ pub fn run_all(
 /// The lock file of a run directory (see the module docs).
 pub const LOCK_FILE: &str = "lock";
 
-/// One run into `out/{dir}`, under its lock.
-fn run_one(run: &SweepRun, out: &Path) -> Result<RunStatus, String> {
-    let dir = out.join(&run.dir);
-    let at = |e: std::io::Error| format!("{}: {e}", dir.display());
-    std::fs::create_dir_all(&dir).map_err(at)?;
+/// Takes the lock of run directory `dir` (creating both): `Ok(None)` when another process
+/// holds it (a sweep or `gene run` writing that run). The lock lasts as long as the file.
+pub fn lock_run_dir(dir: &Path) -> std::io::Result<Option<std::fs::File>> {
+    std::fs::create_dir_all(dir)?;
     let lock = std::fs::File::options()
         .create(true)
         .truncate(false)
         .write(true)
-        .open(dir.join(LOCK_FILE))
-        .map_err(at)?;
+        .open(dir.join(LOCK_FILE))?;
     match lock.try_lock() {
-        Ok(()) => {}
-        Err(std::fs::TryLockError::WouldBlock) => return Ok(RunStatus::Busy),
-        Err(std::fs::TryLockError::Error(e)) => return Err(at(e)),
+        Ok(()) => Ok(Some(lock)),
+        Err(std::fs::TryLockError::WouldBlock) => Ok(None),
+        Err(std::fs::TryLockError::Error(e)) => Err(e),
     }
+}
+
+/// One run into `out/{dir}`, under its lock.
+fn run_one(run: &SweepRun, out: &Path) -> Result<RunStatus, String> {
+    let dir = out.join(&run.dir);
+    let at = |e: std::io::Error| format!("{}: {e}", dir.display());
+    let Some(lock) = lock_run_dir(&dir).map_err(at)? else {
+        return Ok(RunStatus::Busy);
+    };
     let replaced = match run_state(&dir, &run.spec).map_err(|e| e.to_string())? {
         RunState::Complete(record) => {
             return Ok(RunStatus::Done {
@@ -1419,6 +1476,13 @@ mod tests {
         assert_eq!(s.validate(), Ok(()));
         s.wave = 0;
         assert_eq!(s.validate(), Err(SpecError::NoWave));
+        s.wave = crate::experiment::MAX_WAVE;
+        assert_eq!(s.validate(), Ok(()));
+        // More than a wave can hold (one of `usize::MAX` overflowed, then allocated).
+        for w in [crate::experiment::MAX_WAVE + 1, usize::MAX] {
+            s.wave = w;
+            assert_eq!(s.validate(), Err(SpecError::Wave(w)));
+        }
         s.wave = 1;
         assert!(!s.cli_args().contains(&"--wave".to_string()));
         let json = serde_json::to_string(&s).unwrap();
@@ -1519,6 +1583,21 @@ mod tests {
             with(&|s| s.seeds = u64::MAX),
             Err(SpecError::TooMany(u128::from(u64::MAX) * 3))
         );
+        // Seeds past u64::MAX are refused (they were dropped, silently); the last one runs.
+        assert_eq!(
+            with(&|s| s.first_seed = u64::MAX),
+            Err(SpecError::SeedRange {
+                first: u64::MAX,
+                seeds: 2
+            })
+        );
+        assert_eq!(with(&|s| s.first_seed = u64::MAX - 1), Ok(()));
+        let mut last = spec();
+        last.seeds = 1;
+        last.first_seed = u64::MAX;
+        assert_eq!(last.validate(), Ok(()));
+        assert!(last.runs().iter().all(|r| r.spec.seed == u64::MAX));
+        assert_eq!(last.runs().len(), spec().runs().len() / 2);
         assert!(matches!(
             with(&|s| s.envs = vec![EnvKind::maze_ant()]),
             Ok(())
@@ -1627,6 +1706,45 @@ mod tests {
             matches!(&e, SweepError::OtherSettings { field, .. } if field == "k"),
             "{e}"
         );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A record of a newer version than this build writes is a newer build's complete run:
+    /// refused by name, never deleted or run over (it was taken for incomplete and rerun).
+    #[test]
+    fn a_newer_builds_record_is_refused_not_run_over() {
+        let dir = temp_dir("newer");
+        let runs = prepare(&dir, &spec()).unwrap();
+        statuses(&runs[..1], &dir);
+        let result = dir.join(&runs[0].dir).join("result.json");
+        let mut json: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&result).unwrap()).unwrap();
+        json["version"] = (RECORD_VERSION + 5).into();
+        let newer = serde_json::to_vec(&json).unwrap();
+        std::fs::write(&result, &newer).unwrap();
+        let e = prepare(&dir, &spec()).unwrap_err();
+        assert!(
+            matches!(&e, SweepError::NewerRecord { found, .. } if *found == RECORD_VERSION + 5),
+            "{e}"
+        );
+        assert!(e.to_string().contains(&runs[0].dir), "{e}");
+        assert!(run_state(&dir.join(&runs[0].dir), &runs[0].spec).is_err());
+        // A sweep started past `prepare` skips nothing silently: the run fails, the record stays.
+        let failed = run_all(&runs[..1], &dir, 1, (0, 1), &|_, _| {});
+        assert_eq!(failed.len(), 1);
+        assert_eq!(std::fs::read(&result).unwrap(), newer);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A run directory locked by another writer is reported as such (what `gene run` refuses).
+    #[test]
+    fn a_locked_run_directory_cannot_be_locked_twice() {
+        let dir = temp_dir("locked");
+        let held = lock_run_dir(&dir).unwrap().expect("free");
+        // Another open file description of the same lock file (as another process has).
+        assert!(lock_run_dir(&dir).unwrap().is_none());
+        drop(held);
+        assert!(lock_run_dir(&dir).unwrap().is_some());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -438,15 +438,28 @@ fn run(a: RunArgs) -> Result<()> {
     if let Some(n) = a.eval_every {
         spec.loop_config.eval_every = n;
     }
-    if a.threads == 0 {
-        bail!("--threads 0: at least one thread steps the envs");
+    if !(1..=experiment::MAX_THREADS).contains(&a.threads) {
+        bail!(
+            "--threads {}: 1..={} threads step the envs",
+            a.threads,
+            experiment::MAX_THREADS
+        );
     }
     // Every setting is checked before `--out` is created.
     gene_host::sweep::check_run_spec(&spec)?;
     let out = a
         .out
         .unwrap_or_else(|| PathBuf::from("runs").join(spec.name()));
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    // The run directory's lock, as a sweep takes it: never write over a run being written.
+    let Some(_lock) = gene_host::sweep::lock_run_dir(&out)
+        .with_context(|| format!("locking {}", out.display()))?
+    else {
+        bail!(
+            "{} is being written by another process (a sweep or another `gene run`); \
+             wait for it or use another --out",
+            out.display()
+        );
+    };
     let bar = (!a.quiet).then(|| {
         let bar = indicatif::ProgressBar::new(spec.loop_config.max_episodes as u64);
         bar.set_style(

@@ -52,6 +52,14 @@ pub enum RenderError {
     /// Writing the file failed.
     #[error("writing a figure: {0}")]
     Io(#[from] std::io::Error),
+    /// Writing the figure file `path` failed.
+    #[error("writing the figure {}: {source}", path.display())]
+    Write {
+        /// The figure's file.
+        path: std::path::PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
 }
 
 impl<E: std::error::Error + Send + Sync> From<DrawingAreaErrorKind<E>> for RenderError {

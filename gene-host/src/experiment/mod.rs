@@ -50,8 +50,8 @@ pub use registry::{
     AgentCounts, BUILTIN, EnvEntry, EnvKind, Learner, RegistryError, Supports, Task, register,
 };
 pub use runner::{
-    EpisodeHook, EpisodeRecord, LoopConfig, RunError, RunOutcome, Runner, TimeSplit, curve_csv,
-    evaluate_multi, evaluate_single,
+    EpisodeHook, EpisodeRecord, LoopConfig, MAX_THREADS, MAX_WAVE, RunError, RunOutcome, Runner,
+    TimeSplit, curve_csv, evaluate_multi, evaluate_single,
 };
 
 /// Everything that defines one run; written to `result.json` beside its results.

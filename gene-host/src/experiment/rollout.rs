@@ -190,8 +190,10 @@ fn evaluate(
 type Job<'a, T> = dyn Fn(&mut dyn MeasuredEnv, &mut Workspace<f32>, usize) -> T + Sync + 'a;
 
 /// `job(env, workspace, i)` for every `i` in `0..n`, on as many threads as `envs` has copies
-/// (each thread owns one; at most `n` are used), taking the next `i` when done with one. The
-/// results come back in index order, so whichever thread ran a job does not show.
+/// (each thread owns one; at most `n` are used; the calling thread is one of them), taking the
+/// next `i` when done with one. The results come back in index order, so whichever thread ran
+/// a job does not show. A thread the system refuses to spawn is done without: the others take
+/// its jobs.
 fn on_threads<T: Send>(envs: &mut [EnvCopy], n: usize, job: &Job<'_, T>) -> Vec<T> {
     let workers = envs.len().min(n);
     if workers <= 1 {
@@ -202,28 +204,33 @@ fn on_threads<T: Send>(envs: &mut [EnvCopy], n: usize, job: &Job<'_, T>) -> Vec<
         };
     }
     let next = AtomicUsize::new(0);
+    let work = |env: &mut EnvCopy| {
+        let mut ws = Workspace::new();
+        let mut mine = Vec::new();
+        loop {
+            let i = next.fetch_add(1, Ordering::Relaxed);
+            if i >= n {
+                return mine;
+            }
+            mine.push((i, job(env.as_mut(), &mut ws, i)));
+        }
+    };
+    let (own, others) = envs[..workers].split_at_mut(1);
     let mut done: Vec<(usize, T)> = std::thread::scope(|scope| {
-        let handles: Vec<_> = envs[..workers]
+        let work = &work;
+        let handles: Vec<_> = others
             .iter_mut()
-            .map(|env| {
-                let next = &next;
-                scope.spawn(move || {
-                    let mut ws = Workspace::new();
-                    let mut mine = Vec::new();
-                    loop {
-                        let i = next.fetch_add(1, Ordering::Relaxed);
-                        if i >= n {
-                            return mine;
-                        }
-                        mine.push((i, job(env.as_mut(), &mut ws, i)));
-                    }
-                })
+            .filter_map(|env| {
+                std::thread::Builder::new()
+                    .spawn_scoped(scope, move || work(env))
+                    .ok()
             })
             .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
-            .collect()
+        let mut all = work(&mut own[0]);
+        for h in handles {
+            all.extend(h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)));
+        }
+        all
     });
     done.sort_by_key(|(i, _)| *i);
     done.into_iter().map(|(_, t)| t).collect()
@@ -256,13 +263,11 @@ impl Runner<'_> {
         rng: &mut dyn RngCore,
     ) -> Result<RunOutcome, RunError> {
         let wave = self.config.wave;
-        if wave == 0 {
-            return Err(RunError::InvalidConfig("a wave holds at least one episode"));
+        if !(1..=super::runner::MAX_WAVE).contains(&wave) {
+            return Err(RunError::InvalidConfig("a wave holds 1..=1000 episodes"));
         }
-        if self.threads == 0 {
-            return Err(RunError::InvalidConfig(
-                "at least one thread steps the envs",
-            ));
+        if !(1..=super::runner::MAX_THREADS).contains(&self.threads) {
+            return Err(RunError::InvalidConfig("1..=256 threads step the envs"));
         }
         let eval_every = self.config.eval_every;
         if eval_every == 0 {
@@ -278,7 +283,7 @@ impl Runner<'_> {
         let mut streak = 0;
         let mut first = 1;
         while first <= self.config.max_episodes {
-            let last = (first + wave - 1).min(self.config.max_episodes);
+            let last = first.saturating_add(wave - 1).min(self.config.max_episodes);
             let n = last - first + 1;
             let episode = |i: usize| first + i;
 
@@ -349,7 +354,10 @@ impl Runner<'_> {
                     return Ok(out);
                 }
             }
-            first = last + 1;
+            match last.checked_add(1) {
+                Some(next) => first = next,
+                None => break,
+            }
         }
         Ok(out)
     }
@@ -504,6 +512,42 @@ mod tests {
             ),
             training,
         )
+    }
+
+    /// A wave or thread count outside its range is a typed error before anything runs (a wave
+    /// of `usize::MAX` overflowed the episode arithmetic, then allocated its starts).
+    #[test]
+    fn waves_and_threads_out_of_range_are_typed_errors() {
+        use crate::experiment::{MAX_THREADS, MAX_WAVE};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
+        let env = MazeAnt::new(short_ant()).unwrap();
+        let (obs, act) = (env.observation_space().dim(), env.action_space().dim());
+        let mut agent = Trpo::new(obs, act, TrpoConfig::default(), &mut rng).unwrap();
+        let make =
+            || -> Result<EnvCopy, RunError> { Ok(Box::new(MazeAnt::new(short_ant()).unwrap())) };
+        for (wave, threads) in [
+            (0, 1),
+            (MAX_WAVE + 1, 1),
+            (usize::MAX, 1),
+            (4, 0),
+            (4, MAX_THREADS + 1),
+            (4, usize::MAX),
+        ] {
+            let mut runner = Runner::new(LoopConfig {
+                max_episodes: usize::MAX,
+                wave,
+                ..LoopConfig::default()
+            });
+            runner.threads = threads;
+            let mut starts = Recorder::default();
+            let r = runner.run_vectorised(&make, &mut agent, &mut starts, &mut rng);
+            assert!(
+                matches!(r, Err(RunError::InvalidConfig(_))),
+                "wave {wave}, {threads} threads"
+            );
+            assert!(starts.seen.is_empty());
+        }
+        assert_eq!(agent.updates(), 0);
     }
 
     #[test]

@@ -55,9 +55,18 @@ pub struct LoopConfig {
     /// the sequential loop, one episode after another, exactly as before waves existed. The
     /// wave changes results (starts and the policy are fixed for its episodes); the thread
     /// count never does. Not written to records when 1, so older records read back unchanged.
+    /// At most [`MAX_WAVE`].
     #[serde(default = "one", skip_serializing_if = "is_one")]
     pub wave: usize,
 }
+
+/// Largest [`LoopConfig::wave`]: a wave's episodes (their starts and every transition) are
+/// held at once, about 64 KB per Maze Ant episode, and TRPO's batch is 10 episodes.
+pub const MAX_WAVE: usize = 1_000;
+
+/// Largest [`Runner::threads`]: each thread steps its own copy of the env, and a wave never
+/// uses more threads than it has episodes.
+pub const MAX_THREADS: usize = 256;
 
 /// 1, serde's default of a wave.
 pub(crate) fn one() -> usize {
