@@ -499,14 +499,8 @@ pub unsafe extern "C" fn gene_generator_observe(
             Err(code) => return code,
         };
         // Another length is a dimension mismatch, however large (as in `next_start`).
-        if len != gene.state_dim() {
-            return fail(
-                gene_result::DimensionMismatch,
-                format_args!(
-                    "state has {len} floats, expected state_dim = {}",
-                    gene.state_dim()
-                ),
-            );
+        if let Err(code) = check_dim("state", len, gene.state_dim()) {
+            return code;
         }
         // SAFETY: `state` points to `len` floats (caller's contract).
         let state = match unsafe { slice_in(state, len, "state") } {
@@ -518,6 +512,17 @@ pub unsafe extern "C" fn gene_generator_observe(
             Err(e) => fail_start(&e),
         }
     })
+}
+
+/// `GENE_RESULT_DIMENSION_MISMATCH` (naming the argument) unless `len` is `state_dim`.
+fn check_dim(name: &str, len: usize, state_dim: usize) -> Result<(), gene_result> {
+    if len == state_dim {
+        return Ok(());
+    }
+    Err(fail(
+        gene_result::DimensionMismatch,
+        format_args!("{name} has {len} floats, expected state_dim = {state_dim}"),
+    ))
 }
 
 /// End the current episode; `success` when it reached the goal. Its states go to `B1` (success)
@@ -570,14 +575,8 @@ pub unsafe extern "C" fn gene_generator_next_start(
         let Some(gene) = gen_.gene.as_mut() else {
             return fail(gene_result::Internal, "generator lost its state");
         };
-        if len != gene.state_dim() {
-            return fail(
-                gene_result::DimensionMismatch,
-                format_args!(
-                    "out has {len} floats, expected state_dim = {}",
-                    gene.state_dim()
-                ),
-            );
+        if let Err(code) = check_dim("out", len, gene.state_dim()) {
+            return code;
         }
         // SAFETY: `out` points to `len` writable floats (caller's contract).
         let out = match unsafe { slice_out(out, len, "out") } {

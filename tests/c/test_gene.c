@@ -223,26 +223,17 @@ bool test_generator_new_refuses_every_bad_setting(void) {
     {
         char msg[160];
         size_t n = 0;
-        c = base;
-        c.vae_learning_rate = 1.5;
-        CHECK_RESULT(gene_generator_new(&c, &g), GENE_RESULT_INVALID_ARGUMENT);
-        CHECK_RESULT(gene_last_error_message(msg, sizeof msg, &n), GENE_RESULT_OK);
-        CHECK(strstr(msg, "vae_learning_rate") != NULL);
-        c = base;
-        c.vae_epochs = 1001;
-        CHECK_RESULT(gene_generator_new(&c, &g), GENE_RESULT_INVALID_ARGUMENT);
-        CHECK_RESULT(gene_last_error_message(msg, sizeof msg, &n), GENE_RESULT_OK);
-        CHECK(strstr(msg, "vae_epochs") != NULL);
-        c = base;
-        c.vae_batch_size = 65537;
-        CHECK_RESULT(gene_generator_new(&c, &g), GENE_RESULT_INVALID_ARGUMENT);
-        CHECK_RESULT(gene_last_error_message(msg, sizeof msg, &n), GENE_RESULT_OK);
-        CHECK(strstr(msg, "vae_batch_size") != NULL);
-        c = base;
-        c.vae_kl_weight = 1e4f;
-        CHECK_RESULT(gene_generator_new(&c, &g), GENE_RESULT_INVALID_ARGUMENT);
-        CHECK_RESULT(gene_last_error_message(msg, sizeof msg, &n), GENE_RESULT_OK);
-        CHECK(strstr(msg, "vae_kl_weight") != NULL);
+#define BAD_NAMED(field, value)                                                    \
+    c = base;                                                                      \
+    c.field = value;                                                               \
+    CHECK_RESULT(gene_generator_new(&c, &g), GENE_RESULT_INVALID_ARGUMENT);        \
+    CHECK_RESULT(gene_last_error_message(msg, sizeof msg, &n), GENE_RESULT_OK);    \
+    CHECK(strstr(msg, #field) != NULL)
+        BAD_NAMED(vae_learning_rate, 1.5);
+        BAD_NAMED(vae_epochs, 1001);
+        BAD_NAMED(vae_batch_size, 65537);
+        BAD_NAMED(vae_kl_weight, 1e4f);
+#undef BAD_NAMED
         CHECK(g == (gene_generator *)(uintptr_t)0x1);
     }
     /* Every bound itself is accepted. */
