@@ -888,7 +888,8 @@ mod tests {
             assert_eq!(score_scale(h, k), 1.0, "k = {k}");
         }
         let scale = score_scale(h, 8);
-        assert!(scale < 1.0 && scale.log2().fract() == 0.0, "{scale}");
+        // A power of two: no mantissa bits (by bits: Miri perturbs `log2`).
+        assert!(scale < 1.0 && scale.to_bits() & ((1 << 52) - 1) == 0, "{scale}");
         // A zero VAE encodes every state to 0: the KDE is one spike of 50 encodings.
         let vae = Vae::<8, 8, 4, 4>::zeros();
         let failed = [[0.25f32; 8]; 50];
