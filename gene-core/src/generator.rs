@@ -889,7 +889,10 @@ mod tests {
         }
         let scale = score_scale(h, 8);
         // A power of two: no mantissa bits (by bits: Miri perturbs `log2`).
-        assert!(scale < 1.0 && scale.to_bits() & ((1 << 52) - 1) == 0, "{scale}");
+        assert!(
+            scale < 1.0 && scale.to_bits() & ((1 << 52) - 1) == 0,
+            "{scale}"
+        );
         // A zero VAE encodes every state to 0: the KDE is one spike of 50 encodings.
         let vae = Vae::<8, 8, 4, 4>::zeros();
         let failed = [[0.25f32; 8]; 50];
