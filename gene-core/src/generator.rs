@@ -455,10 +455,8 @@ impl<'a, const K: usize> Densities<'a, K> {
 /// are those of the unscaled scores wherever those are finite.
 pub fn score_scale(h: Bandwidth, k: usize) -> f64 {
     const LIMIT: f64 = (1u128 << 100) as f64;
-    let mut bound = 1.0f64;
-    for _ in 0..k {
-        bound /= h.get() as f64 * libm::sqrt(2.0 * core::f64::consts::PI);
-    }
+    // The kernel's peak, `1/(h^k (2π)^{k/2})`: the KDE's normaliser for one encoding.
+    let bound = crate::kde::normaliser(1, h.get() as f64, k);
     let mut scale = 1.0;
     while bound * scale > LIMIT {
         scale *= 0.5;

@@ -234,7 +234,7 @@ pub fn truncation_radius(n: usize) -> f64 {
 }
 
 /// `1 / (n h^k (2π)^{k/2})`.
-fn normaliser(n: usize, h: f64, k: usize) -> f64 {
+pub(crate) fn normaliser(n: usize, h: f64, k: usize) -> f64 {
     let mut c = n as f64;
     for _ in 0..k {
         c *= h * libm::sqrt(2.0 * core::f64::consts::PI);
