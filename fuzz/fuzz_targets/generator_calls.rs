@@ -14,7 +14,11 @@ use libfuzzer_sys::fuzz_target;
 
 /// A setting: usually small and valid (so refits run and stay cheap), sometimes anything.
 fn setting(u: &mut Unstructured<'_>, lo: usize, hi: usize) -> arbitrary::Result<usize> {
-    Ok(if u.ratio(1, 12)? { usize::arbitrary(u)? } else { u.int_in_range(lo..=hi)? })
+    Ok(if u.ratio(1, 12)? {
+        usize::arbitrary(u)?
+    } else {
+        u.int_in_range(lo..=hi)?
+    })
 }
 
 fn setting_f(u: &mut Unstructured<'_>, typical: f64) -> arbitrary::Result<f64> {
@@ -38,7 +42,10 @@ unsafe extern "C" fn valid(state: *const f32, len: usize, user: *mut c_void) -> 
     let cb = unsafe { &mut *user.cast::<Callback>() };
     // SAFETY: the generator passes `len` floats.
     let s = unsafe { std::slice::from_raw_parts(state, len) };
-    assert!(s.iter().all(|x| x.is_finite()), "the callback was given a non-finite state");
+    assert!(
+        s.iter().all(|x| x.is_finite()),
+        "the callback was given a non-finite state"
+    );
     cb.calls += 1;
     if cb.reenter != 0 && cb.calls % 7 == 1 {
         let h = cb.handle;
@@ -56,7 +63,11 @@ unsafe extern "C" fn valid(state: *const f32, len: usize, user: *mut c_void) -> 
                 _ => gene_generator_stats(h, &mut stats),
             }
         };
-        assert_eq!(code, gene_result::ReentrantCall, "a call from inside the callback");
+        assert_eq!(
+            code,
+            gene_result::ReentrantCall,
+            "a call from inside the callback"
+        );
         // Does nothing (must not free the running handle).
         // SAFETY: as above.
         unsafe { gene_generator_free(h) };
@@ -65,11 +76,19 @@ unsafe extern "C" fn valid(state: *const f32, len: usize, user: *mut c_void) -> 
 }
 
 fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
-    let state_dim = if u.ratio(1, 16)? { usize::arbitrary(u)? } else { u.int_in_range(1..=6)? };
+    let state_dim = if u.ratio(1, 16)? {
+        usize::arbitrary(u)?
+    } else {
+        u.int_in_range(1..=6)?
+    };
     let mut cfg = default_config(state_dim.clamp(1, 64));
     cfg.state_dim = state_dim;
     cfg.period = setting(u, 1, 6)?;
-    cfg.p = if u.ratio(1, 12)? { f64::from_bits(u64::arbitrary(u)?) } else { 0.8 };
+    cfg.p = if u.ratio(1, 12)? {
+        f64::from_bits(u64::arbitrary(u)?)
+    } else {
+        0.8
+    };
     cfg.latent_dim = setting(u, 1, 3)?;
     cfg.bandwidth = setting_f(u, 0.05)? as f32;
     cfg.epsilon = setting_f(u, 0.1)? as f32;
@@ -77,8 +96,16 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
     cfg.buffer_capacity = setting(u, 1, 300)?;
     cfg.max_tries_per_state = setting(u, 1, 200)?;
     cfg.replacement_rounds = setting(u, 0, 3)?;
-    cfg.mode = if u.ratio(1, 12)? { u32::arbitrary(u)? } else { u.int_in_range(0..=1)? };
-    cfg.output = if u.ratio(1, 12)? { u32::arbitrary(u)? } else { u.int_in_range(0..=1)? };
+    cfg.mode = if u.ratio(1, 12)? {
+        u32::arbitrary(u)?
+    } else {
+        u.int_in_range(0..=1)?
+    };
+    cfg.output = if u.ratio(1, 12)? {
+        u32::arbitrary(u)?
+    } else {
+        u.int_in_range(0..=1)?
+    };
     cfg.vae_learning_rate = setting_f(u, 1e-3)?;
     cfg.vae_epochs = setting(u, 1, 2)?;
     cfg.vae_batch_size = setting(u, 1, 32)?;
@@ -93,14 +120,23 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
         assert!(g.is_null(), "*out written although new failed");
         return Ok(());
     }
-    let mut cb = Box::new(Callback { handle: g, verdicts: Vec::new(), calls: 0, reenter: 0 });
+    let mut cb = Box::new(Callback {
+        handle: g,
+        verdicts: Vec::new(),
+        calls: 0,
+        reenter: 0,
+    });
     let mut episodes = 0u64;
     let result = (|| {
         for _ in 0..u.int_in_range(0..=120usize)? {
             // SAFETY (all calls below): `g` is live; every buffer is valid for its length.
             match u.int_in_range(0..=9u8)? {
                 0..=4 => {
-                    let len = if u.ratio(1, 20)? { u.int_in_range(0..=9)? } else { state_dim };
+                    let len = if u.ratio(1, 20)? {
+                        u.int_in_range(0..=9)?
+                    } else {
+                        state_dim
+                    };
                     let s: Vec<f32> = (0..len)
                         .map(|_| {
                             Ok(if u.ratio(1, 40)? {
@@ -110,7 +146,10 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
                             })
                         })
                         .collect::<arbitrary::Result<_>>()?;
-                    check_code(unsafe { gene_generator_observe(g, s.as_ptr(), len) }, "observe");
+                    check_code(
+                        unsafe { gene_generator_observe(g, s.as_ptr(), len) },
+                        "observe",
+                    );
                 }
                 5 | 6 => {
                     let code = unsafe { gene_generator_end_episode(g, bool::arbitrary(u)?) };
@@ -121,7 +160,11 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
                     }
                 }
                 7 => {
-                    let len = if u.ratio(1, 20)? { u.int_in_range(0..=9)? } else { state_dim };
+                    let len = if u.ratio(1, 20)? {
+                        u.int_in_range(0..=9)?
+                    } else {
+                        state_dim
+                    };
                     let mut out = vec![f32::NAN; len];
                     let mut generated = false;
                     let code = unsafe {
@@ -147,13 +190,20 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
                     };
                     check_code(code, "save_model");
                     let mut stats = gene_stats::default();
-                    assert_eq!(unsafe { gene_generator_stats(g, &mut stats) }, gene_result::Ok);
+                    assert_eq!(
+                        unsafe { gene_generator_stats(g, &mut stats) },
+                        gene_result::Ok
+                    );
                     assert_eq!(stats.episodes, episodes, "episodes counted");
                     assert!(stats.refused <= stats.checked, "refused > checked");
                     let mut report = gene_refit_report::default();
                     let code = unsafe { gene_generator_last_refit(g, &mut report) };
                     check_code(code, "last_refit");
-                    assert_eq!(code == gene_result::Ok, stats.refits > 0, "last_refit vs stats");
+                    assert_eq!(
+                        code == gene_result::Ok,
+                        stats.refits > 0,
+                        "last_refit vs stats"
+                    );
                 }
             }
         }

@@ -11,9 +11,9 @@
 #![no_main]
 
 use gene_core::kde::Bandwidth;
-use gene_core::{Model, Vae};
 use gene_core::model::peek_header;
 use gene_core::shape::{AtShape, dispatch};
+use gene_core::{Model, Vae};
 use gene_ffi::{gene_model_info, gene_model_info_get, gene_result};
 use gene_fuzz::{check_code, fix_crc, seed_blob};
 use libfuzzer_sys::fuzz_target;
@@ -28,7 +28,10 @@ impl AtShape for RoundTrip<'_> {
         let checked = Model::<S, K, 32, 32>::check_blob_embedded(self.0);
         assert_eq!(
             checked,
-            loaded.as_ref().map(|(m, d)| (*d, m.bandwidth)).map_err(|e| *e),
+            loaded
+                .as_ref()
+                .map(|(m, d)| (*d, m.bandwidth))
+                .map_err(|e| *e),
             "check_blob_embedded and loading disagree"
         );
         // In place, into a model whose every value is something else.
@@ -55,13 +58,20 @@ impl AtShape for RoundTrip<'_> {
         let n = model
             .to_blob_embedded(state_dim, &mut out)
             .expect("a loaded model re-encodes into its own blob length");
-        let (a, b) = (peek_header(self.0).unwrap(), peek_header(&out[..n]).unwrap());
+        let (a, b) = (
+            peek_header(self.0).unwrap(),
+            peek_header(&out[..n]).unwrap(),
+        );
         assert_eq!(a, b, "header changed in a round trip");
         // Payloads (floats, then the CRC): the header's varints may be encoded longer in the
         // input than postcard writes them, so compare what follows each header.
         let tail = a.payload_len as usize;
         let (pa, pb) = (&self.0[self.0.len() - tail..], &out[n - tail..n]);
-        assert_eq!(pa[..tail - 4], pb[..tail - 4], "payload changed in a round trip");
+        assert_eq!(
+            pa[..tail - 4],
+            pb[..tail - 4],
+            "payload changed in a round trip"
+        );
         true
     }
 }
@@ -85,8 +95,12 @@ fuzz_target!(|data: &[u8]| {
         fix_crc(&mut blob);
     }
     let loaded = match peek_header(&blob) {
-        Ok(h) => dispatch(h.state_dim as usize, h.latent_dim as usize, RoundTrip(&blob))
-            .unwrap_or(false),
+        Ok(h) => dispatch(
+            h.state_dim as usize,
+            h.latent_dim as usize,
+            RoundTrip(&blob),
+        )
+        .unwrap_or(false),
         Err(_) => false,
     };
     let mut info = std::mem::MaybeUninit::<gene_model_info>::uninit();

@@ -41,7 +41,11 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
         2 => blob.truncate(u.choose_index(blob.len())?),
         _ => {}
     }
-    let state_dim = if u.ratio(1, 10)? { small_or_any(u, 70)? } else { model_dim };
+    let state_dim = if u.ratio(1, 10)? {
+        small_or_any(u, 70)?
+    } else {
+        model_dim
+    };
     let mut cfg = std::mem::MaybeUninit::<gene_sampler_config>::uninit();
     let count = small_or_any(u, 40)?.max(1).min(1_000_000);
     // SAFETY: valid for a write.
@@ -49,14 +53,26 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
     assert_eq!(code, gene_result::Ok);
     // SAFETY: written above.
     let mut cfg = unsafe { cfg.assume_init() };
-    cfg.count = if u.ratio(1, 16)? { usize::arbitrary(u)? } else { count };
+    cfg.count = if u.ratio(1, 16)? {
+        usize::arbitrary(u)?
+    } else {
+        count
+    };
     cfg.bandwidth = any_f32(u, 0.05)?;
     cfg.epsilon = any_f32(u, 0.1)?;
     cfg.candidates = small_or_any(u, 400)?;
     cfg.max_tries_per_state = small_or_any(u, 200)?;
     cfg.kde_grid_nodes = small_or_any(u, 512)?;
-    cfg.mode = if u.ratio(1, 8)? { u32::arbitrary(u)? } else { u.int_in_range(0..=1)? };
-    cfg.output = if u.ratio(1, 8)? { u32::arbitrary(u)? } else { u.int_in_range(0..=1)? };
+    cfg.mode = if u.ratio(1, 8)? {
+        u32::arbitrary(u)?
+    } else {
+        u.int_in_range(0..=1)?
+    };
+    cfg.output = if u.ratio(1, 8)? {
+        u32::arbitrary(u)?
+    } else {
+        u.int_in_range(0..=1)?
+    };
     cfg.seed = u64::arbitrary(u)?;
 
     let states = |u: &mut Unstructured<'_>| -> arbitrary::Result<Vec<f32>> {
@@ -72,7 +88,11 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
             .collect()
     };
     let failed = states(u)?;
-    let successful = if bool::arbitrary(u)? { states(u)? } else { Vec::new() };
+    let successful = if bool::arbitrary(u)? {
+        states(u)?
+    } else {
+        Vec::new()
+    };
 
     let mut need = 0usize;
     // SAFETY: every pointer is valid for its length; `need` for a write.
@@ -89,8 +109,16 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
     check_code(code, "gene_sampler_workspace_size");
     // A workspace of what was asked for (bounded: the fuzzer's memory limit is not a finding),
     // or shorter by an arbitrary amount.
-    let asked = if code == gene_result::Ok { need } else { small_or_any(u, 1 << 16)? };
-    let ws_len = asked.min(64 << 20).saturating_sub(if u.ratio(1, 6)? { small_or_any(u, 64)? } else { 0 });
+    let asked = if code == gene_result::Ok {
+        need
+    } else {
+        small_or_any(u, 1 << 16)?
+    };
+    let ws_len = asked.min(64 << 20).saturating_sub(if u.ratio(1, 6)? {
+        small_or_any(u, 64)?
+    } else {
+        0
+    });
     let out_len = cfg.count.min(4096).saturating_mul(state_dim.min(64));
     let out_len = out_len.saturating_sub(if u.ratio(1, 8)? { 1 } else { 0 });
 
@@ -122,12 +150,22 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
     let code = generate(&mut workspace, &mut out);
     if code == gene_result::Ok {
         let written = &out[..cfg.count * state_dim];
-        assert!(written.iter().all(|x| x.is_finite()), "a generated state is not finite");
+        assert!(
+            written.iter().all(|x| x.is_finite()),
+            "a generated state is not finite"
+        );
         let first: Vec<u32> = written.iter().map(|x| x.to_bits()).collect();
         workspace.fill(0xA5);
         out.fill(f32::NAN);
-        assert_eq!(generate(&mut workspace, &mut out), gene_result::Ok, "second call");
-        let again: Vec<u32> = out[..cfg.count * state_dim].iter().map(|x| x.to_bits()).collect();
+        assert_eq!(
+            generate(&mut workspace, &mut out),
+            gene_result::Ok,
+            "second call"
+        );
+        let again: Vec<u32> = out[..cfg.count * state_dim]
+            .iter()
+            .map(|x| x.to_bits())
+            .collect();
         assert_eq!(first, again, "the same call gave other bits");
     }
     Ok(())

@@ -28,7 +28,10 @@ fn expect_ok(code: gene_result, call: &str) {
 pub fn default_config(state_dim: usize) -> gene_config {
     let mut cfg = std::mem::MaybeUninit::<gene_config>::uninit();
     // SAFETY: `cfg` is valid for a write of one config.
-    expect_ok(unsafe { gene_config_default(state_dim, cfg.as_mut_ptr()) }, "config_default");
+    expect_ok(
+        unsafe { gene_config_default(state_dim, cfg.as_mut_ptr()) },
+        "config_default",
+    );
     // SAFETY: written by `gene_config_default` (it returned Ok).
     unsafe { cfg.assume_init() }
 }
@@ -56,7 +59,10 @@ fn train_blob(state_dim: usize, latent_dim: usize) -> Vec<u8> {
             );
         }
         // SAFETY: live handle.
-        expect_ok(unsafe { gene_generator_end_episode(g, episode % 3 == 0) }, "end_episode");
+        expect_ok(
+            unsafe { gene_generator_end_episode(g, episode % 3 == 0) },
+            "end_episode",
+        );
     }
     let mut len = 0usize;
     // SAFETY: live handle; a NULL buffer of length 0 asks for the size.
