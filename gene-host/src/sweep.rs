@@ -106,9 +106,9 @@ pub enum SpecError {
     /// An encoding dimension GENE cannot have.
     #[error("k = {0} is outside 1..={max}", max = gene_core::shape::MAX_LATENT_DIM)]
     K(usize),
-    /// A Go-Explore cell width outside `(0, 1]`.
-    #[error("cell size {0} is outside (0, 1]")]
-    CellSize(f32),
+    /// A Go-Explore cell width outside [`CELL_SIZE_RANGE`](crate::starts::CELL_SIZE_RANGE).
+    #[error("cell size {0} is outside [1e-6, 1]")]
+    CellSize(f64),
     /// A budget of no episodes.
     #[error("a budget of 0 training episodes runs nothing (max-episodes must be at least 1)")]
     NoEpisodes,
@@ -214,8 +214,8 @@ pub fn check_run_spec(spec: &RunSpec) -> Result<(), SpecError> {
                 spec.method.name()
             )));
         }
-        if !(c > 0.0 && c <= 1.0) {
-            return Err(SpecError::CellSize(c));
+        if !crate::starts::CELL_SIZE_RANGE.contains(&c) {
+            return Err(SpecError::CellSize(c.into()));
         }
     }
     if spec.loop_config.wave == 0 {
@@ -304,6 +304,13 @@ impl SweepSpec {
         if self.cell_size.is_some() && !self.methods.contains(&MethodKind::GoExplore) {
             return Err(SpecError::Unsupported(
                 "--cell-size is Go-Explore's setting: the sweep has no go-explore runs".into(),
+            ));
+        }
+        if self.k.is_some() && !self.methods.iter().any(MethodKind::uses_k) {
+            return Err(SpecError::Unsupported(
+                "--k is the encoding dimension of GENE's and Skew-Fit's VAE: \
+                 the sweep has no run that trains one"
+                    .into(),
             ));
         }
         if let Some(k) = self
@@ -652,8 +659,20 @@ pub fn lock_run_dir(dir: &Path) -> std::io::Result<Option<std::fs::File>> {
 fn run_one(run: &SweepRun, out: &Path) -> Result<RunStatus, String> {
     let dir = out.join(&run.dir);
     let at = |e: std::io::Error| format!("{}: {e}", dir.display());
-    let Some(lock) = lock_run_dir(&dir).map_err(at)? else {
-        return Ok(RunStatus::Busy);
+    let lock = match lock_run_dir(&dir) {
+        Ok(Some(lock)) => lock,
+        Ok(None) => return Ok(RunStatus::Busy),
+        // A directory this process cannot lock (a read-only copy of finished records): a
+        // complete run there is still complete, without the lock, since records are only ever
+        // replaced whole (`plot::write_atomically`); anything else needs the lock to be run.
+        Err(e) => match run_state(&dir, &run.spec) {
+            Ok(RunState::Complete(record)) => {
+                return Ok(RunStatus::Done {
+                    solved: record.solved,
+                });
+            }
+            _ => return Err(at(e)),
+        },
     };
     let replaced = match run_state(&dir, &run.spec).map_err(|e| e.to_string())? {
         RunState::Complete(record) => {
@@ -1387,8 +1406,9 @@ pub fn slurm_script(
             p.display()
         ))),
     };
-    let output = path_text("--slurm-output", &o.output)?;
+    // `--out` first: the default `--slurm-output` lies under it.
     let out_text = path_text("--out", out)?;
+    let output = path_text("--slurm-output", &o.output)?;
     let gene_text = path_text("the gene binary", gene)?;
     let mut s = format!(
         "#!/bin/bash\n\
@@ -1549,6 +1569,23 @@ mod tests {
         ));
         assert_eq!(with(&|s| s.k = Some(0)), Err(SpecError::K(0)));
         assert_eq!(with(&|s| s.k = Some(9)), Err(SpecError::K(9)));
+        // `k` with no method that trains a VAE would change nothing.
+        assert_eq!(with(&|s| s.k = Some(3)), Ok(()));
+        assert!(matches!(
+            with(&|s| {
+                s.methods = vec![MethodKind::None, MethodKind::Uniform, MethodKind::GoExplore];
+                s.k = Some(3);
+            }),
+            Err(SpecError::Unsupported(m)) if m.contains("--k")
+        ));
+        for m in [
+            MethodKind::Gene,
+            MethodKind::GeneE,
+            MethodKind::GeneHighDim,
+            MethodKind::SkewFit,
+        ] {
+            assert!(m.uses_k(), "{}", m.name());
+        }
         assert_eq!(
             with(&|s| s.methods = vec![]),
             Err(SpecError::Empty("methods"))
@@ -1808,6 +1845,38 @@ mod tests {
     }
 
     #[test]
+    fn a_complete_run_that_cannot_be_locked_is_done_and_an_incomplete_one_fails() {
+        let dir = temp_dir("unlockable");
+        let runs = prepare(&dir, &spec()).unwrap();
+        let runs = &runs[..2];
+        assert!(
+            statuses(runs, &dir)
+                .iter()
+                .all(|(_, s)| matches!(s, RunStatus::Ran { .. }))
+        );
+        // Lock files that cannot be opened (a directory in their place: refused even to root,
+        // as a read-only copy of the records refuses a normal user).
+        for r in runs {
+            let lock = dir.join(&r.dir).join(LOCK_FILE);
+            std::fs::remove_file(&lock).unwrap();
+            std::fs::create_dir(&lock).unwrap();
+        }
+        let status = |r: &SweepRun| {
+            let out = Mutex::new(None);
+            run_all(std::slice::from_ref(r), &dir, 1, (0, 1), &|_, res| {
+                *out.lock().unwrap() = Some(res.clone());
+            });
+            out.into_inner().unwrap().unwrap()
+        };
+        assert!(matches!(status(&runs[0]), Ok(RunStatus::Done { .. })));
+        // Without a complete record the run needs the lock: it fails, naming the directory.
+        std::fs::remove_file(dir.join(&runs[1].dir).join("result.json")).unwrap();
+        let e = status(&runs[1]).unwrap_err();
+        assert!(e.contains(&runs[1].dir), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn a_run_locked_by_another_process_is_skipped_and_two_sweeps_never_run_one_run_twice() {
         let dir = temp_dir("locks");
         let runs = prepare(&dir, &spec()).unwrap();
@@ -1892,6 +1961,17 @@ mod tests {
             assert!(is_slurm_time(time), "{time}");
         }
         assert!(refused(&|o| o.output = "/a b/%a.out".into()).contains("--slurm-output"));
+        // An `--out` that cannot be written is named as such, though the default
+        // `--slurm-output` under it cannot be either.
+        let spaced = Path::new("/a b/sweep");
+        let o = SlurmOptions {
+            output: spaced.join("slurm").join("%A_%a.out"),
+            ..options.clone()
+        };
+        let e = slurm_script(gene, spaced, &spec(), &o)
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("--out `/a b/sweep`"), "{e}");
         assert!(refused(&|o| o.output = "rel/%a.out".into()).contains("absolute"));
         assert!(refused(&|o| o.partition = Some("a;b".into())).contains("--partition"));
         assert!(refused(&|o| o.job_name = "x\ny".into()).contains("--job-name"));

@@ -50,6 +50,24 @@ fn env_arg(name: &str) -> Result<&'static EnvEntry, String> {
     registry::lookup(name).map_err(|e| e.to_string())
 }
 
+/// A value of `p` (range-checked with the run's other settings), `-0` read as `0`: the same
+/// probability, and so the same run directory.
+fn p_arg(text: &str) -> Result<f64, String> {
+    let p: f64 = text.parse().map_err(|e| format!("{e}"))?;
+    Ok(p + 0.0)
+}
+
+/// A Go-Explore cell width, range-checked before it is rounded to `f32` (so that `1e-300` is
+/// named as given, not as the 0 it rounds to).
+fn cell_size_arg(text: &str) -> Result<f32, String> {
+    let c: f64 = text.parse().map_err(|e| format!("{e}"))?;
+    let range = gene_host::starts::CELL_SIZE_RANGE;
+    if !(f64::from(*range.start())..=f64::from(*range.end())).contains(&c) {
+        return Err(format!("{text} is outside [1e-6, 1]"));
+    }
+    Ok(c as f32)
+}
+
 /// The environment of `entry` with `agents` (for a multi-agent one; its default if `None`).
 fn env_kind(entry: &'static EnvEntry, agents: Option<usize>) -> Result<EnvKind> {
     Ok(EnvKind::new(entry.name, agents)?)
@@ -64,7 +82,7 @@ struct RunArgs {
     #[arg(long, value_enum, default_value = "gene")]
     method: MethodKind,
     /// Probability of starting from a generated state, in [0, 1].
-    #[arg(long, default_value_t = 0.8)]
+    #[arg(long, default_value_t = 0.8, value_parser = p_arg)]
     p: f64,
     /// Seed of everything random in the run.
     #[arg(long, default_value_t = 0)]
@@ -78,9 +96,9 @@ struct RunArgs {
     /// Encoding dimension k of GENE's VAE, 1..=8 (default: 1; 5 for gene-high-dim).
     #[arg(long)]
     k: Option<usize>,
-    /// Go-Explore's cell width per generator-slice component, in (0, 1] (default: 1/8 on every
-    /// environment).
-    #[arg(long)]
+    /// Go-Explore's cell width per generator-slice component, in [1e-6, 1] (default: 1/8 on
+    /// every environment).
+    #[arg(long, value_parser = cell_size_arg)]
     cell_size: Option<f32>,
     /// Training episodes rolled out together with one policy copy, on env copies (PPO and
     /// TRPO envs; default 1: the sequential loop). Changes results; see --threads.
@@ -124,7 +142,7 @@ struct SweepArgs {
     #[arg(long, default_value_t = 0)]
     first_seed: u64,
     /// Values of p, comma-separated, each in [0, 1] (ignored by `none`, `rnd` and `her`).
-    #[arg(long, value_delimiter = ',', default_value = "0.8")]
+    #[arg(long, value_delimiter = ',', default_value = "0.8", value_parser = p_arg)]
     p: Vec<f64>,
     /// Agent counts for Cooperative Navigation, comma-separated (default 2).
     #[arg(long, value_delimiter = ',')]
@@ -135,9 +153,9 @@ struct SweepArgs {
     /// Encoding dimension k of GENE's VAE, 1..=8 (default: 1; 5 for gene-high-dim).
     #[arg(long)]
     k: Option<usize>,
-    /// Go-Explore's cell width per generator-slice component, in (0, 1] (default: 1/8 on every
-    /// environment).
-    #[arg(long)]
+    /// Go-Explore's cell width per generator-slice component, in [1e-6, 1] (default: 1/8 on
+    /// every environment).
+    #[arg(long, value_parser = cell_size_arg)]
     cell_size: Option<f32>,
     /// Episodes per wave in every run (PPO and TRPO envs; default 1: the sequential loop;
     /// see `gene run --wave`). Each run steps its waves on one thread.
@@ -425,6 +443,12 @@ fn run(a: RunArgs) -> Result<()> {
     let mut spec = RunSpec::new(env, method, a.seed);
     spec.p = a.p;
     if let Some(k) = a.k {
+        if !method.uses_k() {
+            bail!(
+                "--k is the encoding dimension of GENE's and Skew-Fit's VAE, which {} does not train",
+                method.name()
+            );
+        }
         spec.k = k;
     }
     if a.cell_size.is_some() {
@@ -597,5 +621,40 @@ mod tests {
         assert!(parse(&["--env", "maze", "--emit", "slurm", "--time", "10"]).is_ok());
         assert!(parse(&["--env", "maze", "--tasks", "2"]).is_err());
         assert!(parse(&["--methods", "gene"]).is_err());
+    }
+
+    #[test]
+    fn a_cell_size_is_checked_as_given_and_minus_zero_is_zero() {
+        let parse = |args: &[&str]| {
+            Cli::try_parse_from([&["gene", "sweep", "--env", "maze"], args].concat())
+                .map_err(|e| e.to_string())
+        };
+        let e = parse(&["--methods", "go-explore", "--cell-size", "1e-300"])
+            .err()
+            .unwrap();
+        assert!(e.contains("1e-300 is outside [1e-6, 1]"), "{e}");
+        for bad in ["0", "-0.1", "1.5", "NaN", "inf", "9e-7"] {
+            let arg = format!("--cell-size={bad}");
+            let e = parse(&["--methods", "go-explore", &arg]).err().unwrap();
+            assert!(e.contains("is outside [1e-6, 1]"), "{bad}: {e}");
+        }
+        for good in ["1e-6", "0.125", "1"] {
+            assert!(
+                parse(&["--methods", "go-explore", "--cell-size", good]).is_ok(),
+                "{good}"
+            );
+        }
+        let a = sweep_args(&["--env", "maze", "--p=-0,0.5"]);
+        assert!(a.p[0].is_sign_positive() && a.p[0] == 0.0);
+        let dirs: Vec<String> = sweep_spec(&a)
+            .unwrap()
+            .runs()
+            .into_iter()
+            .map(|r| r.dir)
+            .collect();
+        assert!(dirs.contains(&"maze__gene__0__p0".to_string()), "{dirs:?}");
+        // `0` and `-0` are one value of p.
+        let e = sweep_spec(&sweep_args(&["--env", "maze", "--p=0,-0"])).unwrap_err();
+        assert!(e.to_string().contains("`0` is listed twice"), "{e}");
     }
 }

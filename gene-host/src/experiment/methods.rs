@@ -134,6 +134,8 @@ pub struct MethodEntry {
     pub name: &'static str,
     /// Whether it changes start states, and so takes `p`.
     pub uses_p: bool,
+    /// Whether it trains GENE's VAE, and so takes `k`.
+    pub uses_k: bool,
     /// GENE's encoding dimension by default (paper Table 3).
     pub default_k: usize,
     /// Whether it refits a generator every `T` episodes (for progress reports).
@@ -179,6 +181,7 @@ const fn entry(
     MethodEntry {
         name,
         uses_p,
+        uses_k: false,
         default_k: 1,
         refits: false,
         needs,
@@ -188,18 +191,21 @@ const fn entry(
 
 static GENE: MethodEntry = MethodEntry {
     refits: true,
+    uses_k: true,
     ..entry("gene", true, Needs::Nothing, |i| {
         gene(i, gene_core::Mode::Gene)
     })
 };
 static GENE_E: MethodEntry = MethodEntry {
     refits: true,
+    uses_k: true,
     ..entry("gene-e", true, Needs::Nothing, |i| {
         gene(i, gene_core::Mode::GeneE)
     })
 };
 static GENE_HIGH_DIM: MethodEntry = MethodEntry {
     refits: true,
+    uses_k: true,
     default_k: 5,
     ..entry("gene-high-dim", true, Needs::FullState, |i| {
         gene(i, gene_core::Mode::Gene)
@@ -275,6 +281,7 @@ static GO_EXPLORE: MethodEntry = entry("go-explore", true, Needs::Nothing, |i| {
 });
 static SKEW_FIT: MethodEntry = MethodEntry {
     refits: true,
+    uses_k: true,
     ..entry("skew-fit", true, Needs::Nothing, |i| {
         let config = SkewFitConfig {
             period: i.spec.env.period(),
@@ -340,5 +347,11 @@ impl MethodKind {
     /// and `her`).
     pub fn uses_p(&self) -> bool {
         self.entry().uses_p
+    }
+
+    /// Whether the method trains GENE's VAE, and so takes `k` (GENE, GENE_e, GENE w/
+    /// high-dim, Skew-Fit).
+    pub fn uses_k(&self) -> bool {
+        self.entry().uses_k
     }
 }

@@ -36,13 +36,18 @@ type Validity = Box<dyn FnMut(&[f32]) -> bool + Send>;
 /// components). States of new cells past it are not archived.
 pub const MAX_CELLS: usize = 1_000_000;
 
+/// The cell widths [`GoExplore`] takes: at most the whole field, and at least 10^-6, so that a
+/// component's cell index (up to 10^6 cells per unit of the field) stays far inside `i32` (a
+/// narrower cell would saturate the index and put every state in one cell).
+pub const CELL_SIZE_RANGE: std::ops::RangeInclusive<f32> = 1e-6..=1.0;
+
 /// Settings of [`GoExplore`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GoExploreConfig {
     /// Probability of starting from an archived cell's state.
     pub p: f64,
     /// Width of a cell along each component of the generator slice (which spans `[0, 1]`),
-    /// in `(0, 1]`.
+    /// in [`CELL_SIZE_RANGE`].
     pub cell_size: f32,
     /// Episodes between two snapshots of the archive in the method's report (at least 1).
     pub report_every: u64,
@@ -118,8 +123,8 @@ impl GoExplore {
         if !(0.0..=1.0).contains(&config.p) {
             return Err(StartError::InvalidConfig("p must be in [0, 1]"));
         }
-        if !(config.cell_size > 0.0 && config.cell_size <= 1.0) {
-            return Err(StartError::InvalidConfig("cell_size must be in (0, 1]"));
+        if !CELL_SIZE_RANGE.contains(&config.cell_size) {
+            return Err(StartError::InvalidConfig("cell_size must be in [1e-6, 1]"));
         }
         if config.report_every == 0 {
             return Err(StartError::InvalidConfig("report_every must be at least 1"));
@@ -361,6 +366,12 @@ mod tests {
         assert!(GoExplore::new(2, config(1.5, 0.5), |_| true).is_err());
         assert!(GoExplore::new(0, config(0.5, 0.5), |_| true).is_err());
         assert!(GoExplore::new(2, config(0.5, f32::NAN), |_| true).is_err());
+        // Below 1e-6 the cell index would saturate `i32` (every state in one cell).
+        assert!(GoExplore::new(2, config(0.5, 9e-7), |_| true).is_err());
+        assert!(GoExplore::new(2, config(0.5, f32::MIN_POSITIVE), |_| true).is_err());
+        let g = GoExplore::new(1, config(0.5, *CELL_SIZE_RANGE.start()), |_| true).unwrap();
+        assert_eq!(g.cell_of(&[1.0]), vec![999_999]);
+        assert_ne!(g.cell_of(&[0.5]), g.cell_of(&[0.500_01]));
         // The top edge of the field lies in the last cell.
         let g = GoExplore::new(2, config(0.5, 0.25), |_| true).unwrap();
         assert_eq!(g.cell_of(&[1.0, 0.0]), vec![3, 0]);

@@ -18,7 +18,7 @@ pub mod uniform;
 
 pub use demonstration::Demonstration;
 pub use gene::{Gene, GeneConfig, GeneStats, HIDDEN, MAX_STATE_DIM, RefitReport, StageTimes};
-pub use go_explore::{ArchiveSnapshot, GoExplore, GoExploreConfig};
+pub use go_explore::{ArchiveSnapshot, CELL_SIZE_RANGE, GoExplore, GoExploreConfig};
 pub use goal_gan::{GoalGan, GoalGanConfig, IterationReport};
 pub use history::History;
 #[cfg(feature = "lab")]
