@@ -282,6 +282,45 @@ impl RunRecord {
                 ),
             ));
         }
+        if self.training_episodes > self.config.loop_config.max_episodes {
+            return Err(wrong(
+                &result,
+                format!(
+                    "field `training_episodes` ({}) is more than the budget, `config.loop_config.max_episodes` ({})",
+                    self.training_episodes, self.config.loop_config.max_episodes
+                ),
+            ));
+        }
+        // Times and shares a run could have measured (JSON has no NaN: a number only).
+        let t = &self.time_split_s;
+        let s = &self.time_split_share;
+        let fields = [
+            ("wall_time_s", self.wall_time_s, f64::INFINITY),
+            ("time_split_s.interaction_s", t.interaction_s, f64::INFINITY),
+            ("time_split_s.rl_update_s", t.rl_update_s, f64::INFINITY),
+            ("time_split_s.generator_s", t.generator_s, f64::INFINITY),
+            ("time_split_share.interaction", s.interaction, 1.0),
+            ("time_split_share.rl_update", s.rl_update, 1.0),
+            ("time_split_share.generator", s.generator, 1.0),
+            (
+                "generator_refusal_rate",
+                self.generator_refusal_rate.unwrap_or(0.0),
+                1.0,
+            ),
+        ];
+        if let Some((name, value, max)) =
+            fields.iter().find(|(_, v, max)| !(0.0..=*max).contains(v))
+        {
+            let range = if max.is_finite() {
+                "[0, 1]"
+            } else {
+                "[0, ∞)"
+            };
+            return Err(wrong(
+                &result,
+                format!("field `{name}` is {value}, outside {range}"),
+            ));
+        }
         for required in ["curve.csv", "refits.json"] {
             if !self.files.iter().any(|f| f.name == required) {
                 return Err(wrong(
@@ -969,6 +1008,32 @@ mod tests {
         restore();
         let e = RunRecord::read_verified(&dir).unwrap_err();
         assert!(e.to_string().contains("`solved`"), "{e}");
+        // Hand-edited numbers no run could have written.
+        let edits: [(&str, &dyn Fn(&mut RunRecord)); 6] = [
+            ("`training_episodes` (5) is more than the budget", &|r| {
+                r.training_episodes = r.config.loop_config.max_episodes + 1
+            }),
+            ("`wall_time_s` is -1", &|r| r.wall_time_s = -1.0),
+            ("`time_split_s.generator_s` is -0.5", &|r| {
+                r.time_split_s.generator_s = -0.5
+            }),
+            ("`time_split_share.interaction` is 1.5", &|r| {
+                r.time_split_share.interaction = 1.5
+            }),
+            ("`time_split_share.rl_update` is -0.1", &|r| {
+                r.time_split_share.rl_update = -0.1
+            }),
+            ("`generator_refusal_rate` is 2", &|r| {
+                r.generator_refusal_rate = Some(2.0)
+            }),
+        ];
+        for (message, edit) in edits {
+            let mut r = record.clone();
+            edit(&mut r);
+            rewrite(&r);
+            let e = RunRecord::read_verified(&dir).unwrap_err();
+            assert!(e.to_string().contains(message), "{message}: {e}");
+        }
         // The record as written verifies again.
         rewrite(&record);
         RunRecord::read_verified(&dir).unwrap();
