@@ -1009,7 +1009,8 @@ mod tests {
         let e = RunRecord::read_verified(&dir).unwrap_err();
         assert!(e.to_string().contains("`solved`"), "{e}");
         // Hand-edited numbers no run could have written.
-        let edits: [(&str, &dyn Fn(&mut RunRecord)); 6] = [
+        type Edit<'a> = (&'a str, &'a dyn Fn(&mut RunRecord));
+        let edits: [Edit; 6] = [
             ("`training_episodes` (5) is more than the budget", &|r| {
                 r.training_episodes = r.config.loop_config.max_episodes + 1
             }),
