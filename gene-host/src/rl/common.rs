@@ -2,7 +2,9 @@
 //! state-independent learned log-std), its log-density, entropy and KL, generalised advantage
 //! estimation (Schulman et al., 2016), running observation statistics, advantage
 //! normalisation, the on-policy rollout buffer, the pending transition of
-//! [`crate::rl::Agent`], input checks, and a soft (Polyak) target update for off-policy learners.
+//! [`crate::rl::Agent`], what PPO and TRPO hold and do alike ([`OnPolicyCore`]: acting,
+//! observing, policy copies, the divergence check), input checks, and a soft (Polyak) target
+//! update for off-policy learners.
 
 use nalgebra::DMatrix;
 use rand_core::RngCore;
@@ -260,6 +262,167 @@ pub fn gaussian_act(
         log_prob,
     });
     Ok(action)
+}
+
+/// The shape of an [`OnPolicyCore`]: its networks, statistics and batch.
+#[derive(Debug, Clone, Copy)]
+pub struct OnPolicyShape<'a> {
+    /// Observation dimension.
+    pub obs_dim: usize,
+    /// Action dimension.
+    pub act_dim: usize,
+    /// The policy mean's hidden layers.
+    pub actor_hidden: &'a [usize],
+    /// The critic's hidden layers.
+    pub critic_hidden: &'a [usize],
+    /// The policy's initial log-std in every component.
+    pub init_log_std: f32,
+    /// Whether the critic's output layer starts at zero (else He-initialised like the rest).
+    pub zero_init_critic: bool,
+    /// Whether observations are normalised by running statistics.
+    pub normalize_obs: bool,
+    /// Transitions per update.
+    pub batch: usize,
+    /// The map of a Gaussian sample (or mean) into the action space ([`clip_unit`] or
+    /// [`squash_unit`]).
+    pub to_env: fn(&[f32]) -> Vec<f32>,
+}
+
+/// What the on-policy Gaussian learners (PPO, TRPO) hold besides their optimisers, and the
+/// part of [`crate::rl::Agent`] they share: the policy and the critic `V(s)`, the running
+/// observation statistics, the rollout of the next update, the pending transition, the update
+/// count and the networks' workspaces. Each learner's update reads and writes the fields.
+#[derive(Debug, Clone)]
+pub struct OnPolicyCore {
+    /// The policy.
+    pub policy: GaussianPolicy,
+    /// The critic `V(s)`.
+    pub critic: Mlp<f32>,
+    /// Running observation statistics (when observations are normalised).
+    pub obs_stats: Option<RunningMeanStd>,
+    /// Transitions waiting for the next update.
+    pub buffer: RolloutBuffer,
+    /// What the last explored act left for the following `observe`.
+    pub pending: Option<Pending>,
+    /// Updates run so far.
+    pub updates: u64,
+    /// The policy mean's workspace.
+    pub actor_ws: Workspace<f32>,
+    /// The critic's workspace.
+    pub critic_ws: Workspace<f32>,
+    batch: usize,
+    to_env: fn(&[f32]) -> Vec<f32>,
+}
+
+impl OnPolicyCore {
+    /// Fresh networks of `shape`, the policy's drawn from `rng` before the critic's.
+    pub fn new(shape: OnPolicyShape<'_>, rng: &mut dyn RngCore) -> Result<Self, RlError> {
+        let policy = GaussianPolicy::new(
+            shape.obs_dim,
+            shape.actor_hidden,
+            shape.act_dim,
+            shape.init_log_std,
+            rng,
+        )?;
+        let critic_scale = if shape.zero_init_critic { 0.0 } else { 1.0 };
+        let critic = relu_mlp(shape.obs_dim, shape.critic_hidden, 1, critic_scale, rng)?;
+        Ok(Self {
+            policy,
+            critic,
+            obs_stats: shape
+                .normalize_obs
+                .then(|| RunningMeanStd::new(shape.obs_dim)),
+            buffer: RolloutBuffer::new(shape.obs_dim, shape.act_dim, shape.batch),
+            pending: None,
+            updates: 0,
+            actor_ws: Workspace::new(),
+            critic_ws: Workspace::new(),
+            batch: shape.batch,
+            to_env: shape.to_env,
+        })
+    }
+
+    /// [`crate::rl::Agent::act`]: [`gaussian_act`], then the map into the action space.
+    pub fn act(
+        &mut self,
+        obs: &[f32],
+        explore: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Vec<f32>, RlError> {
+        let u = gaussian_act(
+            &self.policy,
+            self.obs_stats.as_ref(),
+            obs,
+            explore,
+            &mut self.actor_ws,
+            rng,
+            &mut self.pending,
+        )?;
+        Ok((self.to_env)(&u))
+    }
+
+    /// [`crate::rl::Agent::observe`] up to the update: stores the pending transition with
+    /// `reward` and `next_obs`, and says whether the batch is full (the caller then updates).
+    /// A refused reward or observation leaves the transition pending, so that a corrected
+    /// `observe` can follow (as MADDPG's does).
+    pub fn observe(
+        &mut self,
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+        truncated: bool,
+    ) -> Result<bool, RlError> {
+        if self.pending.is_none() {
+            return Err(RlError::NoExploredAct);
+        }
+        check_reward(reward)?;
+        check_vector("next observation", next_obs, self.policy.obs_dim())?;
+        let pending = self.pending.take().ok_or(RlError::NoExploredAct)?;
+        self.buffer
+            .push(&pending, reward, next_obs, (terminated, truncated));
+        Ok(self.buffer.len() >= self.batch)
+    }
+
+    /// [`crate::rl::Agent::actor`]: a frozen copy of the exploring policy.
+    pub fn actor(&self) -> GaussianActor {
+        GaussianActor::new(&self.policy, self.obs_stats.as_ref(), self.to_env)
+    }
+
+    /// [`crate::rl::Agent::take_acted`]: a copy's explored act becomes the pending one.
+    pub fn take_acted(&mut self, acted: Pending) {
+        self.pending = Some(acted);
+    }
+
+    /// `obs` (samples of `obs_dim` values) as the networks see it: normalised by the running
+    /// statistics when observations are normalised.
+    pub fn normalized(&self, obs: &[f32]) -> Vec<f32> {
+        let mut x = obs.to_vec();
+        if let Some(stats) = &self.obs_stats {
+            stats.normalize(&mut x);
+        }
+        x
+    }
+
+    /// An update's outcome as the learners report it: a non-finite gradient, or non-finite
+    /// networks after an update that succeeded, is [`RlError::Diverged`] (the caller then
+    /// rolls back); a success counts as an update.
+    pub fn judge(
+        &mut self,
+        result: Result<crate::rl::UpdateStats, RlError>,
+    ) -> Result<crate::rl::UpdateStats, RlError> {
+        let finite = self.policy.is_finite() && self.critic.params().iter().all(|p| p.is_finite());
+        let result = match result {
+            Ok(_) if !finite => Err(RlError::Diverged("non-finite parameters after the update")),
+            Err(RlError::Nn(crate::nn::NnError::NonFinite { .. })) => {
+                Err(RlError::Diverged("non-finite gradient"))
+            }
+            other => other,
+        };
+        if result.is_ok() {
+            self.updates += 1;
+        }
+        result
+    }
 }
 
 /// A frozen copy of a Gaussian-policy learner's exploring policy (PPO, TRPO): the policy, the

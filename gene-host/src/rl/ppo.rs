@@ -12,12 +12,12 @@ use nalgebra::DMatrix;
 use rand_core::RngCore;
 
 use super::common::{
-    GaussianActor, GaussianPolicy, HALF_LN_TWO_PI, Pending, RolloutBuffer, RunningMeanStd,
-    check_reward, check_vector, clip_unit, columns, forward, gae, gather, gaussian_act,
-    gaussian_entropy, normalize, permutation, relu_mlp, squash_unit,
+    GaussianActor, GaussianPolicy, HALF_LN_TWO_PI, OnPolicyCore, OnPolicyShape, Pending,
+    RolloutBuffer, clip_unit, columns, forward, gae, gather, gaussian_entropy, normalize,
+    permutation, squash_unit,
 };
 use super::{Agent, RlError, UpdateStats};
-use crate::nn::{Adam, AdamConfig, Mlp, NnError, Workspace, clip_grad_norm, clip_grad_norm_many};
+use crate::nn::{Adam, AdamConfig, Mlp, Workspace, clip_grad_norm, clip_grad_norm_many};
 
 /// PPO hyperparameters. Defaults: paper Table 3 (Maze) and, where it is silent, CleanRL.
 #[derive(Debug, Clone, PartialEq)]
@@ -158,17 +158,10 @@ impl PpoConfig {
 #[derive(Debug, Clone)]
 pub struct Ppo {
     config: PpoConfig,
-    policy: GaussianPolicy,
-    critic: Mlp<f32>,
+    core: OnPolicyCore,
     actor_adam: Adam<f32>,
     log_std_adam: Adam<f32>,
     critic_adam: Adam<f32>,
-    obs_stats: Option<RunningMeanStd>,
-    buffer: RolloutBuffer,
-    pending: Option<Pending>,
-    updates: u64,
-    actor_ws: Workspace<f32>,
-    critic_ws: Workspace<f32>,
 }
 
 impl Ppo {
@@ -181,15 +174,22 @@ impl Ppo {
         rng: &mut dyn RngCore,
     ) -> Result<Self, RlError> {
         config.validate()?;
-        let policy = GaussianPolicy::new(
+        let shape = OnPolicyShape {
             obs_dim,
-            &config.actor_hidden,
             act_dim,
-            config.init_log_std,
-            rng,
-        )?;
-        let critic_scale = if config.zero_init_critic { 0.0 } else { 1.0 };
-        let critic = relu_mlp(obs_dim, &config.critic_hidden, 1, critic_scale, rng)?;
+            actor_hidden: &config.actor_hidden,
+            critic_hidden: &config.critic_hidden,
+            init_log_std: config.init_log_std,
+            zero_init_critic: config.zero_init_critic,
+            normalize_obs: config.normalize_obs,
+            batch: config.batch,
+            to_env: if config.squash_actions {
+                squash_unit
+            } else {
+                clip_unit
+            },
+        };
+        let core = OnPolicyCore::new(shape, rng)?;
         let adam = |lr: f64, n: usize| {
             Adam::new(
                 n,
@@ -202,17 +202,10 @@ impl Ppo {
             )
         };
         Ok(Self {
-            actor_adam: adam(config.actor_lr, policy.mean.num_params())?,
+            actor_adam: adam(config.actor_lr, core.policy.mean.num_params())?,
             log_std_adam: adam(config.actor_lr, act_dim)?,
-            critic_adam: adam(config.critic_lr, critic.num_params())?,
-            obs_stats: config.normalize_obs.then(|| RunningMeanStd::new(obs_dim)),
-            buffer: RolloutBuffer::new(obs_dim, act_dim, config.batch),
-            pending: None,
-            updates: 0,
-            actor_ws: Workspace::new(),
-            critic_ws: Workspace::new(),
-            policy,
-            critic,
+            critic_adam: adam(config.critic_lr, core.critic.num_params())?,
+            core,
             config,
         })
     }
@@ -224,22 +217,22 @@ impl Ppo {
 
     /// The policy.
     pub fn policy(&self) -> &GaussianPolicy {
-        &self.policy
+        &self.core.policy
     }
 
     /// The critic `V(s)`.
     pub fn critic(&self) -> &Mlp<f32> {
-        &self.critic
+        &self.core.critic
     }
 
     /// Transitions waiting for the next update.
     pub fn buffered(&self) -> usize {
-        self.buffer.len()
+        self.core.buffer.len()
     }
 
     /// Updates run so far.
     pub fn updates(&self) -> u64 {
-        self.updates
+        self.core.updates
     }
 
     /// Runs one update on the buffered transitions (however many there are) and empties the
@@ -247,60 +240,56 @@ impl Ppo {
     /// [`RlError::Diverged`].
     pub fn update(&mut self, rng: &mut dyn RngCore) -> Result<UpdateStats, RlError> {
         let snapshot = (
-            self.policy.clone(),
-            self.critic.clone(),
+            self.core.policy.clone(),
+            self.core.critic.clone(),
             self.actor_adam.clone(),
             self.log_std_adam.clone(),
             self.critic_adam.clone(),
         );
         let result = self.update_inner(rng);
-        self.buffer.clear();
-        let result = match result {
-            Ok(_)
-                if !(self.policy.is_finite()
-                    && self.critic.params().iter().all(|p| p.is_finite())) =>
-            {
-                Err(RlError::Diverged("non-finite parameters after the update"))
-            }
-            Err(RlError::Nn(NnError::NonFinite { .. })) => {
-                Err(RlError::Diverged("non-finite gradient"))
-            }
-            other => other,
-        };
+        self.core.buffer.clear();
+        let result = self.core.judge(result);
         if result.is_err() {
             (
-                self.policy,
-                self.critic,
+                self.core.policy,
+                self.core.critic,
                 self.actor_adam,
                 self.log_std_adam,
                 self.critic_adam,
             ) = snapshot;
-        } else {
-            self.updates += 1;
         }
         result
     }
 
     fn update_inner(&mut self, rng: &mut dyn RngCore) -> Result<UpdateStats, RlError> {
         let c = self.config.clone();
-        let (od, n) = (self.buffer.obs_dim, self.buffer.len());
+        let (od, n) = (self.core.buffer.obs_dim, self.core.buffer.len());
         if n == 0 {
             return Err(RlError::BadInput(
                 "update with an empty rollout buffer".into(),
             ));
         }
         // Rollout → advantages: V(s) and V(s') in one batched pass each, then GAE.
-        let mut obs = self.buffer.obs.clone();
-        let mut next_obs = self.buffer.next_obs.clone();
-        if let Some(stats) = &self.obs_stats {
+        let mut obs = self.core.buffer.obs.clone();
+        let mut next_obs = self.core.buffer.next_obs.clone();
+        if let Some(stats) = &self.core.obs_stats {
             stats.normalize(&mut obs);
             stats.normalize(&mut next_obs);
         }
-        let values = forward(&self.critic, &columns(&obs, od), &mut self.critic_ws)?.to_vec();
-        let next_values =
-            forward(&self.critic, &columns(&next_obs, od), &mut self.critic_ws)?.to_vec();
+        let values = forward(
+            &self.core.critic,
+            &columns(&obs, od),
+            &mut self.core.critic_ws,
+        )?
+        .to_vec();
+        let next_values = forward(
+            &self.core.critic,
+            &columns(&next_obs, od),
+            &mut self.core.critic_ws,
+        )?
+        .to_vec();
         let (mut adv, mut returns) = (Vec::new(), Vec::new());
-        let b = &self.buffer;
+        let b = &self.core.buffer;
         gae(
             &b.rewards,
             &values,
@@ -331,17 +320,17 @@ impl Ppo {
             minibatch: c.minibatch,
         };
         let actor = ActorPass {
-            policy: &mut self.policy,
+            policy: &mut self.core.policy,
             mean_adam: &mut self.actor_adam,
             log_std_adam: &mut self.log_std_adam,
-            ws: &mut self.actor_ws,
+            ws: &mut self.core.actor_ws,
         };
         let critic = CriticPass {
-            critic: &mut self.critic,
+            critic: &mut self.core.critic,
             adam: &mut self.critic_adam,
-            ws: &mut self.critic_ws,
+            ws: &mut self.core.critic_ws,
         };
-        let (b, adv, returns) = (&self.buffer, &adv, &returns);
+        let (b, adv, returns) = (&self.core.buffer, &adv, &returns);
         let (actor_out, value_loss) = if c.target_kl.is_some() {
             // Early stopping decides the critic's epochs too: run one after the other.
             let out = actor.run(&c, &rollout, b, adv)?;
@@ -357,27 +346,24 @@ impl Ppo {
                 Ok::<_, RlError>((out?, value_loss?))
             })?
         };
-        if let Some(stats) = &mut self.obs_stats {
-            stats.update(&self.buffer.obs);
+        if let Some(stats) = &mut self.core.obs_stats {
+            stats.update(&self.core.buffer.obs);
         }
         let s = actor_out.steps as f64;
         Ok(UpdateStats {
             values: vec![
                 ("losses/policy", actor_out.policy_loss / s),
                 ("losses/value", value_loss),
-                ("losses/entropy", gaussian_entropy(&self.policy.log_std)),
+                (
+                    "losses/entropy",
+                    gaussian_entropy(&self.core.policy.log_std),
+                ),
                 ("losses/approx_kl", actor_out.approx_kl / s),
                 ("losses/clipfrac", actor_out.clipfrac / s),
                 ("charts/transitions", n as f64),
             ],
         })
     }
-}
-
-/// The action the env gets for the Gaussian sample (or mean) `u`: `tanh(u)` when `squash`,
-/// else `u` clamped.
-fn to_env(squash: bool, u: &[f32]) -> Vec<f32> {
-    if squash { squash_unit(u) } else { clip_unit(u) }
 }
 
 /// The minibatches of one update: `perms[e]` is epoch `e`'s order, cut into `minibatch`-sized
@@ -568,16 +554,7 @@ impl Agent for Ppo {
         explore: bool,
         rng: &mut dyn RngCore,
     ) -> Result<Vec<f32>, RlError> {
-        let u = gaussian_act(
-            &self.policy,
-            self.obs_stats.as_ref(),
-            obs,
-            explore,
-            &mut self.actor_ws,
-            rng,
-            &mut self.pending,
-        )?;
-        Ok(to_env(self.config.squash_actions, &u))
+        self.core.act(obs, explore, rng)
     }
 
     fn observe(
@@ -588,36 +565,19 @@ impl Agent for Ppo {
         truncated: bool,
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError> {
-        if self.pending.is_none() {
-            return Err(RlError::NoExploredAct);
-        }
-        // Checked before the pending transition is taken: a refused reward or observation
-        // leaves it pending, so that a corrected `observe` can follow (as MADDPG's does).
-        check_reward(reward)?;
-        check_vector("next observation", next_obs, self.policy.obs_dim())?;
-        let pending = self.pending.take().ok_or(RlError::NoExploredAct)?;
-        self.buffer
-            .push(&pending, reward, next_obs, (terminated, truncated));
-        if self.buffer.len() >= self.config.batch {
+        if self.core.observe(reward, next_obs, terminated, truncated)? {
             self.update(rng).map(Some)
         } else {
             Ok(None)
         }
     }
+
     fn actor(&self) -> Option<GaussianActor> {
-        Some(GaussianActor::new(
-            &self.policy,
-            self.obs_stats.as_ref(),
-            if self.config.squash_actions {
-                squash_unit
-            } else {
-                clip_unit
-            },
-        ))
+        Some(self.core.actor())
     }
 
     fn take_acted(&mut self, acted: Pending) -> Result<(), RlError> {
-        self.pending = Some(acted);
+        self.core.take_acted(acted);
         Ok(())
     }
 }

@@ -17,12 +17,11 @@ use nalgebra::DMatrix;
 use rand_core::RngCore;
 
 use super::common::{
-    GaussianActor, GaussianPolicy, Pending, RolloutBuffer, RunningMeanStd, check_reward,
-    check_vector, clip_unit, columns, forward, gae, gather, gaussian_act, gaussian_entropy,
-    mean_batch_kl, normalize, permutation, relu_mlp,
+    GaussianActor, GaussianPolicy, OnPolicyCore, OnPolicyShape, Pending, clip_unit, columns,
+    forward, gae, gather, gaussian_entropy, mean_batch_kl, normalize, permutation,
 };
 use super::{Agent, RlError, UpdateStats};
-use crate::nn::{Adam, AdamConfig, Mlp, NnError, Workspace};
+use crate::nn::{Adam, AdamConfig, Mlp, Workspace};
 
 /// TRPO hyperparameters. Defaults: paper Table 3 (Maze Ant) and, where it is silent, OpenAI
 /// Baselines' `trpo_mpi`. Table 3's actor learning rate (3e-3) has no counterpart: TRPO's
@@ -227,15 +226,8 @@ fn log_probs(actions: &[f32], means: &[f32], log_std: &[f32], out: &mut Vec<f64>
 #[derive(Debug, Clone)]
 pub struct Trpo {
     config: TrpoConfig,
-    policy: GaussianPolicy,
-    critic: Mlp<f32>,
+    core: OnPolicyCore,
     critic_adam: Adam<f32>,
-    obs_stats: Option<RunningMeanStd>,
-    buffer: RolloutBuffer,
-    pending: Option<Pending>,
-    updates: u64,
-    actor_ws: Workspace<f32>,
-    critic_ws: Workspace<f32>,
 }
 
 impl Trpo {
@@ -248,31 +240,27 @@ impl Trpo {
         rng: &mut dyn RngCore,
     ) -> Result<Self, RlError> {
         config.validate()?;
-        let policy = GaussianPolicy::new(
+        let shape = OnPolicyShape {
             obs_dim,
-            &config.actor_hidden,
             act_dim,
-            config.init_log_std,
-            rng,
-        )?;
-        let critic_scale = if config.zero_init_critic { 0.0 } else { 1.0 };
-        let critic = relu_mlp(obs_dim, &config.critic_hidden, 1, critic_scale, rng)?;
+            actor_hidden: &config.actor_hidden,
+            critic_hidden: &config.critic_hidden,
+            init_log_std: config.init_log_std,
+            zero_init_critic: config.zero_init_critic,
+            normalize_obs: config.normalize_obs,
+            batch: config.batch,
+            to_env: clip_unit,
+        };
+        let core = OnPolicyCore::new(shape, rng)?;
         Ok(Self {
             critic_adam: Adam::new(
-                critic.num_params(),
+                core.critic.num_params(),
                 AdamConfig {
                     learning_rate: config.critic_lr,
                     ..Default::default()
                 },
             )?,
-            obs_stats: config.normalize_obs.then(|| RunningMeanStd::new(obs_dim)),
-            buffer: RolloutBuffer::new(obs_dim, act_dim, config.batch),
-            pending: None,
-            updates: 0,
-            actor_ws: Workspace::new(),
-            critic_ws: Workspace::new(),
-            policy,
-            critic,
+            core,
             config,
         })
     }
@@ -284,32 +272,28 @@ impl Trpo {
 
     /// The policy.
     pub fn policy(&self) -> &GaussianPolicy {
-        &self.policy
+        &self.core.policy
     }
 
     /// The critic `V(s)`.
     pub fn critic(&self) -> &Mlp<f32> {
-        &self.critic
+        &self.core.critic
     }
 
     /// Transitions waiting for the next update.
     pub fn buffered(&self) -> usize {
-        self.buffer.len()
+        self.core.buffer.len()
     }
 
     /// Updates run so far.
     pub fn updates(&self) -> u64 {
-        self.updates
+        self.core.updates
     }
 
     /// `obs` (samples of `obs_dim` values) as the networks see it: normalised by the running
     /// statistics when `normalize_obs`.
     pub fn normalized(&self, obs: &[f32]) -> Vec<f32> {
-        let mut x = obs.to_vec();
-        if let Some(stats) = &self.obs_stats {
-            stats.normalize(&mut x);
-        }
-        x
+        self.core.normalized(obs)
     }
 
     /// Runs one update on the buffered transitions (however many there are) and empties the
@@ -317,45 +301,44 @@ impl Trpo {
     /// [`RlError::Diverged`].
     pub fn update(&mut self, rng: &mut dyn RngCore) -> Result<UpdateStats, RlError> {
         let snapshot = (
-            self.policy.clone(),
-            self.critic.clone(),
+            self.core.policy.clone(),
+            self.core.critic.clone(),
             self.critic_adam.clone(),
         );
         let result = self.update_inner(rng);
-        self.buffer.clear();
-        let finite = self.policy.is_finite() && self.critic.params().iter().all(|p| p.is_finite());
-        let result = match result {
-            Ok(_) if !finite => Err(RlError::Diverged("non-finite parameters after the update")),
-            Err(RlError::Nn(NnError::NonFinite { .. })) => {
-                Err(RlError::Diverged("non-finite gradient"))
-            }
-            other => other,
-        };
+        self.core.buffer.clear();
+        let result = self.core.judge(result);
         if result.is_err() {
-            (self.policy, self.critic, self.critic_adam) = snapshot;
-        } else {
-            self.updates += 1;
+            (self.core.policy, self.core.critic, self.critic_adam) = snapshot;
         }
         result
     }
 
     fn update_inner(&mut self, rng: &mut dyn RngCore) -> Result<UpdateStats, RlError> {
         let c = self.config.clone();
-        let (od, ad, n) = (self.buffer.obs_dim, self.buffer.act_dim, self.buffer.len());
+        let (od, ad, n) = (
+            self.core.buffer.obs_dim,
+            self.core.buffer.act_dim,
+            self.core.buffer.len(),
+        );
         if n == 0 {
             return Err(RlError::BadInput(
                 "update with an empty rollout buffer".into(),
             ));
         }
         // Rollout → advantages: V(s), V(s') batched, then GAE.
-        let obs = self.normalized(&self.buffer.obs);
-        let next_obs = self.normalized(&self.buffer.next_obs);
+        let obs = self.normalized(&self.core.buffer.obs);
+        let next_obs = self.normalized(&self.core.buffer.next_obs);
         let x = columns(&obs, od);
-        let values = forward(&self.critic, &x, &mut self.critic_ws)?.to_vec();
-        let next_values =
-            forward(&self.critic, &columns(&next_obs, od), &mut self.critic_ws)?.to_vec();
+        let values = forward(&self.core.critic, &x, &mut self.core.critic_ws)?.to_vec();
+        let next_values = forward(
+            &self.core.critic,
+            &columns(&next_obs, od),
+            &mut self.core.critic_ws,
+        )?
+        .to_vec();
         let (mut adv, mut returns) = (Vec::new(), Vec::new());
-        let b = &self.buffer;
+        let b = &self.core.buffer;
         gae(
             &b.rewards,
             &values,
@@ -376,11 +359,11 @@ impl Trpo {
 
         // Policy: the surrogate L(θ) = mean_i A_i·π_θ(a_i|s_i)/π_old(a_i|s_i) and its gradient
         // at θ_old (ratio 1), through the means by backprop and the log-std by hand.
-        let old_means = forward(&self.policy.mean, &x, &mut self.actor_ws)?.to_vec();
-        let old_log_std = self.policy.log_std.clone();
+        let old_means = forward(&self.core.policy.mean, &x, &mut self.core.actor_ws)?.to_vec();
+        let old_log_std = self.core.policy.log_std.clone();
         let mut old_lp = Vec::new();
         log_probs(&b.actions, &old_means, &old_log_std, &mut old_lp);
-        let pm = self.policy.mean.num_params();
+        let pm = self.core.policy.mean.num_params();
         let inv_std: Vec<f64> = old_log_std.iter().map(|&s| (-f64::from(s)).exp()).collect();
         let mut d_mean = DMatrix::<f32>::zeros(ad, n);
         let mut grad = vec![0.0f64; pm + ad];
@@ -394,17 +377,18 @@ impl Trpo {
             }
         }
         let mut grad_mean = vec![0.0f32; pm];
-        self.policy
+        self.core
+            .policy
             .mean
-            .backward(&mut self.actor_ws, &d_mean, &mut grad_mean)?;
+            .backward(&mut self.core.actor_ws, &d_mean, &mut grad_mean)?;
         for (g, &v) in grad.iter_mut().zip(&grad_mean) {
             *g = f64::from(v);
         }
         let surr_old = adv.iter().map(|&a| f64::from(a)).sum::<f64>() / n as f64;
 
         // Natural gradient: x ≈ (F + δI)⁻¹ g by CG, scaled so that ½ xᵀFx = max_kl.
-        let policy = &self.policy;
-        let ws = &mut self.actor_ws;
+        let policy = &self.core.policy;
+        let ws = &mut self.core.actor_ws;
         let step_dir = conjugate_gradient(
             |p| fisher_vector_product(policy, &x, p, c.cg_damping, ws),
             &grad,
@@ -412,7 +396,7 @@ impl Trpo {
         )?;
         let fx = fisher_vector_product(policy, &x, &step_dir, c.cg_damping, ws)?;
         let shs = dot(&step_dir, &fx);
-        let theta_old = self.policy.flat_params();
+        let theta_old = self.core.policy.flat_params();
         let (mut kl, mut improvement, mut trials) = (0.0, 0.0, -1.0);
         if shs > 0.0 && shs.is_finite() {
             let full_scale = (2.0 * c.max_kl / shs).sqrt();
@@ -425,15 +409,17 @@ impl Trpo {
                     .zip(&step_dir)
                     .map(|(&p, &s)| (f64::from(p) + frac * full_scale * s) as f32)
                     .collect();
-                if self.policy.set_flat_params(&theta).is_ok() {
-                    self.policy.means_into(&x, &mut self.actor_ws, &mut means)?;
-                    log_probs(&b.actions, &means, &self.policy.log_std, &mut lp);
+                if self.core.policy.set_flat_params(&theta).is_ok() {
+                    self.core
+                        .policy
+                        .means_into(&x, &mut self.core.actor_ws, &mut means)?;
+                    log_probs(&b.actions, &means, &self.core.policy.log_std, &mut lp);
                     let surr = (0..n)
                         .map(|i| (lp[i] - old_lp[i]).exp() * f64::from(adv[i]))
                         .sum::<f64>()
                         / n as f64;
                     let step_kl =
-                        mean_batch_kl(&old_means, &old_log_std, &means, &self.policy.log_std);
+                        mean_batch_kl(&old_means, &old_log_std, &means, &self.core.policy.log_std);
                     if step_kl.is_finite() && step_kl <= c.max_kl && surr > surr_old {
                         (kl, improvement, trials) = (step_kl, surr - surr_old, t as f64);
                         break;
@@ -442,19 +428,23 @@ impl Trpo {
                 frac *= c.backtrack_ratio;
             }
             if trials < 0.0 {
-                self.policy.set_flat_params(&theta_old)?;
+                self.core.policy.set_flat_params(&theta_old)?;
             }
         }
 
         // Critic: value regression on the GAE returns, minibatch Adam.
-        let mut grad_critic = vec![0.0f32; self.critic.num_params()];
+        let mut grad_critic = vec![0.0f32; self.core.critic.num_params()];
         let mut mb_obs = Vec::new();
         let (mut v_loss, mut v_steps) = (0.0, 0);
         for _ in 0..c.value_epochs {
             for idx in permutation(n, rng).chunks(c.value_minibatch) {
                 let m = idx.len();
                 gather(&obs, od, idx, &mut mb_obs);
-                let v = forward(&self.critic, &columns(&mb_obs, od), &mut self.critic_ws)?;
+                let v = forward(
+                    &self.core.critic,
+                    &columns(&mb_obs, od),
+                    &mut self.core.critic_ws,
+                )?;
                 let mut d_v = DMatrix::<f32>::zeros(1, m);
                 let mut loss = 0.0;
                 for (k, &i) in idx.iter().enumerate() {
@@ -462,23 +452,27 @@ impl Trpo {
                     loss += 0.5 * f64::from(e) * f64::from(e);
                     d_v[(0, k)] = e / m as f32;
                 }
-                self.critic
-                    .backward(&mut self.critic_ws, &d_v, &mut grad_critic)?;
+                self.core
+                    .critic
+                    .backward(&mut self.core.critic_ws, &d_v, &mut grad_critic)?;
                 self.critic_adam
-                    .step(self.critic.params_mut(), &grad_critic)?;
+                    .step(self.core.critic.params_mut(), &grad_critic)?;
                 v_loss += loss / m as f64;
                 v_steps += 1;
             }
         }
-        if let Some(stats) = &mut self.obs_stats {
-            stats.update(&self.buffer.obs);
+        if let Some(stats) = &mut self.core.obs_stats {
+            stats.update(&self.core.buffer.obs);
         }
         Ok(UpdateStats {
             values: vec![
                 ("losses/value", v_loss / v_steps as f64),
                 ("losses/kl", kl),
                 ("losses/surrogate_improvement", improvement),
-                ("losses/entropy", gaussian_entropy(&self.policy.log_std)),
+                (
+                    "losses/entropy",
+                    gaussian_entropy(&self.core.policy.log_std),
+                ),
                 ("charts/line_search_backtracks", trials),
                 ("charts/transitions", n as f64),
             ],
@@ -493,16 +487,7 @@ impl Agent for Trpo {
         explore: bool,
         rng: &mut dyn RngCore,
     ) -> Result<Vec<f32>, RlError> {
-        let u = gaussian_act(
-            &self.policy,
-            self.obs_stats.as_ref(),
-            obs,
-            explore,
-            &mut self.actor_ws,
-            rng,
-            &mut self.pending,
-        )?;
-        Ok(clip_unit(&u))
+        self.core.act(obs, explore, rng)
     }
 
     fn observe(
@@ -513,32 +498,19 @@ impl Agent for Trpo {
         truncated: bool,
         rng: &mut dyn RngCore,
     ) -> Result<Option<UpdateStats>, RlError> {
-        if self.pending.is_none() {
-            return Err(RlError::NoExploredAct);
-        }
-        // Checked before the pending transition is taken: a refused reward or observation
-        // leaves it pending, so that a corrected `observe` can follow (as MADDPG's does).
-        check_reward(reward)?;
-        check_vector("next observation", next_obs, self.policy.obs_dim())?;
-        let pending = self.pending.take().ok_or(RlError::NoExploredAct)?;
-        self.buffer
-            .push(&pending, reward, next_obs, (terminated, truncated));
-        if self.buffer.len() >= self.config.batch {
+        if self.core.observe(reward, next_obs, terminated, truncated)? {
             self.update(rng).map(Some)
         } else {
             Ok(None)
         }
     }
+
     fn actor(&self) -> Option<GaussianActor> {
-        Some(GaussianActor::new(
-            &self.policy,
-            self.obs_stats.as_ref(),
-            clip_unit,
-        ))
+        Some(self.core.actor())
     }
 
     fn take_acted(&mut self, acted: Pending) -> Result<(), RlError> {
-        self.pending = Some(acted);
+        self.core.take_acted(acted);
         Ok(())
     }
 }
@@ -671,7 +643,7 @@ mod tests {
                 env.reset();
             }
             let before = agent.clone();
-            let mut batch_obs = before.buffer.obs.clone();
+            let mut batch_obs = before.core.buffer.obs.clone();
             batch_obs.extend_from_slice(&env.pos);
             let (r, stats) = train(&mut agent, &mut env, 1, &mut rng).unwrap();
             returns.extend(r);
@@ -680,14 +652,21 @@ mod tests {
             let x = columns(&obs, dim);
             let (mut m0, mut m1) = (Vec::new(), Vec::new());
             before
+                .core
                 .policy
                 .means_into(&x, &mut Workspace::new(), &mut m0)
                 .unwrap();
             agent
+                .core
                 .policy
                 .means_into(&x, &mut Workspace::new(), &mut m1)
                 .unwrap();
-            let kl = mean_batch_kl(&m0, &before.policy.log_std, &m1, &agent.policy.log_std);
+            let kl = mean_batch_kl(
+                &m0,
+                &before.core.policy.log_std,
+                &m1,
+                &agent.core.policy.log_std,
+            );
             let reported = stats[0]
                 .values
                 .iter()
