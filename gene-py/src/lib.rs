@@ -21,10 +21,10 @@ use numpy::{
     AllowTypeChange, PyArray1, PyArray2, PyArrayLikeDyn, PyArrayMethods, PyUntypedArrayMethods,
 };
 use pyo3::PyTraverseError;
-use pyo3::exceptions::{PyException, PyTypeError, PyValueError};
+use pyo3::exceptions::{PyException, PyOverflowError, PyTypeError, PyValueError};
 use pyo3::gc::PyVisit;
 use pyo3::prelude::*;
-use pyo3::types::{PyBytes, PyDict};
+use pyo3::types::{PyBool, PyBytes, PyDict};
 use rand_core::SeedableRng;
 use rand_pcg::Pcg64;
 
@@ -182,21 +182,65 @@ fn panic_error(payload: &(dyn std::any::Any + Send)) -> PyErr {
     InternalError::new_err(format!("internal panic (a bug in gene): {what}"))
 }
 
+/// An int setting of `Generator` as given: any int (or `__index__` object) but a bool
+/// (`TypeError`, as for NumPy's bool). One beyond `i128` saturates, so that its range check
+/// refuses it with a `ValueError` (not PyO3's `OverflowError`).
+fn int_setting(obj: &Bound<'_, PyAny>) -> PyResult<i128> {
+    if obj.is_instance_of::<PyBool>() {
+        return Err(PyTypeError::new_err("expected an int, got bool"));
+    }
+    match obj.extract::<i128>() {
+        Err(e) if e.is_instance_of::<PyOverflowError>(obj.py()) => {
+            Ok(if obj.lt(0)? { i128::MIN } else { i128::MAX })
+        }
+        r => r,
+    }
+}
+
+/// A float setting of `Generator` as given; an int beyond `f64` saturates to ±inf, so that its
+/// range check refuses it with a `ValueError` (not `OverflowError`).
+fn float_setting(obj: &Bound<'_, PyAny>) -> PyResult<f64> {
+    match obj.extract::<f64>() {
+        Err(e) if e.is_instance_of::<PyOverflowError>(obj.py()) => Ok(if obj.lt(0)? {
+            f64::NEG_INFINITY
+        } else {
+            f64::INFINITY
+        }),
+        r => r,
+    }
+}
+
+/// An int setting as a message shows it (`int_setting`'s saturated ends as what they stand for).
+fn shown(value: i128) -> String {
+    match value {
+        i128::MAX => "2**127 - 1 or more".to_string(),
+        i128::MIN => "-2**127 or less".to_string(),
+        v => v.to_string(),
+    }
+}
+
 /// `value` as a count in `lo..=hi`, else `ValueError` naming `name`.
 fn count(value: i128, name: &str, lo: usize, hi: usize) -> PyResult<usize> {
     usize::try_from(value)
         .ok()
         .filter(|v| (lo..=hi).contains(v))
-        .ok_or_else(|| PyValueError::new_err(format!("{name} must be in {lo}..={hi}, got {value}")))
+        .ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "{name} must be in {lo}..={hi}, got {}",
+                shown(value)
+            ))
+        })
 }
 
-/// `value` as a finite float in `lo..=hi`, else `ValueError` naming `name`.
-fn finite(value: f64, name: &str, lo: f64, hi: f64) -> PyResult<f64> {
-    if value.is_finite() && (lo..=hi).contains(&value) {
-        Ok(value)
+/// `value` as a finite float in `lo..=hi` (bounds as gene-host states them, shown as such:
+/// `1e-6`, not the `f64` of that `f32`), else `ValueError` naming `name`. `-0.0` reads as `0`.
+fn finite(value: f64, name: &str, lo: f32, hi: f32) -> PyResult<f64> {
+    if value.is_finite() && (f64::from(lo)..=f64::from(hi)).contains(&value) {
+        Ok(value + 0.0)
     } else {
+        // `{:?}`: the shortest form that reads back (`1e-300`, not 300 zeros).
         Err(PyValueError::new_err(format!(
-            "{name} must be finite and in [{lo}, {hi}], got {value}"
+            "{name} must be finite and in [{lo:?}, {hi:?}], got {value:?}"
         )))
     }
 }
@@ -410,35 +454,38 @@ impl Generator {
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
-        state_dim: i128,
-        period: i128,
-        p: f64,
-        latent_dim: i128,
-        seed: i128,
+        #[pyo3(from_py_with = int_setting)] state_dim: i128,
+        #[pyo3(from_py_with = int_setting)] period: i128,
+        #[pyo3(from_py_with = float_setting)] p: f64,
+        #[pyo3(from_py_with = int_setting)] latent_dim: i128,
+        #[pyo3(from_py_with = int_setting)] seed: i128,
         mode: &str,
         output: &str,
-        bandwidth: f64,
-        epsilon: f64,
-        candidates: i128,
-        buffer_capacity: i128,
-        max_tries_per_state: i128,
-        replacement_rounds: i128,
-        vae_learning_rate: f64,
-        vae_epochs: i128,
-        vae_batch_size: i128,
-        vae_kl_weight: f64,
+        #[pyo3(from_py_with = float_setting)] bandwidth: f64,
+        #[pyo3(from_py_with = float_setting)] epsilon: f64,
+        #[pyo3(from_py_with = int_setting)] candidates: i128,
+        #[pyo3(from_py_with = int_setting)] buffer_capacity: i128,
+        #[pyo3(from_py_with = int_setting)] max_tries_per_state: i128,
+        #[pyo3(from_py_with = int_setting)] replacement_rounds: i128,
+        #[pyo3(from_py_with = float_setting)] vae_learning_rate: f64,
+        #[pyo3(from_py_with = int_setting)] vae_epochs: i128,
+        #[pyo3(from_py_with = int_setting)] vae_batch_size: i128,
+        #[pyo3(from_py_with = float_setting)] vae_kl_weight: f64,
     ) -> PyResult<Self> {
         use gene_host::starts::gene as g;
         use gene_host::vae as v;
         let state_dim = count(state_dim, "state_dim", 1, MAX_STATE_DIM)?;
         let seed = u64::try_from(seed).map_err(|_| {
-            PyValueError::new_err(format!("seed must be in 0..=2**64 - 1, got {seed}"))
+            PyValueError::new_err(format!(
+                "seed must be in 0..=2**64 - 1, got {}",
+                shown(seed)
+            ))
         })?;
         let bandwidth = finite(
             bandwidth,
             "bandwidth",
-            f64::from(*g::BANDWIDTH_RANGE.start()),
-            f64::from(*g::BANDWIDTH_RANGE.end()),
+            *g::BANDWIDTH_RANGE.start(),
+            *g::BANDWIDTH_RANGE.end(),
         )? as f32;
         let config = GeneConfig {
             period: count(period, "period", 1, g::MAX_PERIOD)?,
@@ -447,7 +494,7 @@ impl Generator {
             output: choice(output, "output", &OUTPUTS)?,
             bandwidth: Bandwidth::new(bandwidth)
                 .map_err(|e| PyValueError::new_err(e.to_string()))?,
-            epsilon: finite(epsilon, "epsilon", 0.0, f64::from(g::MAX_EPSILON))? as f32,
+            epsilon: finite(epsilon, "epsilon", 0.0, g::MAX_EPSILON)? as f32,
             candidates: count(candidates, "candidates", 0, g::MAX_CANDIDATES)?,
             buffer_capacity: count(
                 buffer_capacity,
@@ -473,7 +520,7 @@ impl Generator {
                     vae_learning_rate,
                     "vae_learning_rate",
                     0.0,
-                    v::MAX_LEARNING_RATE,
+                    v::MAX_LEARNING_RATE as f32,
                 )
                 .and_then(|lr| {
                     if lr > 0.0 {
@@ -484,12 +531,7 @@ impl Generator {
                 })?,
                 epochs: count(vae_epochs, "vae_epochs", 1, v::MAX_EPOCHS)?,
                 batch_size: count(vae_batch_size, "vae_batch_size", 1, v::MAX_BATCH_SIZE)?,
-                kl_weight: finite(
-                    vae_kl_weight,
-                    "vae_kl_weight",
-                    0.0,
-                    f64::from(v::MAX_KL_WEIGHT),
-                )? as f32,
+                kl_weight: finite(vae_kl_weight, "vae_kl_weight", 0.0, v::MAX_KL_WEIGHT)? as f32,
                 ..VaeConfig::default()
             },
             seed,

@@ -211,6 +211,50 @@ def test_bad_states_raise_value_error_and_record_nothing(state):
     assert g.last_refit.failed == 1  # only the good state
 
 
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"state_dim": 2**200},
+        {"period": 2**200},
+        {"period": -(2**200)},
+        {"seed": 2**200},
+        {"candidates": 2**128},
+        {"vae_batch_size": -(2**127) - 1},
+        {"p": 10**400},  # beyond float64
+        {"bandwidth": -(10**400)},
+    ],
+)
+def test_huge_ints_are_out_of_range_not_an_overflow(kwargs):
+    kwargs = {"state_dim": 2, **kwargs}
+    state_dim = kwargs.pop("state_dim")
+    with pytest.raises(ValueError, match="must be"):
+        gene.Generator(state_dim, **kwargs)
+
+
+@pytest.mark.parametrize("kwargs", [{"period": True}, {"seed": False}, {"latent_dim": True}])
+def test_a_bool_is_not_an_int_setting(kwargs):
+    with pytest.raises(TypeError, match="bool"):
+        gene.Generator(2, **kwargs)
+    with pytest.raises(TypeError, match="bool"):
+        gene.Generator(True)
+    # As NumPy's bool already was.
+    with pytest.raises(TypeError):
+        gene.Generator(2, period=np.True_)
+
+
+def test_float_settings_are_shown_as_given_in_errors():
+    with pytest.raises(ValueError) as info:
+        gene.Generator(2, bandwidth=1e-300)
+    # The value as given and the bounds as documented, not 300 zeros or 9.99999997e-7.
+    assert str(info.value) == "bandwidth must be finite and in [1e-6, 1000.0], got 1e-300"
+    with pytest.raises(ValueError, match=r"got 1\.5e60$"):
+        gene.Generator(2, epsilon=1.5e60)
+    # -0 reads as 0.
+    config = gene.Generator(2, p=-0.0, epsilon=-0.0, vae_kl_weight=-0.0).config
+    for k in ("p", "epsilon", "vae_kl_weight"):
+        assert config[k] == 0.0 and math.copysign(1.0, config[k]) == 1.0, k
+
+
 def test_other_bad_arguments():
     g = gene.Generator(2)
     with pytest.raises(TypeError):

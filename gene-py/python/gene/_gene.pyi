@@ -207,7 +207,7 @@ class Generator:
 
         Raises:
             ValueError: a setting out of its range.
-            TypeError: a setting of the wrong type.
+            TypeError: a setting of the wrong type (a float or a bool for an int setting).
         """
     @property
     def state_dim(self) -> int:
