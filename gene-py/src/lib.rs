@@ -18,7 +18,8 @@ use gene_core::{Mode, Output};
 use gene_host::starts::{Gene, GeneConfig, MAX_STATE_DIM, Start, StartError, StartStrategy};
 use gene_host::vae::{VaeConfig, VaeError};
 use numpy::{
-    AllowTypeChange, PyArray1, PyArray2, PyArrayLikeDyn, PyArrayMethods, PyUntypedArrayMethods,
+    AllowTypeChange, PyArray1, PyArray2, PyArrayDescrMethods, PyArrayDyn, PyArrayLikeDyn,
+    PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods,
 };
 use pyo3::PyTraverseError;
 use pyo3::exceptions::{PyException, PyOverflowError, PyTypeError, PyValueError};
@@ -268,8 +269,26 @@ fn name_of<T: PartialEq>(value: T, table: &[(&'static str, T)]) -> &'static str 
         .map_or("?", |(n, _)| n)
 }
 
-/// A state argument as `f32`s: a C-contiguous float32 array is read in place (no copy), any
-/// other array or sequence is converted by NumPy first. `ValueError` unless it is 1-D.
+/// A state argument (or what a projection returned) as a float32 array: an array whose dtype
+/// is not a real number is a `TypeError` (complex: NumPy's cast would drop the imaginary part;
+/// datetime, timedelta, structured); anything else is converted by NumPy (`ValueError` for
+/// what it cannot read as numbers).
+fn state_array<'py>(
+    obj: &Bound<'py, PyAny>,
+) -> PyResult<PyArrayLikeDyn<'py, f32, AllowTypeChange>> {
+    if let Ok(array) = obj.cast::<PyUntypedArray>() {
+        let dtype = array.dtype();
+        if matches!(dtype.kind(), b'c' | b'm' | b'M' | b'V') {
+            return Err(PyTypeError::new_err(format!(
+                "a state must hold real numbers, got an array of dtype {dtype}"
+            )));
+        }
+    }
+    obj.extract()
+}
+
+/// A state as `f32`s: a C-contiguous, aligned float32 array is read in place (no copy), any
+/// other array is copied by NumPy first. `ValueError` unless it is 1-D.
 fn with_state<R>(
     state: &PyArrayLikeDyn<'_, f32, AllowTypeChange>,
     f: impl FnOnce(&[f32]) -> R,
@@ -280,11 +299,21 @@ fn with_state<R>(
             state.shape()
         )));
     }
-    Ok(match state.as_slice() {
-        Ok(s) => f(s),
-        // A strided 1-D view (e.g. `a[::2]`): gathered once.
-        Err(_) => f(&state.as_array().iter().copied().collect::<Vec<f32>>()),
-    })
+    if let Ok(s) = state.as_slice() {
+        return Ok(f(s));
+    }
+    // A strided or unaligned view (`a[::2]`, float32s at an odd offset or stride of a byte
+    // buffer): NumPy's `copy()` makes it C-contiguous and aligned. (An ndarray view of an
+    // unaligned array is undefined behaviour, and reads a stride that is not a multiple of 4
+    // bytes wrong.)
+    let copy = state
+        .call_method0("copy")?
+        .cast_into::<PyArrayDyn<f32>>()?
+        .readonly();
+    let s = copy
+        .as_slice()
+        .map_err(|e| InternalError::new_err(format!("a copied state is not contiguous: {e}")))?;
+    Ok(f(s))
 }
 
 /// `config` as the dict of `Generator`'s keyword arguments.
@@ -566,8 +595,10 @@ impl Generator {
 
     /// Record one state of the current episode: `state_dim` finite numbers (a float32
     /// C-contiguous array is read without a copy). ValueError for another length or shape, or
-    /// NaN/inf; a refused state changes nothing.
-    fn observe(&self, state: PyArrayLikeDyn<'_, f32, AllowTypeChange>) -> PyResult<()> {
+    /// NaN/inf; TypeError for an array of complex numbers, datetimes or records; a refused
+    /// state changes nothing.
+    fn observe(&self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+        let state = state_array(state)?;
         let mut inner = self.enter()?;
         with_state(&state, |s| {
             inner.guarded(|gene| gene.observe(s).map_err(|e| start_error(&e)))
@@ -699,7 +730,7 @@ impl Generator {
                 if out.is_none() {
                     return Ok(false);
                 }
-                let state: PyArrayLikeDyn<'_, f32, AllowTypeChange> = out.extract()?;
+                let state = state_array(&out)?;
                 with_state(&state, |p| {
                     if p.len() != s.len() {
                         return Err(PyValueError::new_err(format!(

@@ -255,6 +255,43 @@ def test_float_settings_are_shown_as_given_in_errors():
         assert config[k] == 0.0 and math.copysign(1.0, config[k]) == 1.0, k
 
 
+def test_unaligned_and_odd_strided_float32_views_are_read_right():
+    values = np.array([1.5, -2.25, 3.125], np.float32)
+
+    def seen(state) -> list[float]:
+        g = gene.Generator(3, period=1, output="nearest-buffered", seed=0)
+        g.observe(state)
+        g.end_episode(False)
+        return g.starts[0].tolist()  # the one buffered state
+
+    buffer = bytearray(64)
+    # float32s 6 bytes apart (a packed record's field), and 4 apart from an odd offset.
+    for offset, stride in ((0, 6), (1, 4), (3, 7)):
+        view = np.ndarray((3,), np.float32, buffer=buffer, offset=offset, strides=(stride,))
+        view[:] = values
+        assert not view.flags.aligned or not view.flags.c_contiguous
+        assert seen(view) == values.tolist(), (offset, stride)
+
+
+@pytest.mark.parametrize(
+    "state",
+    [
+        np.array([0.5 + 1j, 0.5]),  # NumPy's cast would drop the imaginary part
+        np.array([0.5, 0.5], np.complex64),
+        np.array(["2020-01-01", "2020-01-02"], "datetime64[D]"),
+        np.array([1, 2], "timedelta64[s]"),
+        np.zeros(2, [("x", "f4")]),
+    ],
+)
+def test_states_of_a_non_real_dtype_raise_type_error_and_record_nothing(state):
+    g = gene.Generator(2, period=1)
+    with pytest.raises(TypeError, match="real numbers"):
+        g.observe(state)
+    g.observe([0.5, 0.5])
+    g.end_episode(False)
+    assert g.last_refit.failed == 1  # only the good state
+
+
 def test_other_bad_arguments():
     g = gene.Generator(2)
     with pytest.raises(TypeError):
@@ -421,6 +458,7 @@ def test_projected_states_are_counted_handed_out_projected_and_non_finite_ones_r
         (lambda s: [0.5], ValueError),  # wrong length
         (lambda s: np.zeros((2, 2), np.float32), ValueError),  # not 1-D
         (lambda s: "no", (TypeError, ValueError)),  # not numbers
+        (lambda s: s.astype(np.complex64), TypeError),  # not real numbers
     ],
 )
 def test_a_projection_that_raises_or_returns_garbage_fails_the_refit_cleanly(bad, cause):

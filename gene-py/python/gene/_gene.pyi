@@ -221,6 +221,8 @@ class Generator:
 
         Raises:
             ValueError: another length or shape, or NaN/inf (nothing is recorded).
+            TypeError: an array of complex numbers, datetimes, timedeltas or records
+                (nothing is recorded).
             ReentrantCallError: called from the validity callable.
         """
     def end_episode(self, success: bool) -> None:
