@@ -147,6 +147,10 @@ def test_the_first_reset_seeds_the_generator_unless_given_one():
     env = wrap(period=10)
     env.reset()
     assert env.generator.config["seed"] == 0
+    # A NumPy integer seed, as Generator takes it.
+    env = wrap(period=10, seed=np.uint64(2**64 - 1))
+    env.reset(seed=42)
+    assert env.generator.config["seed"] == 2**64 - 1
     g = gene.Generator(2, period=10, seed=5)
     env = GeneStartWrapper(PointMaze(), get_state, set_state, generator=g)
     assert env.generator is g
@@ -170,6 +174,10 @@ def test_bad_arguments():
         GeneStartWrapper(maze, get_state, set_state, state_dim=2)
     with pytest.raises(ValueError):
         GeneStartWrapper(maze, get_state, set_state, seed=-1)
+    with pytest.raises(TypeError):
+        GeneStartWrapper(maze, get_state, set_state, seed=True)
+    with pytest.raises(TypeError):
+        GeneStartWrapper(maze, get_state, set_state, seed=1.0)
     # Generator settings are checked when the generator is made, at the first reset.
     with pytest.raises(ValueError):
         GeneStartWrapper(maze, get_state, set_state, period=0).reset(seed=0)

@@ -18,6 +18,7 @@ Example::
 
 from __future__ import annotations
 
+import operator
 from typing import Any, Callable, SupportsFloat
 
 import gymnasium
@@ -125,8 +126,13 @@ class GeneStartWrapper(
                 generator.set_validity(valid)
         if "state_dim" in generator_kwargs:
             raise TypeError("state_dim comes from get_state; do not pass it")
-        if seed is not None and not (isinstance(seed, int) and 0 <= seed < 2**64):
-            raise ValueError(f"seed must be an int in 0..=2**64 - 1, got {seed!r}")
+        if seed is not None:
+            # An int or a NumPy integer (what Generator takes), not a bool.
+            if isinstance(seed, bool) or not hasattr(type(seed), "__index__"):
+                raise TypeError(f"seed must be an int, got {type(seed).__name__}")
+            seed = operator.index(seed)
+            if not 0 <= seed < 2**64:
+                raise ValueError(f"seed must be an int in 0..=2**64 - 1, got {seed!r}")
         self._get_state = get_state
         self._set_state = set_state
         self._success = success
