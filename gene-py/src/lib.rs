@@ -437,7 +437,7 @@ impl Inner {
 ///
 /// Not for concurrent use: a call made while another call on the same generator runs raises
 /// `ReentrantCallError`.
-#[pyclass(frozen, module = "gene", name = "Generator")]
+#[pyclass(frozen, weakref, module = "gene", name = "Generator")]
 struct Generator {
     state_dim: usize,
     config: GeneConfig,

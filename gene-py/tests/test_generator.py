@@ -292,6 +292,18 @@ def test_states_of_a_non_real_dtype_raise_type_error_and_record_nothing(state):
     assert g.last_refit.failed == 1  # only the good state
 
 
+def test_a_generator_can_be_weakly_referenced():
+    import gc
+    import weakref
+
+    g = gene.Generator(2)
+    ref = weakref.ref(g)
+    assert ref() is g
+    del g
+    gc.collect()
+    assert ref() is None
+
+
 def test_other_bad_arguments():
     g = gene.Generator(2)
     with pytest.raises(TypeError):
