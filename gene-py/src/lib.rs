@@ -620,7 +620,12 @@ impl Generator {
             Done(PyResult<()>),
             Abandoned,
         }
-        let ended = py.detach(|| {
+        // Only the call that refits releases the GIL. Any other files the episode in a
+        // microsecond; releasing the GIL there would hand it to any other Python thread that
+        // wants it, for up to a switch interval, on every episode (and hold this generator busy
+        // meanwhile).
+        let refits = (inner.gene()?.episodes() + 1).is_multiple_of(self.config.period as u64);
+        let mut run = || {
             let gene = inner.gene_mut()?;
             match catch_unwind(AssertUnwindSafe(|| gene.end_episode(success))) {
                 Ok(r) => Ok(Ended::Done(r.map_err(|e| start_error(&e)))),
@@ -630,7 +635,8 @@ impl Generator {
                     Err(panic_error(&*payload))
                 }
             }
-        })?;
+        };
+        let ended = if refits { py.detach(run) } else { run() }?;
         let taken = lock(&slot).take();
         match (ended, taken) {
             (Ended::Done(r), _) => r,

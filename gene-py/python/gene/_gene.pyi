@@ -227,7 +227,7 @@ class Generator:
         """
     def end_episode(self, success: bool) -> None:
         """End the current episode; ``success`` when it reached the goal. Every
-        ``period``-th episode this refits, with the GIL released.
+        ``period``-th episode this refits, with the GIL released (the other calls keep it).
 
         Raises:
             TrainingFailedError, TrainingDivergedError, TooManyRejectionsError,
