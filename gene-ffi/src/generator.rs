@@ -367,8 +367,10 @@ pub unsafe extern "C" fn gene_generator_new(
             Ok(h) => h,
             Err(code) => return code,
         };
+        // Only the last refit's report is ever read here (`gene_generator_last_refit`): a
+        // generator in a simulator may refit for as long as it runs.
         let gene = match Gene::new(cfg.state_dim, host) {
-            Ok(g) => g,
+            Ok(g) => g.keep_reports(std::num::NonZeroUsize::MIN),
             Err(e) => return fail_start(&e),
         };
         let g = Box::new(Handle {

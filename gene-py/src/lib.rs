@@ -566,7 +566,11 @@ impl Generator {
             seed,
         };
         // The loop's own checks too (the product bound `period * max_tries_per_state`, ...).
-        let gene = Gene::new(state_dim, config).map_err(|e| start_error(&e))?;
+        // Only the last refit's report is read (`last_refit`): bounded memory however long
+        // the generator runs.
+        let gene = Gene::new(state_dim, config)
+            .map_err(|e| start_error(&e))?
+            .keep_reports(std::num::NonZeroUsize::MIN);
         Ok(Self {
             state_dim,
             config,

@@ -355,7 +355,11 @@ pub struct Gene {
     starts: Vec<Vec<f32>>,
     next: usize,
     episodes: u64,
+    /// The last `kept` refits' reports (every one when `None`).
     refits: Vec<RefitReport>,
+    kept: Option<std::num::NonZeroUsize>,
+    /// Counts over every refit, kept report or not: refits, refused, checked, projected.
+    totals: [u64; 4],
     validity: Option<Validity>,
     projection: Option<Projection>,
     model: Option<Vec<u8>>,
@@ -369,7 +373,7 @@ impl std::fmt::Debug for Gene {
             .field("episodes", &self.episodes)
             .field("buffered", &self.buffered())
             .field("starts", &self.starts.len())
-            .field("refits", &self.refits.len())
+            .field("refits", &self.totals[0])
             .finish()
     }
 }
@@ -393,6 +397,8 @@ impl Gene {
             next: 0,
             episodes: 0,
             refits: Vec::new(),
+            kept: None,
+            totals: [0; 4],
             validity: None,
             projection: None,
             model: None,
@@ -423,6 +429,18 @@ impl Gene {
         self
     }
 
+    /// Keep only the last `keep` refit reports ([`Gene::refits`]; by default every one, as a
+    /// run record needs them), so that a generator living for millions of episodes holds
+    /// bounded memory (a report holds its `T` starts and, at `k = 1`, a 200-point density
+    /// profile): the C and Python bindings keep 1. [`Gene::stats`] and
+    /// [`Gene::refusal_rate`] count over every refit either way.
+    pub fn keep_reports(mut self, keep: std::num::NonZeroUsize) -> Self {
+        self.kept = Some(keep);
+        let extra = self.refits.len().saturating_sub(keep.get());
+        self.refits.drain(..extra);
+        self
+    }
+
     /// Components per state.
     pub fn state_dim(&self) -> usize {
         self.state_dim
@@ -433,7 +451,7 @@ impl Gene {
         &self.config
     }
 
-    /// One report per refit so far.
+    /// One report per refit so far, oldest first (the last [`Gene::keep_reports`] of them).
     pub fn refits(&self) -> &[RefitReport] {
         &self.refits
     }
@@ -461,18 +479,11 @@ impl Gene {
 
     /// Counters over the generator's whole life (what the C and Python bindings report).
     pub fn stats(&self) -> GeneStats {
-        let (refused, checked, projected) =
-            self.refits.iter().fold((0u64, 0u64, 0u64), |(r, c, p), x| {
-                (
-                    r + x.refused as u64,
-                    c + x.checked as u64,
-                    p + x.projected as u64,
-                )
-            });
+        let [refits, refused, checked, projected] = self.totals;
         let (b0, b1) = self.buffered();
         GeneStats {
             episodes: self.episodes,
-            refits: self.refits.len() as u64,
+            refits,
             refused,
             checked,
             refusal_rate: self.refusal_rate(),
@@ -485,10 +496,7 @@ impl Gene {
 
     /// Share of checked decoded states the validity check refused, over all refits.
     pub fn refusal_rate(&self) -> f64 {
-        let (r, c) = self
-            .refits
-            .iter()
-            .fold((0, 0), |(r, c), x| (r + x.refused, c + x.checked));
+        let [_, r, c, _] = self.totals;
         if c == 0 { 0.0 } else { r as f64 / c as f64 }
     }
 
@@ -525,6 +533,15 @@ impl Gene {
         self.failed.clear();
         self.successful.clear();
         report.starts = self.starts.clone();
+        let counts = [1, report.refused, report.checked, report.projected];
+        for (total, n) in self.totals.iter_mut().zip(counts) {
+            *total += n as u64;
+        }
+        if let Some(keep) = self.kept
+            && self.refits.len() >= keep.get()
+        {
+            self.refits.drain(..=self.refits.len() - keep.get());
+        }
         self.refits.push(report);
         Ok(&self.refits[self.refits.len() - 1])
     }
@@ -668,7 +685,7 @@ impl Gene {
         let mut blob = vec![0; model.blob_len_embedded(dim)];
         model.to_blob_embedded(dim, &mut blob)?;
         let report = RefitReport {
-            refit: self.refits.len() + 1,
+            refit: self.totals[0] as usize + 1,
             episode: self.episodes,
             failed: failed.len(),
             successful: successful.len(),
@@ -980,6 +997,52 @@ mod tests {
     /// With the nearest-buffered output the starts are buffered states: the check still
     /// applies, but a refusal is the environment's own state, so nothing is counted, not even
     /// as replaced by the nearest (the fallback round replaces nothing decoded).
+    #[test]
+    fn kept_reports_bound_the_history_and_the_counts_still_cover_every_refit() {
+        let make = || {
+            Gene::new(
+                2,
+                GeneConfig {
+                    period: 20,
+                    ..config(4)
+                },
+            )
+            .unwrap()
+            .with_validity(|s| s[0] <= 0.5)
+        };
+        let mut all = make();
+        let mut last_two = make().keep_reports(std::num::NonZeroUsize::new(2).unwrap());
+        run(&mut all, 100, true, 9);
+        run(&mut last_two, 100, true, 9);
+        assert_eq!(all.refits().len(), 5);
+        // The same refits (same seed), of which the last two are kept, numbered as they ran
+        // (times aside).
+        fn seen(rs: &[RefitReport]) -> Vec<(usize, u64, usize, usize, usize, &Starts)> {
+            rs.iter()
+                .map(|r| {
+                    (
+                        r.refit,
+                        r.episode,
+                        r.successful,
+                        r.refused,
+                        r.checked,
+                        &r.starts,
+                    )
+                })
+                .collect()
+        }
+        assert_eq!(seen(last_two.refits()), seen(&all.refits()[3..]));
+        assert_eq!(last_two.refits()[1].refit, 5);
+        assert!(all.refits().iter().map(|r| r.refused).sum::<usize>() > 0);
+        // Counters over all five.
+        assert_eq!(last_two.stats(), all.stats());
+        assert_eq!(last_two.stats().refits, 5);
+        assert_eq!(last_two.refusal_rate(), all.refusal_rate());
+        // Keeping fewer later drops the oldest at once.
+        let one = last_two.keep_reports(std::num::NonZeroUsize::MIN);
+        assert_eq!(seen(one.refits()), seen(&all.refits()[4..]));
+    }
+
     #[test]
     fn nearest_buffered_refusals_are_redrawn_uncounted() {
         let mut gene = Gene::new(
