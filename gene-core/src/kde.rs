@@ -732,6 +732,32 @@ impl<'a, const K: usize> Kde<'a, K> {
         (self.lo, self.hi)
     }
 
+    /// The truncation radius `r·h`, in encoding units: a query sums exactly the encodings
+    /// within it (or, with an expansion, the outliers within it) and drops the others (module
+    /// docs, "Truncation").
+    pub fn radius(&self) -> f64 {
+        self.radius
+    }
+
+    /// How many encodings lie within [`Kde::radius`] of `z`: the kernel terms the exact path
+    /// sums for a query there (with an expansion, the outliers' and the core's together, i.e.
+    /// what the exact path would sum). 0 for a non-finite `z`.
+    pub fn ball_count(&self, z: &[f32; K]) -> usize {
+        let q: [f64; K] = core::array::from_fn(|d| z[d] as f64);
+        if q.iter().any(|v| !v.is_finite()) {
+            return 0;
+        }
+        let mut count = 0usize;
+        let mut off = [0.0; K];
+        self.visit_ball(0, self.split, 0, &q, &mut off, 0.0, &mut |_| count += 1);
+        // Each part's core is a k-d tree of its own.
+        for e in self.parts.iter().flatten() {
+            let mut off = [0.0; K];
+            self.visit_ball(e.start, e.end, 0, &q, &mut off, 0.0, &mut |_| count += 1);
+        }
+        count
+    }
+
     /// Whether queries use the interpolation grid (`k = 1` with enough grid storage).
     pub fn uses_grid(&self) -> bool {
         self.grid.is_some()
@@ -2761,6 +2787,41 @@ mod tests {
                 .min_by(|a, b| a.1.total_cmp(&b.1))
                 .unwrap();
             assert_eq!((got.z, d2), (want.0.z, want.1));
+        }
+    }
+
+    /// `ball_count` is the number of encodings within `radius` of the query, with and
+    /// without an expansion (two trees), against a brute-force count.
+    #[test]
+    fn ball_count_matches_brute_force() {
+        for storage_len in [0, STORAGE] {
+            let mut pts = sheet::<5>(6000, 3.5, 0.02, 63);
+            let reference = pts.clone();
+            let mut storage = vec![0.0; storage_len];
+            let kde = Kde::fit(&mut pts, &mut storage, Bandwidth::DEFAULT).unwrap();
+            assert_eq!(
+                matches!(kde.method(), Method::Expansion { .. }),
+                storage_len > 0,
+                "{:?}",
+                kde.method()
+            );
+            let r2 = kde.radius() * kde.radius();
+            let mut rng = Pcg64::seed_from_u64(64);
+            let mut seen = 0;
+            for _ in 0..100 {
+                let z: [f32; 5] = core::array::from_fn(|_| 0.2 + 0.3 * normal(&mut rng));
+                let want = reference
+                    .iter()
+                    .filter(|p| {
+                        let d: f64 = (0..5).map(|d| (z[d] as f64 - p.z[d] as f64).powi(2)).sum();
+                        d <= r2
+                    })
+                    .count();
+                assert_eq!(kde.ball_count(&z), want, "storage {storage_len}");
+                seen += want;
+            }
+            assert!(seen > 0);
+            assert_eq!(kde.ball_count(&[f32::NAN; 5]), 0);
         }
     }
 

@@ -17,6 +17,9 @@
 //! our defaults), one JSON line per refit with each stage's time, then the growth exponent of
 //! each stage (least-squares slope of log time on log n from 10^4 states on: 1 is linear).
 //! With `--figure DIR` (feature `lab`) it also draws `DIR/refit_growth.{png,svg}`.
+//!
+//! `-- --growth-terms`: the exact path's kernel terms per query and time per term of the
+//! 37-D, k = 5 refit at our defaults from 10^4 to 10^6 states ([`growth_terms`]).
 
 use gene_host::starts::{Gene, GeneConfig, RefitReport, StartStrategy};
 use gene_host::vae::VaeConfig;
@@ -377,6 +380,132 @@ fn kde_error(seed: u64) {
     );
 }
 
+/// `-- --growth-terms`: why scoring at k = 5 grows as it does. For the 37-D, k = 5 refit at our
+/// defaults at each buffer size from 10^4 states: the refit's scoring time and spread, then,
+/// on the same model's encodings of `B0` (re-encoded as [`kde_error`] does), the exact path's
+/// kernel terms per query (the encodings within the truncation radius of every tenth
+/// candidate, [`gene_core::kde::Kde::ball_count`]), and the time of evaluating `f0` at the
+/// 10,000 candidates in the generator's order and in Morton order (a cache-locality check:
+/// the same densities, so the same bits), with the time per term.
+fn growth_terms() {
+    use gene_core::kde::{Encoded, Kde};
+    use gene_core::{GeneratorConfig, Model, Workspace};
+    const SC: usize = 64;
+    const K: usize = 5;
+    for n in [10_000, 30_000, 100_000, 300_000, 1_000_000] {
+        let config = refit_config(n, K, VaeConfig::default(), 0);
+        let mut gene = Gene::new(37, config).unwrap();
+        let [b0, b1] = fill::<37>(&mut gene, n, 7);
+        let r = gene.refits()[0].clone();
+        let (model, dim) =
+            Model::<SC, K, 32, 32>::from_blob_embedded(gene.model_blob().unwrap()).unwrap();
+        let pad = |v: &[Vec<f32>]| -> Vec<[f32; SC]> {
+            v.iter()
+                .map(|s| core::array::from_fn(|d| if d < dim { s[d] } else { 0.0 }))
+                .collect()
+        };
+        let (f, s) = (pad(&b0), pad(&b1));
+        drop((b0, b1));
+        let lens = Workspace::<K>::lens(f.len(), s.len(), 10_000, 0);
+        let unset = Encoded {
+            z: [0.0; K],
+            source: 0,
+        };
+        let (mut enc0, mut enc1) = (vec![unset; f.len()], vec![unset; s.len()]);
+        let (mut st0, mut st1) = (vec![0.0; 1 << 18], vec![0.0; 1 << 18]);
+        let mut candidates = vec![[0.0f32; K]; lens.candidates];
+        let mut scores = vec![0.0; lens.candidates];
+        let mut out = vec![[0.0f32; SC]; 200];
+        let cfg = GeneratorConfig {
+            bandwidth: config.bandwidth,
+            epsilon: config.epsilon,
+            candidates: 10_000,
+            ..GeneratorConfig::default()
+        };
+        let ws = Workspace {
+            failed_encodings: &mut enc0,
+            successful_encodings: &mut enc1,
+            failed_grid: &mut st0,
+            successful_grid: &mut st1,
+            candidates: &mut candidates,
+            scores: &mut scores,
+        };
+        let mut rng = Pcg64::seed_from_u64(1);
+        gene_core::generate_observed(
+            &model.vae,
+            &f,
+            &s,
+            ws,
+            &cfg,
+            200,
+            &mut out,
+            &mut rng,
+            &mut |_| {},
+        )
+        .unwrap();
+        let kde = Kde::fit(&mut enc0, &mut st0, cfg.bandwidth).unwrap();
+        let terms: Vec<usize> = candidates
+            .iter()
+            .step_by(10)
+            .map(|z| kde.ball_count(z))
+            .collect();
+        let mean_terms = terms.iter().sum::<usize>() as f64 / terms.len() as f64;
+        let max_terms = terms.iter().copied().max().unwrap_or(0);
+        // Morton order of the candidates over the box they were drawn from (10 bits per axis).
+        let (lo, hi) = candidates.iter().fold(
+            ([f32::INFINITY; K], [f32::NEG_INFINITY; K]),
+            |(mut lo, mut hi), z| {
+                for d in 0..K {
+                    lo[d] = lo[d].min(z[d]);
+                    hi[d] = hi[d].max(z[d]);
+                }
+                (lo, hi)
+            },
+        );
+        let morton = |z: &[f32; K]| -> u64 {
+            let mut key = 0u64;
+            let cells: [u64; K] = core::array::from_fn(|d| {
+                let u = (z[d] - lo[d]) / (hi[d] - lo[d]).max(f32::MIN_POSITIVE);
+                (u.clamp(0.0, 1.0) * 1023.0) as u64
+            });
+            for bit in (0..10).rev() {
+                for c in cells {
+                    key = (key << 1) | ((c >> bit) & 1);
+                }
+            }
+            key
+        };
+        let mut sorted = candidates.clone();
+        sorted.sort_by_key(|z| morton(z));
+        let mut dens = vec![0.0f64; candidates.len()];
+        let time = |qs: &[[f32; K]], dens: &mut [f64]| -> f64 {
+            (0..3)
+                .map(|_| {
+                    let c0 = cpu_ms();
+                    kde.evaluate(qs, dens).unwrap();
+                    cpu_ms() - c0
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        let given_ms = time(&candidates, &mut dens);
+        let check: f64 = dens.iter().sum();
+        let morton_ms = time(&sorted, &mut dens);
+        let check_sorted: f64 = dens.iter().sum();
+        let per_term_ns = given_ms * 1e6 / (candidates.len() as f64 * mean_terms);
+        println!(
+            "{{\"growth_terms\":\"37-D k=5 default\",\"states\":{},\"failed\":{},\"spread_bandwidths\":{:.1},\"refit_score_ms\":{:.1},\"radius_bandwidths\":{:.3},\"mean_terms_per_query\":{mean_terms:.0},\"max_terms_per_query\":{max_terms},\"terms_over_failed\":{:.5},\"f0_eval_ms\":{given_ms:.1},\"f0_eval_morton_ms\":{morton_ms:.1},\"ns_per_term\":{per_term_ns:.2},\"same_sum\":{},\"kde_method\":\"{:?}\"}}",
+            r.failed + r.successful,
+            f.len(),
+            r.spread_in_bandwidths,
+            r.times.score.as_secs_f64() * 1e3,
+            kde.radius() / cfg.bandwidth.get() as f64,
+            mean_terms / f.len() as f64,
+            (check - check_sorted).abs() <= 1e-9 * check.abs(),
+            kde.method(),
+        );
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     if !args.iter().any(|a| a == "--bench") {
@@ -386,6 +515,10 @@ fn main() {
         for seed in 0..3 {
             kde_error(seed);
         }
+        return;
+    }
+    if args.iter().any(|a| a == "--growth-terms") {
+        growth_terms();
         return;
     }
     if args.iter().any(|a| a == "--growth") {
