@@ -80,6 +80,13 @@ pub enum VaeError {
         /// The step whose loss was non-finite.
         step: usize,
     },
+    /// The caller's check ([`HostVae::train_checked`]) asked training to stop before optimiser
+    /// step `step` (1-based).
+    #[error("training was interrupted before step {step}")]
+    Interrupted {
+        /// The step that was not taken.
+        step: usize,
+    },
     /// An error of the underlying networks.
     #[error(transparent)]
     Nn(#[from] NnError),
@@ -414,6 +421,19 @@ impl HostVae {
         config: &VaeConfig,
         rng: &mut impl RngCore,
     ) -> Result<(Self, TrainReport), VaeError> {
+        Self::train_checked(states, config, rng, &mut || true)
+    }
+
+    /// [`HostVae::train`], calling `keep_going()` before every optimiser step: when it returns
+    /// `false`, training stops with [`VaeError::Interrupted`] (a Python binding checks for
+    /// Ctrl-C there). The check never changes a result otherwise: a training it lets run
+    /// gives [`HostVae::train`]'s bits.
+    pub fn train_checked<X: AsRef<[f32]>>(
+        states: &[X],
+        config: &VaeConfig,
+        rng: &mut impl RngCore,
+        keep_going: &mut dyn FnMut() -> bool,
+    ) -> Result<(Self, TrainReport), VaeError> {
         config.validate()?;
         let dim = check_states(states)?;
         let started = Instant::now();
@@ -467,6 +487,9 @@ impl HostVae {
                     col.copy_from_slice(&data[i * dim..(i + 1) * dim]);
                 }
                 steps += 1;
+                if !keep_going() {
+                    return Err(VaeError::Interrupted { step: steps });
+                }
                 fill_standard_normal(rng, &mut eps[..k * b]);
                 let loss = step.run(
                     &encoder,

@@ -150,6 +150,31 @@ fn or_abandon<T>(hook: Hook, slot: &Mutex<Option<(Hook, PyErr)>>, r: PyResult<T>
     }
 }
 
+/// How often a refit that released the GIL runs Python's pending signal handlers.
+const SIGNAL_CHECK_INTERVAL: std::time::Duration = std::time::Duration::from_millis(20);
+
+/// The loop's interrupt check (`Gene::with_interrupt_check`): at most every
+/// [`SIGNAL_CHECK_INTERVAL`], take the GIL and run Python's pending signal handlers; if one
+/// raises (Ctrl-C's KeyboardInterrupt), store its exception in `slot` and stop the refit, which
+/// `end_episode` then raises as it is. Only the main thread runs signal handlers, so a refit on
+/// another thread is never stopped.
+fn signal_check(slot: Arc<Mutex<Option<PyErr>>>) -> impl FnMut() -> bool + Send + 'static {
+    let mut last = std::time::Instant::now();
+    move || {
+        if last.elapsed() < SIGNAL_CHECK_INTERVAL {
+            return true;
+        }
+        last = std::time::Instant::now();
+        match Python::attach(|py| py.check_signals()) {
+            Ok(()) => true,
+            Err(e) => {
+                *lock(&slot) = Some(e);
+                false
+            }
+        }
+    }
+}
+
 /// The Python exception for a GENE-loop error.
 fn start_error(e: &StartError) -> PyErr {
     let msg = e.to_string();
@@ -198,9 +223,23 @@ fn int_setting(obj: &Bound<'_, PyAny>) -> PyResult<i128> {
     }
 }
 
+/// Whether `obj` is a bool: Python's, or NumPy's (`numpy.bool_`, which is not a subclass of
+/// `bool` but converts to a float as one).
+fn is_bool(obj: &Bound<'_, PyAny>) -> PyResult<bool> {
+    if obj.is_instance_of::<PyBool>() {
+        return Ok(true);
+    }
+    let ty = obj.get_type();
+    Ok(ty.module()?.to_cow()? == "numpy" && ty.name()?.to_cow()?.starts_with("bool"))
+}
+
 /// A float setting of `Generator` as given; an int beyond `f64` saturates to ±inf, so that its
-/// range check refuses it with a `ValueError` (not `OverflowError`).
+/// range check refuses it with a `ValueError` (not `OverflowError`). A bool is a `TypeError`,
+/// as for the int settings (`p=True` is a mistake, not 1.0).
 fn float_setting(obj: &Bound<'_, PyAny>) -> PyResult<f64> {
+    if is_bool(obj)? {
+        return Err(PyTypeError::new_err("expected a float, got bool"));
+    }
     match obj.extract::<f64>() {
         Err(e) if e.is_instance_of::<PyOverflowError>(obj.py()) => Ok(if obj.lt(0)? {
             f64::NEG_INFINITY
@@ -380,6 +419,9 @@ struct Inner {
     coin: Pcg64,
     /// The exception of the validity or projection callable that aborted the running refit.
     callback_error: Arc<Mutex<Option<(Hook, PyErr)>>>,
+    /// The exception of a Python signal handler (Ctrl-C's KeyboardInterrupt) that stopped the
+    /// running refit ([`signal_check`]).
+    signal_error: Arc<Mutex<Option<PyErr>>>,
     /// Set when a panic (a bug) was caught: the loop's state is then unknown.
     broken: bool,
 }
@@ -568,9 +610,11 @@ impl Generator {
         // The loop's own checks too (the product bound `period * max_tries_per_state`, ...).
         // Only the last refit's report is read (`last_refit`): bounded memory however long
         // the generator runs.
+        let signal_error = Arc::new(Mutex::new(None));
         let gene = Gene::new(state_dim, config)
             .map_err(|e| start_error(&e))?
-            .keep_reports(std::num::NonZeroUsize::MIN);
+            .keep_reports(std::num::NonZeroUsize::MIN)
+            .with_interrupt_check(signal_check(Arc::clone(&signal_error)));
         Ok(Self {
             state_dim,
             config,
@@ -578,6 +622,7 @@ impl Generator {
                 gene: Some(gene),
                 coin: Pcg64::seed_from_u64(seed ^ COIN_STREAM),
                 callback_error: Arc::new(Mutex::new(None)),
+                signal_error,
                 broken: false,
             }),
             validity: Arc::new(Mutex::new(None)),
@@ -614,10 +659,14 @@ impl Generator {
     /// validity callables on each decoded state) with the GIL released. A failed refit raises
     /// (TrainingFailedError, TrainingDivergedError, TooManyRejectionsError,
     /// ValidityCallbackError, ProjectionCallbackError) after the episode was recorded; the
-    /// previous starts are kept and the next period retries.
+    /// previous starts are kept and the next period retries. Ctrl-C during the refit's VAE
+    /// training stops it within about 20 ms and raises KeyboardInterrupt (any Python signal
+    /// handler that raises stops it the same way, with its exception), with the same
+    /// guarantees; the rest of a refit (density estimation, sampling) runs to its end first.
     fn end_episode(&self, py: Python<'_>, success: bool) -> PyResult<()> {
         let mut inner = self.enter()?;
         let slot = Arc::clone(&inner.callback_error);
+        let signals = Arc::clone(&inner.signal_error);
         let inner = &mut *inner;
         /// How the refit call ended: with the loop's result, or abandoned by a callable.
         enum Ended {
@@ -641,6 +690,10 @@ impl Generator {
             }
         };
         let ended = if refits { py.detach(run) } else { run() }?;
+        // A signal handler that raised (Ctrl-C) stopped the refit: its exception, as it is.
+        if let Some(e) = lock(&signals).take() {
+            return Err(e);
+        }
         let taken = lock(&slot).take();
         match (ended, taken) {
             (Ended::Done(r), _) => r,
@@ -853,108 +906,104 @@ impl Generator {
     }
 }
 
-/// Counters of a Generator over its whole life (a snapshot; read-only attributes).
-#[pyclass(frozen, get_all, eq, module = "gene", name = "Stats")]
-#[derive(Debug, Clone, PartialEq)]
-struct Stats {
-    /// Episodes ended.
-    episodes: u64,
-    /// Refits completed.
-    refits: u64,
-    /// Decoded states the validity callable refused (or the projection left non-finite), over
-    /// all refits.
-    refused: u64,
-    /// Decoded states checked by the validity or projection callable (refused included), over
-    /// all refits.
-    checked: u64,
-    /// `refused / checked` (0 when nothing was checked).
-    refusal_rate: f64,
-    /// Decoded states the projection callable changed, over all refits.
-    projected: u64,
-    /// States in B0 (failed episodes) now.
-    failed_buffered: u64,
-    /// States in B1 (successful episodes) now.
-    successful_buffered: u64,
-    /// Start states of the current period (what `next_start` cycles through).
-    starts: u64,
+/// A snapshot class: the struct (every field a read-only attribute), a constructor taking every
+/// field in order (by position or keyword), `__reduce__` (so that a snapshot pickles and copies
+/// as itself) and a `__repr__` that reads as that constructor's call. One field list for all four.
+macro_rules! snapshot {
+    ($(#[$doc:meta])* $name:ident { $($(#[$fdoc:meta])* $field:ident: $ty:ty,)* }) => {
+        $(#[$doc])*
+        #[pyclass(frozen, get_all, eq, module = "gene")]
+        #[derive(Debug, Clone, PartialEq)]
+        struct $name {
+            $($(#[$fdoc])* $field: $ty,)*
+        }
+
+        #[pymethods]
+        impl $name {
+            #[new]
+            #[pyo3(signature = ($($field),*))]
+            #[allow(clippy::too_many_arguments)]
+            fn new($($field: $ty),*) -> Self {
+                Self { $($field),* }
+            }
+
+            fn __reduce__<'py>(
+                slf: &Bound<'py, Self>,
+            ) -> PyResult<(Bound<'py, pyo3::types::PyType>, Bound<'py, pyo3::types::PyTuple>)> {
+                let py = slf.py();
+                let s = slf.get();
+                let fields: Vec<Bound<'py, PyAny>> =
+                    vec![$(s.$field.into_pyobject(py)?.into_any()),*];
+                Ok((slf.get_type(), pyo3::types::PyTuple::new(py, fields)?))
+            }
+
+            fn __repr__(&self) -> String {
+                let fields: Vec<String> =
+                    vec![$(format!(concat!(stringify!($field), "={:?}"), self.$field)),*];
+                format!(concat!(stringify!($name), "({})"), fields.join(", "))
+            }
+        }
+    };
 }
 
-#[pymethods]
-impl Stats {
-    fn __repr__(&self) -> String {
-        format!(
-            "Stats(episodes={}, refits={}, refused={}, checked={}, refusal_rate={}, \
-             projected={}, failed_buffered={}, successful_buffered={}, starts={})",
-            self.episodes,
-            self.refits,
-            self.refused,
-            self.checked,
-            self.refusal_rate,
-            self.projected,
-            self.failed_buffered,
-            self.successful_buffered,
-            self.starts
-        )
+snapshot! {
+    /// Counters of a Generator over its whole life (a snapshot; read-only attributes).
+    Stats {
+        /// Episodes ended.
+        episodes: u64,
+        /// Refits completed.
+        refits: u64,
+        /// Decoded states the validity callable refused (or the projection left non-finite),
+        /// over all refits.
+        refused: u64,
+        /// Decoded states checked by the validity or projection callable (refused included),
+        /// over all refits.
+        checked: u64,
+        /// `refused / checked` (0 when nothing was checked).
+        refusal_rate: f64,
+        /// Decoded states the projection callable changed, over all refits.
+        projected: u64,
+        /// States in B0 (failed episodes) now.
+        failed_buffered: u64,
+        /// States in B1 (successful episodes) now.
+        successful_buffered: u64,
+        /// Start states of the current period (what `next_start` cycles through).
+        starts: u64,
     }
 }
 
-/// What one refit saw and did (a snapshot; read-only attributes).
-#[pyclass(frozen, get_all, eq, module = "gene", name = "RefitReport")]
-#[derive(Debug, Clone, PartialEq)]
-struct RefitReport {
-    /// 1 for the first refit.
-    refit: u64,
-    /// Episodes ended when it ran.
-    episode: u64,
-    /// |B0|, states of failed episodes trained on.
-    failed: u64,
-    /// |B1|, states of successful episodes trained on.
-    successful: u64,
-    /// VAE reconstruction error on the training states (normalised units).
-    reconstruction_mse: f64,
-    /// Largest per-axis extent of the encodings, in bandwidths (near 1: posterior collapse).
-    spread_in_bandwidths: f64,
-    /// Rejection-sampling draws.
-    tries: u64,
-    /// Decoded states the validity callable refused (or the projection left non-finite).
-    refused: u64,
-    /// Decoded states checked (refused included).
-    checked: u64,
-    /// Decoded states the projection callable changed.
-    projected: u64,
-    /// Refused decoded states finally replaced by nearest buffered states (0 with the
-    /// nearest-buffered output, whose starts are all buffered states).
-    replaced_by_nearest: u64,
-    /// Start states generated (`period`, fewer only if even buffered states were refused).
-    starts: u64,
-    /// Wall time of VAE training, in seconds (measured only; never affects a result).
-    train_seconds: f64,
-    /// Wall time of the whole refit, in seconds (measured only).
-    total_seconds: f64,
-}
-
-#[pymethods]
-impl RefitReport {
-    fn __repr__(&self) -> String {
-        format!(
-            "RefitReport(refit={}, episode={}, failed={}, successful={}, \
-             reconstruction_mse={}, spread_in_bandwidths={}, tries={}, refused={}, checked={}, \
-             projected={}, replaced_by_nearest={}, starts={}, train_seconds={}, total_seconds={})",
-            self.refit,
-            self.episode,
-            self.failed,
-            self.successful,
-            self.reconstruction_mse,
-            self.spread_in_bandwidths,
-            self.tries,
-            self.refused,
-            self.checked,
-            self.projected,
-            self.replaced_by_nearest,
-            self.starts,
-            self.train_seconds,
-            self.total_seconds
-        )
+snapshot! {
+    /// What one refit saw and did (a snapshot; read-only attributes).
+    RefitReport {
+        /// 1 for the first refit.
+        refit: u64,
+        /// Episodes ended when it ran.
+        episode: u64,
+        /// |B0|, states of failed episodes trained on.
+        failed: u64,
+        /// |B1|, states of successful episodes trained on.
+        successful: u64,
+        /// VAE reconstruction error on the training states (normalised units).
+        reconstruction_mse: f64,
+        /// Largest per-axis extent of the encodings, in bandwidths (near 1: posterior collapse).
+        spread_in_bandwidths: f64,
+        /// Rejection-sampling draws.
+        tries: u64,
+        /// Decoded states the validity callable refused (or the projection left non-finite).
+        refused: u64,
+        /// Decoded states checked (refused included).
+        checked: u64,
+        /// Decoded states the projection callable changed.
+        projected: u64,
+        /// Refused decoded states finally replaced by nearest buffered states (0 with the
+        /// nearest-buffered output, whose starts are all buffered states).
+        replaced_by_nearest: u64,
+        /// Start states generated (`period`, fewer only if even buffered states were refused).
+        starts: u64,
+        /// Wall time of VAE training, in seconds (measured only; never affects a result).
+        train_seconds: f64,
+        /// Wall time of the whole refit, in seconds (measured only).
+        total_seconds: f64,
     }
 }
 

@@ -3,7 +3,10 @@ callable (raising, re-entrant) and the GIL released during refits."""
 
 from __future__ import annotations
 
+import _thread
+import copy
 import math
+import pickle
 import threading
 
 import numpy as np
@@ -80,6 +83,24 @@ def test_a_run_refits_every_period_and_reports():
     blob = g.save_model()
     assert isinstance(blob, bytes) and blob[:4] == b"GENE"
     assert "refits=3" in repr(stats) and "refit=3" in repr(r)
+
+
+def test_snapshots_pickle_copy_and_read_back_from_their_repr():
+    g = gene.Generator(2, period=20, seed=1)
+    walk(g, 40, seed=0)
+    for snap in (g.stats, g.last_refit):
+        for protocol in range(pickle.HIGHEST_PROTOCOL + 1):
+            back = pickle.loads(pickle.dumps(snap, protocol))
+            assert type(back) is type(snap) and back == snap, protocol
+        assert copy.copy(snap) == snap and copy.deepcopy(snap) == snap
+        # The repr is the constructor's call, every attribute in order.
+        assert eval(repr(snap), {"Stats": gene.Stats, "RefitReport": gene.RefitReport}) == snap
+    # A changed field is a different snapshot.
+    s = g.stats
+    assert gene.Stats(*pickle.loads(pickle.dumps(s)).__reduce__()[1]) == s
+    fields = list(s.__reduce__()[1])
+    fields[0] += 1
+    assert gene.Stats(*fields) != s and gene.Stats(*fields).episodes == s.episodes + 1
 
 
 def test_next_start_follows_p():
@@ -240,6 +261,27 @@ def test_a_bool_is_not_an_int_setting(kwargs):
     # As NumPy's bool already was.
     with pytest.raises(TypeError):
         gene.Generator(2, period=np.True_)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"p": True},
+        {"bandwidth": False},
+        {"epsilon": True},
+        {"vae_learning_rate": np.True_},
+        {"vae_kl_weight": np.False_},
+    ],
+)
+def test_a_bool_is_not_a_float_setting(kwargs):
+    with pytest.raises(TypeError, match="bool"):
+        gene.Generator(2, **kwargs)
+
+
+def test_float_settings_take_ints_and_numpy_floats():
+    config = gene.Generator(2, p=1, bandwidth=np.float32(0.1), epsilon=np.float64(0.0)).config
+    assert config["p"] == 1.0 and config["epsilon"] == 0.0
+    assert abs(config["bandwidth"] - 0.1) < 1e-7
 
 
 def test_float_settings_are_shown_as_given_in_errors():
@@ -571,3 +613,30 @@ def test_a_validity_callable_that_refers_to_its_generator_is_collected():
     ref = make()
     gc.collect()
     assert ref() is None
+
+
+def test_ctrl_c_stops_a_long_refit_and_the_generator_stays_usable():
+    # 1,000 epochs over 10,000 states: a refit of tens of seconds, stopped after 0.2 s.
+    g = gene.Generator(2, period=10, vae_epochs=1000, seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(9):
+        for s in rng.random((1000, 2), dtype=np.float32):
+            g.observe(s)
+        g.end_episode(False)
+    for s in rng.random((1000, 2), dtype=np.float32):
+        g.observe(s)
+    timer = threading.Timer(0.2, _thread.interrupt_main)
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            g.end_episode(False)
+    finally:
+        timer.cancel()
+    # The 10th episode was recorded and its refit stopped: no refit, no starts, 10,000
+    # states still buffered for the next period's retry.
+    stats = g.stats
+    assert (stats.episodes, stats.refits, stats.starts) == (10, 0, 0)
+    assert stats.failed_buffered == 10_000 and g.last_refit is None
+    # Still usable.
+    g.observe(np.zeros(2, np.float32))
+    assert g.next_start() is None

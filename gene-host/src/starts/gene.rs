@@ -341,6 +341,7 @@ pub struct GeneStats {
 
 type Validity = Box<dyn FnMut(&[f32]) -> bool + Send>;
 type Projection = Box<dyn FnMut(&mut [f32]) -> bool + Send>;
+type InterruptCheck = Box<dyn FnMut() -> bool + Send>;
 /// One generation's start states, model blob and (partial) report.
 type Generated = (Vec<Vec<f32>>, Vec<u8>, RefitReport);
 
@@ -362,6 +363,7 @@ pub struct Gene {
     totals: [u64; 4],
     validity: Option<Validity>,
     projection: Option<Projection>,
+    interrupt_check: Option<InterruptCheck>,
     model: Option<Vec<u8>>,
 }
 
@@ -401,6 +403,7 @@ impl Gene {
             totals: [0; 4],
             validity: None,
             projection: None,
+            interrupt_check: None,
             model: None,
         })
     }
@@ -426,6 +429,21 @@ impl Gene {
         project: impl FnMut(&mut [f32]) -> bool + Send + 'static,
     ) -> Self {
         self.projection = Some(Box::new(project));
+        self
+    }
+
+    /// During a refit, call `keep_going()` before every optimiser step of VAE training and once
+    /// before generation; when it returns `false` the refit stops with
+    /// [`StartError::Interrupted`], keeping the buffers and the previous start states (as after
+    /// a training failure; the next refit retries). For a Python binding's Ctrl-C, a CLI's
+    /// deadline, a supervisor's stop flag. It is called thousands of times a second, so it
+    /// should be cheap (read an atomic, or look at a clock and act every few milliseconds). A
+    /// check that always returns `true` changes no result.
+    pub fn with_interrupt_check(
+        mut self,
+        keep_going: impl FnMut() -> bool + Send + 'static,
+    ) -> Self {
+        self.interrupt_check = Some(Box::new(keep_going));
         self
     }
 
@@ -506,7 +524,16 @@ impl Gene {
     pub fn refit(&mut self) -> Result<&RefitReport, StartError> {
         let clock = Instant::now();
         let training: Vec<&[f32]> = self.failed.iter().chain(self.successful.iter()).collect();
-        let (host_vae, train) = HostVae::train(&training, &self.config.vae, &mut self.rng)?;
+        let mut keep_going = || self.interrupt_check.as_mut().is_none_or(|check| check());
+        let (host_vae, train) =
+            HostVae::train_checked(&training, &self.config.vae, &mut self.rng, &mut keep_going)
+                .map_err(|e| match e {
+                    VaeError::Interrupted { .. } => StartError::Interrupted,
+                    e => e.into(),
+                })?;
+        if !keep_going() {
+            return Err(StartError::Interrupted);
+        }
         let train_time = clock.elapsed();
         let (dim, k) = (self.state_dim, self.config.vae.latent_dim);
         /// [`Gene::generate`] at the compiled shape of the run's state size and `k`.
@@ -994,9 +1021,69 @@ mod tests {
         assert!(gene.refusal_rate() > 0.0);
     }
 
-    /// With the nearest-buffered output the starts are buffered states: the check still
-    /// applies, but a refusal is the environment's own state, so nothing is counted, not even
-    /// as replaced by the nearest (the fallback round replaces nothing decoded).
+    /// An interrupt check that says stop ends the refit with `Interrupted` and keeps the
+    /// buffers and previous starts; the next period retries; a check that never says stop
+    /// changes no bit.
+    #[test]
+    fn an_interrupt_check_stops_a_refit_and_the_loop_retries() {
+        use std::sync::Arc;
+        use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+        let small = GeneConfig {
+            period: 20,
+            ..config(4)
+        };
+        let (stop, calls) = (
+            Arc::new(AtomicBool::new(false)),
+            Arc::new(AtomicUsize::new(0)),
+        );
+        let (s, c) = (Arc::clone(&stop), Arc::clone(&calls));
+        let mut gene = Gene::new(2, small).unwrap().with_interrupt_check(move || {
+            c.fetch_add(1, Ordering::Relaxed);
+            !s.load(Ordering::Relaxed)
+        });
+        let mut plain = Gene::new(2, small).unwrap();
+        run(&mut gene, 20, true, 9);
+        run(&mut plain, 20, true, 9);
+        // Called at every optimiser step and once before generation: 600 states, batch 16,
+        // 3 epochs = 38 · 3 steps.
+        assert_eq!(calls.load(Ordering::Relaxed), 38 * 3 + 1);
+        assert_eq!(gene.refits()[0].starts, plain.refits()[0].starts);
+        let first = gene.refits()[0].starts.clone();
+
+        stop.store(true, Ordering::Relaxed);
+        let mut rng = Pcg64::seed_from_u64(3);
+        for e in 0..20 {
+            for _ in 0..30 {
+                gene.observe(&[unit(&mut rng), unit(&mut rng)]).unwrap();
+            }
+            let r = gene.end_episode(e % 3 == 0);
+            if e < 19 {
+                r.unwrap();
+            } else {
+                assert!(matches!(r, Err(StartError::Interrupted)), "{r:?}");
+            }
+        }
+        let st = gene.stats();
+        assert_eq!((st.episodes, st.refits), (40, 1));
+        assert_eq!(st.failed_buffered + st.successful_buffered, 600);
+        assert_eq!(gene.refits().len(), 1);
+        // The previous starts are still handed out.
+        let mut coin = Pcg64::seed_from_u64(1);
+        let Start::Generated(s0) = (0..100)
+            .map(|_| gene.next_start(&mut coin))
+            .find(|s| matches!(s, Start::Generated(_)))
+            .unwrap()
+        else {
+            unreachable!()
+        };
+        assert!(first.contains(&s0));
+        // Allowed again: the next period's refit trains on both periods' states.
+        stop.store(false, Ordering::Relaxed);
+        run(&mut gene, 20, true, 10);
+        assert_eq!(gene.stats().refits, 2);
+        assert_eq!(gene.refits()[1].failed + gene.refits()[1].successful, 1200);
+    }
+
     #[test]
     fn kept_reports_bound_the_history_and_the_counts_still_cover_every_refit() {
         let make = || {
@@ -1043,6 +1130,9 @@ mod tests {
         assert_eq!(seen(one.refits()), seen(&all.refits()[4..]));
     }
 
+    /// With the nearest-buffered output the starts are buffered states: the check still
+    /// applies, but a refusal is the environment's own state, so nothing is counted, not even
+    /// as replaced by the nearest (the fallback round replaces nothing decoded).
     #[test]
     fn nearest_buffered_refusals_are_redrawn_uncounted() {
         let mut gene = Gene::new(

@@ -73,6 +73,10 @@ pub enum StartError {
     /// A network (Goal GAN's) failed.
     #[error("network: {0}")]
     Nn(#[from] crate::nn::NnError),
+    /// The refit was stopped by the loop's interrupt check (`Gene::with_interrupt_check`); its
+    /// buffers and the previous start states are kept, as after a training failure.
+    #[error("the refit was interrupted")]
+    Interrupted,
 }
 
 /// What every start-state method does: watch the states of the current episode, learn from its

@@ -67,7 +67,21 @@ class InternalError(GeneError):
 
 @final
 class Stats:
-    """Counters of a Generator over its whole life (a snapshot)."""
+    """Counters of a Generator over its whole life (a snapshot). Picklable and copyable; the
+    constructor takes every attribute in order (as ``repr`` shows), for unpickling."""
+
+    def __new__(
+        cls,
+        episodes: int,
+        refits: int,
+        refused: int,
+        checked: int,
+        refusal_rate: float,
+        projected: int,
+        failed_buffered: int,
+        successful_buffered: int,
+        starts: int,
+    ) -> Self: ...
 
     @property
     def episodes(self) -> int:
@@ -100,7 +114,26 @@ class Stats:
 
 @final
 class RefitReport:
-    """What one refit saw and did (a snapshot)."""
+    """What one refit saw and did (a snapshot). Picklable and copyable; the constructor takes
+    every attribute in order (as ``repr`` shows), for unpickling."""
+
+    def __new__(
+        cls,
+        refit: int,
+        episode: int,
+        failed: int,
+        successful: int,
+        reconstruction_mse: float,
+        spread_in_bandwidths: float,
+        tries: int,
+        refused: int,
+        checked: int,
+        projected: int,
+        replaced_by_nearest: int,
+        starts: int,
+        train_seconds: float,
+        total_seconds: float,
+    ) -> Self: ...
 
     @property
     def refit(self) -> int:
@@ -207,7 +240,8 @@ class Generator:
 
         Raises:
             ValueError: a setting out of its range.
-            TypeError: a setting of the wrong type (a float or a bool for an int setting).
+            TypeError: a setting of the wrong type (a float or a bool for an int setting, a
+                bool for a float setting).
         """
     @property
     def state_dim(self) -> int:
@@ -233,6 +267,10 @@ class Generator:
             TrainingFailedError, TrainingDivergedError, TooManyRejectionsError,
             ValidityCallbackError, ProjectionCallbackError: the refit failed (the episode was
                 recorded; the previous starts are kept; the next period retries).
+            KeyboardInterrupt: Ctrl-C during the refit's VAE training, which stops within
+                about 20 ms (any Python signal handler that raises stops it the same way, with
+                its exception), with the same guarantees. The rest of a refit (density
+                estimation, sampling) runs to its end first.
             ReentrantCallError: called from the validity callable.
         """
     def next_start(self) -> npt.NDArray[np.float32] | None:
