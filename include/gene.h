@@ -148,6 +148,12 @@ enum gene_result
    * still running (from inside its validity callback): nothing was done.
    */
   GENE_RESULT_REENTRANT_CALL = 20,
+  /**
+   * The interrupt callback (`gene_generator_set_interrupt`) stopped a refit: the episode
+   * was still recorded, the buffers and the previous starts are kept and the next period
+   * retries.
+   */
+  GENE_RESULT_INTERRUPTED = 21,
 };
 #ifndef __cplusplus
 #if __STDC_VERSION__ >= 202311L
@@ -264,6 +270,11 @@ typedef bool (*gene_validity_fn)(const float *state, size_t len, void *user);
  * and returns whether it changed it.
  */
 typedef bool (*gene_projection_fn)(float *state, size_t len, void *user);
+
+/**
+ * The interrupt callback: asked during a refit whether to go on; `false` stops the refit.
+ */
+typedef bool (*gene_interrupt_fn)(void *user);
 
 /**
  * Counters of an online generator over its whole life.
@@ -558,6 +569,29 @@ gene_result gene_generator_set_projection(gene_generator *g,
                                           void *user);
 
 /**
+ * Register `keep_going`, asked during a refit (inside `gene_generator_end_episode`) before
+ * every optimiser step of VAE training and once before generation: when it returns `false`
+ * the refit stops and `gene_generator_end_episode` returns `GENE_RESULT_INTERRUPTED`, with a
+ * failed refit's guarantees (the episode is recorded, the buffers and the previous starts are
+ * kept, the next period retries). For a simulator's shutdown, a deadline or a stop flag set by
+ * a signal handler or another thread. It is called thousands of times a second, so it should
+ * be cheap (read a flag; look at a clock). A callback that always returns `true` changes no
+ * result. `user` is passed back to every call. Replaces any earlier callback; `keep_going`
+ * NULL is `GENE_RESULT_NULL_ARGUMENT`.
+ *
+ * The callback runs as the validity callback does: on the thread that calls
+ * `gene_generator_end_episode`, only inside that call, and calls it makes on this same handle
+ * return `GENE_RESULT_REENTRANT_CALL` and do nothing.
+ *
+ * # Safety
+ * `g` must be a live handle; `keep_going` must be safe to call with `user` until the handle is
+ * freed or another interrupt callback is registered.
+ */
+gene_result gene_generator_set_interrupt(gene_generator *g,
+                                         gene_interrupt_fn keep_going,
+                                         void *user);
+
+/**
  * Record one state of the current episode (`len` must be `state_dim`).
  * `GENE_RESULT_DIMENSION_MISMATCH` for another length, `GENE_RESULT_NON_FINITE_STATE` for NaN
  * or ±inf; a refused state changes nothing.
@@ -571,8 +605,9 @@ gene_result gene_generator_observe(gene_generator *g, const float *state, size_t
  * End the current episode; `success` when it reached the goal. Its states go to `B1` (success)
  * or `B0`. Every `T`-th episode this refits: trains the VAE and generates `T` start states,
  * calling the validity callback. If the refit fails (e.g. `GENE_RESULT_TRAINING_FAILED`,
- * `GENE_RESULT_TOO_MANY_REJECTIONS`), the episode is still recorded, the previous starts are
- * kept and the next period retries.
+ * `GENE_RESULT_TOO_MANY_REJECTIONS`, or `GENE_RESULT_INTERRUPTED` when the interrupt callback
+ * stopped it), the episode is still recorded, the previous starts are kept and the next period
+ * retries.
  *
  * # Safety
  * `g` must be a live handle.

@@ -1,5 +1,6 @@
 //! Sequences of online-generator calls (`gene_generator_*`) with arbitrary settings, states,
-//! lengths and validity callbacks, including callbacks that call back into their own handle.
+//! lengths, validity callbacks (including ones that call back into their own handle) and
+//! interrupt callbacks that stop refits at arbitrary steps.
 //! Every call must return a documented code (never `GENE_RESULT_PANIC` / `INTERNAL`), a
 //! re-entrant call must return `GENE_RESULT_REENTRANT_CALL`, and what the handle reports must
 //! stay consistent with the calls that succeeded.
@@ -75,6 +76,23 @@ unsafe extern "C" fn valid(state: *const f32, len: usize, user: *mut c_void) -> 
     cb.verdicts.is_empty() || cb.verdicts[cb.calls % cb.verdicts.len()]
 }
 
+/// The interrupt callback's plan: stop at call `stop_at` (counted over the handle's life), and
+/// every `every`-th call after it (0: never again).
+struct Interrupt {
+    calls: usize,
+    stop_at: usize,
+    every: usize,
+}
+
+unsafe extern "C" fn keep_going(user: *mut c_void) -> bool {
+    // SAFETY: `user` is the `Interrupt` registered with this handle, alive for the whole run.
+    let it = unsafe { &mut *user.cast::<Interrupt>() };
+    it.calls += 1;
+    let stop = it.calls == it.stop_at
+        || (it.every > 0 && it.calls > it.stop_at && it.calls % it.every == 0);
+    !stop
+}
+
 fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
     let state_dim = if u.ratio(1, 16)? {
         usize::arbitrary(u)?
@@ -126,6 +144,12 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
         calls: 0,
         reenter: 0,
     });
+    let mut interrupt = Box::new(Interrupt {
+        calls: 0,
+        stop_at: 0,
+        every: 0,
+    });
+    let mut interrupted = 0u64;
     let mut episodes = 0u64;
     let result = (|| {
         for _ in 0..u.int_in_range(0..=120usize)? {
@@ -158,6 +182,7 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
                     if code != gene_result::ReentrantCall {
                         episodes += 1;
                     }
+                    interrupted += u64::from(code == gene_result::Interrupted);
                 }
                 7 => {
                     let len = if u.ratio(1, 20)? {
@@ -174,6 +199,13 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
                     if code == gene_result::Ok && generated {
                         assert!(out.iter().all(|x| x.is_finite()), "a non-finite start");
                     }
+                }
+                8 if u.ratio(1, 3)? => {
+                    interrupt.stop_at = u.int_in_range(0..=400)?;
+                    interrupt.every = u.int_in_range(0..=50)?;
+                    let user = (&mut *interrupt as *mut Interrupt).cast::<c_void>();
+                    let code = unsafe { gene_generator_set_interrupt(g, Some(keep_going), user) };
+                    assert_eq!(code, gene_result::Ok, "set_interrupt");
                 }
                 8 => {
                     cb.verdicts = Vec::<bool>::arbitrary(u)?;
@@ -195,6 +227,11 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
                         gene_result::Ok
                     );
                     assert_eq!(stats.episodes, episodes, "episodes counted");
+                    // A refit is tried every `period` episodes; an interrupted one is no refit.
+                    assert!(
+                        stats.refits + interrupted <= episodes / cfg.period as u64,
+                        "refits + interrupted refits > refits tried"
+                    );
                     assert!(stats.refused <= stats.checked, "refused > checked");
                     let mut report = gene_refit_report::default();
                     let code = unsafe { gene_generator_last_refit(g, &mut report) };

@@ -217,7 +217,12 @@ pub type gene_validity_fn =
 pub type gene_projection_fn =
     Option<unsafe extern "C" fn(state: *mut f32, len: usize, user: *mut c_void) -> bool>;
 
-/// A C callback `f` (validity or projection) and its user pointer, as a gene-host closure.
+/// The interrupt callback: asked during a refit whether to go on; `false` stops the refit.
+#[allow(non_camel_case_types)]
+pub type gene_interrupt_fn = Option<unsafe extern "C" fn(user: *mut c_void) -> bool>;
+
+/// A C callback `f` (validity, projection or interrupt) and its user pointer, as a gene-host
+/// closure.
 struct Callback<F> {
     f: F,
     user: *mut c_void,
@@ -225,8 +230,8 @@ struct Callback<F> {
 
 // SAFETY: a callback is only ever called from the thread that is calling into the handle
 // (inside `gene_generator_end_episode`); moving it with the handle is allowed by the documented
-// contracts of `gene_generator_set_validity` and `gene_generator_set_projection` (the caller
-// vouches for `user`).
+// contracts of `gene_generator_set_validity`, `gene_generator_set_projection` and
+// `gene_generator_set_interrupt` (the caller vouches for `user`).
 unsafe impl<F> Send for Callback<F> {}
 
 impl Callback<unsafe extern "C" fn(*const f32, usize, *mut c_void) -> bool> {
@@ -234,6 +239,13 @@ impl Callback<unsafe extern "C" fn(*const f32, usize, *mut c_void) -> bool> {
         // SAFETY: `f` is the caller's function, `s` is a live slice of `s.len()` floats,
         // `user` is passed back untouched, as documented.
         unsafe { (self.f)(s.as_ptr(), s.len(), self.user) }
+    }
+}
+
+impl Callback<unsafe extern "C" fn(*mut c_void) -> bool> {
+    fn keep_going(&self) -> bool {
+        // SAFETY: `f` is the caller's function, `user` is passed back untouched, as documented.
+        unsafe { (self.f)(self.user) }
     }
 }
 
@@ -481,6 +493,45 @@ pub unsafe extern "C" fn gene_generator_set_projection(
     })
 }
 
+/// Register `keep_going`, asked during a refit (inside `gene_generator_end_episode`) before
+/// every optimiser step of VAE training and once before generation: when it returns `false`
+/// the refit stops and `gene_generator_end_episode` returns `GENE_RESULT_INTERRUPTED`, with a
+/// failed refit's guarantees (the episode is recorded, the buffers and the previous starts are
+/// kept, the next period retries). For a simulator's shutdown, a deadline or a stop flag set by
+/// a signal handler or another thread. It is called thousands of times a second, so it should
+/// be cheap (read a flag; look at a clock). A callback that always returns `true` changes no
+/// result. `user` is passed back to every call. Replaces any earlier callback; `keep_going`
+/// NULL is `GENE_RESULT_NULL_ARGUMENT`.
+///
+/// The callback runs as the validity callback does: on the thread that calls
+/// `gene_generator_end_episode`, only inside that call, and calls it makes on this same handle
+/// return `GENE_RESULT_REENTRANT_CALL` and do nothing.
+///
+/// # Safety
+/// `g` must be a live handle; `keep_going` must be safe to call with `user` until the handle is
+/// freed or another interrupt callback is registered.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn gene_generator_set_interrupt(
+    g: *mut gene_generator,
+    keep_going: gene_interrupt_fn,
+    user: *mut c_void,
+) -> gene_result {
+    ffi_boundary!({
+        check_null!(g);
+        let Some(keep_going) = keep_going else {
+            return fail(gene_result::NullArgument, "argument `keep_going` is NULL");
+        };
+        let mut entered = enter_or_return!(g);
+        let callback = Callback {
+            f: keep_going,
+            user,
+        };
+        entered
+            .get_mut()
+            .rebuild(|gene| gene.with_interrupt_check(move || callback.keep_going()))
+    })
+}
+
 /// Record one state of the current episode (`len` must be `state_dim`).
 /// `GENE_RESULT_DIMENSION_MISMATCH` for another length, `GENE_RESULT_NON_FINITE_STATE` for NaN
 /// or ±inf; a refused state changes nothing.
@@ -530,8 +581,9 @@ fn check_dim(name: &str, len: usize, state_dim: usize) -> Result<(), gene_result
 /// End the current episode; `success` when it reached the goal. Its states go to `B1` (success)
 /// or `B0`. Every `T`-th episode this refits: trains the VAE and generates `T` start states,
 /// calling the validity callback. If the refit fails (e.g. `GENE_RESULT_TRAINING_FAILED`,
-/// `GENE_RESULT_TOO_MANY_REJECTIONS`), the episode is still recorded, the previous starts are
-/// kept and the next period retries.
+/// `GENE_RESULT_TOO_MANY_REJECTIONS`, or `GENE_RESULT_INTERRUPTED` when the interrupt callback
+/// stopped it), the episode is still recorded, the previous starts are kept and the next period
+/// retries.
 ///
 /// # Safety
 /// `g` must be a live handle.

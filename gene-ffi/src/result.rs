@@ -66,6 +66,10 @@ pub enum gene_result {
     /// A function was called on a generator handle while another call on the same handle was
     /// still running (from inside its validity callback): nothing was done.
     ReentrantCall = 20,
+    /// The interrupt callback (`gene_generator_set_interrupt`) stopped a refit: the episode
+    /// was still recorded, the buffers and the previous starts are kept and the next period
+    /// retries.
+    Interrupted = 21,
 }
 
 impl gene_result {
@@ -93,11 +97,12 @@ impl gene_result {
             gene_result::Internal => "GENE_RESULT_INTERNAL\0",
             gene_result::TrainingDiverged => "GENE_RESULT_TRAINING_DIVERGED\0",
             gene_result::ReentrantCall => "GENE_RESULT_REENTRANT_CALL\0",
+            gene_result::Interrupted => "GENE_RESULT_INTERRUPTED\0",
         }
     }
 
     /// Every code, in value order (for `gene_result_str` and the tests).
-    pub(crate) const ALL: [gene_result; 21] = [
+    pub(crate) const ALL: [gene_result; 22] = [
         gene_result::Ok,
         gene_result::NullArgument,
         gene_result::InvalidArgument,
@@ -119,6 +124,7 @@ impl gene_result {
         gene_result::Internal,
         gene_result::TrainingDiverged,
         gene_result::ReentrantCall,
+        gene_result::Interrupted,
     ];
 }
 
@@ -158,6 +164,7 @@ impl From<&StartError> for gene_result {
                 gene_result::TrainingDiverged
             }
             StartError::Core(c) => (*c).into(),
+            StartError::Interrupted => gene_result::Interrupted,
             _ => gene_result::Internal,
         }
     }

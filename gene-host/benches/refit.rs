@@ -299,22 +299,29 @@ fn growth(figure: Option<std::path::PathBuf>) {
     }
 }
 
-/// `-- --kde-error`: the scoring error on the reference 37-D refit's own encodings. The
-/// refit's model (its blob) encodes the same buffered states again, gene-core's generator
-/// fits and scores as GENE does (same storage, `|Z|`, bandwidth and ε), and every tenth
-/// candidate's score `|f0 − f1|` is compared with the naive `f64` sums; the error is given as
-/// a fraction of the larger density's maximum over those candidates (the bound: 1e-6 of each
-/// `sup f`, so at most 2e-6 of the larger). For each of the bench's three refits (GENE seeds
-/// 0, 1, 2).
-fn kde_error(seed: u64) {
-    use gene_core::kde::{Encoded, naive_density};
+/// A refit's generation again in gene-core, on its own model: the encodings of `B0` and `B1`
+/// (in the KDE's tree order), the candidates with their scores, and the generator's settings.
+struct Regenerated<const K: usize> {
+    failed: Vec<gene_core::kde::Encoded<K>>,
+    successful: Vec<gene_core::kde::Encoded<K>>,
+    candidates: Vec<[f32; K]>,
+    scores: Vec<f32>,
+    config: gene_core::GeneratorConfig,
+    report: gene_core::GenerationReport<K>,
+}
+
+/// The refit's model (its blob, 37-D states embedded in 64 components) encodes the buffered
+/// states `b0` and `b1` again, and gene-core's generator fits and scores as GENE does (same
+/// KDE storage, `|Z|`, bandwidth and ε as `config`).
+fn regenerate<const K: usize>(
+    gene: &Gene,
+    config: &GeneConfig,
+    b0: &[Vec<f32>],
+    b1: &[Vec<f32>],
+) -> Regenerated<K> {
+    use gene_core::kde::Encoded;
     use gene_core::{GeneratorConfig, Model, Workspace};
     const SC: usize = 64;
-    const K: usize = 5;
-    let n = 20_000;
-    let config = refit_config(n, K, VaeConfig::reference(), seed);
-    let mut gene = Gene::new(37, config).unwrap();
-    let [b0, b1] = fill::<37>(&mut gene, n, 7);
     let (model, dim) =
         Model::<SC, K, 32, 32>::from_blob_embedded(gene.model_blob().unwrap()).unwrap();
     assert_eq!(dim, 37);
@@ -323,26 +330,26 @@ fn kde_error(seed: u64) {
             .map(|s| core::array::from_fn(|d| if d < dim { s[d] } else { 0.0 }))
             .collect()
     };
-    let (f, s) = (pad(&b0), pad(&b1));
+    let (f, s) = (pad(b0), pad(b1));
     let lens = Workspace::<K>::lens(f.len(), s.len(), 10_000, 0);
     let unset = Encoded {
         z: [0.0; K],
         source: 0,
     };
-    let (mut enc0, mut enc1) = (vec![unset; f.len()], vec![unset; s.len()]);
+    let (mut failed, mut successful) = (vec![unset; f.len()], vec![unset; s.len()]);
     let (mut st0, mut st1) = (vec![0.0; 1 << 18], vec![0.0; 1 << 18]);
     let mut candidates = vec![[0.0f32; K]; lens.candidates];
     let mut scores = vec![0.0; lens.candidates];
     let mut out = vec![[0.0f32; SC]; 200];
-    let cfg = GeneratorConfig {
+    let gen_config = GeneratorConfig {
         bandwidth: config.bandwidth,
         epsilon: config.epsilon,
         candidates: 10_000,
         ..GeneratorConfig::default()
     };
     let ws = Workspace {
-        failed_encodings: &mut enc0,
-        successful_encodings: &mut enc1,
+        failed_encodings: &mut failed,
+        successful_encodings: &mut successful,
         failed_grid: &mut st0,
         successful_grid: &mut st1,
         candidates: &mut candidates,
@@ -354,13 +361,45 @@ fn kde_error(seed: u64) {
         &f,
         &s,
         ws,
-        &cfg,
+        &gen_config,
         200,
         &mut out,
         &mut rng,
         &mut |_| {},
     )
     .unwrap();
+    Regenerated {
+        failed,
+        successful,
+        candidates,
+        scores,
+        config: gen_config,
+        report,
+    }
+}
+
+/// `-- --kde-error`: the scoring error on the reference 37-D refit's own encodings. The
+/// refit's model encodes the same buffered states again and gene-core's generator fits and
+/// scores as GENE does ([`regenerate`]), and every tenth
+/// candidate's score `|f0 − f1|` is compared with the naive `f64` sums; the error is given as
+/// a fraction of the larger density's maximum over those candidates (the bound: 1e-6 of each
+/// `sup f`, so at most 2e-6 of the larger). For each of the bench's three refits (GENE seeds
+/// 0, 1, 2).
+fn kde_error(seed: u64) {
+    use gene_core::kde::naive_density;
+    const K: usize = 5;
+    let n = 20_000;
+    let config = refit_config(n, K, VaeConfig::reference(), seed);
+    let mut gene = Gene::new(37, config).unwrap();
+    let [b0, b1] = fill::<37>(&mut gene, n, 7);
+    let Regenerated {
+        failed: enc0,
+        successful: enc1,
+        candidates,
+        scores,
+        config: cfg,
+        report,
+    } = regenerate::<K>(&gene, &config, &b0, &b1);
     let h = cfg.bandwidth;
     // The stored scores are the densities times `score_scale` (1 at these settings).
     let scale = gene_core::score_scale(h, 5);
@@ -372,8 +411,8 @@ fn kde_error(seed: u64) {
     }
     println!(
         "{{\"case\":\"refit_37d_k5_reference_kde_error\",\"seed\":{seed},\"failed\":{},\"successful\":{},\"checked_candidates\":{},\"score_err_over_max\":{:.2e},\"kde_methods\":\"{:?}\"}}",
-        f.len(),
-        s.len(),
+        enc0.len(),
+        enc1.len(),
         candidates.len().div_ceil(10),
         max_err / max_f,
         [report.failed_method, report.successful_method],
@@ -382,67 +421,27 @@ fn kde_error(seed: u64) {
 
 /// `-- --growth-terms`: why scoring at k = 5 grows as it does. For the 37-D, k = 5 refit at our
 /// defaults at each buffer size from 10^4 states: the refit's scoring time and spread, then,
-/// on the same model's encodings of `B0` (re-encoded as [`kde_error`] does), the exact path's
+/// on the same model's encodings of `B0` ([`regenerate`]), the exact path's
 /// kernel terms per query (the encodings within the truncation radius of every tenth
 /// candidate, [`gene_core::kde::Kde::ball_count`]), and the time of evaluating `f0` at the
 /// 10,000 candidates in the generator's order and in Morton order (a cache-locality check:
 /// the same densities, so the same bits), with the time per term.
 fn growth_terms() {
-    use gene_core::kde::{Encoded, Kde};
-    use gene_core::{GeneratorConfig, Model, Workspace};
-    const SC: usize = 64;
+    use gene_core::kde::Kde;
     const K: usize = 5;
     for n in [10_000, 30_000, 100_000, 300_000, 1_000_000] {
         let config = refit_config(n, K, VaeConfig::default(), 0);
         let mut gene = Gene::new(37, config).unwrap();
         let [b0, b1] = fill::<37>(&mut gene, n, 7);
         let r = gene.refits()[0].clone();
-        let (model, dim) =
-            Model::<SC, K, 32, 32>::from_blob_embedded(gene.model_blob().unwrap()).unwrap();
-        let pad = |v: &[Vec<f32>]| -> Vec<[f32; SC]> {
-            v.iter()
-                .map(|s| core::array::from_fn(|d| if d < dim { s[d] } else { 0.0 }))
-                .collect()
-        };
-        let (f, s) = (pad(&b0), pad(&b1));
+        let Regenerated {
+            failed: mut enc0,
+            candidates,
+            config: cfg,
+            ..
+        } = regenerate::<K>(&gene, &config, &b0, &b1);
         drop((b0, b1));
-        let lens = Workspace::<K>::lens(f.len(), s.len(), 10_000, 0);
-        let unset = Encoded {
-            z: [0.0; K],
-            source: 0,
-        };
-        let (mut enc0, mut enc1) = (vec![unset; f.len()], vec![unset; s.len()]);
-        let (mut st0, mut st1) = (vec![0.0; 1 << 18], vec![0.0; 1 << 18]);
-        let mut candidates = vec![[0.0f32; K]; lens.candidates];
-        let mut scores = vec![0.0; lens.candidates];
-        let mut out = vec![[0.0f32; SC]; 200];
-        let cfg = GeneratorConfig {
-            bandwidth: config.bandwidth,
-            epsilon: config.epsilon,
-            candidates: 10_000,
-            ..GeneratorConfig::default()
-        };
-        let ws = Workspace {
-            failed_encodings: &mut enc0,
-            successful_encodings: &mut enc1,
-            failed_grid: &mut st0,
-            successful_grid: &mut st1,
-            candidates: &mut candidates,
-            scores: &mut scores,
-        };
-        let mut rng = Pcg64::seed_from_u64(1);
-        gene_core::generate_observed(
-            &model.vae,
-            &f,
-            &s,
-            ws,
-            &cfg,
-            200,
-            &mut out,
-            &mut rng,
-            &mut |_| {},
-        )
-        .unwrap();
+        let mut st0 = vec![0.0; 1 << 18];
         let kde = Kde::fit(&mut enc0, &mut st0, cfg.bandwidth).unwrap();
         let terms: Vec<usize> = candidates
             .iter()
@@ -495,11 +494,11 @@ fn growth_terms() {
         println!(
             "{{\"growth_terms\":\"37-D k=5 default\",\"states\":{},\"failed\":{},\"spread_bandwidths\":{:.1},\"refit_score_ms\":{:.1},\"radius_bandwidths\":{:.3},\"mean_terms_per_query\":{mean_terms:.0},\"max_terms_per_query\":{max_terms},\"terms_over_failed\":{:.5},\"f0_eval_ms\":{given_ms:.1},\"f0_eval_morton_ms\":{morton_ms:.1},\"ns_per_term\":{per_term_ns:.2},\"same_sum\":{},\"kde_method\":\"{:?}\"}}",
             r.failed + r.successful,
-            f.len(),
+            kde.len(),
             r.spread_in_bandwidths,
             r.times.score.as_secs_f64() * 1e3,
             kde.radius() / cfg.bandwidth.get() as f64,
-            mean_terms / f.len() as f64,
+            mean_terms / kde.len() as f64,
             (check - check_sorted).abs() <= 1e-9 * check.abs(),
             kde.method(),
         );

@@ -113,6 +113,8 @@ bool test_result_str_names_every_code(void) {
     CHECK(GENE_RESULT_MODEL_BAD_MAGIC == 10 && GENE_RESULT_PANIC == 17 && GENE_RESULT_INTERNAL == 18);
     CHECK(GENE_RESULT_TRAINING_DIVERGED == 19 && GENE_RESULT_REENTRANT_CALL == 20);
     CHECK(strcmp(gene_result_str(GENE_RESULT_REENTRANT_CALL), "GENE_RESULT_REENTRANT_CALL") == 0);
+    CHECK(GENE_RESULT_INTERRUPTED == 21);
+    CHECK(strcmp(gene_result_str(GENE_RESULT_INTERRUPTED), "GENE_RESULT_INTERRUPTED") == 0);
     return true;
 }
 
@@ -275,6 +277,11 @@ static bool refuse_all(const float *state, size_t len, void *user) {
     return false;
 }
 
+static bool go_on(void *user) {
+    (void)user;
+    return true;
+}
+
 bool test_every_generator_function_refuses_null(void) {
     gene_config cfg = small_config(10, 0);
     gene_generator *g = NULL;
@@ -297,6 +304,8 @@ bool test_every_generator_function_refuses_null(void) {
     CHECK_RESULT(gene_generator_save_model(g, NULL, 8, &written), GENE_RESULT_NULL_ARGUMENT);
     CHECK_RESULT(gene_generator_set_validity(NULL, refuse_all, NULL), GENE_RESULT_NULL_ARGUMENT);
     CHECK_RESULT(gene_generator_set_validity(g, NULL, NULL), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_set_interrupt(NULL, go_on, NULL), GENE_RESULT_NULL_ARGUMENT);
+    CHECK_RESULT(gene_generator_set_interrupt(g, NULL, NULL), GENE_RESULT_NULL_ARGUMENT);
     CHECK_RESULT(gene_generator_stats(NULL, &stats), GENE_RESULT_NULL_ARGUMENT);
     CHECK_RESULT(gene_generator_stats(g, NULL), GENE_RESULT_NULL_ARGUMENT);
     CHECK_RESULT(gene_generator_last_refit(NULL, &report), GENE_RESULT_NULL_ARGUMENT);
@@ -579,6 +588,7 @@ static bool reenter_everything(const float *state, size_t len, void *user) {
     r->wrong += gene_generator_save_model(r->g, NULL, 0, &written) != GENE_RESULT_REENTRANT_CALL;
     r->wrong += gene_generator_set_validity(r->g, refuse_all, NULL) != GENE_RESULT_REENTRANT_CALL;
     r->wrong += gene_generator_set_projection(r->g, clamp_x_and_poison, NULL) != GENE_RESULT_REENTRANT_CALL;
+    r->wrong += gene_generator_set_interrupt(r->g, go_on, NULL) != GENE_RESULT_REENTRANT_CALL;
     r->wrong += written != 0 || generated || s[0] != 0.1f;
     gene_generator_free(r->g); /* does nothing while a call on the handle runs */
     return true;
@@ -618,6 +628,74 @@ static bool one_episode(gene_generator *g, int e, gene_result *last) {
         CHECK_RESULT(gene_generator_observe(g, s, 2), GENE_RESULT_OK);
     }
     *last = gene_generator_end_episode(g, success);
+    return true;
+}
+
+/* An interrupt callback that lets `allow` calls go on and then stops the refit; each call
+ * also tries a call on its own handle, which must be refused. */
+struct stopper {
+    gene_generator *g;
+    int calls, allow, wrong;
+};
+
+static bool stop_after(void *user) {
+    struct stopper *st = user;
+    st->calls++;
+    gene_stats stats;
+    st->wrong += gene_generator_stats(st->g, &stats) != GENE_RESULT_REENTRANT_CALL;
+    return st->calls <= st->allow;
+}
+
+bool test_interrupt_callback_stops_a_refit_and_the_next_period_retries(void) {
+    gene_config cfg = small_config(30, 5);
+    gene_generator *g = NULL;
+    CHECK_RESULT(gene_generator_new(&cfg, &g), GENE_RESULT_OK);
+    struct stopper st = {g, 0, 10, 0};
+    CHECK_RESULT(gene_generator_set_interrupt(g, stop_after, &st), GENE_RESULT_OK);
+    gene_result last = GENE_RESULT_OK;
+    for (int e = 0; e < 30; e++) {
+        CHECK(one_episode(g, e, &last));
+        CHECK(e == 29 || last == GENE_RESULT_OK);
+    }
+    CHECK_RESULT(last, GENE_RESULT_INTERRUPTED);
+    CHECK(st.calls == 11 && st.wrong == 0);
+    char msg[128];
+    size_t n = 0;
+    CHECK_RESULT(gene_last_error_message(msg, sizeof msg, &n), GENE_RESULT_OK);
+    CHECK(strstr(msg, "interrupted") != NULL);
+    /* The episode was recorded; nothing was generated; the states wait for the retry. */
+    gene_stats stats;
+    CHECK_RESULT(gene_generator_stats(g, &stats), GENE_RESULT_OK);
+    CHECK(stats.episodes == 30 && stats.refits == 0 && stats.starts == 0);
+    CHECK(stats.failed_buffered + stats.successful_buffered == 900);
+    float s[2] = {-1.0f, -1.0f};
+    bool generated = true;
+    CHECK_RESULT(gene_generator_next_start(g, s, 2, &generated), GENE_RESULT_OK);
+    CHECK(!generated);
+    /* Replaced by one that goes on: the next period's refit trains on both periods' states. */
+    CHECK_RESULT(gene_generator_set_interrupt(g, go_on, NULL), GENE_RESULT_OK);
+    CHECK(run_episodes(g, 30));
+    gene_refit_report report;
+    CHECK_RESULT(gene_generator_last_refit(g, &report), GENE_RESULT_OK);
+    CHECK(report.failed + report.successful == 1800 && report.starts == 30);
+    gene_generator_free(g);
+
+    /* A callback that always goes on changes no bit: the same starts as without one. */
+    float starts[2][30][2];
+    for (int run = 0; run < 2; run++) {
+        rng_state = 7;
+        cfg = small_config(30, 8);
+        CHECK_RESULT(gene_generator_new(&cfg, &g), GENE_RESULT_OK);
+        if (run == 1) CHECK_RESULT(gene_generator_set_interrupt(g, go_on, NULL), GENE_RESULT_OK);
+        CHECK(run_episodes(g, 30));
+        for (int i = 0; i < 30; i++) {
+            /* Not written when the coin says the initial state. */
+            starts[run][i][0] = starts[run][i][1] = -1.0f;
+            CHECK_RESULT(gene_generator_next_start(g, starts[run][i], 2, &generated), GENE_RESULT_OK);
+        }
+        gene_generator_free(g);
+    }
+    CHECK(memcmp(starts[0], starts[1], sizeof starts[0]) == 0);
     return true;
 }
 
@@ -1068,6 +1146,7 @@ int main(int argc, char **argv) {
         T(test_failed_refit_is_typed_and_the_next_period_retries),
         T(test_reentrant_calls_from_the_callback_are_refused_and_change_nothing),
         T(test_diverged_training_is_its_own_code_and_the_handle_stays_usable),
+        T(test_interrupt_callback_stops_a_refit_and_the_next_period_retries),
         T(test_sampler_generates_into_caller_storage),
         T(test_sampler_bad_inputs_get_typed_errors_and_outputs_stay_untouched),
         T(test_sampler_config_out_of_range_is_invalid),
