@@ -360,6 +360,31 @@ macro_rules! enter_or_return {
     };
 }
 
+/// The body of the `gene_generator_set_*` callback setters: `f` NULL is
+/// `GENE_RESULT_NULL_ARGUMENT` naming the argument `arg`; otherwise the loop is rebuilt with
+/// `install(gene, callback)` (replacing any earlier callback of that kind).
+///
+/// # Safety
+/// `g` is NULL or a live handle; `f` must be safe to call with `user` while it is registered.
+unsafe fn set_callback<F>(
+    g: *mut gene_generator,
+    f: Option<F>,
+    user: *mut c_void,
+    arg: &str,
+    install: impl FnOnce(Gene, Callback<F>) -> Gene,
+) -> gene_result {
+    check_null!(g);
+    let Some(f) = f else {
+        return fail(
+            gene_result::NullArgument,
+            format_args!("argument `{arg}` is NULL"),
+        );
+    };
+    let mut entered = enter_or_return!(g);
+    let callback = Callback { f, user };
+    entered.get_mut().rebuild(|gene| install(gene, callback))
+}
+
 /// Create an online generator with the settings `*cfg` and store it in `*out`. Every setting is
 /// checked: `GENE_RESULT_INVALID_ARGUMENT` (message names the field) and `*out` untouched when
 /// one is out of range. Thread-safe.
@@ -444,15 +469,12 @@ pub unsafe extern "C" fn gene_generator_set_validity(
     user: *mut c_void,
 ) -> gene_result {
     ffi_boundary!({
-        check_null!(g);
-        let Some(valid) = valid else {
-            return fail(gene_result::NullArgument, "argument `valid` is NULL");
-        };
-        let mut entered = enter_or_return!(g);
-        let callback = Callback { f: valid, user };
-        entered
-            .get_mut()
-            .rebuild(|gene| gene.with_validity(move |s| callback.check(s)))
+        // SAFETY: the caller's contract, as documented above.
+        unsafe {
+            set_callback(g, valid, user, "valid", |gene, cb| {
+                gene.with_validity(move |s| cb.check(s))
+            })
+        }
     })
 }
 
@@ -481,15 +503,12 @@ pub unsafe extern "C" fn gene_generator_set_projection(
     user: *mut c_void,
 ) -> gene_result {
     ffi_boundary!({
-        check_null!(g);
-        let Some(project) = project else {
-            return fail(gene_result::NullArgument, "argument `project` is NULL");
-        };
-        let mut entered = enter_or_return!(g);
-        let projection = Callback { f: project, user };
-        entered
-            .get_mut()
-            .rebuild(|gene| gene.with_projection(move |s| projection.apply(s)))
+        // SAFETY: the caller's contract, as documented above.
+        unsafe {
+            set_callback(g, project, user, "project", |gene, cb| {
+                gene.with_projection(move |s| cb.apply(s))
+            })
+        }
     })
 }
 
@@ -517,18 +536,12 @@ pub unsafe extern "C" fn gene_generator_set_interrupt(
     user: *mut c_void,
 ) -> gene_result {
     ffi_boundary!({
-        check_null!(g);
-        let Some(keep_going) = keep_going else {
-            return fail(gene_result::NullArgument, "argument `keep_going` is NULL");
-        };
-        let mut entered = enter_or_return!(g);
-        let callback = Callback {
-            f: keep_going,
-            user,
-        };
-        entered
-            .get_mut()
-            .rebuild(|gene| gene.with_interrupt_check(move || callback.keep_going()))
+        // SAFETY: the caller's contract, as documented above.
+        unsafe {
+            set_callback(g, keep_going, user, "keep_going", |gene, cb| {
+                gene.with_interrupt_check(move || cb.keep_going())
+            })
+        }
     })
 }
 
