@@ -52,6 +52,9 @@ fn env_arg(name: &str) -> Result<&'static EnvEntry, String> {
 
 /// A value of `p` (range-checked with the run's other settings), `-0` read as `0`: the same
 /// probability, and so the same run directory.
+/// `gene run`'s `p` unless `--p` is given.
+const DEFAULT_P: f64 = 0.8;
+
 fn p_arg(text: &str) -> Result<f64, String> {
     let p: f64 = text.parse().map_err(|e| format!("{e}"))?;
     Ok(p + 0.0)
@@ -81,9 +84,11 @@ struct RunArgs {
     /// Start-state method.
     #[arg(long, value_enum, default_value = "gene")]
     method: MethodKind,
-    /// Probability of starting from a generated state, in [0, 1].
-    #[arg(long, default_value_t = 0.8, value_parser = p_arg)]
-    p: f64,
+    /// Probability of starting from a generated state, in [0, 1] (default 0.8). Methods that
+    /// make no generated starts (none, rnd, her) record p = 0, as `gene sweep` does, so their
+    /// runs are the sweep's; they refuse any other value.
+    #[arg(long, value_parser = p_arg)]
+    p: Option<f64>,
     /// Seed of everything random in the run.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -437,11 +442,20 @@ fn summarise(dir: &Path, spec: &gene_host::sweep::SweepSpec) -> Result<()> {
     Ok(())
 }
 
-fn run(a: RunArgs) -> Result<()> {
+/// The run `gene run` makes of its flags, every setting checked (nothing is created for a
+/// refused one).
+fn run_spec(a: &RunArgs) -> Result<RunSpec> {
     let env = env_kind(a.env, a.agents)?;
     let method = a.method;
     let mut spec = RunSpec::new(env, method, a.seed);
-    spec.p = a.p;
+    spec.p = match (method.uses_p(), a.p) {
+        (true, p) => p.unwrap_or(DEFAULT_P),
+        (false, None | Some(0.0)) => 0.0,
+        (false, Some(p)) => bail!(
+            "--p {p}: {} makes no generated starts, so its runs have p = 0 (as in gene sweep)",
+            method.name()
+        ),
+    };
     if let Some(k) = a.k {
         if !method.uses_k() {
             bail!(
@@ -469,8 +483,13 @@ fn run(a: RunArgs) -> Result<()> {
             experiment::MAX_THREADS
         );
     }
-    // Every setting is checked before `--out` is created.
     gene_host::sweep::check_run_spec(&spec)?;
+    Ok(spec)
+}
+
+fn run(a: RunArgs) -> Result<()> {
+    // Every setting is checked before `--out` is created.
+    let spec = run_spec(&a)?;
     let out = a
         .out
         .unwrap_or_else(|| PathBuf::from("runs").join(spec.name()));
@@ -609,6 +628,62 @@ mod tests {
             let again: Vec<String> = spec.cli_args();
             let again: Vec<&str> = again.iter().map(String::as_str).collect();
             assert_eq!(sweep_spec(&sweep_args(&again)).unwrap(), spec, "{again:?}");
+        }
+    }
+
+    fn run_args(args: &[&str]) -> RunArgs {
+        let cli = Cli::try_parse_from([&["gene", "run"], args].concat()).unwrap();
+        match cli.command {
+            Command::Run(a) => a,
+            _ => unreachable!("parsed a run"),
+        }
+    }
+
+    /// A method that makes no generated starts records p = 0, as the sweep's run of it does
+    /// (so `gene run` makes the sweep's record), and refuses another p; the others take 0.8
+    /// unless told.
+    #[test]
+    fn gene_run_gives_the_sweeps_p_and_refuses_a_p_where_there_are_no_starts() {
+        let p = |args: &[&str]| run_spec(&run_args(args)).map(|s| s.p);
+        assert_eq!(p(&["--env", "maze", "--method", "gene"]).unwrap(), 0.8);
+        assert_eq!(
+            p(&["--env", "maze", "--method", "gene", "--p", "0.3"]).unwrap(),
+            0.3
+        );
+        for m in ["none", "rnd", "her"] {
+            let env = if m == "her" { "coop-nav" } else { "maze" };
+            assert_eq!(p(&["--env", env, "--method", m]).unwrap(), 0.0, "{m}");
+            assert_eq!(
+                p(&["--env", env, "--method", m, "--p=-0"]).unwrap(),
+                0.0,
+                "{m}"
+            );
+            let e = p(&["--env", env, "--method", m, "--p", "0.8"]).unwrap_err();
+            assert!(
+                e.to_string().contains("makes no generated starts"),
+                "{m}: {e}"
+            );
+        }
+        // The same spec as the sweep's run of it.
+        let sweep = sweep_spec(&sweep_args(&[
+            "--env",
+            "maze",
+            "--methods",
+            "none,gene",
+            "--seeds",
+            "1",
+        ]))
+        .unwrap();
+        let runs = sweep.runs();
+        for (args, dir) in [
+            (&["--env", "maze", "--method", "none"][..], "maze__none__0"),
+            (
+                &["--env", "maze", "--method", "gene"][..],
+                "maze__gene__0__p0.8",
+            ),
+        ] {
+            let run = runs.iter().find(|r| r.dir == dir).unwrap();
+            assert_eq!(run_spec(&run_args(args)).unwrap(), run.spec, "{dir}");
         }
     }
 
