@@ -570,7 +570,8 @@ gene_result gene_generator_set_projection(gene_generator *g,
 
 /**
  * Register `keep_going`, asked during a refit (inside `gene_generator_end_episode`) before
- * every optimiser step of VAE training and once before generation: when it returns `false`
+ * every optimiser step of VAE training and during generation before every stage and every
+ * 1,024 states encoded and candidates scored: when it returns `false`
  * the refit stops and `gene_generator_end_episode` returns `GENE_RESULT_INTERRUPTED`, with a
  * failed refit's guarantees (the episode is recorded, the buffers and the previous starts are
  * kept, the next period retries). For a simulator's shutdown, a deadline or a stop flag set by

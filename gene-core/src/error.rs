@@ -76,6 +76,9 @@ pub enum Error {
         /// Bytes required.
         required: usize,
     },
+    /// The caller's check said stop ([`crate::generate_interruptible`]); nothing was
+    /// generated.
+    Interrupted,
 }
 
 impl fmt::Display for Error {
@@ -129,6 +132,7 @@ impl fmt::Display for Error {
             Error::BufferTooSmall { required } => {
                 write!(f, "output buffer too small: {required} bytes required")
             }
+            Error::Interrupted => f.write_str("generation interrupted by the caller's check"),
         }
     }
 }

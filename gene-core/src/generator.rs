@@ -541,6 +541,51 @@ pub fn generate_observed<
     rng: &mut R,
     on_stage: &mut dyn FnMut(Stage),
 ) -> Result<GenerationReport<K>> {
+    generate_interruptible(
+        vae,
+        failed,
+        successful,
+        workspace,
+        config,
+        t,
+        out,
+        rng,
+        on_stage,
+        &mut || true,
+    )
+}
+
+/// Items (states encoded, candidates scored) between two calls of an interrupt check.
+pub const INTERRUPT_CHECK_EVERY: usize = 1024;
+
+/// [`generate_observed`] that a caller can stop: `keep_going` is asked before each stage,
+/// after every [`INTERRUPT_CHECK_EVERY`] states encoded and candidates scored, and before
+/// sampling; the first `false` ends the call with [`Error::Interrupted`], and it is not asked
+/// again. The KDE fit and rejection sampling run uninterrupted between two checks (the fit is
+/// `O(n log n)`; sampling's draws are bounded by `max_tries_per_state · t`). The checks take
+/// nothing from `rng`: with a check that never says stop, the result has the bits of
+/// [`generate`]'s.
+///
+/// Errors: those of [`generate`], and [`Error::Interrupted`] (`out` unwritten).
+#[allow(clippy::too_many_arguments)]
+pub fn generate_interruptible<
+    const S: usize,
+    const K: usize,
+    const H1: usize,
+    const H2: usize,
+    R: RngCore + ?Sized,
+>(
+    vae: &Vae<S, K, H1, H2>,
+    failed: &[[f32; S]],
+    successful: &[[f32; S]],
+    workspace: Workspace<'_, K>,
+    config: &GeneratorConfig,
+    t: usize,
+    out: &mut [[f32; S]],
+    rng: &mut R,
+    on_stage: &mut dyn FnMut(Stage),
+    keep_going: &mut dyn FnMut() -> bool,
+) -> Result<GenerationReport<K>> {
     if t == 0 {
         return Err(Error::InvalidParameter("T must be > 0"));
     }
@@ -585,9 +630,18 @@ pub fn generate_observed<
         candidates,
         scores,
     } = workspace;
-    encode_all(vae, failed, &mut failed_encodings[..n0])?;
-    encode_all(vae, successful, &mut successful_encodings[..n1])?;
+    let mut check = || {
+        if keep_going() {
+            Ok(())
+        } else {
+            Err(Error::Interrupted)
+        }
+    };
+    check()?;
+    encode_all(vae, failed, &mut failed_encodings[..n0], &mut check)?;
+    encode_all(vae, successful, &mut successful_encodings[..n1], &mut check)?;
     on_stage(Stage::Encoded);
+    check()?;
     let densities = Densities::fit(
         &mut failed_encodings[..n0],
         failed_grid,
@@ -596,6 +650,7 @@ pub fn generate_observed<
         h,
     )?;
     on_stage(Stage::KdeFitted);
+    check()?;
     let (lo, hi) = densities.encoding_bounds();
     let candidates = &mut candidates[..nz];
     draw_candidates(&CandidateBox::around(&lo, &hi, h), candidates, rng);
@@ -603,7 +658,10 @@ pub fn generate_observed<
     let scale = score_scale(h, K);
     let mut max_score = 0.0f64;
     let mut batch = [0.0f64; 16];
-    for (zs, ss) in candidates.chunks(16).zip(scores.chunks_mut(16)) {
+    for (i, (zs, ss)) in candidates.chunks(16).zip(scores.chunks_mut(16)).enumerate() {
+        if i > 0 && (i * 16) % INTERRUPT_CHECK_EVERY == 0 {
+            check()?;
+        }
         let f = &mut batch[..zs.len()];
         densities.scores(config.mode, zs, f)?;
         for (s, &f) in ss.iter_mut().zip(f.iter()) {
@@ -612,6 +670,7 @@ pub fn generate_observed<
         }
     }
     on_stage(Stage::Scored);
+    check()?;
 
     let mut written = 0;
     let mut from_successful = 0;
@@ -681,8 +740,12 @@ fn encode_all<const S: usize, const K: usize, const H1: usize, const H2: usize>(
     vae: &Vae<S, K, H1, H2>,
     states: &[[f32; S]],
     out: &mut [Encoded<K>],
+    check: &mut impl FnMut() -> Result<()>,
 ) -> Result<()> {
     for (i, (s, e)) in states.iter().zip(out.iter_mut()).enumerate() {
+        if i > 0 && i % INTERRUPT_CHECK_EVERY == 0 {
+            check()?;
+        }
         let z = vae.encode(s)?;
         crate::error::check_finite(&z)?;
         *e = Encoded {
@@ -804,6 +867,90 @@ mod tests {
         };
         g.generate(&vae, &nearest, 200, &mut out, &mut rng).unwrap();
         assert!(out.iter().all(|s| s[0].is_finite()));
+    }
+
+    /// `generate_interruptible` asks its check at the documented points only, gives
+    /// `generate`'s bits when the check never says stop, and stops at the first `false`
+    /// without asking again or writing `out`.
+    #[test]
+    #[cfg_attr(
+        miri,
+        ignore = "logic only: the other generator tests run its code paths under Miri"
+    )]
+    fn an_interrupt_check_is_asked_at_fixed_points_and_stops_at_once() {
+        const T: usize = 400;
+        let mut g = filled(3, |u| u, Some(|u| 0.6 + 0.4 * u));
+        let vae = identity_vae(g.fit_normaliser().unwrap());
+        let cfg = GeneratorConfig::default();
+        let mut expected_out = [[0.0f32; 1]; T];
+        let expected = g
+            .generate(
+                &vae,
+                &cfg,
+                T,
+                &mut expected_out,
+                &mut Pcg64::seed_from_u64(4),
+            )
+            .unwrap();
+        // Before encoding, after it, after the KDE fit, after scoring; and inside the loops.
+        let inside = |n: usize| n.saturating_sub(1) / INTERRUPT_CHECK_EVERY;
+        let calls_expected = 4 + 2 * inside(FILL) + inside(expected.candidates);
+        // 3,000 states per buffer and 4,000 candidates: 2 + 2 + 3 checks inside the loops.
+        assert_eq!(
+            (FILL, expected.candidates, calls_expected),
+            (3000, 4000, 11)
+        );
+        let run = |stop_at: Option<usize>, out: &mut [[f32; 1]; T]| {
+            let mut g = filled(3, |u| u, Some(|u| 0.6 + 0.4 * u));
+            let g = &mut *g;
+            let mut calls = 0;
+            let mut stages = 0;
+            let mut failed_after_stop = false;
+            let ws = Workspace {
+                failed_encodings: &mut g.enc0,
+                successful_encodings: &mut g.enc1,
+                failed_grid: &mut g.grid0,
+                successful_grid: &mut g.grid1,
+                candidates: &mut g.candidates,
+                scores: &mut g.scores,
+            };
+            let r = generate_interruptible(
+                &vae,
+                g.failed.as_slice(),
+                g.successful.as_slice(),
+                ws,
+                &cfg,
+                T,
+                out,
+                &mut Pcg64::seed_from_u64(4),
+                &mut |_| stages += 1,
+                &mut || {
+                    calls += 1;
+                    if stop_at.is_some_and(|n| calls > n) {
+                        failed_after_stop = true;
+                    }
+                    stop_at != Some(calls)
+                },
+            );
+            assert!(!failed_after_stop, "asked again after saying stop");
+            (r, calls, stages)
+        };
+        let mut out = [[0.0f32; 1]; T];
+        let (r, calls, stages) = run(None, &mut out);
+        assert_eq!(r.unwrap(), expected);
+        assert_eq!(out, expected_out);
+        assert_eq!((calls, stages), (calls_expected, 4));
+        for stop in 1..=calls_expected {
+            let mut out = [[7.0f32; 1]; T];
+            let (r, calls, stages) = run(Some(stop), &mut out);
+            assert_eq!(r, Err(Error::Interrupted), "stop at call {stop}");
+            assert_eq!(calls, stop);
+            assert!(stages < 4, "stop at call {stop}: every stage reported");
+            assert!(
+                out.iter().all(|s| s[0] == 7.0),
+                "stop at call {stop}: out written"
+            );
+        }
     }
 
     /// B0 and B1 both present: generated states avoid where one dominates and favour balance.

@@ -82,9 +82,9 @@ mod vexp;
 pub use buffer::{FailedStates, Pushed, StateBuffer, SuccessfulStates};
 pub use error::{Error, Result};
 pub use generator::{
-    DEFAULT_CANDIDATES_PER_STATE, Densities, GenerationReport, GeneratorConfig, Mode, Output,
-    Stage, StartStateGenerator, Workspace, WorkspaceLens, candidate_count, generate,
-    generate_observed, score_scale,
+    DEFAULT_CANDIDATES_PER_STATE, Densities, GenerationReport, GeneratorConfig,
+    INTERRUPT_CHECK_EVERY, Mode, Output, Stage, StartStateGenerator, Workspace, WorkspaceLens,
+    candidate_count, generate, generate_interruptible, generate_observed, score_scale,
 };
 pub use kde::{Bandwidth, Encoded, Kde};
 pub use model::Model;

@@ -145,6 +145,7 @@ impl From<gene_core::Error> for gene_result {
             E::ChecksumMismatch => gene_result::ModelChecksumMismatch,
             E::MalformedModel | E::NonFiniteDecoding { .. } => gene_result::ModelMalformed,
             E::BufferTooSmall { .. } => gene_result::BufferTooSmall,
+            E::Interrupted => gene_result::Interrupted,
             _ => gene_result::Internal,
         }
     }

@@ -659,10 +659,10 @@ impl Generator {
     /// validity callables on each decoded state) with the GIL released. A failed refit raises
     /// (TrainingFailedError, TrainingDivergedError, TooManyRejectionsError,
     /// ValidityCallbackError, ProjectionCallbackError) after the episode was recorded; the
-    /// previous starts are kept and the next period retries. Ctrl-C during the refit's VAE
-    /// training stops it within about 20 ms and raises KeyboardInterrupt (any Python signal
-    /// handler that raises stops it the same way, with its exception), with the same
-    /// guarantees; the rest of a refit (density estimation, sampling) runs to its end first.
+    /// previous starts are kept and the next period retries. Ctrl-C during the refit (VAE
+    /// training, encoding, scoring) stops it within about 20 ms and raises KeyboardInterrupt
+    /// (any Python signal handler that raises stops it the same way, with its exception), with
+    /// the same guarantees; only the KDE fit and rejection sampling run to their end first.
     fn end_episode(&self, py: Python<'_>, success: bool) -> PyResult<()> {
         let mut inner = self.enter()?;
         let slot = Arc::clone(&inner.callback_error);

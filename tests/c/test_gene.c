@@ -680,6 +680,29 @@ bool test_interrupt_callback_stops_a_refit_and_the_next_period_retries(void) {
     CHECK(report.failed + report.successful == 1800 && report.starts == 30);
     gene_generator_free(g);
 
+    /* The last call of a refit comes after generation's scoring: stopping there stops the
+     * refit too. Count one refit's calls, then stop a fresh run at its last. */
+    int calls_of_a_refit = 0;
+    for (int run = 0; run < 2; run++) {
+        rng_state = 7;
+        cfg = small_config(30, 5);
+        CHECK_RESULT(gene_generator_new(&cfg, &g), GENE_RESULT_OK);
+        struct stopper counter = {g, 0, run == 0 ? 1 << 30 : calls_of_a_refit - 1, 0};
+        CHECK_RESULT(gene_generator_set_interrupt(g, stop_after, &counter), GENE_RESULT_OK);
+        for (int e = 0; e < 30; e++) CHECK(one_episode(g, e, &last));
+        CHECK_RESULT(last, run == 0 ? GENE_RESULT_OK : GENE_RESULT_INTERRUPTED);
+        CHECK_RESULT(gene_generator_stats(g, &stats), GENE_RESULT_OK);
+        CHECK(stats.refits == (run == 0 ? 1u : 0u) && counter.wrong == 0);
+        if (run == 0) {
+            calls_of_a_refit = counter.calls;
+            CHECK(calls_of_a_refit > 1);
+        } else {
+            CHECK(counter.calls == calls_of_a_refit);
+            CHECK(stats.starts == 0 && stats.failed_buffered + stats.successful_buffered == 900);
+        }
+        gene_generator_free(g);
+    }
+
     /* A callback that always goes on changes no bit: the same starts as without one. */
     float starts[2][30][2];
     for (int run = 0; run < 2; run++) {

@@ -432,8 +432,10 @@ impl Gene {
         self
     }
 
-    /// During a refit, call `keep_going()` before every optimiser step of VAE training and once
-    /// before generation; when it returns `false` the refit stops with
+    /// During a refit, call `keep_going()` before every optimiser step of VAE training and, in
+    /// each generation round, before every stage and every
+    /// [`gene_core::INTERRUPT_CHECK_EVERY`] states encoded and candidates scored
+    /// ([`gene_core::generate_interruptible`]); when it returns `false` the refit stops with
     /// [`StartError::Interrupted`], keeping the buffers and the previous start states (as after
     /// a training failure; the next refit retries). For a Python binding's Ctrl-C, a CLI's
     /// deadline, a supervisor's stop flag. It is called thousands of times a second, so it
@@ -531,9 +533,6 @@ impl Gene {
                     VaeError::Interrupted { .. } => StartError::Interrupted,
                     e => e.into(),
                 })?;
-        if !keep_going() {
-            return Err(StartError::Interrupted);
-        }
         let train_time = clock.elapsed();
         let (dim, k) = (self.state_dim, self.config.vae.latent_dim);
         /// [`Gene::generate`] at the compiled shape of the run's state size and `k`.
@@ -660,7 +659,8 @@ impl Gene {
                 candidates: &mut candidates,
                 scores: &mut scores,
             };
-            let report = gene_core::generate_observed(
+            let check = &mut self.interrupt_check;
+            let report = gene_core::generate_interruptible(
                 &vae,
                 &failed,
                 &successful,
@@ -670,7 +670,12 @@ impl Gene {
                 &mut out,
                 &mut self.rng,
                 &mut on_stage,
-            )?;
+                &mut || check.as_mut().is_none_or(|check| check()),
+            )
+            .map_err(|e| match e {
+                gene_core::Error::Interrupted => StartError::Interrupted,
+                e => e.into(),
+            })?;
             tries += report.tries;
             spread = report.spread_in_bandwidths;
             kde_methods = [report.failed_method, report.successful_method];
@@ -1044,9 +1049,10 @@ mod tests {
         let mut plain = Gene::new(2, small).unwrap();
         run(&mut gene, 20, true, 9);
         run(&mut plain, 20, true, 9);
-        // Called at every optimiser step and once before generation: 600 states, batch 16,
-        // 3 epochs = 38 · 3 steps.
-        assert_eq!(calls.load(Ordering::Relaxed), 38 * 3 + 1);
+        // Called at every optimiser step (600 states, batch 16, 3 epochs = 38 · 3 steps) and
+        // at generation's 4 stage boundaries (one round; 600 states and 200 candidates are
+        // below one check's stride of 1,024).
+        assert_eq!(calls.load(Ordering::Relaxed), 38 * 3 + 4);
         assert_eq!(gene.refits()[0].starts, plain.refits()[0].starts);
         let first = gene.refits()[0].starts.clone();
 
@@ -1082,6 +1088,44 @@ mod tests {
         run(&mut gene, 20, true, 10);
         assert_eq!(gene.stats().refits, 2);
         assert_eq!(gene.refits()[1].failed + gene.refits()[1].successful, 1200);
+    }
+
+    /// A stop asked for during generation (after training) ends the refit the same way: no
+    /// refit counted, the period's states kept for the next one.
+    #[test]
+    fn an_interrupt_during_generation_keeps_the_buffers() {
+        use std::sync::Arc;
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        let small = GeneConfig {
+            period: 20,
+            ..config(4)
+        };
+        for stop_at in 38 * 3 + 1..=38 * 3 + 4 {
+            let calls = Arc::new(AtomicUsize::new(0));
+            let c = Arc::clone(&calls);
+            let mut gene = Gene::new(2, small)
+                .unwrap()
+                .with_interrupt_check(move || c.fetch_add(1, Ordering::Relaxed) + 1 != stop_at);
+            let mut rng = Pcg64::seed_from_u64(3);
+            for e in 0..20 {
+                for _ in 0..30 {
+                    gene.observe(&[unit(&mut rng), unit(&mut rng)]).unwrap();
+                }
+                let r = gene.end_episode(e % 3 == 0);
+                if e < 19 {
+                    r.unwrap();
+                } else {
+                    assert!(
+                        matches!(r, Err(StartError::Interrupted)),
+                        "{stop_at}: {r:?}"
+                    );
+                }
+            }
+            assert_eq!(calls.load(Ordering::Relaxed), stop_at);
+            let st = gene.stats();
+            assert_eq!((st.refits, st.starts), (0, 0));
+            assert_eq!(st.failed_buffered + st.successful_buffered, 600);
+        }
     }
 
     #[test]

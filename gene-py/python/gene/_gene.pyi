@@ -267,10 +267,10 @@ class Generator:
             TrainingFailedError, TrainingDivergedError, TooManyRejectionsError,
             ValidityCallbackError, ProjectionCallbackError: the refit failed (the episode was
                 recorded; the previous starts are kept; the next period retries).
-            KeyboardInterrupt: Ctrl-C during the refit's VAE training, which stops within
-                about 20 ms (any Python signal handler that raises stops it the same way, with
-                its exception), with the same guarantees. The rest of a refit (density
-                estimation, sampling) runs to its end first.
+            KeyboardInterrupt: Ctrl-C during the refit (VAE training, encoding, scoring),
+                which stops within about 20 ms (any Python signal handler that raises stops it
+                the same way, with its exception), with the same guarantees. Only the KDE fit
+                and rejection sampling run to their end first.
             ReentrantCallError: called from the validity callable.
         """
     def next_start(self) -> npt.NDArray[np.float32] | None:
