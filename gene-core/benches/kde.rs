@@ -7,7 +7,9 @@
 //! it) against |Z| = 10,000 candidates, once with no expansion storage (the exact k-d tree, the
 //! old path) and once with 2 MiB of it (the automatic choice). Candidates are uniform in the
 //! encodings' box widened by 3h, as GENE draws them. Fast times include the fit (k-d tree,
-//! grid, planning and expansion). Prints one JSON line per case.
+//! grid, planning and expansion, bounding boxes). Where the automatic choice is the tree, its
+//! only difference from the exact path is the bounding boxes it keeps in the storage:
+//! `exact_bits` = `auto_bits` there. Prints one JSON line per case.
 //! Run: `cargo bench -p gene-core --bench kde [-- NAME…]` (only the cases whose name contains
 //! one of the NAMEs). `auto_fit_ms` is the fit's share of `auto_ms`; `auto_bits` digests the
 //! densities' bits, to compare builds. `-- --auto-only [NAME…]`: only the automatic path, 15
@@ -184,10 +186,11 @@ fn case<const K: usize>(
     }
     let (exact, auto, auto_fit) = (median(t_exact), median(t_auto), median(t_fit));
     println!(
-        "{{\"case\":\"{name}\",\"k\":{K},\"n\":{},\"queries\":{queries},\"spread_bandwidths\":{spread:.1},\"naive_ms\":{:.1},\"exact_ms\":{:.2},\"exact_method\":\"{m_exact}\",\"exact_err_over_max\":{:.2e},\"auto_ms\":{:.2},\"auto_fit_ms\":{:.2},\"auto_bits\":\"{:016x}\",\"auto_method\":\"{m_auto}\",\"auto_err_over_max\":{:.2e},\"naive_over_exact\":{:.1},\"naive_over_auto\":{:.1},\"exact_over_auto\":{:.2}}}",
+        "{{\"case\":\"{name}\",\"k\":{K},\"n\":{},\"queries\":{queries},\"spread_bandwidths\":{spread:.1},\"naive_ms\":{:.1},\"exact_ms\":{:.2},\"exact_method\":\"{m_exact}\",\"exact_bits\":\"{:016x}\",\"exact_err_over_max\":{:.2e},\"auto_ms\":{:.2},\"auto_fit_ms\":{:.2},\"auto_bits\":\"{:016x}\",\"auto_method\":\"{m_auto}\",\"auto_err_over_max\":{:.2e},\"naive_over_exact\":{:.1},\"naive_over_auto\":{:.1},\"exact_over_auto\":{:.2}}}",
         points.len(),
         slow * 1e3,
         exact * 1e3,
+        digest(&out_exact),
         err(&out_exact),
         auto * 1e3,
         auto_fit * 1e3,
@@ -244,6 +247,15 @@ fn main() {
     case::<5>(
         "k5_spread",
         |rng| gaussian::<5>(20_000, 1.0, rng),
+        10_000,
+        big,
+    );
+    // Encodings on a thin sheet in a wide box, as a large buffer's VAE spreads them (the refit
+    // bench's `--growth-terms`: ~100 bandwidths wide, a 1% share of them in one query's
+    // ball): the tree's cells reach far beyond the sheet, its bounding boxes do not.
+    case::<5>(
+        "k5_sheet_100h",
+        |rng| sheet::<5>(100_000, 100.0, 1.0, rng),
         10_000,
         big,
     );

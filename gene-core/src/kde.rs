@@ -31,8 +31,14 @@
 //!
 //! # Speed
 //! Without a grid, encodings are held in an implicit k-d tree (in place, no extra memory) and a
-//! query visits only cells within `r·h` (incremental distance pruning, Arya & Mount). With
-//! `k = 1` and grid storage, a query costs four multiply-adds.
+//! query visits only cells within `r·h` (incremental distance pruning, Arya & Mount). When the
+//! tree is the whole method (no grid, no expansion) and the caller lent storage, the tree's top
+//! levels also keep their encodings' bounding boxes there (`2k` values a node), and a query
+//! skips a subtree whose box lies beyond `r·h`: where the encodings fill a thin set (a VAE's
+//! sheet in a wider box) the cells reach far beyond the encodings in them. The box distance is
+//! summed in the same order as an encoding's and rounding is monotone, so it is never larger
+//! than any of its encodings' distances: the same terms survive, in the same order, with the
+//! same bits. With `k = 1` and grid storage, a query costs four multiply-adds.
 //!
 //! When the encodings collapse (a β = 1 VAE: the reference 37-D refit's encodings are 3.5
 //! bandwidths wide), every candidate is within `r·h` of nearly every encoding and the tree
@@ -284,6 +290,9 @@ pub struct Kde<'a, const K: usize> {
     /// The expansion's parts (slabs of the core along the first principal axis), in order,
     /// the fitted ones first: all `None` without an expansion, `parts[0]` set with one.
     parts: [Option<Expansion<'a>>; MAX_PARTS],
+    /// Bounding boxes of the top levels of the tree `points[..split]` (tree-only fits with
+    /// storage; module docs).
+    boxes: Option<Boxes<'a>>,
     /// Largest probe kernel sum, a lower bound of `sup f / norm` (see [`Kde::tighten_radius`]).
     s_max: f64,
     h: Bandwidth,
@@ -336,12 +345,13 @@ impl<'a, const K: usize> Kde<'a, K> {
         let r = truncation_radius(points.len()) * hf;
         let n = points.len();
         // Radius and method are chosen on the full tree, then the tree is split if need be.
-        let (radius, radius2, s_max, plan) = {
+        let (radius, radius2, s_max, grid_fits, plan) = {
             let mut tree = Kde {
                 points: &*points,
                 split: n,
                 grid: None,
                 parts: [None, None, None, None],
+                boxes: None,
                 s_max: 1.0,
                 h,
                 inv_2h2: 1.0 / (2.0 * hf * hf),
@@ -360,7 +370,7 @@ impl<'a, const K: usize> Kde<'a, K> {
             } else {
                 tree.plan_expansion(storage)
             };
-            (tree.radius, tree.radius2, tree.s_max, plan)
+            (tree.radius, tree.radius2, tree.s_max, grid_fits, plan)
         };
         let mut split = n;
         let mut parts = [None, None, None, None];
@@ -376,6 +386,7 @@ impl<'a, const K: usize> Kde<'a, K> {
             split,
             grid: None,
             parts,
+            boxes: None,
             s_max,
             h,
             inv_2h2: 1.0 / (2.0 * hf * hf),
@@ -385,10 +396,12 @@ impl<'a, const K: usize> Kde<'a, K> {
             lo,
             hi,
         };
-        if K == 1
-            && let Some(s) = storage
-        {
-            kde.grid = build_grid(points, s, hf, kde.radius, lo[0] as f64, hi[0] as f64);
+        if let Some(s) = storage {
+            if grid_fits {
+                kde.grid = build_grid(points, s, hf, kde.radius, lo[0] as f64, hi[0] as f64);
+            } else {
+                kde.boxes = Boxes::build(points, s);
+            }
         }
         Ok(kde)
     }
@@ -1067,6 +1080,29 @@ impl<'a, const K: usize> Kde<'a, K> {
         rd: f64,
         f: &mut impl FnMut(f64),
     ) {
+        let id = if lo == 0 && hi == self.split {
+            0
+        } else {
+            NO_BOX
+        };
+        self.visit_node(lo, hi, depth, id, q, off, rd, f);
+    }
+
+    /// [`Kde::visit_ball`] at node `id` of the boxed tree (heap numbering; [`NO_BOX`] outside
+    /// it, or below its boxed levels).
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn visit_node(
+        &self,
+        lo: usize,
+        hi: usize,
+        depth: usize,
+        id: usize,
+        q: &[f64; K],
+        off: &mut [f64; K],
+        rd: f64,
+        f: &mut impl FnMut(f64),
+    ) {
         if hi - lo <= LEAF {
             for i in lo..hi {
                 let d2 = self.dist2(i, q);
@@ -1076,6 +1112,12 @@ impl<'a, const K: usize> Kde<'a, K> {
             }
             return;
         }
+        if let Some(b) = &self.boxes
+            && id < b.nodes
+            && b.dist2(id, q) > self.radius2
+        {
+            return;
+        }
         let mid = lo + (hi - lo) / 2;
         let d2 = self.dist2(mid, q);
         if d2 <= self.radius2 {
@@ -1083,19 +1125,26 @@ impl<'a, const K: usize> Kde<'a, K> {
         }
         let axis = depth % K;
         let diff = q[axis] - self.points[mid].z[axis] as f64;
+        let (left, right) = child_ids(id);
         let (near, far) = if diff < 0.0 {
-            ((lo, mid), (mid + 1, hi))
+            ((lo, mid, left), (mid + 1, hi, right))
         } else {
-            ((mid + 1, hi), (lo, mid))
+            ((mid + 1, hi, right), (lo, mid, left))
         };
-        self.visit_ball(near.0, near.1, depth + 1, q, off, rd, f);
+        self.visit_node(near.0, near.1, depth + 1, near.2, q, off, rd, f);
         let old = off[axis];
         let far_rd = rd - old * old + diff * diff;
         if far_rd <= self.radius2 {
             off[axis] = diff;
-            self.visit_ball(far.0, far.1, depth + 1, q, off, far_rd, f);
+            self.visit_node(far.0, far.1, depth + 1, far.2, q, off, far_rd, f);
             off[axis] = old;
         }
+    }
+
+    /// Whether queries skip subtrees by their bounding boxes (module docs), and how many
+    /// nodes keep one.
+    pub fn boxed_nodes(&self) -> usize {
+        self.boxes.as_ref().map_or(0, |b| b.nodes)
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -1153,6 +1202,117 @@ fn build<const K: usize>(points: &mut [Encoded<K>], depth: usize) {
     let (left, rest) = points.split_at_mut(mid);
     build(left, depth + 1);
     build(&mut rest[1..], depth + 1);
+}
+
+/// The node id of no stored box ([`Kde::visit_node`]); its children are `NO_BOX` too.
+const NO_BOX: usize = usize::MAX;
+
+/// Children of node `id` in heap numbering (`NO_BOX` stays `NO_BOX`).
+#[inline]
+fn child_ids(id: usize) -> (usize, usize) {
+    if id >= NO_BOX / 2 - 1 {
+        (NO_BOX, NO_BOX)
+    } else {
+        (2 * id + 1, 2 * id + 2)
+    }
+}
+
+/// Bounding boxes of the tree's top levels, in heap numbering (the root is node 0, node `i`'s
+/// children `2i + 1` and `2i + 2`): `2k` values a node, its encodings' lower corner then upper.
+/// Only nodes of more than [`LEAF`] encodings are written (leaves scan their encodings).
+#[derive(Debug)]
+struct Boxes<'a> {
+    values: &'a [f64],
+    nodes: usize,
+}
+
+impl<'a> Boxes<'a> {
+    /// Boxes of as many whole levels of the tree over `points` as `storage` holds and have
+    /// nodes above leaf size; `None` when not even the root's fits or the root is a leaf.
+    fn build<const K: usize>(points: &[Encoded<K>], storage: &'a mut [f64]) -> Option<Self> {
+        let per = 2 * K;
+        // Levels with internal nodes: the left child (`len / 2`) is never the smaller.
+        let mut levels = 0u32;
+        let mut len = points.len();
+        while len > LEAF {
+            levels += 1;
+            len /= 2;
+        }
+        let mut nodes = 0usize;
+        for l in 1..=levels.min(usize::BITS - 2) {
+            let m = (1usize << l) - 1;
+            if m.checked_mul(per).is_none_or(|v| v > storage.len()) {
+                break;
+            }
+            nodes = m;
+        }
+        if nodes == 0 {
+            return None;
+        }
+        let values = &mut storage[..nodes * per];
+        fill_box(points, 0, points.len(), 0, values, nodes);
+        Some(Boxes { values, nodes })
+    }
+
+    /// Squared distance from `q` to node `id`'s box, summed over axes in order as
+    /// [`Kde::dist2`] sums an encoding's: never above any of its encodings' (module docs).
+    #[inline]
+    fn dist2<const K: usize>(&self, id: usize, q: &[f64; K]) -> f64 {
+        let b = &self.values[id * 2 * K..(id + 1) * 2 * K];
+        let mut d2 = 0.0;
+        for d in 0..K {
+            let t = if q[d] < b[d] {
+                b[d] - q[d]
+            } else if q[d] > b[K + d] {
+                q[d] - b[K + d]
+            } else {
+                0.0
+            };
+            d2 += t * t;
+        }
+        d2
+    }
+}
+
+/// The bounding box of `points[lo..hi]` (node `id`), written for the boxed nodes of more than
+/// [`LEAF`] encodings: children first, then the node's own median. `O(n·k)` in all.
+fn fill_box<const K: usize>(
+    points: &[Encoded<K>],
+    lo: usize,
+    hi: usize,
+    id: usize,
+    values: &mut [f64],
+    nodes: usize,
+) -> ([f64; K], [f64; K]) {
+    let mut b = ([f64::INFINITY; K], [f64::NEG_INFINITY; K]);
+    let add = |b: &mut ([f64; K], [f64; K]), z: &[f32; K]| {
+        for d in 0..K {
+            b.0[d] = b.0[d].min(z[d] as f64);
+            b.1[d] = b.1[d].max(z[d] as f64);
+        }
+    };
+    if hi - lo <= LEAF || id >= nodes {
+        for p in &points[lo..hi] {
+            add(&mut b, &p.z);
+        }
+        return b;
+    }
+    let mid = lo + (hi - lo) / 2;
+    let (left, right) = child_ids(id);
+    for (l, h) in [
+        fill_box(points, lo, mid, left, values, nodes),
+        fill_box(points, mid + 1, hi, right, values, nodes),
+    ] {
+        for d in 0..K {
+            b.0[d] = b.0[d].min(l[d]);
+            b.1[d] = b.1[d].max(h[d]);
+        }
+    }
+    add(&mut b, &points[mid].z);
+    let out = &mut values[id * 2 * K..(id + 1) * 2 * K];
+    out[..K].copy_from_slice(&b.0);
+    out[K..].copy_from_slice(&b.1);
+    b
 }
 
 /// Nodes of the `k = 1` grid for encodings in `[lo, hi]` (see [`build_grid`]); `None` when
@@ -2823,6 +2983,74 @@ mod tests {
             assert!(seen > 0);
             assert_eq!(kde.ball_count(&[f32::NAN; 5]), 0);
         }
+    }
+
+    /// A tree-only fit with storage keeps its top levels' bounding boxes, each the exact box
+    /// of its node's encodings, and gives the bits of the same fit without them (densities,
+    /// ball counts) on spread, sheet-like and clustered encodings for `k = 1, 2, 5, 8`, with
+    /// queries drawn as GENE draws candidates and at the encodings themselves.
+    fn boxes_change_no_bit<const K: usize>(pts: Vec<Encoded<K>>, storage_len: usize) {
+        let (mut a, mut b) = (pts.clone(), pts);
+        let mut storage = vec![f64::NAN; storage_len];
+        let boxed = Kde::fit(&mut a, &mut storage, Bandwidth::DEFAULT).unwrap();
+        let plain = Kde::fit(&mut b, &mut [], Bandwidth::DEFAULT).unwrap();
+        assert_eq!(boxed.method(), Method::Tree, "k = {K}");
+        assert_eq!(plain.boxed_nodes(), 0);
+        let nodes = boxed.boxed_nodes();
+        assert!(
+            nodes > 0 && (nodes + 1).is_power_of_two(),
+            "k = {K}: {nodes}"
+        );
+        assert!(nodes * 2 * K <= storage_len);
+        assert_eq!(boxed.points(), plain.points());
+        // Every written box is its node's exact box (heap numbering over the implicit tree).
+        let bx = boxed.boxes.as_ref().unwrap();
+        let mut stack = vec![(0usize, boxed.points().len(), 0usize)];
+        let mut checked = 0;
+        while let Some((lo, hi, id)) = stack.pop() {
+            if hi - lo <= LEAF || id >= nodes {
+                continue;
+            }
+            let v = &bx.values[id * 2 * K..(id + 1) * 2 * K];
+            for d in 0..K {
+                let zs = boxed.points()[lo..hi].iter().map(|p| p.z[d] as f64);
+                assert_eq!(v[d], zs.clone().fold(f64::INFINITY, f64::min));
+                assert_eq!(v[K + d], zs.fold(f64::NEG_INFINITY, f64::max));
+            }
+            checked += 1;
+            let mid = lo + (hi - lo) / 2;
+            stack.push((lo, mid, 2 * id + 1));
+            stack.push((mid + 1, hi, 2 * id + 2));
+        }
+        assert!(checked > 0);
+        let (lo, hi) = boxed.bounds();
+        let cbox = crate::sampling::CandidateBox::around(&lo, &hi, Bandwidth::DEFAULT);
+        let mut queries = vec![[0.0f32; K]; 400];
+        let mut rng = Pcg64::seed_from_u64(91);
+        crate::sampling::draw_candidates(&cbox, &mut queries, &mut rng);
+        queries.extend(boxed.points().iter().step_by(37).map(|p| p.z));
+        let (mut fa, mut fb) = (vec![0.0; queries.len()], vec![0.0; queries.len()]);
+        boxed.evaluate(&queries, &mut fa).unwrap();
+        plain.evaluate(&queries, &mut fb).unwrap();
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&fa), bits(&fb), "k = {K}");
+        assert!(fa.iter().any(|&f| f > 0.0));
+        for z in &queries {
+            assert_eq!(boxed.ball_count(z), plain.ball_count(z));
+            assert_eq!(boxed.density(z).to_bits(), plain.density(z).to_bits());
+        }
+    }
+
+    #[test]
+    fn bounding_boxes_change_no_bit() {
+        // k = 1 with storage too small for its grid takes the tree, and the boxes.
+        boxes_change_no_bit::<1>(random_points(5000, 7), 64);
+        boxes_change_no_bit::<2>(random_points(6000, 8), STORAGE);
+        boxes_change_no_bit::<5>(sheet(8000, 60.0, 0.5, 9), STORAGE);
+        boxes_change_no_bit::<5>(clustered(6000, 12, 10), STORAGE);
+        // Storage for only a few levels.
+        boxes_change_no_bit::<8>(random_points(4000, 11), 16 * 7);
+        boxes_change_no_bit::<8>(clustered(4000, 5, 12), STORAGE);
     }
 
     /// Huge and equal encodings with expansion storage: defined, finite results.

@@ -18,8 +18,9 @@
 //! each stage (least-squares slope of log time on log n from 10^4 states on: 1 is linear).
 //! With `--figure DIR` (feature `lab`) it also draws `DIR/refit_growth.{png,svg}`.
 //!
-//! `-- --growth-terms`: the exact path's kernel terms per query and time per term of the
-//! 37-D, k = 5 refit at our defaults from 10^4 to 10^6 states ([`growth_terms`]).
+//! `-- --growth-terms [N…]`: the exact path's kernel terms per query and time per term of the
+//! 37-D, k = 5 refit at our defaults from 10^4 to 10^6 states, or at the sizes given
+//! ([`growth_terms`]).
 
 use gene_host::starts::{Gene, GeneConfig, RefitReport, StartStrategy};
 use gene_host::vae::VaeConfig;
@@ -425,11 +426,12 @@ fn kde_error(seed: u64) {
 /// kernel terms per query (the encodings within the truncation radius of every tenth
 /// candidate, [`gene_core::kde::Kde::ball_count`]), and the time of evaluating `f0` at the
 /// 10,000 candidates in the generator's order and in Morton order (a cache-locality check:
-/// the same densities, so the same bits), with the time per term.
-fn growth_terms() {
+/// the same densities, so the same bits), with the time per term, and in the generator's order
+/// on the tree without its bounding boxes (fitted with no storage: the same bits, checked).
+fn growth_terms(sizes: &[usize]) {
     use gene_core::kde::Kde;
     const K: usize = 5;
-    for n in [10_000, 30_000, 100_000, 300_000, 1_000_000] {
+    for &n in sizes {
         let config = refit_config(n, K, VaeConfig::default(), 0);
         let mut gene = Gene::new(37, config).unwrap();
         let [b0, b1] = fill::<37>(&mut gene, n, 7);
@@ -441,6 +443,10 @@ fn growth_terms() {
             ..
         } = regenerate::<K>(&gene, &config, &b0, &b1);
         drop((b0, b1));
+        // The unboxed tree (no storage) first, on a copy: the same terms and bits without the
+        // bounding boxes the generator's storage holds.
+        let mut plain_enc = enc0.clone();
+        let plain = Kde::fit(&mut plain_enc, &mut [], cfg.bandwidth).unwrap();
         let mut st0 = vec![0.0; 1 << 18];
         let kde = Kde::fit(&mut enc0, &mut st0, cfg.bandwidth).unwrap();
         let terms: Vec<usize> = candidates
@@ -477,7 +483,7 @@ fn growth_terms() {
         let mut sorted = candidates.clone();
         sorted.sort_by_key(|z| morton(z));
         let mut dens = vec![0.0f64; candidates.len()];
-        let time = |qs: &[[f32; K]], dens: &mut [f64]| -> f64 {
+        let time = |kde: &Kde<'_, K>, qs: &[[f32; K]], dens: &mut [f64]| -> f64 {
             (0..3)
                 .map(|_| {
                     let c0 = cpu_ms();
@@ -486,19 +492,23 @@ fn growth_terms() {
                 })
                 .fold(f64::INFINITY, f64::min)
         };
-        let given_ms = time(&candidates, &mut dens);
+        let unboxed_ms = time(&plain, &candidates, &mut dens);
+        let unboxed_bits: Vec<u64> = dens.iter().map(|v| v.to_bits()).collect();
+        let given_ms = time(&kde, &candidates, &mut dens);
         let check: f64 = dens.iter().sum();
-        let morton_ms = time(&sorted, &mut dens);
+        let boxed_same_bits = dens.iter().map(|v| v.to_bits()).eq(unboxed_bits);
+        let morton_ms = time(&kde, &sorted, &mut dens);
         let check_sorted: f64 = dens.iter().sum();
         let per_term_ns = given_ms * 1e6 / (candidates.len() as f64 * mean_terms);
         println!(
-            "{{\"growth_terms\":\"37-D k=5 default\",\"states\":{},\"failed\":{},\"spread_bandwidths\":{:.1},\"refit_score_ms\":{:.1},\"radius_bandwidths\":{:.3},\"mean_terms_per_query\":{mean_terms:.0},\"max_terms_per_query\":{max_terms},\"terms_over_failed\":{:.5},\"f0_eval_ms\":{given_ms:.1},\"f0_eval_morton_ms\":{morton_ms:.1},\"ns_per_term\":{per_term_ns:.2},\"same_sum\":{},\"kde_method\":\"{:?}\"}}",
+            "{{\"growth_terms\":\"37-D k=5 default\",\"states\":{},\"failed\":{},\"spread_bandwidths\":{:.1},\"refit_score_ms\":{:.1},\"radius_bandwidths\":{:.3},\"mean_terms_per_query\":{mean_terms:.0},\"max_terms_per_query\":{max_terms},\"terms_over_failed\":{:.5},\"f0_eval_ms\":{given_ms:.1},\"f0_eval_unboxed_ms\":{unboxed_ms:.1},\"boxed_nodes\":{},\"boxed_same_bits\":{boxed_same_bits},\"f0_eval_morton_ms\":{morton_ms:.1},\"ns_per_term\":{per_term_ns:.2},\"same_sum\":{},\"kde_method\":\"{:?}\"}}",
             r.failed + r.successful,
             kde.len(),
             r.spread_in_bandwidths,
             r.times.score.as_secs_f64() * 1e3,
             kde.radius() / cfg.bandwidth.get() as f64,
             mean_terms / kde.len() as f64,
+            kde.boxed_nodes(),
             (check - check_sorted).abs() <= 1e-9 * check.abs(),
             kde.method(),
         );
@@ -517,7 +527,10 @@ fn main() {
         return;
     }
     if args.iter().any(|a| a == "--growth-terms") {
-        growth_terms();
+        // `-- --growth-terms [N…]`: those buffer sizes (default 10^4 to 10^6).
+        let sizes: Vec<usize> = args.iter().filter_map(|a| a.parse().ok()).collect();
+        let default = [10_000, 30_000, 100_000, 300_000, 1_000_000];
+        growth_terms(if sizes.is_empty() { &default } else { &sizes });
         return;
     }
     if args.iter().any(|a| a == "--growth") {
