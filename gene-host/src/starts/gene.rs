@@ -1026,6 +1026,22 @@ mod tests {
         assert!(gene.refusal_rate() > 0.0);
     }
 
+    /// One period of 20 episodes of 30 states (seed 3) whose refit, at its end, is interrupted.
+    fn interrupted_period(gene: &mut Gene) {
+        let mut rng = Pcg64::seed_from_u64(3);
+        for e in 0..20 {
+            for _ in 0..30 {
+                gene.observe(&[unit(&mut rng), unit(&mut rng)]).unwrap();
+            }
+            let r = gene.end_episode(e % 3 == 0);
+            if e < 19 {
+                r.unwrap();
+            } else {
+                assert!(matches!(r, Err(StartError::Interrupted)), "{r:?}");
+            }
+        }
+    }
+
     /// An interrupt check that says stop ends the refit with `Interrupted` and keeps the
     /// buffers and previous starts; the next period retries; a check that never says stop
     /// changes no bit.
@@ -1057,18 +1073,7 @@ mod tests {
         let first = gene.refits()[0].starts.clone();
 
         stop.store(true, Ordering::Relaxed);
-        let mut rng = Pcg64::seed_from_u64(3);
-        for e in 0..20 {
-            for _ in 0..30 {
-                gene.observe(&[unit(&mut rng), unit(&mut rng)]).unwrap();
-            }
-            let r = gene.end_episode(e % 3 == 0);
-            if e < 19 {
-                r.unwrap();
-            } else {
-                assert!(matches!(r, Err(StartError::Interrupted)), "{r:?}");
-            }
-        }
+        interrupted_period(&mut gene);
         let st = gene.stats();
         assert_eq!((st.episodes, st.refits), (40, 1));
         assert_eq!(st.failed_buffered + st.successful_buffered, 600);
@@ -1106,21 +1111,7 @@ mod tests {
             let mut gene = Gene::new(2, small)
                 .unwrap()
                 .with_interrupt_check(move || c.fetch_add(1, Ordering::Relaxed) + 1 != stop_at);
-            let mut rng = Pcg64::seed_from_u64(3);
-            for e in 0..20 {
-                for _ in 0..30 {
-                    gene.observe(&[unit(&mut rng), unit(&mut rng)]).unwrap();
-                }
-                let r = gene.end_episode(e % 3 == 0);
-                if e < 19 {
-                    r.unwrap();
-                } else {
-                    assert!(
-                        matches!(r, Err(StartError::Interrupted)),
-                        "{stop_at}: {r:?}"
-                    );
-                }
-            }
+            interrupted_period(&mut gene);
             assert_eq!(calls.load(Ordering::Relaxed), stop_at);
             let st = gene.stats();
             assert_eq!((st.refits, st.starts), (0, 0));
