@@ -554,21 +554,11 @@ impl<'a, const K: usize> Kde<'a, K> {
                     }
                 }
             }
-            let mut total = 0.0;
-            for j in 0..parts {
-                if counts[j] == 0 {
-                    continue;
-                }
-                let member = |p: &Encoded<K>| pp.slab_of(p, h) == j;
-                let cj = pp.centres[j];
-                let Some((cost, plan)) =
-                    self.plan_part(member, &cj, rows, allowed, n_ball, storage, limit)
-                else {
-                    continue 'split;
-                };
-                total += cost;
-                pp.plans[j] = Some(plan);
-            }
+            let Some(total) =
+                self.plan_parts(&mut pp, &counts, rows, allowed, n_ball, storage, limit)
+            else {
+                continue 'split;
+            };
             if best.as_ref().is_none_or(|(t, _)| total < *t) {
                 best = Some((total, pp));
             }
@@ -581,31 +571,37 @@ impl<'a, const K: usize> Kde<'a, K> {
         }
     }
 
-    /// One part's plan (module docs): the encodings `member` accepts, expanded about `centre`
-    /// in the rotation `rows`, with `allowed` truncation error per encoding, at most `limit`
-    /// values of storage; its estimated cost (fit plus as many queries as encodings in all)
-    /// and plan. Uses `storage` as scratch.
+    /// Every part's plan of the split `pp` (module docs; `counts`: each part's encodings):
+    /// each non-empty part's encodings expanded about its centre in the rotation `rows`, with
+    /// `allowed` truncation error per encoding, at most `limit` values of storage each. Sets
+    /// `pp.plans` and returns the split's estimated cost (fits plus as many queries as
+    /// encodings in all), or `None` when a part has no plan. One pass over the encodings fills
+    /// every part's radius histograms (in `storage`, which is scratch here: it holds `parts`
+    /// times `2·K·128` values whenever the split is tried), and the error bound at a bin is
+    /// computed once per degree for all parts.
     #[allow(clippy::too_many_arguments)]
-    fn plan_part(
+    fn plan_parts(
         &self,
-        member: impl Fn(&Encoded<K>) -> bool,
-        centre: &[f64; K],
+        pp: &mut PartsPlan<K>,
+        counts: &[usize; MAX_PARTS],
         rows: &[f64],
         allowed: f64,
         n_ball: f64,
         storage: &mut [f64],
         limit: usize,
-    ) -> Option<(f64, Plan)> {
+    ) -> Option<f64> {
+        const HIST: usize = 2 * RADIUS_BINS;
+        let parts = pp.parts;
         let h = self.h.0 as f64;
         let nf = self.points.len() as f64;
-        // Radius histograms: hist[g-1] of |ξ_{..g}|, hist[K + g-1] of |ξ_{g..}|.
-        let hist = &mut storage[..2 * K * RADIUS_BINS];
-        hist.fill(0.0);
-        let mut members = 0usize;
-        for p in self.points.iter().filter(|p| member(p)) {
-            members += 1;
+        // Part j's radius histograms: hists[j][g-1] of |ξ_{..g}|, hists[j][K + g-1] of
+        // |ξ_{g..}|, each about the part's own centre.
+        let hists = &mut storage[..parts * K * HIST];
+        hists.fill(0.0);
+        for p in self.points {
+            let j = pp.slab_of(p, h);
             let x: [f64; K] = core::array::from_fn(|d| p.z[d] as f64);
-            let xi = rotate(&x, centre, rows, 1.0 / h);
+            let xi = rotate(&x, &pp.centres[j], rows, 1.0 / h);
             // Every split's two group radii first, then their bins (independent square roots
             // in flight together), then the counts.
             let mut a2 = [[0.0f64; K]; 2];
@@ -613,26 +609,25 @@ impl<'a, const K: usize> Kde<'a, K> {
                 (a2[0][g - 1], a2[1][g - 1]) = group_norms2(&xi, g);
             }
             let bins = a2.map(|group| group.map(radius_bin));
+            let hist = &mut hists[j * K * HIST..][..K * HIST];
             for (group, b) in bins.iter().enumerate() {
                 for (g, &bin) in b.iter().enumerate() {
                     hist[(group * K + g) * RADIUS_BINS + bin] += 1.0;
                 }
             }
         }
-        // Core bins (module docs): for each degree, group and split, the last bin `b` with
-        // `Σ_{b' ≤ b} count_{b'} · G_p(edge_{b'}) ≤ budget` (the whole budget when the major
-        // group is all `K` axes, half of it per group otherwise); `NO_CORE` if not even bin 0.
-        // Each bin's encodings are charged the bound at its upper edge (`G_p` increases with
-        // `a`). The last bin (4 bandwidths and beyond) is never core.
-        let nj = members as f64;
-        let budget = nj * allowed;
-        let mut core_bins = [[[NO_CORE; MAX_EXPANSION_DEGREE + 1]; K]; 2];
+        // Core bins (module docs): for each part, degree, group and split, the last bin `b`
+        // with `Σ_{b' ≤ b} count_{b'} · G_p(edge_{b'}) ≤ budget` (the whole budget when the
+        // major group is all `K` axes, half of it per group otherwise); `NO_CORE` if not even
+        // bin 0. Each bin's encodings are charged the bound at its upper edge (`G_p` increases
+        // with `a`). The last bin (4 bandwidths and beyond) is never core.
+        let mut core_bins = [[[[NO_CORE; MAX_EXPANSION_DEGREE + 1]; K]; 2]; MAX_PARTS];
         let mut ln_fact = 0.0;
         // The bound is needed only at bins some histogram occupies: an empty bin adds
         // `0 · G = 0` to every sum (`G` is finite: below `e^21` for `a ≤ 4`, `p ≤ 41`), so the
         // others keep 0 and the core bins come out the same.
         let mut occupied = [false; RADIUS_BINS - 1];
-        for h in hist.chunks_exact(RADIUS_BINS) {
+        for h in hists.chunks_exact(RADIUS_BINS) {
             for (o, &c) in occupied.iter_mut().zip(h) {
                 *o |= c != 0.0;
             }
@@ -646,25 +641,29 @@ impl<'a, const K: usize> Kde<'a, K> {
                     *g = libm::exp(ln_source_error_bound(edge, deg + 1, ln_fact));
                 }
             }
-            for (group, per_group) in core_bins.iter_mut().enumerate() {
-                for (g, bins) in per_group.iter_mut().enumerate() {
-                    let counts = &hist[(group * K + g) * RADIUS_BINS..][..RADIUS_BINS - 1];
-                    // Less a margin for the rounding of these sums and bounds (relative 1e-9).
-                    let share = (1.0 - 1e-9) * if g + 1 == K { budget } else { 0.5 * budget };
-                    let mut err = 0.0;
-                    for (b, (&c, &gb)) in counts.iter().zip(&bound).enumerate() {
-                        err += c * gb;
-                        if err > share || err.is_nan() {
-                            break;
+            for j in 0..parts {
+                let budget = counts[j] as f64 * allowed;
+                let hist = &hists[j * K * HIST..][..K * HIST];
+                for (group, per_group) in core_bins[j].iter_mut().enumerate() {
+                    for (g, bins) in per_group.iter_mut().enumerate() {
+                        let counts = &hist[(group * K + g) * RADIUS_BINS..][..RADIUS_BINS - 1];
+                        // Less a margin for the rounding of these sums and bounds (relative 1e-9).
+                        let share = (1.0 - 1e-9) * if g + 1 == K { budget } else { 0.5 * budget };
+                        let mut err = 0.0;
+                        for (b, (&c, &gb)) in counts.iter().zip(&bound).enumerate() {
+                            err += c * gb;
+                            if err > share || err.is_nan() {
+                                break;
+                            }
+                            bins[deg] = b as u8;
                         }
-                        bins[deg] = b as u8;
                     }
                 }
             }
         }
         // Each histogram as suffix sums, so that the plan search below looks a count up in
         // O(1) (the counts are integers below 2^53: the sums are exact, in any order).
-        for h in hist.chunks_exact_mut(RADIUS_BINS) {
+        for h in hists.chunks_exact_mut(RADIUS_BINS) {
             for b in (0..RADIUS_BINS - 1).rev() {
                 h[b] += h[b + 1];
             }
@@ -677,52 +676,64 @@ impl<'a, const K: usize> Kde<'a, K> {
                 suffix[last as usize + 1]
             }
         };
-        let mut best: Option<(f64, Plan)> = None;
-        for g in 1..=K {
-            let major_hist = &storage[(g - 1) * RADIUS_BINS..g * RADIUS_BINS];
-            let minor_hist = &storage[(K + g - 1) * RADIUS_BINS..(K + g) * RADIUS_BINS];
-            let minor_degrees = if g == K { 0 } else { MAX_EXPANSION_DEGREE };
-            // Each group's factor of `expansion_terms`, once per degree.
-            let minor_terms: [usize; MAX_EXPANSION_DEGREE + 1] =
-                core::array::from_fn(|dn| axis_terms(K - g, dn));
-            for dm in 0..=MAX_EXPANSION_DEGREE {
-                let major_terms = axis_terms(g, dm);
-                for dn in 0..=minor_degrees {
-                    let terms = major_terms.saturating_mul(minor_terms[dn]);
-                    if storage_for_terms(K, terms) > limit {
-                        break;
-                    }
-                    let major_bins = core_bins[0][g - 1][dm];
-                    let minor_bins = if g == K {
-                        RADIUS_BINS as u8
-                    } else {
-                        core_bins[1][g - 1][dn]
-                    };
-                    let mut outliers = beyond(major_hist, major_bins);
-                    if g < K {
-                        outliers += beyond(minor_hist, minor_bins);
-                    }
-                    let outliers = outliers.min(nj);
-                    let per_query = (terms + K * K + K) as f64
-                        + 2.0 * EXACT_TERM_COST
-                        + outliers * (n_ball / nf) * EXACT_TERM_COST;
-                    // Fit: every core encoding adds to every coefficient. Queries: assumed as
-                    // many as encodings (GENE's |Z| = 10·T is of the buffer's order).
-                    let total = nj * (terms + K * K) as f64 + nf * per_query;
-                    let plan = Plan {
-                        major_axes: g,
-                        major_degree: dm,
-                        minor_degree: dn,
-                        major_bins,
-                        minor_bins,
-                    };
-                    if best.is_none_or(|(t, _)| total < t) {
-                        best = Some((total, plan));
+        let mut total = 0.0;
+        for j in 0..parts {
+            if counts[j] == 0 {
+                continue;
+            }
+            let nj = counts[j] as f64;
+            let hist = &hists[j * K * HIST..][..K * HIST];
+            let core_bins = &core_bins[j];
+            let mut best: Option<(f64, Plan)> = None;
+            for g in 1..=K {
+                let major_hist = &hist[(g - 1) * RADIUS_BINS..g * RADIUS_BINS];
+                let minor_hist = &hist[(K + g - 1) * RADIUS_BINS..(K + g) * RADIUS_BINS];
+                let minor_degrees = if g == K { 0 } else { MAX_EXPANSION_DEGREE };
+                // Each group's factor of `expansion_terms`, once per degree.
+                let minor_terms: [usize; MAX_EXPANSION_DEGREE + 1] =
+                    core::array::from_fn(|dn| axis_terms(K - g, dn));
+                for dm in 0..=MAX_EXPANSION_DEGREE {
+                    let major_terms = axis_terms(g, dm);
+                    for dn in 0..=minor_degrees {
+                        let terms = major_terms.saturating_mul(minor_terms[dn]);
+                        if storage_for_terms(K, terms) > limit {
+                            break;
+                        }
+                        let major_bins = core_bins[0][g - 1][dm];
+                        let minor_bins = if g == K {
+                            RADIUS_BINS as u8
+                        } else {
+                            core_bins[1][g - 1][dn]
+                        };
+                        let mut outliers = beyond(major_hist, major_bins);
+                        if g < K {
+                            outliers += beyond(minor_hist, minor_bins);
+                        }
+                        let outliers = outliers.min(nj);
+                        let per_query = (terms + K * K + K) as f64
+                            + 2.0 * EXACT_TERM_COST
+                            + outliers * (n_ball / nf) * EXACT_TERM_COST;
+                        // Fit: every core encoding adds to every coefficient. Queries: assumed
+                        // as many as encodings (GENE's |Z| = 10·T is of the buffer's order).
+                        let cost = nj * (terms + K * K) as f64 + nf * per_query;
+                        let plan = Plan {
+                            major_axes: g,
+                            major_degree: dm,
+                            minor_degree: dn,
+                            major_bins,
+                            minor_bins,
+                        };
+                        if best.is_none_or(|(t, _)| cost < t) {
+                            best = Some((cost, plan));
+                        }
                     }
                 }
             }
+            let (cost, plan) = best?;
+            total += cost;
+            pp.plans[j] = Some(plan);
         }
-        best
+        Some(total)
     }
 
     /// Number of encodings.
@@ -2253,8 +2264,9 @@ fn build_parts<'a, const K: usize>(
     let mut start = split;
     for j in 0..pp.parts {
         if j + 1 < pp.parts {
-            // Part j's core first in what remains: the others last.
-            let cut = partition_last(&mut points[start..], |p| core_of(p) != Some(j));
+            // Part j's core first in what remains: the others last. Every encoding from
+            // `split` on is in its slab's core, so its part is its slab.
+            let cut = partition_last(&mut points[start..], |p| pp.slab_of(p, h) != j);
             start += cut;
         } else {
             start = points.len();
