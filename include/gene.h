@@ -408,9 +408,17 @@ typedef struct {
    */
   size_t max_tries_per_state;
   /**
-   * Nodes of each KDE's interpolation grid when `k = 1` (8 bytes each, two grids),
-   * 0..=1,048,576; 0 uses the exact tree for every query (default 0). A grid too short for the
-   * encodings' range is not an error: the tree is used.
+   * Storage of each of the two KDEs (`f0`, `f1`), in 8-byte values, 0..=1,048,576 (default
+   * 0: the exact k-d tree for every query, no storage). With `k = 1` it holds the KDE's
+   * interpolation grid (one value a node; a grid too short for the encodings' range is not an
+   * error: the tree is used). With `k ≥ 2` it holds the Taylor expansion taken when the
+   * encodings collapse (a candidate then sees most of them and the tree would sum them all),
+   * and otherwise the k-d tree's bounding boxes (the same densities, bit for bit, sooner).
+   * 262,144 (2 MiB a KDE) is what gene's online generator lends; an expansion needs at least
+   * `2·k·128` values and takes what fits. A call that fits an expansion needs a larger stack:
+   * at `k = 8` 128 KiB is too little and 160 KiB enough (measured, test and release builds
+   * on x86-64 with AVX-512), where 64 KiB serves every call without one. Any setting stays
+   * within `1e-6 · sup f` of the exact densities.
    */
   size_t kde_grid_nodes;
   /**
@@ -713,7 +721,7 @@ gene_result gene_model_info_get(const uint8_t *model, size_t model_len, gene_mod
  * (`4·(67·S + 98·k + 2178)` bytes, for the compiled state size `S` = 2, 4, 8, 16, 32 or 64 that
  * holds the model's: 9,640 bytes for `S` = 2, `k` = 1; 29,000 for `S` = 64, `k` = 8), the failed and
  * successful states padded to `S` floats (`4·S` bytes each), their encodings (`4·(k + 1)` bytes
- * each), two KDE grids (`8·kde_grid_nodes` bytes each, `k = 1` only), `|Z|` candidates and
+ * each), two KDE storages (`8·kde_grid_nodes` bytes each), `|Z|` candidates and
  * scores (`4·(k + 1)` bytes each) and `count` staged output states (`4·S` bytes each). For
  * example a 2-component state (compiled 2), `k` = 1, 2,000 + 2,000 states, `count` 200 and
  * `|Z|` = 2,000: 91,278 bytes (test `workspace_example_in_the_docs`).

@@ -10,7 +10,7 @@
 
 use std::mem::MaybeUninit;
 
-use gene_core::kde::{Bandwidth, Encoded};
+use gene_core::kde::{Bandwidth, Encoded, Method};
 use gene_core::model::peek_header;
 use gene_core::shape::{AtShape, UnsupportedShape};
 use gene_core::{
@@ -49,9 +49,17 @@ pub struct gene_sampler_config {
     /// Rejection-sampling draws allowed per generated state, 1..=100,000, and
     /// `count · max_tries_per_state` at most 1,000,000,000 (default 1,000).
     pub max_tries_per_state: usize,
-    /// Nodes of each KDE's interpolation grid when `k = 1` (8 bytes each, two grids),
-    /// 0..=1,048,576; 0 uses the exact tree for every query (default 0). A grid too short for the
-    /// encodings' range is not an error: the tree is used.
+    /// Storage of each of the two KDEs (`f0`, `f1`), in 8-byte values, 0..=1,048,576 (default
+    /// 0: the exact k-d tree for every query, no storage). With `k = 1` it holds the KDE's
+    /// interpolation grid (one value a node; a grid too short for the encodings' range is not an
+    /// error: the tree is used). With `k ≥ 2` it holds the Taylor expansion taken when the
+    /// encodings collapse (a candidate then sees most of them and the tree would sum them all),
+    /// and otherwise the k-d tree's bounding boxes (the same densities, bit for bit, sooner).
+    /// 262,144 (2 MiB a KDE) is what gene's online generator lends; an expansion needs at least
+    /// `2·k·128` values and takes what fits. A call that fits an expansion needs a larger stack:
+    /// at `k = 8` 128 KiB is too little and 160 KiB enough (measured, test and release builds
+    /// on x86-64 with AVX-512), where 64 KiB serves every call without one. Any setting stays
+    /// within `1e-6 · sup f` of the exact densities.
     pub kde_grid_nodes: usize,
     /// `GENE_MODE_GENE` or `GENE_MODE_GENE_E` (default `GENE_MODE_GENE`).
     pub mode: u32,
@@ -230,12 +238,17 @@ fn check_config(cfg: &gene_sampler_config) -> Result<(), gene_result> {
 /// gene-core's buffer lengths of one generation for `cfg` (`|Z|` saturates at `usize::MAX`,
 /// which no workspace holds).
 fn lens<const K: usize>(n0: usize, n1: usize, cfg: &gene_sampler_config) -> WorkspaceLens {
-    Workspace::<K>::lens(
-        n0,
-        n1,
-        candidate_count(cfg.candidates, cfg.count),
-        cfg.kde_grid_nodes,
-    )
+    WorkspaceLens {
+        // gene-core asks grid nodes of `k = 1` only; here the storage serves every `k` (the
+        // expansion or the tree's boxes for `k ≥ 2`, `kde_grid_nodes`' docs).
+        grid: cfg.kde_grid_nodes,
+        ..Workspace::<K>::lens(
+            n0,
+            n1,
+            candidate_count(cfg.candidates, cfg.count),
+            cfg.kde_grid_nodes,
+        )
+    }
 }
 
 /// Workspace bytes for shape `SC`, `K` (see `gene_sampler_workspace_size`).
@@ -350,9 +363,10 @@ fn pad_into<const SC: usize>(
     Ok(())
 }
 
+/// One generation at the compiled shape; its report and how `f0` and `f1` were evaluated.
 fn generate_in<const SC: usize, const K: usize>(
     job: Job<'_>,
-) -> Result<gene_sampler_report, gene_result> {
+) -> Result<(gene_sampler_report, [Option<Method>; 2]), gene_result> {
     let dim = job.state_dim;
     let (n0, n1) = (job.failed.len() / dim, job.successful.len() / dim);
     let cfg = job.cfg;
@@ -430,11 +444,12 @@ fn generate_in<const SC: usize, const K: usize>(
     for (o, s) in job.out.chunks_exact_mut(dim).zip(staged.iter()) {
         o.copy_from_slice(&s[..dim]);
     }
-    Ok(report.into())
+    let methods = [report.failed_method, report.successful_method];
+    Ok((report.into(), methods))
 }
 
 impl AtShape for Job<'_> {
-    type Output = Result<gene_sampler_report, gene_result>;
+    type Output = Result<(gene_sampler_report, [Option<Method>; 2]), gene_result>;
     fn at<const SC: usize, const K: usize>(self) -> Self::Output {
         generate_in::<SC, K>(self)
     }
@@ -508,7 +523,7 @@ pub unsafe extern "C" fn gene_model_info_get(
 /// (`4·(67·S + 98·k + 2178)` bytes, for the compiled state size `S` = 2, 4, 8, 16, 32 or 64 that
 /// holds the model's: 9,640 bytes for `S` = 2, `k` = 1; 29,000 for `S` = 64, `k` = 8), the failed and
 /// successful states padded to `S` floats (`4·S` bytes each), their encodings (`4·(k + 1)` bytes
-/// each), two KDE grids (`8·kde_grid_nodes` bytes each, `k = 1` only), `|Z|` candidates and
+/// each), two KDE storages (`8·kde_grid_nodes` bytes each), `|Z|` candidates and
 /// scores (`4·(k + 1)` bytes each) and `count` staged output states (`4·S` bytes each). For
 /// example a 2-component state (compiled 2), `k` = 1, 2,000 + 2,000 states, `count` 200 and
 /// `|Z|` = 2,000: 91,278 bytes (test `workspace_example_in_the_docs`).
@@ -657,7 +672,7 @@ pub unsafe extern "C" fn gene_sampler_generate(
             out,
         };
         match dispatch(s, k, job) {
-            Ok(r) => {
+            Ok((r, _)) => {
                 if !report.is_null() {
                     // SAFETY: non-NULL, valid for a write (caller's contract).
                     unsafe { report.write(r) };
@@ -762,6 +777,118 @@ mod tests {
         };
         std::thread::Builder::new()
             .stack_size(stack)
+            .spawn(run)
+            .unwrap()
+            .join()
+            .unwrap();
+    }
+
+    /// A model blob with encodings of `K` dimensions for states of 6 components whose weights
+    /// are a fixed pattern scaled by `scale`: small weights put every encoding within a
+    /// bandwidth or so of the others (a collapse), larger ones spread them over many
+    /// bandwidths.
+    fn model_blob<const K: usize>(scale: f32) -> Vec<u8> {
+        const DIM: usize = 6;
+        let params: Vec<f32> = (0..gene_core::Vae::<8, K, 32, 32>::params_len(DIM))
+            .map(|i| (i as f32 * 0.37).sin() * scale)
+            .collect();
+        let vae = gene_core::Vae::from_embedded_params(DIM, &[0.0; DIM], &[1.0; DIM], &params);
+        let model = Model::<8, K, 32, 32> {
+            vae: vae.unwrap(),
+            bandwidth: Bandwidth::DEFAULT,
+        };
+        let mut blob = vec![0u8; model.blob_len_embedded(DIM)];
+        model.to_blob_embedded(DIM, &mut blob).unwrap();
+        blob
+    }
+
+    /// One generation of `model_blob::<K>(scale)` from 3,000 + 1,000 states with `nodes`
+    /// values of KDE storage: its output, the workspace bytes it took and how `f0` and `f1`
+    /// were evaluated.
+    fn generation<const K: usize>(
+        scale: f32,
+        nodes: usize,
+    ) -> (Vec<f32>, usize, [Option<Method>; 2]) {
+        const DIM: usize = 6;
+        let blob = model_blob::<K>(scale);
+        let state = |j: usize| ((j * 7919) % 1000) as f32 / 1e3;
+        let failed: Vec<f32> = (0..3000 * DIM).map(state).collect();
+        let successful: Vec<f32> = (0..1000 * DIM).map(|j| state(j + 17) * 0.5).collect();
+        let mut cfg = std::mem::MaybeUninit::<gene_sampler_config>::uninit();
+        // SAFETY: valid for a write.
+        let r = unsafe { gene_sampler_config_default(50, cfg.as_mut_ptr()) };
+        assert_eq!(r, gene_result::Ok);
+        // SAFETY: written on success.
+        let mut cfg = unsafe { cfg.assume_init() };
+        cfg.kde_grid_nodes = nodes;
+        let mut ws_len = 0usize;
+        // SAFETY: valid pointers and lengths.
+        let r = unsafe {
+            gene_sampler_workspace_size(blob.as_ptr(), blob.len(), 3000, 1000, &cfg, &mut ws_len)
+        };
+        assert_eq!(r, gene_result::Ok);
+        let mut ws = vec![0u8; ws_len];
+        let mut out = vec![0.0f32; 50 * DIM];
+        let job = Job {
+            blob: &blob,
+            failed: &failed,
+            successful: &successful,
+            state_dim: DIM,
+            cfg: &cfg,
+            workspace: &mut ws,
+            out: &mut out,
+        };
+        let (s, k) = shapes(&blob).unwrap();
+        let (_, methods) = dispatch(s, k, job).unwrap();
+        (out, ws_len, methods)
+    }
+
+    /// `kde_grid_nodes` reaches the KDEs at `k ≥ 2` too: collapsed encodings take the
+    /// expansion when there is storage for it (the tree without), spread ones keep the tree,
+    /// whose bounding boxes in the storage change no bit of the output. The workspace grows
+    /// by the two storages.
+    #[test]
+    fn kde_storage_serves_k_above_one() {
+        const NODES: usize = 1 << 18;
+        let (exact, ws0, m0) = generation::<5>(0.01, 0);
+        let (fast, ws1, m1) = generation::<5>(0.01, NODES);
+        assert!(m0.iter().all(|m| *m == Some(Method::Tree)), "{m0:?}");
+        assert!(
+            m1.iter()
+                .all(|m| matches!(m, Some(Method::Expansion { .. }))),
+            "{m1:?}"
+        );
+        assert!(
+            ws1 >= ws0 + 2 * 8 * NODES && ws1 <= ws0 + 2 * 8 * NODES + 16,
+            "{ws0} {ws1}"
+        );
+        assert!(exact.iter().chain(&fast).all(|v| v.is_finite()));
+        let (spread0, _, s0) = generation::<5>(1.5, 0);
+        let (spread1, _, s1) = generation::<5>(1.5, NODES);
+        assert!(
+            s0.iter().chain(&s1).all(|m| *m == Some(Method::Tree)),
+            "{s0:?} {s1:?}"
+        );
+        assert_eq!(spread0, spread1);
+    }
+
+    /// The stack an expansion takes (`kde_grid_nodes`' docs): collapsed `k = 8` encodings fit
+    /// and evaluate one on a 192 KiB thread stack (an overflow aborts the test; measured: 160
+    /// KiB is enough and 128 KiB is not, in test and release builds with AVX-512).
+    #[test]
+    fn an_expansion_runs_on_a_192_kib_stack() {
+        let run = || {
+            let (out, _, methods) = generation::<8>(0.01, 1 << 18);
+            assert!(
+                methods
+                    .iter()
+                    .all(|m| matches!(m, Some(Method::Expansion { .. }))),
+                "{methods:?}"
+            );
+            assert!(out.iter().all(|v| v.is_finite()));
+        };
+        std::thread::Builder::new()
+            .stack_size(192 << 10)
             .spawn(run)
             .unwrap()
             .join()
