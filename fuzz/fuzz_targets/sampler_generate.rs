@@ -62,7 +62,13 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
     cfg.epsilon = any_f32(u, 0.1)?;
     cfg.candidates = small_or_any(u, 400)?;
     cfg.max_tries_per_state = small_or_any(u, 200)?;
-    cfg.kde_grid_nodes = small_or_any(u, 512)?;
+    // Mostly small (grids, a few boxed levels, k = 2's smallest expansions), sometimes what an
+    // expansion at k = 5 takes (at least 1,280 values) or the online generator's 2 MiB.
+    cfg.kde_grid_nodes = match u.int_in_range(0..=7u8)? {
+        0 => u.int_in_range(1280..=8192)?,
+        1 => 1 << 18,
+        _ => small_or_any(u, 512)?,
+    };
     cfg.mode = if u.ratio(1, 8)? {
         u32::arbitrary(u)?
     } else {
