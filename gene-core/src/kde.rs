@@ -122,7 +122,7 @@
 //! as encodings (GENE's `|Z| = 10·T` is of the buffer's order). The cheapest plan is taken if
 //! it is at least 1.5 times cheaper than `n·n_ball·64`, the exact path's. The choice depends
 //! on the encodings only, so it is deterministic; without storage (the firmware's `k = 2`
-//! generator, the C sampler for `k ≥ 2`) nothing changes.
+//! generator, the C sampler unless its caller sets `kde_grid_nodes`) nothing changes.
 
 #[cfg(all(target_arch = "x86_64", not(miri)))]
 use crate::cpu::{Isa, isa};
