@@ -34,8 +34,36 @@ for target in model_decode sampler_generate generator_calls; do
     rm -rf "$corpus" "$log"
 done
 
-echo "-- Miri: gene-core's buffer, model, sampling and generator tests"
+echo "-- Miri: gene-core's buffer, model, sampling and generator tests, in two processes"
 # libm's x86 `sqrt` is inline assembly, which Miri cannot run: the soft-float path instead
 # (correctly rounded either way, so the tests' results do not change).
-cargo "+$NIGHTLY" miri test -p gene-core --features libm/force-soft-floats --lib -- \
-    buffer:: model:: sampling:: generator::
+# Miri interprets on one thread, so the tests run in two halves side by side (about 190 and 205
+# s of interpretation), each with its own target directory: a cargo process holds its build
+# directory's lock while its tests run. The first half names three tests and the second skips
+# them, so a renamed test falls to the second half and still runs.
+first=(generator::tests::same_seed_same_bits
+    generator::tests::with_successes_states_go_where_f0_and_f1_balance
+    generator::tests::a_decoder_that_overflows_is_an_error_not_infinite_states)
+skips=()
+for t in "${first[@]}"; do skips+=(--skip "$t"); done
+miri() {
+    cargo "+$NIGHTLY" miri test -p gene-core --features libm/force-soft-floats --lib -- "$@"
+}
+logs="$(mktemp -d)"
+miri "${first[@]}" >"$logs/a" 2>&1 &
+a=$!
+CARGO_TARGET_DIR="$PWD/target/miri-second-half" miri buffer:: model:: sampling:: generator:: \
+    "${skips[@]}" >"$logs/b" 2>&1 &
+b=$!
+status=0
+wait "$a" || status=1
+wait "$b" || status=1
+for half in a b; do
+    echo "-- Miri, half $half"
+    grep -E '^(test |test result)' "$logs/$half" || true
+done
+if [ "$status" -ne 0 ]; then
+    tail -n 80 "$logs/a" "$logs/b"
+    exit 1
+fi
+rm -rf "$logs"

@@ -6,8 +6,9 @@
 //!
 //! Run: `cargo bench -p gene-host --bench refit [-- --case NAME]` (`--case`: only that case,
 //! e.g. `refit_37d_k5_reference`, for a profiler). Each case runs three refits, GENE seeds 0, 1
-//! and 2 (each its own VAE, so its own KDE plan), and prints the fastest one's line with every
-//! seed's total; `-- --every-seed` prints every refit's line instead.
+//! and 2 (each its own VAE, so its own KDE plan), after one untimed warm-up refit, and prints
+//! the fastest one's line with every seed's total; `-- --every-seed` prints every refit's line
+//! instead.
 //!
 //! `-- --kde-error`: the scoring error of the reference 37-D refit against the naive sums, on
 //! each of its three refits' own encodings ([`kde_error`]).
@@ -88,6 +89,9 @@ fn cpu_ms() -> f64 {
 fn case<const S: usize, const K: usize>(name: &str, n: usize, vae: VaeConfig, every_seed: bool) {
     let mut best: Option<(f64, String)> = None;
     let mut totals = Vec::new();
+    // One untimed refit first (seed 0's), so that the first timed one does not alone pay for
+    // the process's first page faults, cold caches and lazily initialised state.
+    let _ = one_refit::<S, K>(n, vae, 0);
     for rep in 0..3 {
         // Filling the buffers is in the CPU time too; the refit is most of it.
         let cpu0 = cpu_ms();
