@@ -46,13 +46,13 @@ first=(generator::tests::same_seed_same_bits
     generator::tests::a_decoder_that_overflows_is_an_error_not_infinite_states)
 skips=()
 for t in "${first[@]}"; do skips+=(--skip "$t"); done
-miri() {
+run_miri() {
     cargo "+$NIGHTLY" miri test -p gene-core --features libm/force-soft-floats --lib -- "$@"
 }
 logs="$(mktemp -d)"
-miri "${first[@]}" >"$logs/a" 2>&1 &
+run_miri "${first[@]}" >"$logs/a" 2>&1 &
 a=$!
-CARGO_TARGET_DIR="$PWD/target/miri-second-half" miri buffer:: model:: sampling:: generator:: \
+CARGO_TARGET_DIR="$PWD/target/miri-second-half" run_miri buffer:: model:: sampling:: generator:: \
     "${skips[@]}" >"$logs/b" 2>&1 &
 b=$!
 status=0
