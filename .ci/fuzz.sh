@@ -49,6 +49,8 @@ for t in "${first[@]}"; do skips+=(--skip "$t"); done
 run_miri() {
     cargo "+$NIGHTLY" miri test -p gene-core --features libm/force-soft-floats --lib -- "$@"
 }
+# The sysroot once, before the two processes would both build it.
+cargo "+$NIGHTLY" miri setup
 logs="$(mktemp -d)"
 run_miri "${first[@]}" >"$logs/a" 2>&1 &
 a=$!
