@@ -7,6 +7,7 @@ import _thread
 import copy
 import math
 import pickle
+import signal
 import threading
 
 import numpy as np
@@ -625,6 +626,10 @@ def test_ctrl_c_stops_a_long_refit_and_the_generator_stays_usable():
         g.end_episode(False)
     for s in rng.random((1000, 2), dtype=np.float32):
         g.observe(s)
+    # Python's own Ctrl-C handler for the test's length: a process started with SIGINT ignored
+    # (a background job of a non-interactive shell, nohup) inherits no KeyboardInterrupt
+    # handler, and `interrupt_main` then does nothing.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(0.2, _thread.interrupt_main)
     timer.start()
     try:
@@ -632,6 +637,7 @@ def test_ctrl_c_stops_a_long_refit_and_the_generator_stays_usable():
             g.end_episode(False)
     finally:
         timer.cancel()
+        signal.signal(signal.SIGINT, previous)
     # The 10th episode was recorded and its refit stopped: no refit, no starts, 10,000
     # states still buffered for the next period's retry.
     stats = g.stats
