@@ -37,9 +37,9 @@ done
 echo "-- Miri: gene-core's buffer, model, sampling and generator tests, in two processes"
 # libm's x86 `sqrt` is inline assembly, which Miri cannot run: the soft-float path instead
 # (correctly rounded either way, so the tests' results do not change).
-# Miri interprets on one thread, so the tests run in two halves side by side (about 190 and 205
-# s of interpretation), each with its own target directory: a cargo process holds its build
-# directory's lock while its tests run. The first half names three tests and the second skips
+# Miri interprets on one thread, so the tests run in two halves side by side (191 and 203 s by
+# Miri's virtual clock, which counts work interpreted; about 5 min of CPU in all), each with its
+# own target directory: a cargo process holds its build directory's lock while its tests run. The first half names three tests and the second skips
 # them, so a renamed test falls to the second half and still runs.
 first=(generator::tests::same_seed_same_bits
     generator::tests::with_successes_states_go_where_f0_and_f1_balance
