@@ -2,18 +2,20 @@
 # Build the C tests of gene's C ABI without sanitizers and run them once under valgrind
 # (memcheck, leak check). Exits non-zero on any test failure, memory error or definite leak.
 #
-# The staticlib is gene-ffi's own test build (`cargo test -p gene-ffi --no-run`, the profile
-# `cargo test` uses): gene-host without its `lab` feature, so no environments, physics or CLI are
-# compiled to test the C API.
+# The staticlib is the one README's test command builds (`cargo test --workspace`, whose
+# `--no-run` below compiles nothing when that command has run: CI runs this script right after
+# it). That build has gene-host's `lab` (features unify across the workspace); the C API does not
+# touch it, and a second, lab-free build only to link these tests was most of this CI step's time.
 # Needs: a C compiler and valgrind (`apt-get install -y valgrind`).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
 # The path cargo reports for this build's staticlib (fresh or rebuilt), not just the newest
-# libgene_ffi*.a, which may come from a workspace build with the lab.
-lib="$(cargo test -p gene-ffi --no-run --message-format=json |
+# libgene_ffi*.a, which may come from another build (`cargo test -p gene-ffi` builds one without
+# the lab).
+lib="$(cargo test --workspace --no-run --message-format=json |
     grep -o '"[^"]*/libgene_ffi[^"/]*\.a"' | tr -d '"' | tail -n 1)"
-[ -n "$lib" ] || { echo "cargo test -p gene-ffi --no-run reported no libgene_ffi*.a" >&2; exit 1; }
+[ -n "$lib" ] || { echo "cargo test --workspace --no-run reported no libgene_ffi*.a" >&2; exit 1; }
 target_dir="$(cargo metadata --format-version 1 --no-deps | sed -n 's/.*"target_directory":"\([^"]*\)".*/\1/p')"
 
 out="$target_dir/debug/gene-ffi-client-tests"
