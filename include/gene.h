@@ -9,7 +9,7 @@
 #include <stdint.h>
 
 #define GENE_VERSION_MAJOR 0
-#define GENE_VERSION_MINOR 2
+#define GENE_VERSION_MINOR 3
 #define GENE_VERSION_PATCH 0
 
 
@@ -413,7 +413,8 @@ typedef struct {
    * interpolation grid (one value a node; a grid too short for the encodings' range is not an
    * error: the tree is used). With `k ≥ 2` it holds the Taylor expansion taken when the
    * encodings collapse (a candidate then sees most of them and the tree would sum them all),
-   * and otherwise the k-d tree's bounding boxes (the same densities, bit for bit, sooner).
+   * and otherwise the k-d tree's bounding boxes (the same densities, bit for bit, sooner);
+   * since 0.3.0 (0.2.x ignored it at `k ≥ 2`), which is why the minor version changed.
    * 262,144 (2 MiB a KDE) is what gene's online generator lends; an expansion needs at least
    * `2·k·128` values and takes what fits. A call that fits an expansion needs a larger stack:
    * at `k = 8` 128 KiB is too little and 160 KiB enough (measured, test and release builds
@@ -498,7 +499,7 @@ extern "C" {
 #endif // __cplusplus
 
 /**
- * The library version as a NUL-terminated string, e.g. `"0.2.0"`. Never NULL; static storage.
+ * The library version as a NUL-terminated string, e.g. `"0.3.0"`. Never NULL; static storage.
  * Compare it with the header's `GENE_VERSION_MAJOR` / `_MINOR` / `_PATCH` to check that the
  * library linked is the one compiled against. Thread-safe.
  */

@@ -35,7 +35,7 @@ pub use generator::*;
 pub use result::{gene_last_error_message, gene_result, gene_result_str};
 pub use sampler::*;
 
-/// The library version as a NUL-terminated string, e.g. `"0.2.0"`. Never NULL; static storage.
+/// The library version as a NUL-terminated string, e.g. `"0.3.0"`. Never NULL; static storage.
 /// Compare it with the header's `GENE_VERSION_MAJOR` / `_MINOR` / `_PATCH` to check that the
 /// library linked is the one compiled against. Thread-safe.
 #[unsafe(no_mangle)]

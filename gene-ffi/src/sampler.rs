@@ -54,7 +54,8 @@ pub struct gene_sampler_config {
     /// interpolation grid (one value a node; a grid too short for the encodings' range is not an
     /// error: the tree is used). With `k ≥ 2` it holds the Taylor expansion taken when the
     /// encodings collapse (a candidate then sees most of them and the tree would sum them all),
-    /// and otherwise the k-d tree's bounding boxes (the same densities, bit for bit, sooner).
+    /// and otherwise the k-d tree's bounding boxes (the same densities, bit for bit, sooner);
+    /// since 0.3.0 (0.2.x ignored it at `k ≥ 2`), which is why the minor version changed.
     /// 262,144 (2 MiB a KDE) is what gene's online generator lends; an expansion needs at least
     /// `2·k·128` values and takes what fits. A call that fits an expansion needs a larger stack:
     /// at `k = 8` 128 KiB is too little and 160 KiB enough (measured, test and release builds

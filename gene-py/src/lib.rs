@@ -11,6 +11,7 @@
 //! raises `gene.ReentrantCallError` and changes nothing.
 
 use std::panic::{AssertUnwindSafe, catch_unwind, resume_unwind};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, TryLockError};
 
 use gene_core::kde::Bandwidth;
@@ -156,12 +157,17 @@ const SIGNAL_CHECK_INTERVAL: std::time::Duration = std::time::Duration::from_mil
 /// The loop's interrupt check (`Gene::with_interrupt_check`): at most every
 /// [`SIGNAL_CHECK_INTERVAL`], take the GIL and run Python's pending signal handlers; if one
 /// raises (Ctrl-C's KeyboardInterrupt), store its exception in `slot` and stop the refit, which
-/// `end_episode` then raises as it is. Only the main thread runs signal handlers, so a refit on
-/// another thread is never stopped.
-fn signal_check(slot: Arc<Mutex<Option<PyErr>>>) -> impl FnMut() -> bool + Send + 'static {
+/// `end_episode` then raises as it is. Only the main thread runs signal handlers, so while
+/// `on_main_thread` is false (`end_episode` sets it before every refit) the check neither takes
+/// the GIL nor stops the refit: taking it there would only make the refit wait for the
+/// threads running Python, up to a switch interval each time.
+fn signal_check(
+    slot: Arc<Mutex<Option<PyErr>>>,
+    on_main_thread: Arc<AtomicBool>,
+) -> impl FnMut() -> bool + Send + 'static {
     let mut last = std::time::Instant::now();
     move || {
-        if last.elapsed() < SIGNAL_CHECK_INTERVAL {
+        if !on_main_thread.load(Ordering::Relaxed) || last.elapsed() < SIGNAL_CHECK_INTERVAL {
             return true;
         }
         last = std::time::Instant::now();
@@ -173,6 +179,14 @@ fn signal_check(slot: Arc<Mutex<Option<PyErr>>>) -> impl FnMut() -> bool + Send 
             }
         }
     }
+}
+
+/// Whether the calling thread is Python's main thread, the one that runs signal handlers.
+fn on_main_thread(py: Python<'_>) -> PyResult<bool> {
+    let threading = py.import("threading")?;
+    let main = threading.call_method0("main_thread")?;
+    let current = threading.call_method0("current_thread")?;
+    Ok(main.is(&current))
 }
 
 /// The Python exception for a GENE-loop error.
@@ -422,6 +436,8 @@ struct Inner {
     /// The exception of a Python signal handler (Ctrl-C's KeyboardInterrupt) that stopped the
     /// running refit ([`signal_check`]).
     signal_error: Arc<Mutex<Option<PyErr>>>,
+    /// Whether the running refit was started on Python's main thread ([`signal_check`]).
+    on_main_thread: Arc<AtomicBool>,
     /// Set when a panic (a bug) was caught: the loop's state is then unknown.
     broken: bool,
 }
@@ -611,10 +627,14 @@ impl Generator {
         // Only the last refit's report is read (`last_refit`): bounded memory however long
         // the generator runs.
         let signal_error = Arc::new(Mutex::new(None));
+        let on_main_thread = Arc::new(AtomicBool::new(false));
         let gene = Gene::new(state_dim, config)
             .map_err(|e| start_error(&e))?
             .keep_reports(std::num::NonZeroUsize::MIN)
-            .with_interrupt_check(signal_check(Arc::clone(&signal_error)));
+            .with_interrupt_check(signal_check(
+                Arc::clone(&signal_error),
+                Arc::clone(&on_main_thread),
+            ));
         Ok(Self {
             state_dim,
             config,
@@ -623,6 +643,7 @@ impl Generator {
                 coin: Pcg64::seed_from_u64(seed ^ COIN_STREAM),
                 callback_error: Arc::new(Mutex::new(None)),
                 signal_error,
+                on_main_thread,
                 broken: false,
             }),
             validity: Arc::new(Mutex::new(None)),
@@ -678,6 +699,12 @@ impl Generator {
         // wants it, for up to a switch interval, on every episode (and hold this generator busy
         // meanwhile).
         let refits = (inner.gene()?.episodes() + 1).is_multiple_of(self.config.period as u64);
+        if refits {
+            // Ctrl-C reaches only a refit on the main thread; elsewhere it runs unchecked.
+            inner
+                .on_main_thread
+                .store(on_main_thread(py).unwrap_or(true), Ordering::Relaxed);
+        }
         let mut run = || {
             let gene = inner.gene_mut()?;
             match catch_unwind(AssertUnwindSafe(|| gene.end_episode(success))) {

@@ -7,9 +7,12 @@
 //! Parameters live in one flat vector in gene-core's order (`gene_core::nn`): layer by layer,
 //! the weight matrix row-major (`out` rows of `in`) and then the bias. A row-major `out × in`
 //! weight is a column-major `in × out` matrix, so `W`, `Wᵀ` and the gradient `∂L/∂W = Δ·Xᵀ`
-//! are all strided views of flat slices and every product goes to matrixmultiply's strided
-//! gemm (nalgebra's own backend) without a transpose copy; layers with at most 8 outputs use
-//! hand loops instead, which are several times faster there. Activations, deltas and tangents
+//! are all strided views of flat slices. In `f32` on a CPU with AVX2 and FMA, a layer's forward
+//! pass, input gradient and weight gradient go to the `nn::small_gemm` kernel, which reads the
+//! operands where they lie and gives matrixmultiply's bits; otherwise (`f64`, other CPUs,
+//! JVPs, a subset of input rows) every product goes to matrixmultiply's strided gemm
+//! (nalgebra's own backend) without a transpose copy. Layers with at most 2 outputs
+//! or inputs use hand loops instead, which are faster there. Activations, deltas and tangents
 //! live in a [`Workspace`] that grows to the largest batch seen and is then reused without
 //! allocating.
 
@@ -438,6 +441,14 @@ fn weight_grad<T: Real>(
     } else if fan_in <= NARROW {
         grow(scratch, fan_in * fan_out);
         weight_grad_narrow_in(delta, a_in, gw, scratch, fan_in, fan_out);
+    } else if let (true, Some(d), Some(x), Some(g)) = (
+        small_gemm::applies(fan_in, 1),
+        as_f32(delta),
+        as_f32(a_in),
+        as_f32_mut(gw),
+    ) {
+        // Without packing either operand; matrixmultiply's bits for every batch size.
+        small_gemm::weight_grad(d, x, g, (fan_in, fan_out, n));
     } else {
         gemm(
             &mut row_major_mut(gw, fan_out, fan_in),

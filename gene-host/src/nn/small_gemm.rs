@@ -1,35 +1,45 @@
-//! `Z = A·X` for a small `A` (a layer's weights: `m × k`, `m` a multiple of 8, `k ≤ 256`) and a
-//! wide column-major `X` (`k × n`, one sample per column), by an AVX2/FMA kernel that reads `X`
-//! where it lies. matrixmultiply copies (packs) all of `X` first, which was 12–13% of a MADDPG
-//! update, and the layer's bias and ReLU took one more pass over `Z`; here they are applied to
-//! the accumulators before the store.
+//! `Z = A·X` for a small `A` (a layer's weights or activations: `m × k`, `k ≤ 256`) and a wide
+//! `X` (`k × n`: column-major, one sample per column, or row-major), by an AVX2/FMA or AVX-512
+//! kernel that reads `X` where it lies. matrixmultiply copies (packs) both operands first, which
+//! was 12–13% of a MADDPG update, and the layer's bias and ReLU took one more pass over `Z`;
+//! here they are applied to the accumulators before the store. Rows past the last full vector
+//! (`m` not a multiple of the vector's 8 or 16 lanes: a 37-D VAE's output layer, a 10-wide
+//! encoder head, a 14-D observation) are loaded and stored under a mask.
+//!
+//! Two uses: a layer's forward pass and input gradient ([`product`], `X` column-major), and its
+//! weight gradient `∂L/∂W = Δ·Xᵀ` ([`weight_grad`]), computed as `(∂L/∂W)ᵀ = X·Δᵀ`, whose
+//! column-major result is the row-major `∂L/∂W` gene-core's parameter order wants, with `Δᵀ`
+//! read row-major where `Δ` lies.
 //!
 //! The bits are matrixmultiply's: its FMA kernel (the one it runs when the CPU has AVX2 and FMA,
 //! and the only case in which this one runs) and its AVX-512 kernel (which it runs instead
 //! where the CPU has AVX-512F: nalgebra's default features turn on matrixmultiply's `avx512`)
 //! form every entry as one FMA chain along `k` from zero, in order, for `k` up to its block
-//! depth 256, and store `1·ab + 0` (an FMA, which turns `−0` into `+0`). This kernel does the
-//! same per entry.
+//! depth 256, and store `1·ab + 0` (an FMA, which turns `−0` into `+0`; the AVX-512 kernel's
+//! `1·ab` is the same, as a chain from `+0` is never `−0`). A longer `k` (a weight gradient over
+//! a batch of 1,024) is cut into blocks of 256, each a fresh chain, and every block after the
+//! first is added to the stored sum (`1·ab + 1·c`, one rounding); [`weight_grad`] does the same.
+//! This kernel does the same per entry.
 //!
 //! Two builds of the one kernel: AVX2/FMA (8 rows a vector) and, where the CPU has AVX-512F and
-//! `m` is a multiple of 16, AVX-512 (16 rows a vector, 32 registers: twice the rows and columns
-//! a tile). An FMA rounds once whatever the vector width, so both give every entry the same FMA
-//! chain and the same bits (a test checks both against a scalar FMA chain and matrixmultiply).
-//! On a core with full-width 512-bit FMA units (AMD Zen 5, this machine kind) the AVX-512
-//! build does twice the FLOP per cycle.
+//! `m > 8`, AVX-512 (16 rows a vector, 32 registers: twice the rows and columns a tile). An FMA
+//! rounds once whatever the vector width, so both give every entry the same FMA chain and the
+//! same bits (a test checks both against a scalar FMA chain and matrixmultiply). On a core with
+//! full-width 512-bit FMA units (AMD Zen 5, this machine kind) the AVX-512 build does twice the
+//! FLOP per cycle.
 
 use gene_core::Activation;
 
 /// matrixmultiply's `k` block depth for `f32` (`S_KC`): up to it, an entry is one FMA chain.
-const MAX_K: usize = 256;
+pub(super) const MAX_K: usize = 256;
 
-/// Whether [`product`] runs for these sizes on this CPU (else the caller uses gemm).
+/// Whether [`product`] and [`weight_grad`] run for these sizes on this CPU (else the caller
+/// uses gemm).
 #[inline]
 pub(super) fn applies(m: usize, k: usize) -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         m > 0
-            && m.is_multiple_of(8)
             && (1..=MAX_K).contains(&k)
             && std::arch::is_x86_feature_detected!("avx2")
             && std::arch::is_x86_feature_detected!("fma")
@@ -39,6 +49,17 @@ pub(super) fn applies(m: usize, k: usize) -> bool {
         let _ = (m, k);
         false
     }
+}
+
+/// What the kernel does with an entry's sum `acc` before it stores it.
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Epilogue<'b> {
+    /// `z = acc + 0`.
+    Store,
+    /// `z = act((acc + 0) + b)` per row (`act` Identity or ReLU).
+    Bias(&'b [f32], Activation),
+    /// `z = (acc + 0) + z`: a later `k` block of matrixmultiply's.
+    Accumulate,
 }
 
 /// `z ← A·x`, then `z ← act(z + b)` per column when `bias` is given (`act` Identity or ReLU;
@@ -53,12 +74,45 @@ pub(super) fn product(
     (m, k, n): (usize, usize, usize),
     bias: Option<(&[f32], Activation)>,
 ) {
-    assert!(applies(m, k), "small_gemm: sizes or CPU not supported");
-    assert!(a.len() >= m * k && x.len() >= k * n && z.len() >= m * n);
-    if let Some((b, act)) = bias {
-        assert!(b.len() >= m && matches!(act, Activation::Identity | Activation::Relu));
+    let epilogue = match bias {
+        Some((b, act)) => Epilogue::Bias(b, act),
+        None => Epilogue::Store,
+    };
+    checked(Build::fastest(m), a, x, z, (m, k, n), false, epilogue);
+}
+
+/// `∂L/∂W = Δ·Xᵀ` into the row-major `gw` (`fan_out × fan_in`) from the column-major layer
+/// input `x` (`fan_in × n`) and output gradient `delta` (`fan_out × n`), with matrixmultiply's
+/// bits for any `n` (blocks of [`MAX_K`] samples, each added to the sum before it).
+///
+/// Panics if [`applies`]`(fan_in, 1)` is false or a slice is too short.
+pub(super) fn weight_grad(
+    delta: &[f32],
+    x: &[f32],
+    gw: &mut [f32],
+    (fan_in, fan_out, n): (usize, usize, usize),
+) {
+    assert!(n > 0 && delta.len() >= fan_out * n && x.len() >= fan_in * n);
+    let build = Build::fastest(fan_in);
+    let mut done = 0;
+    while done < n {
+        let k = MAX_K.min(n - done);
+        let epilogue = if done == 0 {
+            Epilogue::Store
+        } else {
+            Epilogue::Accumulate
+        };
+        checked(
+            build,
+            &x[done * fan_in..],
+            &delta[done * fan_out..],
+            gw,
+            (fan_in, k, fan_out),
+            true,
+            epilogue,
+        );
+        done += k;
     }
-    product_on(Build::fastest(m), a, x, z, (m, k, n), bias);
 }
 
 /// The kernel's builds.
@@ -69,10 +123,10 @@ enum Build {
 }
 
 impl Build {
-    /// AVX-512 when the CPU has it and `m` fills its 16-row vectors, else AVX2.
+    /// AVX-512 when the CPU has it and `m` takes more than one 8-row vector, else AVX2.
     fn fastest(m: usize) -> Self {
         #[cfg(target_arch = "x86_64")]
-        if m.is_multiple_of(16) && std::arch::is_x86_feature_detected!("avx512f") {
+        if m > 8 && std::arch::is_x86_feature_detected!("avx512f") {
             return Self::Avx512;
         }
         let _ = m;
@@ -80,30 +134,50 @@ impl Build {
     }
 }
 
-/// [`product`] on a given build; the caller has checked [`applies`], the slices' lengths and,
-/// for AVX-512, the CPU and `m % 16 == 0`.
+/// `Z = A·X` on a given build after checking every bound: `A` column-major `m × k`, `X` `k × n`
+/// (row-major when `x_rows`, else column-major), `Z` column-major `m × n`.
+fn checked(
+    build: Build,
+    a: &[f32],
+    x: &[f32],
+    z: &mut [f32],
+    (m, k, n): (usize, usize, usize),
+    x_rows: bool,
+    epilogue: Epilogue<'_>,
+) {
+    assert!(applies(m, k), "small_gemm: sizes or CPU not supported");
+    assert!(n > 0 && a.len() >= m * k && x.len() >= k * n && z.len() >= m * n);
+    if let Epilogue::Bias(b, act) = epilogue {
+        assert!(b.len() >= m && matches!(act, Activation::Identity | Activation::Relu));
+    }
+    product_on(build, a, x, z, (m, k, n), x_rows, epilogue);
+}
+
+/// The kernel on a given build; the caller has checked [`applies`], the slices' lengths and,
+/// for AVX-512, the CPU.
 fn product_on(
     build: Build,
     a: &[f32],
     x: &[f32],
     z: &mut [f32],
     (m, k, n): (usize, usize, usize),
-    bias: Option<(&[f32], Activation)>,
+    x_rows: bool,
+    epilogue: Epilogue<'_>,
 ) {
     #[cfg(target_arch = "x86_64")]
     // SAFETY: `applies` checked AVX2 and FMA on this CPU, and `Build::Avx512` is only chosen
-    // (by `fastest`, or by the tests after the same checks) where the CPU has AVX-512F and
-    // 16 divides `m`; the caller's asserts keep every access (`a[..m·k]`, `x[..k·n]`,
-    // `z[..m·n]`, `b[..m]`) inside its slice.
+    // (by `fastest`, or by the tests after the same check) where the CPU has AVX-512F; the
+    // caller's asserts keep every access (`a[..m·k]`, `x[..k·n]`, `z[..m·n]`, `b[..m]`) inside
+    // its slice, and the last vector's rows past `m` are masked.
     unsafe {
         match build {
-            Build::Avx2 => x86::product(a, x, z, (m, k, n), bias),
-            Build::Avx512 => x86::product512(a, x, z, (m, k, n), bias),
+            Build::Avx2 => x86::product(a, x, z, (m, k, n), x_rows, epilogue),
+            Build::Avx512 => x86::product512(a, x, z, (m, k, n), x_rows, epilogue),
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        let _ = (build, a, x, z, m, k, n, bias);
+        let _ = (build, a, x, z, m, k, n, x_rows, epilogue);
         unreachable!("small_gemm::applies is false off x86_64");
     }
 }
@@ -112,82 +186,156 @@ fn product_on(
 mod x86 {
     use std::arch::x86_64::*;
 
+    use super::Epilogue;
     use gene_core::Activation;
+
+    /// AVX2's lane mask of the first `t` rows (`t < 8`).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn mask256(t: usize) -> __m256i {
+        _mm256_cmpgt_epi32(
+            _mm256_set1_epi32(t as i32),
+            _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
+        )
+    }
+
+    /// `p[..t]`, the other lanes 0; lanes past `t` are not read (no fault).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn load256(p: *const f32, mask: __m256i) -> __m256 {
+        // SAFETY: the caller's: the rows the mask enables are inside the slice.
+        unsafe { _mm256_maskload_ps(p, mask) }
+    }
+
+    /// `p[..t] = v[..t]`; lanes past `t` are not written.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn store256(p: *mut f32, mask: __m256i, v: __m256) {
+        // SAFETY: as in `load256`.
+        unsafe { _mm256_maskstore_ps(p, mask, v) }
+    }
+
+    /// AVX-512's lane mask of the first `t` rows (`t < 16`).
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn mask512(t: usize) -> __mmask16 {
+        ((1u32 << t) - 1) as __mmask16
+    }
+
+    /// As [`load256`], 16 lanes.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn load512(p: *const f32, mask: __mmask16) -> __m512 {
+        // SAFETY: as in `load256`; masked-off lanes are fault-suppressed.
+        unsafe { _mm512_maskz_loadu_ps(mask, p) }
+    }
+
+    /// As [`store256`], 16 lanes.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn store512(p: *mut f32, mask: __mmask16, v: __m512) {
+        // SAFETY: as in `store256`.
+        unsafe { _mm512_mask_storeu_ps(p, mask, v) }
+    }
 
     /// One build of the kernel: `$product` over tiles of `$tile`, for the target features
     /// `$feature`, with vectors `$v` of `$lanes` rows and up to `$cols` columns a tile (the
     /// list, largest first). A tile is `R ≤ 2` vectors × `C` columns of accumulators; per `l`
-    /// it loads `R` vectors of `A` and broadcasts `C` entries of `X`. Per entry: one FMA chain
-    /// along `k` from +0, the store's `+ 0` (matrixmultiply's `1·ab + 0`: −0 becomes +0), then
-    /// the fused bias and ReLU (`max(v, 0)` gives its second operand, 0, for NaN and zeros, as
-    /// `activate`'s `v > 0 ? v : 0`). The builds differ only in width, so in no bit.
+    /// it loads `R` vectors of `A` and broadcasts `C` entries of `X`. The rows past the last
+    /// full vector form a tile of one masked vector (`MASKED`). Per entry: one FMA chain along
+    /// `k` from +0, the store's `+ 0` (matrixmultiply's `1·ab + 0`: −0 becomes +0), then the
+    /// epilogue: the fused bias and ReLU (`max(v, 0)` gives its second operand, 0, for NaN and
+    /// zeros, as `activate`'s `v > 0 ? v : 0`), or the stored sum added. The builds differ only
+    /// in width, so in no bit.
     macro_rules! build {
-        ($product:ident, $tile:ident, $feature:literal, $v:ty, $lanes:literal,
+        ($product:ident, $tile:ident, $feature:literal, $v:ty, $mask:ty, $lanes:literal,
          [$($cols:literal),+], $zero:ident, $load:ident, $splat:ident, $fma:ident, $add:ident,
-         $max:ident, $store:ident) => {
+         $max:ident, $store:ident, $mask_of:ident, $mload:ident, $mstore:ident) => {
             #[target_feature(enable = $feature)]
             pub(super) unsafe fn $product(
                 a: &[f32],
                 x: &[f32],
                 z: &mut [f32],
                 (m, k, n): (usize, usize, usize),
-                bias: Option<(&[f32], Activation)>,
+                x_rows: bool,
+                epilogue: Epilogue<'_>,
             ) {
-                debug_assert!(m.is_multiple_of($lanes));
                 const MAX_COLS: usize = [$($cols),+][0];
+                let (full, tail) = (m / $lanes, m % $lanes);
+                let mask = $mask_of(tail);
                 macro_rules! tiles {
-                    ($r:literal, $c:expr, $at:expr) => {
-                        match $c {
-                            $($cols => $tile::<$r, $cols>(a, x, z, (m, k), $at, bias),)+
-                            _ => unreachable!(),
+                    ($r:literal, $masked:literal, $c:expr, $at:expr) => {
+                        if x_rows {
+                            match $c {
+                                $($cols => $tile::<$r, $cols, true, $masked>(
+                                    a, x, z, (m, k, n), $at, epilogue, mask),)+
+                                _ => unreachable!(),
+                            }
+                        } else {
+                            match $c {
+                                $($cols => $tile::<$r, $cols, false, $masked>(
+                                    a, x, z, (m, k, n), $at, epilogue, mask),)+
+                                _ => unreachable!(),
+                            }
                         }
                     };
                 }
-                let vectors = m / $lanes;
                 let mut j = 0;
                 while j < n {
                     let cols = MAX_COLS.min(n - j);
                     let mut r = 0;
-                    while r < vectors {
-                        let rows = (vectors - r).min(2);
-                        // SAFETY: the caller's bounds; the tile is rows `lanes·r ..
-                        // lanes·(r + rows)` of columns `j .. j + cols`, inside `m × n`, and
-                        // reads `A`'s rows of it and `X`'s columns.
-                        unsafe {
-                            if rows == 2 {
-                                tiles!(2, cols, (r, j));
+                    // SAFETY: the caller's bounds; each tile is rows `lanes·r .. lanes·(r +
+                    // rows)` (the masked one: `lanes·full .. m`) of columns `j .. j + cols`,
+                    // inside `m × n`, and reads `A`'s rows of it and `X`'s columns.
+                    unsafe {
+                        while r < full {
+                            if full - r >= 2 {
+                                tiles!(2, false, cols, (r, j));
+                                r += 2;
                             } else {
-                                tiles!(1, cols, (r, j));
+                                tiles!(1, false, cols, (r, j));
+                                r += 1;
                             }
                         }
-                        r += rows;
+                        if tail > 0 {
+                            tiles!(1, true, cols, (full, j));
+                        }
                     }
                     j += cols;
                 }
             }
 
-            /// Rows `lanes·r0 .. lanes·(r0 + R)` of columns `j0 .. j0 + C` of `Z`.
+            /// Rows `lanes·r0 .. lanes·(r0 + R)` of columns `j0 .. j0 + C` of `Z` (only the
+            /// rows `mask` enables of the one vector when `MASKED`); `X` row-major when `XR`.
             #[inline]
             #[target_feature(enable = $feature)]
-            unsafe fn $tile<const R: usize, const C: usize>(
+            #[allow(clippy::too_many_arguments)]
+            unsafe fn $tile<const R: usize, const C: usize, const XR: bool, const MASKED: bool>(
                 a: &[f32],
                 x: &[f32],
                 z: &mut [f32],
-                (m, k): (usize, usize),
+                (m, k, n): (usize, usize, usize),
                 (r0, j0): (usize, usize),
-                bias: Option<(&[f32], Activation)>,
+                epilogue: Epilogue<'_>,
+                mask: $mask,
             ) {
                 let (a, x, zp) = (a.as_ptr(), x.as_ptr(), z.as_mut_ptr());
                 let mut acc: [[$v; C]; R] = [[$zero(); C]; R];
                 for l in 0..k {
                     let mut av: [$v; R] = [$zero(); R];
                     for (r, v) in av.iter_mut().enumerate() {
-                        // SAFETY: row lanes·(r0 + r) + lanes − 1 < m, column l < k of `A`.
-                        *v = unsafe { $load(a.add(l * m + $lanes * (r0 + r))) };
+                        // SAFETY: rows lanes·(r0 + r) .. (the enabled ones when masked) < m,
+                        // column l < k of `A`.
+                        *v = unsafe {
+                            let p = a.add(l * m + $lanes * (r0 + r));
+                            if MASKED { $mload(p, mask) } else { $load(p) }
+                        };
                     }
                     for c in 0..C {
-                        // SAFETY: row l < k of column j0 + c < n of the `k × n` `X`.
-                        let xv = $splat(unsafe { *x.add((j0 + c) * k + l) });
+                        // SAFETY: entry (l < k, j0 + c < n) of the `k × n` `X`.
+                        let xv = $splat(unsafe {
+                            if XR { *x.add(l * n + j0 + c) } else { *x.add((j0 + c) * k + l) }
+                        });
                         for r in 0..R {
                             acc[r][c] = $fma(av[r], xv, acc[r][c]);
                         }
@@ -197,16 +345,26 @@ mod x86 {
                 for r in 0..R {
                     let row = $lanes * (r0 + r);
                     for c in 0..C {
-                        let mut v = $add(acc[r][c], zero);
-                        if let Some((b, act)) = bias {
-                            // SAFETY: row + lanes − 1 < m ≤ b.len().
-                            v = $add(v, unsafe { $load(b.as_ptr().add(row)) });
-                            if act == Activation::Relu {
-                                v = $max(v, zero);
+                        // SAFETY: rows row .. row + lanes (the enabled ones when masked) of
+                        // column j0 + c of the `m × n` `Z`, and of `b` (`b.len() ≥ m`).
+                        unsafe {
+                            let p = zp.add((j0 + c) * m + row);
+                            let mut v = $add(acc[r][c], zero);
+                            match epilogue {
+                                Epilogue::Store => {}
+                                Epilogue::Bias(b, act) => {
+                                    let bp = b.as_ptr().add(row);
+                                    v = $add(v, if MASKED { $mload(bp, mask) } else { $load(bp) });
+                                    if act == Activation::Relu {
+                                        v = $max(v, zero);
+                                    }
+                                }
+                                Epilogue::Accumulate => {
+                                    v = $add(v, if MASKED { $mload(p, mask) } else { $load(p) });
+                                }
                             }
+                            if MASKED { $mstore(p, mask, v) } else { $store(p, v) }
                         }
-                        // SAFETY: rows row .. row + lanes of column j0 + c of the `m × n` `Z`.
-                        unsafe { $store(zp.add((j0 + c) * m + row), v) };
                     }
                 }
             }
@@ -221,6 +379,7 @@ mod x86 {
         tile,
         "avx2,fma",
         __m256,
+        __m256i,
         8,
         [6, 5, 4, 3, 2, 1],
         _mm256_setzero_ps,
@@ -229,7 +388,10 @@ mod x86 {
         _mm256_fmadd_ps,
         _mm256_add_ps,
         _mm256_max_ps,
-        _mm256_storeu_ps
+        _mm256_storeu_ps,
+        mask256,
+        load256,
+        store256
     );
     // AVX-512: 2 × 12 accumulators, 2 loads and 12 broadcasts per 24 FMAs, 27 of the 32
     // registers.
@@ -238,6 +400,7 @@ mod x86 {
         tile512,
         "avx512f",
         __m512,
+        __mmask16,
         16,
         [12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1],
         _mm512_setzero_ps,
@@ -246,7 +409,10 @@ mod x86 {
         _mm512_fmadd_ps,
         _mm512_add_ps,
         _mm512_max_ps,
-        _mm512_storeu_ps
+        _mm512_storeu_ps,
+        mask512,
+        load512,
+        store512
     );
 }
 
@@ -264,8 +430,12 @@ mod tests {
         }
     }
 
+    fn values(len: usize, rng: &mut rand_pcg::Pcg64Mcg) -> Vec<f32> {
+        (0..len).map(|_| value(rng)).collect()
+    }
+
     /// The entry as the kernels define it: one FMA chain along `k` from +0, the store's `+ 0`,
-    /// then `+ b` and ReLU (`v > 0 ? v : 0`).
+    /// then `+ b` and ReLU (`v > 0 ? v : 0`). `x` is column-major `k × n`.
     fn reference(
         a: &[f32],
         x: &[f32],
@@ -292,10 +462,46 @@ mod tests {
         z
     }
 
-    /// AVX2, and AVX-512 where [`Build::fastest`] would choose it.
-    fn builds(m: usize) -> Vec<Build> {
+    /// matrixmultiply's `c ← a·b` (`β = 0`) with any strides, as `Mlp`'s gemm calls it.
+    #[allow(clippy::too_many_arguments)]
+    fn sgemm(
+        (m, k, n): (usize, usize, usize),
+        a: &[f32],
+        (rsa, csa): (usize, usize),
+        b: &[f32],
+        (rsb, csb): (usize, usize),
+        c: &mut [f32],
+        (rsc, csc): (usize, usize),
+    ) {
+        assert!(a.len() > (m - 1) * rsa + (k - 1) * csa);
+        assert!(b.len() > (k - 1) * rsb + (n - 1) * csb);
+        assert!(c.len() > (m - 1) * rsc + (n - 1) * csc);
+        // SAFETY: the asserts keep every strided access inside its slice.
+        unsafe {
+            matrixmultiply::sgemm(
+                m,
+                k,
+                n,
+                1.0,
+                a.as_ptr(),
+                rsa as isize,
+                csa as isize,
+                b.as_ptr(),
+                rsb as isize,
+                csb as isize,
+                0.0,
+                c.as_mut_ptr(),
+                rsc as isize,
+                csc as isize,
+            );
+        }
+    }
+
+    /// AVX2, and AVX-512 where [`Build::fastest`] would choose it or the CPU has it at all
+    /// (every build must give the same bits at every `m`).
+    fn builds() -> Vec<Build> {
         let mut b = vec![Build::Avx2];
-        if Build::fastest(m) == Build::Avx512 {
+        if std::arch::is_x86_feature_detected!("avx512f") {
             b.push(Build::Avx512);
         }
         b
@@ -309,54 +515,43 @@ mod tests {
         }
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(7);
         let mut checked = [0usize; 2];
-        for m in [8, 16, 24, 32, 48, 64, 128] {
+        for m in [1, 3, 5, 8, 10, 14, 16, 24, 32, 37, 48, 64, 128] {
             for k in [1, 2, 3, 14, 48, 64, 255, 256] {
                 for n in [1, 5, 6, 7, 11, 12, 13, 25, 100] {
-                    let a: Vec<f32> = (0..m * k).map(|_| value(&mut rng)).collect();
-                    let x: Vec<f32> = (0..k * n).map(|_| value(&mut rng)).collect();
-                    let b: Vec<f32> = (0..m).map(|_| value(&mut rng)).collect();
+                    let a = values(m * k, &mut rng);
+                    let x = values(k * n, &mut rng);
+                    let b = values(m, &mut rng);
                     // matrixmultiply, as `Mlp` calls it where this kernel does not apply.
                     let mut mm = vec![f32::NAN; m * n];
-                    // SAFETY: column-major `m × k`, `k × n` and `m × n` inside their vectors.
-                    unsafe {
-                        matrixmultiply::sgemm(
-                            m,
-                            k,
-                            n,
-                            1.0,
-                            a.as_ptr(),
-                            1,
-                            m as isize,
-                            x.as_ptr(),
-                            1,
-                            k as isize,
-                            0.0,
-                            mm.as_mut_ptr(),
-                            1,
-                            m as isize,
-                        );
-                    }
+                    sgemm((m, k, n), &a, (1, m), &x, (1, k), &mut mm, (1, m));
                     let plain = reference(&a, &x, (m, k, n), None);
                     assert_eq!(
                         bits(&plain),
                         bits(&mm),
                         "reference vs matrixmultiply, {m}×{k}×{n}"
                     );
-                    for build in builds(m) {
+                    for build in builds() {
                         for bias in [
                             None,
                             Some((&b[..], Activation::Identity)),
                             Some((&b[..], Activation::Relu)),
                         ] {
-                            let mut z = vec![f32::NAN; m * n];
-                            product_on(build, &a, &x, &mut z, (m, k, n), bias);
+                            let epilogue = match bias {
+                                Some((b, act)) => Epilogue::Bias(b, act),
+                                None => Epilogue::Store,
+                            };
+                            // Guard values past the end: masked rows must not be written.
+                            let mut z = vec![f32::NAN; m * n + 1];
+                            z[m * n] = 7.0;
+                            product_on(build, &a, &x, &mut z, (m, k, n), false, epilogue);
                             let want = reference(&a, &x, (m, k, n), bias);
                             assert_eq!(
-                                bits(&z),
+                                bits(&z[..m * n]),
                                 bits(&want),
                                 "{build:?} {m}×{k}×{n} {:?}",
                                 bias.map(|b| b.1)
                             );
+                            assert_eq!(z[m * n], 7.0, "{build:?} {m}×{k}×{n}: wrote past Z");
                         }
                         checked[build as usize] += 1;
                     }
@@ -370,26 +565,102 @@ mod tests {
         assert!(checked[0] > 0);
     }
 
+    /// The weight gradient as `Mlp` computed it with matrixmultiply: `gw` row-major
+    /// (`fan_out × fan_in`) `= Δ·Xᵀ`, `Δ` column-major and `Xᵀ` the input read row-major.
+    #[test]
+    fn weight_grad_gives_matrixmultiplys_bits_for_any_batch() {
+        if !applies(8, 1) {
+            return;
+        }
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(11);
+        for (fan_in, fan_out) in [
+            (1, 3),
+            (5, 32),
+            (14, 64),
+            (32, 10),
+            (37, 32),
+            (48, 64),
+            (64, 64),
+            (64, 1),
+        ] {
+            for n in [1, 2, 13, 16, 255, 256, 257, 300, 512, 1000, 1024] {
+                let x = values(fan_in * n, &mut rng);
+                let delta = values(fan_out * n, &mut rng);
+                let mut want = vec![f32::NAN; fan_in * fan_out];
+                sgemm(
+                    (fan_out, n, fan_in),
+                    &delta,
+                    (1, fan_out),
+                    &x,
+                    (fan_in, 1),
+                    &mut want,
+                    (fan_in, 1),
+                );
+                let mut gw = vec![f32::NAN; fan_in * fan_out + 1];
+                gw[fan_in * fan_out] = 7.0;
+                weight_grad(&delta, &x, &mut gw, (fan_in, fan_out, n));
+                assert_eq!(
+                    bits(&gw[..fan_in * fan_out]),
+                    bits(&want),
+                    "{fan_in} -> {fan_out}, batch {n}"
+                );
+                assert_eq!(gw[fan_in * fan_out], 7.0, "wrote past gw");
+                // And both builds, one block at a time, as `weight_grad` cuts them.
+                for build in builds() {
+                    let mut g = vec![f32::NAN; fan_in * fan_out];
+                    let mut done = 0;
+                    while done < n {
+                        let k = MAX_K.min(n - done);
+                        let e = if done == 0 {
+                            Epilogue::Store
+                        } else {
+                            Epilogue::Accumulate
+                        };
+                        product_on(
+                            build,
+                            &x[done * fan_in..],
+                            &delta[done * fan_out..],
+                            &mut g,
+                            (fan_in, k, fan_out),
+                            true,
+                            e,
+                        );
+                        done += k;
+                    }
+                    assert_eq!(
+                        bits(&g),
+                        bits(&want),
+                        "{build:?} {fan_in} -> {fan_out}, {n}"
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn relu_of_nan_and_of_negative_zero_is_positive_zero_in_both_builds() {
         if !applies(16, 1) {
             return;
         }
-        let (m, k, n) = (16, 1, 3);
-        let a = vec![1.0f32; m];
-        let x = [f32::NAN, -0.0, -1.0];
-        let b = vec![0.0f32; m];
-        for build in builds(m) {
-            let mut z = vec![1.0f32; m * n];
-            product_on(
-                build,
-                &a,
-                &x,
-                &mut z,
-                (m, k, n),
-                Some((&b, Activation::Relu)),
-            );
-            assert!(z.iter().all(|v| v.to_bits() == 0), "{build:?}: {z:?}");
+        for m in [16, 13] {
+            let (k, n) = (1, 3);
+            let a = vec![1.0f32; m];
+            let x = [f32::NAN, -0.0, -1.0];
+            let b = vec![0.0f32; m];
+            for build in builds() {
+                let mut z = vec![1.0f32; m * n];
+                product(&a, &x, &mut z, (m, k, n), Some((&b, Activation::Relu)));
+                product_on(
+                    build,
+                    &a,
+                    &x,
+                    &mut z,
+                    (m, k, n),
+                    false,
+                    Epilogue::Bias(&b, Activation::Relu),
+                );
+                assert!(z.iter().all(|v| v.to_bits() == 0), "{build:?}: {z:?}");
+            }
         }
     }
 
