@@ -912,19 +912,25 @@ impl<T: Real> Mlp<T> {
         let out = self.output_dim();
         DMatrixViewMut::from_slice(&mut ws.delta[0][..out * n], out, n).copy_from(d_output);
         let mut cur = 0;
+        // Set when the layer above already scaled this layer's delta by the derivative and
+        // summed its bias gradient, fused into its input-gradient product.
+        let mut scaled = false;
         for l in (0..self.num_layers()).rev() {
             let (fan_in, fan_out) = (self.sizes[l], self.sizes[l + 1]);
             let [d0, d1] = &mut ws.delta;
             let (delta, next) = if cur == 0 { (d0, d1) } else { (d1, d0) };
             let delta = &mut delta[..fan_out * n];
+            let (below, here) = grad.split_at_mut(self.offsets[l]);
             let (gw, gb) =
-                grad[self.offsets[l]..self.offsets[l + 1]].split_at_mut(fan_in * fan_out);
-            scale_by_derivative_and_sum(
-                self.activations[l],
-                delta,
-                &ws.outputs[l][..fan_out * n],
-                gb,
-            );
+                here[..self.offsets[l + 1] - self.offsets[l]].split_at_mut(fan_in * fan_out);
+            if !std::mem::take(&mut scaled) {
+                scale_by_derivative_and_sum(
+                    self.activations[l],
+                    delta,
+                    &ws.outputs[l][..fan_out * n],
+                    gb,
+                );
+            }
             let a_in = if l == 0 {
                 &ws.input[..fan_in * n]
             } else {
@@ -964,7 +970,32 @@ impl<T: Real> Mlp<T> {
                     as_f32_mut(&mut next[..fan_in * n]),
                 ) {
                     // The row-major `W` is `Wᵀ` column-major already.
-                    small_gemm::product(wt, d, dx, (fan_in, fan_out, n), None);
+                    // The layer below's outputs and bias gradient, when its derivative and
+                    // bias sums can join this product (ReLU or identity, `f32`).
+                    let fusable = match l.checked_sub(1).map(|b| self.activations[b]) {
+                        Some(act @ (Activation::Relu | Activation::Identity)) => {
+                            as_f32(&ws.outputs[l - 1][..fan_in * n])
+                                .zip(as_f32_mut(&mut below[self.offsets[l] - fan_in..]))
+                                .map(|(y, gb)| (y, gb, act == Activation::Relu))
+                        }
+                        _ => None,
+                    };
+                    if let Some((y, gb_below, relu)) = fusable {
+                        // The bits of `scale_by_derivative_and_sum` after the product, in the
+                        // same pass.
+                        small_gemm::input_grad_backprop(
+                            wt,
+                            d,
+                            dx,
+                            (fan_in, fan_out, n),
+                            y,
+                            relu,
+                            gb_below,
+                        );
+                        scaled = true;
+                    } else {
+                        small_gemm::product(wt, d, dx, (fan_in, fan_out, n), None);
+                    }
                 } else {
                     // Rows `rows` of `Wᵀ` alone: each entry is the same gemm sum as in the full
                     // product (matrixmultiply adds along `k` alike for every row), so the bits

@@ -60,6 +60,15 @@ pub(super) enum Epilogue<'b> {
     Bias(&'b [f32], Activation),
     /// `z = (acc + 0) + z`: a later `k` block of matrixmultiply's.
     Accumulate,
+    /// Backpropagation into a layer with outputs `y` (`m × n`, like `Z`): `z = acc + 0`, then
+    /// `z = y > 0 ? z : 0` when `relu` (else kept), and each row's `z` added to `bias_grad[i]`
+    /// column by column, in column order. Built only by [`input_grad_backprop`], which holds
+    /// the `&mut` borrow of `bias_grad` for the call.
+    Backprop {
+        y: &'b [f32],
+        relu: bool,
+        bias_grad: *mut f32,
+    },
 }
 
 /// `z ← A·x`, then `z ← act(z + b)` per column when `bias` is given (`act` Identity or ReLU;
@@ -77,6 +86,31 @@ pub(super) fn product(
     let epilogue = match bias {
         Some((b, act)) => Epilogue::Bias(b, act),
         None => Epilogue::Store,
+    };
+    checked(Build::fastest(m), a, x, z, (m, k, n), false, epilogue);
+}
+
+/// `z ← A·x` (as [`product`] without bias), then, for the layer below whose outputs are `y`
+/// (`m × n`, column-major) and whose activation is ReLU (`relu`) or the identity: `z ← relu'(y)
+/// ⊙ z` and `bias_grad[i] = Σ_j z[i, j]` in column order from 0, the bits of
+/// `scale_by_derivative_and_sum` after a plain product, in one pass instead of two.
+///
+/// Panics if [`applies`] is false for `m`, `k` or a slice is too short.
+pub(super) fn input_grad_backprop(
+    a: &[f32],
+    x: &[f32],
+    z: &mut [f32],
+    (m, k, n): (usize, usize, usize),
+    y: &[f32],
+    relu: bool,
+    bias_grad: &mut [f32],
+) {
+    assert!(y.len() >= m * n && bias_grad.len() >= m);
+    bias_grad[..m].fill(0.0);
+    let epilogue = Epilogue::Backprop {
+        y,
+        relu,
+        bias_grad: bias_grad.as_mut_ptr(),
     };
     checked(Build::fastest(m), a, x, z, (m, k, n), false, epilogue);
 }
@@ -168,7 +202,9 @@ fn product_on(
     // SAFETY: `applies` checked AVX2 and FMA on this CPU, and `Build::Avx512` is only chosen
     // (by `fastest`, or by the tests after the same check) where the CPU has AVX-512F; the
     // caller's asserts keep every access (`a[..m·k]`, `x[..k·n]`, `z[..m·n]`, `b[..m]`) inside
-    // its slice, and the last vector's rows past `m` are masked.
+    // its slice, and the last vector's rows past `m` are masked; `Epilogue::Backprop` comes
+    // from `input_grad_backprop`, whose asserts and borrow cover `y[..m·n]` and
+    // `bias_grad[..m]`.
     unsafe {
         match build {
             Build::Avx2 => x86::product(a, x, z, (m, k, n), x_rows, epilogue),
@@ -215,6 +251,20 @@ mod x86 {
         unsafe { _mm256_maskstore_ps(p, mask, v) }
     }
 
+    /// `y > 0 ? v : +0` per lane (NaN `y` gives +0), as `derivative_from_output`'s ReLU.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn relu_by256(v: __m256, y: __m256) -> __m256 {
+        _mm256_and_ps(v, _mm256_cmp_ps::<_CMP_GT_OQ>(y, _mm256_setzero_ps()))
+    }
+
+    /// As [`relu_by256`], 16 lanes.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn relu_by512(v: __m512, y: __m512) -> __m512 {
+        _mm512_maskz_mov_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(y, _mm512_setzero_ps()), v)
+    }
+
     /// AVX-512's lane mask of the first `t` rows (`t < 16`).
     #[inline]
     #[target_feature(enable = "avx512f")]
@@ -250,7 +300,8 @@ mod x86 {
     macro_rules! build {
         ($product:ident, $tile:ident, $feature:literal, $v:ty, $mask:ty, $lanes:literal,
          [$($cols:literal),+], $zero:ident, $load:ident, $splat:ident, $fma:ident, $add:ident,
-         $max:ident, $store:ident, $mask_of:ident, $mload:ident, $mstore:ident) => {
+         $max:ident, $store:ident, $mask_of:ident, $mload:ident, $mstore:ident,
+         $relu_by:ident) => {
             #[target_feature(enable = $feature)]
             pub(super) unsafe fn $product(
                 a: &[f32],
@@ -344,6 +395,28 @@ mod x86 {
                 let zero = $zero();
                 for r in 0..R {
                     let row = $lanes * (r0 + r);
+                    if let Epilogue::Backprop { y, relu, bias_grad } = epilogue {
+                        // SAFETY: rows row .. row + lanes (the enabled ones when masked) of
+                        // columns j0 .. j0 + C of `Z` and `y` (`y.len() ≥ m·n`), and of
+                        // `bias_grad` (`m` values, borrowed for the call by the caller).
+                        unsafe {
+                            let gp = bias_grad.add(row);
+                            let mut g = if MASKED { $mload(gp, mask) } else { $load(gp) };
+                            for c in 0..C {
+                                let at = (j0 + c) * m + row;
+                                let mut v = $add(acc[r][c], zero);
+                                if relu {
+                                    let yp = y.as_ptr().add(at);
+                                    let yv = if MASKED { $mload(yp, mask) } else { $load(yp) };
+                                    v = $relu_by(v, yv);
+                                }
+                                g = $add(g, v);
+                                if MASKED { $mstore(zp.add(at), mask, v) } else { $store(zp.add(at), v) }
+                            }
+                            if MASKED { $mstore(gp, mask, g) } else { $store(gp, g) }
+                        }
+                        continue;
+                    }
                     for c in 0..C {
                         // SAFETY: rows row .. row + lanes (the enabled ones when masked) of
                         // column j0 + c of the `m × n` `Z`, and of `b` (`b.len() ≥ m`).
@@ -362,6 +435,7 @@ mod x86 {
                                 Epilogue::Accumulate => {
                                     v = $add(v, if MASKED { $mload(p, mask) } else { $load(p) });
                                 }
+                                Epilogue::Backprop { .. } => unreachable!("handled above"),
                             }
                             if MASKED { $mstore(p, mask, v) } else { $store(p, v) }
                         }
@@ -391,7 +465,8 @@ mod x86 {
         _mm256_storeu_ps,
         mask256,
         load256,
-        store256
+        store256,
+        relu_by256
     );
     // AVX-512: 2 × 12 accumulators, 2 loads and 12 broadcasts per 24 FMAs, 27 of the 32
     // registers.
@@ -412,7 +487,8 @@ mod x86 {
         _mm512_storeu_ps,
         mask512,
         load512,
-        store512
+        store512,
+        relu_by512
     );
 }
 
@@ -632,6 +708,69 @@ mod tests {
                         bits(&want),
                         "{build:?} {fan_in} -> {fan_out}, {n}"
                     );
+                }
+            }
+        }
+    }
+
+    /// The fused backpropagation epilogue against the plain product followed by the scalar
+    /// derivative scaling and in-order bias sums of `Mlp`'s `scale_by_derivative_and_sum`.
+    #[test]
+    fn input_grad_backprop_gives_the_bits_of_the_product_then_the_scaling() {
+        if !applies(8, 1) {
+            return;
+        }
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(13);
+        for m in [3, 8, 10, 14, 16, 32, 37, 64] {
+            for k in [1, 5, 32, 64] {
+                for n in [1, 7, 13, 100] {
+                    let a = values(m * k, &mut rng);
+                    let x = values(k * n, &mut rng);
+                    // Outputs of a ReLU layer: zeros of both signs, positives, a NaN now and then.
+                    let mut y: Vec<f32> =
+                        values(m * n, &mut rng).iter().map(|v| v.max(0.0)).collect();
+                    y[(7 * m) % (m * n)] = f32::NAN;
+                    y[0] = -0.0;
+                    for relu in [false, true] {
+                        let plain = reference(&a, &x, (m, k, n), None);
+                        let mut want = plain.clone();
+                        let mut want_gb = vec![0.0f32; m];
+                        for j in 0..n {
+                            for i in 0..m {
+                                let d = &mut want[j * m + i];
+                                // `derivative_from_output`'s ReLU: kept only where `y > 0`.
+                                let keep = y[j * m + i] > 0.0;
+                                if relu && !keep {
+                                    *d = 0.0;
+                                }
+                                want_gb[i] += *d;
+                            }
+                        }
+                        for build in builds() {
+                            let mut z = vec![f32::NAN; m * n];
+                            let mut gb = vec![f32::NAN; m + 1];
+                            gb[m] = 7.0;
+                            let epilogue = Epilogue::Backprop {
+                                y: &y,
+                                relu,
+                                bias_grad: gb.as_mut_ptr(),
+                            };
+                            gb[..m].fill(0.0);
+                            product_on(build, &a, &x, &mut z, (m, k, n), false, epilogue);
+                            assert_eq!(bits(&z), bits(&want), "{build:?} {m}×{k}×{n} relu {relu}");
+                            assert_eq!(
+                                bits(&gb[..m]),
+                                bits(&want_gb),
+                                "{build:?} {m}×{k}×{n} relu {relu}: bias sums"
+                            );
+                            assert_eq!(gb[m], 7.0, "wrote past the bias gradient");
+                        }
+                        let mut z = vec![f32::NAN; m * n];
+                        let mut gb = vec![f32::NAN; m];
+                        input_grad_backprop(&a, &x, &mut z, (m, k, n), &y, relu, &mut gb);
+                        assert_eq!(bits(&z), bits(&want));
+                        assert_eq!(bits(&gb), bits(&want_gb));
+                    }
                 }
             }
         }
