@@ -358,7 +358,12 @@ mod x86 {
 
             /// Rows `lanes·r0 .. lanes·(r0 + R)` of columns `j0 .. j0 + C` of `Z` (only the
             /// rows `mask` enables of the one vector when `MASKED`); `X` row-major when `XR`.
-            #[inline]
+            /// Never inlined: each of the 108 instances (builds × `R` × `C` × `XR` × `MASKED`)
+            /// is compiled once as its own function, where inlining them all into the driver
+            /// made one huge function: rebuilding gene-host, gene-ffi and the targets in
+            /// `cargo fuzz build` (optimised, sanitised, one codegen unit) took 812 s with
+            /// them inlined and 251 s without. A call per tile is nothing beside its FMAs.
+            #[inline(never)]
             #[target_feature(enable = $feature)]
             #[allow(clippy::too_many_arguments)]
             unsafe fn $tile<const R: usize, const C: usize, const XR: bool, const MASKED: bool>(
