@@ -794,6 +794,8 @@ mod tests {
             for build in builds() {
                 let mut z = vec![1.0f32; m * n];
                 product(&a, &x, &mut z, (m, k, n), Some((&b, Activation::Relu)));
+                assert!(z.iter().all(|v| v.to_bits() == 0), "product: {z:?}");
+                z.fill(1.0);
                 product_on(
                     build,
                     &a,
