@@ -76,17 +76,27 @@
 //! nothing and the few at the edge may take the rest. The other encodings (outliers) keep
 //! the exact truncated sum over their own k-d tree.
 //!
-//! *Parts.* The planner also cuts the encodings into 2 to 4 slabs of about equal counts along
-//! the first principal axis (cuts at the edges of a 1,024-bin histogram of the first principal
-//! coordinate; each slab at least 512 encodings) and expands each slab about its own mean, in
-//! the same rotation, with its own plan and core; the outliers of every slab share one k-d
-//! tree. A slab's encodings lie closer to its centre, so each needs lower degrees: on a collapse
-//! several bandwidths wide, the fit (every core encoding times its part's coefficients) costs a
-//! fraction of one expansion's, for a few more coefficients per query (every part's). Each
-//! slab gets `n_j · ε` of the truncation budget, so the sum over slabs is the single
-//! expansion's `n · ε` and the bound below holds unchanged; a query adds the outliers' exact
-//! sum and then each part's series, in part order. The split with the cheapest estimated cost
-//! (below) is taken, one part unless a split is strictly cheaper.
+//! *Parts.* The planner also cuts the encodings into 2 to 8 Voronoi parts (an encoding
+//! belongs to the part whose centre is nearest, ties to the lowest index; each part at least
+//! 512 encodings) and expands each part about its centre, in the same rotation, with its own
+//! plan and core; the outliers of every part share one k-d tree. The centres are k-means
+//! centres (`cluster_centres`): the means of equal-count slabs along the first principal
+//! axis (cuts at the edges of a 1,024-bin histogram of the first principal coordinate), then
+//! 4 Lloyd iterations on an evenly strided sample of about 2,048 encodings. A part's
+//! encodings lie closer to its centre on every axis, and the degree the bound below needs
+//! grows about as the square of the radii `a` it charges (`G_p(a)` falls like `(a·e/√p)^p`),
+//! so each part needs a much lower degree: on a collapse several bandwidths wide, the fit
+//! (every core encoding times its part's coefficients) costs a fraction of one expansion's,
+//! and a query (every part's coefficients) often too. (Slabs along one axis, the earlier
+//! split, shrink one radius of five: the reference 37-D refit's `f0`, 16,000 encodings, took
+//! 3 slabs and 38,045 coefficients where 7 k-means parts take 19,383.) Each part gets
+//! `n_j · ε` of the truncation budget, so the sum over parts is the single expansion's
+//! `n · ε` and the bound below holds unchanged, whatever the partition (each encoding is
+//! charged once, in its own part); a query adds the outliers' exact sum and then each part's
+//! series, in part order. The split is chosen on the sample (each sampled encoding counting
+//! for as many as the stride; below): the cheapest estimated total, one part unless a split
+//! is strictly cheaper. Only the chosen split is then planned on every encoding, as the bound
+//! needs.
 //!
 //! *Layout.* The coefficients are stored axis by axis, minor group first, so the fit and the
 //! query loop walk the multi-indices as nested loops whose innermost run is the last axis's
@@ -121,7 +131,8 @@
 //! term costs about 64 coefficient multiply-adds, measured by the bench), with as many queries
 //! as encodings (GENE's `|Z| = 10·T` is of the buffer's order). The cheapest plan is taken if
 //! it is at least 1.5 times cheaper than `n·n_ball·64`, the exact path's. The choice depends
-//! on the encodings only, so it is deterministic; without storage (the firmware's `k = 2`
+//! on the encodings only, so it is deterministic (the samples are strided, no random choice);
+//! without storage (the firmware's `k = 2`
 //! generator, the C sampler unless its caller sets `kde_grid_nodes`) nothing changes.
 
 #[cfg(all(target_arch = "x86_64", not(miri)))]
@@ -287,7 +298,7 @@ pub struct Kde<'a, const K: usize> {
     /// `points[split..]` another (the expansion's core; empty without an expansion).
     split: usize,
     grid: Option<Grid<'a>>,
-    /// The expansion's parts (slabs of the core along the first principal axis), in order,
+    /// The expansion's parts (Voronoi parts of the core about k-means centres), in order,
     /// the fitted ones first: all `None` without an expansion, `parts[0]` set with one.
     parts: [Option<Expansion<'a>>; MAX_PARTS],
     /// Bounding boxes of the top levels of the tree `points[..split]` (tree-only fits with
@@ -350,7 +361,7 @@ impl<'a, const K: usize> Kde<'a, K> {
                 points: &*points,
                 split: n,
                 grid: None,
-                parts: [None, None, None, None],
+                parts: [const { None }; MAX_PARTS],
                 boxes: None,
                 s_max: 1.0,
                 h,
@@ -373,7 +384,7 @@ impl<'a, const K: usize> Kde<'a, K> {
             (tree.radius, tree.radius2, tree.s_max, grid_fits, plan)
         };
         let mut split = n;
-        let mut parts = [None, None, None, None];
+        let mut parts = [const { None }; MAX_PARTS];
         let mut storage = Some(storage);
         if let Some(plan) = plan
             && let Some(s) = storage.take()
@@ -439,6 +450,7 @@ impl<'a, const K: usize> Kde<'a, K> {
     /// Choose an expansion (in 1 to [`MAX_PARTS`] parts) that fits `storage` and is estimated
     /// cheaper than this (full-tree) KDE, by the rule in the module docs; `None` keeps the
     /// exact path. Uses `storage` as scratch.
+    #[inline(never)]
     fn plan_expansion(&self, storage: &mut [f64]) -> Option<PartsPlan<K>> {
         let n = self.points.len();
         let h = self.h.0 as f64;
@@ -513,57 +525,46 @@ impl<'a, const K: usize> Kde<'a, K> {
 
         let exact_total = nf * n_ball * EXACT_TERM_COST;
         // One part about the mean first (the single expansion), then the encodings cut into
-        // 2, 3, … slabs of equal counts along the first principal axis, each part about its
-        // own mean with its own plan and its share `n_j · allowed` of the budget; the
-        // cheapest total is taken (a split only when strictly cheaper).
+        // 2, 3, … Voronoi parts ([`cluster_seeds`]), each part about its own centre with its
+        // own plan and its share `n_j · allowed` of the budget. The split is chosen on an
+        // evenly strided sample (every `stride`-th encoding standing for `stride` of them),
+        // the cheapest estimated total (a split only when strictly cheaper); only the chosen
+        // split is then planned on every encoding, which the bound needs.
+        let bounds = source_bounds();
+        let stride = n.div_ceil(PLAN_SAMPLE);
         let mut best: Option<(f64, PartsPlan<K>)> = None;
-        'split: for parts in 1..=MAX_PARTS {
+        for parts in 1..=MAX_PARTS {
             let limit = storage.len() / parts;
             if parts > 1 && (limit < storage_for_terms(K, 1) || n < parts * MIN_PART) {
                 break;
             }
-            let cuts = if parts == 1 {
-                [f64::INFINITY; MAX_PARTS - 1]
-            } else {
-                slab_cuts(self.points, &centre, &axes[0], h, parts)
-            };
             let mut pp = PartsPlan {
                 parts,
                 plans: [None; MAX_PARTS],
-                centres: [[0.0; K]; MAX_PARTS],
+                centres: [centre; MAX_PARTS],
                 axes,
-                centre,
-                cuts,
             };
-            // Each slab's mean, all slabs in one pass (the one part's is the global centre).
-            let mut counts = [0usize; MAX_PARTS];
-            if parts == 1 {
-                counts[0] = n;
-                pp.centres[0] = centre;
-            } else {
-                for p in self.points {
-                    let j = pp.slab_of(p, h);
-                    for d in 0..K {
-                        pp.centres[j][d] += p.z[d] as f64;
-                    }
-                    counts[j] += 1;
-                }
-                for (c, &m) in pp.centres.iter_mut().zip(&counts) {
-                    for v in c.iter_mut() {
-                        *v /= m.max(1) as f64;
-                    }
-                }
+            if parts > 1 {
+                pp.centres = cluster_centres(self.points, &centre, &axes[0], h, parts, stride);
             }
-            let Some(total) =
-                self.plan_parts(&mut pp, &counts, rows, allowed, n_ball, storage, limit)
-            else {
-                continue 'split;
-            };
-            if best.as_ref().is_none_or(|(t, _)| total < *t) {
+            let counts = pp.counts(self.points, stride);
+            let total = self.plan_parts(
+                &mut pp, &counts, rows, allowed, n_ball, storage, limit, stride, &bounds,
+            );
+            if let Some(total) = total
+                && best.as_ref().is_none_or(|(t, _)| total < *t)
+            {
                 best = Some((total, pp));
             }
         }
-        let (total, pp) = best?;
+        let (mut total, mut pp) = best?;
+        if stride > 1 {
+            let counts = pp.counts(self.points, 1);
+            let limit = storage.len() / pp.parts;
+            total = self.plan_parts(
+                &mut pp, &counts, rows, allowed, n_ball, storage, limit, 1, &bounds,
+            )?;
+        }
         if total * EXPANSION_MARGIN < exact_total {
             Some(pp)
         } else {
@@ -583,12 +584,14 @@ impl<'a, const K: usize> Kde<'a, K> {
     fn plan_parts(
         &self,
         pp: &mut PartsPlan<K>,
-        counts: &[usize; MAX_PARTS],
+        counts: &[f64; MAX_PARTS],
         rows: &[f64],
         allowed: f64,
         n_ball: f64,
         storage: &mut [f64],
         limit: usize,
+        stride: usize,
+        bounds: &SourceBounds,
     ) -> Option<f64> {
         const HIST: usize = 2 * RADIUS_BINS;
         let parts = pp.parts;
@@ -598,8 +601,9 @@ impl<'a, const K: usize> Kde<'a, K> {
         // |ξ_{g..}|, each about the part's own centre.
         let hists = &mut storage[..parts * K * HIST];
         hists.fill(0.0);
-        for p in self.points {
-            let j = pp.slab_of(p, h);
+        let weight = stride as f64;
+        for p in self.points.iter().step_by(stride) {
+            let j = pp.part_of(p);
             let x: [f64; K] = core::array::from_fn(|d| p.z[d] as f64);
             let xi = rotate(&x, &pp.centres[j], rows, 1.0 / h);
             // Every split's two group radii first, then their bins (independent square roots
@@ -612,7 +616,7 @@ impl<'a, const K: usize> Kde<'a, K> {
             let hist = &mut hists[j * K * HIST..][..K * HIST];
             for (group, b) in bins.iter().enumerate() {
                 for (g, &bin) in b.iter().enumerate() {
-                    hist[(group * K + g) * RADIUS_BINS + bin] += 1.0;
+                    hist[(group * K + g) * RADIUS_BINS + bin] += weight;
                 }
             }
         }
@@ -622,27 +626,9 @@ impl<'a, const K: usize> Kde<'a, K> {
         // bin 0. Each bin's encodings are charged the bound at its upper edge (`G_p` increases
         // with `a`). The last bin (4 bandwidths and beyond) is never core.
         let mut core_bins = [[[[NO_CORE; MAX_EXPANSION_DEGREE + 1]; K]; 2]; MAX_PARTS];
-        let mut ln_fact = 0.0;
-        // The bound is needed only at bins some histogram occupies: an empty bin adds
-        // `0 · G = 0` to every sum (`G` is finite: below `e^21` for `a ≤ 4`, `p ≤ 41`), so the
-        // others keep 0 and the core bins come out the same.
-        let mut occupied = [false; RADIUS_BINS - 1];
-        for h in hists.chunks_exact(RADIUS_BINS) {
-            for (o, &c) in occupied.iter_mut().zip(h) {
-                *o |= c != 0.0;
-            }
-        }
-        let mut bound = [0.0f64; RADIUS_BINS - 1];
-        for deg in 0..=MAX_EXPANSION_DEGREE {
-            ln_fact += libm::log((deg + 1) as f64);
-            for (b, g) in bound.iter_mut().enumerate() {
-                if occupied[b] {
-                    let edge = (b + 1) as f64 * RADIUS_BIN_WIDTH * (1.0 + 1e-12);
-                    *g = libm::exp(ln_source_error_bound(edge, deg + 1, ln_fact));
-                }
-            }
+        for (deg, bound) in bounds.iter().enumerate() {
             for j in 0..parts {
-                let budget = counts[j] as f64 * allowed;
+                let budget = counts[j] * allowed;
                 let hist = &hists[j * K * HIST..][..K * HIST];
                 for (group, per_group) in core_bins[j].iter_mut().enumerate() {
                     for (g, bins) in per_group.iter_mut().enumerate() {
@@ -650,7 +636,7 @@ impl<'a, const K: usize> Kde<'a, K> {
                         // Less a margin for the rounding of these sums and bounds (relative 1e-9).
                         let share = (1.0 - 1e-9) * if g + 1 == K { budget } else { 0.5 * budget };
                         let mut err = 0.0;
-                        for (b, (&c, &gb)) in counts.iter().zip(&bound).enumerate() {
+                        for (b, (&c, &gb)) in counts.iter().zip(bound).enumerate() {
                             err += c * gb;
                             if err > share || err.is_nan() {
                                 break;
@@ -678,10 +664,10 @@ impl<'a, const K: usize> Kde<'a, K> {
         };
         let mut total = 0.0;
         for j in 0..parts {
-            if counts[j] == 0 {
+            if counts[j] == 0.0 {
                 continue;
             }
-            let nj = counts[j] as f64;
+            let nj = counts[j];
             let hist = &hists[j * K * HIST..][..K * HIST];
             let core_bins = &core_bins[j];
             let mut best: Option<(f64, Plan)> = None;
@@ -1594,6 +1580,26 @@ fn radius_bin(a2: f64) -> usize {
 /// [`Plan`]'s core bins when no encoding of the group is in the core.
 const NO_CORE: u8 = u8::MAX;
 
+/// The truncation bound `G_p` ([`ln_source_error_bound`]) at each radius bin's upper edge,
+/// `[p − 1][bin]` for `p = 1..=MAX_EXPANSION_DEGREE + 1` (every bin but the last, which is
+/// never core).
+type SourceBounds = [[f64; RADIUS_BINS - 1]; MAX_EXPANSION_DEGREE + 1];
+
+/// [`SourceBounds`], computed once per fit for every split the planner tries (about 5,000
+/// logarithms and exponentials). Each entry is finite: below `e^21` for `a ≤ 4`, `p ≤ 41`.
+fn source_bounds() -> SourceBounds {
+    let mut out = [[0.0; RADIUS_BINS - 1]; MAX_EXPANSION_DEGREE + 1];
+    let mut ln_fact = 0.0;
+    for (deg, row) in out.iter_mut().enumerate() {
+        ln_fact += libm::log((deg + 1) as f64);
+        for (b, g) in row.iter_mut().enumerate() {
+            let edge = (b + 1) as f64 * RADIUS_BIN_WIDTH * (1.0 + 1e-12);
+            *g = libm::exp(ln_source_error_bound(edge, deg + 1, ln_fact));
+        }
+    }
+    out
+}
+
 /// Eigenvectors of the symmetric `a` by cyclic Jacobi rotations: rows of the result, sorted by
 /// decreasing eigenvalue (ties keep axis order), and the eigenvalues in that order.
 fn principal_axes<const K: usize>(mut a: [[f64; K]; K]) -> ([[f64; K]; K], [f64; K]) {
@@ -1710,7 +1716,7 @@ impl Plan {
 }
 
 /// Most parts an expansion is cut into ([`Kde::fit`]'s planner tries 1 to this many).
-const MAX_PARTS: usize = 4;
+const MAX_PARTS: usize = 8;
 
 /// Fewest encodings per part when the expansion is cut into parts.
 const MIN_PART: usize = 512;
@@ -1718,31 +1724,38 @@ const MIN_PART: usize = 512;
 /// Bins of the histogram of first principal coordinates that places the slabs' cuts.
 const CUT_BINS: usize = 1024;
 
-/// The chosen expansion in parts: slabs of the encodings along the first principal axis
-/// (rotated about the global `centre`), part `j` holding the coordinates in
-/// `[cuts[j − 1], cuts[j])`, each expanded about its own centre with its own plan (`None`: an
-/// empty slab), all in the rotation `axes`.
+/// The chosen expansion in parts: part `j` holds the encodings nearer `centres[j]` than every
+/// other centre (ties: the lowest `j`), each expanded about its centre with its own plan
+/// (`None`: an empty part), all in the rotation `axes`.
 #[derive(Debug, Clone, Copy)]
 struct PartsPlan<const K: usize> {
     parts: usize,
     plans: [Option<Plan>; MAX_PARTS],
     centres: [[f64; K]; MAX_PARTS],
     axes: [[f64; K]; K],
-    centre: [f64; K],
-    cuts: [f64; MAX_PARTS - 1],
 }
 
 impl<const K: usize> PartsPlan<K> {
-    /// The slab of `p`: how many cuts its first principal coordinate reaches.
-    fn slab_of(&self, p: &Encoded<K>, h: f64) -> usize {
+    /// The part of `p`: its nearest centre.
+    #[inline]
+    fn part_of(&self, p: &Encoded<K>) -> usize {
         if self.parts == 1 {
             return 0;
         }
-        let t = first_coordinate(p, &self.centre, &self.axes[0], h);
-        self.cuts[..self.parts - 1]
-            .iter()
-            .filter(|&&c| t >= c)
-            .count()
+        nearest_centre(p, &self.centres[..self.parts])
+    }
+
+    /// Encodings per part, counted over every `stride`-th (each standing for `stride`).
+    fn counts(&self, points: &[Encoded<K>], stride: usize) -> [f64; MAX_PARTS] {
+        let mut counts = [0.0; MAX_PARTS];
+        if self.parts == 1 {
+            counts[0] = points.iter().step_by(stride).count() as f64 * stride as f64;
+            return counts;
+        }
+        for p in points.iter().step_by(stride) {
+            counts[self.part_of(p)] += stride as f64;
+        }
+        counts
     }
 }
 
@@ -1761,17 +1774,19 @@ fn first_coordinate<const K: usize>(
     t
 }
 
-/// Cuts splitting `points` into `parts` slabs of about equal counts along `axis`: bin edges of a
-/// [`CUT_BINS`]-bin histogram of the first principal coordinates (deterministic, no sort).
+/// Cuts splitting every `stride`-th of `points` into `parts` slabs of about equal counts along
+/// `axis`: bin edges of a [`CUT_BINS`]-bin histogram of the first principal coordinates
+/// (deterministic, no sort). [`cluster_centres`] starts from these slabs' means.
 fn slab_cuts<const K: usize>(
     points: &[Encoded<K>],
     centre: &[f64; K],
     axis: &[f64; K],
     h: f64,
     parts: usize,
+    stride: usize,
 ) -> [f64; MAX_PARTS - 1] {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for p in points {
+    for p in points.iter().step_by(stride) {
         let t = first_coordinate(p, centre, axis, h);
         lo = lo.min(t);
         hi = hi.max(t);
@@ -1782,11 +1797,11 @@ fn slab_cuts<const K: usize>(
         return cuts;
     }
     let mut counts = [0u32; CUT_BINS];
-    for p in points {
+    for p in points.iter().step_by(stride) {
         let t = first_coordinate(p, centre, axis, h);
         counts[(((t - lo) / width) as usize).min(CUT_BINS - 1)] += 1;
     }
-    let n = points.len();
+    let n = points.iter().step_by(stride).count();
     let mut seen = 0usize;
     let mut next = 1;
     for (b, &c) in counts.iter().enumerate() {
@@ -1797,6 +1812,75 @@ fn slab_cuts<const K: usize>(
         }
     }
     cuts
+}
+
+/// Index of the centre nearest `p` (squared Euclidean distance in `f64`, summed axis by axis;
+/// ties: the lowest index).
+#[inline]
+fn nearest_centre<const K: usize>(p: &Encoded<K>, centres: &[[f64; K]]) -> usize {
+    let x: [f64; K] = core::array::from_fn(|d| p.z[d] as f64);
+    let mut best = (f64::INFINITY, 0);
+    for (j, c) in centres.iter().enumerate() {
+        let mut d2 = 0.0;
+        for d in 0..K {
+            let v = x[d] - c[d];
+            d2 += v * v;
+        }
+        if d2 < best.0 {
+            best = (d2, j);
+        }
+    }
+    best.1
+}
+
+/// Encodings the planner looks at to choose a split (every `n / PLAN_SAMPLE`-th, rounded up).
+const PLAN_SAMPLE: usize = 2048;
+
+/// Lloyd iterations of [`cluster_centres`].
+const CLUSTER_ITERATIONS: usize = 4;
+
+/// Centres of `parts` Voronoi parts of `points`, from every `stride`-th encoding: the means of
+/// equal-count slabs along the first principal axis `axis` ([`slab_cuts`]), then
+/// [`CLUSTER_ITERATIONS`] Lloyd (k-means) iterations, each assigning the sample to its nearest
+/// centre and moving every centre to its encodings' mean (a centre left without encodings
+/// stays). k-means makes the parts' squared radii small on every axis, which is what sets an
+/// expansion's degree (module docs). Deterministic: no random choice, sums in a fixed order.
+fn cluster_centres<const K: usize>(
+    points: &[Encoded<K>],
+    centre: &[f64; K],
+    axis: &[f64; K],
+    h: f64,
+    parts: usize,
+    stride: usize,
+) -> [[f64; K]; MAX_PARTS] {
+    let cuts = slab_cuts(points, centre, axis, h, parts, stride);
+    let mut centres = [*centre; MAX_PARTS];
+    let mut sums = [[0.0f64; K]; MAX_PARTS];
+    let mut counts = [0usize; MAX_PARTS];
+    for it in 0..=CLUSTER_ITERATIONS {
+        for p in points.iter().step_by(stride) {
+            let j = if it == 0 {
+                let t = first_coordinate(p, centre, axis, h);
+                cuts[..parts - 1].iter().filter(|&&c| t >= c).count()
+            } else {
+                nearest_centre(p, &centres[..parts])
+            };
+            for d in 0..K {
+                sums[j][d] += p.z[d] as f64;
+            }
+            counts[j] += 1;
+        }
+        for j in 0..parts {
+            if counts[j] > 0 {
+                for d in 0..K {
+                    centres[j][d] = sums[j][d] / counts[j] as f64;
+                }
+            }
+        }
+        sums = [[0.0; K]; MAX_PARTS];
+        counts = [0; MAX_PARTS];
+    }
+    centres
 }
 
 /// A fitted expansion over the core encodings `points[split..]`.
@@ -2242,7 +2326,7 @@ fn build_parts<'a, const K: usize>(
 ) -> (usize, [Option<Expansion<'a>>; MAX_PARTS]) {
     let inv_h = 1.0 / h;
     // Headers first: the core test reads each part's centre and rotation from its own.
-    let mut slices: [&'a mut [f64]; MAX_PARTS] = [&mut [], &mut [], &mut [], &mut []];
+    let mut slices: [&'a mut [f64]; MAX_PARTS] = core::array::from_fn(|_| Default::default());
     let mut rest: &'a mut [f64] = storage;
     for j in 0..pp.parts {
         if let Some(plan) = &pp.plans[j] {
@@ -2253,7 +2337,7 @@ fn build_parts<'a, const K: usize>(
         }
     }
     let core_of = |p: &Encoded<K>| -> Option<usize> {
-        let j = pp.slab_of(p, h);
+        let j = pp.part_of(p);
         let plan = pp.plans[j].as_ref()?;
         in_core(&*slices[j], plan, p, inv_h).then_some(j)
     };
@@ -2265,8 +2349,8 @@ fn build_parts<'a, const K: usize>(
     for j in 0..pp.parts {
         if j + 1 < pp.parts {
             // Part j's core first in what remains: the others last. Every encoding from
-            // `split` on is in its slab's core, so its part is its slab.
-            let cut = partition_last(&mut points[start..], |p| pp.slab_of(p, h) != j);
+            // `split` on is in the core of the part it belongs to.
+            let cut = partition_last(&mut points[start..], |p| pp.part_of(p) != j);
             start += cut;
         } else {
             start = points.len();
@@ -2274,9 +2358,9 @@ fn build_parts<'a, const K: usize>(
         bounds[j + 1] = start;
     }
     build(&mut points[..split], 0);
-    // The fitted parts first (an empty slab has none), so `parts[0]` is `Some` exactly when
+    // The fitted parts first (an empty part has none), so `parts[0]` is `Some` exactly when
     // there is an expansion.
-    let mut parts = [None, None, None, None];
+    let mut parts = [const { None }; MAX_PARTS];
     let mut fitted = 0;
     for j in 0..pp.parts {
         let (lo, hi) = (bounds[j], bounds[j + 1]);
@@ -2395,7 +2479,7 @@ pub enum Method {
     /// to total degree `major_degree`, the others to `minor_degree`), plus the exact truncated
     /// sum over the `outliers` encodings beyond its core radii.
     Expansion {
-        /// Parts (slabs along the first principal axis, each expanded about its own centre
+        /// Parts (Voronoi parts about k-means centres, each expanded about its own centre
         /// with its own plan; 1: one expansion about the mean). The degrees below are the
         /// largest over the parts.
         parts: usize,
@@ -2921,8 +3005,119 @@ mod tests {
         assert!(err <= 1e-6 && method == Method::Tree, "{err:e} {method:?}");
     }
 
+    /// Mean squared distance of `pts` from the centre of the part `part(p)` of each, over the
+    /// parts' own means (the k-means objective).
+    fn distortion<const K: usize>(pts: &[Encoded<K>], part: impl Fn(&Encoded<K>) -> usize) -> f64 {
+        let mut sums = [[0.0f64; K]; MAX_PARTS];
+        let mut counts = [0usize; MAX_PARTS];
+        for p in pts {
+            let j = part(p);
+            for d in 0..K {
+                sums[j][d] += p.z[d] as f64;
+            }
+            counts[j] += 1;
+        }
+        let mut total = 0.0;
+        for p in pts {
+            let j = part(p);
+            for d in 0..K {
+                total += (p.z[d] as f64 - sums[j][d] / counts[j] as f64).powi(2);
+            }
+        }
+        total / pts.len() as f64
+    }
+
+    /// The parts' centres are k-means centres: on an isotropic blob, where slabs along one
+    /// axis shrink one radius of `K`, the Voronoi parts about them have a k-means objective no
+    /// larger than the slabs they start from, and from 4 parts on clearly smaller; from a
+    /// sample (stride 3) too.
+    #[test]
+    fn parts_are_k_means_cells_tighter_than_slabs() {
+        fn check<const K: usize>(seed: u64) {
+            let h = Bandwidth::DEFAULT.get() as f64;
+            let pts = blob::<K>(6000, 1.0, seed);
+            let n = pts.len() as f64;
+            let mut centre = [0.0f64; K];
+            for p in &pts {
+                for d in 0..K {
+                    centre[d] += p.z[d] as f64 / n;
+                }
+            }
+            let axis: [f64; K] = core::array::from_fn(|d| (d == 0) as usize as f64);
+            let whole = distortion(&pts, |_| 0);
+            for parts in 2..=MAX_PARTS {
+                let cuts = slab_cuts(&pts, &centre, &axis, h, parts, 1);
+                let slab = |p: &Encoded<K>| {
+                    let t = first_coordinate(p, &centre, &axis, h);
+                    cuts[..parts - 1].iter().filter(|&&c| t >= c).count()
+                };
+                let slabs = distortion(&pts, slab);
+                for stride in [1, 3] {
+                    let centres = cluster_centres(&pts, &centre, &axis, h, parts, stride);
+                    let cells = distortion(&pts, |p| nearest_centre(p, &centres[..parts]));
+                    // Lloyd's iterations never raise the objective on the points they see;
+                    // from 4 parts on, the cells beat the slabs by a margin (measured:
+                    // 0.92 of the slabs' at K = 8, 4 parts; 0.65 at K = 2).
+                    let bound = if parts >= 4 {
+                        0.95 * slabs
+                    } else if stride == 1 {
+                        slabs * (1.0 + 1e-9)
+                    } else {
+                        slabs * 1.01
+                    };
+                    assert!(
+                        cells <= bound && slabs < whole,
+                        "K {K}, {parts} parts, stride {stride}: {cells} vs slabs {slabs} (whole {whole})"
+                    );
+                }
+            }
+        }
+        check::<2>(81);
+        check::<5>(82);
+        check::<8>(83);
+    }
+
+    /// A wide collapse (sheets 3.5 bandwidths wide in 5 and 3 dimensions) is cut into several
+    /// parts; every core encoding lies in the part of its nearest centre and within that
+    /// part's cutoff radius, the cores and the outliers hold every encoding once, and the
+    /// densities stay within the bound.
+    #[test]
+    fn a_wide_collapse_takes_voronoi_parts_within_bound() {
+        fn check<const K: usize>(n: usize, seed: u64) {
+            let pts = sheet::<K>(n, 3.5, 0.02, seed);
+            let (err, method) = error_against_naive(pts.clone(), STORAGE, 300, seed + 1);
+            let Method::Expansion { parts, .. } = method else {
+                panic!("{method:?}");
+            };
+            assert!(parts >= 3 && err <= 1e-6, "{err:e} {method:?}");
+            let mut pts = pts;
+            let mut storage = vec![0.0; STORAGE];
+            let kde = Kde::fit(&mut pts, &mut storage, Bandwidth::DEFAULT).unwrap();
+            let fitted: Vec<&Expansion<'_>> = kde.parts.iter().flatten().collect();
+            let centres: Vec<[f64; K]> = fitted
+                .iter()
+                .map(|e| core::array::from_fn(|d| e.storage[d]))
+                .collect();
+            let inv_h = 1.0 / Bandwidth::DEFAULT.get() as f64;
+            let mut cores = 0;
+            for (j, e) in fitted.iter().enumerate() {
+                for p in &kde.points[e.start..e.end] {
+                    assert_eq!(nearest_centre(p, &centres), j);
+                    let x: [f64; K] = core::array::from_fn(|d| p.z[d] as f64);
+                    let xi = rotate(&x, &e.storage[..K], &e.storage[K..K + K * K], inv_h);
+                    let a = xi.iter().map(|v| v * v).sum::<f64>().sqrt();
+                    assert!(a <= e.core_radius, "{a} > {}", e.core_radius);
+                }
+                cores += e.end - e.start;
+            }
+            assert_eq!(cores + kde.split, kde.len());
+        }
+        check::<5>(8000, 91);
+        check::<3>(8000, 93);
+    }
+
     /// A wide collapse (the kde bench's sheet, 3.5 bandwidths, at 8,000 encodings) is cut into
-    /// slabs, each expanded about its own centre; the densities stay within the bound, and
+    /// parts, each expanded about its own centre; the densities stay within the bound, and
     /// the batched evaluation gives [`Kde::density`]'s bits (checked in `error_against_naive`).
     #[test]
     fn a_wide_collapse_is_cut_into_parts_within_bound() {
