@@ -996,6 +996,21 @@ impl<T: Real> Mlp<T> {
                     } else {
                         small_gemm::product(wt, d, dx, (fan_in, fan_out, n), None);
                     }
+                } else if let (true, Some(d), Some(dx)) = (
+                    small_gemm::applies(len, fan_out),
+                    as_f32(delta),
+                    as_f32_mut(&mut next[..len * n]),
+                ) {
+                    // Rows `rows` of `Wᵀ` alone (MADDPG's `∂Q/∂a`: a few rows of a wide
+                    // input), packed column-major `len × fan_out`: each entry is the same
+                    // FMA chain along `k` as in the full product, so the bits match.
+                    grow(&mut ws.scratch, len * fan_out);
+                    let packed = &mut ws.scratch[..len * fan_out];
+                    for (l, col) in packed.chunks_exact_mut(len).enumerate() {
+                        col.copy_from_slice(&w[l * fan_in + rows.start..][..len]);
+                    }
+                    let packed = as_f32(packed).unwrap_or(&[]);
+                    small_gemm::product(packed, d, dx, (len, fan_out, n), None);
                 } else {
                     // Rows `rows` of `Wᵀ` alone: each entry is the same gemm sum as in the full
                     // product (matrixmultiply adds along `k` alike for every row), so the bits
