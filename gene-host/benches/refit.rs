@@ -542,7 +542,18 @@ fn main() {
             .iter()
             .position(|a| a == "--figure")
             .and_then(|i| args.get(i + 1))
-            .map(std::path::PathBuf::from);
+            .map(|f| {
+                // `cargo bench` runs a bench in its package's directory: a relative path is
+                // taken from the workspace root, where the README's command is typed.
+                let f = std::path::Path::new(f);
+                if f.is_relative() {
+                    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                        .join("..")
+                        .join(f)
+                } else {
+                    f.to_path_buf()
+                }
+            });
         growth(figure);
         return;
     }
