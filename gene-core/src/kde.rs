@@ -626,23 +626,48 @@ impl<'a, const K: usize> Kde<'a, K> {
         // bin 0. Each bin's encodings are charged the bound at its upper edge (`G_p` increases
         // with `a`). The last bin (4 bandwidths and beyond) is never core.
         let mut core_bins = [[[[NO_CORE; MAX_EXPANSION_DEGREE + 1]; K]; 2]; MAX_PARTS];
-        for (deg, bound) in bounds.iter().enumerate() {
-            for j in 0..parts {
-                let budget = counts[j] * allowed;
-                let hist = &hists[j * K * HIST..][..K * HIST];
-                for (group, per_group) in core_bins[j].iter_mut().enumerate() {
-                    for (g, bins) in per_group.iter_mut().enumerate() {
-                        let counts = &hist[(group * K + g) * RADIUS_BINS..][..RADIUS_BINS - 1];
-                        // Less a margin for the rounding of these sums and bounds (relative 1e-9).
-                        let share = (1.0 - 1e-9) * if g + 1 == K { budget } else { 0.5 * budget };
+        // Two shortcuts that leave every core bin the plan search reads as it was. An empty bin
+        // adds `0 · G = 0` to a sum (`G` is finite) and so never ends a scan: each scan visits
+        // the occupied bins alone, and a scan that ends at bin `b` makes `b − 1` (empty bins
+        // included) the core's last. And a degree at which a group's own terms overflow
+        // `limit` is never read (the search stops first: an expansion's terms are at least
+        // each group's), so the degrees stop there; so is the empty minor group of a split
+        // with every axis major.
+        for j in 0..parts {
+            let budget = counts[j] * allowed;
+            let hist = &hists[j * K * HIST..][..K * HIST];
+            for (group, per_group) in core_bins[j].iter_mut().enumerate() {
+                for (g, bins) in per_group.iter_mut().enumerate() {
+                    let axes = if group == 0 { g + 1 } else { K - g - 1 };
+                    if axes == 0 {
+                        continue;
+                    }
+                    let counts = &hist[(group * K + g) * RADIUS_BINS..][..RADIUS_BINS - 1];
+                    let mut occupied = [0u8; RADIUS_BINS - 1];
+                    let mut len = 0;
+                    for (b, &c) in counts.iter().enumerate() {
+                        if c != 0.0 {
+                            occupied[len] = b as u8;
+                            len += 1;
+                        }
+                    }
+                    // Less a margin for the rounding of these sums and bounds (relative 1e-9).
+                    let share = (1.0 - 1e-9) * if g + 1 == K { budget } else { 0.5 * budget };
+                    for (deg, bound) in bounds.iter().enumerate() {
+                        if storage_for_terms(K, axis_terms(axes, deg)) > limit {
+                            break;
+                        }
                         let mut err = 0.0;
-                        for (b, (&c, &gb)) in counts.iter().zip(bound).enumerate() {
-                            err += c * gb;
+                        let mut last = (RADIUS_BINS - 2) as u8;
+                        for &b in &occupied[..len] {
+                            err += counts[b as usize] * bound[b as usize];
                             if err > share || err.is_nan() {
+                                last = b.wrapping_sub(1);
                                 break;
                             }
-                            bins[deg] = b as u8;
                         }
+                        // `0u8 − 1` is `NO_CORE` (`u8::MAX`): not even bin 0.
+                        bins[deg] = last;
                     }
                 }
             }
