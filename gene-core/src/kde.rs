@@ -38,7 +38,11 @@
 //! sheet in a wider box) the cells reach far beyond the encodings in them. The box distance is
 //! summed in the same order as an encoding's and rounding is monotone, so it is never larger
 //! than any of its encodings' distances: the same terms survive, in the same order, with the
-//! same bits. With `k = 1` and grid storage, a query costs four multiply-adds.
+//! same bits. Not for collapsed encodings that no expansion takes (the planner's test below:
+//! a typical candidate within `r·h` of a quarter of them or more): a query then reaches nearly
+//! every cell, and the boxes pruned little and cost a check per node (measured: the KDE
+//! bench's 300-encoding 5-D sheet, 1.3–1.5× slower with them than without). With `k = 1` and
+//! grid storage, a query costs four multiply-adds.
 //!
 //! When the encodings collapse (a β = 1 VAE: the reference 37-D refit's encodings are 3.5
 //! bandwidths wide), every candidate is within `r·h` of nearly every encoding and the tree
@@ -356,7 +360,7 @@ impl<'a, const K: usize> Kde<'a, K> {
         let r = truncation_radius(points.len()) * hf;
         let n = points.len();
         // Radius and method are chosen on the full tree, then the tree is split if need be.
-        let (radius, radius2, s_max, grid_fits, plan) = {
+        let (radius, radius2, s_max, grid_fits, plan, collapsed) = {
             let mut tree = Kde {
                 points: &*points,
                 split: n,
@@ -376,12 +380,20 @@ impl<'a, const K: usize> Kde<'a, K> {
             let grid_fits = K == 1
                 && grid_nodes(hf, tree.radius, lo[0] as f64, hi[0] as f64)
                     .is_some_and(|m| m <= storage.len());
+            let mut collapsed = false;
             let plan = if grid_fits {
                 None
             } else {
-                tree.plan_expansion(storage)
+                tree.plan_expansion(storage, &mut collapsed)
             };
-            (tree.radius, tree.radius2, tree.s_max, grid_fits, plan)
+            (
+                tree.radius,
+                tree.radius2,
+                tree.s_max,
+                grid_fits,
+                plan,
+                collapsed,
+            )
         };
         let mut split = n;
         let mut parts = [const { None }; MAX_PARTS];
@@ -410,7 +422,9 @@ impl<'a, const K: usize> Kde<'a, K> {
         if let Some(s) = storage {
             if grid_fits {
                 kde.grid = build_grid(points, s, hf, kde.radius, lo[0] as f64, hi[0] as f64);
-            } else {
+            } else if !collapsed {
+                // Collapsed encodings that no expansion takes: nearly every query reaches
+                // nearly every cell, so the boxes would prune little and cost a check a node.
                 kde.boxes = Boxes::build(points, s);
             }
         }
@@ -451,7 +465,7 @@ impl<'a, const K: usize> Kde<'a, K> {
     /// cheaper than this (full-tree) KDE, by the rule in the module docs; `None` keeps the
     /// exact path. Uses `storage` as scratch.
     #[inline(never)]
-    fn plan_expansion(&self, storage: &mut [f64]) -> Option<PartsPlan<K>> {
+    fn plan_expansion(&self, storage: &mut [f64], collapsed: &mut bool) -> Option<PartsPlan<K>> {
         let n = self.points.len();
         let h = self.h.0 as f64;
         if storage.len() < expansion_len(K, K, 0, 0) || n < 2 {
@@ -474,6 +488,7 @@ impl<'a, const K: usize> Kde<'a, K> {
         if n_ball * 4.0 < n as f64 {
             return None;
         }
+        *collapsed = true;
         let nf = n as f64;
         let mut centre = [0.0f64; K];
         for p in self.points {
@@ -3214,6 +3229,24 @@ mod tests {
             }
             assert!(seen > 0);
             assert_eq!(kde.ball_count(&[f32::NAN; 5]), 0);
+        }
+    }
+
+    /// Collapsed encodings too few for an expansion (a small sheet) keep the tree without
+    /// boxes, and the bits of the fit without storage.
+    #[test]
+    fn a_collapsed_tree_keeps_no_boxes() {
+        let pts = sheet::<5>(300, 3.5, 0.02, 97);
+        let (mut a, mut b) = (pts.clone(), pts);
+        let mut storage = vec![0.0; STORAGE];
+        let given = Kde::fit(&mut a, &mut storage, Bandwidth::DEFAULT).unwrap();
+        let plain = Kde::fit(&mut b, &mut [], Bandwidth::DEFAULT).unwrap();
+        assert_eq!(given.method(), Method::Tree);
+        assert_eq!(given.boxed_nodes(), 0);
+        let mut rng = Pcg64::seed_from_u64(98);
+        for _ in 0..200 {
+            let z: [f32; 5] = core::array::from_fn(|_| 0.2 + 0.05 * normal(&mut rng));
+            assert_eq!(given.density(&z).to_bits(), plain.density(&z).to_bits());
         }
     }
 
