@@ -540,7 +540,7 @@ impl<'a, const K: usize> Kde<'a, K> {
 
         let exact_total = nf * n_ball * EXACT_TERM_COST;
         // One part about the mean first (the single expansion), then the encodings cut into
-        // 2, 3, … Voronoi parts ([`cluster_seeds`]), each part about its own centre with its
+        // 2, 3, … Voronoi parts ([`cluster_centres`]), each part about its own centre with its
         // own plan and its share `n_j · allowed` of the budget. The split is chosen on an
         // evenly strided sample (every `stride`-th encoding standing for `stride` of them),
         // the cheapest estimated total (a split only when strictly cheaper); only the chosen
