@@ -562,9 +562,8 @@ impl<'a, const K: usize> Kde<'a, K> {
             if parts > 1 {
                 pp.centres = cluster_centres(self.points, &centre, &axes[0], h, parts, stride);
             }
-            let counts = pp.counts(self.points, stride);
             let total = self.plan_parts(
-                &mut pp, &counts, rows, allowed, n_ball, storage, limit, stride, &bounds,
+                &mut pp, rows, allowed, n_ball, storage, limit, stride, &bounds,
             );
             if let Some(total) = total
                 && best.as_ref().is_none_or(|(t, _)| total < *t)
@@ -574,11 +573,8 @@ impl<'a, const K: usize> Kde<'a, K> {
         }
         let (mut total, mut pp) = best?;
         if stride > 1 {
-            let counts = pp.counts(self.points, 1);
             let limit = storage.len() / pp.parts;
-            total = self.plan_parts(
-                &mut pp, &counts, rows, allowed, n_ball, storage, limit, 1, &bounds,
-            )?;
+            total = self.plan_parts(&mut pp, rows, allowed, n_ball, storage, limit, 1, &bounds)?;
         }
         if total * EXPANSION_MARGIN < exact_total {
             Some(pp)
@@ -587,19 +583,18 @@ impl<'a, const K: usize> Kde<'a, K> {
         }
     }
 
-    /// Every part's plan of the split `pp` (module docs; `counts`: each part's encodings):
-    /// each non-empty part's encodings expanded about its centre in the rotation `rows`, with
-    /// `allowed` truncation error per encoding, at most `limit` values of storage each. Sets
-    /// `pp.plans` and returns the split's estimated cost (fits plus as many queries as
-    /// encodings in all), or `None` when a part has no plan. One pass over the encodings fills
-    /// every part's radius histograms (in `storage`, which is scratch here: it holds `parts`
-    /// times `2·K·128` values whenever the split is tried), and the error bound at a bin is
-    /// computed once per degree for all parts.
+    /// Every part's plan of the split `pp` (module docs): each non-empty part's encodings
+    /// expanded about its centre in the rotation `rows`, with `allowed` truncation error per
+    /// encoding, at most `limit` values of storage each. Sets `pp.plans` and returns the
+    /// split's estimated cost (fits plus as many queries as encodings in all), or `None` when a
+    /// part has no plan. One pass over every `stride`-th encoding (each standing for `stride`)
+    /// counts each part's encodings and fills its radius histograms (in `storage`, which is
+    /// scratch here: it holds `parts` times `2·K·128` values whenever the split is tried); the
+    /// error bound at each bin is `bounds`' ([`source_bounds`]).
     #[allow(clippy::too_many_arguments)]
     fn plan_parts(
         &self,
         pp: &mut PartsPlan<K>,
-        counts: &[f64; MAX_PARTS],
         rows: &[f64],
         allowed: f64,
         n_ball: f64,
@@ -617,8 +612,11 @@ impl<'a, const K: usize> Kde<'a, K> {
         let hists = &mut storage[..parts * K * HIST];
         hists.fill(0.0);
         let weight = stride as f64;
+        // Each part's encodings (integers below 2^53: exact).
+        let mut counts = [0.0f64; MAX_PARTS];
         for p in self.points.iter().step_by(stride) {
             let j = pp.part_of(p);
+            counts[j] += weight;
             let x: [f64; K] = core::array::from_fn(|d| p.z[d] as f64);
             let xi = rotate(&x, &pp.centres[j], rows, 1.0 / h);
             // Every split's two group radii first, then their bins (independent square roots
@@ -1784,19 +1782,6 @@ impl<const K: usize> PartsPlan<K> {
         }
         nearest_centre(p, &self.centres[..self.parts])
     }
-
-    /// Encodings per part, counted over every `stride`-th (each standing for `stride`).
-    fn counts(&self, points: &[Encoded<K>], stride: usize) -> [f64; MAX_PARTS] {
-        let mut counts = [0.0; MAX_PARTS];
-        if self.parts == 1 {
-            counts[0] = points.iter().step_by(stride).count() as f64 * stride as f64;
-            return counts;
-        }
-        for p in points.iter().step_by(stride) {
-            counts[self.part_of(p)] += stride as f64;
-        }
-        counts
-    }
 }
 
 /// `(R (e − c) / h)_0`: the first principal coordinate of an encoding, in bandwidths.
@@ -1854,6 +1839,20 @@ fn slab_cuts<const K: usize>(
     cuts
 }
 
+/// The slab of `p` between `cuts` ([`slab_cuts`]): how many cuts its first principal
+/// coordinate reaches.
+#[inline]
+fn slab_of<const K: usize>(
+    p: &Encoded<K>,
+    cuts: &[f64],
+    centre: &[f64; K],
+    axis: &[f64; K],
+    h: f64,
+) -> usize {
+    let t = first_coordinate(p, centre, axis, h);
+    cuts.iter().filter(|&&c| t >= c).count()
+}
+
 /// Index of the centre nearest `p` (squared Euclidean distance in `f64`, summed axis by axis;
 /// ties: the lowest index).
 #[inline]
@@ -1900,8 +1899,7 @@ fn cluster_centres<const K: usize>(
     for it in 0..=CLUSTER_ITERATIONS {
         for p in points.iter().step_by(stride) {
             let j = if it == 0 {
-                let t = first_coordinate(p, centre, axis, h);
-                cuts[..parts - 1].iter().filter(|&&c| t >= c).count()
+                slab_of(p, &cuts[..parts - 1], centre, axis, h)
             } else {
                 nearest_centre(p, &centres[..parts])
             };
@@ -3087,10 +3085,7 @@ mod tests {
             let whole = distortion(&pts, |_| 0);
             for parts in 2..=MAX_PARTS {
                 let cuts = slab_cuts(&pts, &centre, &axis, h, parts, 1);
-                let slab = |p: &Encoded<K>| {
-                    let t = first_coordinate(p, &centre, &axis, h);
-                    cuts[..parts - 1].iter().filter(|&&c| t >= c).count()
-                };
+                let slab = |p: &Encoded<K>| slab_of(p, &cuts[..parts - 1], &centre, &axis, h);
                 let slabs = distortion(&pts, slab);
                 for stride in [1, 3] {
                     let centres = cluster_centres(&pts, &centre, &axis, h, parts, stride);

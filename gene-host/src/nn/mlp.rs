@@ -1006,8 +1006,8 @@ impl<T: Real> Mlp<T> {
                     // FMA chain along `k` as in the full product, so the bits match.
                     grow(&mut ws.scratch, len * fan_out);
                     let packed = &mut ws.scratch[..len * fan_out];
-                    for (l, col) in packed.chunks_exact_mut(len).enumerate() {
-                        col.copy_from_slice(&w[l * fan_in + rows.start..][..len]);
+                    for (o, col) in packed.chunks_exact_mut(len).enumerate() {
+                        col.copy_from_slice(&w[o * fan_in + rows.start..][..len]);
                     }
                     let packed = as_f32(packed).unwrap_or(&[]);
                     small_gemm::product(packed, d, dx, (len, fan_out, n), None);
