@@ -3,7 +3,9 @@
 //! peer of the same update and the ratios come from `peers/sitting.py`, which runs it beside this
 //! bench in one sitting (README, "What works, measured").
 //!
-//! Run: `cargo bench -p gene-host --bench maddpg`. The clock only measures; it changes no result.
+//! Run: `cargo bench -p gene-host --bench maddpg` (`-- threads=T` times only `T` threads, for a
+//! profiler; `seconds=S` times each case for `S` s, default 3). The clock only measures; it
+//! changes no result.
 //! Besides wall-clock `ms`, each line gives `cpu_ms`, the process CPU time per update (from
 //! `/proc/self/stat`, Linux), which stays meaningful when other jobs load the machine, and
 //! `digest`, an FNV-1a 64 of every network's parameter bits after the 20 warm-up updates: the
@@ -337,8 +339,13 @@ fn main() {
     }
     let peak = fma_peak_gflops();
     let gflop = 2.0 * macs_per_sample(3, 14, 2, 64) as f64 * 1024.0 / 1e9;
-    let min_time = Duration::from_secs(3);
-    for threads in [1usize, 2] {
+    let min_time = Duration::from_secs(arg(&args, "seconds", 3));
+    // `threads=T` times only that thread count (for a profiler), else 1 and 2.
+    let counts: Vec<usize> = match arg(&args, "threads", 0usize) {
+        0 => vec![1, 2],
+        t => vec![t],
+    };
+    for threads in counts {
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(0);
         let mut learner = filled_learner(threads, &mut rng);
         for _ in 0..20 {

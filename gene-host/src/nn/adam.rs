@@ -112,7 +112,7 @@ impl<T: Real> Adam<T> {
             }
         }
         self.config.validate()?;
-        if let Some(index) = grad.iter().position(|g| !g.is_finite()) {
+        if let Some(index) = super::first_non_finite(grad) {
             return Err(NnError::NonFinite {
                 what: "gradient",
                 index,
@@ -142,19 +142,105 @@ impl<T: Real> Adam<T> {
         // subnormal floats, where arithmetic is ~100× slower; flushed to zero below 1e-30, where
         // their effect on the step (≤ α·1e-30/ε) is nil.
         let tiny: T = nalgebra::convert(1e-30);
-        // Indexed over equal-length slices so that the loop vectorises.
-        for i in 0..n {
-            let g = grad[i];
-            let mi = b1 * m[i] + one_b1 * g;
-            let vi = b2 * v[i] + one_b2 * g * g;
-            let mi = if mi.abs() < tiny { T::zero() } else { mi };
-            let vi = if vi < tiny { T::zero() } else { vi };
-            m[i] = mi;
-            v[i] = vi;
-            params[i] -= step_size * mi / (super::sqrt(vi) * inv_sqrt_bias2 + eps);
+        let k = Coefficients {
+            b1,
+            b2,
+            one_b1,
+            one_b2,
+            step_size,
+            inv_sqrt_bias2,
+            eps,
+            tiny,
+        };
+        #[cfg(target_arch = "x86_64")]
+        if let (true, Some(m), Some(v), Some(p), Some(g), Some(k)) = (
+            std::arch::is_x86_feature_detected!("avx2"),
+            super::as_f32_mut(m),
+            super::as_f32_mut(v),
+            super::as_f32_mut(params),
+            super::as_f32(grad),
+            k.as_f32(),
+        ) {
+            // SAFETY: AVX2 is present (checked above).
+            unsafe { update_avx2(m, v, p, g, &k) };
+            return Ok(());
         }
+        update(m, v, params, grad, &k);
         Ok(())
     }
+}
+
+/// One step's scalars, in `T`.
+#[derive(Clone, Copy)]
+struct Coefficients<T> {
+    b1: T,
+    b2: T,
+    one_b1: T,
+    one_b2: T,
+    step_size: T,
+    inv_sqrt_bias2: T,
+    eps: T,
+    tiny: T,
+}
+
+impl<T: Real> Coefficients<T> {
+    /// The same values as `f32`, when `T` is `f32`.
+    fn as_f32(&self) -> Option<Coefficients<f32>> {
+        let v = [
+            self.b1,
+            self.b2,
+            self.one_b1,
+            self.one_b2,
+            self.step_size,
+            self.inv_sqrt_bias2,
+            self.eps,
+            self.tiny,
+        ];
+        let f = super::as_f32(&v)?;
+        Some(Coefficients {
+            b1: f[0],
+            b2: f[1],
+            one_b1: f[2],
+            one_b2: f[3],
+            step_size: f[4],
+            inv_sqrt_bias2: f[5],
+            eps: f[6],
+            tiny: f[7],
+        })
+    }
+}
+
+/// The moments and parameters after one step, element by element (equal-length slices).
+#[inline(always)]
+fn update<T: Real>(m: &mut [T], v: &mut [T], params: &mut [T], grad: &[T], k: &Coefficients<T>) {
+    let n = params.len();
+    let (m, v, grad) = (&mut m[..n], &mut v[..n], &grad[..n]);
+    // Indexed over equal-length slices so that the loop vectorises.
+    for i in 0..n {
+        let g = grad[i];
+        let mi = k.b1 * m[i] + k.one_b1 * g;
+        let vi = k.b2 * v[i] + k.one_b2 * g * g;
+        let mi = if mi.abs() < k.tiny { T::zero() } else { mi };
+        let vi = if vi < k.tiny { T::zero() } else { vi };
+        m[i] = mi;
+        v[i] = vi;
+        params[i] -= k.step_size * mi / (super::sqrt(vi) * k.inv_sqrt_bias2 + k.eps);
+    }
+}
+
+/// [`update`] compiled for AVX2: eight lanes a vector instead of SSE2's four; each lane's
+/// operations (multiplies, adds, the square root and the division, all correctly rounded, no
+/// FMA) are the same, so the bits are.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn update_avx2(
+    m: &mut [f32],
+    v: &mut [f32],
+    params: &mut [f32],
+    grad: &[f32],
+    k: &Coefficients<f32>,
+) {
+    update(m, v, params, grad, k);
 }
 
 /// The Euclidean norm of several gradient slices taken together.

@@ -16,14 +16,14 @@
 //! live in a [`Workspace`] that grows to the largest batch seen and is then reused without
 //! allocating.
 
-use std::any::{Any, TypeId};
+use std::any::Any;
 
 use nalgebra::{DMatrixView, DMatrixViewMut, Dyn, Matrix, MatrixView, Storage};
 use rand_core::RngCore;
 
 pub use gene_core::Activation;
 
-use super::{NnError, Real, small_gemm};
+use super::{NnError, Real, as_f32, as_f32_mut, first_non_finite, small_gemm};
 
 /// A matrix view with run-time row and column strides (used for row-major weights and
 /// transposed activations).
@@ -42,14 +42,23 @@ pub enum Init {
     Torch,
 }
 
-/// `act(z)` for any scalar; matches `gene_core::Activation::apply` on `f32` (ReLU maps NaN
-/// to 0 in both).
+/// `act(z)` for any scalar. On `f32` the identity and ReLU match `gene_core::Activation::apply`
+/// (ReLU maps NaN to 0 in both); tanh is [`super::tanh::tanh`] (fdlibm's bits on every host),
+/// where gene-core's is musl's and differs by an ulp on about 0.4% of inputs (see
+/// [`super::tanh`]). Other scalars take their own `tanh`.
 #[inline(always)]
 pub fn activate<T: Real>(act: Activation, z: T) -> T {
     match act {
         Activation::Identity => z,
         Activation::Relu => z.max(T::zero()),
-        Activation::Tanh => z.tanh(),
+        Activation::Tanh => match as_f32(std::slice::from_ref(&z)) {
+            Some(&[v]) => {
+                let t = super::tanh::tanh(v);
+                // SAFETY: `T` is `f32` (`as_f32` checked the type id).
+                unsafe { std::mem::transmute_copy(&t) }
+            }
+            _ => z.tanh(),
+        },
     }
 }
 
@@ -116,7 +125,21 @@ fn add_bias_and_activate<T: Real>(act: Activation, z: &mut [T], b: &[T]) {
     match act {
         Activation::Identity => run(z, b, |v| v),
         Activation::Relu => run(z, b, |v| if v > T::zero() { v } else { T::zero() }),
-        Activation::Tanh => run(z, b, |v| v.tanh()),
+        Activation::Tanh => {
+            if let Some(z) = as_f32_mut(z) {
+                // The bias first, then tanh eight lanes at a time, with the bits of one at a time.
+                let b = as_f32(b).unwrap_or(&[]);
+                let m = b.len();
+                for col in z.chunks_exact_mut(m) {
+                    for (v, &bv) in col.iter_mut().zip(b) {
+                        *v += bv;
+                    }
+                }
+                super::tanh::tanh_in_place(z);
+            } else {
+                run(z, b, |v| v.tanh());
+            }
+        }
     }
 }
 
@@ -133,6 +156,9 @@ pub struct Workspace<T> {
     /// Batch size of the cached forward pass.
     batch: usize,
     input: Vec<T>,
+    /// `input` holds the cached forward pass's input (false after [`Mlp::predict`], which
+    /// reads its input where it lies).
+    input_cached: bool,
     outputs: Vec<Vec<T>>,
     delta: [Vec<T>; 2],
     tangent: [Vec<T>; 2],
@@ -153,6 +179,7 @@ impl<T: Real> Workspace<T> {
             sizes: Vec::new(),
             batch: 0,
             input: Vec::new(),
+            input_cached: false,
             outputs: Vec::new(),
             delta: [Vec::new(), Vec::new()],
             tangent: [Vec::new(), Vec::new()],
@@ -470,22 +497,6 @@ fn transpose_into<T: Real>(w: &[T], wt: &mut [T], fan_in: usize, fan_out: usize)
     }
 }
 
-/// `s` as `f32`s, when `T` is `f32` (the [`small_gemm`] kernel's type).
-fn as_f32<T: Real>(s: &[T]) -> Option<&[f32]> {
-    (TypeId::of::<T>() == TypeId::of::<f32>()).then(|| {
-        // SAFETY: `T` is `f32` (same type id): same layout, same length.
-        unsafe { std::slice::from_raw_parts(s.as_ptr().cast::<f32>(), s.len()) }
-    })
-}
-
-/// [`as_f32`] for a mutable slice.
-fn as_f32_mut<T: Real>(s: &mut [T]) -> Option<&mut [f32]> {
-    (TypeId::of::<T>() == TypeId::of::<f32>()).then(|| {
-        // SAFETY: as in `as_f32`; the borrow of `s` is handed on.
-        unsafe { std::slice::from_raw_parts_mut(s.as_mut_ptr().cast::<f32>(), s.len()) }
-    })
-}
-
 /// `∂L/∂X = Wᵀ·Δ` for a layer with few inputs: each entry is a dot product of a column of `W`
 /// (copied contiguous into `scratch`) with a column of `Δ`.
 fn input_grad_narrow_in<T: Real>(
@@ -617,7 +628,7 @@ impl<T: Real> Mlp<T> {
                 got: params.len(),
             });
         }
-        if let Some(index) = params.iter().position(|p| !p.is_finite()) {
+        if let Some(index) = first_non_finite(&params) {
             return Err(NnError::NonFinite {
                 what: "parameter",
                 index,
@@ -681,7 +692,7 @@ impl<T: Real> Mlp<T> {
                 got: params.len(),
             });
         }
-        if let Some(index) = params.iter().position(|p| !p.is_finite()) {
+        if let Some(index) = first_non_finite(params) {
             return Err(NnError::NonFinite {
                 what: "parameter",
                 index,
@@ -749,19 +760,82 @@ impl<T: Real> Mlp<T> {
         }
         ws.prepare(&self.sizes, n);
         fill(&mut ws.input[..self.sizes[0] * n]);
+        ws.input_cached = true;
+        Ok(self.layers(n, ws, None))
+    }
+
+    /// [`Mlp::forward`] that reads `x` where it lies instead of copying it into `ws`, for a
+    /// pass that no weight gradient follows (a target network's). The workspace keeps every
+    /// layer's output, so [`Mlp::input_grad`] may follow, but not the input:
+    /// [`Mlp::backward`] then fails with [`NnError::NoInputCached`]. The same bits as
+    /// [`Mlp::forward`].
+    /// Errors: [`NnError::DimensionMismatch`] for a wrong row count, [`NnError::EmptyBatch`].
+    pub fn predict<'w>(
+        &self,
+        x: &nalgebra::DMatrix<T>,
+        ws: &'w mut Workspace<T>,
+    ) -> Result<DMatrixView<'w, T>, NnError> {
+        check_batch("input rows", x, self.input_dim())?;
+        let n = x.ncols();
+        if n == 0 {
+            return Err(NnError::EmptyBatch);
+        }
+        ws.prepare(&self.sizes, n);
+        ws.input_cached = false;
+        Ok(self.layers(n, ws, Some(x.as_slice())))
+    }
+
+    /// A forward pass on the input that the last [`Mlp::forward`] (or `forward_with`) on `ws`
+    /// left there (from this network or one of its shape, such as its target), after `edit`
+    /// changes it in place (`in × n`, column-major), so that
+    /// a caller whose next input differs from the last in a few rows (MADDPG's actor step:
+    /// the critic's input with one agent's actions replaced) copies only those.
+    /// Errors: [`NnError::NoForwardPass`] unless `ws` holds a cached input of this shape (a
+    /// [`Mlp::predict`] since the last forward leaves none).
+    pub fn forward_edited<'w>(
+        &self,
+        ws: &'w mut Workspace<T>,
+        edit: impl FnOnce(&mut [T]),
+    ) -> Result<DMatrixView<'w, T>, NnError> {
+        if ws.sizes != self.sizes || ws.batch == 0 || !ws.input_cached {
+            return Err(NnError::NoForwardPass);
+        }
+        let n = ws.batch;
+        edit(&mut ws.input[..self.sizes[0] * n]);
+        Ok(self.layers(n, ws, None))
+    }
+
+    /// Every layer of a forward pass on `n` samples: the input is `input`, or the
+    /// workspace's when `None`.
+    fn layers<'w>(
+        &self,
+        n: usize,
+        ws: &'w mut Workspace<T>,
+        input: Option<&[T]>,
+    ) -> DMatrixView<'w, T> {
         for l in 0..self.num_layers() {
             let (fan_in, fan_out) = (self.sizes[l], self.sizes[l + 1]);
             let (done, rest) = ws.outputs.split_at_mut(l);
-            let a_in = if l == 0 {
-                &ws.input[..fan_in * n]
-            } else {
-                &done[l - 1][..fan_in * n]
+            let a_in = match (l, input) {
+                (0, Some(x)) => &x[..fan_in * n],
+                (0, None) => &ws.input[..fan_in * n],
+                _ => &done[l - 1][..fan_in * n],
             };
             let out = &mut rest[0][..fan_out * n];
             let w = &self.params[self.offsets[l]..self.offsets[l] + fan_in * fan_out];
             let (act, bias) = (self.activations[l], self.bias(l));
             if fan_out <= NARROW {
-                forward_narrow(w, a_in, out, fan_in, fan_out);
+                if let (true, Some(wf), Some(x), Some(z)) = (
+                    small_gemm::narrow_applies(),
+                    as_f32(w),
+                    as_f32(a_in),
+                    as_f32_mut(out),
+                ) {
+                    // Eight entries' sums side by side, the bits of `forward_narrow`.
+                    small_gemm::narrow(wf, x, z, (fan_in, fan_out, n));
+                } else {
+                    forward_narrow(w, a_in, out, fan_in, fan_out);
+                }
                 add_bias_and_activate(act, out, bias);
             } else if let (true, Some(x), Some(b), Some(z)) = (
                 small_gemm::applies(fan_out, fan_in),
@@ -771,10 +845,10 @@ impl<T: Real> Mlp<T> {
             ) {
                 // `W` column-major in the scratch, then one pass with bias and ReLU fused.
                 grow(&mut ws.scratch, fan_in * fan_out);
-                let wt = &mut ws.scratch[..fan_in * fan_out];
-                transpose_into(w, wt, fan_in, fan_out);
+                let wt = as_f32_mut(&mut ws.scratch[..fan_in * fan_out]).unwrap_or(&mut []);
+                small_gemm::transpose(as_f32(w).unwrap_or(&[]), wt, fan_in, fan_out);
                 let fused = matches!(act, Activation::Identity | Activation::Relu);
-                let wt = as_f32(wt).unwrap_or(&[]);
+                let wt = &*wt;
                 small_gemm::product(wt, x, z, (fan_out, fan_in, n), fused.then_some((b, act)));
                 if !fused {
                     add_bias_and_activate(act, out, bias);
@@ -791,11 +865,7 @@ impl<T: Real> Mlp<T> {
             }
         }
         let out = self.output_dim();
-        Ok(DMatrixView::from_slice(
-            &ws.outputs[self.num_layers() - 1][..out * n],
-            out,
-            n,
-        ))
+        DMatrixView::from_slice(&ws.outputs[self.num_layers() - 1][..out * n], out, n)
     }
 
     fn check_cache<S: Storage<T, Dyn, Dyn>>(
@@ -908,6 +978,9 @@ impl<T: Real> Mlp<T> {
         want_weights: bool,
     ) -> Result<usize, NnError> {
         self.check_cache(ws, d_output, grad)?;
+        if want_weights && !ws.input_cached {
+            return Err(NnError::NoInputCached);
+        }
         let n = ws.batch;
         let out = self.output_dim();
         DMatrixViewMut::from_slice(&mut ws.delta[0][..out * n], out, n).copy_from(d_output);
@@ -1352,6 +1425,92 @@ mod tests {
             net.jvp(x, &grad, &mut ws).unwrap();
         }
         assert_eq!(buffers(&ws), before);
+    }
+
+    #[test]
+    fn predict_and_forward_edited_give_forwards_bits() {
+        let mut rng = Pcg64Mcg::new(37);
+        // A 48-input critic shape (MADDPG's) and a tanh network; batches past and below the
+        // kernels' column tiles.
+        for (sizes, acts) in [
+            (
+                &[48usize, 64, 64, 1][..],
+                &[Activation::Relu, Activation::Relu, Activation::Identity][..],
+            ),
+            (
+                &[5, 16, 2][..],
+                &[Activation::Tanh, Activation::Identity][..],
+            ),
+        ] {
+            let net = Mlp::<f32>::new(sizes, acts, Init::Auto, &mut rng).unwrap();
+            for n in [1usize, 7, 100] {
+                let x = DMatrix::<f32>::from_fn(sizes[0], n, |i, j| {
+                    ((i * 7 + j * 13) % 17) as f32 / 8.0 - 1.0
+                });
+                let mut edited = x.clone();
+                for j in 0..n {
+                    edited[(1, j)] = -0.5 + j as f32 / 64.0;
+                }
+                let bits =
+                    |m: DMatrixView<'_, f32>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                let (mut ws, mut ws2) = (Workspace::new(), Workspace::new());
+                let want = bits(net.forward(&x, &mut ws).unwrap());
+                assert_eq!(bits(net.predict(&x, &mut ws2).unwrap()), want);
+                let want_edited = bits(net.forward(&edited, &mut ws).unwrap());
+                // The input left by a forward pass on x, edited into `edited`.
+                net.forward(&x, &mut ws2).unwrap();
+                let got = net
+                    .forward_edited(&mut ws2, |input| {
+                        for j in 0..n {
+                            input[j * sizes[0] + 1] = edited[(1, j)];
+                        }
+                    })
+                    .unwrap();
+                assert_eq!(bits(got), want_edited);
+                // Input gradients after predict are those after forward; weight gradients refused.
+                let dy = DMatrix::from_element(*sizes.last().unwrap(), n, 0.25f32);
+                let mut grad = vec![0.0; net.num_params()];
+                net.forward(&x, &mut ws).unwrap();
+                let want_dx: Vec<u32> = net
+                    .input_grad(&mut ws, &dy, &mut grad)
+                    .unwrap()
+                    .iter()
+                    .map(|v| v.to_bits())
+                    .collect();
+                net.predict(&x, &mut ws2).unwrap();
+                let dx: Vec<u32> = net
+                    .input_grad(&mut ws2, &dy, &mut grad)
+                    .unwrap()
+                    .iter()
+                    .map(|v| v.to_bits())
+                    .collect();
+                assert_eq!(dx, want_dx);
+                assert!(matches!(
+                    net.backward(&mut ws2, &dy, &mut grad),
+                    Err(NnError::NoInputCached)
+                ));
+                // No cached input to edit after predict, nor on a fresh workspace.
+                assert!(matches!(
+                    net.forward_edited(&mut ws2, |_| {}),
+                    Err(NnError::NoForwardPass)
+                ));
+                assert!(matches!(
+                    net.forward_edited(&mut Workspace::new(), |_| {}),
+                    Err(NnError::NoForwardPass)
+                ));
+                // A forward pass caches the input again.
+                net.forward(&x, &mut ws2).unwrap();
+                net.backward(&mut ws2, &dy, &mut grad).unwrap();
+            }
+            assert!(matches!(
+                net.predict(&DMatrix::zeros(sizes[0] + 1, 3), &mut Workspace::new()),
+                Err(NnError::DimensionMismatch { .. })
+            ));
+            assert!(matches!(
+                net.predict(&DMatrix::zeros(sizes[0], 0), &mut Workspace::new()),
+                Err(NnError::EmptyBatch)
+            ));
+        }
     }
 
     #[test]

@@ -7,6 +7,7 @@
 pub mod adam;
 pub mod mlp;
 mod small_gemm;
+pub mod tanh;
 
 use gene_core::rng::unit_f64;
 use rand_core::RngCore;
@@ -42,6 +43,35 @@ pub fn sqrt<T: Real>(x: T) -> T {
     }
 }
 
+/// `s` as `f32`s, when `T` is `f32` (the type of the hand-written kernels).
+pub(crate) fn as_f32<T: Real>(s: &[T]) -> Option<&[f32]> {
+    (std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>()).then(|| {
+        // SAFETY: `T` is `f32` (same type id): same layout, same length.
+        unsafe { std::slice::from_raw_parts(s.as_ptr().cast::<f32>(), s.len()) }
+    })
+}
+
+/// [`as_f32`] for a mutable slice.
+pub(crate) fn as_f32_mut<T: Real>(s: &mut [T]) -> Option<&mut [f32]> {
+    (std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>()).then(|| {
+        // SAFETY: as in `as_f32`; the borrow of `s` is handed on.
+        unsafe { std::slice::from_raw_parts_mut(s.as_mut_ptr().cast::<f32>(), s.len()) }
+    })
+}
+
+/// The index of the first NaN or infinite value of `x`, if any. On `f32` the common case (all
+/// finite) is one pass of integer maxima over the magnitudes' bits, which vectorises, where
+/// `position(|v| !v.is_finite())` stops to test every value.
+pub fn first_non_finite<T: Real>(x: &[T]) -> Option<usize> {
+    if let Some(v) = as_f32(x) {
+        let largest = v.iter().fold(0u32, |m, v| m.max(v.to_bits() & 0x7fff_ffff));
+        if largest < 0x7f80_0000 {
+            return None;
+        }
+    }
+    x.iter().position(|v| !v.is_finite())
+}
+
 /// Everything that can go wrong in [`crate::nn`].
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -65,6 +95,10 @@ pub enum NnError {
     /// `backward` was called on a workspace without a forward pass of this network.
     #[error("backward pass without a forward pass of this network on the workspace")]
     NoForwardPass,
+    /// A weight gradient asked of a workspace whose forward pass did not keep its input
+    /// ([`mlp::Mlp::predict`]).
+    #[error("weight gradients need the input, which this forward pass (predict) did not keep")]
+    NoInputCached,
     /// A NaN or infinite value at `index` of `what`.
     #[error("{what} {index} is NaN or infinite")]
     NonFinite {

@@ -149,6 +149,71 @@ pub(super) fn weight_grad(
     }
 }
 
+/// Whether [`narrow`] runs on this CPU (else the caller uses its scalar loop).
+#[inline]
+pub(super) fn narrow_applies() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// `Z = W·X` for a layer with one or two outputs (an actor's action head, a critic's value):
+/// `w` row-major `fan_out × fan_in`, `x` (`fan_in × n`) and `z` (`fan_out × n`) column-major,
+/// each entry with the bits of [`super::mlp::dot`] (eight partial sums of separately rounded
+/// products along `k`, summed `((s0 + s4) + (s1 + s5)) + ((s2 + s6) + (s3 + s7))`, then the
+/// `k mod 8` tail in order). The scalar loop keeps the eight sums of one entry in one vector
+/// and adds them one chunk after another, a chain of dependent adds per entry; here one
+/// 8-lane vector per entry, four columns at a time, so eight chains run side by side.
+///
+/// Panics if [`narrow_applies`] is false, `fan_out` is not 1 or 2, or a slice is too short.
+pub(super) fn narrow(
+    w: &[f32],
+    x: &[f32],
+    z: &mut [f32],
+    (fan_in, fan_out, n): (usize, usize, usize),
+) {
+    assert!(narrow_applies() && (1..=2).contains(&fan_out));
+    assert!(w.len() >= fan_in * fan_out && x.len() >= fan_in * n && z.len() >= fan_out * n);
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX2 checked above; the asserts keep every column `j < n` of `x` and `z` and
+    // every row of `w` inside its slice.
+    unsafe {
+        x86::narrow(w, x, z, (fan_in, fan_out, n));
+    }
+}
+
+/// `wt[i·fan_out + o] = w[o·fan_in + i]`: the row-major `fan_out × fan_in` weights written
+/// column-major, the layout [`product`] reads `A` in. Eight-by-eight blocks through AVX2
+/// registers where the CPU has AVX2 (a copy: no value changes), the rest one at a time.
+///
+/// Panics if a slice is too short.
+pub(super) fn transpose(w: &[f32], wt: &mut [f32], fan_in: usize, fan_out: usize) {
+    assert!(w.len() >= fan_in * fan_out && wt.len() >= fan_in * fan_out);
+    let (rows8, cols8) = (fan_out / 8 * 8, fan_in / 8 * 8);
+    #[cfg(target_arch = "x86_64")]
+    let blocked = if narrow_applies() {
+        // SAFETY: AVX2 checked; every block lies inside both `fan_out × fan_in` matrices.
+        unsafe { x86::transpose_blocks(w, wt, fan_in, fan_out) };
+        true
+    } else {
+        false
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let blocked = false;
+    for o in 0..fan_out {
+        for i in 0..fan_in {
+            if !blocked || o >= rows8 || i >= cols8 {
+                wt[i * fan_out + o] = w[o * fan_in + i];
+            }
+        }
+    }
+}
+
 /// The kernel's builds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Build {
@@ -286,6 +351,132 @@ mod x86 {
     unsafe fn store512(p: *mut f32, mask: __mmask16, v: __m512) {
         // SAFETY: as in `store256`.
         unsafe { _mm512_mask_storeu_ps(p, mask, v) }
+    }
+
+    /// The sum of `v`'s eight lanes in `mlp::dot`'s order: `((v0 + v4) + (v1 + v5)) + ((v2 +
+    /// v6) + (v3 + v7))`, every add's left operand the one written first.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn dot_order_sum(v: __m256) -> f32 {
+        let s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
+        // [s1, s0, s3, s2]: lanes 0 and 2 of `t` are s0 + s1 and s2 + s3.
+        let t = _mm_add_ps(s, _mm_shuffle_ps::<0b1011_0001>(s, s));
+        _mm_cvtss_f32(_mm_add_ss(t, _mm_movehl_ps(t, t)))
+    }
+
+    /// Columns `j0 .. j0 + S` of the narrow product (`O` outputs), as [`super::narrow`].
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn narrow_cols<const O: usize, const S: usize>(
+        w: *const f32,
+        x: *const f32,
+        z: *mut f32,
+        fan_in: usize,
+        j0: usize,
+    ) {
+        let chunks = fan_in / 8;
+        let mut acc = [[_mm256_setzero_ps(); S]; O];
+        for c in 0..chunks {
+            for (o, acc) in acc.iter_mut().enumerate() {
+                // SAFETY (here and below): the caller's: row `o < O` of `w` and columns
+                // `j0 + s < n` of `x` and `z` are inside their slices, and `8c + 8 ≤ fan_in`.
+                let wv = unsafe { _mm256_loadu_ps(w.add(o * fan_in + 8 * c)) };
+                for (s, a) in acc.iter_mut().enumerate() {
+                    let xv = unsafe { _mm256_loadu_ps(x.add((j0 + s) * fan_in + 8 * c)) };
+                    *a = _mm256_add_ps(*a, _mm256_mul_ps(wv, xv));
+                }
+            }
+        }
+        for (o, acc) in acc.iter().enumerate() {
+            for (s, a) in acc.iter().enumerate() {
+                let mut sum = dot_order_sum(*a);
+                for l in 8 * chunks..fan_in {
+                    sum += unsafe { *w.add(o * fan_in + l) * *x.add((j0 + s) * fan_in + l) };
+                }
+                unsafe { *z.add((j0 + s) * O + o) = sum };
+            }
+        }
+    }
+
+    /// [`super::narrow`] after its checks.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn narrow(
+        w: &[f32],
+        x: &[f32],
+        z: &mut [f32],
+        (fan_in, fan_out, n): (usize, usize, usize),
+    ) {
+        let (w, x, zp) = (w.as_ptr(), x.as_ptr(), z.as_mut_ptr());
+        let mut j = 0;
+        // SAFETY: the caller's bounds, columns `j .. j + 4` (then `j`) below `n`.
+        unsafe {
+            while j + 4 <= n {
+                if fan_out == 1 {
+                    narrow_cols::<1, 4>(w, x, zp, fan_in, j);
+                } else {
+                    narrow_cols::<2, 4>(w, x, zp, fan_in, j);
+                }
+                j += 4;
+            }
+            while j < n {
+                if fan_out == 1 {
+                    narrow_cols::<1, 1>(w, x, zp, fan_in, j);
+                } else {
+                    narrow_cols::<2, 1>(w, x, zp, fan_in, j);
+                }
+                j += 1;
+            }
+        }
+    }
+
+    /// The full 8 × 8 blocks of [`super::transpose`].
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn transpose_blocks(
+        w: &[f32],
+        wt: &mut [f32],
+        fan_in: usize,
+        fan_out: usize,
+    ) {
+        let (wp, tp) = (w.as_ptr(), wt.as_mut_ptr());
+        for o0 in (0..fan_out / 8 * 8).step_by(8) {
+            for i0 in (0..fan_in / 8 * 8).step_by(8) {
+                // SAFETY: rows o0 .. o0 + 8 ≤ fan_out, columns i0 .. i0 + 8 ≤ fan_in of `w`, and
+                // the transposed block of `wt`, inside the caller's checked lengths.
+                unsafe {
+                    let r: [__m256; 8] =
+                        std::array::from_fn(|k| _mm256_loadu_ps(wp.add((o0 + k) * fan_in + i0)));
+                    let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+                    let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+                    let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+                    let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+                    let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+                    let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+                    let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+                    let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+                    let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+                    let u1 = _mm256_shuffle_ps::<0xee>(t0, t2);
+                    let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+                    let u3 = _mm256_shuffle_ps::<0xee>(t1, t3);
+                    let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+                    let u5 = _mm256_shuffle_ps::<0xee>(t4, t6);
+                    let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+                    let u7 = _mm256_shuffle_ps::<0xee>(t5, t7);
+                    let c = [
+                        _mm256_permute2f128_ps::<0x20>(u0, u4),
+                        _mm256_permute2f128_ps::<0x20>(u1, u5),
+                        _mm256_permute2f128_ps::<0x20>(u2, u6),
+                        _mm256_permute2f128_ps::<0x20>(u3, u7),
+                        _mm256_permute2f128_ps::<0x31>(u0, u4),
+                        _mm256_permute2f128_ps::<0x31>(u1, u5),
+                        _mm256_permute2f128_ps::<0x31>(u2, u6),
+                        _mm256_permute2f128_ps::<0x31>(u3, u7),
+                    ];
+                    for (k, v) in c.into_iter().enumerate() {
+                        _mm256_storeu_ps(tp.add((i0 + k) * fan_out + o0), v);
+                    }
+                }
+            }
+        }
     }
 
     /// One build of the kernel: `$product` over tiles of `$tile`, for the target features
@@ -806,6 +997,70 @@ mod tests {
                     Epilogue::Bias(&b, Activation::Relu),
                 );
                 assert!(z.iter().all(|v| v.to_bits() == 0), "{build:?}: {z:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn narrow_gives_the_bits_of_the_scalar_dot() {
+        if !narrow_applies() {
+            eprintln!("no AVX2 on this CPU: nothing to check");
+            return;
+        }
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(17);
+        for fan_in in [1, 2, 7, 8, 9, 15, 16, 17, 48, 63, 64, 65, 100] {
+            for fan_out in [1, 2] {
+                for n in [1, 2, 3, 4, 5, 7, 8, 9, 1024] {
+                    let w = values(fan_in * fan_out, &mut rng);
+                    let mut x = values(fan_in * n, &mut rng);
+                    // A NaN and an infinity now and then, as a diverged layer would give.
+                    if n > 2 {
+                        x[fan_in] = f32::NAN;
+                        x[2 * fan_in] = f32::INFINITY;
+                    }
+                    let want: Vec<f32> = (0..n)
+                        .flat_map(|j| {
+                            let col = &x[j * fan_in..(j + 1) * fan_in];
+                            (0..fan_out)
+                                .map(|o| {
+                                    super::super::mlp::dot(&w[o * fan_in..(o + 1) * fan_in], col)
+                                })
+                                .collect::<Vec<_>>()
+                        })
+                        .collect();
+                    let mut z = vec![f32::NAN; fan_out * n + 1];
+                    z[fan_out * n] = 7.0;
+                    narrow(&w, &x, &mut z, (fan_in, fan_out, n));
+                    assert_eq!(
+                        bits(&z[..fan_out * n]),
+                        bits(&want),
+                        "{fan_in} -> {fan_out}, {n}"
+                    );
+                    assert_eq!(z[fan_out * n], 7.0, "wrote past Z");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn transpose_moves_every_entry() {
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(19);
+        for fan_in in [1, 3, 8, 14, 16, 37, 48, 64] {
+            for fan_out in [1, 2, 7, 8, 10, 16, 64, 65] {
+                let w = values(fan_in * fan_out, &mut rng);
+                let mut wt = vec![f32::NAN; fan_in * fan_out + 1];
+                wt[fan_in * fan_out] = 7.0;
+                transpose(&w, &mut wt, fan_in, fan_out);
+                for o in 0..fan_out {
+                    for i in 0..fan_in {
+                        assert_eq!(
+                            wt[i * fan_out + o].to_bits(),
+                            w[o * fan_in + i].to_bits(),
+                            "{fan_out} × {fan_in} at ({o}, {i})"
+                        );
+                    }
+                }
+                assert_eq!(wt[fan_in * fan_out], 7.0);
             }
         }
     }

@@ -10,7 +10,7 @@ use nalgebra::DMatrix;
 use rand_core::RngCore;
 
 use super::RlError;
-use crate::nn::{Activation, Init, Mlp, Workspace, fill_standard_normal};
+use crate::nn::{Activation, Init, Mlp, Workspace, fill_standard_normal, first_non_finite};
 
 /// `½ ln(2π)`, the constant of a unit Gaussian's log-density.
 pub const HALF_LN_TWO_PI: f64 = 0.918_938_533_204_672_7;
@@ -197,8 +197,7 @@ impl GaussianPolicy {
 
     /// Whether every parameter is finite.
     pub fn is_finite(&self) -> bool {
-        self.mean.params().iter().all(|p| p.is_finite())
-            && self.log_std.iter().all(|p| p.is_finite())
+        first_non_finite(self.mean.params()).is_none() && first_non_finite(&self.log_std).is_none()
     }
 
     /// The means for a batch of observations (`obs_dim × n`), written into `out`
@@ -410,7 +409,7 @@ impl OnPolicyCore {
         &mut self,
         result: Result<crate::rl::UpdateStats, RlError>,
     ) -> Result<crate::rl::UpdateStats, RlError> {
-        let finite = self.policy.is_finite() && self.critic.params().iter().all(|p| p.is_finite());
+        let finite = self.policy.is_finite() && first_non_finite(self.critic.params()).is_none();
         let result = match result {
             Ok(_) if !finite => Err(RlError::Diverged("non-finite parameters after the update")),
             Err(RlError::Nn(crate::nn::NnError::NonFinite { .. })) => {
@@ -481,7 +480,7 @@ impl GaussianActor {
 /// sample). The Jacobian of `tanh` does not depend on the policy, so the PPO/TRPO ratio of
 /// `u`'s densities is the ratio of the actions' densities.
 pub fn squash_unit(action: &[f32]) -> Vec<f32> {
-    action.iter().map(|a| a.tanh()).collect()
+    action.iter().map(|&a| crate::nn::tanh::tanh(a)).collect()
 }
 
 /// Clamps every component into `[-1, 1]`, the action space of every env here.

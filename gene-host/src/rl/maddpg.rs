@@ -41,9 +41,10 @@ use super::noise::{ExplorationNoise, NoiseProcess};
 use super::replay::{Batch, ReplayBuffer, Transition};
 use super::{MultiAgent, OffPolicyMultiAgent, RlError, UpdateStats};
 use crate::env::ParallelEnv;
+use crate::nn::tanh::tanh_in_place;
 use crate::nn::{
-    Activation, Adam, AdamConfig, Init, Mlp, NnError, Workspace, clip_grad_norm, grad_norm,
-    soft_update,
+    Activation, Adam, AdamConfig, Init, Mlp, NnError, Workspace, clip_grad_norm, first_non_finite,
+    grad_norm, soft_update,
 };
 
 /// MADDPG settings. Defaults: paper Table 3 (Cooperative Navigation) and MPE's MADDPG.
@@ -214,6 +215,9 @@ struct AgentNets {
     critic_opt: Adam<f32>,
     actor_ws: Workspace<f32>,
     critic_ws: Workspace<f32>,
+    /// The batch (its [`Shared::batch_id`]) whose `[x; a]` the critic step's forward pass left
+    /// as `critic_ws`'s input, so that the actor step overwrites only `a_i` there.
+    critic_ws_batch: Option<u64>,
     actor_grad: Vec<f32>,
     critic_grad: Vec<f32>,
     /// Scratch for the critic backward of the actor loss (only `∂Q/∂a` is used).
@@ -254,6 +258,8 @@ struct Shared<'a> {
     current_in: &'a DMatrix<f32>,
     /// `[x'; a']` per sample: joint next observation then the target actors' actions.
     next_in: &'a DMatrix<f32>,
+    /// Which batch this is: a count of the batches drawn.
+    batch_id: u64,
 }
 
 impl AgentNets {
@@ -300,6 +306,7 @@ impl AgentNets {
             y: Vec::new(),
             actor_ws: Workspace::new(),
             critic_ws: Workspace::new(),
+            critic_ws_batch: None,
             actor_grad: vec![0.0; actor.num_params()],
             critic_grad: vec![0.0; critic.num_params()],
             critic_scratch_grad: vec![0.0; critic.num_params()],
@@ -341,7 +348,7 @@ impl AgentNets {
         mut stats: AgentStats,
     ) -> Result<AgentStats, RlError> {
         let stepped = self.actor_step(i, s, &mut stats).and_then(|()| {
-            let finite = |net: &Mlp<f32>| net.params().iter().all(|p| p.is_finite());
+            let finite = |net: &Mlp<f32>| first_non_finite(net.params()).is_none();
             if finite(&self.actor) && finite(&self.critic) {
                 Ok(stats)
             } else {
@@ -377,7 +384,7 @@ impl AgentNets {
         let gamma = c.gamma as f32;
         let y = &mut self.y;
         {
-            let next_q = self.target_critic.forward(s.next_in, &mut self.critic_ws)?;
+            let next_q = self.target_critic.predict(s.next_in, &mut self.critic_ws)?;
             y.clear();
             y.extend(
                 next_q
@@ -390,8 +397,10 @@ impl AgentNets {
             *yj += r;
         }
         resize(&mut self.d_q, 1, b);
+        self.critic_ws_batch = None;
         {
             let q = self.critic.forward(s.current_in, &mut self.critic_ws)?;
+            self.critic_ws_batch = Some(s.batch_id);
             let mut loss = 0.0f64;
             for ((d, &q), &y) in self.d_q.iter_mut().zip(q.iter()).zip(y.iter()) {
                 let e = q - y;
@@ -438,19 +447,30 @@ impl AgentNets {
             self.actor.forward(&self.own_obs, &mut self.actor_ws)?;
             let u = self.actor_ws.output_slice().unwrap_or(&[]);
             self.policy_action.clear();
-            self.policy_action.extend(u.iter().map(|u| u.tanh()));
+            self.policy_action.extend_from_slice(u);
+            tanh_in_place(&mut self.policy_action);
         }
         self.d_q.fill(-inv_b);
         {
-            // The critic's input: the batch's `[x; a]` with a_i = tanh(u), written in place.
+            // The critic's input: the batch's `[x; a]` with a_i = tanh(u) written over the
+            // batch's a_i. After this batch's critic step the workspace holds `[x; a]` already.
             let (current, action) = (s.current_in, &self.policy_action);
             let rows = current.nrows();
-            let q = self.critic.forward_with(b, &mut self.critic_ws, |input| {
-                input.copy_from_slice(current.as_slice());
+            let put_action = |input: &mut [f32]| {
                 for (col, a) in input.chunks_exact_mut(rows).zip(action.chunks_exact(ad)) {
                     col[action_row..action_row + ad].copy_from_slice(a);
                 }
-            })?;
+            };
+            let q = if self.critic_ws_batch == Some(s.batch_id) {
+                self.critic
+                    .forward_edited(&mut self.critic_ws, put_action)?
+            } else {
+                self.critic.forward_with(b, &mut self.critic_ws, |input| {
+                    input.copy_from_slice(current.as_slice());
+                    put_action(input);
+                })?
+            };
+            self.critic_ws_batch = None;
             stats.q_mean = q.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
         }
         let reg = c.action_reg as f32;
@@ -614,6 +634,8 @@ pub struct Maddpg {
     pending: Option<Pending>,
     env_steps: u64,
     updates: u64,
+    /// Batches drawn (each its `Shared::batch_id`).
+    batches: u64,
     slots: Vec<usize>,
     batch: Batch,
     current_in: DMatrix<f32>,
@@ -622,6 +644,8 @@ pub struct Maddpg {
     act_in: DMatrix<f32>,
     /// The target actors' inputs and workspace (step 1).
     target_obs: DMatrix<f32>,
+    /// One target actor's actions `tanh(μ'_j(o'_j))` (`action_dim × B`).
+    target_action: Vec<f32>,
     target_ws: Workspace<f32>,
     /// The exploration noise of the joint action.
     noise: NoiseProcess,
@@ -649,12 +673,14 @@ impl Maddpg {
             pending: None,
             env_steps: 0,
             updates: 0,
+            batches: 0,
             slots: Vec::new(),
             batch: Batch::new(),
             current_in: DMatrix::zeros(0, 0),
             next_in: DMatrix::zeros(0, 0),
             act_in: DMatrix::zeros(config.obs_dim, 1),
             target_obs: DMatrix::zeros(0, 0),
+            target_action: Vec::new(),
             target_ws: Workspace::new(),
             noise: NoiseProcess::new(config.exploration, config.joint_action())?,
             config,
@@ -743,6 +769,7 @@ impl Maddpg {
         self.replay
             .sample_slots(c.batch_size, rng, &mut self.slots)?;
         self.replay.gather(&self.slots, &mut self.batch)?;
+        self.batches += 1;
         let b = self.batch.len();
         let (jo, ja, od, ad) = (c.joint_obs(), c.joint_action(), c.obs_dim, c.action_dim);
 
@@ -776,21 +803,22 @@ impl Maddpg {
             }
             agent
                 .target_actor
-                .forward(&self.target_obs, &mut self.target_ws)?;
-            let u = self.target_ws.output_slice().unwrap_or(&[]);
-            for ((dst, x), ucol) in self
+                .predict(&self.target_obs, &mut self.target_ws)?;
+            self.target_action.clear();
+            self.target_action
+                .extend_from_slice(self.target_ws.output_slice().unwrap_or(&[]));
+            tanh_in_place(&mut self.target_action);
+            for ((dst, x), acol) in self
                 .next_in
                 .as_mut_slice()
                 .chunks_exact_mut(jo + ja)
                 .zip(self.batch.next_obs.as_slice().chunks_exact(jo))
-                .zip(u.chunks_exact(ad))
+                .zip(self.target_action.chunks_exact(ad))
             {
                 if j == 0 {
                     dst[..jo].copy_from_slice(x);
                 }
-                for (a, &u) in dst[jo + j * ad..jo + (j + 1) * ad].iter_mut().zip(ucol) {
-                    *a = u.tanh();
-                }
+                dst[jo + j * ad..jo + (j + 1) * ad].copy_from_slice(acol);
             }
         }
         Ok(())
@@ -803,6 +831,7 @@ impl Maddpg {
             batch: &self.batch,
             current_in: &self.current_in,
             next_in: &self.next_in,
+            batch_id: self.batches,
         };
         let workers = self.config.threads.min(2 * self.agents.len());
         let results: Vec<Result<AgentStats, RlError>> = if workers <= 1 {
@@ -897,7 +926,9 @@ impl MultiAgent for Maddpg {
         for (agent, o) in self.agents.iter_mut().zip(obs) {
             self.act_in.as_mut_slice().copy_from_slice(o);
             let u = agent.actor.forward(&self.act_in, &mut agent.actor_ws)?;
-            actions.push(u.iter().map(|u| u.tanh()).collect::<Vec<f32>>());
+            let mut a: Vec<f32> = u.iter().copied().collect();
+            tanh_in_place(&mut a);
+            actions.push(a);
         }
         if explore {
             let noise = self.noise.sample(rng);
@@ -1077,6 +1108,7 @@ mod tests {
                 batch: &learner.batch,
                 current_in: &learner.current_in,
                 next_in: &learner.next_in,
+                batch_id: learner.batches,
             };
             let mut stats = AgentStats::default();
             let critic = learner.agents[i].critic.clone();

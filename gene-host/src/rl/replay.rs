@@ -307,15 +307,35 @@ impl ReplayBuffer {
         resize(&mut batch.rewards, r);
         resize(&mut batch.next_obs, o);
         batch.not_terminated.clear();
-        let copy = |dst: &mut DMatrix<f32>, src: &[f32], w: usize| {
-            for (col, &s) in dst.as_mut_slice().chunks_exact_mut(w).zip(slots) {
-                col.copy_from_slice(&src[s * w..(s + 1) * w]);
+        // One pass over the slots, each sample's four rows copied together while the rows of
+        // the sample `PREFETCH_AHEAD` places on are fetched: the slots are random, so every
+        // row is a cache miss in a buffer larger than the cache (a 150,000-transition
+        // Cooperative Navigation buffer holds 56 MB of observations).
+        let fields: [(&[f32], usize); 4] = [
+            (&self.obs, o),
+            (&self.actions, a),
+            (&self.rewards, r),
+            (&self.next_obs, o),
+        ];
+        let (bo, ba, br, bn) = (
+            batch.obs.as_mut_slice(),
+            batch.actions.as_mut_slice(),
+            batch.rewards.as_mut_slice(),
+            batch.next_obs.as_mut_slice(),
+        );
+        for (j, &s) in slots.iter().enumerate() {
+            if let Some(&ahead) = slots.get(j + PREFETCH_AHEAD) {
+                for (src, w) in fields {
+                    prefetch(&src[ahead * w..(ahead + 1) * w]);
+                }
             }
-        };
-        copy(&mut batch.obs, &self.obs, o);
-        copy(&mut batch.actions, &self.actions, a);
-        copy(&mut batch.rewards, &self.rewards, r);
-        copy(&mut batch.next_obs, &self.next_obs, o);
+            for (dst, (src, w)) in [&mut *bo, &mut *ba, &mut *br, &mut *bn]
+                .into_iter()
+                .zip(fields)
+            {
+                dst[j * w..(j + 1) * w].copy_from_slice(&src[s * w..(s + 1) * w]);
+            }
+        }
         batch.not_terminated.extend(
             slots
                 .iter()
@@ -323,6 +343,27 @@ impl ReplayBuffer {
         );
         Ok(())
     }
+}
+
+/// How many samples ahead [`ReplayBuffer::gather`] fetches rows: enough to cover a memory
+/// latency (about 100 ns) with the copies of the samples between.
+const PREFETCH_AHEAD: usize = 8;
+
+/// Asks the CPU to bring `row`'s cache lines into the cache (a hint: no effect on any value).
+#[inline]
+fn prefetch(row: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    for line in row.chunks(16) {
+        // SAFETY: a prefetch reads nothing the program sees and cannot fault; the address is
+        // inside `row`. SSE is part of x86_64's baseline.
+        unsafe {
+            std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+                line.as_ptr().cast(),
+            );
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = row;
 }
 
 #[cfg(test)]
