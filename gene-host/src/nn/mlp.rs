@@ -464,7 +464,17 @@ fn weight_grad<T: Real>(
     n: usize,
 ) {
     if fan_out <= NARROW {
-        weight_grad_narrow(delta, a_in, gw, fan_in, fan_out);
+        if let (true, Some(d), Some(x), Some(g)) = (
+            small_gemm::narrow_applies(),
+            as_f32(delta),
+            as_f32(a_in),
+            as_f32_mut(gw),
+        ) {
+            // The same sums, kept in registers instead of in `gw`.
+            small_gemm::narrow_weight_grad(d, x, g, (fan_in, fan_out, n));
+        } else {
+            weight_grad_narrow(delta, a_in, gw, fan_in, fan_out);
+        }
     } else if fan_in <= NARROW {
         grow(scratch, fan_in * fan_out);
         weight_grad_narrow_in(delta, a_in, gw, scratch, fan_in, fan_out);

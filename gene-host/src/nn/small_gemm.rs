@@ -187,6 +187,28 @@ pub(super) fn narrow(
     }
 }
 
+/// `∂L/∂W = Δ·Xᵀ` for a layer with one or two outputs: `gw` row-major `fan_out × fan_in`,
+/// `delta` (`fan_out × n`) and `x` (`fan_in × n`) column-major, each entry the sum over the
+/// samples in order from `+0` of the separately rounded products `δ_j · x_j`: the bits of
+/// `mlp::weight_grad_narrow`, which adds each sample's product into `gw` in memory (a chain
+/// through the store of every entry); here the sums stay in registers, 32 entries a pass.
+///
+/// Panics if [`narrow_applies`] is false, `fan_out` is not 1 or 2, or a slice is too short.
+pub(super) fn narrow_weight_grad(
+    delta: &[f32],
+    x: &[f32],
+    gw: &mut [f32],
+    (fan_in, fan_out, n): (usize, usize, usize),
+) {
+    assert!(narrow_applies() && (1..=2).contains(&fan_out));
+    assert!(delta.len() >= fan_out * n && x.len() >= fan_in * n && gw.len() >= fan_in * fan_out);
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX2 checked above; the asserts keep every access inside its slice.
+    unsafe {
+        x86::narrow_weight_grad(delta, x, gw, (fan_in, fan_out, n));
+    }
+}
+
 /// `wt[i·fan_out + o] = w[o·fan_in + i]`: the row-major `fan_out × fan_in` weights written
 /// column-major, the layout [`product`] reads `A` in. Eight-by-eight blocks through AVX2
 /// registers where the CPU has AVX2 (a copy: no value changes), the rest one at a time.
@@ -425,6 +447,77 @@ mod x86 {
                     narrow_cols::<2, 1>(w, x, zp, fan_in, j);
                 }
                 j += 1;
+            }
+        }
+    }
+
+    /// Entries `i0 .. i0 + 8C` of every row of [`super::narrow_weight_grad`] (`O` rows).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn narrow_wgrad_block<const O: usize, const C: usize>(
+        delta: *const f32,
+        x: *const f32,
+        gw: *mut f32,
+        (fan_in, n): (usize, usize),
+        i0: usize,
+    ) {
+        let mut acc = [[_mm256_setzero_ps(); C]; O];
+        for j in 0..n {
+            // SAFETY (here and below): the caller's: sample `j < n`, entries `i0 + 8C ≤ fan_in`,
+            // rows `o < O = fan_out`.
+            let xv: [__m256; C] =
+                std::array::from_fn(|c| unsafe { _mm256_loadu_ps(x.add(j * fan_in + i0 + 8 * c)) });
+            for (o, acc) in acc.iter_mut().enumerate() {
+                let d = _mm256_set1_ps(unsafe { *delta.add(j * O + o) });
+                for (a, &xv) in acc.iter_mut().zip(&xv) {
+                    *a = _mm256_add_ps(*a, _mm256_mul_ps(d, xv));
+                }
+            }
+        }
+        for (o, acc) in acc.iter().enumerate() {
+            for (c, &a) in acc.iter().enumerate() {
+                unsafe { _mm256_storeu_ps(gw.add(o * fan_in + i0 + 8 * c), a) };
+            }
+        }
+    }
+
+    /// [`super::narrow_weight_grad`] after its checks.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn narrow_weight_grad(
+        delta: &[f32],
+        x: &[f32],
+        gw: &mut [f32],
+        (fan_in, fan_out, n): (usize, usize, usize),
+    ) {
+        let (dp, xp, gp) = (delta.as_ptr(), x.as_ptr(), gw.as_mut_ptr());
+        let mut i0 = 0;
+        // SAFETY: the caller's bounds; each block's entries lie below `fan_in`.
+        unsafe {
+            while i0 + 32 <= fan_in {
+                if fan_out == 1 {
+                    narrow_wgrad_block::<1, 4>(dp, xp, gp, (fan_in, n), i0);
+                } else {
+                    narrow_wgrad_block::<2, 4>(dp, xp, gp, (fan_in, n), i0);
+                }
+                i0 += 32;
+            }
+            while i0 + 8 <= fan_in {
+                if fan_out == 1 {
+                    narrow_wgrad_block::<1, 1>(dp, xp, gp, (fan_in, n), i0);
+                } else {
+                    narrow_wgrad_block::<2, 1>(dp, xp, gp, (fan_in, n), i0);
+                }
+                i0 += 8;
+            }
+        }
+        // The last `fan_in mod 8` entries one at a time, in the same order.
+        for o in 0..fan_out {
+            for i in i0..fan_in {
+                let mut g = 0.0f32;
+                for j in 0..n {
+                    g += delta[j * fan_out + o] * x[j * fan_in + i];
+                }
+                gw[o * fan_in + i] = g;
             }
         }
     }
@@ -1037,6 +1130,41 @@ mod tests {
                         "{fan_in} -> {fan_out}, {n}"
                     );
                     assert_eq!(z[fan_out * n], 7.0, "wrote past Z");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn narrow_weight_grad_gives_the_in_memory_sums_bits() {
+        if !narrow_applies() {
+            return;
+        }
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(23);
+        for fan_in in [1, 7, 8, 9, 14, 31, 32, 33, 48, 64, 70] {
+            for fan_out in [1, 2] {
+                for n in [1, 2, 5, 256, 1024] {
+                    let delta = values(fan_out * n, &mut rng);
+                    let x = values(fan_in * n, &mut rng);
+                    // The scalar loop of `mlp::weight_grad_narrow`.
+                    let mut want = vec![0.0f32; fan_in * fan_out];
+                    for j in 0..n {
+                        for o in 0..fan_out {
+                            let d = delta[j * fan_out + o];
+                            for i in 0..fan_in {
+                                want[o * fan_in + i] += d * x[j * fan_in + i];
+                            }
+                        }
+                    }
+                    let mut gw = vec![f32::NAN; fan_in * fan_out + 1];
+                    gw[fan_in * fan_out] = 7.0;
+                    narrow_weight_grad(&delta, &x, &mut gw, (fan_in, fan_out, n));
+                    assert_eq!(
+                        bits(&gw[..fan_in * fan_out]),
+                        bits(&want),
+                        "{fan_in} -> {fan_out}, {n}"
+                    );
+                    assert_eq!(gw[fan_in * fan_out], 7.0);
                 }
             }
         }
