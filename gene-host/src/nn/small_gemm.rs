@@ -227,11 +227,17 @@ pub(super) fn transpose(w: &[f32], wt: &mut [f32], fan_in: usize, fan_out: usize
     };
     #[cfg(not(target_arch = "x86_64"))]
     let blocked = false;
+    // What the blocks left: the last `fan_in mod 8` columns, then the last `fan_out mod 8`
+    // rows (everything without AVX2).
+    let (rows8, cols8) = if blocked { (rows8, cols8) } else { (0, 0) };
     for o in 0..fan_out {
-        for i in 0..fan_in {
-            if !blocked || o >= rows8 || i >= cols8 {
-                wt[i * fan_out + o] = w[o * fan_in + i];
-            }
+        for i in cols8..fan_in {
+            wt[i * fan_out + o] = w[o * fan_in + i];
+        }
+    }
+    for o in rows8..fan_out {
+        for i in 0..cols8 {
+            wt[i * fan_out + o] = w[o * fan_in + i];
         }
     }
 }
