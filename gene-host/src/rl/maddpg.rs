@@ -43,8 +43,7 @@ use super::{MultiAgent, OffPolicyMultiAgent, RlError, UpdateStats};
 use crate::env::ParallelEnv;
 use crate::nn::tanh::tanh_in_place;
 use crate::nn::{
-    Activation, Adam, AdamConfig, Init, Mlp, NnError, Workspace, clip_grad_norm, first_non_finite,
-    grad_norm, soft_update,
+    Activation, Adam, AdamConfig, Init, Mlp, NnError, Workspace, first_non_finite, soft_update,
 };
 
 /// MADDPG settings. Defaults: paper Table 3 (Cooperative Navigation) and MPE's MADDPG.
@@ -189,16 +188,42 @@ impl MaddpgConfig {
 
 /// Clips every parameter tensor of `net` (each weight matrix, each bias) to norm `max_norm`
 /// in `grad` (MPE's per-variable `tf.clip_by_norm`); returns the global norm before clipping.
+///
+/// The bits of `grad_norm` over `grad` followed by `clip_grad_norm` on each tensor in order
+/// (the same errors, the tensors before a failing one clipped), in one pass: the global sum of
+/// squares and the tensor's run side by side, each in index order from 0, where the two
+/// passes each waited on one chain of dependent adds.
 fn clip_per_tensor(net: &Mlp<f32>, grad: &mut [f32], max_norm: f32) -> Result<f32, NnError> {
-    let norm = grad_norm(&[grad]);
+    if !(max_norm.is_finite() && max_norm > 0.0) {
+        return Err(NnError::InvalidHyperparameter("max_norm must be > 0"));
+    }
+    let mut total = 0.0f32;
     for l in 0..net.num_layers() {
         let range = net.layer_range(l).unwrap_or(0..0);
         let weights = net.sizes()[l] * net.sizes()[l + 1];
         let (w, b) = grad[range].split_at_mut(weights);
-        clip_grad_norm(w, max_norm)?;
-        clip_grad_norm(b, max_norm)?;
+        for tensor in [w, b] {
+            let mut sum = 0.0f32;
+            for &g in tensor.iter() {
+                let square = g * g;
+                total += square;
+                sum += square;
+            }
+            let norm = sum.sqrt();
+            if !norm.is_finite() {
+                let index = tensor.iter().position(|g| !g.is_finite()).unwrap_or(0);
+                return Err(NnError::NonFinite {
+                    what: "gradient",
+                    index,
+                });
+            }
+            if norm > max_norm {
+                let scale = max_norm / norm;
+                tensor.iter_mut().for_each(|g| *g *= scale);
+            }
+        }
     }
-    Ok(norm)
+    Ok(total.sqrt())
 }
 
 /// One agent's networks, optimisers and the buffers its gradient steps reuse.
@@ -970,6 +995,7 @@ mod tests {
     use super::*;
     use crate::env::coop_nav::{CoopNav, CoopNavConfig};
     use crate::nn::standard_normal;
+    use crate::nn::{clip_grad_norm, grad_norm};
     use crate::rl::common::testenv::assert_multi_refusals_change_nothing;
     use gene_core::rng::unit_f64;
 
@@ -1068,6 +1094,54 @@ mod tests {
         let (target_actor, target_critic) = learner.targets(1).unwrap();
         assert_eq!(target_actor, learner.actor(1).unwrap());
         assert_eq!(target_critic, learner.critic(1).unwrap());
+    }
+
+    #[test]
+    fn clip_per_tensor_gives_the_bits_of_the_norm_then_each_tensors_clip() {
+        let mut rng = Pcg64Mcg::new(29);
+        let net = Mlp::<f32>::new(
+            &[48, 64, 64, 1],
+            &[Activation::Relu, Activation::Relu, Activation::Identity],
+            Init::Auto,
+            &mut rng,
+        )
+        .unwrap();
+        for (scale, max_norm) in [(1e-3f32, 0.5f32), (1.0, 0.5), (10.0, 0.5), (1.0, 1e3)] {
+            let grad: Vec<f32> = (0..net.num_params())
+                .map(|_| scale * (crate::nn::standard_normal(&mut rng) as f32))
+                .collect();
+            // The two passes it replaces.
+            let mut want = grad.clone();
+            let want_norm = grad_norm(&[&want]);
+            for l in 0..net.num_layers() {
+                let range = net.layer_range(l).unwrap();
+                let (w, b) = want[range].split_at_mut(net.sizes()[l] * net.sizes()[l + 1]);
+                clip_grad_norm(w, max_norm).unwrap();
+                clip_grad_norm(b, max_norm).unwrap();
+            }
+            let mut got = grad.clone();
+            let norm = clip_per_tensor(&net, &mut got, max_norm).unwrap();
+            assert_eq!(norm.to_bits(), want_norm.to_bits());
+            assert!(
+                got.iter()
+                    .zip(&want)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            );
+        }
+        // The errors of the per-tensor clip: a bad bound, and a NaN in layer 1's bias (index
+        // within that tensor), with the tensors before it clipped.
+        let mut g = vec![1.0f32; net.num_params()];
+        assert!(matches!(
+            clip_per_tensor(&net, &mut g, 0.0),
+            Err(NnError::InvalidHyperparameter(_))
+        ));
+        let bias1 = net.layer_range(1).unwrap().start + 64 * 64;
+        g[bias1 + 3] = f32::NAN;
+        assert!(matches!(
+            clip_per_tensor(&net, &mut g, 0.5),
+            Err(NnError::NonFinite { index: 3, .. })
+        ));
+        assert!(g[0] < 1.0, "the tensors before the failing one are clipped");
     }
 
     #[test]
