@@ -71,7 +71,7 @@
 //! `b`). The function `b ↦ (ab)^p/p! e^{−(a−b)²/2}` is log-concave with its maximum at
 //! `b* = (a + √(a² + 4p))/2`, so for every query the error is at most
 //! `G_p(a_M) + G_p(a_m)`, `G_p(a) = (a b*)^p/p! · e^{−(b* − a)²/2}` (increasing in `a`). The
-//! planner bins each group's radius (`1/31.75` bandwidth per bin, [`radius_bin`]) and charges
+//! planner bins each group's radius (`1/31.75` bandwidth per bin, `radius_bin`) and charges
 //! every encoding of a bin the bound at the bin's upper edge: the expansion's core is the
 //! encodings whose `a_M` and `a_m` fall in bins up to `b_M` and `b_m`, the last bins with
 //! `Σ_{b ≤ b_G} count_G(b) · G_{p_G}(edge_b) ≤ n·ε/2` (`n·ε` for one group). Over the core the
