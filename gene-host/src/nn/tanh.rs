@@ -5,10 +5,11 @@
 //! Why not `f32::tanh`: that calls the host's libm, so a run's bits depended on the C library
 //! it ran on. On this project's machines (Debian 12, glibc 2.36) `tanhf` is fdlibm's, and
 //! [`tanh`] gives its bits on every one of the 2^32 inputs (checked exhaustively, NaNs as NaN:
-//! `cargo test -p gene-host --release -- --ignored tanh_matches_the_hosts_libm`, which
+//! `cargo test -p gene-host --release --lib -- --ignored tanh_matches_the_hosts_libm`, which
 //! reports the mismatches on another libm), so the runs recorded before keep their bits. Newer
-//! glibc releases (2.41 on) ship correctly rounded `tanhf`/`expm1f`, which differ in the last
-//! bit on some inputs; with this module the bits no longer depend on that. gene-core's
+//! glibc releases replace binary32 functions, `tanhf` among them, with correctly rounded
+//! (CORE-MATH) code, which differs from fdlibm's in the last bit on some inputs, as do musl's
+//! and other libms; with this module the bits no longer depend on the host's. gene-core's
 //! `Activation::Tanh` is `libm::tanhf` (musl's algorithm, a different reduction), which differs
 //! from this in the last bit on about 0.4% of inputs: a network trained here with tanh layers
 //! and run by gene-core can differ from the host's forward pass by an ulp per such value.
