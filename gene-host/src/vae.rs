@@ -273,9 +273,7 @@ fn check_states<X: AsRef<[f32]>>(states: &[X]) -> Result<usize, VaeError> {
                 got: s.len(),
             });
         }
-        // A branch-free scan first (it vectorises); the position only on failure.
-        if !s.iter().fold(true, |ok, v| ok & v.is_finite()) {
-            let component = s.iter().position(|v| !v.is_finite()).unwrap_or(0);
+        if let Some(component) = crate::nn::first_non_finite(s) {
             return Err(VaeError::NonFiniteState { sample, component });
         }
     }

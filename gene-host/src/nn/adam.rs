@@ -153,16 +153,9 @@ impl<T: Real> Adam<T> {
             tiny,
         };
         #[cfg(target_arch = "x86_64")]
-        if let (true, Some(m), Some(v), Some(p), Some(g), Some(k)) = (
-            std::arch::is_x86_feature_detected!("avx2"),
-            super::as_f32_mut(m),
-            super::as_f32_mut(v),
-            super::as_f32_mut(params),
-            super::as_f32(grad),
-            k.as_f32(),
-        ) {
+        if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: AVX2 is present (checked above).
-            unsafe { update_avx2(m, v, p, g, &k) };
+            unsafe { update_avx2(m, v, params, grad, &k) };
             return Ok(());
         }
         update(m, v, params, grad, &k);
@@ -183,33 +176,6 @@ struct Coefficients<T> {
     tiny: T,
 }
 
-impl<T: Real> Coefficients<T> {
-    /// The same values as `f32`, when `T` is `f32`.
-    fn as_f32(&self) -> Option<Coefficients<f32>> {
-        let v = [
-            self.b1,
-            self.b2,
-            self.one_b1,
-            self.one_b2,
-            self.step_size,
-            self.inv_sqrt_bias2,
-            self.eps,
-            self.tiny,
-        ];
-        let f = super::as_f32(&v)?;
-        Some(Coefficients {
-            b1: f[0],
-            b2: f[1],
-            one_b1: f[2],
-            one_b2: f[3],
-            step_size: f[4],
-            inv_sqrt_bias2: f[5],
-            eps: f[6],
-            tiny: f[7],
-        })
-    }
-}
-
 /// The moments and parameters after one step, element by element (equal-length slices).
 #[inline(always)]
 fn update<T: Real>(m: &mut [T], v: &mut [T], params: &mut [T], grad: &[T], k: &Coefficients<T>) {
@@ -228,17 +194,17 @@ fn update<T: Real>(m: &mut [T], v: &mut [T], params: &mut [T], grad: &[T], k: &C
     }
 }
 
-/// [`update`] compiled for AVX2: eight lanes a vector instead of SSE2's four; each lane's
-/// operations (multiplies, adds, the square root and the division, all correctly rounded, no
-/// FMA) are the same, so the bits are.
+/// [`update`] compiled for AVX2: eight `f32` (four `f64`) lanes a vector instead of SSE2's
+/// four (two); each lane's operations (multiplies, adds, the square root and the division, all
+/// correctly rounded, no FMA) are the same, so the bits are.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn update_avx2(
-    m: &mut [f32],
-    v: &mut [f32],
-    params: &mut [f32],
-    grad: &[f32],
-    k: &Coefficients<f32>,
+unsafe fn update_avx2<T: Real>(
+    m: &mut [T],
+    v: &mut [T],
+    params: &mut [T],
+    grad: &[T],
+    k: &Coefficients<T>,
 ) {
     update(m, v, params, grad, k);
 }

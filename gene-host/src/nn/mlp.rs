@@ -465,7 +465,7 @@ fn weight_grad<T: Real>(
 ) {
     if fan_out <= NARROW {
         if let (true, Some(d), Some(x), Some(g)) = (
-            small_gemm::narrow_applies(),
+            small_gemm::has_avx2(),
             as_f32(delta),
             as_f32(a_in),
             as_f32_mut(gw),
@@ -498,8 +498,13 @@ fn weight_grad<T: Real>(
 }
 
 /// The row-major `fan_out × fan_in` weights `w` written column-major into `wt` (`wt[i·fan_out +
-/// o] = w[o·fan_in + i]`): each input's weights contiguous.
+/// o] = w[o·fan_in + i]`): each input's weights contiguous. On `f32`, [`small_gemm::transpose`]
+/// (8 × 8 AVX2 blocks).
 fn transpose_into<T: Real>(w: &[T], wt: &mut [T], fan_in: usize, fan_out: usize) {
+    if let (Some(w), Some(wt)) = (as_f32(w), as_f32_mut(wt)) {
+        small_gemm::transpose(w, wt, fan_in, fan_out);
+        return;
+    }
     for o in 0..fan_out {
         for i in 0..fan_in {
             wt[i * fan_out + o] = w[o * fan_in + i];
@@ -836,7 +841,7 @@ impl<T: Real> Mlp<T> {
             let (act, bias) = (self.activations[l], self.bias(l));
             if fan_out <= NARROW {
                 if let (true, Some(wf), Some(x), Some(z)) = (
-                    small_gemm::narrow_applies(),
+                    small_gemm::has_avx2(),
                     as_f32(w),
                     as_f32(a_in),
                     as_f32_mut(out),
@@ -855,10 +860,10 @@ impl<T: Real> Mlp<T> {
             ) {
                 // `W` column-major in the scratch, then one pass with bias and ReLU fused.
                 grow(&mut ws.scratch, fan_in * fan_out);
-                let wt = as_f32_mut(&mut ws.scratch[..fan_in * fan_out]).unwrap_or(&mut []);
-                small_gemm::transpose(as_f32(w).unwrap_or(&[]), wt, fan_in, fan_out);
+                let wt = &mut ws.scratch[..fan_in * fan_out];
+                transpose_into(w, wt, fan_in, fan_out);
                 let fused = matches!(act, Activation::Identity | Activation::Relu);
-                let wt = &*wt;
+                let wt = as_f32(wt).unwrap_or(&[]);
                 small_gemm::product(wt, x, z, (fan_out, fan_in, n), fused.then_some((b, act)));
                 if !fused {
                     add_bias_and_activate(act, out, bias);

@@ -149,9 +149,10 @@ pub(super) fn weight_grad(
     }
 }
 
-/// Whether [`narrow`] runs on this CPU (else the caller uses its scalar loop).
+/// Whether this CPU has AVX2: [`narrow`] and [`narrow_weight_grad`] need it (else the caller
+/// uses its scalar loop), and [`transpose`] moves 8 × 8 blocks with it.
 #[inline]
-pub(super) fn narrow_applies() -> bool {
+pub(super) fn has_avx2() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         std::arch::is_x86_feature_detected!("avx2")
@@ -170,14 +171,14 @@ pub(super) fn narrow_applies() -> bool {
 /// and adds them one chunk after another, a chain of dependent adds per entry; here one
 /// 8-lane vector per entry, four columns at a time, so eight chains run side by side.
 ///
-/// Panics if [`narrow_applies`] is false, `fan_out` is not 1 or 2, or a slice is too short.
+/// Panics if [`has_avx2`] is false, `fan_out` is not 1 or 2, or a slice is too short.
 pub(super) fn narrow(
     w: &[f32],
     x: &[f32],
     z: &mut [f32],
     (fan_in, fan_out, n): (usize, usize, usize),
 ) {
-    assert!(narrow_applies() && (1..=2).contains(&fan_out));
+    assert!(has_avx2() && (1..=2).contains(&fan_out));
     assert!(w.len() >= fan_in * fan_out && x.len() >= fan_in * n && z.len() >= fan_out * n);
     #[cfg(target_arch = "x86_64")]
     // SAFETY: AVX2 checked above; the asserts keep every column `j < n` of `x` and `z` and
@@ -193,14 +194,14 @@ pub(super) fn narrow(
 /// `mlp::weight_grad_narrow`, which adds each sample's product into `gw` in memory (a chain
 /// through the store of every entry); here the sums stay in registers, 32 entries a pass.
 ///
-/// Panics if [`narrow_applies`] is false, `fan_out` is not 1 or 2, or a slice is too short.
+/// Panics if [`has_avx2`] is false, `fan_out` is not 1 or 2, or a slice is too short.
 pub(super) fn narrow_weight_grad(
     delta: &[f32],
     x: &[f32],
     gw: &mut [f32],
     (fan_in, fan_out, n): (usize, usize, usize),
 ) {
-    assert!(narrow_applies() && (1..=2).contains(&fan_out));
+    assert!(has_avx2() && (1..=2).contains(&fan_out));
     assert!(delta.len() >= fan_out * n && x.len() >= fan_in * n && gw.len() >= fan_in * fan_out);
     #[cfg(target_arch = "x86_64")]
     // SAFETY: AVX2 checked above; the asserts keep every access inside its slice.
@@ -218,7 +219,7 @@ pub(super) fn transpose(w: &[f32], wt: &mut [f32], fan_in: usize, fan_out: usize
     assert!(w.len() >= fan_in * fan_out && wt.len() >= fan_in * fan_out);
     let (rows8, cols8) = (fan_out / 8 * 8, fan_in / 8 * 8);
     #[cfg(target_arch = "x86_64")]
-    let blocked = if narrow_applies() {
+    let blocked = if has_avx2() {
         // SAFETY: AVX2 checked; every block lies inside both `fan_out × fan_in` matrices.
         unsafe { x86::transpose_blocks(w, wt, fan_in, fan_out) };
         true
@@ -1102,7 +1103,7 @@ mod tests {
 
     #[test]
     fn narrow_gives_the_bits_of_the_scalar_dot() {
-        if !narrow_applies() {
+        if !has_avx2() {
             eprintln!("no AVX2 on this CPU: nothing to check");
             return;
         }
@@ -1143,7 +1144,7 @@ mod tests {
 
     #[test]
     fn narrow_weight_grad_gives_the_in_memory_sums_bits() {
-        if !narrow_applies() {
+        if !has_avx2() {
             return;
         }
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(23);
