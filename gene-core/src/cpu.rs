@@ -1,5 +1,6 @@
 //! Which vector build of gene-core's hot loops this CPU runs (x86-64), found once: the
-//! KDE's expansion loops ([`crate::kde`]) and the batched `exp` ([`crate::vexp`]). Every
+//! KDE's expansion loops ([`crate::kde`]), the batched `exp` ([`crate::vexp`]) and the
+//! batched `tanh` ([`crate::tanh`]). Every
 //! build does the same IEEE operations in the same order, so the choice changes speed, never
 //! bits. Off x86-64 and under Miri only the baseline builds exist.
 

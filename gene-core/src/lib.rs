@@ -76,6 +76,7 @@ pub mod nn;
 pub mod rng;
 pub mod sampling;
 pub mod shape;
+pub mod tanh;
 pub mod vae;
 mod vexp;
 

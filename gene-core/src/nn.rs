@@ -14,7 +14,7 @@ pub enum Activation {
     Identity = 0,
     /// `y = max(x, 0)`.
     Relu = 1,
-    /// `y = tanh(x)`.
+    /// `y = tanh(x)`: [`crate::tanh::tanh`], fdlibm's bits on every target (gene-host's too).
     Tanh = 2,
 }
 
@@ -25,7 +25,7 @@ impl Activation {
         match self {
             Activation::Identity => x,
             Activation::Relu => x.max(0.0),
-            Activation::Tanh => libm::tanhf(x),
+            Activation::Tanh => crate::tanh::tanh(x),
         }
     }
 }

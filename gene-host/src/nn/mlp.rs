@@ -42,10 +42,9 @@ pub enum Init {
     Torch,
 }
 
-/// `act(z)` for any scalar. On `f32` the identity and ReLU match `gene_core::Activation::apply`
-/// (ReLU maps NaN to 0 in both); tanh is [`super::tanh::tanh`] (fdlibm's bits on every host),
-/// where gene-core's is musl's and differs by an ulp on about 0.4% of inputs (see
-/// [`super::tanh`]). Other scalars take their own `tanh`.
+/// `act(z)` for any scalar. On `f32` every activation matches `gene_core::Activation::apply`
+/// bit for bit (ReLU maps NaN to 0 in both; tanh is gene-core's [`super::tanh::tanh`],
+/// fdlibm's bits on every host). Other scalars take their own `tanh`.
 #[inline(always)]
 pub fn activate<T: Real>(act: Activation, z: T) -> T {
     match act {
