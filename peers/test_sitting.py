@@ -19,8 +19,8 @@ BENCH = {
 {"case":"ppo_update_one_thread","threads":1,"transitions":200,"epochs":10,"minibatch":64,"hidden":[128,128],"obs_dim":2,"act_dim":2,"repeats":11,"median_ms":50.000,"min_ms":48.000,"median_thread_cpu_ms":49.000,"pytorch_ms":79,"speedup_vs_pytorch":1.58,"speedup_vs_pytorch_cpu_time":1.61}
 """,
     "maddpg": """\
-{"case":"maddpg_update","agents":3,"batch":1024,"hidden":[64,64],"obs_dim":14,"threads":1,"updates":100,"ms":20.000,"cpu_ms":20.100,"peer":"pytorch cpu","peer_ms":12,"speedup":0.60}
-{"case":"maddpg_update","agents":3,"batch":1024,"hidden":[64,64],"obs_dim":14,"threads":2,"updates":120,"ms":25.000,"cpu_ms":null,"peer":"pytorch cpu","peer_ms":12,"speedup":0.48}
+{"case":"maddpg_update","agents":3,"batch":1024,"hidden":[64,64],"obs_dim":14,"threads":1,"updates":100,"ms":21.000,"median_ms":20.000,"blocks":5,"cpu_ms":20.100,"peer":"pytorch cpu","peer_ms":12,"speedup":0.60}
+{"case":"maddpg_update","agents":3,"batch":1024,"hidden":[64,64],"obs_dim":14,"threads":2,"updates":120,"ms":26.000,"median_ms":25.000,"blocks":6,"cpu_ms":null,"peer":"pytorch cpu","peer_ms":12,"speedup":0.48}
 """,
     "envs": """\
 {"env":"maze","steps_per_s":7000000,"peer":"numpy point maze","peer_steps_per_s":70000,"ratio":100.0}
@@ -68,6 +68,8 @@ class Parsing(unittest.TestCase):
         self.assertEqual(values["PPO update, 1 thread"], (50.0, 500.0))
         self.assertEqual(values["MADDPG update, 1 thread"], (20.0, 70.0))
         self.assertEqual(values["MADDPG update, 2 threads"], (25.0, 70.0))
+        # The same update by our mean over the whole time, the figure of earlier sittings.
+        self.assertEqual(values["MADDPG update, 1 thread, our mean"], (21.0, 70.0))
         self.assertEqual(values["Coop Nav N=3 vs PettingZoo MPE"], (400000.0, 4000.0))
         self.assertEqual(values["Maze Ant vs MuJoCo Ant, env steps"], (2000.0, 4000.0))
         ours, peer = values["Maze Ant vs MuJoCo Ant, simulated s"]
@@ -90,7 +92,8 @@ class Parsing(unittest.TestCase):
 
     def test_only_selected_groups(self):
         values, _ = sitting.round_values(records(), PEERS, ["maddpg"])
-        self.assertEqual(sorted(values), ["MADDPG update, 1 thread", "MADDPG update, 2 threads"])
+        self.assertEqual(sorted(values), ["MADDPG update, 1 thread", "MADDPG update, 1 thread, our mean",
+                                          "MADDPG update, 2 threads"])
 
     def test_a_peer_without_a_one_thread_entry_is_an_error(self):
         peers = json.loads(json.dumps(PEERS))
@@ -98,7 +101,7 @@ class Parsing(unittest.TestCase):
             r["torch_threads"] = 2
         values, errors = sitting.round_values(records(), peers, ["maddpg"])
         self.assertEqual(values["MADDPG update, 1 thread"], (20.0, None))
-        self.assertEqual(len(errors), 2)
+        self.assertEqual(len(errors), 3)
         self.assertIn("torch_threads == 1", errors[0])
 
 

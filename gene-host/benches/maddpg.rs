@@ -6,6 +6,9 @@
 //! Run: `cargo bench -p gene-host --bench maddpg` (`-- threads=T` times only `T` threads, for a
 //! profiler; `seconds=S` times each case for `S` s, default 3). The clock only measures; it
 //! changes no result.
+//! Updates are timed in blocks of 20: `ms` is the mean over the whole time, `median_ms` the
+//! median of the blocks' means, the statistic the PyTorch peer reports (the median of 5 blocks
+//! of 20), which a burst of load on a shared host moves less than the mean.
 //! Besides wall-clock `ms`, each line gives `cpu_ms`, the process CPU time per update (from
 //! `/proc/self/stat`, Linux), which stays meaningful when other jobs load the machine, and
 //! `digest`, an FNV-1a 64 of every network's parameter bits after the 20 warm-up updates: the
@@ -331,6 +334,9 @@ fn fma_peak_gflops() -> Option<f64> {
     }
 }
 
+/// Updates per timed block (the PyTorch peer's block).
+const BLOCK: u32 = 20;
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.iter().any(|a| a == "dense") {
@@ -355,15 +361,27 @@ fn main() {
         let cpu0 = process_cpu_ms();
         let t = Instant::now();
         let mut n = 0u32;
-        while t.elapsed() < min_time {
-            black_box(learner.update(&mut rng).expect("update"));
-            n += 1;
+        let mut blocks = Vec::new();
+        // At least one block, whatever `seconds` is.
+        while blocks.is_empty() || t.elapsed() < min_time {
+            let block = Instant::now();
+            for _ in 0..BLOCK {
+                black_box(learner.update(&mut rng).expect("update"));
+            }
+            blocks.push(block.elapsed().as_secs_f64() * 1e3 / f64::from(BLOCK));
+            n += BLOCK;
         }
         let ms = t.elapsed().as_secs_f64() * 1e3 / f64::from(n);
+        blocks.sort_by(f64::total_cmp);
+        let median_ms = match blocks.len() % 2 {
+            1 => blocks[blocks.len() / 2],
+            _ => 0.5 * (blocks[blocks.len() / 2 - 1] + blocks[blocks.len() / 2]),
+        };
         let cpu_ms = match (cpu0, process_cpu_ms()) {
             (Some(a), Some(b)) => format!("{:.3}", (b - a) / f64::from(n)),
             _ => "null".to_owned(),
         };
+        let nb = blocks.len();
         let gflops = gflop / (ms / 1e3);
         let (peak_s, share) = match peak {
             Some(p) => (
@@ -373,7 +391,7 @@ fn main() {
             None => ("null".to_owned(), "null".to_owned()),
         };
         println!(
-            "{{\"case\":\"maddpg_update\",\"agents\":3,\"batch\":1024,\"hidden\":[64,64],\"obs_dim\":14,\"threads\":{threads},\"updates\":{n},\"ms\":{ms:.3},\"cpu_ms\":{cpu_ms},\"digest\":\"{digest:016x}\",\"gflop\":{gflop:.4},\"gflops\":{gflops:.1},\"fma_peak\":{peak_s},\"of_fma_peak\":{share}}}"
+            "{{\"case\":\"maddpg_update\",\"agents\":3,\"batch\":1024,\"hidden\":[64,64],\"obs_dim\":14,\"threads\":{threads},\"updates\":{n},\"ms\":{ms:.3},\"median_ms\":{median_ms:.3},\"blocks\":{nb},\"cpu_ms\":{cpu_ms},\"digest\":\"{digest:016x}\",\"gflop\":{gflop:.4},\"gflops\":{gflops:.1},\"fma_peak\":{peak_s},\"of_fma_peak\":{share}}}"
         );
     }
 }
