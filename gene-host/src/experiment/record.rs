@@ -29,8 +29,8 @@ use crate::starts::{MethodReport, RefitReport};
 
 /// The version of `result.json` and `refits.json` this build writes (records before version 2
 /// had no `version` field; version 3 added `result.json`'s `files`, version 4 its
-/// `provenance`).
-pub const RECORD_VERSION: u32 = 4;
+/// `provenance`, version 5 the provenance's [`Provenance::libc`]).
+pub const RECORD_VERSION: u32 = 5;
 
 /// The oldest version this build reads: a version 3 record reads as one without
 /// [`RunRecord::provenance`].
@@ -38,7 +38,8 @@ pub const OLDEST_RECORD_VERSION: u32 = 3;
 
 /// Which build ran a run, and on what machine: `result.json`'s `provenance` (version 4 on).
 /// With the spec it says how to reproduce the run (the same commit and seed give the same
-/// bits) and what its wall times were measured on.
+/// bits, on any x86-64 CPU, with the same C library: see [`Provenance::libc`]) and what its
+/// wall times were measured on.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Provenance {
@@ -59,6 +60,13 @@ pub struct Provenance {
     pub cpu: Option<String>,
     /// Threads the machine offers this process (`std::thread::available_parallelism`).
     pub cpus: usize,
+    /// The C library the run's `exp`, `ln`, `sin`, `cos` (and the other `f32` / `f64`
+    /// functions of `std` that are not correctly rounded) came from, `glibc 2.36` say: gene-host
+    /// calls them through `std`, which links the platform's libm, so a run's bits depend on
+    /// it (gene-core's functions are its own and the same everywhere). `None` where it cannot
+    /// be read (a C library other than glibc), and in version 3 and 4 records.
+    #[serde(default)]
+    pub libc: Option<String>,
 }
 
 impl Provenance {
@@ -75,8 +83,30 @@ impl Provenance {
             profile: env!("GENE_BUILD_PROFILE").to_string(),
             cpu: cpu_name(),
             cpus: std::thread::available_parallelism().map_or(1, usize::from),
+            libc: libc_name(),
         }
     }
+}
+
+/// `glibc X.Y` from glibc's own `gnu_get_libc_version`, on a glibc target; else `None`.
+fn libc_name() -> Option<String> {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        unsafe extern "C" {
+            fn gnu_get_libc_version() -> *const core::ffi::c_char;
+        }
+        // SAFETY: glibc documents the call as returning a pointer to a static NUL-terminated
+        // string (the version, "2.36"); it takes no arguments and has no preconditions.
+        let version = unsafe { gnu_get_libc_version() };
+        if version.is_null() {
+            return None;
+        }
+        // SAFETY: non-null, NUL-terminated and static (above).
+        let version = unsafe { core::ffi::CStr::from_ptr(version) };
+        Some(format!("glibc {}", version.to_str().ok()?))
+    }
+    #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+    None
 }
 
 /// `/proc/cpuinfo`'s first `model name`, with its `cpu family` when given (`AMD EPYC
@@ -845,7 +875,30 @@ mod tests {
             "{p:?}"
         );
         assert!(p.cpus >= 1);
+        #[cfg(all(target_os = "linux", target_env = "gnu"))]
+        assert!(
+            p.libc.as_ref().is_some_and(|l| {
+                let v = l.strip_prefix("glibc 2.").unwrap_or("");
+                !v.is_empty() && v.bytes().all(|b| b.is_ascii_digit() || b == b'.')
+            }),
+            "{p:?}"
+        );
         let path = dir.join("result.json");
+        // A version 4 record (a provenance without `libc`) still reads and verifies.
+        let mut v4: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let fields = v4.as_object_mut().unwrap();
+        fields["provenance"].as_object_mut().unwrap().remove("libc");
+        fields.insert("version".into(), 4.into());
+        std::fs::write(&path, serde_json::to_vec_pretty(&v4).unwrap()).unwrap();
+        assert_eq!(
+            RunRecord::read_verified(&dir).unwrap(),
+            RunRecord {
+                version: 4,
+                provenance: Some(Provenance { libc: None, ..p }),
+                ..record.clone()
+            }
+        );
         let mut v3: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
         let fields = v3.as_object_mut().unwrap();
@@ -893,15 +946,19 @@ mod tests {
         );
         let (_, m) = message(&text.replace("\"train_steps\"", "\"trainsteps\""));
         assert!(m.contains("train_steps") || m.contains("trainsteps"), "{m}");
-        let (e, m) = message(&text.replace("\"version\": 4", "\"version\": 2"));
+        let this = format!("\"version\": {RECORD_VERSION}");
+        let (e, m) = message(&text.replace(&this, "\"version\": 2"));
         assert!(
             matches!(e, OutputError::Version { found: Some(2), .. })
-                && m.contains("reads versions 3 to 4"),
+                && m.contains(&format!("reads versions 3 to {RECORD_VERSION}")),
             "{m}"
         );
-        let (e, _) = message(&text.replace("\"version\": 4", "\"version\": 5"));
-        assert!(matches!(e, OutputError::Version { found: Some(5), .. }));
-        let (e, m) = message(&text.replace("\"version\": 4,", ""));
+        let next = format!("\"version\": {}", RECORD_VERSION + 1);
+        let (e, _) = message(&text.replace(&this, &next));
+        assert!(
+            matches!(e, OutputError::Version { found: Some(v), .. } if v == RECORD_VERSION + 1)
+        );
+        let (e, m) = message(&text.replace(&format!("{this},"), ""));
         assert!(
             matches!(e, OutputError::Version { found: None, .. }) && m.contains("no `version`"),
             "{m}"
