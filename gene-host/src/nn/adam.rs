@@ -153,7 +153,7 @@ impl<T: Real> Adam<T> {
             tiny,
         };
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
+        if super::small_gemm::has_avx2() {
             // SAFETY: AVX2 is present (checked above).
             unsafe { update_avx2(m, v, params, grad, &k) };
             return Ok(());

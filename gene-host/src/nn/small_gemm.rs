@@ -150,7 +150,8 @@ pub(super) fn weight_grad(
 }
 
 /// Whether this CPU has AVX2: [`narrow`] and [`narrow_weight_grad`] need it (else the caller
-/// uses its scalar loop), and [`transpose`] moves 8 × 8 blocks with it.
+/// uses its scalar loop), [`transpose`] moves 8 × 8 blocks with it, and Adam's update loop
+/// runs eight lanes a vector with it.
 #[inline]
 pub(super) fn has_avx2() -> bool {
     #[cfg(target_arch = "x86_64")]
