@@ -37,9 +37,9 @@ pub const RECORD_VERSION: u32 = 5;
 pub const OLDEST_RECORD_VERSION: u32 = 3;
 
 /// Which build ran a run, and on what machine: `result.json`'s `provenance` (version 4 on).
-/// With the spec it says how to reproduce the run (the same commit and seed give the same
-/// bits, on any x86-64 CPU, with the same C library: see [`Provenance::libc`]) and what its
-/// wall times were measured on.
+/// With the spec it says how to reproduce the run and what its wall times were measured on.
+/// The same commit and seed give the same bits with the same C library
+/// ([`Provenance::libc`]) on CPUs with AVX2 and FMA (README, "What the bits depend on").
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Provenance {
